@@ -1,0 +1,204 @@
+"""The estimate file: what every estimator returns and can write.
+
+An uncompressed ``.npz`` with (K epochs, L mapped landmarks):
+
+================  ==============  ==========================================================
+``header``        0-d str         JSON: ``schema`` = "fastslam-bench.estimate", ``version`` = 1,
+                                  ``estimator``, ``config``, ``log_sha256``, ``seed``,
+                                  ``wall_time_s``, ``n_resamples``, and optional ``info`` (object)
+``epochs``        (K,) int        control steps of the reported poses (the log's epochs)
+``pose_mean``     (K, 3) f8       (x, y, phi), phi in [-pi, pi)
+``pose_cov``      (K, 3, 3) f8    world-frame covariance of (x, y, phi)
+``landmark_ids``  (L,) int        ids of the landmarks in the final map
+``landmark_mean`` (L, 2) f8
+``landmark_cov``  (L, 2, 2) f8
+``ess``           (K,) f8         effective sample size at each epoch (1 for single-hypothesis filters)
+``nis_step``      (P,) int        optional: step of each innovation the estimator scored
+``nis_value``     (P,) f8         optional: its normalised innovation squared (2 dof)
+================  ==============  ==========================================================
+
+Float arrays may hold non-finite numbers: a diverged estimator still leaves a valid record, and the
+metrics count it as diverged. Shapes, dtypes and the header are checked strictly.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from ._io import write_npz_atomic
+from .errors import EstimateFormatError
+from .logfile import _parse_header, _read_npz, canonical_json
+
+ESTIMATE_SCHEMA = "fastslam-bench.estimate"
+ESTIMATE_VERSION = 1
+REQUIRED = ("header", "epochs", "pose_mean", "pose_cov", "landmark_ids", "landmark_mean", "landmark_cov", "ess")
+OPTIONAL = ("nis_step", "nis_value")
+HEADER_KEYS = ("schema", "version", "estimator", "config", "log_sha256", "seed", "wall_time_s", "n_resamples")
+
+
+@dataclass(frozen=True, eq=False)
+class Estimate:
+    estimator: str
+    config: dict
+    log_sha256: str
+    epochs: np.ndarray
+    pose_mean: np.ndarray
+    pose_cov: np.ndarray
+    landmark_ids: np.ndarray
+    landmark_mean: np.ndarray
+    landmark_cov: np.ndarray
+    ess: np.ndarray
+    seed: object = None
+    wall_time_s: float = 0.0
+    n_resamples: int = 0
+    nis_step: np.ndarray | None = None
+    nis_value: np.ndarray | None = None
+    info: dict = field(default_factory=dict)
+
+    def header(self) -> dict:
+        h = {
+            "schema": ESTIMATE_SCHEMA,
+            "version": ESTIMATE_VERSION,
+            "estimator": self.estimator,
+            "config": self.config,
+            "log_sha256": self.log_sha256,
+            "seed": self.seed,
+            "wall_time_s": float(self.wall_time_s),
+            "n_resamples": int(self.n_resamples),
+        }
+        if self.info:
+            h["info"] = self.info
+        return h
+
+    def arrays(self) -> dict:
+        out = {"header": np.array(canonical_json(_jsonable(self.header())))}
+        for name in REQUIRED[1:]:
+            out[name] = np.asarray(getattr(self, name))
+        if self.nis_step is not None:
+            out["nis_step"] = np.asarray(self.nis_step)
+            out["nis_value"] = np.asarray(self.nis_value)
+        return out
+
+    def replace(self, **changes) -> Estimate:
+        return replace(self, **changes)
+
+
+def _jsonable(obj):
+    """JSON-safe copy: numpy scalars to Python, non-finite floats to strings."""
+    if isinstance(obj, dict):
+        return {str(k): _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, np.generic):
+        obj = obj.item()
+    if isinstance(obj, float) and not np.isfinite(obj):
+        return repr(obj)
+    return obj
+
+
+def _fail(msg, path, field_, record=None):
+    raise EstimateFormatError(msg, path=path, field=field_, record=record)
+
+
+def _check_header(h, path):
+    if not isinstance(h, dict):
+        _fail("must be a JSON object", path, "header")
+    if h.get("schema") != ESTIMATE_SCHEMA:
+        _fail(f"unknown schema {h.get('schema')!r} (expected {ESTIMATE_SCHEMA!r})", path, "header.schema")
+    if h.get("version") != ESTIMATE_VERSION:
+        _fail(f"unsupported version {h.get('version')!r} (this build reads {ESTIMATE_VERSION})", path,
+              "header.version")
+    for key in HEADER_KEYS:
+        if key not in h:
+            _fail("missing", path, f"header.{key}")
+    if not isinstance(h["estimator"], str) or not h["estimator"]:
+        _fail("must be a non-empty string", path, "header.estimator")
+    if not isinstance(h["config"], dict):
+        _fail("must be an object", path, "header.config")
+    if not isinstance(h["log_sha256"], str) or len(h["log_sha256"]) != 64:
+        _fail("must be a 64-character hex digest", path, "header.log_sha256")
+    if "info" in h and not isinstance(h["info"], dict):
+        _fail("must be an object", path, "header.info")
+
+
+def _check_arrays(a: dict, path) -> None:
+    names = set(a)
+    for n in REQUIRED:
+        if n not in names:
+            _fail("missing array", path, n)
+    extra = sorted(names - set(REQUIRED) - set(OPTIONAL))
+    if extra:
+        _fail("unexpected array", path, extra[0])
+    if ("nis_step" in names) != ("nis_value" in names):
+        _fail("nis_step and nis_value come together", path, "nis_value" if "nis_step" in names else "nis_step")
+    ints = ["epochs", "landmark_ids"] + (["nis_step"] if "nis_step" in names else [])
+    floats = ["pose_mean", "pose_cov", "landmark_mean", "landmark_cov", "ess"] + (
+        ["nis_value"] if "nis_value" in names else [])
+    for n in ints:
+        if a[n].dtype.kind not in "iu":
+            _fail(f"must be integer, got dtype {a[n].dtype}", path, n)
+    for n in floats:
+        if a[n].dtype.kind != "f":
+            _fail(f"must be floating point, got dtype {a[n].dtype}", path, n)
+    K = a["epochs"].shape[0] if a["epochs"].ndim == 1 else -1
+    if a["epochs"].ndim != 1 or K < 1:
+        _fail(f"must be a non-empty 1-D array, got shape {a['epochs'].shape}", path, "epochs")
+    bad = np.flatnonzero(np.diff(a["epochs"]) <= 0)
+    if bad.size:
+        _fail("epochs must be strictly increasing", path, "epochs", int(bad[0] + 1))
+    if a["epochs"][0] < 0:
+        _fail("negative step", path, "epochs", 0)
+    L = a["landmark_ids"].shape[0] if a["landmark_ids"].ndim == 1 else -1
+    if L < 0:
+        _fail(f"must be 1-D, got shape {a['landmark_ids'].shape}", path, "landmark_ids")
+    uniq, counts = np.unique(a["landmark_ids"], return_counts=True)
+    if np.any(counts > 1):
+        _fail(f"duplicate landmark id {int(uniq[counts > 1][0])}", path, "landmark_ids")
+    for n, shape in (("pose_mean", (K, 3)), ("pose_cov", (K, 3, 3)), ("ess", (K,)), ("landmark_mean", (L, 2)),
+                     ("landmark_cov", (L, 2, 2))):
+        if a[n].shape != shape:
+            _fail(f"must have shape {shape}, got {a[n].shape}", path, n)
+    if "nis_step" in names:
+        if a["nis_step"].ndim != 1 or a["nis_value"].shape != a["nis_step"].shape:
+            _fail(f"nis_step and nis_value must be 1-D of equal length, got {a['nis_step'].shape} and "
+                  f"{a['nis_value'].shape}", path, "nis_value")
+
+
+def validate_estimate(est: Estimate, path=None) -> Estimate:
+    _check_header(_jsonable(est.header()), path)
+    _check_arrays(est.arrays(), path)
+    return est
+
+
+def save_estimate(est: Estimate, path) -> Path:
+    """Validate and write an estimate atomically."""
+    validate_estimate(est, path)
+    write_npz_atomic(path, est.arrays())
+    return Path(path)
+
+
+def load_estimate(path) -> Estimate:
+    """Read and validate an estimate file; EstimateFormatError names the file, field and record."""
+    a = _read_npz(path, EstimateFormatError)
+    if "header" not in a:
+        _fail("missing array", path, "header")
+    h = _parse_header(a["header"], path, EstimateFormatError)
+    _check_header(h, path)
+    body = {k: v for k, v in a.items() if k != "header"}
+    _check_arrays({"header": a["header"], **body}, path)
+    return Estimate(
+        estimator=h["estimator"],
+        config=h["config"],
+        log_sha256=h["log_sha256"],
+        seed=h["seed"],
+        wall_time_s=float(h["wall_time_s"]),
+        n_resamples=int(h["n_resamples"]),
+        info=h.get("info", {}),
+        nis_step=body.get("nis_step"),
+        nis_value=body.get("nis_value"),
+        **{n: body[n] for n in REQUIRED[1:]},
+    )
+

@@ -1,0 +1,132 @@
+"""The simulator: (course, regime, loops, rng) -> Log, deterministic for a given generator state.
+
+The true vehicle follows the noise-free steering of Bailey's waypoint follower at constant speed.
+Scans happen at control steps k with ``k % observe_every == 0`` (integer arithmetic; Bailey's MATLAB
+accumulates 0.025 s in floating point and so fires every 9 steps instead of 8: we do not copy that),
+including k = 0 at the start pose. A scan sees every landmark within ``max_range`` whose true bearing
+satisfies |b| < fov / 2. The log carries the controls corrupted with the regime's true control noise
+(independent per step) and the measurements with its sensor noise (bearing wrapped).
+
+Random draws, in this order, from the one generator: control noise (T, 2), then measurement noise
+(O, 2). The trajectory itself is noise-free, so it depends on the course and settings only.
+"""
+
+from __future__ import annotations
+
+from importlib import metadata
+
+import numpy as np
+
+from .angles import wrap_angle
+from .controller import WaypointFollower
+from .courses import Course
+from .logfile import LOG_SCHEMA, LOG_VERSION, Log, validate_log
+from .models import observe
+from .world import Regime, Sensor, Vehicle
+
+GENERATOR_VERSION = 1  # bump when the simulator's output for a given seed changes
+
+
+def package_version() -> str:
+    try:
+        return metadata.version("fastslam-bench")
+    except metadata.PackageNotFoundError:  # running from a source tree
+        return "0+unknown"
+
+
+def drive(course: Course, loops: int, vehicle: Vehicle, max_steps: int | None = None):
+    """Noise-free drive around the course: (true_controls (T, 2), true_poses (T+1, 3))."""
+    model = vehicle.motion_model()
+    follower = WaypointFollower(course.route(), loops, vehicle.max_steer, vehicle.steer_rate, vehicle.dt,
+                                vehicle.at_waypoint)
+    if max_steps is None:
+        # generous bound: 3x the route length at the commanded speed
+        max_steps = int(3 * loops * course.loop_length() / (vehicle.speed * vehicle.dt)) + 10000
+    pose = np.array(course.start, dtype=float)
+    poses = [pose]
+    controls = []
+    g = 0.0
+    for _ in range(max_steps):
+        g = follower.steer(pose, g)
+        if follower.done:
+            break
+        u = (vehicle.speed, g)
+        pose = model.step(pose, np.asarray(u))
+        controls.append(u)
+        poses.append(pose)
+    else:
+        raise RuntimeError(f"vehicle did not finish {loops} loop(s) of course {course.name!r} in {max_steps} steps")
+    return np.asarray(controls, dtype=float).reshape(-1, 2), np.asarray(poses, dtype=float)
+
+
+def visible(pose, landmarks, sensor: Sensor):
+    """Boolean mask of landmarks the sensor sees from ``pose``, and their true (range, bearing)."""
+    z = observe(pose, landmarks)
+    mask = (z[:, 0] < sensor.max_range) & (np.abs(z[:, 1]) < 0.5 * sensor.fov)
+    return mask, z
+
+
+def simulate(
+    course: Course,
+    regime: Regime,
+    loops: int = 1,
+    rng: np.random.Generator | None = None,
+    *,
+    vehicle: Vehicle | None = None,
+    sensor: Sensor | None = None,
+    seed=None,
+    max_steps: int | None = None,
+) -> Log:
+    """Simulate one trial's log. ``seed`` is recorded in the header (the caller's description of how
+    ``rng`` was made: an int, or e.g. ``{"root": 7, "spawn_key": [3]}``)."""
+    if not isinstance(rng, np.random.Generator):
+        raise TypeError("simulate needs a numpy.random.Generator (rng=np.random.default_rng(seed))")
+    vehicle = vehicle or Vehicle()
+    sensor = sensor or Sensor()
+    true_controls, true_poses = drive(course, loops, vehicle, max_steps)
+    T = len(true_controls)
+
+    steps, lms, zs = [], [], []
+    for k in range(0, T + 1, sensor.observe_every):
+        mask, z = visible(true_poses[k], course.landmarks, sensor)
+        idx = np.flatnonzero(mask)
+        steps.append(np.full(idx.size, k, dtype=np.int64))
+        lms.append(course.landmark_ids[idx])
+        zs.append(z[idx])
+    obs_step = np.concatenate(steps)
+    obs_landmark = np.concatenate(lms).astype(np.int64)
+    z_true = np.concatenate(zs).reshape(-1, 2)
+
+    n = regime.true
+    controls = true_controls + rng.standard_normal((T, 2)) * np.array([n.sigma_v, n.sigma_g])
+    z_noise = rng.standard_normal(z_true.shape) * np.array([n.sigma_r, n.sigma_b])
+    obs_range = z_true[:, 0] + z_noise[:, 0]
+    obs_bearing = wrap_angle(z_true[:, 1] + z_noise[:, 1]).reshape(-1)
+
+    header = {
+        "schema": LOG_SCHEMA,
+        "version": LOG_VERSION,
+        "course": course.name,
+        "vehicle": vehicle.header(),
+        "sensor": sensor.header(),
+        "regime": regime.header(),
+        "true_noise": regime.true.as_dict(),
+        "assumed_noise": regime.assumed.as_dict(),
+        "seed": seed,
+        "generator": {"package": "fastslam-bench", "version": package_version(), "simulator": GENERATOR_VERSION},
+        "loops": int(loops),
+    }
+    log = Log(
+        header=header,
+        controls=controls,
+        true_controls=true_controls,
+        true_poses=true_poses,
+        obs_step=obs_step,
+        obs_landmark=obs_landmark,
+        obs_range=np.abs(obs_range),  # a landmark within centimetres could get a negative range; reflect it
+        obs_bearing=np.asarray(obs_bearing, dtype=float),
+        landmark_ids=course.landmark_ids.copy(),
+        landmarks=course.landmarks.copy(),
+    )
+    return validate_log(log)
+

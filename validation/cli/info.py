@@ -1,0 +1,70 @@
+"""``fastslam-bench info``: what a log file holds."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from datasets import load_log
+
+
+def summarize(log) -> dict:
+    scans = log.scan_steps
+    steps, counts = np.unique(log.obs_step, return_counts=True)
+    per_scan = np.zeros(len(scans))
+    per_scan[np.searchsorted(scans, steps)] = counts
+    return {
+        "course": log.header.get("course"),
+        "motion_model": log.header["vehicle"]["model"],
+        "steps": log.n_steps,
+        "duration_s": log.n_steps * log.dt,
+        "dt": log.dt,
+        "scans": len(scans),
+        "observe_every": log.observe_every,
+        "observations": int(len(log.obs_step)),
+        "landmarks": int(len(log.landmark_ids)),
+        "landmarks_seen": int(len(np.unique(log.obs_landmark))),
+        "visible_per_scan_mean": float(per_scan.mean()),
+        "visible_per_scan_max": int(per_scan.max()) if len(per_scan) else 0,
+        "path_length_m": float(np.sum(np.hypot(*np.diff(log.true_poses[:, :2], axis=0).T))),
+        "regime": log.header.get("regime"),
+        "true_noise": log.header["true_noise"],
+        "assumed_noise": log.header["assumed_noise"],
+        "seed": log.header.get("seed"),
+    }
+
+
+def _noise(n: dict) -> str:
+    return (f"sigma_v {n['sigma_v']:.3g} m/s, sigma_g {math.degrees(n['sigma_g']):.3g} deg, "
+            f"sigma_r {n['sigma_r']:.3g} m, sigma_b {math.degrees(n['sigma_b']):.3g} deg")
+
+
+def register(sub):
+    p = sub.add_parser("info", help="summarise a log file")
+    p.add_argument("log", help="log file (.npz)")
+    p.add_argument("--json", action="store_true", help="print the summary as JSON")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    log = load_log(args.log)
+    s = summarize(log)
+    if args.json:
+        import json
+
+        print(json.dumps(s, indent=2))
+        return 0
+    regime = s["regime"]
+    rname = regime.get("name") if isinstance(regime, dict) else regime
+    print(f"log          {args.log}")
+    print(f"course       {s['course']}  (motion model {s['motion_model']})")
+    print(f"steps        {s['steps']}  ({s['duration_s']:.1f} s at dt {s['dt']:g} s, path {s['path_length_m']:.1f} m)")
+    print(f"scans        {s['scans']}  (every {s['observe_every']} steps)")
+    print(f"observations {s['observations']}")
+    print(f"landmarks    {s['landmarks_seen']} seen of {s['landmarks']}")
+    print(f"visible/scan mean {s['visible_per_scan_mean']:.2f}, max {s['visible_per_scan_max']}")
+    print(f"regime       {rname}, seed {s['seed']}")
+    print(f"true noise   {_noise(s['true_noise'])}")
+    print(f"assumed      {_noise(s['assumed_noise'])}")
+    return 0

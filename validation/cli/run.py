@@ -1,0 +1,66 @@
+"""``fastslam-bench run NAME LOG -o EST``: run one estimator on one log and write its estimate."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+
+from datasets import load_log, save_estimate
+from datasets.errors import ConfigError
+
+from ..registry import ESTIMATORS
+from ..runner import final_position_error, run_estimator
+
+# command-line option -> estimator config field
+OPTION_FIELDS = {
+    "particles": "n_particles",
+    "resampler": "resampler",
+    "resample_threshold": "resample_threshold",
+    "weighting": "weighting",
+}
+
+
+def register(sub):
+    p = sub.add_parser("run", help="run one estimator on a log file and write its estimate")
+    p.add_argument("estimator", choices=sorted(ESTIMATORS), metavar="ESTIMATOR",
+                   help=f"one of: {', '.join(ESTIMATORS)}")
+    p.add_argument("log", help="log file (.npz)")
+    p.add_argument("-o", "--output", required=True, help="estimate file to write (.npz)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the estimator's random stream (default 0)")
+    p.add_argument("--particles", type=int, help="FastSLAM: number of particles (default 100)")
+    p.add_argument("--resampler", choices=["systematic", "stratified", "residual", "multinomial"],
+                   help="FastSLAM: resampling scheme (default systematic)")
+    p.add_argument("--resample-threshold", type=float,
+                   help="FastSLAM: resample when Neff < F x particles (default 0.75)")
+    p.add_argument("--weighting", choices=["marginal", "ratio"], help="FastSLAM 2.0 importance weighting")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="any other config field of the estimator (value parsed as JSON, else a string)")
+    p.set_defaults(func=run)
+
+
+def parse_sets(items) -> dict:
+    out = {}
+    for item in items:
+        if "=" not in item:
+            raise ConfigError(f"expected KEY=VALUE, got {item!r}", field="--set")
+        key, value = item.split("=", 1)
+        try:
+            out[key] = json.loads(value)
+        except json.JSONDecodeError:
+            out[key] = value
+    return out
+
+
+def run(args) -> int:
+    params = parse_sets(args.set)
+    for opt, field in OPTION_FIELDS.items():
+        value = getattr(args, opt)
+        if value is not None:
+            params[field] = value
+    log = load_log(args.log)
+    est = run_estimator(args.estimator, params, log, np.random.default_rng(args.seed), seed=args.seed)
+    save_estimate(est, args.output)
+    print(f"{args.estimator}: final position error {final_position_error(log, est):.3f} m, "
+          f"wall time {est.wall_time_s:.2f} s, {est.n_resamples} resamplings -> {args.output}")
+    return 0
