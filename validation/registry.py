@@ -19,6 +19,7 @@ ESTIMATORS: dict[str, str] = {
     "ekf": "baselines:EKFSLAM",
     "smoother": "baselines:Smoother",
     "isam2": "baselines:ISAM2Smoother",
+    "deadreckoning": "baselines.dead_reckoning:DeadReckoning",
 }
 
 
