@@ -135,7 +135,10 @@ BUILTIN_COURSES = {"default": default_course}
 
 def _from_arrays(name, lm, wp, ids, path, source) -> Course:
     def as_points(arr, fname):
-        a = np.asarray(arr, dtype=float)
+        try:
+            a = np.asarray(arr, dtype=float)
+        except (TypeError, ValueError):
+            raise CourseFormatError("must be numbers", path=path, field=fname) from None
         if a.ndim == 2 and a.shape[0] == 2 and a.shape[1] != 2:
             a = a.T  # Bailey stores 2 x N
         if a.ndim != 2 or a.shape[1] != 2:
@@ -155,6 +158,8 @@ def load_course_json(path) -> Course:
         d = json.loads(path.read_text())
     except json.JSONDecodeError as e:
         raise CourseFormatError(f"not valid JSON ({e.msg} at line {e.lineno})", path=path) from None
+    except UnicodeDecodeError as e:
+        raise CourseFormatError(f"not a UTF-8 text file ({e.reason})", path=path) from None
     if not isinstance(d, dict):
         raise CourseFormatError("top level must be an object", path=path)
     for key in ("landmarks", "waypoints"):
