@@ -1,0 +1,224 @@
+"""EKF-SLAM on filterpy's ``ExtendedKalmanFilter``.
+
+State ``x = [x_v (3), m_1 (2), m_2 (2), ...]`` (vehicle pose, then landmarks in the order of their
+first sighting), covariance ``P`` over all of it. Known data association.
+
+* Prediction (:meth:`SlamEKF.predict`, overriding filterpy's linear ``F x + B u``): the controls
+  between two epochs are applied one step at a time with the log's motion model (bicycle or
+  unicycle), linearised at the predicted mean. Only the vehicle rows and columns of P change, so
+  the prediction uses the block structure: ``P_vv <- Phi P_vv Phi^T + Sigma``, ``P_vm <- Phi P_vm``,
+  where ``Phi`` is the product of the per-step Jacobians and ``Sigma`` the propagated control noise
+  (see :func:`baselines.odometry.integrate`). This equals the step-by-step full-state prediction
+  ``F P F^T + G Q G^T`` exactly (the linearisation points depend on the mean only).
+* Update: filterpy's ``update`` (Joseph form) one observation at a time, with a measurement
+  Jacobian that is zero except in the vehicle and the landmark's columns, and a residual that wraps
+  the bearing; the heading is wrapped after each update. NIS ``y^T S^-1 y`` (2 dof) is recorded per
+  update.
+* Augmentation on a landmark's first sighting (Bailey's ``add_feature``): ``m = g(x_v, z)``,
+  ``P_mm = G_v P_vv G_v^T + G_z R G_z^T``, ``P_mx = G_v P_vx`` (full cross-covariance with the whole
+  state). Within one scan, the observations of mapped landmarks are used first, then new landmarks
+  are added (as in Bailey's ``ekfslam_sim``).
+
+The start pose is known exactly (``P = 0`` at step 0).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import asdict, dataclass
+
+import numpy as np
+from filterpy.kalman import ExtendedKalmanFilter
+
+from datasets import (
+    ConfigError,
+    Estimate,
+    Log,
+    inverse_observe,
+    inverse_observe_jacobians,
+    observe,
+    observe_jacobians,
+    wrap_angle,
+)
+
+from .odometry import integrate
+
+
+def residual_rb(a, b):
+    """Range-bearing innovation a - b with the bearing wrapped to [-pi, pi)."""
+    return np.array([a[0] - b[0], wrap_angle(a[1] - b[1])])
+
+
+class SlamEKF(ExtendedKalmanFilter):
+    """filterpy's EKF with a nonlinear, block-structured SLAM prediction and state augmentation."""
+
+    def __init__(self, pose, model, Q, R):
+        super().__init__(dim_x=3, dim_z=2)
+        self.model = model
+        self.Q_u = np.asarray(Q, dtype=float)  # control covariance per step (2, 2)
+        self.R = np.asarray(R, dtype=float)
+        self.x = np.asarray(pose, dtype=float).copy()  # 1-D state throughout
+        self.P = np.zeros((3, 3))
+        self.x_prior = self.x.copy()
+        self.P_prior = self.P.copy()
+        self.x_post = self.x.copy()
+        self.P_post = self.P.copy()
+        self.slot = {}  # landmark id -> index of its x coordinate in the state
+        self._Phi = np.eye(3)
+        self._Sigma = np.zeros((3, 3))
+
+    # ---------------------------------------------------------------- prediction
+    def predict_x(self, u=0):
+        """Nonlinear mean prediction over the control steps ``u`` (n, 2); keeps Phi and Sigma."""
+        pose, self._Phi, self._Sigma = integrate(self.model, self.x[:3], u, self.Q_u)
+        self.x[:3] = pose
+
+    def predict(self, u=0):
+        """Predict over the controls ``u`` (n, 2) (or one control (2,)) using P's block structure."""
+        self.predict_x(u)
+        Phi, P = self._Phi, self.P
+        P[:3, :3] = Phi @ P[:3, :3] @ Phi.T + self._Sigma
+        if self.dim_x > 3:
+            P[:3, 3:] = Phi @ P[:3, 3:]
+            P[3:, :3] = P[:3, 3:].T
+        self.x_prior = self.x.copy()
+        self.P_prior = P.copy()
+
+    # ---------------------------------------------------------------- update
+    def h_jacobian(self, x, i):
+        H = np.zeros((2, self.dim_x))
+        Hv, Hl = observe_jacobians(x[:3], x[i:i + 2])
+        H[:, :3] = Hv
+        H[:, i:i + 2] = Hl
+        return H
+
+    @staticmethod
+    def hx(x, i):
+        return observe(x[:3], x[i:i + 2])
+
+    def update_landmark(self, z, landmark_id) -> float:
+        """filterpy update with one range-bearing measurement of a mapped landmark; returns its NIS."""
+        i = self.slot[landmark_id]
+        self.update(np.asarray(z, dtype=float), self.h_jacobian, self.hx, args=(i,), hx_args=(i,),
+                    residual=residual_rb)
+        self.x[2] = wrap_angle(self.x[2])
+        self.x_post[2] = self.x[2]
+        # Joseph form keeps P positive semi-definite only if P stays symmetric; rounding makes it drift
+        # slowly and the drift compounds over thousands of updates, so symmetrise.
+        self.P = 0.5 * (self.P + self.P.T)
+        self.P_post = self.P.copy()
+        y = self.y
+        return float(y @ self.SI @ y)
+
+    # ---------------------------------------------------------------- augmentation
+    def augment(self, z, landmark_id) -> None:
+        """Add a landmark from its first measurement with the full cross-covariance."""
+        z = np.asarray(z, dtype=float)
+        n = self.dim_x
+        xv = self.x[:3]
+        Gv, Gz = inverse_observe_jacobians(xv, z)
+        m = inverse_observe(xv, z)
+        P = np.empty((n + 2, n + 2))
+        P[:n, :n] = self.P
+        Pmx = Gv @ self.P[:3, :]
+        P[n:, :n] = Pmx
+        P[:n, n:] = Pmx.T
+        P[n:, n:] = Gv @ self.P[:3, :3] @ Gv.T + Gz @ self.R @ Gz.T
+        self.x = np.concatenate([self.x, m])
+        self.P = P
+        self.dim_x = n + 2
+        self._I = np.eye(n + 2)
+        self.F = np.eye(n + 2)
+        self.Q = np.zeros((n + 2, n + 2))
+        self.K = np.zeros((n + 2, 2))
+        self.x_post = self.x.copy()
+        self.P_post = self.P.copy()
+        self.x_prior = self.x.copy()
+        self.P_prior = self.P.copy()
+        self.slot[landmark_id] = n
+
+
+def _positive(name, value):
+    if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
+        raise ConfigError(f"must be a positive finite number, got {value!r}", field=name)
+
+
+@dataclass(frozen=True)
+class EKFSLAM:
+    """EKF-SLAM (filterpy). ``sensor_noise_scale`` / ``motion_noise_scale`` multiply the sigmas the
+    filter assumes (the log's ``assumed_noise``): 1 for an honest filter, e.g. 0.1 to tell it the sensor
+    is 10x more precise than it is (a negative control for consistency checks)."""
+
+    sensor_noise_scale: float = 1.0
+    motion_noise_scale: float = 1.0
+
+    def __post_init__(self):
+        _positive("sensor_noise_scale", self.sensor_noise_scale)
+        _positive("motion_noise_scale", self.motion_noise_scale)
+
+    def run(self, log: Log, rng=None) -> Estimate:  # rng unused: the EKF is deterministic
+        t0 = time.perf_counter()
+        noise = log.assumed_noise.scaled(self.motion_noise_scale, self.sensor_noise_scale)
+        ekf = SlamEKF(log.start_pose, log.motion_model, noise.Q, noise.R)
+        epochs = log.epochs
+        K = len(epochs)
+        slices = log.obs_slices()
+        z_all = log.obs_z
+        lm_all = log.obs_landmark
+        pose_mean = np.empty((K, 3))
+        pose_cov = np.empty((K, 3, 3))
+        nis_step, nis_value = [], []
+        n_updates = 0
+        for e, k in enumerate(epochs):
+            k = int(k)
+            sl = slices.get(k)
+            if sl is not None:
+                new = []
+                for o in range(sl.start, sl.stop):
+                    lid = int(lm_all[o])
+                    if lid in ekf.slot:
+                        nis_value.append(ekf.update_landmark(z_all[o], lid))
+                        nis_step.append(k)
+                        n_updates += 1
+                    else:
+                        new.append(o)
+                for o in new:  # new landmarks after the updates; a repeat within the scan updates
+                    lid = int(lm_all[o])
+                    if lid in ekf.slot:
+                        nis_value.append(ekf.update_landmark(z_all[o], lid))
+                        nis_step.append(k)
+                        n_updates += 1
+                    else:
+                        ekf.augment(z_all[o], lid)
+            pose_mean[e] = ekf.x[:3]
+            pose_cov[e] = ekf.P[:3, :3]
+            if e + 1 < K:
+                ekf.predict(log.controls[k:int(epochs[e + 1])])
+
+        ids = np.array(sorted(ekf.slot), dtype=np.int64)
+        slots = np.array([ekf.slot[i] for i in ids], dtype=np.int64)
+        lm_mean = np.empty((len(ids), 2))
+        lm_cov = np.empty((len(ids), 2, 2))
+        for j, s in enumerate(slots):
+            lm_mean[j] = ekf.x[s:s + 2]
+            lm_cov[j] = ekf.P[s:s + 2, s:s + 2]
+        wall = time.perf_counter() - t0
+        return Estimate(
+            estimator="ekf",
+            config=asdict(self),
+            log_sha256=log.sha256,
+            epochs=np.asarray(epochs, dtype=np.int64).copy(),
+            pose_mean=pose_mean,
+            pose_cov=pose_cov,
+            landmark_ids=ids,
+            landmark_mean=lm_mean,
+            landmark_cov=lm_cov,
+            ess=np.ones(K),
+            wall_time_s=wall,
+            n_resamples=0,
+            nis_step=np.asarray(nis_step, dtype=np.int64),
+            nis_value=np.asarray(nis_value, dtype=float),
+            info={"n_updates": n_updates, "n_landmarks": len(ids), "state_dim": int(ekf.dim_x),
+                  "motion_model": log.motion_model.name},
+        )
