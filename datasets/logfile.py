@@ -344,10 +344,19 @@ def _read_npz(path, error_cls):
     if not path.exists():
         raise error_cls("no such file", path=path)
     try:
-        with np.load(path, allow_pickle=False) as z:
-            return {name: z[name] for name in z.files}
+        z = np.load(path, allow_pickle=False)
     except (zipfile.BadZipFile, EOFError, OSError, ValueError, KeyError) as e:
         raise error_cls(f"not a readable .npz file ({type(e).__name__}: {e})", path=path) from None
+    if not isinstance(z, np.lib.npyio.NpzFile):  # a bare .npy array
+        raise error_cls(f"not a .npz archive (a single {type(z).__name__})", path=path)
+    out = {}
+    with z:
+        for name in z.files:
+            try:
+                out[name] = z[name]
+            except (zipfile.BadZipFile, EOFError, OSError, ValueError, KeyError) as e:
+                raise error_cls(f"unreadable array ({type(e).__name__}: {e})", path=path, field=name) from None
+    return out
 
 
 def _parse_header(arr, path, error_cls):
