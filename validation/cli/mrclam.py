@@ -1,0 +1,49 @@
+"""``fastslam-bench mrclam DIR --robot N -o LOG.npz``: one UTIAS MRCLAM robot as a log file."""
+
+from __future__ import annotations
+
+from datasets import save_log
+from datasets.mrclam import DEFAULT_DT, DEFAULT_OBSERVE_EVERY, load_mrclam
+
+
+def register(sub):
+    p = sub.add_parser("mrclam", help="convert one robot of a UTIAS MRCLAM dataset directory into a log file",
+                       description="Read one robot of a UTIAS MRCLAM dataset directory (odometry, range-bearing "
+                                   "measurements, Vicon ground truth) and write it as an ordinary log file. "
+                                   "The noise the estimators are told defaults to the figures estimated from "
+                                   "Dataset 6 against ground truth (see datasets/mrclam.py).")
+    p.add_argument("data", metavar="DIR", help="dataset directory, e.g. ../shared/data/mrclam/MRCLAM_Dataset6")
+    p.add_argument("--robot", type=int, required=True, help="robot number 1..5")
+    p.add_argument("-o", "--output", required=True, help="log file to write (.npz)")
+    p.add_argument("--start", type=float, default=0.0,
+                   help="seconds after the robot's first instant with odometry and ground truth (default 0)")
+    p.add_argument("--duration", type=float, default=None, help="seconds to keep (default: to the end)")
+    p.add_argument("--dt", type=float, default=DEFAULT_DT, help=f"control step, s (default {DEFAULT_DT})")
+    p.add_argument("--observe-every", type=int, default=DEFAULT_OBSERVE_EVERY,
+                   help=f"control steps per scan; measurements go to the nearest scan (default "
+                        f"{DEFAULT_OBSERVE_EVERY})")
+    p.add_argument("--compensate", action="store_true",
+                   help="move each measurement to its scan time with the odometry's motion (default off)")
+    g = p.add_argument_group("noise told to the estimators (default: Dataset 6 estimates)")
+    g.add_argument("--sigma-v", type=float, help="forward speed sigma per control step, m/s")
+    g.add_argument("--sigma-g", "--sigma-omega", dest="sigma_g", type=float,
+                   help="turn rate sigma per control step, rad/s")
+    g.add_argument("--sigma-r", type=float, help="range sigma, m")
+    g.add_argument("--sigma-b", type=float, help="bearing sigma, rad")
+    g.add_argument("--inflation", type=float, default=1.0, help="factor on every assumed sigma (default 1)")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    log = load_mrclam(
+        args.data, args.robot, start=args.start, duration=args.duration, dt=args.dt,
+        observe_every=args.observe_every, compensate=args.compensate, sigma_v=args.sigma_v, sigma_g=args.sigma_g,
+        sigma_r=args.sigma_r, sigma_b=args.sigma_b, inflation=args.inflation,
+    )
+    save_log(log, args.output)
+    m = log.header["mrclam"]
+    print(f"wrote {args.output}: {log.header['course']}, {log.n_steps} steps of {log.dt:g} s "
+          f"({log.n_steps * log.dt:.1f} s), {len(log.obs_step)} observations of {len(set(log.obs_landmark.tolist()))} "
+          f"landmarks (dropped: {m['dropped_robot']} of robots, {m['dropped_unknown_barcode']} unknown barcodes, "
+          f"{m['outside_window']} outside the window)")
+    return 0
