@@ -120,6 +120,16 @@ def _check_header(h, path):
         _fail("must be an object", path, "header.config")
     if not isinstance(h["log_sha256"], str) or len(h["log_sha256"]) != 64:
         _fail("must be a 64-character hex digest", path, "header.log_sha256")
+    wt = h["wall_time_s"]
+    if isinstance(wt, bool) or not isinstance(wt, int | float | str):
+        _fail(f"must be a number, got {wt!r}", path, "header.wall_time_s")
+    try:
+        float(wt)  # a non-finite time is saved as its repr ('nan', 'inf'), which float() reads back
+    except ValueError:
+        _fail(f"must be a number, got {wt!r}", path, "header.wall_time_s")
+    nr = h["n_resamples"]
+    if isinstance(nr, bool) or not isinstance(nr, int) or nr < 0:
+        _fail(f"must be a non-negative integer, got {nr!r}", path, "header.n_resamples")
     if "info" in h and not isinstance(h["info"], dict):
         _fail("must be an object", path, "header.info")
 
