@@ -1,0 +1,497 @@
+"""The seed paper's claims, each judged from a sweep's results with a seeded bootstrap interval.
+
+Every verdict is computed from ``runs`` / ``series`` (the store's tables, see notes/STORE_SCHEMA.md);
+nothing is hard-coded. A claim is
+
+- "holds" when the interval of its statistic lies on the claimed side of the criterion,
+- "does not hold" when it lies entirely on the other side,
+- "inconclusive" when it straddles the criterion,
+- "not tested" when the sweep lacks the estimators or regimes the claim needs (the reason is given).
+
+Intervals: percentile bootstrap over trials (seeds), ``N_BOOT`` resamples at level ``LEVEL`` from
+``numpy.random.default_rng(seed)``. Estimators compared on the same trials are resampled with the same
+trial indices (paired). Accuracy is the raw ATE (RMSE of the position error over all epochs, the
+start pose being known); an undefined error (non-finite output) counts as +inf, capped at ``CAP`` m
+where a logarithm is taken.
+
+The claims and their criteria:
+
+1. FS2 with 100 particles is at least as accurate as FS1 with 1000 (nominal). Statistic: ratio of
+   median ATEs FS2-100 / FS1-1000 (paired). Holds if its upper bound <= 1 + ``MARGIN``
+   (non-inferiority), does not hold if its lower bound > 1 + ``MARGIN``.
+2. As motion noise grows relative to measurement noise, FS1's error and divergence rate grow faster
+   than FS2's, and FS2's error stays bounded. Over the regimes with nominal sensor noise (the ladder,
+   ``high_motion``, ``very_high_motion``), at 100 particles (or the largest count both have):
+   (a) slope of log median ATE against log motion scale, FS1 minus FS2: holds if > 0;
+   (b) slope of the divergence rate against log motion scale, FS1 minus FS2: counts against the
+   claim only if significantly < 0 (no divergences at all is not informative);
+   (c) FS2's median ATE at the highest scale below the divergence threshold.
+   Holds if (a) and (c) hold and (b) is not contradicted; does not hold if any part does not hold.
+   One row per FS2 weighting present.
+3. FS2 converges with a single particle (nominal): divergence rate of FS2-1 (Clopper-Pearson) at most
+   ``MAX_DIVERGENCE_SINGLE`` and its median ATE below the divergence threshold.
+4. The smoother is consistent and the most accurate (nominal): (a) share of epochs whose ANEES lies in
+   the chi-square band at least ``MIN_SHARE_IN_BAND``; (b) ratio of median ATEs smoother / X at most
+   1 + ``MARGIN`` for every filter X (iSAM2, which solves the same problem incrementally, is shown but
+   not judged).
+5. Filters become optimistic over long runs: over FS1, FS2 and EKF on nominal, the share of epochs
+   whose ANEES lies above the band, last third of the run minus first third (mean over the filters):
+   holds if > 0, does not hold if <= 0.
+
+Shares of epochs relative to the ANEES band (claims 4 and 5) get a moving-block bootstrap over epochs
+(``block_means``) instead: the ANEES is an average over all runs, and resampling the runs would change
+its variance and so bias the shares.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+import pandas as pd
+
+from .bootstrap import (
+    DEFAULT_LEVEL,
+    Interval,
+    as_finite_or_inf,
+    binomial,
+    bootstrap,
+    chi2_band,
+    paired_bootstrap,
+    ratio_of_medians,
+)
+
+HOLDS, FAILS, INCONCLUSIVE, NOT_TESTED = "holds", "does not hold", "inconclusive", "not tested"
+LEVEL = DEFAULT_LEVEL
+N_BOOT = 2000
+MARGIN = 0.10
+MAX_DIVERGENCE_SINGLE = 0.2
+MIN_SHARE_IN_BAND = 0.8
+NEES_ALPHA = 0.05
+CAP = 1e3
+NEES_CAP = 1e12
+ACCURACY = "ate_raw"
+FILTERS = ("fastslam1", "fastslam2", "ekf")
+SMOOTHERS = ("smoother", "isam2")
+DEFAULT_WEIGHTING = "marginal"
+NOMINAL = "nominal"
+
+
+@dataclass
+class ClaimResult:
+    id: str
+    claim: str
+    verdict: str
+    statistic: str = ""
+    estimate: float = float("nan")
+    ci: tuple = (float("nan"), float("nan"))
+    criterion: str = ""
+    reason: str = ""
+    details: list = field(default_factory=list)
+
+    def as_dict(self) -> dict:
+        d = asdict(self)
+        d["estimate"] = _jnum(self.estimate)
+        d["ci"] = [_jnum(x) for x in self.ci]
+        return d
+
+
+def _jnum(x):
+    x = float(x)
+    return x if np.isfinite(x) else None
+
+
+def _not_tested(cid, text, reason):
+    return ClaimResult(cid, text, NOT_TESTED, reason=reason)
+
+
+def decide(ci: Interval, threshold: float, claimed: str = ">") -> str:
+    """Verdict of "statistic <claimed> threshold" from its interval."""
+    lo, hi = ci.lo, ci.hi
+    if np.isnan(lo) or np.isnan(hi):
+        return INCONCLUSIVE
+    if claimed == ">":
+        return HOLDS if lo > threshold else FAILS if hi <= threshold else INCONCLUSIVE
+    if claimed == "<=":
+        return HOLDS if hi <= threshold else FAILS if lo > threshold else INCONCLUSIVE
+    if claimed == ">=":
+        return HOLDS if lo >= threshold else FAILS if hi < threshold else INCONCLUSIVE
+    raise ValueError(claimed)
+
+
+def combine(verdicts) -> str:
+    verdicts = list(verdicts)
+    if any(v == FAILS for v in verdicts):
+        return FAILS
+    if verdicts and all(v == HOLDS for v in verdicts):
+        return HOLDS
+    return INCONCLUSIVE
+
+
+# ---------------------------------------------------------------------------------------------------
+# Selecting runs
+
+
+def prepare_runs(runs: pd.DataFrame) -> pd.DataFrame:
+    """A copy with a failed run counted as diverged with undefined (+inf) errors."""
+    r = runs.copy()
+    if "status" in r:
+        failed = r["status"].astype(str) != "ok"
+    else:
+        failed = pd.Series(False, index=r.index)
+    r["diverged"] = r.get("diverged", pd.Series(False, index=r.index)).fillna(True).astype(bool) | failed
+    for col in ("ate_raw", "ate_aligned", "map_rmse_raw", "map_rmse_aligned", "final_position_error"):
+        if col in r:
+            r[col] = as_finite_or_inf(r[col].to_numpy(dtype=float))
+    if "n_particles" in r:
+        r["n_particles"] = pd.to_numeric(r["n_particles"], errors="coerce")
+    else:
+        r["n_particles"] = np.nan
+    if "weighting" not in r:
+        r["weighting"] = None
+    return r
+
+
+def _degraded(params: str) -> bool:
+    """A deliberately degraded configuration (a negative control) is never the claim's subject."""
+    try:
+        p = json.loads(params) if isinstance(params, str) else dict(params or {})
+    except (ValueError, TypeError):
+        return False
+    return p.get("proposal", True) is False or float(p.get("sensor_noise_scale", 1.0) or 1.0) != 1.0
+
+
+def pick_label(runs: pd.DataFrame, estimator: str, n_particles=None, weighting=None, regime=None):
+    """The label of the (standard) configuration of ``estimator`` with these settings, or None."""
+    r = runs[runs["estimator"] == estimator]
+    if regime is not None:
+        r = r[r["regime"] == regime]
+    if n_particles is not None:
+        r = r[r["n_particles"] == n_particles]
+    if weighting is not None and estimator == "fastslam2":
+        w = r["weighting"]
+        r = r[(w == weighting) | (w.isna() & (weighting == DEFAULT_WEIGHTING))]
+    if r.empty:
+        return None
+    if "params" in r:
+        ok = ~r["params"].map(_degraded)
+        if ok.any():
+            r = r[ok]
+    counts = r.groupby("label").size()
+    best = sorted(counts.index, key=lambda lab: (-counts[lab], len(lab), lab))
+    return best[0]
+
+
+def values(runs, regime, label, metric=ACCURACY) -> pd.Series:
+    r = runs[(runs["regime"] == regime) & (runs["label"] == label)]
+    return r.set_index("trial")[metric].sort_index()
+
+
+def paired(runs, regime, label_a, label_b, metric=ACCURACY):
+    a = values(runs, regime, label_a, metric)
+    b = values(runs, regime, label_b, metric)
+    common = a.index.intersection(b.index)
+    return a.loc[common].to_numpy(dtype=float), b.loc[common].to_numpy(dtype=float)
+
+
+def nees_matrix(series: pd.DataFrame, regime: str, label: str):
+    """(trials, epochs, N x K pose-NEES matrix) on the epochs every run reports; NaN -> capped inf."""
+    s = series[(series["regime"] == regime) & (series["label"] == label)]
+    if s.empty:
+        return np.array([], dtype=int), np.array([], dtype=int), np.zeros((0, 0))
+    m = s.pivot_table(index="trial", columns="epoch", values="pose_nees", aggfunc="first")
+    m = m.dropna(axis=1, how="any") if m.shape[0] > 1 else m
+    a = np.minimum(as_finite_or_inf(m.to_numpy(dtype=float)), NEES_CAP)
+    return m.index.to_numpy(), m.columns.to_numpy(), a
+
+
+def anees(nees: np.ndarray, dof: int = 3, alpha: float = NEES_ALPHA):
+    """ANEES per epoch over the N runs (rows) of ``nees`` and its two-sided chi-square band."""
+    n = nees.shape[0]
+    return nees.mean(axis=0), chi2_band(n, dof, alpha)
+
+
+def block_means(indicator: np.ndarray, rng: np.random.Generator, n_boot: int = N_BOOT, block: int | None = None):
+    """Moving-block bootstrap of the mean of a per-epoch series (row 0: the series' own mean).
+
+    Used for shares of epochs in/above the ANEES band: the ANEES is kept over all N runs (resampling
+    runs would change its variance and so bias the shares), and the epochs, which are autocorrelated,
+    are resampled in blocks of ``block`` (default: a tenth of the series) consecutive epochs.
+    """
+    x = np.asarray(indicator, dtype=float)
+    k = x.size
+    b = max(1, int(np.ceil(k / 10))) if block is None else max(1, min(int(block), k))
+    n_blocks = int(np.ceil(k / b))
+    starts = rng.integers(0, k - b + 1, size=(n_boot, n_blocks))
+    idx = (starts[:, :, None] + np.arange(b)).reshape(n_boot, -1)[:, :k]
+    return np.concatenate([[x.mean()], x[idx].mean(axis=1)])
+
+
+def _interval(boot_with_point: np.ndarray, level=LEVEL, n=0) -> Interval:
+    b = np.asarray(boot_with_point, dtype=float)
+    rest = b[1:][~np.isnan(b[1:])]
+    if rest.size == 0:
+        return Interval(float(b[0]), np.nan, np.nan, n)
+    lo, hi = np.percentile(rest, [100 * (1 - level) / 2, 100 * (1 + level) / 2], method="nearest")
+    return Interval(float(b[0]), float(lo), float(hi), n)
+
+
+# ---------------------------------------------------------------------------------------------------
+# The claims
+
+
+def claim1(runs, rng) -> ClaimResult:
+    text = "FS2 with 100 particles is at least as accurate as FS1 with 1000 (nominal)"
+    if NOMINAL not in set(runs["regime"]):
+        return _not_tested("1", text, "no nominal regime in the sweep")
+    fs2 = pick_label(runs, "fastslam2", 100, DEFAULT_WEIGHTING, NOMINAL) or pick_label(runs, "fastslam2", 100,
+                                                                                        regime=NOMINAL)
+    fs1 = pick_label(runs, "fastslam1", 1000, regime=NOMINAL)
+    missing = [n for n, lab in (("FS2 with 100 particles", fs2), ("FS1 with 1000 particles", fs1)) if lab is None]
+    if missing:
+        return _not_tested("1", text, f"no {' and no '.join(missing)} on nominal in the sweep")
+    a, b = paired(runs, NOMINAL, fs2, fs1)
+    if a.size < 2:
+        return _not_tested("1", text, "fewer than two common trials")
+    ci = paired_bootstrap(a, b, rng, ratio_of_medians, N_BOOT, LEVEL)
+    verdict = decide(ci, 1 + MARGIN, "<=")
+    return ClaimResult("1", text, verdict, statistic=f"median ATE {fs2} / {fs1}", estimate=ci.estimate,
+                       ci=(ci.lo, ci.hi), criterion=f"upper bound <= {1 + MARGIN:g}",
+                       details=[f"{fs2}: median ATE {np.median(a):.3g} m; {fs1}: {np.median(b):.3g} m "
+                                f"over {a.size} paired trials"])
+
+
+def ladder_regimes(runs) -> pd.DataFrame:
+    """Regimes with nominal sensor noise and truthful assumed noise: (regime, motion_scale)."""
+    r = runs
+    ok = np.isclose(r["sensor_scale"].astype(float), 1.0)
+    if "inflation" in r:
+        ok &= np.isclose(r["inflation"].astype(float), 1.0)
+    reg = r[ok].groupby("regime")["motion_scale"].first().astype(float)
+    return reg.sort_values().reset_index()
+
+
+def _ladder_pair(runs, regimes, weighting):
+    """Particle count and labels per regime for FS1 and FS2(weighting) on every regime in ``regimes``."""
+    def label_map(est, m, w):
+        out = {}
+        for reg in regimes:
+            lab = pick_label(runs, est, m, w, reg)
+            if lab is None:
+                return None
+            out[reg] = lab
+        return out
+
+    counts1 = set(runs.loc[runs.estimator == "fastslam1", "n_particles"].dropna().astype(int))
+    counts2 = set(runs.loc[runs.estimator == "fastslam2", "n_particles"].dropna().astype(int))
+    common = sorted(counts1 & counts2)
+    order = ([100] if 100 in common else []) + sorted((m for m in common if m != 100), reverse=True)
+    for m in order:
+        l1, l2 = label_map("fastslam1", m, None), label_map("fastslam2", m, weighting)
+        if l1 and l2:
+            return m, l1, l2
+    return None
+
+
+def claim2(runs, rng, threshold: float, weighting: str) -> ClaimResult:
+    text = (f"as motion noise grows relative to measurement noise, FS1's error and divergence rate grow faster "
+            f"than FS2's ({weighting} weighting), and FS2's error stays bounded")
+    cid = "2" if weighting == DEFAULT_WEIGHTING else f"2-{weighting}"
+    lad = ladder_regimes(runs)
+    usable = [reg for reg in lad["regime"]
+              if not runs[(runs.regime == reg) & (runs.estimator == "fastslam1")].empty
+              and not runs[(runs.regime == reg) & (runs.estimator == "fastslam2")].empty]
+    sub = lad[lad.regime.isin(usable)]
+    pair = _ladder_pair(runs, list(sub.regime), weighting) if sub["motion_scale"].nunique() >= 2 else None
+    if pair is None:
+        return _not_tested(cid, text, f"needs FS1 and FS2 ({weighting}) at a common particle count on at least "
+                           "two motion-noise scales with nominal sensor noise")
+    m, l1, l2 = pair
+    regs = list(sub.regime)
+    scales = sub.set_index("regime")["motion_scale"].astype(float)
+    x = np.log(scales.loc[regs].to_numpy())
+    xc = x - x.mean()
+    hi_reg = regs[int(np.argmax(x))]
+    # per regime paired samples, resampled independently per regime with shared indices for FS1/FS2
+    med1 = np.empty((N_BOOT + 1, len(regs)))
+    med2 = np.empty_like(med1)
+    div1 = np.empty_like(med1)
+    div2 = np.empty_like(med1)
+    n_per = []
+    for j, reg in enumerate(regs):
+        a, b = paired(runs, reg, l1[reg], l2[reg])
+        da, db = paired(runs, reg, l1[reg], l2[reg], "diverged")
+        n = a.size
+        n_per.append(n)
+        if n == 0:
+            return _not_tested(cid, text, f"no common trials for FS1 and FS2 in regime {reg}")
+        idx = np.vstack([np.arange(n), rng.integers(0, n, size=(N_BOOT, n))])
+        med1[:, j] = np.median(np.minimum(a, CAP)[idx], axis=1)
+        med2[:, j] = np.median(np.minimum(b, CAP)[idx], axis=1)
+        div1[:, j] = da.astype(float)[idx].mean(axis=1)
+        div2[:, j] = db.astype(float)[idx].mean(axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        y1, y2 = np.log(np.maximum(med1, 1e-12)), np.log(np.maximum(med2, 1e-12))
+        slope1 = (y1 - y1.mean(axis=1, keepdims=True)) @ xc / (xc @ xc)
+        slope2 = (y2 - y2.mean(axis=1, keepdims=True)) @ xc / (xc @ xc)
+    jhi = regs.index(hi_reg)
+    ddiv = ((div1 - div1.mean(axis=1, keepdims=True)) - (div2 - div2.mean(axis=1, keepdims=True))) @ xc / (xc @ xc)
+    n_min = min(n_per)
+    ci_a = _interval(slope1 - slope2, n=n_min)
+    ci_b = _interval(ddiv, n=n_min)
+    ci_c = _interval(med2[:, jhi], n=n_per[jhi])
+    va = decide(ci_a, 0.0, ">")
+    vb = FAILS if ci_b.hi < 0 else (HOLDS if ci_b.lo > 0 else INCONCLUSIVE)
+    vc = decide(ci_c, threshold, "<=") if np.isfinite(threshold) else HOLDS
+    verdict = FAILS if FAILS in (va, vb, vc) else HOLDS if (va == HOLDS and vc == HOLDS) else INCONCLUSIVE
+    detail = [
+        f"(a) slope of log median ATE vs log motion scale, FS1 - FS2: {ci_a.fmt()} -> {va} "
+        f"(FS1 {_interval(slope1).fmt()}, FS2 {_interval(slope2).fmt()})",
+        f"(b) slope of divergence rate vs log motion scale, FS1 - FS2: {ci_b.fmt()} -> "
+        f"{'no divergences, not informative' if np.all(div1 == 0) and np.all(div2 == 0) else vb}",
+        f"(c) FS2 median ATE at {hi_reg} (x{scales[hi_reg]:g}): {ci_c.fmt()} m, threshold {threshold:g} m -> {vc}",
+        "median ATE / divergence rate per regime: " + ", ".join(
+            f"{r} (x{scales[r]:g}): FS1 {med1[0, j]:.3g} m / {div1[0, j]:.2f}, "
+            f"FS2 {med2[0, j]:.3g} m / {div2[0, j]:.2f}" for j, r in enumerate(regs)),
+    ]
+    return ClaimResult(cid, text, verdict, statistic=f"slope difference FS1-M{m} minus FS2-M{m}-{weighting}",
+                       estimate=ci_a.estimate, ci=(ci_a.lo, ci_a.hi),
+                       criterion="(a) > 0 and (c) below threshold, (b) not < 0", details=detail)
+
+
+def claim3(runs, rng, threshold: float) -> ClaimResult:
+    text = "FS2 converges with a single particle (nominal)"
+    if NOMINAL not in set(runs["regime"]):
+        return _not_tested("3", text, "no nominal regime in the sweep")
+    lab = pick_label(runs, "fastslam2", 1, DEFAULT_WEIGHTING, NOMINAL) or pick_label(runs, "fastslam2", 1,
+                                                                                      regime=NOMINAL)
+    if lab is None:
+        return _not_tested("3", text, "no FS2 with 1 particle on nominal in the sweep")
+    div = values(runs, NOMINAL, lab, "diverged").to_numpy(dtype=bool)
+    ate = values(runs, NOMINAL, lab).to_numpy(dtype=float)
+    rate = binomial(int(div.sum()), div.size, method="exact", level=LEVEL)
+    med = bootstrap(ate, rng, n_boot=N_BOOT, level=LEVEL)
+    v_div = decide(rate, MAX_DIVERGENCE_SINGLE, "<=")
+    v_ate = decide(med, threshold, "<=") if np.isfinite(threshold) else HOLDS
+    details = [f"{lab}: {int(div.sum())}/{div.size} diverged, rate {rate.fmt()} (Clopper-Pearson) -> {v_div}",
+               f"median ATE {med.fmt()} m, threshold {threshold:g} m -> {v_ate}"]
+    fs1 = pick_label(runs, "fastslam1", 1, regime=NOMINAL)
+    if fs1:
+        d1 = values(runs, NOMINAL, fs1, "diverged").to_numpy(dtype=bool)
+        details.append(f"for comparison {fs1}: {int(d1.sum())}/{d1.size} diverged, median ATE "
+                       f"{np.median(values(runs, NOMINAL, fs1).to_numpy(dtype=float)):.3g} m")
+    return ClaimResult("3", text, combine([v_div, v_ate]), statistic=f"divergence rate of {lab}",
+                       estimate=rate.estimate, ci=(rate.lo, rate.hi),
+                       criterion=f"upper bound <= {MAX_DIVERGENCE_SINGLE:g} and median ATE below threshold",
+                       details=details)
+
+
+def claim4(runs, series, rng) -> ClaimResult:
+    text = "the smoother is consistent (ANEES in the band) and the most accurate (nominal)"
+    if NOMINAL not in set(runs["regime"]):
+        return _not_tested("4", text, "no nominal regime in the sweep")
+    sm = pick_label(runs, "smoother", regime=NOMINAL)
+    if sm is None:
+        return _not_tested("4", text, "no smoother on nominal in the sweep")
+    details = []
+    verdicts = []
+    est = ci = None
+    if series is None or series.empty:
+        details.append("(a) no per-epoch series: consistency not tested")
+        verdicts.append(INCONCLUSIVE)
+    else:
+        _, _, m = nees_matrix(series, NOMINAL, sm)
+        if m.shape[0] < 2 or m.shape[1] == 0:
+            details.append("(a) fewer than two runs with NEES: consistency not tested")
+            verdicts.append(INCONCLUSIVE)
+        else:
+            ane, band = anees(m)
+            inside = (ane >= band[0]) & (ane <= band[1])
+            ci_a = _interval(block_means(inside, rng), n=m.shape[0])
+            va = decide(ci_a, MIN_SHARE_IN_BAND, ">=")
+            verdicts.append(va)
+            est, ci = ci_a.estimate, (ci_a.lo, ci_a.hi)
+            details.append(f"(a) share of epochs with ANEES in [{band[0]:.3g}, {band[1]:.3g}] over {m.shape[0]} runs: "
+                           f"{ci_a.fmt()} (above {np.mean(ane > band[1]):.2f}, below {np.mean(ane < band[0]):.2f})"
+                           f" -> {va}")
+    others = sorted(set(runs.loc[(runs.regime == NOMINAL) & (runs.label != sm), "label"]))
+    if not others:
+        details.append("(b) no other estimator on nominal: accuracy not compared")
+        verdicts.append(INCONCLUSIVE)
+    for lab in others:
+        a, b = paired(runs, NOMINAL, sm, lab)
+        if a.size < 2:
+            continue
+        r = paired_bootstrap(a, b, rng, ratio_of_medians, N_BOOT, LEVEL)
+        v = decide(r, 1 + MARGIN, "<=")
+        other = runs.loc[runs.label == lab, "estimator"].iloc[0]
+        if other in SMOOTHERS:  # another smoother (iSAM2 solves the same problem): shown, not judged
+            details.append(f"(b) median ATE {sm} / {lab}: {r.fmt()} (another smoother, not judged)")
+            continue
+        verdicts.append(v)
+        details.append(f"(b) median ATE {sm} / {lab}: {r.fmt()} -> {v}")
+    return ClaimResult("4", text, combine(verdicts), statistic=f"share of epochs in band ({sm})",
+                       estimate=np.nan if est is None else est, ci=ci or (np.nan, np.nan),
+                       criterion=f"(a) lower bound >= {MIN_SHARE_IN_BAND:g}; (b) every ratio's upper bound "
+                                 f"<= {1 + MARGIN:g}", details=details)
+
+
+def claim5(runs, series, rng) -> ClaimResult:
+    text = "filters become optimistic over long runs (share of epochs above the band grows with time)"
+    if series is None or series.empty:
+        return _not_tested("5", text, "no per-epoch series in the sweep")
+    regime = NOMINAL if NOMINAL in set(runs["regime"]) else None
+    if regime is None:
+        return _not_tested("5", text, "no nominal regime in the sweep")
+    labels = sorted(set(runs.loc[(runs.regime == regime) & runs.estimator.isin(FILTERS), "label"]))
+    labels = [lab for lab in labels if not runs.loc[runs.label == lab, "params"].map(_degraded).any()] \
+        if "params" in runs else labels
+    mats = {}
+    for lab in labels:
+        trials, epochs, m = nees_matrix(series, regime, lab)
+        if m.shape[0] >= 2 and m.shape[1] >= 6:
+            mats[lab] = (trials, m)
+    if not mats:
+        return _not_tested("5", text, "no filter (FS1, FS2, EKF) with per-epoch NEES over two or more runs on nominal")
+    diffs = []
+    details = []
+    for lab, (_trials, m) in mats.items():
+        ane, band = anees(m)
+        above = ane > band[1]
+        third = above.size // 3
+        d = block_means(above[-third:], rng) - block_means(above[:third], rng)
+        diffs.append(d)
+        ci = _interval(d, n=m.shape[0])
+        details.append(f"{lab}: share of epochs above the band, last third {above[-third:].mean():.2f} vs first "
+                       f"third {above[:third].mean():.2f}, difference {ci.fmt()} ({m.shape[0]} runs)")
+    n = min(m.shape[0] for _, m in mats.values())
+    pooled = _interval(np.mean(diffs, axis=0), n=n)
+    verdict = decide(pooled, 0.0, ">")
+    return ClaimResult("5", text, verdict, statistic=f"share above band, last third minus first third, mean over "
+                                                     f"{len(mats)} filters",
+                       estimate=pooled.estimate, ci=(pooled.lo, pooled.hi), criterion="lower bound > 0",
+                       details=details)
+
+
+def evaluate(runs: pd.DataFrame, series: pd.DataFrame | None, seed: int = 0,
+             divergence_threshold: float = 10.0) -> list[ClaimResult]:
+    """All claims, in order; deterministic for a given ``seed``."""
+    runs = prepare_runs(runs)
+    if runs.empty:
+        texts = ["FS2-100 at least as accurate as FS1-1000", "FS1 degrades faster than FS2 with motion noise",
+                 "FS2 converges with one particle", "the smoother is consistent and most accurate",
+                 "filters become optimistic over long runs"]
+        return [_not_tested(str(i + 1), t, "the sweep has no runs") for i, t in enumerate(texts)]
+    weightings = [DEFAULT_WEIGHTING]
+    present = set(runs.loc[runs.estimator == "fastslam2", "weighting"].dropna())
+    weightings += sorted(present - {DEFAULT_WEIGHTING})
+    # one independent stream per claim; a claim's numbers do not depend on which other claims ran
+    rngs = [np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(5)]
+    rng2 = [np.random.default_rng(s) for s in np.random.SeedSequence([seed, 2]).spawn(len(weightings))]
+    out = [claim1(runs, rngs[0])]
+    out += [claim2(runs, r, divergence_threshold, w) for r, w in zip(rng2, weightings, strict=True)]
+    out.append(claim3(runs, rngs[2], divergence_threshold))
+    out.append(claim4(runs, series, rngs[3]))
+    out.append(claim5(runs, series, rngs[4]))
+    return out
