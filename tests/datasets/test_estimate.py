@@ -252,7 +252,7 @@ def test_successful_write_replaces_and_leaves_no_temp(tmp_path, log_small):
 
 
 def test_a_log_is_not_an_estimate(tmp_path, log_small):
-    """Loading a log as an estimate is refused (different contracts): it has no ``epochs``."""
+    """Loading a log as an estimate is refused (different contracts and schema)."""
     p = save_log(log_small, tmp_path / "log.npz")
     with pytest.raises(EstimateFormatError) as e:
         load_estimate(p)
