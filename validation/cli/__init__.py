@@ -38,7 +38,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as e:  # bad option (one line already printed, status 2) or --help (0)
+        return e.code if isinstance(e.code, int) else 2
     try:
         status = args.func(args)
     except BenchError as e:
