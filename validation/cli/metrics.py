@@ -1,0 +1,41 @@
+"""``fastslam-bench metrics LOG EST [--json]``: the metrics of one estimate against its log."""
+
+from __future__ import annotations
+
+import json
+
+from datasets import load_estimate, load_log
+
+from ..metrics import CLI_KEYS, DEFAULT_DIVERGENCE_THRESHOLD, cli_metrics
+
+
+def register(sub):
+    p = sub.add_parser("metrics", help="ATE, map RMSE, NEES, NIS and divergence of an estimate")
+    p.add_argument("log", help="log file (.npz)")
+    p.add_argument("estimate", help="estimate file (.npz) made from that log")
+    p.add_argument("--json", action="store_true", help="print a JSON object (NaN as null)")
+    p.add_argument("--divergence-threshold", type=float, default=DEFAULT_DIVERGENCE_THRESHOLD, metavar="M",
+                   help="position error (m) above which a run counts as diverged (default %(default)s)")
+    p.set_defaults(func=run)
+
+
+UNITS = {"ate_raw": "m", "ate_aligned": "m", "map_rmse_raw": "m", "map_rmse_aligned": "m",
+         "final_position_error": "m"}
+
+
+def run(args) -> int:
+    from datasets.errors import ConfigError
+
+    if not args.divergence_threshold > 0:
+        raise ConfigError(f"must be positive, got {args.divergence_threshold}", field="--divergence-threshold")
+    log = load_log(args.log)
+    est = load_estimate(args.estimate)
+    m = cli_metrics(log, est, args.divergence_threshold)
+    if args.json:
+        print(json.dumps(m, indent=2))
+        return 0
+    for k in CLI_KEYS:
+        v = m[k]
+        text = "n/a" if v is None else (str(v).lower() if isinstance(v, bool) else f"{v:.6g}")
+        print(f"{k:22s} {text} {UNITS.get(k, '') if v is not None else ''}".rstrip())
+    return 0

@@ -1,0 +1,46 @@
+"""``fastslam-bench sweep CONFIG.toml | --profile NAME -o DIR``: run or resume a Monte Carlo sweep."""
+
+from __future__ import annotations
+
+import sys
+
+from datasets.errors import ConfigError
+
+
+def register(sub):
+    p = sub.add_parser("sweep", help="run (or resume) a Monte Carlo sweep into a result directory")
+    p.add_argument("config", nargs="?", help="sweep file (.toml)")
+    p.add_argument("--profile", help="a named built-in profile instead of a file (e.g. smoke, ci, nightly)")
+    p.add_argument("-o", "--output", required=True, help="sweep directory (created, or resumed if it exists)")
+    p.add_argument("--workers", type=int, help="local worker processes (default: the CPU count; 1 = in-process)")
+    p.add_argument("--scheduler", metavar="ADDR", help="dask.distributed scheduler address, e.g. tcp://host:8786 "
+                   "(default: $DASK_SCHEDULER_ADDRESS if set and --workers is not given)")
+    p.add_argument("--scheduler-file", metavar="FILE", help="dask scheduler file (dask-scheduler --scheduler-file)")
+    p.add_argument("--course", help="override the sweep's course (built-in name or file)")
+    p.add_argument("--data", help="override the MRCLAM data directory (source.kind = mrclam)")
+    p.add_argument("--retry-failed", action="store_true", help="run failed tasks again when resuming")
+    p.add_argument("--no-progress", action="store_true", help="no progress output")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from ..profiles import load_profile
+    from ..sweep import load_sweep, run_sweep
+
+    if (args.config is None) == (args.profile is None):
+        raise ConfigError("give a sweep file or --profile NAME (one of them)", field="config")
+    if args.scheduler and args.scheduler_file:
+        raise ConfigError("give --scheduler or --scheduler-file, not both", field="--scheduler")
+    if args.config is not None:
+        cfg = load_sweep(args.config, course=args.course, data=args.data)
+    else:
+        cfg = load_profile(args.profile, course=args.course, data=args.data)
+    summary = run_sweep(cfg, args.output, workers=args.workers, scheduler=args.scheduler,
+                        scheduler_file=args.scheduler_file, retry_failed=args.retry_failed,
+                        progress=not args.no_progress)
+    for task_id, err in summary.failures[:5]:
+        print(f"failed: {task_id}: {err.splitlines()[0] if err else '?'}", file=sys.stderr)
+    if len(summary.failures) > 5:
+        print(f"... and {len(summary.failures) - 5} more failures (see runs.parquet, column error)", file=sys.stderr)
+    print(summary.line())
+    return 0

@@ -1,0 +1,275 @@
+"""Metrics of one estimate against the log it was made from: pure functions, inputs never mutated.
+
+Notation: the estimate reports K epochs k_1..k_K (control steps) with pose mean ``xhat_i = (x, y, phi)``
+and world-frame covariance ``P_i``; the truth is ``x_i = log.true_poses[k_i]``. The pose error is
+
+    e_i = (xhat_i - x_i) with the heading component wrap_angle(phihat_i - phi_i).
+
+* **pose NEES** (3 dof): ``eps_i = e_i^T P_i^{-1} e_i``. It is *undefined* (NaN) at an epoch whose
+  covariance is not positive definite (smallest eigenvalue <= 1e-12 x the largest, or non-finite),
+  e.g. the zero covariance of the known start pose; means are taken over the defined epochs and
+  ``n_nees_undefined`` counts the others.
+* **landmark NEES** (2 dof), per estimated landmark j with estimate ``m_j``, covariance ``C_j`` and
+  true position ``l_j``: ``(m_j - l_j)^T C_j^{-1} (m_j - l_j)`` (same definedness rule).
+* **NIS**: the estimator's own normalised innovations (``nis_value``), if it reports them; the mean
+  over the finite values.
+* **position error** per epoch: ``d_i = ||(xhat_i, yhat_i) - (x_i, y_i)||``; **heading error**
+  ``wrap_angle(phihat_i - phi_i)``.
+* **ATE raw** = ``sqrt(mean_i d_i^2)`` (shared origin: every estimator starts at the known start pose).
+* **SE(2) alignment**: the rotation R(theta) and translation t minimising
+  ``sum_i ||R p_i + t - q_i||^2`` over estimated positions p_i and true positions q_i (closed form,
+  Kabsch/Umeyama in 2-D without scale): with centroids pbar, qbar and centred a_i = p_i - pbar,
+  b_i = q_i - qbar, ``theta = atan2(sum a_i x b_i, sum a_i . b_i)`` (2-D cross and dot products),
+  ``t = qbar - R pbar``. **ATE aligned** is the RMSE after applying (R, t).
+* **map RMSE** over the estimated landmarks: ``sqrt(mean_j ||m_j - l_j||^2)``, raw and under the
+  *same* trajectory alignment (R m_j + t). NaN when the estimate has no map.
+* **final pose error**: position and (wrapped, absolute) heading error at the last epoch.
+* **divergence**: a run is diverged when any reported mean or covariance is non-finite, or when the
+  position error exceeds ``divergence_threshold`` metres (default 10 m) at any epoch.
+* **single-run NEES band shares**: the share of defined epochs whose pose NEES lies inside, below or
+  above the two-sided (1 - alpha) chi-square(3) interval (alpha = 0.05).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy import stats
+
+from datasets import Estimate, Log, wrap_angle
+from datasets.errors import EstimateFormatError
+
+DEFAULT_DIVERGENCE_THRESHOLD = 10.0  # metres of position error
+POSE_DOF = 3
+LANDMARK_DOF = 2
+_PD_RTOL = 1e-12
+
+#: The scalar metrics printed by ``fastslam-bench metrics --json`` (the issue's keys).
+CLI_KEYS = ("ate_raw", "ate_aligned", "map_rmse_raw", "map_rmse_aligned", "final_position_error",
+            "mean_pose_nees", "mean_landmark_nees", "mean_nis", "diverged")
+
+
+# ----------------------------------------------------------------------------------- building blocks
+
+
+def check_pair(log: Log, est: Estimate) -> None:
+    """Refuse an estimate that was not made from this log (digest, epoch range, landmark ids)."""
+    if est.log_sha256 != log.sha256:
+        raise EstimateFormatError(f"estimate was made from log {est.log_sha256[:12]}..., not this log "
+                                  f"({log.sha256[:12]}...)", field="log_sha256")
+    ep = np.asarray(est.epochs)
+    if ep.size and (ep[0] < 0 or ep[-1] > log.n_steps):
+        raise EstimateFormatError(f"epochs outside the log's steps 0..{log.n_steps}", field="epochs")
+    unknown = np.setdiff1d(np.asarray(est.landmark_ids), log.landmark_ids)
+    if unknown.size:
+        raise EstimateFormatError(f"landmark id {int(unknown[0])} is not in the log", field="landmark_ids")
+
+
+def pose_errors(log: Log, est: Estimate) -> np.ndarray:
+    """(K, 3) estimated minus true pose at the estimate's epochs, heading wrapped to [-pi, pi)."""
+    truth = log.true_poses[np.asarray(est.epochs)]
+    e = np.asarray(est.pose_mean, dtype=float) - truth
+    e[:, 2] = wrap_angle(e[:, 2])
+    return e
+
+
+def position_errors(log: Log, est: Estimate) -> np.ndarray:
+    """(K,) Euclidean position error at each epoch."""
+    e = pose_errors(log, est)
+    return np.hypot(e[:, 0], e[:, 1])
+
+
+def nees(errors: np.ndarray, covs: np.ndarray) -> np.ndarray:
+    """``e^T P^{-1} e`` for stacked errors (N, d) and covariances (N, d, d); NaN where P is not PD."""
+    errors = np.asarray(errors, dtype=float)
+    covs = np.asarray(covs, dtype=float)
+    out = np.full(errors.shape[0], np.nan)
+    if errors.shape[0] == 0:
+        return out
+    sym = 0.5 * (covs + np.swapaxes(covs, -1, -2))
+    finite = np.all(np.isfinite(sym), axis=(-2, -1)) & np.all(np.isfinite(errors), axis=-1)
+    ok = finite.copy()
+    if finite.any():
+        eig = np.linalg.eigvalsh(sym[finite])
+        ok[finite] = (eig[:, -1] > 0) & (eig[:, 0] > _PD_RTOL * eig[:, -1])
+    if ok.any():
+        sol = np.linalg.solve(sym[ok], errors[ok][..., None])[..., 0]
+        out[ok] = np.einsum("ni,ni->n", errors[ok], sol)
+    return out
+
+
+def pose_nees(log: Log, est: Estimate) -> np.ndarray:
+    """(K,) pose NEES per epoch (3 dof), NaN where the covariance is not positive definite."""
+    return nees(pose_errors(log, est), est.pose_cov)
+
+
+def _true_landmarks(log: Log, ids: np.ndarray) -> np.ndarray:
+    order = np.argsort(log.landmark_ids, kind="stable")
+    pos = np.searchsorted(log.landmark_ids[order], ids)
+    return log.landmarks[order[pos]]
+
+
+def landmark_errors(log: Log, est: Estimate) -> np.ndarray:
+    """(L, 2) estimated minus true position of each estimated landmark."""
+    ids = np.asarray(est.landmark_ids)
+    if ids.size == 0:
+        return np.zeros((0, 2))
+    return np.asarray(est.landmark_mean, dtype=float) - _true_landmarks(log, ids)
+
+
+def landmark_nees(log: Log, est: Estimate) -> np.ndarray:
+    """(L,) landmark NEES (2 dof each), NaN where a covariance is not positive definite."""
+    return nees(landmark_errors(log, est), est.landmark_cov)
+
+
+def align_se2(est_xy: np.ndarray, true_xy: np.ndarray) -> tuple[float, np.ndarray]:
+    """Closed-form least-squares SE(2) alignment: (theta, t) minimising sum ||R(theta) p + t - q||^2.
+
+    Points with a non-finite coordinate are left out; with fewer than one usable point the identity.
+    """
+    p = np.asarray(est_xy, dtype=float)
+    q = np.asarray(true_xy, dtype=float)
+    ok = np.all(np.isfinite(p), axis=1) & np.all(np.isfinite(q), axis=1)
+    p, q = p[ok], q[ok]
+    if len(p) == 0:
+        return 0.0, np.zeros(2)
+    pbar, qbar = p.mean(axis=0), q.mean(axis=0)
+    a, b = p - pbar, q - qbar
+    cross = float(np.sum(a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]))
+    dot = float(np.sum(a[:, 0] * b[:, 0] + a[:, 1] * b[:, 1]))
+    theta = float(np.arctan2(cross, dot)) if (cross or dot) else 0.0
+    R = rotation(theta)
+    return theta, qbar - R @ pbar
+
+
+def rotation(theta: float) -> np.ndarray:
+    c, s = np.cos(theta), np.sin(theta)
+    return np.array([[c, -s], [s, c]])
+
+
+def apply_se2(theta: float, t: np.ndarray, xy: np.ndarray) -> np.ndarray:
+    """R(theta) xy + t for points (N, 2)."""
+    return np.asarray(xy, dtype=float) @ rotation(theta).T + np.asarray(t)
+
+
+def rmse(d: np.ndarray) -> float:
+    """sqrt(mean(d^2)) of distances (NaN for none)."""
+    d = np.asarray(d, dtype=float)
+    return float(np.sqrt(np.mean(d**2))) if d.size else float("nan")
+
+
+def ate(log: Log, est: Estimate, aligned: bool = False) -> float:
+    """Absolute trajectory error: RMSE of the position error, raw or after SE(2) alignment."""
+    p = np.asarray(est.pose_mean, dtype=float)[:, :2]
+    q = log.true_poses[np.asarray(est.epochs), :2]
+    if aligned:
+        theta, t = align_se2(p, q)
+        p = apply_se2(theta, t, p)
+    return rmse(np.hypot(*(p - q).T))
+
+
+def chi2_interval(dof: int, alpha: float = 0.05, n_runs: int = 1) -> tuple[float, float]:
+    """Two-sided (1 - alpha) band of the mean of ``n_runs`` NEES values: chi2.ppf([a/2, 1-a/2], N dof)/N."""
+    lo, hi = stats.chi2.ppf([alpha / 2, 1 - alpha / 2], n_runs * dof) / n_runs
+    return float(lo), float(hi)
+
+
+def _nanmean(x) -> float:
+    x = np.asarray(x, dtype=float)
+    x = x[np.isfinite(x)]
+    return float(x.mean()) if x.size else float("nan")
+
+
+# --------------------------------------------------------------------------------------- all at once
+
+
+@dataclass(frozen=True)
+class RunMetrics:
+    """Every metric of one run: ``scalars`` (name -> float/int/bool) and per-epoch ``series``."""
+
+    scalars: dict
+    series: dict = field(default_factory=dict)  # epoch, time_s, pose_nees, position_error, heading_error
+
+
+def compute_metrics(log: Log, est: Estimate, divergence_threshold: float = DEFAULT_DIVERGENCE_THRESHOLD,
+                    alpha: float = 0.05, check: bool = True) -> RunMetrics:
+    """All metrics of ``est`` on ``log`` (see the module docstring for the formulas)."""
+    if check:
+        check_pair(log, est)
+    epochs = np.asarray(est.epochs)
+    e = pose_errors(log, est)
+    pos_err = np.hypot(e[:, 0], e[:, 1])
+    p_nees = nees(e, est.pose_cov)
+    p = np.asarray(est.pose_mean, dtype=float)[:, :2]
+    q = log.true_poses[epochs, :2]
+    theta, t = align_se2(p, q)
+    pos_err_aligned = np.hypot(*(apply_se2(theta, t, p) - q).T)
+
+    l_err = landmark_errors(log, est)
+    l_nees = nees(l_err, est.landmark_cov)
+    if len(l_err):
+        m = np.asarray(est.landmark_mean, dtype=float)
+        truth_l = m - l_err
+        map_raw = rmse(np.hypot(*l_err.T))
+        map_aligned = rmse(np.hypot(*(apply_se2(theta, t, m) - truth_l).T))
+    else:
+        map_raw = map_aligned = float("nan")
+
+    mean_nis = float("nan")
+    n_nis = 0
+    if est.nis_value is not None:
+        nis = np.asarray(est.nis_value, dtype=float)
+        n_nis = int(np.isfinite(nis).sum())
+        mean_nis = _nanmean(nis)
+
+    finite = all(np.all(np.isfinite(np.asarray(a))) for a in
+                 (est.pose_mean, est.pose_cov, est.landmark_mean, est.landmark_cov))
+    max_err = float(np.max(pos_err)) if np.all(np.isfinite(pos_err)) else float("inf")
+    diverged = (not finite) or max_err > divergence_threshold
+
+    lo, hi = chi2_interval(POSE_DOF, alpha)
+    defined = np.isfinite(p_nees)
+    nd = int(defined.sum())
+    vals = p_nees[defined]
+    share = (lambda mask: float(mask.sum() / nd)) if nd else (lambda mask: float("nan"))
+
+    scalars = {
+        "ate_raw": rmse(pos_err),
+        "ate_aligned": rmse(pos_err_aligned),
+        "map_rmse_raw": map_raw,
+        "map_rmse_aligned": map_aligned,
+        "final_position_error": float(pos_err[-1]),
+        "final_heading_error": float(abs(e[-1, 2])),
+        "max_position_error": max_err,
+        "mean_pose_nees": _nanmean(p_nees),
+        "mean_landmark_nees": _nanmean(l_nees),
+        "mean_nis": mean_nis,
+        "nees_share_in_band": share((vals >= lo) & (vals <= hi)),
+        "nees_share_below": share(vals < lo),
+        "nees_share_above": share(vals > hi),
+        "n_nees_undefined": int(len(p_nees) - nd),
+        "n_epochs": int(len(epochs)),
+        "n_landmarks_est": int(len(l_err)),
+        "n_nis": n_nis,
+        "align_theta": float(theta),
+        "diverged": bool(diverged),
+    }
+    series = {
+        "epoch": epochs.astype(np.int64),
+        "time_s": epochs * log.dt,
+        "pose_nees": p_nees,
+        "position_error": pos_err,
+        "heading_error": e[:, 2].copy(),
+    }
+    return RunMetrics(scalars, series)
+
+
+def cli_metrics(log: Log, est: Estimate, divergence_threshold: float = DEFAULT_DIVERGENCE_THRESHOLD) -> dict:
+    """The issue's metric set for ``fastslam-bench metrics`` (NaN -> None, for JSON)."""
+    s = compute_metrics(log, est, divergence_threshold).scalars
+    out = {}
+    for k in CLI_KEYS:
+        v = s[k]
+        out[k] = None if isinstance(v, float) and not np.isfinite(v) else v
+    return out

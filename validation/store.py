@@ -1,0 +1,278 @@
+"""The sweep store: one directory per sweep, every finished task in its own atomically written file.
+
+Layout (the contract with the report and the gate, see notes/STORE_SCHEMA.md)::
+
+    DIR/sweep.toml              the sweep file as given (for the record)
+    DIR/config.json             the resolved sweep configuration
+    DIR/manifest.json           sweep hash, package and code version, the trials and tasks, created time
+    DIR/logs/<log_id>.npz       one log per trial (per robot for real data)
+    DIR/results/<task_id>.json  one per finished task: the table row, the per-epoch series, status
+    DIR/estimates/<task_id>.npz estimate files kept by ``keep_estimates``
+    DIR/runs.parquet            one row per estimator run       (built by collect)
+    DIR/series.parquet          one row per (run, epoch)        (built by collect)
+
+Every file is written to a temporary name beside its target and ``os.replace``d, so a reader sees
+either the whole file or none. A result file counts only if its name is ``<task_id>.json`` (temporary
+names start with a dot and are ignored), it parses, it says ``"complete": true`` and its task id and
+sweep hash match; anything else is treated as missing (the task is run again and the file replaced).
+Result files are JSON as written by Python's ``json`` module, with ``NaN``/``Infinity`` tokens for
+non-finite floats (they round-trip exactly, as do all floats).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import time
+from functools import lru_cache
+from importlib import metadata
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from datasets._io import atomic_path, write_text_atomic
+from datasets.errors import ConfigError
+
+RESULT_SCHEMA = "fastslam-bench.result"
+MANIFEST_SCHEMA = "fastslam-bench.sweep"
+STORE_VERSION = 1
+
+#: runs.parquet columns in order, with their pandas dtypes (extra keys of a row are appended).
+RUN_COLUMNS = {
+    "task_id": "string", "trial": "int64", "trial_id": "string", "regime": "string",
+    "motion_scale": "float64", "sensor_scale": "float64", "inflation": "float64",
+    "seed_index": "int64", "root_seed": "int64", "robot": "Int64", "source": "string", "course": "string",
+    "loops": "Int64", "estimator": "string", "label": "string", "params": "string",
+    "n_particles": "Int64", "weighting": "string", "status": "string", "error": "string",
+    "ate_raw": "float64", "ate_aligned": "float64", "map_rmse_raw": "float64", "map_rmse_aligned": "float64",
+    "final_position_error": "float64", "final_heading_error": "float64", "max_position_error": "float64",
+    "mean_pose_nees": "float64", "mean_landmark_nees": "float64", "mean_nis": "float64",
+    "nees_share_in_band": "float64", "nees_share_above": "float64", "nees_share_below": "float64",
+    "n_nees_undefined": "Int64", "n_landmarks_est": "Int64", "n_nis": "Int64", "align_theta": "float64",
+    "diverged": "bool", "divergence_threshold": "float64", "wall_time_s": "float64", "task_time_s": "float64",
+    "n_resamples": "int64", "n_epochs": "int64", "log_sha256": "string", "estimator_seed": "string",
+    "config_hash": "string", "sweep_name": "string", "sweep_hash": "string", "package_version": "string",
+    "library_versions": "string", "code_version": "string",
+}
+#: the metric columns (compared bit for bit between executors in the tests)
+METRIC_COLUMNS = ("ate_raw", "ate_aligned", "map_rmse_raw", "map_rmse_aligned", "final_position_error",
+                  "final_heading_error", "max_position_error", "mean_pose_nees", "mean_landmark_nees",
+                  "mean_nis", "nees_share_in_band", "nees_share_above", "nees_share_below",
+                  "n_nees_undefined", "n_landmarks_est", "n_nis", "align_theta", "diverged", "n_resamples",
+                  "n_epochs")
+SERIES_ID_COLUMNS = ("task_id", "trial", "regime", "seed_index", "estimator", "label", "config_hash")
+SERIES_COLUMNS = ("epoch", "time_s", "pose_nees", "position_error", "heading_error")
+
+
+# --------------------------------------------------------------------------------------- provenance
+
+
+@lru_cache(maxsize=1)
+def code_version() -> str:
+    """``git describe --always --dirty`` of the source tree this package runs from, else "unknown"."""
+    root = Path(__file__).resolve().parents[1]
+    if not (root / ".git").exists():
+        return "unknown"
+    try:
+        out = subprocess.run(["git", "-C", str(root), "describe", "--always", "--dirty"], capture_output=True,
+                             text=True, timeout=20)
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+    return out.stdout.strip() if out.returncode == 0 and out.stdout.strip() else "unknown"
+
+
+def _version(dist: str) -> str:
+    try:
+        return metadata.version(dist)
+    except metadata.PackageNotFoundError:
+        return "unknown"
+
+
+@lru_cache(maxsize=1)
+def package_version() -> str:
+    v = _version("fastslam-bench")
+    return "0+unknown" if v == "unknown" else v
+
+
+@lru_cache(maxsize=1)
+def library_versions() -> str:
+    """JSON of the versions of the libraries the numbers depend on."""
+    libs = ("numpy", "scipy", "filterpy", "gtsam", "pandas", "pyarrow")
+    return json.dumps({lib: _version(lib) for lib in libs}, sort_keys=True)
+
+
+# --------------------------------------------------------------------------------------- the store
+
+
+class Store:
+    """Paths and atomic reads/writes of one sweep directory."""
+
+    def __init__(self, root):
+        self.root = Path(root)
+
+    # paths
+    @property
+    def manifest_path(self) -> Path:
+        return self.root / "manifest.json"
+
+    @property
+    def config_path(self) -> Path:
+        return self.root / "config.json"
+
+    @property
+    def results_dir(self) -> Path:
+        return self.root / "results"
+
+    def log_path(self, log_id: str) -> Path:
+        return self.root / "logs" / f"{log_id}.npz"
+
+    def result_path(self, task_id: str) -> Path:
+        return self.results_dir / f"{task_id}.json"
+
+    def estimate_path(self, task_id: str) -> Path:
+        return self.root / "estimates" / f"{task_id}.npz"
+
+    # manifest
+    def read_manifest(self) -> dict | None:
+        try:
+            return json.loads(self.manifest_path.read_text())
+        except FileNotFoundError:
+            return None
+        except (json.JSONDecodeError, UnicodeDecodeError) as e:
+            raise ConfigError(f"not a sweep manifest ({e})", path=self.manifest_path) from None
+
+    def open(self, sweep_hash: str, resolved: dict, manifest: dict, source_text: str | None = None) -> bool:
+        """Create the store, or check that an existing one holds the same sweep. True if it existed."""
+        old = self.read_manifest()
+        if old is not None:
+            if old.get("schema") != MANIFEST_SCHEMA:
+                raise ConfigError("not a fastslam-bench sweep directory", path=self.manifest_path, field="schema")
+            if old.get("sweep_hash") != sweep_hash:
+                raise ConfigError(
+                    f"directory holds a different sweep (config hash {str(old.get('sweep_hash'))[:12]}..., this "
+                    f"sweep {sweep_hash[:12]}...); use another output directory", path=self.root, field="sweep_hash")
+            return True
+        if self.root.exists() and any(p for p in self.root.iterdir() if not p.name.startswith(".")):
+            raise ConfigError("output directory exists, is not empty and holds no sweep manifest", path=self.root)
+        for sub in ("logs", "results", "estimates"):
+            (self.root / sub).mkdir(parents=True, exist_ok=True)
+        write_text_atomic(self.config_path, json.dumps(resolved, indent=1, sort_keys=True) + "\n")
+        if source_text is not None:
+            write_text_atomic(self.root / "sweep.toml", source_text)
+        manifest = {"schema": MANIFEST_SCHEMA, "version": STORE_VERSION, "sweep_hash": sweep_hash,
+                    "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), **manifest}
+        write_text_atomic(self.manifest_path, json.dumps(manifest, indent=1) + "\n")
+        return False
+
+    # results
+    def write_result(self, task_id: str, sweep_hash: str, row: dict, series: dict | None) -> None:
+        doc = {"schema": RESULT_SCHEMA, "version": STORE_VERSION, "task_id": task_id, "sweep_hash": sweep_hash,
+               "row": _plain(row), "series": _plain(series or {}), "complete": True}
+        write_text_atomic(self.result_path(task_id), json.dumps(doc, separators=(",", ":")))
+
+    def read_result(self, task_id: str, sweep_hash: str | None = None) -> dict | None:
+        """The finished result of ``task_id`` or None (missing, half-written, foreign or malformed)."""
+        return read_result_file(self.result_path(task_id), task_id, sweep_hash)
+
+    def result_files(self) -> list[Path]:
+        if not self.results_dir.is_dir():
+            return []
+        return sorted(p for p in self.results_dir.iterdir()
+                      if p.suffix == ".json" and not p.name.startswith("."))
+
+    def finished(self, sweep_hash: str | None = None) -> dict[str, dict]:
+        """task_id -> result document, for every complete result file."""
+        out = {}
+        for p in self.result_files():
+            doc = read_result_file(p, p.stem, sweep_hash)
+            if doc is not None:
+                out[doc["task_id"]] = doc
+        return out
+
+    # tables
+    def collect(self, sweep_hash: str | None = None) -> tuple[pd.DataFrame, pd.DataFrame]:
+        """Build and write runs.parquet and series.parquet from the result files."""
+        if sweep_hash is None:
+            m = self.read_manifest()
+            if m is None:
+                raise ConfigError("not a sweep directory (no manifest.json)", path=self.root)
+            sweep_hash = m.get("sweep_hash")
+        docs = sorted(self.finished(sweep_hash).values(), key=lambda d: d["task_id"])
+        runs = runs_frame([d["row"] for d in docs])
+        series = series_frame(docs)
+        for name, df in (("runs.parquet", runs), ("series.parquet", series)):
+            with atomic_path(self.root / name) as tmp:
+                df.to_parquet(tmp, index=False, engine="pyarrow")
+        return runs, series
+
+
+def read_result_file(path: Path, task_id: str | None = None, sweep_hash: str | None = None) -> dict | None:
+    try:
+        doc = json.loads(Path(path).read_text())
+    except (OSError, ValueError, UnicodeDecodeError):
+        return None
+    if not isinstance(doc, dict) or doc.get("complete") is not True or doc.get("schema") != RESULT_SCHEMA:
+        return None
+    if task_id is not None and doc.get("task_id") != task_id:
+        return None
+    if sweep_hash is not None and doc.get("sweep_hash") != sweep_hash:
+        return None
+    if not isinstance(doc.get("row"), dict) or not isinstance(doc.get("series"), dict):
+        return None
+    return doc
+
+
+def _plain(obj):
+    """Numpy values to plain Python for JSON (floats kept exactly, NaN/inf as JSON tokens)."""
+    if isinstance(obj, dict):
+        return {str(k): _plain(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_plain(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, np.generic):
+        return obj.item()
+    return obj
+
+
+def runs_frame(rows: list[dict]) -> pd.DataFrame:
+    df = pd.DataFrame(rows)
+    for col in RUN_COLUMNS:
+        if col not in df:
+            df[col] = None
+    extra = [c for c in df.columns if c not in RUN_COLUMNS]
+    df = df[list(RUN_COLUMNS) + extra]
+    for col, dtype in RUN_COLUMNS.items():
+        s = df[col]
+        if dtype == "float64":
+            s = pd.to_numeric(s.astype(object).where(s.notna(), math.nan), errors="coerce").astype("float64")
+        elif dtype == "bool":
+            s = s.fillna(False).astype(bool)
+        else:
+            s = s.astype(dtype)
+        df[col] = s
+    return df
+
+
+def series_frame(docs: list[dict]) -> pd.DataFrame:
+    parts = []
+    for d in docs:
+        s, row = d["series"], d["row"]
+        if not s or not s.get("epoch"):
+            continue
+        n = len(s["epoch"])
+        part = {c: np.repeat(np.array([row.get(c)], dtype=object), n) for c in SERIES_ID_COLUMNS}
+        for c in SERIES_COLUMNS:
+            part[c] = np.asarray(s[c], dtype=np.int64 if c == "epoch" else float)
+        parts.append(pd.DataFrame(part))
+    if parts:
+        df = pd.concat(parts, ignore_index=True)
+    else:
+        df = pd.DataFrame({c: pd.Series(dtype=object) for c in SERIES_ID_COLUMNS + SERIES_COLUMNS})
+    types = {"task_id": "string", "trial": "int64", "regime": "string", "seed_index": "int64",
+             "estimator": "string", "label": "string", "config_hash": "string", "epoch": "int64",
+             "time_s": "float64", "pose_nees": "float64", "position_error": "float64", "heading_error": "float64"}
+    return df.astype(types)
+
