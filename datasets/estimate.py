@@ -108,7 +108,7 @@ def _check_header(h, path):
         _fail("must be a JSON object", path, "header")
     if h.get("schema") != ESTIMATE_SCHEMA:
         _fail(f"unknown schema {h.get('schema')!r} (expected {ESTIMATE_SCHEMA!r})", path, "header.schema")
-    if h.get("version") != ESTIMATE_VERSION:
+    if h.get("version") != ESTIMATE_VERSION or isinstance(h.get("version"), bool | float):
         _fail(f"unsupported version {h.get('version')!r} (this build reads {ESTIMATE_VERSION})", path,
               "header.version")
     for key in HEADER_KEYS:

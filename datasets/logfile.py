@@ -202,7 +202,7 @@ def validate_header(header, path=None) -> dict:
         _fail("must be a JSON object", path, "header")
     if header.get("schema") != LOG_SCHEMA:
         _fail(f"unknown schema {header.get('schema')!r} (expected {LOG_SCHEMA!r})", path, "header.schema")
-    if header.get("version") != LOG_VERSION:
+    if header.get("version") != LOG_VERSION or isinstance(header.get("version"), bool | float):
         _fail(f"unsupported version {header.get('version')!r} (this build reads {LOG_VERSION})", path,
               "header.version")
     for key in HEADER_KEYS:

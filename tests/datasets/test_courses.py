@@ -66,6 +66,18 @@ def test_webmap_log_sees_the_landmarks(webmap):
     assert len(np.unique(log.obs_landmark)) >= 30
 
 
+@pytest.mark.parametrize("name,n_lm,n_wp", [("webmap", 35, 17), ("densemap", 135, 17), ("linemap", 27, 4),
+                                           ("smallmap", 15, 15)])
+def test_every_bailey_course_loads_and_one_loop_closes(webmap_path, name, n_lm, n_wp):
+    c = load_course(webmap_path.parent / f"bailey_{name}.json")
+    assert c.landmarks.shape == (n_lm, 2) and c.waypoints.shape == (n_wp, 2)
+    _, poses = drive(c, 1, Vehicle())
+    counts = [_passes(poses[:, :2], w, 1.0) for w in c.waypoints]
+    # linemap and smallmap start with a waypoint at the start (and smallmap's figure 8 crosses it)
+    assert min(counts) >= 1, counts
+    assert np.hypot(*poses[-1, :2]) < 1.0 + 1e-9  # stopped on reaching the start (within 1 m)
+
+
 # --------------------------------------------------------------------------------- default course
 
 

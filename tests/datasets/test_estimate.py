@@ -157,6 +157,7 @@ def test_epochs_not_increasing_and_duplicate_landmarks(tmp_path, est):
         ({"schema": "fastslam-bench.log"}, "header.schema"),
         ({"schema": None}, "header.schema"),
         ({"version": 9}, "header.version"),
+        ({"version": True}, "header.version"),
         ({"estimator": ""}, "header.estimator"),
         ({"estimator": None}, "header.estimator"),
         ({"config": [1, 2]}, "header.config"),

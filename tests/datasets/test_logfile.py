@@ -287,6 +287,8 @@ def test_obs_step_not_a_scan_step(tmp_path_factory, base, data):
         ({"schema": _DELETE}, "header.schema"),
         ({"version": 2}, "header.version"),
         ({"version": "1"}, "header.version"),
+        ({"version": True}, "header.version"),  # JSON true == 1 in Python: must still be refused
+        ({"version": 1.0}, "header.version"),
         ({"course": _DELETE}, "header.course"),
         ({"seed": _DELETE}, "header.seed"),
         ({"generator": _DELETE}, "header.generator"),

@@ -99,7 +99,7 @@ def _check_moments(err, sigmas, names, k=3.0):
     return fails
 
 
-@pytest.fixture(scope="module", params=["nominal", "high_motion", "precise_sensor"])
+@pytest.fixture(scope="module", params=sorted(REGIMES))
 def long_log(request):
     """Three loops of the default course (~31 000 control steps, ~4 600 observations)."""
     return simulate(default_course(), get_regime(request.param), loops=3, rng=np.random.default_rng(2026),
