@@ -209,3 +209,24 @@ def test_every_visible_landmark_is_observed_at_every_scan_and_only_then(vis_log)
     np.testing.assert_array_equal(vis_log.scan_steps, np.arange(0, vis_log.n_steps + 1, oe))
     assert vis_log.epochs[-1] == vis_log.n_steps
 
+
+
+@pytest.mark.slow
+def test_noise_moments_over_many_seeds_are_standard_normal():
+    """Nightly: over 24 seeds, the standardised sample means and sds of all four noise channels are
+    N(0, 1) draws (Kolmogorov-Smirnov), i.e. the per-log 3-SE checks above are calibrated."""
+    from scipy import stats
+
+    course, regime = default_course(), get_regime("high_motion")
+    zs_mean, zs_sd = [], []
+    for seed in range(24):
+        log = simulate(course, regime, loops=1, rng=np.random.default_rng(seed), seed=seed)
+        n = log.true_noise
+        du, dz = _errors(log)
+        for x, sigma in ((du[:, 0], n.sigma_v), (du[:, 1], n.sigma_g), (dz[:, 0], n.sigma_r),
+                         (dz[:, 1], n.sigma_b)):
+            zs_mean.append(x.mean() / (sigma / math.sqrt(len(x))))
+            zs_sd.append((x.std(ddof=1) - sigma) / (sigma / math.sqrt(2 * len(x))))
+    for name, z in (("means", zs_mean), ("sds", zs_sd)):
+        p = stats.kstest(z, "norm").pvalue
+        assert p > 1e-3, f"standardised {name} not N(0, 1): KS p = {p:.2e}"
