@@ -126,7 +126,7 @@ def read_table(path, ncols: int, what: str = "") -> Table:
         parts = s.split()
         if len(parts) != ncols:
             raise DataFormatError(f"expected {ncols} columns ({what}), got {len(parts)}: {s[:60]!r}", path=path,
-                                  field=f"line {i}")
+                                  record=f"line {i}")
         rows.append(parts)
         lines.append(i)
     if not rows:
@@ -141,9 +141,9 @@ def read_table(path, ncols: int, what: str = "") -> Table:
                 try:
                     v = float(p)
                 except ValueError:
-                    raise DataFormatError(f"not a number: {p!r}", path=path, field=f"line {i}") from None
+                    raise DataFormatError(f"not a number: {p!r}", path=path, record=f"line {i}") from None
                 if not math.isfinite(v):
-                    raise DataFormatError(f"not a finite number: {p!r}", path=path, field=f"line {i}")
+                    raise DataFormatError(f"not a finite number: {p!r}", path=path, record=f"line {i}")
     return Table(path, arr, np.asarray(lines, dtype=np.int64))
 
 
@@ -153,7 +153,7 @@ def _check_times(table: Table) -> np.ndarray:
     if bad.size:
         j = int(bad[0]) + 1
         raise DataFormatError(f"time goes backwards: {t[j]!r} after {t[j - 1]!r} (line {table.lines[j - 1]})",
-                              path=table.path, field=f"line {int(table.lines[j])}")
+                              path=table.path, record=f"line {int(table.lines[j])}")
     return t
 
 
@@ -162,7 +162,7 @@ def _integers(table: Table, j: int, name: str) -> np.ndarray:
     bad = np.flatnonzero(col != np.round(col))
     if bad.size:
         raise DataFormatError(f"{name} must be an integer, got {col[bad[0]]!r}", path=table.path,
-                              field=f"line {int(table.lines[bad[0]])}")
+                              record=f"line {int(table.lines[bad[0]])}")
     return col.astype(np.int64)
 
 
@@ -171,7 +171,7 @@ def _unique(table: Table, values: np.ndarray, name: str) -> None:
     if np.any(counts > 1):
         v = values[first[counts > 1][0]]
         dup = np.flatnonzero(values == v)[1]
-        raise DataFormatError(f"duplicate {name} {int(v)}", path=table.path, field=f"line {int(table.lines[dup])}")
+        raise DataFormatError(f"duplicate {name} {int(v)}", path=table.path, record=f"line {int(table.lines[dup])}")
 
 
 def read_barcodes(data_dir) -> dict[int, int]:
@@ -211,7 +211,7 @@ def read_robot(data_dir, robot: int) -> dict[str, Table]:
     bad = np.flatnonzero(m.column(2) < 0)
     if bad.size:
         raise DataFormatError(f"negative range {m.column(2)[bad[0]]!r}", path=m.path,
-                              field=f"line {int(m.lines[bad[0]])}")
+                              record=f"line {int(m.lines[bad[0]])}")
     return out
 
 
