@@ -197,6 +197,11 @@ def compute_metrics(log: Log, est: Estimate, divergence_threshold: float = DEFAU
     """All metrics of ``est`` on ``log`` (see the module docstring for the formulas)."""
     if check:
         check_pair(log, est)
+    with np.errstate(invalid="ignore", over="ignore"):  # a diverged (non-finite) estimate is scored, not warned
+        return _compute(log, est, divergence_threshold, alpha)
+
+
+def _compute(log: Log, est: Estimate, divergence_threshold: float, alpha: float) -> RunMetrics:
     epochs = np.asarray(est.epochs)
     e = pose_errors(log, est)
     pos_err = np.hypot(e[:, 0], e[:, 1])
