@@ -1,0 +1,392 @@
+"""Shared machinery of FastSLAM 1.0 and 2.0: particle arrays, the landmark EKF, moments, draws.
+
+Particle state (M particles, N landmarks of the log), all particles at once:
+
+* ``pose`` (M, 3) float: (x, y, phi) of each particle;
+* ``lm_mean`` (M, N, 2) and ``lm_cov`` (M, N, 3): each particle's landmark EKFs, the symmetric 2x2
+  covariance packed as (xx, xy, yy) -- 5 floats per particle-landmark;
+* ``seen`` (N,) bool: with known data association every particle initialises a landmark at the same
+  scan, so one mask serves all particles;
+* ``logw`` (M,) float: log weights, normalised with logsumexp after every scan.
+
+Resampling copies rows by fancy indexing. The per-landmark arithmetic is written out on (M,) arrays
+(faster than stacks of 2x2 matrix products): range-bearing prediction and Jacobian, innovation
+covariance, gain, Joseph-form covariance update.
+
+Random streams: ``run(log, rng)`` spawns two child generators, ``motion, resample = rng.spawn(2)``.
+``motion`` serves only standard normals, consumed in a fixed order (documented in the filter
+modules) and drawn in blocks of many steps; since a Generator's standard-normal stream does not
+depend on how the draws are chunked, a per-particle reference implementation drawing one vector at
+a time consumes exactly the same numbers. ``resample`` serves the resampling scheme only.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+
+import numpy as np
+
+from datasets import Estimate, Log, wrap_angle
+
+from .resampling import RESAMPLERS, get_resampler
+
+LOG2PI = math.log(2.0 * math.pi)
+
+
+def check_common(cfg) -> None:
+    """Validate the fields both filters share (ValueError names the field)."""
+    m = cfg.n_particles
+    if isinstance(m, bool) or not isinstance(m, int | np.integer) or m < 1:
+        raise ValueError(f"n_particles must be a positive integer, got {m!r}")
+    t = cfg.resample_threshold
+    if isinstance(t, bool) or not isinstance(t, int | float) or not (0.0 <= float(t) <= 1.0):
+        raise ValueError(f"resample_threshold must be a number in [0, 1], got {t!r}")
+    if cfg.resampler not in RESAMPLERS:
+        raise ValueError(f"resampler must be one of {', '.join(RESAMPLERS)}, got {cfg.resampler!r}")
+
+
+# ------------------------------------------------------------------------------------------ draws
+
+
+class NormalStream:
+    """Standard normals of shape (n, *tail) served from blocks pre-drawn from one generator.
+
+    ``take(n)`` returns the next n rows. The numbers equal those of successive
+    ``rng.standard_normal((n, *tail))`` calls whatever the block size.
+    """
+
+    def __init__(self, rng: np.random.Generator, tail: tuple, block_rows: int):
+        self.rng = rng
+        self.tail = tuple(tail)
+        self.block_rows = max(1, int(block_rows))
+        self.buf = np.empty((0, *self.tail))
+        self.pos = 0
+
+    def take(self, n: int) -> np.ndarray:
+        if self.pos + n > self.buf.shape[0]:
+            rest = self.buf[self.pos:]
+            fresh = self.rng.standard_normal((max(self.block_rows, n - rest.shape[0]), *self.tail))
+            self.buf = np.concatenate([rest, fresh]) if rest.shape[0] else fresh
+            self.pos = 0
+        out = self.buf[self.pos:self.pos + n]
+        self.pos += n
+        return out
+
+
+def block_rows(m: int, per_row: int, budget: int = 1 << 18) -> int:
+    """Rows per pre-drawn block: about ``budget`` numbers, at least one row."""
+    return max(1, budget // max(1, m * per_row))
+
+
+# ------------------------------------------------------------------------------ landmark filters
+
+
+def predict_observation(x, y, phi, mx, my):
+    """Range-bearing prediction pieces on (M,) arrays: (range, bearing, a, b, c, e) where the
+    landmark Jacobian is H_l = [[a, b], [c, e]] (and the pose Jacobian H_v = [[-a, -b, 0], [-c, -e, -1]])."""
+    dx = mx - x
+    dy = my - y
+    q = dx * dx + dy * dy
+    d = np.sqrt(q)
+    bearing = np.arctan2(dy, dx) - phi
+    return d, bearing, dx / d, dy / d, -dy / q, dx / q
+
+
+def innovation_cov(a, b, c, e, p00, p01, p11, R):
+    """S = H P H^T + R for H = [[a, b], [c, e]], P = [[p00, p01], [p01, p11]]; also P H^T.
+
+    Returns (s00, s01, s11, t00, t01, t10, t11) with t = P H^T."""
+    t00 = p00 * a + p01 * b
+    t01 = p00 * c + p01 * e
+    t10 = p01 * a + p11 * b
+    t11 = p01 * c + p11 * e
+    s00 = a * t00 + b * t10 + R[0, 0]
+    s01 = a * t01 + b * t11 + R[0, 1]
+    s11 = c * t01 + e * t11 + R[1, 1]
+    return s00, s01, s11, t00, t01, t10, t11
+
+
+def gauss_loglik(vr, vb, s00, s01, s11):
+    """log N(v; 0, S) for 2-vectors v = (vr, vb) and packed S; also S^-1 packed."""
+    det = s00 * s11 - s01 * s01
+    i00 = s11 / det
+    i01 = -s01 / det
+    i11 = s00 / det
+    quad = vr * vr * i00 + 2.0 * vr * vb * i01 + vb * vb * i11
+    return -0.5 * (quad + np.log(det)) - LOG2PI, i00, i01, i11
+
+
+def landmark_update(pose, lm_mean, lm_cov, j, z, R):
+    """EKF update of landmark j in every particle from the particle's pose (in place, Joseph form).
+
+    Returns (loglik (M,), vr, vb, s00, s01, s11): log N(innovation; 0, S) with
+    S = H_l P H_l^T + R at the particle's pose, and the innovation and S themselves.
+    """
+    x, y, phi = pose[:, 0], pose[:, 1], pose[:, 2]
+    mx, my = lm_mean[:, j, 0], lm_mean[:, j, 1]
+    P = lm_cov[:, j]
+    p00, p01, p11 = P[:, 0], P[:, 1], P[:, 2]
+    d, bearing, a, b, c, e = predict_observation(x, y, phi, mx, my)
+    vr = z[0] - d
+    vb = wrap_angle(z[1] - bearing)
+    s00, s01, s11, t00, t01, t10, t11 = innovation_cov(a, b, c, e, p00, p01, p11, R)
+    ll, i00, i01, i11 = gauss_loglik(vr, vb, s00, s01, s11)
+    # gain K = P H^T S^-1
+    k00 = t00 * i00 + t01 * i01
+    k01 = t00 * i01 + t01 * i11
+    k10 = t10 * i00 + t11 * i01
+    k11 = t10 * i01 + t11 * i11
+    new_mx = mx + k00 * vr + k01 * vb
+    new_my = my + k10 * vr + k11 * vb
+    # Joseph form: A P A^T + K R K^T with A = I - K H
+    a00 = 1.0 - (k00 * a + k01 * c)
+    a01 = -(k00 * b + k01 * e)
+    a10 = -(k10 * a + k11 * c)
+    a11 = 1.0 - (k10 * b + k11 * e)
+    ap00 = a00 * p00 + a01 * p01
+    ap01 = a00 * p01 + a01 * p11
+    ap10 = a10 * p00 + a11 * p01
+    ap11 = a10 * p01 + a11 * p11
+    r00, r01, r11 = R[0, 0], R[0, 1], R[1, 1]
+    kr00 = k00 * r00 + k01 * r01
+    kr01 = k00 * r01 + k01 * r11
+    kr10 = k10 * r00 + k11 * r01
+    kr11 = k10 * r01 + k11 * r11
+    n00 = ap00 * a00 + ap01 * a01 + kr00 * k00 + kr01 * k01
+    n01 = ap00 * a10 + ap01 * a11 + kr00 * k10 + kr01 * k11
+    n11 = ap10 * a10 + ap11 * a11 + kr10 * k10 + kr11 * k11
+    lm_mean[:, j, 0] = new_mx
+    lm_mean[:, j, 1] = new_my
+    P[:, 0] = n00
+    P[:, 1] = n01
+    P[:, 2] = n11
+    return ll, vr, vb, s00, s01, s11
+
+
+def landmark_init(pose, lm_mean, lm_cov, j, z, R) -> None:
+    """Initialise landmark j in every particle: m = inverse_observe(pose, z), P = G_z R G_z^T."""
+    x, y, phi = pose[:, 0], pose[:, 1], pose[:, 2]
+    r = z[0]
+    ang = phi + z[1]
+    c = np.cos(ang)
+    s = np.sin(ang)
+    lm_mean[:, j, 0] = x + r * c
+    lm_mean[:, j, 1] = y + r * s
+    # G_z = [[c, -r s], [s, r c]]
+    r00, r01, r11 = R[0, 0], R[0, 1], R[1, 1]
+    rs = r * s
+    rc = r * c
+    g00 = c * r00 - rs * r01
+    g01 = c * r01 - rs * r11
+    g10 = s * r00 + rc * r01
+    g11 = s * r01 + rc * r11
+    lm_cov[:, j, 0] = g00 * c - g01 * rs
+    lm_cov[:, j, 1] = g00 * s + g01 * rc
+    lm_cov[:, j, 2] = g10 * s + g11 * rc
+
+
+def mixture_nis(w, vr, vb, s00, s01, s11) -> float:
+    """NIS of one measurement under the particle mixture's moment-matched predictive.
+
+    Each particle i predicts the measurement with innovation v_i and covariance S_i; the mixture's
+    innovation is vbar = sum w_i v_i and its covariance sum w_i (S_i + (v_i - vbar)(v_i - vbar)^T).
+    Returns vbar^T S_mix^-1 vbar (chi-square with 2 dof for a consistent filter).
+    """
+    mr = w @ vr
+    mb = w @ vb
+    dr = vr - mr
+    db = vb - mb
+    wdr = w * dr
+    c00 = w @ s00 + wdr @ dr
+    c01 = w @ s01 + wdr @ db
+    c11 = w @ s11 + (w * db) @ db
+    det = c00 * c11 - c01 * c01
+    return float((mr * mr * c11 - 2.0 * mr * mb * c01 + mb * mb * c00) / det)
+
+
+# ---------------------------------------------------------------------------------------- moments
+
+
+def normalise_log_weights(logw: np.ndarray) -> np.ndarray:
+    """Subtract logsumexp in place; return the normalised weights."""
+    mx = logw.max()
+    if not np.isfinite(mx):
+        # every weight underflowed to zero (or a NaN crept in): reset to uniform, keep running
+        logw.fill(-math.log(logw.size))
+        return np.full(logw.size, 1.0 / logw.size)
+    w = np.exp(logw - mx)
+    s = w.sum()
+    logw -= mx + math.log(s)
+    w /= s
+    return w
+
+
+def pose_moments(w, pose, pose_cov=None):
+    """Weighted mixture moments of particle poses: mean (3,) with the heading averaged on the
+    circle, covariance (3, 3) = spread (heading deviations wrapped about the circular mean) plus
+    sum w_i P_i when per-particle covariances ``pose_cov`` (M, 3, 3) are given."""
+    mean = np.empty(3)
+    mean[0] = w @ pose[:, 0]
+    mean[1] = w @ pose[:, 1]
+    mean[2] = math.atan2(w @ np.sin(pose[:, 2]), w @ np.cos(pose[:, 2]))
+    dev = pose - mean
+    dev[:, 2] = wrap_angle(dev[:, 2])
+    cov = (dev * w[:, None]).T @ dev
+    if pose_cov is not None:
+        cov += np.tensordot(w, pose_cov, axes=1)
+    cov = 0.5 * (cov + cov.T)
+    mean[2] = wrap_angle(mean[2])
+    return mean, cov
+
+
+def map_moments(w, lm_mean, lm_cov, seen):
+    """Weighted mixture moments of each seen landmark: (index (L,), mean (L, 2), cov (L, 2, 2))."""
+    idx = np.flatnonzero(seen)
+    mu = lm_mean[:, idx]  # (M, L, 2)
+    pc = lm_cov[:, idx]  # (M, L, 3)
+    mean = np.tensordot(w, mu, axes=1)  # (L, 2)
+    dev = mu - mean
+    packed = np.tensordot(w, pc, axes=1)  # (L, 3)
+    cov = np.empty((idx.size, 2, 2))
+    cov[:, 0, 0] = packed[:, 0] + np.tensordot(w, dev[..., 0] ** 2, axes=1)
+    cov[:, 0, 1] = packed[:, 1] + np.tensordot(w, dev[..., 0] * dev[..., 1], axes=1)
+    cov[:, 1, 0] = cov[:, 0, 1]
+    cov[:, 1, 1] = packed[:, 2] + np.tensordot(w, dev[..., 1] ** 2, axes=1)
+    return idx, mean, cov
+
+
+# -------------------------------------------------------------------------------- the run harness
+
+
+class ParticleFilterRun:
+    """One run of a FastSLAM filter over a log; subclasses supply ``scan`` and ``propagate``.
+
+    Per step k (the suite's time convention): (1) if k is a scan step, ``scan(k, lm_idx, z)`` uses
+    its observations with pose k and the log weights are normalised; (2) if k is an epoch, the
+    mixture moments and Neff are reported; then, at a scan, the particles are resampled if
+    Neff < threshold x M (after the report, so the reported moments use the pre-resampling weights);
+    (3) the controls up to the next epoch are applied by ``propagate(k0, k1)``.
+    """
+
+    name = "fastslam"
+
+    def __init__(self, cfg, log: Log, rng: np.random.Generator):
+        self.cfg = cfg
+        self.log = log
+        self.M = M = int(cfg.n_particles)
+        self.N = N = int(log.landmark_ids.shape[0])
+        self.model = log.motion_model
+        noise = log.assumed_noise
+        self.Q = np.asarray(noise.Q, dtype=float)
+        self.R = np.asarray(noise.R, dtype=float)
+        self.motion_rng, self.resample_rng = rng.spawn(2)
+        self.resampler = get_resampler(cfg.resampler)
+        self.pose = np.tile(np.asarray(log.start_pose, dtype=float), (M, 1))
+        self.lm_mean = np.zeros((M, N, 2))
+        self.lm_cov = np.zeros((M, N, 3))
+        self.seen = np.zeros(N, dtype=bool)
+        self.logw = np.full(M, -math.log(M))
+        self.w = np.full(M, 1.0 / M)
+        self.nis_step: list[int] = []
+        self.nis_value: list[float] = []
+        self.n_resamples = 0
+        self.n_updates = 0
+        self.n_inits = 0
+
+    # hooks -------------------------------------------------------------------------------------
+    def scan(self, k: int, lm_idx: np.ndarray, z: np.ndarray) -> None:  # pragma: no cover
+        raise NotImplementedError
+
+    def propagate(self, k0: int, k1: int) -> None:  # pragma: no cover
+        raise NotImplementedError
+
+    def report_cov(self, k: int, is_scan: bool):
+        """Per-particle pose covariances to add to the mixture at epoch k (None: point particles)."""
+        return None
+
+    def resample_extra(self, idx: np.ndarray) -> None:
+        """Copy any filter-specific per-particle state by ``idx``."""
+
+    # -------------------------------------------------------------------------------------------
+    def current_weights(self) -> np.ndarray:
+        lw = self.logw
+        w = np.exp(lw - lw.max())
+        w /= w.sum()
+        return w
+
+    def record_nis(self, k, vr, vb, s00, s01, s11) -> None:
+        self.nis_step.append(k)
+        self.nis_value.append(mixture_nis(self.current_weights(), vr, vb, s00, s01, s11))
+
+    def resample(self) -> None:
+        idx = self.resampler(self.w, self.resample_rng)
+        self.pose = self.pose[idx]
+        self.lm_mean = self.lm_mean[idx]
+        self.lm_cov = self.lm_cov[idx]
+        self.resample_extra(idx)
+        self.logw.fill(-math.log(self.M))
+        self.w = np.full(self.M, 1.0 / self.M)
+        self.n_resamples += 1
+
+    def execute(self) -> Estimate:
+        t0 = time.perf_counter()
+        log, cfg, M = self.log, self.cfg, self.M
+        epochs = np.asarray(log.epochs, dtype=np.int64)
+        oe = log.observe_every
+        slices = log.obs_slices()
+        lm_index = np.asarray(log.obs_landmark_index, dtype=np.int64)
+        z_all = log.obs_z
+        empty_idx = np.empty(0, dtype=np.int64)
+        empty_z = np.empty((0, 2))
+        K = epochs.size
+        pose_mean = np.empty((K, 3))
+        pose_cov = np.empty((K, 3, 3))
+        ess = np.empty(K)
+        threshold = float(cfg.resample_threshold) * M
+        for i, k in enumerate(epochs):
+            k = int(k)
+            is_scan = k % oe == 0
+            if is_scan:
+                sl = slices.get(k)
+                if sl is None:
+                    self.scan(k, empty_idx, empty_z)
+                else:
+                    self.scan(k, lm_index[sl], z_all[sl])
+                self.w = normalise_log_weights(self.logw)
+            w = self.w
+            ess[i] = 1.0 / (w @ w)
+            pose_mean[i], pose_cov[i] = pose_moments(w, self.pose, self.report_cov(k, is_scan))
+            if is_scan and ess[i] < threshold:
+                self.resample()
+            if i + 1 < K:
+                self.propagate(k, int(epochs[i + 1]))
+        idx, lmean, lcov = map_moments(self.w, self.lm_mean, self.lm_cov, self.seen)
+        wall = time.perf_counter() - t0
+        return Estimate(
+            estimator=self.name,
+            config=dataclasses.asdict(cfg),
+            log_sha256=log.sha256,
+            epochs=epochs,
+            pose_mean=pose_mean,
+            pose_cov=pose_cov,
+            landmark_ids=np.asarray(log.landmark_ids)[idx].astype(np.int64),
+            landmark_mean=lmean,
+            landmark_cov=lcov,
+            ess=ess,
+            wall_time_s=wall,
+            n_resamples=self.n_resamples,
+            nis_step=np.asarray(self.nis_step, dtype=np.int64),
+            nis_value=np.asarray(self.nis_value, dtype=float),
+            info={
+                "n_particles": M,
+                "n_scans": int(np.count_nonzero(epochs % oe == 0)),
+                "n_resamples": self.n_resamples,
+                "n_landmark_updates": self.n_updates,
+                "n_landmark_inits": self.n_inits,
+                "min_ess": float(ess.min()),
+                "mean_ess": float(ess.mean()),
+                "nis": "mixture (moment-matched predictive of the weighted particles), per known landmark",
+            },
+        )

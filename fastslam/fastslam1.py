@@ -1,0 +1,69 @@
+"""FastSLAM 1.0 (Montemerlo et al. 2002), all particles at once.
+
+* Control step k: every particle samples its own control u_k + L_Q e (L_Q the lower Cholesky factor
+  of the assumed control covariance Q, e ~ N(0, I_2)) and moves with the log's motion model.
+* Scan at step k, observation by observation in log order: a landmark seen before gets an EKF
+  update in every particle (Joseph form) and the particle's log weight gains
+  log N(innovation; 0, H_l P H_l^T + R); a new landmark is initialised from the particle's pose
+  with the inverse sensor model and covariance G_z R G_z^T.
+
+Draws (child stream ``motion`` of ``rng.spawn(2)``): for every control step k = 0..T-1 in order,
+M x 2 standard normals, particle-major (particle i's two numbers are e[k, i, 0:2]). Resampling draws
+from the child stream ``resample`` (see :mod:`fastslam.resampling` for each scheme's draws).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from datasets import Estimate, Log
+
+from .core import NormalStream, ParticleFilterRun, block_rows, check_common, landmark_init, landmark_update
+
+
+@dataclass(frozen=True)
+class FastSLAM1:
+    n_particles: int = 100
+    resample_threshold: float = 0.75
+    resampler: str = "systematic"
+
+    def __post_init__(self):
+        check_common(self)
+
+    def run(self, log: Log, rng: np.random.Generator) -> Estimate:
+        return _FS1Run(self, log, rng).execute()
+
+
+class _FS1Run(ParticleFilterRun):
+    name = "fastslam1"
+
+    def __init__(self, cfg, log, rng):
+        super().__init__(cfg, log, rng)
+        self.normals = NormalStream(self.motion_rng, (self.M, 2), block_rows(self.M, 2))
+        self.LQt = np.linalg.cholesky(self.Q).T
+        self.controls = np.asarray(log.controls, dtype=float)
+
+    def scan(self, k, lm_idx, z):
+        seen, R = self.seen, self.R
+        for j, zj in zip(lm_idx.tolist(), z, strict=True):
+            if seen[j]:
+                ll, vr, vb, s00, s01, s11 = landmark_update(self.pose, self.lm_mean, self.lm_cov, j, zj, R)
+                self.record_nis(k, vr, vb, s00, s01, s11)
+                self.logw += ll
+                self.n_updates += 1
+            else:
+                landmark_init(self.pose, self.lm_mean, self.lm_cov, j, zj, R)
+                seen[j] = True
+                self.n_inits += 1
+
+    def propagate(self, k0, k1):
+        n = k1 - k0
+        e = self.normals.take(n)  # (n, M, 2)
+        u = self.controls[k0:k1, None, :] + e @ self.LQt
+        step = self.model.step
+        pose = self.pose
+        for j in range(n):
+            pose = step(pose, u[j])
+        self.pose = pose

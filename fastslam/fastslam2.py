@@ -1,0 +1,284 @@
+"""FastSLAM 2.0 (Montemerlo et al. 2003; Bailey's reference structure), all particles at once.
+
+* Control step k: each particle's pose mean moves with the logged (noisy) control, no sampling, and
+  its pose covariance propagates, P <- F P F^T + G_u Q G_u^T (Jacobians of the log's motion model).
+* Scan at step k:
+
+  1. proposal (``proposal=True``): for each landmark seen before this scan, in log order, at the
+     current proposal mean: S_f = H_l P_l H_l^T + R, S = H_v P H_v^T + S_f; with
+     ``weighting="marginal"`` the log weight gains log N(innovation; 0, S) (before this landmark
+     refines the proposal); the proposal is refined with the gain K = P H_v^T S^-1 (mean += K v,
+     P <- (I - K H_v) P (I - K H_v)^T + K S_f K^T, Joseph form; equal to the information form
+     (H_v^T S_f^-1 H_v + P^-1)^-1 of the paper);
+  2. the pose is sampled, x_s = mean + L e with L the lower Cholesky factor of P (with no known
+     landmark in the scan P is the propagated covariance);
+  3. the landmark EKFs are updated from x_s (FastSLAM 1.0's update), new landmarks initialised
+     from x_s; with ``weighting="ratio"`` (Bailey) the log weight gains
+     log [prod_j N(z_j - h(x_s, m_j); 0, S_f(x_s)) x N(x_s; prior) / N(x_s; proposal)], the
+     likelihood from the same updates' innovations (landmarks known before the scan), prior and
+     proposal the propagated and refined Gaussians (the ratio is 1 for a particle whose propagated
+     covariance is exactly zero, i.e. at a scan at step 0);
+  4. the pose covariance is reset to zero.
+
+``proposal=False`` is a deliberately degraded variant for negative controls: no refinement, the pose
+is sampled from the propagated covariance and weighted by the likelihood at the sample (the
+correct weight for that proposal); ``weighting`` is then ignored.
+
+Draws (child stream ``motion`` of ``rng.spawn(2)``): at every scan step, in order, M x 3 standard
+normals, particle-major (particle i's three numbers are e[s, i, 0:3]); nothing at control steps.
+Resampling draws from the child stream ``resample``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from datasets import Estimate, Log, wrap_angle
+
+from .core import (
+    LOG2PI,
+    NormalStream,
+    ParticleFilterRun,
+    block_rows,
+    check_common,
+    gauss_loglik,
+    innovation_cov,
+    landmark_init,
+    landmark_update,
+    predict_observation,
+)
+
+WEIGHTINGS = ("marginal", "ratio")
+
+
+@dataclass(frozen=True)
+class FastSLAM2:
+    n_particles: int = 100
+    resample_threshold: float = 0.75
+    resampler: str = "systematic"
+    weighting: str = "marginal"
+    proposal: bool = True
+
+    def __post_init__(self):
+        check_common(self)
+        if self.weighting not in WEIGHTINGS:
+            raise ValueError(f"weighting must be one of {', '.join(WEIGHTINGS)}, got {self.weighting!r}")
+        if not isinstance(self.proposal, bool | np.bool_):
+            raise ValueError(f"proposal must be true or false, got {self.proposal!r}")
+
+    def run(self, log: Log, rng: np.random.Generator) -> Estimate:
+        return _FS2Run(self, log, rng).execute()
+
+
+def chol3(P):
+    """Lower Cholesky factors of a stack of symmetric PSD 3x3 matrices (..., 3, 3), closed form.
+
+    Non-positive pivots (singular directions, e.g. the zero covariance at the start) give zero
+    columns, so L L^T = P still holds for PSD input. Returns L and its diagonal (..., 3)."""
+    p00, p10, p11 = P[..., 0, 0], P[..., 1, 0], P[..., 1, 1]
+    p20, p21, p22 = P[..., 2, 0], P[..., 2, 1], P[..., 2, 2]
+    l00 = np.sqrt(np.maximum(p00, 0.0))
+    inv0 = np.divide(1.0, l00, out=np.zeros_like(l00), where=l00 > 0)
+    l10 = p10 * inv0
+    l20 = p20 * inv0
+    l11 = np.sqrt(np.maximum(p11 - l10 * l10, 0.0))
+    inv1 = np.divide(1.0, l11, out=np.zeros_like(l11), where=l11 > 0)
+    l21 = (p21 - l20 * l10) * inv1
+    l22 = np.sqrt(np.maximum(p22 - l20 * l20 - l21 * l21, 0.0))
+    L = np.zeros(P.shape)
+    L[..., 0, 0] = l00
+    L[..., 1, 0] = l10
+    L[..., 1, 1] = l11
+    L[..., 2, 0] = l20
+    L[..., 2, 1] = l21
+    L[..., 2, 2] = l22
+    return L, np.stack([l00, l11, l22], axis=-1)
+
+
+def gauss3_logpdf_chol(d, L, diag):
+    """log N(d; 0, L L^T) for d (M, 3) with lower-triangular L (M, 3, 3) of positive diagonal."""
+    y0 = d[:, 0] / diag[:, 0]
+    y1 = (d[:, 1] - L[:, 1, 0] * y0) / diag[:, 1]
+    y2 = (d[:, 2] - L[:, 2, 0] * y0 - L[:, 2, 1] * y1) / diag[:, 2]
+    return -0.5 * (y0 * y0 + y1 * y1 + y2 * y2) - np.log(diag).sum(axis=1) - 1.5 * LOG2PI
+
+
+def _heading_shear(F) -> bool:
+    """True when F (..., 3, 3) has the form I + f e_phi^T (only the heading column off the identity),
+    as for planar models whose position increment depends on the heading alone (bicycle, unicycle)."""
+    return bool(np.all(F[..., :, :2] == _EYE32) and np.all(F[..., 2, 2] == 1.0))
+
+
+_EYE32 = np.eye(3)[:, :2]
+_PACK = ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))
+
+
+def _propagate_shear(P0, F, G, Q):
+    """n steps of P <- F_j P F_j^T + G_j Q G_j^T for F_j = I + f_j e_phi^T, in closed form.
+
+    Products of such F add their heading columns: F_{n-1}...F_{j+1} = I + C_j e_phi^T with C_j the
+    suffix sum of f, so P_n = T(P_0; C_-1) + sum_j T(G_j Q G_j^T; C_j) with the shear
+    T(P; f) = (I + f e_phi^T) P (I + f e_phi^T)^T, written out entry by entry. F (n, M, 3, 3),
+    G (n, M, 3, 2), P0 (M, 3, 3); returns P_n (M, 3, 3)."""
+    f = F[..., :2, 2]  # (n, M, 2)
+    suffix = np.cumsum(f[::-1], axis=0)[::-1]  # suffix[j] = sum_{i >= j} f_i
+    C = np.zeros_like(f)
+    C[:-1] = suffix[1:]
+    q00, q01, q11 = Q[0, 0], Q[0, 1], Q[1, 1]
+    g0, g1 = G[..., 0], G[..., 1]  # (n, M, 3)
+    h0 = q00 * g0 + q01 * g1
+    h1 = q01 * g0 + q11 * g1
+    # packed G Q G^T entries (n, M) in the order of _PACK
+    gqg = [g0[..., a] * h0[..., b] + g1[..., a] * h1[..., b] for a, b in _PACK]
+    acc = [_shear_entry(gqg, C[..., 0], C[..., 1], i).sum(axis=0) for i in range(6)]
+    p0 = [P0[:, a, b] for a, b in _PACK]
+    tot = suffix[0]
+    P = np.empty_like(P0)
+    for i, (a, b) in enumerate(_PACK):
+        v = _shear_entry(p0, tot[:, 0], tot[:, 1], i) + acc[i]
+        P[:, a, b] = v
+        P[:, b, a] = v
+    return P
+
+
+def _shear_entry(p, f0, f1, i):
+    """Entry i (order of _PACK) of T(P; f) from the packed entries p of symmetric P."""
+    p00, p01, p02, p11, p12, p22 = p
+    if i == 0:
+        return p00 + f0 * (2.0 * p02 + f0 * p22)
+    if i == 1:
+        return p01 + f0 * p12 + f1 * p02 + f0 * f1 * p22
+    if i == 2:
+        return p02 + f0 * p22
+    if i == 3:
+        return p11 + f1 * (2.0 * p12 + f1 * p22)
+    if i == 4:
+        return p12 + f1 * p22
+    return p22
+
+
+class _FS2Run(ParticleFilterRun):
+    name = "fastslam2"
+
+    def __init__(self, cfg, log, rng):
+        super().__init__(cfg, log, rng)
+        M = self.M
+        self.Pv = np.zeros((M, 3, 3))
+        self.normals = NormalStream(self.motion_rng, (M, 3), block_rows(M, 3))
+        self.controls = np.asarray(log.controls, dtype=float)
+        self.eye = np.eye(3)
+        self.shear = None  # F has the heading-shear form (decided on the first segment)
+
+    # -------------------------------------------------------------------------------- motion
+    def propagate(self, k0, k1):
+        n = k1 - k0
+        step = self.model.step
+        controls = self.controls
+        buf = np.empty((n, self.M, 3))
+        pose = self.pose
+        for j in range(n):
+            buf[j] = pose
+            pose = step(pose, controls[k0 + j])
+        self.pose = pose
+        F, G = self.model.jacobians(buf, controls[k0:k1, None, :])
+        if self.shear is None:
+            self.shear = _heading_shear(F)
+        if self.shear and _heading_shear(F[0]):
+            self.Pv = _propagate_shear(self.Pv, F, G, self.Q)
+            return
+        GQG = (G @ self.Q) @ G.swapaxes(-1, -2)
+        Ft = F.swapaxes(-1, -2)
+        P = self.Pv
+        tmp = np.empty_like(P)
+        for j in range(n):
+            np.matmul(F[j], P, out=tmp)
+            np.matmul(tmp, Ft[j], out=P)
+            P += GQG[j]
+
+    def report_cov(self, k, is_scan):
+        return None if is_scan else self.Pv
+
+    def resample_extra(self, idx):
+        self.Pv = self.Pv[idx]
+
+    # ---------------------------------------------------------------------------------- scan
+    def scan(self, k, lm_idx, z):
+        cfg, R, seen = self.cfg, self.R, self.seen
+        lm_list = lm_idx.tolist()
+        known = [seen[j] for j in lm_list]
+        Pv = self.Pv
+        Pv = 0.5 * (Pv + Pv.swapaxes(1, 2))
+        xv = self.pose.copy()
+        ratio = cfg.weighting == "ratio" or not cfg.proposal
+        if ratio and cfg.proposal:
+            xv0 = xv.copy()
+            Pv0 = Pv.copy()
+        for j, zj, kn in zip(lm_list, z, known, strict=True):
+            if not kn:
+                continue
+            x, y, phi = xv[:, 0], xv[:, 1], xv[:, 2]
+            P = self.lm_cov[:, j]
+            d, bearing, a, b, c, e = predict_observation(x, y, phi, self.lm_mean[:, j, 0], self.lm_mean[:, j, 1])
+            vr = zj[0] - d
+            vb = wrap_angle(zj[1] - bearing)
+            f00, f01, f11 = innovation_cov(a, b, c, e, P[:, 0], P[:, 1], P[:, 2], R)[:3]
+            # u0 = P_v h0^T, u1 = P_v h1^T with h0 = (-a, -b, 0), h1 = (-c, -e, -1)
+            u0 = -(Pv[:, :, 0] * a[:, None] + Pv[:, :, 1] * b[:, None])
+            u1 = -(Pv[:, :, 0] * c[:, None] + Pv[:, :, 1] * e[:, None] + Pv[:, :, 2])
+            s00 = f00 - (a * u0[:, 0] + b * u0[:, 1])
+            s01 = f01 - (a * u1[:, 0] + b * u1[:, 1])
+            s11 = f11 - (c * u1[:, 0] + e * u1[:, 1] + u1[:, 2])
+            self.record_nis(k, vr, vb, s00, s01, s11)
+            ll, i00, i01, i11 = gauss_loglik(vr, vb, s00, s01, s11)
+            if not ratio:
+                self.logw += ll
+            if not cfg.proposal:
+                continue
+            kr = u0 * i00[:, None] + u1 * i01[:, None]  # K[:, :, 0]
+            kb = u0 * i01[:, None] + u1 * i11[:, None]  # K[:, :, 1]
+            xv += kr * vr[:, None] + kb * vb[:, None]
+            xv[:, 2] = wrap_angle(xv[:, 2])
+            # Joseph form: A P A^T + K S_f K^T, A = I - K H_v, H_v rows h0, h1
+            h0 = np.stack([-a, -b, np.zeros_like(a)], axis=1)
+            h1 = np.stack([-c, -e, -np.ones_like(a)], axis=1)
+            A = self.eye - (kr[:, :, None] * h0[:, None, :] + kb[:, :, None] * h1[:, None, :])
+            Pv = A @ Pv @ A.swapaxes(1, 2)
+            krr = kr[:, :, None] * kr[:, None, :]
+            kbb = kb[:, :, None] * kb[:, None, :]
+            krb = kr[:, :, None] * kb[:, None, :]
+            Pv += f00[:, None, None] * krr + f11[:, None, None] * kbb + f01[:, None, None] * (krb + krb.swapaxes(1, 2))
+            Pv = 0.5 * (Pv + Pv.swapaxes(1, 2))
+        # sample the pose from the proposal
+        L, diag = chol3(Pv)
+        eps = self.normals.take(1)[0]  # (M, 3)
+        xs = xv + np.einsum("mij,mj->mi", L, eps)
+        xs[:, 2] = wrap_angle(xs[:, 2])
+        self.pose = xs
+        like = np.zeros(self.M) if ratio else None
+        for j, zj, kn in zip(lm_list, z, known, strict=True):
+            if seen[j]:
+                ll = landmark_update(xs, self.lm_mean, self.lm_cov, j, zj, R)[0]
+                self.n_updates += 1
+                if ratio and kn:
+                    like += ll
+            else:
+                landmark_init(xs, self.lm_mean, self.lm_cov, j, zj, R)
+                seen[j] = True
+                self.n_inits += 1
+        if ratio:
+            self.logw += like
+            if cfg.proposal:
+                # prior / proposal at the sample; 1 where the propagated covariance is exactly zero
+                L0, diag0 = chol3(Pv0)
+                ok = np.all(diag0 > 0, axis=1) & np.all(diag > 0, axis=1)
+                if ok.any():
+                    dev = xs - xv0
+                    dev[:, 2] = wrap_angle(dev[:, 2])
+                    with np.errstate(divide="ignore", invalid="ignore"):
+                        prior = gauss3_logpdf_chol(dev, L0, diag0)
+                        prop = -0.5 * np.einsum("mi,mi->m", eps, eps) - np.log(diag).sum(axis=1) - 1.5 * LOG2PI
+                    self.logw += np.where(ok, prior - prop, 0.0)
+        self.Pv = np.zeros_like(Pv)
+
