@@ -57,10 +57,10 @@ from .bootstrap import (
     as_finite_or_inf,
     binomial,
     bootstrap,
-    chi2_band,
     paired_bootstrap,
     ratio_of_medians,
 )
+from .consistency import consistency
 
 HOLDS, FAILS, INCONCLUSIVE, NOT_TESTED = "holds", "does not hold", "inconclusive", "not tested"
 LEVEL = DEFAULT_LEVEL
@@ -70,7 +70,6 @@ MAX_DIVERGENCE_SINGLE = 0.2
 MIN_SHARE_IN_BAND = 0.8
 NEES_ALPHA = 0.05
 CAP = 1e3
-NEES_CAP = 1e12
 ACCURACY = "ate_raw"
 FILTERS = ("fastslam1", "fastslam2", "ekf")
 SMOOTHERS = ("smoother", "isam2")
@@ -134,8 +133,12 @@ def combine(verdicts) -> str:
 
 
 def prepare_runs(runs: pd.DataFrame) -> pd.DataFrame:
-    """A copy with a failed run counted as diverged with undefined (+inf) errors."""
+    """A copy with a failed run counted as diverged with undefined (+inf) errors, and pandas' nullable
+    string columns as plain objects (None for missing)."""
     r = runs.copy()
+    for col in r.columns:
+        if isinstance(r[col].dtype, pd.StringDtype):
+            r[col] = r[col].astype(object).where(r[col].notna(), None)
     if "status" in r:
         failed = r["status"].astype(str) != "ok"
     else:
@@ -196,20 +199,26 @@ def paired(runs, regime, label_a, label_b, metric=ACCURACY):
 
 
 def nees_matrix(series: pd.DataFrame, regime: str, label: str):
-    """(trials, epochs, N x K pose-NEES matrix) on the epochs every run reports; NaN -> capped inf."""
+    """(trials, epochs, N x K pose-NEES matrix); undefined NEES (NaN, e.g. the known start) stays NaN
+    and epochs where no run is defined are dropped."""
     s = series[(series["regime"] == regime) & (series["label"] == label)]
     if s.empty:
         return np.array([], dtype=int), np.array([], dtype=int), np.zeros((0, 0))
-    m = s.pivot_table(index="trial", columns="epoch", values="pose_nees", aggfunc="first")
-    m = m.dropna(axis=1, how="any") if m.shape[0] > 1 else m
-    a = np.minimum(as_finite_or_inf(m.to_numpy(dtype=float)), NEES_CAP)
-    return m.index.to_numpy(), m.columns.to_numpy(), a
+    m = s.pivot_table(index="trial", columns="epoch", values="pose_nees", aggfunc="first", dropna=False)
+    a = m.to_numpy(dtype=float)
+    keep = np.isfinite(a).any(axis=0)
+    return m.index.to_numpy(), m.columns.to_numpy()[keep], a[:, keep]
 
 
 def anees(nees: np.ndarray, dof: int = 3, alpha: float = NEES_ALPHA):
-    """ANEES per epoch over the N runs (rows) of ``nees`` and its two-sided chi-square band."""
-    n = nees.shape[0]
-    return nees.mean(axis=0), chi2_band(n, dof, alpha)
+    """ANEES per epoch over the runs (rows) of ``nees`` and the band, per validation.consistency
+    (runs with an undefined NEES at an epoch are left out there).
+
+    Returns (anees, lower, upper) over the epochs where some run is defined.
+    """
+    c = consistency(nees, dof, alpha)
+    has = c.n_runs > 0
+    return c.anees[has], c.lower[has], c.upper[has]
 
 
 def block_means(indicator: np.ndarray, rng: np.random.Generator, n_boot: int = N_BOOT, block: int | None = None):
@@ -406,15 +415,16 @@ def claim4(runs, series, rng) -> ClaimResult:
             details.append("(a) fewer than two runs with NEES: consistency not tested")
             verdicts.append(INCONCLUSIVE)
         else:
-            ane, band = anees(m)
-            inside = (ane >= band[0]) & (ane <= band[1])
+            ane, lo, hi = anees(m)
+            inside = (ane >= lo) & (ane <= hi)
             ci_a = _interval(block_means(inside, rng), n=m.shape[0])
             va = decide(ci_a, MIN_SHARE_IN_BAND, ">=")
             verdicts.append(va)
             est, ci = ci_a.estimate, (ci_a.lo, ci_a.hi)
-            details.append(f"(a) share of epochs with ANEES in [{band[0]:.3g}, {band[1]:.3g}] over {m.shape[0]} runs: "
-                           f"{ci_a.fmt()} (above {np.mean(ane > band[1]):.2f}, below {np.mean(ane < band[0]):.2f})"
-                           f" -> {va}")
+            details.append(f"(a) share of epochs with ANEES in the band (about "
+                           f"[{np.median(lo):.3g}, {np.median(hi):.3g}])"
+                           f" over {m.shape[0]} runs: {ci_a.fmt()} (above {np.mean(ane > hi):.2f}, below "
+                           f"{np.mean(ane < lo):.2f}) -> {va}")
     others = sorted(set(runs.loc[(runs.regime == NOMINAL) & (runs.label != sm), "label"]))
     if not others:
         details.append("(b) no other estimator on nominal: accuracy not compared")
@@ -457,8 +467,8 @@ def claim5(runs, series, rng) -> ClaimResult:
     diffs = []
     details = []
     for lab, (_trials, m) in mats.items():
-        ane, band = anees(m)
-        above = ane > band[1]
+        ane, _lo, hi = anees(m)
+        above = ane > hi
         third = above.size // 3
         d = block_means(above[-third:], rng) - block_means(above[:third], rng)
         diffs.append(d)

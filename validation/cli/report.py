@@ -1,0 +1,22 @@
+"""``fastslam-bench report DIR -o REPORT_DIR``: the HTML + Markdown report of a sweep."""
+
+from __future__ import annotations
+
+
+def register(sub):
+    p = sub.add_parser("report", help="write the HTML/Markdown report (figures, claims table) of a sweep")
+    p.add_argument("sweep_dir", metavar="DIR", help="sweep directory (runs.parquet, series.parquet, estimates/)")
+    p.add_argument("-o", "--output", metavar="REPORT_DIR", help="report directory (default: DIR/report)")
+    p.add_argument("--seed", type=int, default=None, help="seed of the bootstrap intervals (default: fixed)")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from pathlib import Path
+
+    from ..report import DEFAULT_SEED, build_report
+
+    out = args.output or str(Path(args.sweep_dir) / "report")
+    index = build_report(args.sweep_dir, out, seed=DEFAULT_SEED if args.seed is None else args.seed)
+    print(f"report: {index}")
+    return 0

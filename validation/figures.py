@@ -1,0 +1,326 @@
+"""The report's figures (matplotlib, Agg backend, PNG). Each function draws from the store's tables or
+the kept estimate files and returns the paths it wrote ([] when the sweep lacks the data it needs).
+
+Intervals are percentile bootstraps across seeds (``validation.bootstrap``) from a seeded Generator.
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
+from matplotlib.collections import LineCollection  # noqa: E402
+
+from .bootstrap import binomial, bootstrap  # noqa: E402
+from .claims import ACCURACY, CAP, DEFAULT_WEIGHTING, ladder_regimes, nees_matrix, pick_label  # noqa: E402
+from .consistency import consistency  # noqa: E402
+
+DPI = 80
+COLORS = {"fastslam1": "tab:red", "fastslam2": "tab:blue", "ekf": "tab:green", "smoother": "tab:purple",
+          "isam2": "tab:brown"}
+
+
+def slug(text: str) -> str:
+    return re.sub(r"[^A-Za-z0-9_.-]+", "_", str(text)).strip("_") or "x"
+
+
+def _color(est: str, weighting=None) -> str:
+    if est == "fastslam2" and weighting and weighting != DEFAULT_WEIGHTING:
+        return "tab:cyan"
+    return COLORS.get(est, "tab:gray")
+
+
+def _save(fig, path: Path) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=DPI)
+    plt.close(fig)
+    return path
+
+
+def _grid(n: int, ncols: int = 4):
+    ncols = max(1, min(ncols, n))
+    nrows = int(np.ceil(n / ncols))
+    return nrows, ncols
+
+
+def ellipse_lines(means: np.ndarray, covs: np.ndarray, k: float = 2.0, n: int = 40) -> list[np.ndarray]:
+    """k-sigma ellipses of 2-D Gaussians as closed polylines (non-PD or non-finite covariances skipped)."""
+    t = np.linspace(0, 2 * np.pi, n)
+    circle = np.stack([np.cos(t), np.sin(t)])
+    out = []
+    for m, c in zip(means, covs, strict=True):
+        if not (np.all(np.isfinite(m)) and np.all(np.isfinite(c))):
+            continue
+        w, v = np.linalg.eigh(0.5 * (c + c.T))
+        if w.min() <= 0:
+            continue
+        out.append((m[:, None] + k * (v * np.sqrt(w)) @ circle).T)
+    return out
+
+
+# ------------------------------------------------------------------------------------ trajectories
+
+
+def trajectories(out: Path, regime: str, items: list, title: str = "") -> list[Path]:
+    """One panel per estimator: true path and landmarks against the estimated path and the landmark
+    estimates with 2-sigma ellipses. ``items``: list of (label, estimator, log, estimate)."""
+    if not items:
+        return []
+    nrows, ncols = _grid(len(items))
+    fig, axes = plt.subplots(nrows, ncols, figsize=(4.2 * ncols, 3.8 * nrows), squeeze=False)
+    for ax, (label, est_name, log, est) in zip(axes.flat, items, strict=False):
+        tp = log.true_poses
+        ax.plot(tp[:, 0], tp[:, 1], color="0.4", lw=1.0, label="true path")
+        ax.plot(log.landmarks[:, 0], log.landmarks[:, 1], "k+", ms=6, label="true landmarks")
+        pm = np.asarray(est.pose_mean)
+        ok = np.all(np.isfinite(pm[:, :2]), axis=1)
+        ax.plot(pm[ok, 0], pm[ok, 1], color=_color(est_name), lw=1.0, label="estimate")
+        lm = np.asarray(est.landmark_mean)
+        if len(lm):
+            ax.plot(lm[:, 0], lm[:, 1], ".", color="tab:orange", ms=4, label="landmark estimates")
+            ax.add_collection(LineCollection(ellipse_lines(lm, np.asarray(est.landmark_cov)), colors="tab:orange",
+                                             linewidths=0.8, label="2-sigma"))
+        ax.set_title(label, fontsize=9)
+        ax.set_aspect("equal", adjustable="box")
+        ax.tick_params(labelsize=7)
+        lo = np.nanmin(np.vstack([tp[:, :2], log.landmarks]), axis=0)
+        hi = np.nanmax(np.vstack([tp[:, :2], log.landmarks]), axis=0)
+        pad = 0.15 * (hi - lo).max()
+        ax.set_xlim(lo[0] - pad, hi[0] + pad)
+        ax.set_ylim(lo[1] - pad, hi[1] + pad)
+    for ax in list(axes.flat)[len(items):]:
+        ax.axis("off")
+    axes.flat[0].legend(fontsize=6, loc="best")
+    fig.suptitle(title or f"Trajectories and maps, regime {regime} (representative seed)", fontsize=10)
+    fig.tight_layout()
+    return [_save(fig, out / f"trajectories_{slug(regime)}.png")]
+
+
+# ------------------------------------------------------------------------------------ particle counts
+
+
+def _particle_curves(runs, regime):
+    """[(name, estimator, weighting, [(M, label)])] for FS1 and FS2 per weighting on ``regime``."""
+    r = runs[(runs.regime == regime) & runs.estimator.isin(["fastslam1", "fastslam2"])]
+    curves = []
+    for est in ("fastslam1", "fastslam2"):
+        sub = r[r.estimator == est]
+        weightings = [None] if est == "fastslam1" else sorted(set(sub.weighting.dropna()) or {DEFAULT_WEIGHTING})
+        for w in weightings:
+            pts = []
+            for m in sorted(set(sub.n_particles.dropna().astype(int))):
+                lab = pick_label(runs, est, m, w, regime)
+                if lab is not None:
+                    pts.append((m, lab))
+            if pts:
+                name = "FS1" if est == "fastslam1" else f"FS2 ({w})"
+                curves.append((name, est, w, pts))
+    return curves
+
+
+def versus_particles(out: Path, runs, rng) -> list[Path]:
+    """Median ATE and final position error against the particle count, per regime, bootstrap CIs."""
+    regimes = [reg for reg in sorted(set(runs.regime)) if _particle_curves(runs, reg)]
+    regimes = [reg for reg in regimes if any(len(c[3]) >= 2 for c in _particle_curves(runs, reg))]
+    if not regimes:
+        return []
+    metrics = [(ACCURACY, "ATE [m]"), ("final_position_error", "final position error [m]")]
+    fig, axes = plt.subplots(len(regimes), 2, figsize=(10, 3.2 * len(regimes)), squeeze=False)
+    for i, reg in enumerate(regimes):
+        for j, (col, name) in enumerate(metrics):
+            ax = axes[i, j]
+            for cname, est, w, pts in _particle_curves(runs, reg):
+                ms, med, lo, hi = [], [], [], []
+                for m, lab in pts:
+                    v = runs.loc[(runs.regime == reg) & (runs.label == lab), col].to_numpy(dtype=float)
+                    ci = bootstrap(np.minimum(v, CAP), rng)
+                    ms.append(m)
+                    med.append(ci.estimate)
+                    lo.append(ci.lo)
+                    hi.append(ci.hi)
+                med, lo, hi = map(np.asarray, (med, lo, hi))
+                ax.errorbar(ms, med, yerr=[med - lo, hi - med], marker="o", capsize=3, color=_color(est, w),
+                            label=cname)
+            for est in ("ekf", "smoother"):
+                lab = pick_label(runs, est, regime=reg)
+                if lab:
+                    v = runs.loc[(runs.regime == reg) & (runs.label == lab), col].to_numpy(dtype=float)
+                    ax.axhline(np.median(np.minimum(v, CAP)), color=_color(est), ls="--", lw=1, label=f"{lab} (median)")
+            ax.set_xscale("log")
+            ax.set_yscale("log")
+            ax.set_xlabel("particles")
+            ax.set_ylabel(name)
+            ax.set_title(f"{reg}: {name.split(' [')[0]} vs particles (median, 95% CI)", fontsize=9)
+            ax.grid(True, which="both", alpha=0.3)
+            ax.legend(fontsize=7)
+    fig.tight_layout()
+    return [_save(fig, out / "error_vs_particles.png")]
+
+
+# ------------------------------------------------------------------------------------ the ladder
+
+
+def ladder(out: Path, runs, rng) -> list[Path]:
+    """Median ATE and divergence rate against the motion-noise scale (nominal sensor noise), FS1 against
+    FS2 in both weightings, at 100 particles (or the largest count on every rung)."""
+    lad = ladder_regimes(runs)
+    if lad["motion_scale"].nunique() < 2:
+        return []
+    curves = []
+    counts = sorted(set(runs.loc[runs.estimator.isin(["fastslam1", "fastslam2"]), "n_particles"].dropna().astype(int)))
+    order = ([100] if 100 in counts else []) + sorted((m for m in counts if m != 100), reverse=True)
+    for est, ws in (("fastslam1", [None]), ("fastslam2", sorted(set(runs.loc[runs.estimator == "fastslam2",
+                                                                               "weighting"].dropna())) or [None])):
+        for w in ws:
+            for m in order:
+                pts = [(float(row.motion_scale), row.regime, pick_label(runs, est, m, w, row.regime))
+                       for row in lad.itertuples()]
+                pts = [p for p in pts if p[2] is not None]
+                if len({p[0] for p in pts}) >= 2:
+                    curves.append((f"{'FS1' if est == 'fastslam1' else 'FS2'}-M{m}" + (f" ({w})" if w else ""),
+                                   est, w, pts))
+                    break
+    if not curves:
+        return []
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4), squeeze=False)
+    for name, est, w, pts in curves:
+        xs, med, lo, hi, dr, dlo, dhi = [], [], [], [], [], [], []
+        for x, reg, lab in sorted(pts):
+            sel = runs[(runs.regime == reg) & (runs.label == lab)]
+            ci = bootstrap(np.minimum(sel[ACCURACY].to_numpy(dtype=float), CAP), rng)
+            b = binomial(int(sel.diverged.sum()), len(sel))
+            xs.append(x)
+            med.append(ci.estimate)
+            lo.append(ci.lo)
+            hi.append(ci.hi)
+            dr.append(b.estimate)
+            dlo.append(b.lo)
+            dhi.append(b.hi)
+        med, lo, hi, dr, dlo, dhi = map(np.asarray, (med, lo, hi, dr, dlo, dhi))
+        axes[0, 0].errorbar(xs, med, yerr=[med - lo, hi - med], marker="o", capsize=3, color=_color(est, w), label=name)
+        axes[0, 1].errorbar(xs, dr, yerr=[dr - dlo, dhi - dr], marker="o", capsize=3, color=_color(est, w), label=name)
+    axes[0, 0].set_yscale("log")
+    axes[0, 0].set_ylabel("ATE [m] (median, 95% CI)")
+    axes[0, 1].set_ylabel("divergence rate (Wilson 95% CI)")
+    axes[0, 1].set_ylim(-0.02, 1.02)
+    for ax in axes.flat:
+        ax.set_xscale("log")
+        ax.set_xlabel("motion-noise scale (x nominal), nominal sensor noise")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=7)
+    fig.suptitle("FS1 against FS2 as motion noise grows relative to measurement noise", fontsize=10)
+    fig.tight_layout()
+    return [_save(fig, out / "ladder.png")]
+
+
+# ------------------------------------------------------------------------------------ ANEES
+
+
+def anees_vs_time(out: Path, runs, series) -> list[Path]:
+    """Average pose NEES against time with the two-sided 95% chi-square band (log y), one figure per
+    regime, one panel per estimator."""
+    if series is None or series.empty:
+        return []
+    paths = []
+    for reg in sorted(set(series.regime)):
+        labels = sorted(set(series.loc[series.regime == reg, "label"]))
+        panels = []
+        for lab in labels:
+            trials, epochs, m = nees_matrix(series, reg, lab)
+            if m.size == 0:
+                continue
+            c = consistency(m, 3, 0.05)
+            t = series.loc[(series.regime == reg) & (series.label == lab)].groupby("epoch")["time_s"].first()
+            panels.append((lab, t.reindex(epochs).to_numpy(dtype=float), c))
+        if not panels:
+            continue
+        nrows, ncols = _grid(len(panels))
+        fig, axes = plt.subplots(nrows, ncols, figsize=(4 * ncols, 2.8 * nrows), squeeze=False)
+        for ax, (lab, t, c) in zip(axes.flat, panels, strict=False):
+            est = runs.loc[runs.label == lab, "estimator"]
+            color = _color(est.iloc[0] if len(est) else "")
+            ax.fill_between(t, c.lower, c.upper, color="0.85", label="95% band")
+            a = np.where(np.isfinite(c.anees) & (c.anees > 0), c.anees, np.nan)
+            ax.plot(t, a, color=color, lw=0.8, label="ANEES")
+            ax.axhline(3.0, color="k", lw=0.5, ls=":")
+            ax.set_yscale("log")
+            ax.set_title(f"{lab}: inside {c.share_inside:.0%}, above {c.share_above:.0%} "
+                         f"(N={int(c.n_runs.max())})", fontsize=8)
+            ax.set_xlabel("time [s]", fontsize=8)
+            ax.tick_params(labelsize=7)
+        for ax in list(axes.flat)[len(panels):]:
+            ax.axis("off")
+        axes.flat[0].legend(fontsize=6)
+        fig.suptitle(f"Average pose NEES (3 dof) against time, regime {reg}", fontsize=10)
+        fig.tight_layout()
+        paths.append(_save(fig, out / f"anees_{slug(reg)}.png"))
+    return paths
+
+
+# ------------------------------------------------------------------------------------ distributions
+
+
+def _label_order(runs, regime):
+    r = runs[runs.regime == regime]
+    key = r.groupby("label").agg(est=("estimator", "first"), m=("n_particles", "first"))
+    key["m"] = pd.to_numeric(key["m"], errors="coerce").astype(float)
+    order = {"fastslam1": 0, "fastslam2": 1, "ekf": 2, "smoother": 3, "isam2": 4}
+    return sorted(key.index, key=lambda lab: (order.get(key.loc[lab, "est"], 9),
+                                              np.nan_to_num(float(key.loc[lab, "m"]), nan=0.0), lab))
+
+
+def distributions(out: Path, runs) -> list[Path]:
+    """Box plots of ATE and map RMSE per estimator, one row per regime."""
+    regimes = sorted(set(runs.regime))
+    if not regimes:
+        return []
+    fig, axes = plt.subplots(len(regimes), 2, figsize=(12, 3.4 * len(regimes)), squeeze=False)
+    for i, reg in enumerate(regimes):
+        labels = _label_order(runs, reg)
+        for j, (col, name) in enumerate([(ACCURACY, "ATE [m]"), ("map_rmse_raw", "map RMSE [m]")]):
+            ax = axes[i, j]
+            data = []
+            for lab in labels:
+                v = runs.loc[(runs.regime == reg) & (runs.label == lab), col].to_numpy(dtype=float)
+                v = np.minimum(v[~np.isnan(v)], CAP)
+                data.append(v if v.size else np.array([np.nan]))
+            ax.boxplot(data, showfliers=True)
+            ax.set_xticks(range(1, len(labels) + 1), labels, rotation=60, ha="right", fontsize=7)
+            ax.set_yscale("log")
+            ax.set_ylabel(name)
+            ax.set_title(f"{reg}: {name.split(' [')[0]}", fontsize=9)
+            ax.grid(True, axis="y", which="both", alpha=0.3)
+    fig.tight_layout()
+    return [_save(fig, out / "distributions.png")]
+
+
+def divergence(out: Path, runs) -> list[Path]:
+    """Divergence rate per estimator and regime with Wilson 95% intervals."""
+    regimes = sorted(set(runs.regime))
+    if not regimes:
+        return []
+    fig, axes = plt.subplots(1, len(regimes), figsize=(max(4.0, 3.6 * len(regimes)), 4.5), squeeze=False)
+    for ax, reg in zip(axes.flat, regimes, strict=True):
+        labels = _label_order(runs, reg)
+        rates, lo, hi, colors = [], [], [], []
+        for lab in labels:
+            sel = runs[(runs.regime == reg) & (runs.label == lab)]
+            b = binomial(int(sel.diverged.sum()), len(sel))
+            rates.append(b.estimate)
+            lo.append(b.estimate - b.lo)
+            hi.append(b.hi - b.estimate)
+            colors.append(_color(sel.estimator.iloc[0], sel.weighting.iloc[0]))
+        y = np.arange(len(labels))
+        ax.barh(y, rates, xerr=[lo, hi], color=colors, capsize=2)
+        ax.set_yticks(y, labels, fontsize=7)
+        ax.set_xlim(0, 1)
+        ax.set_title(reg, fontsize=9)
+        ax.set_xlabel("divergence rate")
+    fig.tight_layout()
+    return [_save(fig, out / "divergence.png")]
