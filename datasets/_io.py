@@ -11,6 +11,18 @@ from pathlib import Path
 import numpy as np
 
 
+def _default_mode() -> int:
+    """0o666 minus the process umask: the mode an ordinary ``open(path, "w")`` would give."""
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith("Umask:"):
+                    return 0o666 & ~int(line.split()[1], 8)
+    except OSError:
+        pass
+    return 0o644
+
+
 @contextlib.contextmanager
 def atomic_path(path, suffix=""):
     """Yield a temporary path beside ``path``; on success it is renamed onto ``path``.
@@ -28,6 +40,7 @@ def atomic_path(path, suffix=""):
         yield Path(tmp)
         with open(tmp, "rb+") as f:
             os.fsync(f.fileno())
+        os.chmod(tmp, _default_mode())  # mkstemp makes 0600; give the file the usual permissions
         os.replace(tmp, path)
     except BaseException:
         with contextlib.suppress(FileNotFoundError):
