@@ -1,0 +1,188 @@
+"""Sweep files: the schema, labels and grids, the seed policy, and bad input refused (exit 2, key named)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from datasets.errors import ConfigError
+from validation.cli import main
+from validation.profiles import list_profiles, load_profile
+from validation.registry import config_hash
+from validation.sweep import estimator_seed, load_sweep, log_seed, parse_sweep, plan, rng_from
+
+
+def course_file(tmp_path, tools):
+    c = tools.small_course()
+    p = tmp_path / "small.json"
+    p.write_text(json.dumps({"name": c.name, "landmarks": c.landmarks.tolist(), "waypoints": c.waypoints.tolist(),
+                             "landmark_ids": c.landmark_ids.tolist()}))
+    return p
+
+
+BASE = """
+name = "t"
+course = "{course}"
+seeds = 3
+root_seed = 7
+[[regimes]]
+name = "nominal"
+[[regimes]]
+name = "motion_x2"
+motion_scale = 2.0
+inflation = 1.5
+[[estimators]]
+name = "deadreckoning"
+q_scale = [1.0, 2.0]
+[[estimators]]
+name = "deadreckoning"
+label = "dr_nom"
+regimes = ["nominal"]
+"""
+
+
+def write(tmp_path, text, name="sweep.toml"):
+    p = tmp_path / name
+    p.write_text(text)
+    return p
+
+
+@pytest.fixture
+def sweep_file(tmp_path, tools):
+    return write(tmp_path, BASE.format(course=course_file(tmp_path, tools)))
+
+
+def test_parse_resolves_grid_labels_and_defaults(sweep_file):
+    cfg = load_sweep(sweep_file)
+    assert cfg.name == "t" and cfg.loops == 1 and cfg.seeds == 3 and cfg.root_seed == 7
+    assert cfg.divergence_threshold == 10.0 and cfg.keep_estimates == "first" and cfg.kind == "simulated"
+    assert [e.label for e in cfg.estimators] == ["deadreckoning-q_scale1", "deadreckoning-q_scale2", "dr_nom"]
+    assert cfg.estimators[1].config == {"q_scale": 2.0}
+    r = cfg.regimes[1]
+    assert (r.name, r.motion_scale, r.sensor_scale, r.inflation) == ("motion_x2", 2.0, 1.0, 1.5)
+    reg = r.regime()
+    assert reg.name == "motion_x2" and reg.assumed.sigma_v == pytest.approx(1.5 * reg.true.sigma_v)
+    trials, tasks = plan(cfg)
+    assert len(trials) == 6 and len(tasks) == 6 * 2 + 3  # dr_nom only on the nominal trials
+    assert trials[1].trial_id == "t0001-motion_x2-s0000" and trials[2].trial_id == "t0002-nominal-s0001"
+    assert tasks[0].task_id == "t0000-nominal-s0000--deadreckoning-q_scale1"
+    assert len({t.task_id for t in tasks}) == len(tasks)
+
+
+def test_grid_label_with_particles_and_strings(tmp_path, tools, monkeypatch):
+    import dataclasses
+
+    import validation.registry as reg
+
+    @dataclasses.dataclass(frozen=True)
+    class Fake:
+        n_particles: int = 100
+        weighting: str = "marginal"
+        resample_threshold: float = 0.75
+
+    monkeypatch.setattr(reg, "estimator_class", lambda name: Fake)
+    monkeypatch.setitem(reg.ESTIMATORS, "fake", "x:Fake")
+    doc = {"regimes": [{"name": "nominal"}],
+           "estimators": [{"name": "fake", "n_particles": [1, 100], "weighting": ["marginal", "ratio"]},
+                          {"name": "fake", "n_particles": 10, "resample_threshold": [0.5], "label": "f"}]}
+    cfg = parse_sweep(doc)
+    assert [e.label for e in cfg.estimators] == ["fake-M1-marginal", "fake-M1-ratio", "fake-M100-marginal",
+                                                 "fake-M100-ratio", "f-M10-resample_threshold0.5"]
+    doc["estimators"].append({"name": "fake", "n_particles": 1, "weighting": ["marginal"]})
+    with pytest.raises(ConfigError, match="already used"):
+        parse_sweep(doc)
+
+
+def test_seed_policy_is_independent_of_the_rest_of_the_sweep(sweep_file, tmp_path):
+    cfg = load_sweep(sweep_file)
+    trials, tasks = plan(cfg)
+    # more seeds and fewer estimators: the common trials and tasks keep their indices and streams
+    text = sweep_file.read_text().replace("seeds = 3", "seeds = 5")
+    text = text[: text.index("[[estimators]]\nname = \"deadreckoning\"\nlabel")]
+    cfg2 = load_sweep(write(tmp_path, text, "b.toml"))
+    trials2, tasks2 = plan(cfg2)
+    assert [t.trial_id for t in trials2[: len(trials)]] == [t.trial_id for t in trials]
+    by_id = {k.task_id: k for k in tasks2}
+    for k in tasks:
+        if k.task_id in by_id:
+            assert estimator_seed(7, k.trial.index, k.estimator) == estimator_seed(7, by_id[k.task_id].trial.index,
+                                                                                 by_id[k.task_id].estimator)
+    spec = tasks[0].estimator
+    h = config_hash("deadreckoning", {"q_scale": 1.0})
+    assert spec.config_hash == h
+    seed = estimator_seed(7, 3, spec)
+    assert seed == {"root": 7, "spawn_key": [3, int(h[:8], 16), int(h[8:16], 16)]}
+    a = rng_from(seed).standard_normal(4)
+    b = np.random.default_rng(np.random.SeedSequence(7, spawn_key=(3, int(h[:8], 16), int(h[8:16], 16))))
+    np.testing.assert_array_equal(a, b.standard_normal(4))
+    np.testing.assert_array_equal(rng_from(log_seed(7, 3)).standard_normal(3),
+                                  np.random.default_rng(np.random.SeedSequence(7, spawn_key=(3,))).standard_normal(3))
+    assert cfg.sweep_hash != cfg2.sweep_hash
+
+
+def test_smoke_profile_loads():
+    assert "smoke" in list_profiles()
+    cfg = load_profile("smoke")
+    assert cfg.name == "smoke" and cfg.estimators[0].name == "deadreckoning"
+    with pytest.raises(ConfigError, match="unknown profile"):
+        load_profile("no_such_profile")
+
+
+def test_mrclam_source_schema(tmp_path):
+    doc = {"source": {"kind": "mrclam", "data": str(tmp_path), "robots": [1, 3], "duration": 60.0},
+           "seeds": 2, "estimators": [{"name": "deadreckoning"}]}
+    cfg = parse_sweep(doc)
+    trials, tasks = plan(cfg)
+    assert [t.trial_id for t in trials] == ["t0000-robot1-s0000", "t0001-robot3-s0000", "t0002-robot1-s0001",
+                                            "t0003-robot3-s0001"]
+    assert trials[0].log_id == trials[2].log_id == "robot1"  # one log per robot, seeds vary the estimators
+    assert cfg.source["start"] == 0.0 and cfg.source["duration"] == 60.0
+    with pytest.raises(ConfigError, match="regimes"):
+        parse_sweep({**doc, "regimes": [{"name": "nominal"}]})
+    with pytest.raises(ConfigError, match="source.robots"):
+        parse_sweep({**doc, "source": {"kind": "mrclam", "data": "x", "robots": [6]}})
+    with pytest.raises(ConfigError, match="source.data"):
+        parse_sweep({**doc, "source": {"kind": "mrclam"}})
+    assert parse_sweep({**doc, "source": {"kind": "mrclam"}}, data=str(tmp_path)).source["data"] == str(tmp_path)
+
+
+BAD = [
+    ("name = \"x\"\n[[regimes]\n", "not valid TOML"),
+    ("colour = 3\n", "'colour'"),
+    ("[[regimes]]\nname = \"nominal\"\nspeed = 2\n[[estimators]]\nname = \"deadreckoning\"\n", "'regimes[0].speed'"),
+    ("[[regimes]]\nname = \"windy\"\n[[estimators]]\nname = \"deadreckoning\"\n", "unknown regime 'windy'"),
+    ("[[regimes]]\nname = \"nominal\"\n[[estimators]]\nname = \"kalmanix\"\n", "unknown estimator 'kalmanix'"),
+    ("[[regimes]]\nname = \"nominal\"\n[[estimators]]\nname = \"deadreckoning\"\nparticles = 3\n",
+     "'estimators[0].particles'"),
+    ("[[regimes]]\nname = \"nominal\"\n[[estimators]]\nname = \"deadreckoning\"\nregimes = [\"windy\"]\n",
+     "unknown regime 'windy'"),
+    ("seeds = 0\n[[regimes]]\nname = \"nominal\"\n[[estimators]]\nname = \"deadreckoning\"\n", "'seeds'"),
+    ("keep_estimates = \"some\"\n[[regimes]]\nname = \"nominal\"\n[[estimators]]\nname = \"deadreckoning\"\n",
+     "'keep_estimates'"),
+    ("[source]\nkind = \"lidar\"\n[[regimes]]\nname = \"nominal\"\n[[estimators]]\nname = \"deadreckoning\"\n",
+     "'source.kind'"),
+    ("[source]\nkind = \"simulated\"\ndata = \"x\"\n", "'source.data'"),
+    ("[[regimes]]\nname = \"nominal\"\n", "'estimators'"),
+    ("[[regimes]]\nname = \"nominal\"\n[[estimators]]\nname = \"deadreckoning\"\nq_scale = -1.0\n",
+     "estimators[0]"),
+]
+
+
+@pytest.mark.parametrize(("text", "named"), BAD)
+def test_bad_sweep_files_exit_2_naming_the_key(tmp_path, capsys, text, named):
+    p = write(tmp_path, text)
+    status = main(["sweep", str(p), "-o", str(tmp_path / "out")])
+    err = capsys.readouterr().err
+    assert status == 2
+    assert named in err and str(p) in err
+    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
+    assert not (tmp_path / "out").exists()
+
+
+def test_sweep_needs_exactly_one_of_file_and_profile(tmp_path, capsys):
+    assert main(["sweep", "-o", str(tmp_path / "o")]) == 2
+    assert main(["sweep", "x.toml", "--profile", "smoke", "-o", str(tmp_path / "o")]) == 2
+    assert main(["sweep", "--profile", "nope", "-o", str(tmp_path / "o")]) == 2
+    assert "unknown profile 'nope'" in capsys.readouterr().err

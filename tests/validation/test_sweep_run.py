@@ -1,0 +1,289 @@
+"""Running sweeps: executors agree bit for bit, SIGKILL + resume loses and duplicates nothing, half-written
+files are never read, failures are recorded, the table rows equal a direct run of the same seed."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from datasets import load_estimate, load_log
+from datasets.errors import ConfigError
+from validation.metrics import compute_metrics
+from validation.runner import run_estimator
+from validation.store import METRIC_COLUMNS, Store
+from validation.sweep import estimator_seed, load_sweep, log_seed, plan, rng_from, run_sweep
+
+ROOT = Path(__file__).resolve().parents[2]
+
+SWEEP = """
+name = "run_test"
+course = "{course}"
+loops = {loops}
+seeds = {seeds}
+root_seed = 99
+keep_estimates = "first"
+[[regimes]]
+name = "nominal"
+[[regimes]]
+name = "shaky"
+motion_scale = 3.0
+[[estimators]]
+name = "deadreckoning"
+q_scale = [1.0, 4.0]
+"""
+
+
+def make_sweep(tmp_path, tools, loops=1, seeds=2, name="sweep.toml", extra=""):
+    c = tools.small_course()
+    course = tmp_path / "small.json"
+    course.write_text(json.dumps({"name": c.name, "landmarks": c.landmarks.tolist(),
+                                  "waypoints": c.waypoints.tolist(), "landmark_ids": c.landmark_ids.tolist()}))
+    p = tmp_path / name
+    p.write_text(SWEEP.format(course=course, loops=loops, seeds=seeds) + extra)
+    return p
+
+
+def metric_frame(root) -> pd.DataFrame:
+    runs = pd.read_parquet(Path(root) / "runs.parquet").sort_values("task_id").reset_index(drop=True)
+    return runs
+
+
+def assert_same_metrics(a: pd.DataFrame, b: pd.DataFrame):
+    assert list(a["task_id"]) == list(b["task_id"])
+    for col in METRIC_COLUMNS + ("log_sha256", "estimator_seed", "config_hash", "status"):
+        x, y = a[col].to_numpy(), b[col].to_numpy()
+        if x.dtype.kind == "f":
+            assert np.array_equal(x.view(np.int64), y.view(np.int64)), col  # bit for bit, NaN included
+        else:
+            assert list(x) == list(y), col
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory, tools):
+    """An uninterrupted in-process run of the 2 x 2 x 2 sweep."""
+    tmp = tmp_path_factory.mktemp("ref")
+    cfg = load_sweep(make_sweep(tmp, tools))
+    summary = run_sweep(cfg, tmp / "out", workers=1, progress=False)
+    return cfg, tmp / "out", summary
+
+
+def test_sweep_store_layout_and_rows(reference):
+    cfg, root, summary = reference
+    trials, tasks = plan(cfg)
+    assert (summary.total, summary.done, summary.skipped, summary.failed) == (8, 8, 0, 0)
+    for name in ("config.json", "manifest.json", "sweep.toml", "runs.parquet", "series.parquet"):
+        assert (root / name).is_file(), name
+    manifest = json.loads((root / "manifest.json").read_text())
+    assert manifest["sweep_hash"] == cfg.sweep_hash and manifest["n_tasks"] == 8
+    assert sorted(p.stem for p in (root / "logs").glob("*.npz")) == sorted(t.log_id for t in trials)
+    assert sorted(p.stem for p in (root / "estimates").glob("*.npz")) == sorted(
+        k.task_id for k in tasks if k.trial.seed_index == 0)
+    runs = metric_frame(root)
+    assert len(runs) == 8 and runs["task_id"].is_unique
+    assert set(runs["regime"]) == {"nominal", "shaky"} and set(runs["status"]) == {"ok"}
+    assert runs.loc[runs.regime == "shaky", "motion_scale"].eq(3.0).all()
+    assert runs["n_particles"].isna().all() and runs["code_version"].str.len().gt(0).all()
+    assert runs["params"].map(json.loads).map(lambda d: d["q_scale"]).isin([1.0, 4.0]).all()
+    series = pd.read_parquet(root / "series.parquet")
+    assert len(series) == runs["n_epochs"].sum()
+    assert set(series.columns) >= {"trial", "regime", "seed_index", "estimator", "label", "config_hash", "epoch",
+                                   "time_s", "pose_nees", "position_error", "heading_error"}
+    # the larger assumed noise (q_scale 4) is more cautious: smaller NEES on the same logs
+    g = runs.groupby("label")["mean_pose_nees"].mean()
+    assert g["deadreckoning-q_scale4"] < g["deadreckoning-q_scale1"]
+
+
+def test_rows_equal_a_direct_run_with_the_same_seed(reference):
+    cfg, root, _ = reference
+    trials, tasks = plan(cfg)
+    runs = metric_frame(root).set_index("task_id")
+    k = tasks[5]
+    log = load_log(Store(root).log_path(k.trial.log_id))
+    from datasets import load_course, simulate
+
+    again = simulate(load_course(cfg.course), k.trial.spec.regime(), cfg.loops,
+                     rng_from(log_seed(cfg.root_seed, k.trial.index)), seed=log_seed(cfg.root_seed, k.trial.index))
+    assert again.sha256 == log.sha256 == runs.loc[k.task_id, "log_sha256"]
+    seed = estimator_seed(cfg.root_seed, k.trial.index, k.estimator)
+    est = run_estimator(k.estimator.name, k.estimator.params, log, rng_from(seed), seed=seed)
+    s = compute_metrics(log, est, cfg.divergence_threshold).scalars
+    for key in ("ate_raw", "ate_aligned", "mean_pose_nees", "final_position_error", "nees_share_in_band"):
+        assert s[key] == runs.loc[k.task_id, key]
+    kept = load_estimate(Store(root).estimate_path(tasks[0].task_id))
+    assert kept.seed == estimator_seed(cfg.root_seed, 0, tasks[0].estimator)
+
+
+def test_resume_skips_and_different_config_is_refused(reference, tmp_path, tools):
+    cfg, root, _ = reference
+    before = {p.name: p.stat().st_mtime_ns for p in (root / "results").iterdir()}
+    s = run_sweep(cfg, root, workers=1, progress=False)
+    assert (s.done, s.skipped, s.failed) == (0, 8, 0)
+    assert {p.name: p.stat().st_mtime_ns for p in (root / "results").iterdir()} == before
+    other = load_sweep(make_sweep(tmp_path, tools, seeds=3))
+    with pytest.raises(ConfigError, match="different sweep"):
+        run_sweep(other, root, workers=1, progress=False)
+
+
+def test_local_pool_and_dask_give_identical_tables(reference, tmp_path):
+    pytest.importorskip("distributed")
+    from distributed import Client, LocalCluster
+
+    cfg, root, _ = reference
+    s = run_sweep(cfg, tmp_path / "pool", workers=2, progress=False)
+    assert (s.done, s.failed) == (8, 0) and s.executor.startswith("local pool")
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster, \
+            Client(cluster) as client:
+        s = run_sweep(cfg, tmp_path / "dask", client=client, progress=False)
+    assert (s.done, s.failed) == (8, 0) and s.executor.startswith("dask")
+    ref = metric_frame(root)
+    assert_same_metrics(ref, metric_frame(tmp_path / "pool"))
+    assert_same_metrics(ref, metric_frame(tmp_path / "dask"))
+    sa = pd.read_parquet(root / "series.parquet").sort_values(["task_id", "epoch"]).reset_index(drop=True)
+    sb = pd.read_parquet(tmp_path / "dask" / "series.parquet").sort_values(["task_id", "epoch"]).reset_index(drop=True)
+    pd.testing.assert_frame_equal(sa, sb, check_exact=True)
+
+
+def test_sigkill_then_resume_runs_every_task_exactly_once(tmp_path, tools):
+    path = make_sweep(tmp_path, tools, loops=2, seeds=4)
+    out = tmp_path / "killed"
+    cmd = [sys.executable, "-m", "validation", "sweep", str(path), "-o", str(out), "--workers", "2", "--no-progress"]
+    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True)
+    results = out / "results"
+    deadline = time.monotonic() + 120
+    n = 0
+    while time.monotonic() < deadline and proc.poll() is None:
+        n = len([p for p in results.glob("*.json") if not p.name.startswith(".")]) if results.is_dir() else 0
+        if n >= 3:
+            break
+        time.sleep(0.002)
+    assert proc.poll() is None, f"the sweep ended before it could be killed: {proc.communicate()}"
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait(timeout=30)
+    assert proc.returncode == -signal.SIGKILL
+    done_before = len([p for p in results.glob("*.json") if not p.name.startswith(".")])
+    assert 3 <= done_before < 16
+    assert not (out / "runs.parquet").exists()
+
+    cfg = load_sweep(path)
+    s = run_sweep(cfg, out, workers=2, progress=False)
+    assert s.total == 16 and s.skipped >= done_before - 2 and s.done + s.skipped == 16 and s.failed == 0
+    resumed = metric_frame(out)
+    assert resumed["task_id"].is_unique and len(resumed) == 16
+    assert sorted(resumed["task_id"]) == sorted(k.task_id for k in plan(cfg)[1])
+    clean = run_sweep(cfg, tmp_path / "clean", workers=1, progress=False)
+    assert clean.done == 16
+    assert_same_metrics(metric_frame(tmp_path / "clean"), resumed)
+
+
+def test_half_written_and_temporary_files_are_never_read(reference, tmp_path):
+    cfg, root, _ = reference
+    import shutil
+
+    work = tmp_path / "copy"
+    shutil.copytree(root, work)
+    store = Store(work)
+    _, tasks = plan(cfg)
+    victim = tasks[2].task_id
+    full = store.result_path(victim).read_text()
+    store.result_path(victim).write_text(full[: len(full) // 2])  # a torn write
+    doc = json.loads(full)
+    doc["row"]["ate_raw"] = -1.0  # a complete-looking document under a temporary name: must be ignored
+    (work / "results" / f".{tasks[3].task_id}.json.x1y2.tmp").write_text(json.dumps(doc))
+    (work / "results" / ".orphan.json").write_text(json.dumps({**doc, "task_id": "orphan"}))
+    doc2 = json.loads(store.result_path(tasks[4].task_id).read_text())
+    store.result_path(tasks[4].task_id).write_text(json.dumps({**doc2, "complete": False}))
+    finished = store.finished(cfg.sweep_hash)
+    assert victim not in finished and tasks[4].task_id not in finished and "orphan" not in finished
+    assert len(finished) == 6
+    runs, _ = store.collect(cfg.sweep_hash)
+    assert len(runs) == 6 and (runs["ate_raw"] >= 0).all()
+    s = run_sweep(cfg, work, workers=1, progress=False)
+    assert (s.done, s.skipped) == (2, 6)
+    assert_same_metrics(metric_frame(root), metric_frame(work))
+
+
+FAILING = '''
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class Failing:
+    when: str = "always"
+
+    def run(self, log, rng):
+        raise RuntimeError("boom: estimator exploded")
+'''
+
+
+def test_failed_task_is_recorded_and_does_not_stop_the_sweep(tmp_path, tools, monkeypatch, capsys):
+    import validation.registry as reg
+    from validation.cli import main
+
+    (tmp_path / "bench_failing_est.py").write_text(FAILING)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.setitem(reg.ESTIMATORS, "failing", "bench_failing_est:Failing")
+    path = make_sweep(tmp_path, tools, seeds=1, extra='[[estimators]]\nname = "failing"\n')
+    status = main(["sweep", str(path), "-o", str(tmp_path / "out"), "--workers", "1", "--no-progress"])
+    cap = capsys.readouterr()
+    assert status == 0
+    assert "6 tasks: 6 done, 0 skipped, 2 failed" in cap.out
+    assert "boom: estimator exploded" in cap.err
+    runs = metric_frame(tmp_path / "out")
+    bad = runs[runs.estimator == "failing"]
+    assert len(bad) == 2 and (bad.status == "failed").all()
+    assert bad.error.str.contains("RuntimeError: boom").all() and bad.ate_raw.isna().all()
+    good = runs[runs.estimator == "deadreckoning"]
+    assert (good.status == "ok").all() and good.error.isna().all() and good.ate_raw.notna().all()
+    # resume skips failures unless asked to retry them
+    s = run_sweep(load_sweep(path), tmp_path / "out", workers=1, progress=False)
+    assert (s.done, s.skipped) == (0, 6)
+    s = run_sweep(load_sweep(path), tmp_path / "out", workers=1, progress=False, retry_failed=True)
+    assert (s.done, s.skipped, s.failed) == (2, 4, 2)
+
+
+def test_collect_verb_rebuilds_tables(reference, tmp_path, capsys):
+    import shutil
+
+    from validation.cli import main
+
+    _, root, _ = reference
+    work = tmp_path / "c"
+    shutil.copytree(root, work)
+    (work / "runs.parquet").unlink()
+    assert main(["collect", str(work)]) == 0
+    assert "8 of 8 tasks finished (0 failed)" in capsys.readouterr().out
+    assert_same_metrics(metric_frame(root), metric_frame(work))
+    assert main(["collect", str(tmp_path)]) == 2
+
+
+def test_metrics_and_export_verbs(reference, tmp_path, capsys):
+    from validation.cli import main
+
+    cfg, root, _ = reference
+    _, tasks = plan(cfg)
+    k = tasks[0]
+    log = Store(root).log_path(k.trial.log_id)
+    est = Store(root).estimate_path(k.task_id)
+    assert main(["metrics", str(log), str(est), "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert set(out) == {"ate_raw", "ate_aligned", "map_rmse_raw", "map_rmse_aligned", "final_position_error",
+                        "mean_pose_nees", "mean_landmark_nees", "mean_nis", "diverged"}
+    row = metric_frame(root).set_index("task_id").loc[k.task_id]
+    assert out["ate_raw"] == row["ate_raw"] and out["map_rmse_raw"] is None and out["mean_nis"] is None
+    assert main(["metrics", str(log), str(est)]) == 0
+    assert "ate_aligned" in capsys.readouterr().out
+    assert main(["export", str(log), str(est), "-o", str(tmp_path / "tum"), "--format", "tum"]) == 0
+    assert (tmp_path / "tum" / "true.tum").is_file() and (tmp_path / "tum" / "estimate.tum").is_file()
+    other_log = Store(root).log_path(tasks[-1].trial.log_id)
+    capsys.readouterr()
+    assert main(["metrics", str(other_log), str(est)]) == 2
+    assert "log_sha256" in capsys.readouterr().err
