@@ -113,3 +113,43 @@ def test_fastslam2_beats_dead_reckoning(runs, log6):
     fs2 = ate(log6, _estimate(runs, "fastslam2"))
     dr = dead_reckoning_ate(log6)
     assert fs2 < dr, (fs2, dr)
+
+
+def test_the_mrclam_profile_and_a_short_sweep(tools, tmp_path):
+    """The built-in profile parses (five robots, every estimator), and a short sweep of the same kind
+    runs through the sweep engine, which calls load_mrclam with the source's start and duration."""
+    from validation.cli import main as cli_main
+    from validation.profiles import load_profile
+    from validation.sweep import plan
+
+    if not tools.MRCLAM6.is_dir():
+        pytest.skip(f"MRCLAM Dataset 6 not found at {tools.MRCLAM6}")
+    cfg = load_profile("mrclam", data=str(tools.MRCLAM6))
+    assert cfg.source["robots"] == [1, 2, 3, 4, 5] and cfg.source["duration"] is None
+    assert {e.name for e in cfg.estimators} >= set(ESTIMATORS)
+    trials, tasks = plan(cfg)
+    assert len(trials) == 5 * cfg.seeds and len(tasks) == len(trials) * len(cfg.estimators)
+
+    toml = tmp_path / "mini.toml"
+    toml.write_text(f'''name = "mrclam_mini"
+seeds = 1
+[source]
+kind = "mrclam"
+data = "{tools.MRCLAM6.resolve()}"
+robots = [2, 5]
+start = 30.0
+duration = 20.0
+[[estimators]]
+name = "ekf"
+[[estimators]]
+name = "fastslam2"
+n_particles = 10
+''')
+    out = tmp_path / "sweep"
+    assert cli_main(["sweep", str(toml), "-o", str(out), "--workers", "1", "--no-progress"]) == 0
+    import pandas as pd
+
+    runs = pd.read_parquet(next(out.rglob("runs*.parquet")))
+    assert len(runs) == 4
+    assert set(runs["robot"]) == {2, 5}
+    assert np.all(np.isfinite(runs["ate_raw"])) and np.all(runs["ate_raw"] < 1.0)
