@@ -162,7 +162,8 @@ def _degraded(params: str) -> bool:
         p = json.loads(params) if isinstance(params, str) else dict(params or {})
     except (ValueError, TypeError):
         return False
-    return p.get("proposal", True) is False or float(p.get("sensor_noise_scale", 1.0) or 1.0) != 1.0
+    return p.get("proposal", True) is False or any(float(p.get(k, 1.0) or 1.0) != 1.0
+                                                   for k in ("sensor_noise_scale", "motion_noise_scale"))
 
 
 def pick_label(runs: pd.DataFrame, estimator: str, n_particles=None, weighting=None, regime=None):

@@ -31,7 +31,6 @@ from datasets import load_estimate, load_log
 from datasets._io import write_text_atomic
 from datasets.errors import BenchError, ConfigError
 
-from . import figures
 from .bootstrap import binomial, bootstrap
 from .claims import ACCURACY, CAP, FAILS, HOLDS, INCONCLUSIVE, NOT_TESTED, evaluate, prepare_runs
 
@@ -193,6 +192,8 @@ def claims_table(claims) -> pd.DataFrame:
 def representative_items(data: SweepData, runs: pd.DataFrame, regime: str, max_panels: int = 12):
     """(label, estimator, log, estimate) of the representative seed (lowest seed index with kept
     estimates) of ``regime``; [] if no estimate was kept."""
+    from . import figures
+
     runs = runs[runs.regime == regime]
     est_dir = data.root / "estimates"
     if runs.empty or not est_dir.is_dir():
@@ -260,6 +261,8 @@ details { margin-bottom: 0.4em; }
 
 def build_report(sweep_dir, out_dir, seed: int = DEFAULT_SEED) -> Path:
     """Write the report of ``sweep_dir`` into ``out_dir``; returns the path of index.html."""
+    from . import figures
+
     t0 = time.perf_counter()
     data = load_sweep_dir(sweep_dir)
     out = Path(out_dir)

@@ -1,0 +1,305 @@
+"""The regression gate: compare a sweep with a committed reference of metric distributions.
+
+``fastslam-bench gate DIR --reference FILE [--update]``
+
+The reference holds, per (regime, label) of a sweep (label = one estimator configuration):
+
+- ``ate`` and ``map_rmse``: the median over seeds of the raw ATE and raw map RMSE, with a 95 %
+  percentile-bootstrap interval (seeded per entry, so an entry's interval does not depend on what else
+  the sweep holds), and the per-seed values;
+- ``divergence``: diverged runs k of n (a failed run counts as diverged), with a Wilson interval;
+- ``nees_in_band``: the median over seeds of the per-run share of epochs whose pose NEES lies inside
+  the 95 % chi-square(3) band, with its bootstrap interval.
+
+A change is a **regression** (gate fails, exit 1) only when the intervals make it meaningful:
+
+- ATE / map RMSE: the new interval lies entirely above the reference interval widened by the
+  tolerance, ``new.lo > ref.hi * (1 + rel_tol) + abs_tol``;
+- divergence: the new rate is higher and Fisher's exact test (one-sided) gives p < ``alpha``;
+- NEES share in band: ``new.hi < ref.lo * (1 - rel_tol) - abs_tol``.
+
+The mirror-image conditions are reported as **improved** (the gate passes; ``--update`` adopts them).
+Entries present in only one of the two are reported as ``missing`` / ``new``, never a failure. The gate
+prints a Markdown table of what moved and by how much, and writes ``gate.md`` (every entry) and
+``gate.json`` into DIR. ``--update`` rewrites the reference from the sweep.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+import zlib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from datasets._io import write_text_atomic
+from datasets.errors import ConfigError
+
+from .bootstrap import binomial, bootstrap, fisher_greater
+from .claims import CAP, prepare_runs
+from .report import load_sweep_dir
+
+REFERENCE_SCHEMA = "fastslam-bench.gate-reference"
+REFERENCE_VERSION = 1
+DEFAULT_SETTINGS = {
+    "level": 0.95,
+    "n_boot": 2000,
+    "rel_tol": 0.10,
+    "abs_tol": {"ate": 0.02, "map_rmse": 0.02, "nees_in_band": 0.05},
+    "alpha": 0.01,
+}
+METRICS = {  # name: (runs column, direction in which larger is worse)
+    "ate": ("ate_raw", "up"),
+    "map_rmse": ("map_rmse_raw", "up"),
+    "nees_in_band": ("nees_share_in_band", "down"),
+}
+REGRESSED, IMPROVED, UNCHANGED, MISSING, NEW = "REGRESSED", "improved", "unchanged", "missing", "new"
+
+
+def _num(x):
+    x = float(x)
+    if np.isnan(x):
+        return None
+    if np.isinf(x):
+        return "inf" if x > 0 else "-inf"
+    return x
+
+
+def _unnum(x) -> float:
+    if x is None:
+        return float("nan")
+    if isinstance(x, str):
+        return float(x)
+    return float(x)
+
+
+def _entry_rng(regime: str, label: str, what: str) -> np.random.Generator:
+    return np.random.default_rng([zlib.crc32(f"{regime}\x00{label}\x00{what}".encode()), 20261213])
+
+
+def distributions(runs, settings: dict | None = None) -> dict:
+    """(regime|label) -> the entry's distributions (see the module docstring)."""
+    s = {**DEFAULT_SETTINGS, **(settings or {})}
+    runs = prepare_runs(runs)
+    out = {}
+    for (reg, lab), g in runs.groupby(["regime", "label"], sort=True):
+        e = {"regime": reg, "label": lab, "estimator": str(g["estimator"].iloc[0]),
+             "config_hash": str(g["config_hash"].iloc[0]) if "config_hash" in g else None, "n": int(len(g))}
+        for name, (col, _) in METRICS.items():
+            if col not in g:
+                continue
+            v = g.sort_values("trial")[col].to_numpy(dtype=float)
+            if name == "nees_in_band":
+                v = v[~np.isnan(v)]
+                if v.size == 0:
+                    continue
+            else:
+                v = np.minimum(v, CAP)
+                if np.all(np.isnan(v)):
+                    continue
+            ci = bootstrap(v, _entry_rng(reg, lab, name), n_boot=int(s["n_boot"]), level=float(s["level"]))
+            e[name] = {"median": _num(ci.estimate), "ci": [_num(ci.lo), _num(ci.hi)],
+                       "values": [_num(x) for x in v]}
+        k = int(g["diverged"].sum())
+        b = binomial(k, len(g), "wilson", float(s["level"]))
+        e["divergence"] = {"k": k, "n": int(len(g)), "rate": _num(b.estimate), "ci": [_num(b.lo), _num(b.hi)]}
+        out[f"{reg}|{lab}"] = e
+    return out
+
+
+def make_reference(data, settings: dict | None = None) -> dict:
+    s = {**DEFAULT_SETTINGS, **(settings or {})}
+    return {"schema": REFERENCE_SCHEMA, "version": REFERENCE_VERSION, "sweep": data.name,
+            "sweep_hash": data.manifest.get("sweep_hash"), "code_version": data.manifest.get("code_version"),
+            "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), "settings": s,
+            "entries": list(distributions(data.runs, s).values())}
+
+
+def load_reference(path) -> dict:
+    path = Path(path)
+    try:
+        doc = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise ConfigError("reference file not found (make one with --update)", path=path) from None
+    except (ValueError, UnicodeDecodeError) as e:
+        raise ConfigError(f"not valid JSON ({e})", path=path) from None
+    if not isinstance(doc, dict) or doc.get("schema") != REFERENCE_SCHEMA:
+        raise ConfigError(f"not a gate reference (schema must be {REFERENCE_SCHEMA!r})", path=path, field="schema")
+    if doc.get("version") != REFERENCE_VERSION:
+        raise ConfigError(f"unsupported version {doc.get('version')!r}", path=path, field="version")
+    if not isinstance(doc.get("entries"), list):
+        raise ConfigError("must be a list", path=path, field="entries")
+    for i, e in enumerate(doc["entries"]):
+        if not isinstance(e, dict) or not isinstance(e.get("regime"), str) or not isinstance(e.get("label"), str):
+            raise ConfigError("each entry needs string regime and label", path=path, field=f"entries[{i}]")
+    return doc
+
+
+@dataclass
+class Row:
+    regime: str
+    label: str
+    metric: str
+    status: str
+    reference: str = ""
+    new: str = ""
+    change: str = ""
+    detail: str = ""
+
+
+@dataclass
+class GateResult:
+    rows: list = field(default_factory=list)
+    notes: list = field(default_factory=list)
+
+    @property
+    def regressions(self) -> list:
+        return [r for r in self.rows if r.status == REGRESSED]
+
+    @property
+    def passed(self) -> bool:
+        return not self.regressions
+
+    def moved(self) -> list:
+        return [r for r in self.rows if r.status != UNCHANGED]
+
+
+def _fmt(x) -> str:
+    x = _unnum(x)
+    if np.isnan(x):
+        return "n/a"
+    if np.isinf(x):
+        return "inf"
+    return f"{x:.3g}"
+
+
+def _ci_text(d) -> str:
+    return f"{_fmt(d['median'])} [{_fmt(d['ci'][0])}, {_fmt(d['ci'][1])}]"
+
+
+def _rel_change(new, ref) -> str:
+    new, ref = _unnum(new), _unnum(ref)
+    if not (np.isfinite(new) and np.isfinite(ref)):
+        return "n/a"
+    if ref == 0:
+        return f"{new - ref:+.3g} (abs)"
+    return f"{100 * (new - ref) / abs(ref):+.0f}%"
+
+
+def compare(reference: dict, current: dict, settings: dict | None = None) -> GateResult:
+    s = {**DEFAULT_SETTINGS, **(reference.get("settings") or {}), **(settings or {})}
+    rel = float(s["rel_tol"])
+    abs_tol = {**DEFAULT_SETTINGS["abs_tol"], **(s.get("abs_tol") or {})}
+    alpha = float(s["alpha"])
+    ref = {f"{e['regime']}|{e['label']}": e for e in reference["entries"]}
+    res = GateResult()
+    for key in sorted(set(ref) | set(current)):
+        if key not in current:
+            e = ref[key]
+            res.rows.append(Row(e["regime"], e["label"], "all", MISSING, detail="in the reference, not in this sweep"))
+            continue
+        if key not in ref:
+            e = current[key]
+            res.rows.append(Row(e["regime"], e["label"], "all", NEW, detail="not in the reference"))
+            continue
+        r, c = ref[key], current[key]
+        if r.get("config_hash") and c.get("config_hash") and r["config_hash"] != c["config_hash"]:
+            res.notes.append(f"{key}: configuration hash differs from the reference's")
+        for name, (_, worse) in METRICS.items():
+            if name not in r or name not in c:
+                if name in r or name in c:
+                    res.rows.append(Row(r["regime"], r["label"], name, MISSING if name in r else NEW,
+                                        detail="metric undefined on one side"))
+                continue
+            rlo, rhi = _unnum(r[name]["ci"][0]), _unnum(r[name]["ci"][1])
+            nlo, nhi = _unnum(c[name]["ci"][0]), _unnum(c[name]["ci"][1])
+            tol = float(abs_tol.get(name, 0.0))
+            if worse == "up":
+                regressed = nlo > rhi * (1 + rel) + tol
+                improved = nhi < rlo * (1 - rel) - tol
+                crit = f"regression if new lower bound > {_fmt(rhi * (1 + rel) + tol)}"
+            else:
+                regressed = nhi < rlo * (1 - rel) - tol
+                improved = nlo > rhi * (1 + rel) + tol
+                crit = f"regression if new upper bound < {_fmt(rlo * (1 - rel) - tol)}"
+            status = REGRESSED if regressed else IMPROVED if improved else UNCHANGED
+            res.rows.append(Row(r["regime"], r["label"], name, status, _ci_text(r[name]), _ci_text(c[name]),
+                                _rel_change(c[name]["median"], r[name]["median"]), crit))
+        rd, cd = r.get("divergence"), c.get("divergence")
+        if rd and cd:
+            p_up = fisher_greater(cd["k"], cd["n"], rd["k"], rd["n"])
+            p_down = fisher_greater(rd["k"], rd["n"], cd["k"], cd["n"])
+            rr, cr = rd["k"] / max(rd["n"], 1), cd["k"] / max(cd["n"], 1)
+            status = REGRESSED if (cr > rr and p_up < alpha) else IMPROVED if (cr < rr and p_down < alpha) \
+                else UNCHANGED
+            res.rows.append(Row(r["regime"], r["label"], "divergence", status, f"{rd['k']}/{rd['n']}",
+                                f"{cd['k']}/{cd['n']}", f"{100 * (cr - rr):+.0f} pts",
+                                f"Fisher one-sided p = {min(p_up, p_down):.3g} (alpha {alpha:g})"))
+    return res
+
+
+def markdown(res: GateResult, rows=None, title: str = "") -> str:
+    rows = res.rows if rows is None else rows
+    out = [f"## {title}", ""] if title else []
+    if not rows:
+        out.append("_nothing moved_")
+    else:
+        out += ["| regime | label | metric | status | reference | new | change | test |",
+                "|---|---|---|---|---|---|---|---|"]
+        for r in rows:
+            status = f"**{r.status}**" if r.status == REGRESSED else r.status
+            out.append(f"| {r.regime} | {r.label} | {r.metric} | {status} | {r.reference} | {r.new} | {r.change} | "
+                       f"{r.detail} |")
+    out += [f"- note: {n}" for n in res.notes]
+    return "\n".join(out) + "\n"
+
+
+def summary_line(res: GateResult) -> str:
+    n_entries = len({(r.regime, r.label) for r in res.rows})
+    reg = res.regressions
+    who = sorted({f"{r.regime}/{r.label} ({r.metric})" for r in reg})
+    counts = {s: sum(r.status == s for r in res.rows) for s in (IMPROVED, MISSING, NEW)}
+    extra = ", ".join(f"{v} {k}" for k, v in counts.items() if v)
+    head = "gate: PASS" if res.passed else f"gate: FAIL: {len(reg)} regression(s): {', '.join(who)}"
+    return f"{head} ({n_entries} entries compared{', ' + extra if extra else ''})"
+
+
+def run_gate(sweep_dir, reference_path, update: bool = False, stream=None) -> int:
+    """Compare (or with ``update``, rewrite the reference); returns the exit status (0 pass, 1 fail)."""
+    import sys
+
+    stream = stream or sys.stdout
+    data = load_sweep_dir(sweep_dir)
+    root = Path(sweep_dir)
+    if update:
+        old = None
+        if Path(reference_path).exists():
+            try:
+                old = load_reference(reference_path)
+            except ConfigError:
+                old = None
+        doc = make_reference(data, (old or {}).get("settings"))
+        if old is not None:
+            res = compare(old, {f"{e['regime']}|{e['label']}": e for e in doc["entries"]})
+            print(markdown(res, res.moved(), "Changes adopted into the reference"), file=stream)
+        write_text_atomic(reference_path, json.dumps(doc, indent=1) + "\n")
+        print(f"gate: reference {reference_path} written from {root} ({len(doc['entries'])} entries)", file=stream)
+        return 0
+    ref = load_reference(reference_path)
+    cur = distributions(data.runs, ref.get("settings"))
+    res = compare(ref, cur)
+    moved = res.moved()
+    line = summary_line(res)
+    text = markdown(res, moved, "What moved") if moved else "_nothing moved_\n"
+    print(text, file=stream)
+    print(line, file=stream)
+    full = f"# Regression gate: {data.name} against {reference_path}\n\n{line}\n\n" \
+        + markdown(res, moved, "What moved") \
+        + "\n" + markdown(res, res.rows, "Every entry")
+    write_text_atomic(root / "gate.md", full)
+    write_text_atomic(root / "gate.json", json.dumps({
+        "passed": res.passed, "summary": line, "reference": str(reference_path),
+        "rows": [r.__dict__ for r in res.rows], "notes": res.notes}, indent=1) + "\n")
+    return 0 if res.passed else 1
