@@ -19,6 +19,7 @@ from datasets.mrclam import (
     DEFAULT_DT,
     control_residuals,
     controls_from_poses,
+    estimate_noise,
     load_mrclam,
     measurement_residuals,
     noise_statistics,
@@ -341,6 +342,15 @@ def test_noise_estimates_recover_known_noise(tmp_path):
     clean = noise_statistics(load_mrclam(write_dataset(tmp_path / "clean", duration=61.0)[0], 1, compensate=True))
     for key in ("sigma_v", "sigma_g", "sigma_r", "sigma_b"):
         assert clean[key] < 0.1 * st[key], key
+
+
+def test_estimate_noise_pools_the_robots(tmp_path):
+    d, _ = write_dataset(tmp_path, duration=40.0, robots=(1, 2), odo_noise=0.01, meas_noise=(0.05, 0.01), seed=9)
+    noise, stats = estimate_noise(d, robots=(1, 2))
+    pooled = noise_statistics([load_mrclam(d, 1), load_mrclam(d, 2)])
+    assert stats == pooled
+    assert noise.sigma_r == pooled["sigma_r"] and noise.sigma_v == pooled["sigma_v"]
+    assert stats["n_measurements"] == sum(len(load_mrclam(d, r).obs_step) for r in (1, 2))
 
 
 # ------------------------------------------------------------------------------ refused input
