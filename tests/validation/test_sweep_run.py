@@ -133,17 +133,18 @@ def test_resume_skips_and_different_config_is_refused(reference, tmp_path, tools
         run_sweep(other, root, workers=1, progress=False)
 
 
-def test_local_pool_and_dask_give_identical_tables(reference, tmp_path):
+def test_local_pool_and_dask_give_identical_tables(reference, tmp_path, monkeypatch):
     pytest.importorskip("distributed")
-    from distributed import Client, LocalCluster
+    from distributed import LocalCluster
 
     cfg, root, _ = reference
     s = run_sweep(cfg, tmp_path / "pool", workers=2, progress=False)
     assert (s.done, s.failed) == (8, 0) and s.executor.startswith("local pool")
-    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster, \
-            Client(cluster) as client:
-        s = run_sweep(cfg, tmp_path / "dask", client=client, progress=False)
-    assert (s.done, s.failed) == (8, 0) and s.executor.startswith("dask")
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+        # no executor arguments: DASK_SCHEDULER_ADDRESS from the environment selects the cluster
+        monkeypatch.setenv("DASK_SCHEDULER_ADDRESS", cluster.scheduler_address)
+        s = run_sweep(cfg, tmp_path / "dask", progress=False)
+    assert (s.done, s.failed) == (8, 0) and s.executor.startswith("dask") and s.workers == 2
     ref = metric_frame(root)
     assert_same_metrics(ref, metric_frame(tmp_path / "pool"))
     assert_same_metrics(ref, metric_frame(tmp_path / "dask"))
