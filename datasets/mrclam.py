@@ -31,7 +31,12 @@ time earlier than the row before, a duplicate subject or barcode, a negative ran
 * **Data association.** Measurement barcodes map to subjects through ``Barcodes.dat``; landmarks are
   the subjects of ``Landmark_Groundtruth.dat`` (ids = subject numbers, 6..20 in MRCLAM). Measurements
   of other robots (subjects 1..5) and of unknown barcodes are dropped and counted in
-  ``header["mrclam"]``.
+  ``header["mrclam"]``, over the whole measurement file: ``measurements`` = ``kept`` +
+  ``dropped_robot`` + ``dropped_unknown_barcode`` + ``outside_window`` (landmark measurements
+  outside the log's time window). Dataset 6, whole records: 1 534 / 3 239 / 4 348 / 2 023 / 4 239
+  measurements kept for robots 1..5; 407 / 792 / 1 277 / 373 / 1 139 of robots; 1 / 0 / 2 / 3 / 0
+  unknown barcodes. (Robot 1's Vicon record ends 128 s before its odometry: its log is 760 s long,
+  the others 884-887 s.)
 * **Ground truth.** ``true_poses[k]`` is Vicon linearly interpolated at step k's time (heading
   unwrapped, interpolated, wrapped: the shorter arc between samples). ``true_controls`` are the
   controls of the ground truth: omega = heading change / dt, v = displacement along the mid-step
@@ -39,7 +44,9 @@ time earlier than the row before, a duplicate subject or barcode, a negative ran
   positions up to Vicon's sideways jitter. The landmarks are the landmark file's positions.
 * **Noise.** ``assumed_noise`` (what the estimators use) defaults to :data:`DATASET6_NOISE`, estimated
   by :func:`estimate_noise` over all five robots of Dataset 6 at full length with the default
-  step settings; it can be overridden (``assumed_noise=``) or scaled (``inflation=``).
+  step settings; it can be overridden (``assumed_noise=``, single ``sigma_*=``) or scaled
+  (``inflation=``). The control sigmas are per 0.02 s step; for another ``dt`` the default is
+  scaled by sqrt(0.02 / dt).
   ``true_noise`` is the same estimate made on this log alone (the best knowledge of its noise; an
   entry with fewer than 20 residuals behind it is the assumed value instead).
   Estimation, against ground truth: measurement residuals (range, wrapped bearing) between the
@@ -48,6 +55,10 @@ time earlier than the row before, a duplicate subject or barcode, a negative ran
   consecutive 1 s windows (50 steps; summing makes Vicon's jitter telescope, and the window keeps
   the odometry's short-term correlation), scaled by sqrt(window) to a per-step sigma. Every sigma is
   the robust MAD x 1.4826 about the median; the medians (biases) are recorded in the header too.
+  The odometry error is not white: the same estimate from 0.2 / 0.5 / 1 / 2 / 5 s windows gives
+  sigma_v 0.025 / 0.037 / 0.054 / 0.083 / 0.115 m/s and sigma_omega 0.098 / 0.101 / 0.111 / 0.134 /
+  0.175 rad/s per step (per-step differencing: 0.024, 0.103); 1 s is the documented compromise
+  (landmark sightings come every ~0.24 s while seen, with gaps of seconds between).
 
 Header: ``course`` = "<directory name>/Robot<i>", vehicle ``{"model": "unicycle", "dt": dt}`` with
 the bicycle fields null, sensor ``max_range`` = the largest range measured by the robot (whole file
