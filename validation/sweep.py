@@ -509,12 +509,14 @@ def estimator_task(job: dict) -> dict:
     row = dict(job["row"])
     series = None
     est_time = 0.0
+    t1 = None
     try:
         log = load_log(store.log_path(job["log_id"]))
         row["log_sha256"] = log.sha256
         t1 = time.perf_counter()
         est = run_estimator(row["estimator"], job["params"], log, rng_from(job["seed"]), seed=job["seed"])
         est_time = time.perf_counter() - t1
+        t1 = None
         m = compute_metrics(log, est, job["divergence_threshold"])
         row.update(m.scalars)
         row.update(status="ok", error=None, wall_time_s=float(est.wall_time_s), n_resamples=int(est.n_resamples))
@@ -522,6 +524,8 @@ def estimator_task(job: dict) -> dict:
         if job["keep_estimate"]:
             save_estimate(est, store.estimate_path(job["task_id"]))
     except Exception as e:  # noqa: BLE001 - a failing estimator is recorded, the sweep goes on
+        if t1 is not None:  # the estimator itself raised: its time is still estimator time
+            est_time = time.perf_counter() - t1
         tb = traceback.format_exception(type(e), e, e.__traceback__)
         row.update(_failed_metrics())
         row.update(status="failed", error=f"{type(e).__name__}: {e}\n{''.join(tb[-6:])}".strip(),
@@ -563,8 +567,9 @@ class Summary:
     def line(self) -> str:
         ov = "" if not self.done else f", estimators {self.est_time_s:.1f} s of {self.wall_s:.1f} s x " \
                                        f"{self.workers} workers (overhead {100 * self.overhead:.1f} %)"
+        logs = f", {self.logs_made} logs made in {self.log_time_s:.1f} s" if self.logs_made else ""
         return (f"sweep {self.name}: {self.total} tasks: {self.done} done, {self.skipped} skipped, "
-                f"{self.failed} failed in {self.wall_s:.1f} s{ov} -> {self.root}")
+                f"{self.failed} failed in {self.wall_s:.1f} s{ov}{logs} -> {self.root}")
 
 
 class Progress:
