@@ -2,7 +2,7 @@
 
     /tmp/venv/bin/python benchmarks/mrclam_eval.py [--data ../shared/data/mrclam/MRCLAM_Dataset6]
         [--robots 1 2 3 4 5] [--duration S] [--seeds 3] [--particles 100] [--workers 1]
-        [--param smoother.floor_sigma=1e-6 ...] [-o results.json]
+        [--param smoother.floor_sigma=1e-6 ...] [--load sigma_r=0.2 ...] [-o results.json]
 
 Each robot's log comes from ``datasets.mrclam.load_mrclam`` with its defaults (0.02 s control step,
 a scan every 5 steps, noise assumed = the Dataset 6 estimates); each estimator runs through
@@ -34,8 +34,8 @@ def _one(job):
     from validation.metrics import compute_metrics
     from validation.runner import run_estimator
 
-    data, robot, duration, name, params, seed = job
-    log = load_mrclam(data, robot, duration=duration)
+    data, robot, duration, name, params, seed, load = job
+    log = load_mrclam(data, robot, duration=duration, **load)
     t0 = time.perf_counter()
     try:
         est = run_estimator(name, params, log, np.random.default_rng([20261213, robot, seed]), seed=seed)
@@ -86,6 +86,8 @@ def main(argv=None) -> int:
     ap.add_argument("--estimators", nargs="+", default=list(ESTIMATORS), choices=ESTIMATORS)
     ap.add_argument("--param", action="append", default=[], metavar="EST.FIELD=VALUE",
                     help="an estimator config field, e.g. smoother.floor_sigma=1e-6")
+    ap.add_argument("--load", action="append", default=[], metavar="KEY=VALUE",
+                    help="a load_mrclam keyword, e.g. sigma_r=0.2, inflation=2, observe_every=1")
     ap.add_argument("--workers", type=int, default=1, help="processes (default 1)")
     ap.add_argument("-o", "--output", help="write every run's numbers as JSON")
     args = ap.parse_args(argv)
@@ -93,13 +95,17 @@ def main(argv=None) -> int:
         print(f"no dataset directory at {args.data}", file=sys.stderr)
         return 2
     extra = _parse_params(args.param)
+    load = {}
+    for item in args.load:
+        key, _, value = item.partition("=")
+        load[key] = json.loads(value)
     jobs = []
     for robot in args.robots:
         for name in args.estimators:
             params = {"n_particles": args.particles} if name in STOCHASTIC else {}
             params.update(extra.get(name, {}))
             for seed in range(args.seeds if name in STOCHASTIC else 1):
-                jobs.append((args.data, robot, args.duration, name, params, seed))
+                jobs.append((args.data, robot, args.duration, name, params, seed, load))
     t0 = time.perf_counter()
     if args.workers > 1:
         with ProcessPoolExecutor(args.workers) as pool:
@@ -130,7 +136,8 @@ def main(argv=None) -> int:
 
     span = "full length" if args.duration is None else f"first {args.duration:g} s"
     print(f"MRCLAM {Path(args.data).resolve().name}, robots {args.robots}, {span}; FastSLAM "
-          f"{args.particles} particles x {args.seeds} seeds (mean ± sd); {wall:.0f} s wall")
+          f"{args.particles} particles x {args.seeds} seeds (mean ± sd); {wall:.0f} s wall"
+          + (f"; loader options {load}" if load else "") + (f"; estimator options {extra}" if extra else ""))
     table("ate", "ATE (m, raw, RMSE of position error over the epochs)")
     table("map_rmse", "Map RMSE (m, raw, estimated landmarks)")
     errors = [r for r in results if "error" in r]
