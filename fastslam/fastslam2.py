@@ -75,8 +75,9 @@ class FastSLAM2:
 def chol3(P):
     """Lower Cholesky factors of a stack of symmetric PSD 3x3 matrices (..., 3, 3), closed form.
 
-    Non-positive pivots (singular directions, e.g. the zero covariance at the start) give zero
-    columns, so L L^T = P still holds for PSD input. Returns L and its diagonal (..., 3)."""
+    Returns the six entries (l00, l10, l11, l20, l21, l22), each (...,). Non-positive pivots
+    (singular directions, e.g. the zero covariance at the start) give zero columns, so L L^T = P
+    still holds for PSD input."""
     p00, p10, p11 = P[..., 0, 0], P[..., 1, 0], P[..., 1, 1]
     p20, p21, p22 = P[..., 2, 0], P[..., 2, 1], P[..., 2, 2]
     l00 = np.sqrt(np.maximum(p00, 0.0))
@@ -87,22 +88,25 @@ def chol3(P):
     inv1 = np.divide(1.0, l11, out=np.zeros_like(l11), where=l11 > 0)
     l21 = (p21 - l20 * l10) * inv1
     l22 = np.sqrt(np.maximum(p22 - l20 * l20 - l21 * l21, 0.0))
-    L = np.zeros(P.shape)
-    L[..., 0, 0] = l00
-    L[..., 1, 0] = l10
-    L[..., 1, 1] = l11
-    L[..., 2, 0] = l20
-    L[..., 2, 1] = l21
-    L[..., 2, 2] = l22
-    return L, np.stack([l00, l11, l22], axis=-1)
+    return l00, l10, l11, l20, l21, l22
 
 
-def gauss3_logpdf_chol(d, L, diag):
-    """log N(d; 0, L L^T) for d (M, 3) with lower-triangular L (M, 3, 3) of positive diagonal."""
-    y0 = d[:, 0] / diag[:, 0]
-    y1 = (d[:, 1] - L[:, 1, 0] * y0) / diag[:, 1]
-    y2 = (d[:, 2] - L[:, 2, 0] * y0 - L[:, 2, 1] * y1) / diag[:, 2]
-    return -0.5 * (y0 * y0 + y1 * y1 + y2 * y2) - np.log(diag).sum(axis=1) - 1.5 * LOG2PI
+def chol3_matrix(P):
+    """The factors of :func:`chol3` as matrices (..., 3, 3)."""
+    l00, l10, l11, l20, l21, l22 = chol3(P)
+    L = np.zeros(np.shape(P))
+    L[..., 0, 0], L[..., 1, 0], L[..., 1, 1] = l00, l10, l11
+    L[..., 2, 0], L[..., 2, 1], L[..., 2, 2] = l20, l21, l22
+    return L
+
+
+def gauss3_logpdf_chol(d, L):
+    """log N(d; 0, L L^T) for d (M, 3), L the entries of :func:`chol3` (positive diagonal)."""
+    l00, l10, l11, l20, l21, l22 = L
+    y0 = d[:, 0] / l00
+    y1 = (d[:, 1] - l10 * y0) / l11
+    y2 = (d[:, 2] - l20 * y0 - l21 * y1) / l22
+    return -0.5 * (y0 * y0 + y1 * y1 + y2 * y2) - np.log(l00 * l11 * l22) - 1.5 * LOG2PI
 
 
 def _heading_shear(F) -> bool:
@@ -196,6 +200,7 @@ class _FS2Run(ParticleFilterRun):
             np.matmul(F[j], P, out=tmp)
             np.matmul(tmp, Ft[j], out=P)
             P += GQG[j]
+        self.Pv = 0.5 * (P + P.swapaxes(1, 2))
 
     def report_cov(self, k, is_scan):
         return None if is_scan else self.Pv
@@ -208,8 +213,7 @@ class _FS2Run(ParticleFilterRun):
         cfg, R, seen = self.cfg, self.R, self.seen
         lm_list = lm_idx.tolist()
         known = [seen[j] for j in lm_list]
-        Pv = self.Pv
-        Pv = 0.5 * (Pv + Pv.swapaxes(1, 2))
+        Pv = self.Pv  # symmetric: propagate() keeps it so
         xv = self.pose.copy()
         ratio = cfg.weighting == "ratio" or not cfg.proposal
         if ratio and cfg.proposal:
@@ -251,10 +255,14 @@ class _FS2Run(ParticleFilterRun):
             Pv += f00[:, None, None] * krr + f11[:, None, None] * kbb + f01[:, None, None] * (krb + krb.swapaxes(1, 2))
             Pv = 0.5 * (Pv + Pv.swapaxes(1, 2))
         # sample the pose from the proposal
-        L, diag = chol3(Pv)
+        L = chol3(Pv)
+        l00, l10, l11, l20, l21, l22 = L
         eps = self.normals.take(1)[0]  # (M, 3)
-        xs = xv + np.einsum("mij,mj->mi", L, eps)
-        xs[:, 2] = wrap_angle(xs[:, 2])
+        e0, e1, e2 = eps[:, 0], eps[:, 1], eps[:, 2]
+        xs = np.empty_like(xv)
+        xs[:, 0] = xv[:, 0] + l00 * e0
+        xs[:, 1] = xv[:, 1] + l10 * e0 + l11 * e1
+        xs[:, 2] = wrap_angle(xv[:, 2] + l20 * e0 + l21 * e1 + l22 * e2)
         self.pose = xs
         like = np.zeros(self.M) if ratio else None
         for j, zj, kn in zip(lm_list, z, known, strict=True):
@@ -271,14 +279,14 @@ class _FS2Run(ParticleFilterRun):
             self.logw += like
             if cfg.proposal:
                 # prior / proposal at the sample; 1 where the propagated covariance is exactly zero
-                L0, diag0 = chol3(Pv0)
-                ok = np.all(diag0 > 0, axis=1) & np.all(diag > 0, axis=1)
+                L0 = chol3(Pv0)
+                ok = (L0[0] > 0) & (L0[2] > 0) & (L0[5] > 0) & (l00 > 0) & (l11 > 0) & (l22 > 0)
                 if ok.any():
                     dev = xs - xv0
                     dev[:, 2] = wrap_angle(dev[:, 2])
                     with np.errstate(divide="ignore", invalid="ignore"):
-                        prior = gauss3_logpdf_chol(dev, L0, diag0)
-                        prop = -0.5 * np.einsum("mi,mi->m", eps, eps) - np.log(diag).sum(axis=1) - 1.5 * LOG2PI
+                        prior = gauss3_logpdf_chol(dev, L0)
+                        prop = -0.5 * (e0 * e0 + e1 * e1 + e2 * e2) - np.log(l00 * l11 * l22) - 1.5 * LOG2PI
                     self.logw += np.where(ok, prior - prop, 0.0)
         self.Pv = np.zeros_like(Pv)
 

@@ -22,7 +22,7 @@ from datasets import (
 )
 from fastslam import FastSLAM1, FastSLAM2
 from fastslam.core import NormalStream, pose_moments
-from fastslam.fastslam2 import _propagate_shear, chol3, gauss3_logpdf_chol
+from fastslam.fastslam2 import _propagate_shear, chol3, chol3_matrix, gauss3_logpdf_chol
 from validation.registry import make_estimator
 from validation.runner import run_estimator
 
@@ -199,20 +199,18 @@ def test_chol3_matches_numpy_and_handles_zero():
     rng = np.random.default_rng(0)
     A = rng.standard_normal((50, 3, 3))
     P = A @ A.swapaxes(1, 2) + 1e-3 * np.eye(3)
-    L, diag = chol3(P)
+    L = chol3_matrix(P)
     np.testing.assert_allclose(L, np.linalg.cholesky(P), rtol=1e-12, atol=1e-12)
-    np.testing.assert_allclose(diag, np.diagonal(L, axis1=1, axis2=2))
-    Z, dz = chol3(np.zeros((2, 3, 3)))
-    assert np.all(Z == 0) and np.all(dz == 0)
+    assert np.all(chol3_matrix(np.zeros((2, 3, 3))) == 0)
     # a PSD rank-2 matrix still factors: L L^T = P
     v = rng.standard_normal((3, 2))
     P2 = (v @ v.T)[None]
-    L2, _ = chol3(P2)
+    L2 = chol3_matrix(P2)
     np.testing.assert_allclose(L2 @ L2.swapaxes(1, 2), P2, atol=1e-12)
     d = rng.standard_normal((50, 3))
     ref = [(-0.5 * x @ np.linalg.solve(p, x) - 0.5 * np.log(np.linalg.det(p)) - 1.5 * np.log(2 * np.pi))
            for x, p in zip(d, P, strict=True)]
-    np.testing.assert_allclose(gauss3_logpdf_chol(d, L, diag), ref, rtol=1e-10)
+    np.testing.assert_allclose(gauss3_logpdf_chol(d, chol3(P)), ref, rtol=1e-10)
 
 
 @pytest.mark.parametrize("model", ["bicycle", "unicycle"])
