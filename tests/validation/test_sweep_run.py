@@ -288,3 +288,24 @@ def test_metrics_and_export_verbs(reference, tmp_path, capsys):
     capsys.readouterr()
     assert main(["metrics", str(other_log), str(est)]) == 2
     assert "log_sha256" in capsys.readouterr().err
+
+
+def test_plain_progress_lines_off_a_terminal():
+    import io
+
+    from validation.sweep import Progress
+
+    buf = io.StringIO()
+    p = Progress(3, "demo", stream=buf, every=0.0)
+    assert p.bar is None  # not a terminal: no tqdm bar
+    p.update()
+    p.update(failed=True)
+    p.update()
+    p.close()
+    lines = buf.getvalue().splitlines()
+    assert len(lines) == 3 and lines[-1].startswith("demo: 3/3 (100 %), 1 failed")
+    quiet = io.StringIO()
+    q = Progress(2, "demo", stream=quiet, every=3600.0)
+    q.update()
+    q.update()
+    assert quiet.getvalue().count("\n") == 1  # only the final line within the period
