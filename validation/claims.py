@@ -176,6 +176,9 @@ def pick_label(runs: pd.DataFrame, estimator: str, n_particles=None, weighting=N
     if weighting is not None and estimator == "fastslam2":
         w = r["weighting"]
         r = r[(w == weighting) | (w.isna() & (weighting == DEFAULT_WEIGHTING))]
+    if "status" in r:  # a configuration none of whose runs finished is absent, not "worst"
+        ok_labels = set(r.loc[r["status"].astype(str) == "ok", "label"])
+        r = r[r["label"].isin(ok_labels)]
     if r.empty:
         return None
     if "params" in r:
@@ -260,7 +263,7 @@ def claim1(runs, rng) -> ClaimResult:
     fs1 = pick_label(runs, "fastslam1", 1000, regime=NOMINAL)
     missing = [n for n, lab in (("FS2 with 100 particles", fs2), ("FS1 with 1000 particles", fs1)) if lab is None]
     if missing:
-        return _not_tested("1", text, f"no {' and no '.join(missing)} on nominal in the sweep")
+        return _not_tested("1", text, f"no {' and no '.join(missing)} on nominal with finished runs in the sweep")
     a, b = paired(runs, NOMINAL, fs2, fs1)
     if a.size < 2:
         return _not_tested("1", text, "fewer than two common trials")
@@ -377,7 +380,7 @@ def claim3(runs, rng, threshold: float) -> ClaimResult:
     lab = pick_label(runs, "fastslam2", 1, DEFAULT_WEIGHTING, NOMINAL) or pick_label(runs, "fastslam2", 1,
                                                                                       regime=NOMINAL)
     if lab is None:
-        return _not_tested("3", text, "no FS2 with 1 particle on nominal in the sweep")
+        return _not_tested("3", text, "no FS2 with 1 particle on nominal with finished runs in the sweep")
     div = values(runs, NOMINAL, lab, "diverged").to_numpy(dtype=bool)
     ate = values(runs, NOMINAL, lab).to_numpy(dtype=float)
     rate = binomial(int(div.sum()), div.size, method="exact", level=LEVEL)
@@ -403,7 +406,7 @@ def claim4(runs, series, rng) -> ClaimResult:
         return _not_tested("4", text, "no nominal regime in the sweep")
     sm = pick_label(runs, "smoother", regime=NOMINAL)
     if sm is None:
-        return _not_tested("4", text, "no smoother on nominal in the sweep")
+        return _not_tested("4", text, "no smoother on nominal with finished runs in the sweep")
     details = []
     verdicts = []
     est = ci = None

@@ -123,9 +123,11 @@ def summary_table(runs: pd.DataFrame, rng: np.random.Generator) -> pd.DataFrame:
         band = g["nees_share_in_band"].to_numpy(dtype=float) if "nees_share_in_band" in g else np.array([np.nan])
         wall = g["wall_time_s"].to_numpy(dtype=float) if "wall_time_s" in g else np.array([np.nan])
         failed = int((g["status"].astype(str) != "ok").sum()) if "status" in g else 0
+        all_failed = failed == len(g)
         rows.append({
             "regime": reg, "label": lab, "estimator": g["estimator"].iloc[0], "runs": len(g), "failed": failed,
-            "ATE median [m]": ate.fmt(), "map RMSE median [m]": mp_ci.fmt() if mp_ci else "n/a",
+            "ATE median [m]": "n/a (all runs failed)" if all_failed else ate.fmt(),
+            "map RMSE median [m]": mp_ci.fmt() if (mp_ci and not all_failed) else "n/a",
             "diverged": f"{int(g['diverged'].sum())}/{len(g)} ({div.fmt(2)})",
             "NEES in band (median share)": _fmt(np.nanmedian(band), 2) if np.isfinite(band).any() else "n/a",
             "wall time median [s]": _fmt(np.nanmedian(wall)) if np.isfinite(wall).any() else "n/a",

@@ -54,7 +54,7 @@ def configs(regime: str):
 
 def _base_ate(est, m, s, sens):
     if est == "fastslam1":
-        return 0.3 * (1 + 4 / np.sqrt(m)) * s ** 0.9 * sens ** 0.3
+        return 0.4 * (1 + 4 / np.sqrt(m)) * s ** 0.9 * sens ** 0.3
     if est == "fastslam2":
         return 0.25 * (1 + 0.5 / np.sqrt(m)) * s ** 0.25 * sens ** 0.3
     if est == "ekf":

@@ -1,0 +1,55 @@
+# fastslam-bench CI for your own repository.
+# - on push / pull request: the README's test command, then .ci/after-tests (the `ci` sweep and its
+#   regression gate against validation/reference/ci.json; the job fails on a meaningful regression);
+# - nightly (schedule, or by hand): the slow tests, the `nightly` sweep, its report uploaded as an
+#   artifact, and the gate against validation/reference/nightly.json.
+name: fastslam-bench
+
+on:
+  push:
+  pull_request:
+  schedule:
+    - cron: "17 2 * * *"
+  workflow_dispatch:
+
+jobs:
+  test:
+    if: github.event_name == 'push' || github.event_name == 'pull_request'
+    runs-on: ubuntu-latest
+    timeout-minutes: 60
+    steps:
+      - uses: actions/checkout@v4
+      - uses: actions/setup-python@v5
+        with:
+          python-version: "3.11"
+      - name: Tests (the README's test command)
+        run: python3 -m venv .venv && .venv/bin/pip install -q -e '.[test]' && .venv/bin/python -m pytest -m "not slow" -q
+      - name: ci sweep and regression gate
+        run: .ci/after-tests
+
+  nightly:
+    if: github.event_name == 'schedule' || github.event_name == 'workflow_dispatch'
+    runs-on: ubuntu-latest
+    timeout-minutes: 180
+    steps:
+      - uses: actions/checkout@v4
+      - uses: actions/setup-python@v5
+        with:
+          python-version: "3.11"
+      - name: Install
+        run: python3 -m venv .venv && .venv/bin/pip install -q -e '.[test]'
+      - name: Slow tests
+        run: .venv/bin/python -m pytest -m slow -q
+      - name: nightly sweep
+        run: .venv/bin/fastslam-bench sweep --profile nightly -o out/nightly --no-progress
+      - name: report
+        if: always()
+        run: .venv/bin/fastslam-bench report out/nightly -o out/nightly/report
+      - name: upload the report
+        if: always()
+        uses: actions/upload-artifact@v4
+        with:
+          name: nightly-report
+          path: out/nightly/report
+      - name: regression gate
+        run: .venv/bin/fastslam-bench gate out/nightly --reference validation/reference/nightly.json

@@ -1,0 +1,172 @@
+"""The report: every HTML reference exists, every figure is a valid PNG, the claims come from the data
+(FS1 and FS2 swapped flips claims 1 and 2), and missing data degrade the report instead of breaking it."""
+
+from __future__ import annotations
+
+import json
+import struct
+import zlib
+from html.parser import HTMLParser
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from validation.claims import FAILS, HOLDS, NOT_TESTED, evaluate
+from validation.cli import main
+from validation.report import build_report
+from validation.synthetic import synthetic_tables, write_synthetic_sweep
+
+REGIMES = ["nominal", "very_high_motion", "motion_x2"]
+
+
+class _Refs(HTMLParser):
+    def __init__(self):
+        super().__init__()
+        self.refs = []
+
+    def handle_starttag(self, tag, attrs):
+        for k, v in attrs:
+            if k in ("src", "href") and v:
+                self.refs.append(v)
+
+
+def png_size(path: Path) -> tuple[int, int]:
+    """(width, height) from the PNG signature and IHDR chunk, checking the chunk's CRC; no PIL."""
+    data = path.read_bytes()
+    assert data[:8] == b"\x89PNG\r\n\x1a\n", f"{path.name}: not a PNG signature"
+    length, ctype = struct.unpack(">I4s", data[8:16])
+    assert ctype == b"IHDR" and length == 13, f"{path.name}: first chunk is not IHDR"
+    body = data[16:16 + length]
+    (crc,) = struct.unpack(">I", data[16 + length:20 + length])
+    assert zlib.crc32(ctype + body) == crc, f"{path.name}: IHDR CRC mismatch"
+    width, height, depth, color = struct.unpack(">IIBB", body[:10])
+    assert depth in (1, 2, 4, 8, 16) and color in (0, 2, 3, 4, 6)
+    assert data[-12:-8] == b"\x00\x00\x00\x00" and data[-8:-4] == b"IEND", f"{path.name}: no IEND chunk"
+    return width, height
+
+
+@pytest.fixture(scope="module")
+def synthetic_report(tmp_path_factory, tools):
+    root = tmp_path_factory.mktemp("synthetic")
+    sweep = write_synthetic_sweep(root / "sweep", np.random.default_rng(5), course=tools.small_course(),
+                                  regimes=REGIMES, n_seeds=8)
+    index = build_report(sweep, root / "report")
+    return sweep, index
+
+
+def test_html_references_only_existing_files(synthetic_report):
+    _, index = synthetic_report
+    parser = _Refs()
+    parser.feed(index.read_text())
+    assert parser.refs, "the report references no figures"
+    for ref in parser.refs:
+        assert "://" not in ref, f"{ref}: the report must open offline"
+        assert (index.parent / ref).is_file(), f"{ref} is referenced but does not exist"
+    md = (index.parent / "summary.md").read_text()
+    for ref in __import__("re").findall(r"\]\(([^)]+)\)", md):
+        assert (index.parent / ref).is_file(), f"summary.md links {ref}, which does not exist"
+
+
+def test_every_figure_is_a_valid_png(synthetic_report):
+    _, index = synthetic_report
+    pngs = sorted(index.parent.glob("*.png"))
+    names = {p.stem for p in pngs}
+    for expected in ("error_vs_particles", "ladder", "distributions", "divergence", "anees_nominal",
+                     "trajectories_nominal"):
+        assert expected in names, f"figure {expected}.png missing"
+    for p in pngs:
+        w, h = png_size(p)
+        assert w > 100 and h > 100
+
+
+def test_report_tables_and_claims_json(synthetic_report):
+    _, index = synthetic_report
+    text = index.read_text()
+    for section in ("Claims", "Results per regime and estimator", "Run time per estimator"):
+        assert section in text
+    claims = json.loads((index.parent / "claims.json").read_text())
+    ids = [c["id"] for c in claims]
+    assert ids[:2] == ["1", "2"] and {"3", "4", "5"} <= set(ids)
+    for c in claims:
+        assert c["verdict"] in ("holds", "does not hold", "inconclusive", "not tested")
+        if c["verdict"] != "not tested":
+            lo, hi = c["ci"]
+            assert lo is not None and hi is not None and lo <= hi
+            assert c["verdict"] in text
+
+
+def _swap_fs(runs, series):
+    """FS1's results given to FS2 (every weighting) and FS2's (marginal) to FS1, trial by trial."""
+    metrics = ["ate_raw", "ate_aligned", "map_rmse_raw", "map_rmse_aligned", "final_position_error", "diverged",
+               "nees_share_in_band", "nees_share_above", "nees_share_below", "mean_pose_nees"]
+    r = runs.copy()
+    key = ["trial", "n_particles"]
+    fs1 = runs[runs.estimator == "fastslam1"].set_index(key)[metrics]
+    fs2 = runs[(runs.estimator == "fastslam2") & (runs.weighting == "marginal")].set_index(key)[metrics]
+    for i, row in r.iterrows():
+        k = (row.trial, row.n_particles)
+        if row.estimator == "fastslam1" and k in fs2.index:
+            r.loc[i, metrics] = fs2.loc[k].to_numpy()
+        elif row.estimator == "fastslam2" and k in fs1.index:
+            r.loc[i, metrics] = fs1.loc[k].to_numpy()
+    return r, series
+
+
+def test_swapping_fs1_and_fs2_flips_claims_1_and_2():
+    runs, series = synthetic_tables(np.random.default_rng(7), n_seeds=12, n_epochs=24)
+    before = {c.id: c.verdict for c in evaluate(runs, series, seed=3)}
+    assert before["1"] == HOLDS and before["2"] == HOLDS
+    runs_s, series_s = _swap_fs(runs, series)
+    after = {c.id: c.verdict for c in evaluate(runs_s, series_s, seed=3)}
+    assert after["1"] == FAILS, after
+    assert after["2"] == FAILS, after
+
+
+def test_claims_are_deterministic_and_seeded():
+    runs, series = synthetic_tables(np.random.default_rng(8), n_seeds=6, n_epochs=18,
+                                    regimes=["nominal", "very_high_motion"])
+    a = [c.as_dict() for c in evaluate(runs, series, seed=1)]
+    b = [c.as_dict() for c in evaluate(runs, series, seed=1)]
+    assert a == b
+
+
+def test_absent_data_make_claims_not_tested_with_a_reason():
+    runs, series = synthetic_tables(np.random.default_rng(9), n_seeds=5, n_epochs=18,
+                                    regimes=["nominal", "very_high_motion"])
+    no1000 = runs[~((runs.estimator == "fastslam1") & (runs.n_particles == 1000))]
+    claims = {c.id: c for c in evaluate(no1000, series, seed=0)}
+    assert claims["1"].verdict == NOT_TESTED and "1000" in claims["1"].reason
+    only_ekf = runs[runs.estimator == "ekf"]
+    claims = {c.id: c for c in evaluate(only_ekf, series[series.estimator == "ekf"], seed=0)}
+    for cid in ("1", "2", "3", "4"):
+        assert claims[cid].verdict == NOT_TESTED and claims[cid].reason
+    # a smoother whose runs all failed is absent, not "the worst"
+    failed = runs.copy()
+    sm = failed.estimator == "smoother"
+    failed.loc[sm, "status"] = "failed"
+    failed.loc[sm, "ate_raw"] = np.nan
+    assert {c.id: c for c in evaluate(failed, series, seed=0)}["4"].verdict == NOT_TESTED
+
+
+def test_report_degrades_gracefully_with_few_estimators(tmp_path):
+    runs, series = synthetic_tables(np.random.default_rng(10), n_seeds=4, n_epochs=12, regimes=["very_high_motion"])
+    keep = runs.estimator.isin(["ekf", "smoother"])
+    sweep = tmp_path / "sweep"
+    sweep.mkdir()
+    runs[keep].to_parquet(sweep / "runs.parquet", index=False)
+    series[series.estimator.isin(["ekf", "smoother"])].to_parquet(sweep / "series.parquet", index=False)
+    index = build_report(sweep, tmp_path / "report")
+    text = index.read_text()
+    assert "not tested" in text and "not drawn" in text
+    parser = _Refs()
+    parser.feed(text)
+    for ref in parser.refs:
+        assert (index.parent / ref).is_file()
+        png_size(index.parent / ref)
+
+
+def test_report_cli_refuses_a_non_sweep_directory(tmp_path, capsys):
+    assert main(["report", str(tmp_path), "-o", str(tmp_path / "r")]) == 2
+    err = capsys.readouterr().err
+    assert "runs.parquet" in err and len(err.strip().splitlines()) == 1

@@ -1,0 +1,35 @@
+"""``fastslam-bench demo [-o DIR]``: the small ``demo`` sweep of the default course and its report.
+
+Under three minutes on 2 cores; prints where index.html is. Re-running on the same directory resumes
+(finished runs are kept), so a second call only rebuilds the report.
+"""
+
+from __future__ import annotations
+
+import time
+
+
+def register(sub):
+    p = sub.add_parser("demo", help="run the small demo sweep (default course) and write its report")
+    p.add_argument("-o", "--output", default="out/demo", metavar="DIR",
+                   help="sweep directory (default: out/demo); the report goes to DIR/report")
+    p.add_argument("--workers", type=int, help="local worker processes (default: the CPU count)")
+    p.add_argument("--no-progress", action="store_true", help="no progress output")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from pathlib import Path
+
+    from ..profiles import load_profile
+    from ..report import build_report
+    from ..sweep import run_sweep
+
+    t0 = time.perf_counter()
+    cfg = load_profile("demo")
+    summary = run_sweep(cfg, args.output, workers=args.workers, progress=not args.no_progress)
+    print(summary.line())
+    index = build_report(args.output, Path(args.output) / "report")
+    print(f"demo: sweep and report in {time.perf_counter() - t0:.0f} s")
+    print(f"demo: open {index.resolve()}")
+    return 0
