@@ -37,6 +37,9 @@ time earlier than the row before, a duplicate subject or barcode, a negative ran
   measurements kept for robots 1..5; 407 / 792 / 1 277 / 373 / 1 139 of robots; 1 / 0 / 2 / 3 / 0
   unknown barcodes. (Robot 1's Vicon record ends 128 s before its odometry: its log is 760 s long,
   the others 884-887 s.)
+* **Gross errors** stay in the log (the estimators get what the sensor gave: Dataset 6 has a few
+  bearings off by up to 3 rad, probably misread barcodes, and ranges off by up to 3 m); their
+  number beyond 5 robust sigmas of this log's residuals is ``header["mrclam"]["outliers_5sigma"]``.
 * **Ground truth.** ``true_poses[k]`` is Vicon linearly interpolated at step k's time (heading
   unwrapped, interpolated, wrapped: the shorter arc between samples). ``true_controls`` are the
   controls of the ground truth: omega = heading change / dt, v = displacement along the mid-step
@@ -473,6 +476,12 @@ def load_mrclam(
                                            for k, ok in enough.items()}
     header["mrclam"]["noise_bias"] = {k: v for k, v in stats.items() if k.startswith("bias_") and np.isfinite(v)}
     header["mrclam"]["noise_samples"] = {"measurements": stats["n_measurements"], "windows": stats["n_windows"]}
+    # gross errors (kept in the log: the estimators see what the sensor gave), counted for the record
+    res = measurement_residuals(log)
+    header["mrclam"]["outliers_5sigma"] = {
+        "range": int(np.sum(np.abs(res[:, 0] - stats["bias_r"]) > 5 * true.sigma_r)) if len(res) else 0,
+        "bearing": int(np.sum(np.abs(res[:, 1] - stats["bias_b"]) > 5 * true.sigma_b)) if len(res) else 0,
+    }
     header["mrclam"]["noise_estimate"] = ("robust sigma (MAD x 1.4826) of residuals vs ground truth: measurements vs "
                                           "predicted from the true pose at their scan step; controls as 1 s window "
                                           "means x sqrt(steps per window)")

@@ -338,6 +338,25 @@ def test_noise_estimates_recover_known_noise(tmp_path):
     res, n = control_residuals(log)
     assert n == 50 and res.shape == (log.n_steps // 50, 2)
     assert robust_sigma(res[:, 0]) * math.sqrt(n) == pytest.approx(st["sigma_v"])
+    # gross errors are kept and counted: Gaussian noise has none beyond 5 sigma; plant three
+    out0 = log.header["mrclam"]["outliers_5sigma"]
+    assert out0["range"] <= 1 and out0["bearing"] <= 1
+    p = d / "Robot1_Measurement.dat"
+    lines = p.read_text().splitlines()
+    for n in (100, 200, 300):
+        i = _data_line(lines, n)
+        parts = lines[i].split()
+        if int(parts[1]) in (BARCODES[2], 99):
+            i = _data_line(lines, n + 1)
+            parts = lines[i].split()
+        parts[2] = f"{float(parts[2]) + 3.0:.6f}"
+        parts[3] = f"{wrap_angle(float(parts[3]) + 2.0):.6f}"
+        lines[i] = " \t ".join(parts)
+    p.write_text("\n".join(lines) + "\n")
+    bad = load_mrclam(d, 1, compensate=True)
+    assert len(bad.obs_step) == len(log.obs_step)
+    out1 = bad.header["mrclam"]["outliers_5sigma"]
+    assert out1["range"] == out0["range"] + 3 and out1["bearing"] == out0["bearing"] + 3
     # negative control: noise-free data give estimates far below these
     clean = noise_statistics(load_mrclam(write_dataset(tmp_path / "clean", duration=61.0)[0], 1, compensate=True))
     for key in ("sigma_v", "sigma_g", "sigma_r", "sigma_b"):
