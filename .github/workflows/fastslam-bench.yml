@@ -1,6 +1,7 @@
 # fastslam-bench CI for your own repository.
 # - on push / pull request: the README's test command, then .ci/after-tests (the `ci` sweep and its
-#   regression gate against validation/reference/ci.json; the job fails on a meaningful regression);
+#   regression gate against validation/reference/ci.json; the job fails on a meaningful regression),
+#   then the README's main command (the demo sweep and its report, uploaded as an artifact);
 # - nightly (schedule, or by hand): the slow tests, the `nightly` sweep, its report uploaded as an
 #   artifact, and the gate against validation/reference/nightly.json.
 name: fastslam-bench
@@ -26,6 +27,13 @@ jobs:
         run: python3 -m venv .venv && .venv/bin/pip install -q -e '.[test]' && .venv/bin/python -m pytest -m "not slow" -q
       - name: ci sweep and regression gate
         run: .ci/after-tests
+      - name: Main job (the README's main command, the demo)
+        run: python3 -m venv .venv && .venv/bin/pip install -q -e . && .venv/bin/fastslam-bench demo
+      - name: upload the demo report
+        uses: actions/upload-artifact@v4
+        with:
+          name: demo-report
+          path: out/demo/report
 
   nightly:
     if: github.event_name == 'schedule' || github.event_name == 'workflow_dispatch'

@@ -1,0 +1,95 @@
+"""The built-in sweep profiles hold what the issue asks of them, and the ci reference matches ci."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from validation.profiles import load_profile
+from validation.sweep import plan
+
+ROOT = Path(__file__).resolve().parents[2]
+NAMED = {"nominal", "high_motion", "very_high_motion", "precise_sensor"}
+
+
+def grid(name):
+    cfg = load_profile(name)
+    trials, tasks = plan(cfg)
+    cells = {(t.trial.regime, t.estimator.name, t.estimator.config.get("n_particles"),
+              t.estimator.config.get("weighting") if t.estimator.name == "fastslam2" else None) for t in tasks}
+    scales = {r.name: (r.motion_scale, r.sensor_scale) for r in cfg.regimes}
+    return cfg, trials, tasks, cells, scales
+
+
+def test_ci_profile():
+    cfg, trials, tasks, cells, _ = grid("ci")
+    assert cfg.course == "default" or "default" in str(cfg.course)
+    assert cfg.loops == 1 and 8 <= cfg.seeds <= 12
+    assert {r.name for r in cfg.regimes} == {"nominal", "very_high_motion"}
+    for reg in ("nominal", "very_high_motion"):
+        for m in (1, 100):
+            assert (reg, "fastslam1", m, None) in cells and (reg, "fastslam2", m, "marginal") in cells
+        assert (reg, "ekf", None, None) in cells and (reg, "smoother", None, None) in cells
+    assert len(tasks) == 2 * cfg.seeds * 6
+
+
+def test_nightly_profile():
+    cfg, _, _, cells, scales = grid("nightly")
+    assert NAMED <= set(scales)
+    for reg in NAMED:
+        for est in ("fastslam1", "fastslam2"):
+            for m in (1, 10, 100, 1000):
+                w = "marginal" if est == "fastslam2" else None
+                assert (reg, est, m, w) in cells, (reg, est, m)
+        for est in ("ekf", "smoother", "isam2"):
+            assert (reg, est, None, None) in cells
+    ladder = {s for s, (m, sens) in scales.items() if sens == 1.0}
+    assert {scales[r][0] for r in ladder} >= {1.0, 2.0, 4.0, 8.0}
+    for reg in ladder:
+        assert (reg, "fastslam1", 100, None) in cells
+        assert (reg, "fastslam2", 100, "marginal") in cells and (reg, "fastslam2", 100, "ratio") in cells
+
+
+def test_full_profile_is_the_nightly_design_at_cluster_size():
+    full, _, full_tasks, cells, scales = grid("full")
+    nightly, _, nightly_tasks, ncells, _ = grid("nightly")
+    assert full.loops == 2 and full.seeds >= 100
+    assert max(m for m, s in scales.values() if s == 1.0) >= 16
+    assert {(est, m, w) for _, est, m, w in ncells} <= {(est, m, w) for _, est, m, w in cells}
+    assert len(full_tasks) > 5 * len(nightly_tasks)
+
+
+def test_paper_profile():
+    cfg, _, _, cells, _ = grid("paper")
+    assert cfg.loops == 2
+    assert {("nominal", "fastslam1", 100, None), ("nominal", "fastslam1", 1000, None),
+            ("nominal", "fastslam2", 100, "marginal")} <= cells
+    assert {("very_high_motion", "fastslam1", 100, None), ("very_high_motion", "fastslam2", 100, "marginal")} <= cells
+
+
+def test_paper_profile_takes_a_bailey_course(webmap_path):
+    cfg = load_profile("paper", course=str(webmap_path))
+    assert "webmap" in json.dumps(cfg.resolved())
+
+
+def test_demo_profile_is_small():
+    cfg, trials, tasks, _, _ = grid("demo")
+    assert cfg.loops == 1 and len(trials) <= 16 and len(tasks) <= 100
+
+
+@pytest.mark.parametrize("name", ["ci", "nightly", "full", "paper", "demo"])
+def test_profiles_keep_representative_estimates(name):
+    assert load_profile(name).keep_estimates == "first"
+
+
+def test_ci_reference_matches_the_ci_profile():
+    ref = ROOT / "validation" / "reference" / "ci.json"
+    if not ref.exists():
+        pytest.fail("validation/reference/ci.json is missing (fastslam-bench gate DIR --reference ... --update)")
+    doc = json.loads(ref.read_text())
+    _, _, tasks, _, _ = grid("ci")
+    expected = {(t.trial.regime, t.estimator.label) for t in tasks}
+    assert {(e["regime"], e["label"]) for e in doc["entries"]} == expected
+    assert all(e["n"] == load_profile("ci").seeds for e in doc["entries"])
