@@ -21,6 +21,7 @@ non-finite floats (they round-trip exactly, as do all floats).
 
 from __future__ import annotations
 
+import base64
 import json
 import math
 import subprocess
@@ -31,6 +32,7 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+import pyarrow as pa
 
 from datasets._io import atomic_path, write_text_atomic
 from datasets.errors import ConfigError
@@ -168,8 +170,9 @@ class Store:
 
     # results
     def write_result(self, task_id: str, sweep_hash: str, row: dict, series: dict | None) -> None:
+        enc = {k: encode_array(v) for k, v in (series or {}).items()}
         doc = {"schema": RESULT_SCHEMA, "version": STORE_VERSION, "task_id": task_id, "sweep_hash": sweep_hash,
-               "row": _plain(row), "series": _plain(series or {}), "complete": True}
+               "row": _plain(row), "series": enc, "complete": True}
         write_text_atomic(self.result_path(task_id), json.dumps(doc, separators=(",", ":")))
 
     def read_result(self, task_id: str, sweep_hash: str | None = None) -> dict | None:
@@ -183,29 +186,50 @@ class Store:
                       if p.suffix == ".json" and not p.name.startswith("."))
 
     def finished(self, sweep_hash: str | None = None) -> dict[str, dict]:
-        """task_id -> result document, for every complete result file."""
+        """task_id -> table row, for every complete result file (the series are not kept in memory)."""
         out = {}
         for p in self.result_files():
             doc = read_result_file(p, p.stem, sweep_hash)
             if doc is not None:
-                out[doc["task_id"]] = doc
+                out[doc["task_id"]] = doc["row"]
         return out
 
     # tables
-    def collect(self, sweep_hash: str | None = None) -> tuple[pd.DataFrame, pd.DataFrame]:
-        """Build and write runs.parquet and series.parquet from the result files."""
+    def collect(self, sweep_hash: str | None = None, batch: int = 256) -> tuple[pd.DataFrame, int]:
+        """Build and write runs.parquet and series.parquet from the result files.
+
+        Returns the runs table and the number of series rows. The series are streamed to the file in
+        row groups of ``batch`` runs, so memory stays bounded for sweeps of any size.
+        """
+        import pyarrow.parquet as pq
+
         if sweep_hash is None:
             m = self.read_manifest()
             if m is None:
                 raise ConfigError("not a sweep directory (no manifest.json)", path=self.root)
             sweep_hash = m.get("sweep_hash")
-        docs = sorted(self.finished(sweep_hash).values(), key=lambda d: d["task_id"])
-        runs = runs_frame([d["row"] for d in docs])
-        series = series_frame(docs)
-        for name, df in (("runs.parquet", runs), ("series.parquet", series)):
-            with atomic_path(self.root / name) as tmp:
-                df.to_parquet(tmp, index=False, engine="pyarrow")
-        return runs, series
+        rows, pending, n_series = [], [], 0
+        with atomic_path(self.root / "series.parquet") as tmp:
+            writer = pq.ParquetWriter(tmp, SERIES_SCHEMA, store_schema=False)
+            try:
+                for p in self.result_files():
+                    doc = read_result_file(p, p.stem, sweep_hash)
+                    if doc is None:
+                        continue
+                    rows.append(doc["row"])
+                    if doc["series"].get("epoch"):
+                        pending.append((doc["row"], {k: decode_array(v) for k, v in doc["series"].items()}))
+                    if len(pending) >= batch:
+                        n_series += _write_series(writer, pending)
+                        pending = []
+                if pending:
+                    n_series += _write_series(writer, pending)
+            finally:
+                writer.close()
+        runs = runs_frame(rows)
+        with atomic_path(self.root / "runs.parquet") as tmp:
+            runs.to_parquet(tmp, index=False, engine="pyarrow")
+        return runs, n_series
 
 
 def read_result_file(path: Path, task_id: str | None = None, sweep_hash: str | None = None) -> dict | None:
@@ -256,23 +280,43 @@ def runs_frame(rows: list[dict]) -> pd.DataFrame:
     return df
 
 
-def series_frame(docs: list[dict]) -> pd.DataFrame:
-    parts = []
-    for d in docs:
-        s, row = d["series"], d["row"]
-        if not s or not s.get("epoch"):
-            continue
-        n = len(s["epoch"])
-        part = {c: np.repeat(np.array([row.get(c)], dtype=object), n) for c in SERIES_ID_COLUMNS}
-        for c in SERIES_COLUMNS:
-            part[c] = np.asarray(s[c], dtype=np.int64 if c == "epoch" else float)
-        parts.append(pd.DataFrame(part))
-    if parts:
-        df = pd.concat(parts, ignore_index=True)
-    else:
-        df = pd.DataFrame({c: pd.Series(dtype=object) for c in SERIES_ID_COLUMNS + SERIES_COLUMNS})
-    types = {"task_id": "string", "trial": "int64", "regime": "string", "seed_index": "int64",
-             "estimator": "string", "label": "string", "config_hash": "string", "epoch": "int64",
-             "time_s": "float64", "pose_nees": "float64", "position_error": "float64", "heading_error": "float64"}
-    return df.astype(types)
+SERIES_SCHEMA = pa.schema([
+    ("task_id", pa.string()), ("trial", pa.int64()), ("regime", pa.string()), ("seed_index", pa.int64()),
+    ("estimator", pa.string()), ("label", pa.string()), ("config_hash", pa.string()), ("epoch", pa.int64()),
+    ("time_s", pa.float64()), ("pose_nees", pa.float64()), ("position_error", pa.float64()),
+    ("heading_error", pa.float64()),
+])
+
+
+def _write_series(writer, pending) -> int:
+    """One row group: the per-epoch series of ``pending`` runs (id columns dictionary-encoded)."""
+    lengths = np.array([len(s["epoch"]) for _, s in pending])
+    run_idx = np.repeat(np.arange(len(pending)), lengths).astype(np.int32)
+    cols = []
+    for name in SERIES_SCHEMA.names:
+        if name in SERIES_COLUMNS:
+            dtype = np.int64 if name == "epoch" else np.float64
+            cols.append(pa.array(np.concatenate([np.asarray(s[name], dtype=dtype) for _, s in pending])))
+        elif SERIES_SCHEMA.field(name).type == pa.int64():
+            cols.append(pa.array(np.array([row.get(name) for row, _ in pending], dtype=np.int64)[run_idx]))
+        else:
+            vals = np.array([str(row.get(name)) for row, _ in pending], dtype=object)
+            uniq, inv = np.unique(vals, return_inverse=True)
+            cols.append(pa.DictionaryArray.from_arrays(pa.array(inv.astype(np.int32)[run_idx]),
+                                                       pa.array(list(uniq), pa.string())).cast(pa.string()))
+    writer.write_table(pa.Table.from_arrays(cols, schema=SERIES_SCHEMA))
+    return int(lengths.sum())
+
+
+def encode_array(a) -> dict:
+    """A numpy array as JSON: dtype, shape and the base64 of its little-endian bytes (exact)."""
+    a = np.ascontiguousarray(a)
+    a = a.astype(a.dtype.newbyteorder("<"), copy=False)
+    return {"dtype": a.dtype.str, "shape": list(a.shape), "b64": base64.b64encode(a.tobytes()).decode("ascii")}
+
+
+def decode_array(d) -> np.ndarray:
+    if isinstance(d, list):  # plain list (hand-written files)
+        return np.asarray(d)
+    return np.frombuffer(base64.b64decode(d["b64"]), dtype=np.dtype(d["dtype"])).reshape(d["shape"])
 

@@ -651,7 +651,7 @@ def run_sweep(cfg: SweepConfig, out_dir, *, workers: int | None = None, schedule
 
     finished = store.finished(sweep_hash)
     if retry_failed:
-        finished = {k: v for k, v in finished.items() if v["row"].get("status") == "ok"}
+        finished = {k: v for k, v in finished.items() if v.get("status") == "ok"}
     todo = [k for k in tasks if k.task_id not in finished]
     summary = Summary(cfg.name, str(store.root), total=len(tasks), skipped=len(tasks) - len(todo))
 

@@ -18,9 +18,9 @@ def run(args) -> int:
         from datasets.errors import ConfigError
 
         raise ConfigError("not a sweep directory (no manifest.json)", path=args.directory)
-    runs, series = store.collect(manifest.get("sweep_hash"))
+    runs, n_series = store.collect(manifest.get("sweep_hash"))
     n_tasks = manifest.get("n_tasks", len(runs))
     failed = int((runs["status"] == "failed").sum()) if len(runs) else 0
-    print(f"{args.directory}: {len(runs)} of {n_tasks} tasks finished ({failed} failed), {len(series)} series rows "
+    print(f"{args.directory}: {len(runs)} of {n_tasks} tasks finished ({failed} failed), {n_series} series rows "
           f"-> runs.parquet, series.parquet")
     return 0
