@@ -32,8 +32,8 @@ The claims and their criteria:
    ``MAX_DIVERGENCE_SINGLE`` and its median ATE below the divergence threshold.
 4. The smoother is consistent and the most accurate (nominal): (a) share of epochs whose ANEES lies in
    the chi-square band at least ``MIN_SHARE_IN_BAND``; (b) ratio of median ATEs smoother / X at most
-   1 + ``MARGIN`` for every filter X (iSAM2, which solves the same problem incrementally, is shown but
-   not judged).
+   1 + ``MARGIN`` for every other estimator X (iSAM2 included: it reports its filtered poses, the
+   incremental estimate at each epoch).
 5. Filters become optimistic over long runs: over FS1, FS2 and EKF on nominal, the share of epochs
    whose ANEES lies above the band, last third of the run minus first third (mean over the filters):
    holds if > 0, does not hold if <= 0.
@@ -439,10 +439,6 @@ def claim4(runs, series, rng) -> ClaimResult:
             continue
         r = paired_bootstrap(a, b, rng, ratio_of_medians, N_BOOT, LEVEL)
         v = decide(r, 1 + MARGIN, "<=")
-        other = runs.loc[runs.label == lab, "estimator"].iloc[0]
-        if other in SMOOTHERS:  # another smoother (iSAM2 solves the same problem): shown, not judged
-            details.append(f"(b) median ATE {sm} / {lab}: {r.fmt()} (another smoother, not judged)")
-            continue
         verdicts.append(v)
         details.append(f"(b) median ATE {sm} / {lab}: {r.fmt()} -> {v}")
     return ClaimResult("4", text, combine(verdicts), statistic=f"share of epochs in band ({sm})",
