@@ -170,3 +170,16 @@ def test_report_cli_refuses_a_non_sweep_directory(tmp_path, capsys):
     assert main(["report", str(tmp_path), "-o", str(tmp_path / "r")]) == 2
     err = capsys.readouterr().err
     assert "runs.parquet" in err and len(err.strip().splitlines()) == 1
+
+
+def test_demo_verb_runs_a_sweep_and_prints_the_report(tmp_path, capsys):
+    out = tmp_path / "demo"
+    assert main(["demo", "-o", str(out), "--profile", "smoke", "--workers", "1", "--no-progress"]) == 0
+    printed = capsys.readouterr().out
+    index = out / "report" / "index.html"
+    assert index.is_file() and str(index.resolve()) in printed
+    parser = _Refs()
+    parser.feed(index.read_text())
+    assert any(ref.startswith("trajectories_") for ref in parser.refs)
+    for ref in parser.refs:
+        assert (index.parent / ref).is_file()

@@ -14,6 +14,7 @@ def register(sub):
     p.add_argument("-o", "--output", default="out/demo", metavar="DIR",
                    help="sweep directory (default: out/demo); the report goes to DIR/report")
     p.add_argument("--workers", type=int, help="local worker processes (default: the CPU count)")
+    p.add_argument("--profile", default="demo", help="sweep profile to run (default: demo)")
     p.add_argument("--no-progress", action="store_true", help="no progress output")
     p.set_defaults(func=run)
 
@@ -26,7 +27,7 @@ def run(args) -> int:
     from ..sweep import run_sweep
 
     t0 = time.perf_counter()
-    cfg = load_profile("demo")
+    cfg = load_profile(args.profile)
     summary = run_sweep(cfg, args.output, workers=args.workers, progress=not args.no_progress)
     print(summary.line())
     index = build_report(args.output, Path(args.output) / "report")
