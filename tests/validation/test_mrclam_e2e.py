@@ -27,15 +27,6 @@ ESTIMATORS = {
 }
 SEED = 20261213
 
-# GTSAM refuses the graph (IndeterminateSystemException) with the smoothers' default floor_sigma = 1e-9:
-# while the robot stands still (v = 0 exactly in 5.6 % of these steps) a unicycle odometry segment has
-# no sideways variance, the floor makes it 1e-18 m^2 and the system is too ill-conditioned to solve.
-# With floor_sigma = 1e-6 both run (smoother ATE 0.31 m, below EKF 0.36 and FastSLAM 0.5). Not strict:
-# these turn into XPASS when the smoother's default is fixed.
-SMOOTHER_XFAIL = pytest.mark.xfail(
-    reason="baselines smoother/isam2: IndeterminateSystemException on stationary unicycle segments "
-           "(default floor_sigma 1e-9 too small)", strict=False)
-
 
 @pytest.fixture(scope="module")
 def log6(tools):
@@ -89,8 +80,7 @@ def test_the_log(log6):
         assert 0.3 < st[key] / getattr(DATASET6_NOISE, key) < 3, key
 
 
-@pytest.mark.parametrize("name", [n if n not in ("smoother", "isam2") else pytest.param(n, marks=SMOOTHER_XFAIL)
-                                  for n in ESTIMATORS])
+@pytest.mark.parametrize("name", list(ESTIMATORS))
 def test_every_estimator_runs(runs, log6, name):
     est = _estimate(runs, name)
     validate_estimate(est)
@@ -102,7 +92,6 @@ def test_every_estimator_runs(runs, log6, name):
     assert ate(log6, est) < 1.5
 
 
-@SMOOTHER_XFAIL
 def test_smoother_beats_ekf_and_fastslam(runs, log6):
     errs = {name: ate(log6, _estimate(runs, name)) for name in ("smoother", "ekf", "fastslam1", "fastslam2")}
     for other in ("ekf", "fastslam1", "fastslam2"):
