@@ -10,6 +10,7 @@ Layout (the contract with the report and the gate, see notes/STORE_SCHEMA.md)::
     DIR/estimates/<task_id>.npz estimate files kept by ``keep_estimates``
     DIR/runs.parquet            one row per estimator run       (built by collect)
     DIR/series.parquet          one row per (run, epoch)        (built by collect)
+    DIR/last_run.json           the summary of the latest (partial) run: counts, times, overhead
 
 Every file is written to a temporary name beside its target and ``os.replace``d, so a reader sees
 either the whole file or none. A result file counts only if its name is ``<task_id>.json`` (temporary

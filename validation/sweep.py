@@ -726,6 +726,12 @@ def run_sweep(cfg: SweepConfig, out_dir, *, workers: int | None = None, schedule
         executor.close()
     store.collect(sweep_hash)
     summary.wall_s = time.perf_counter() - t_start
+    from datasets._io import write_text_atomic
+
+    record = {k: v for k, v in summary.__dict__.items() if k != "failures"}
+    record.update(overhead=summary.overhead, failures=[t for t, _ in summary.failures],
+                  finished=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), code_version=code)
+    write_text_atomic(store.root / "last_run.json", json.dumps(record, indent=1) + "\n")
     return summary
 
 

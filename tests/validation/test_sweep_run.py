@@ -80,8 +80,10 @@ def test_sweep_store_layout_and_rows(reference):
     cfg, root, summary = reference
     trials, tasks = plan(cfg)
     assert (summary.total, summary.done, summary.skipped, summary.failed) == (8, 8, 0, 0)
-    for name in ("config.json", "manifest.json", "sweep.toml", "runs.parquet", "series.parquet"):
+    for name in ("config.json", "manifest.json", "sweep.toml", "runs.parquet", "series.parquet", "last_run.json"):
         assert (root / name).is_file(), name
+    last = json.loads((root / "last_run.json").read_text())
+    assert (last["done"], last["failed"], last["total"]) == (8, 0, 8) and 0.0 <= last["overhead"] <= 1.0
     manifest = json.loads((root / "manifest.json").read_text())
     assert manifest["sweep_hash"] == cfg.sweep_hash and manifest["n_tasks"] == 8
     assert sorted(p.stem for p in (root / "logs").glob("*.npz")) == sorted(t.log_id for t in trials)
