@@ -311,3 +311,33 @@ def test_plain_progress_lines_off_a_terminal():
     q.update()
     q.update()
     assert quiet.getvalue().count("\n") == 1  # only the final line within the period
+
+
+def test_adding_estimators_and_particle_counts_changes_no_other_number(tmp_path, tools):
+    """A stochastic estimator's rows are the same whether or not the sweep holds other configs."""
+    pytest.importorskip("fastslam")
+    from validation.registry import estimator_class
+
+    try:
+        estimator_class("fastslam1")
+    except ConfigError:
+        pytest.skip("fastslam1 not available in this build")
+    c = tools.small_course()
+    course = tmp_path / "small.json"
+    course.write_text(json.dumps({"name": c.name, "landmarks": c.landmarks.tolist(),
+                                  "waypoints": c.waypoints.tolist(), "landmark_ids": c.landmark_ids.tolist()}))
+    head = f'name = "s"\ncourse = "{course}"\nseeds = 2\nroot_seed = 5\n[[regimes]]\nname = "high_motion"\n'
+    small = head + '[[estimators]]\nname = "fastslam1"\nn_particles = [5]\n'
+    big = head + ('[[estimators]]\nname = "deadreckoning"\n'
+                  '[[estimators]]\nname = "fastslam1"\nn_particles = [3, 5]\n')
+    (tmp_path / "a.toml").write_text(small)
+    (tmp_path / "b.toml").write_text(big)
+    run_sweep(load_sweep(tmp_path / "a.toml"), tmp_path / "a", workers=1, progress=False)
+    run_sweep(load_sweep(tmp_path / "b.toml"), tmp_path / "b", workers=1, progress=False)
+    a = metric_frame(tmp_path / "a")
+    b = metric_frame(tmp_path / "b")
+    b5 = b[b.label == "fastslam1-M5"].reset_index(drop=True)
+    assert len(a) == len(b5) == 2
+    assert_same_metrics(a, b5)
+    # and the two seeds really differ (the estimator is stochastic, the logs differ)
+    assert a.ate_raw.nunique() == 2
