@@ -20,7 +20,16 @@ import numpy as np
 
 from datasets import Estimate, Log
 
-from .core import NormalStream, ParticleFilterRun, block_rows, check_common, landmark_init, landmark_update
+from .core import (
+    NormalStream,
+    ParticleFilterRun,
+    block_rows,
+    check_common,
+    compose,
+    landmark_init,
+    landmark_update,
+    se2_equivariant,
+)
 
 
 @dataclass(frozen=True)
@@ -44,6 +53,10 @@ class _FS1Run(ParticleFilterRun):
         self.normals = NormalStream(self.motion_rng, (self.M, 2), block_rows(self.M, 2))
         self.LQt = np.linalg.cholesky(self.Q).T
         self.controls = np.asarray(log.controls, dtype=float)
+        self.equivariant = se2_equivariant(self.model, self.controls)
+        epochs = np.asarray(log.epochs, dtype=np.int64)
+        self.starts, self.lengths = epochs[:-1], np.diff(epochs)
+        self.cache = {}
 
     def scan(self, k, lm_idx, z):
         seen, R = self.seen, self.R
@@ -59,6 +72,11 @@ class _FS1Run(ParticleFilterRun):
                 self.n_inits += 1
 
     def propagate(self, k0, k1):
+        if self.equivariant:
+            if k0 not in self.cache:
+                self._fill(k0)
+            self.pose = compose(self.pose, self.cache.pop(k0))
+            return
         n = k1 - k0
         e = self.normals.take(n)  # (n, M, 2)
         u = self.controls[k0:k1, None, :] + e @ self.LQt
@@ -67,3 +85,24 @@ class _FS1Run(ParticleFilterRun):
         for j in range(n):
             pose = step(pose, u[j])
         self.pose = pose
+
+    def _fill(self, k0):
+        """Relative motion of every particle over a block of equal-length segments from k0 on.
+
+        Each particle's sampled controls drive it from the identity pose; the segment's motion is
+        then composed onto the particle (equivariant models only). The draws are taken in step
+        order, exactly as segment-by-segment propagation would take them."""
+        i = int(np.searchsorted(self.starts, k0))
+        n = int(self.lengths[i])
+        b = min(max(1, block_rows(self.M, 2 * n)), self.starts.size - i)
+        same = np.flatnonzero(self.lengths[i:i + b] != n)
+        if same.size:
+            b = int(same[0])
+        starts = self.starts[i:i + b]
+        e = self.normals.take(b * n).reshape(b, n, self.M, 2)
+        u = self.controls[starts[:, None] + np.arange(n)][:, :, None, :] + e @ self.LQt  # (b, n, M, 2)
+        q = np.zeros((b, self.M, 3))
+        step = self.model.step
+        for j in range(n):
+            q = step(q, u[:, j])
+        self.cache = {int(k): q[t] for t, k in enumerate(starts)}

@@ -43,11 +43,15 @@ from .core import (
     ParticleFilterRun,
     block_rows,
     check_common,
+    compose,
     gauss_loglik,
     innovation_cov,
     landmark_init,
     landmark_update,
     predict_observation,
+    relative_segments,
+    rotate_cov,
+    se2_equivariant,
 )
 
 WEIGHTINGS = ("marginal", "ratio")
@@ -174,9 +178,33 @@ class _FS2Run(ParticleFilterRun):
         self.controls = np.asarray(log.controls, dtype=float)
         self.eye = np.eye(3)
         self.shear = None  # F has the heading-shear form (decided on the first segment)
+        self.pv_zero = True  # Pv is exactly zero (start, and after every scan)
+        self.segments = None
+        if se2_equivariant(self.model, self.controls):
+            # every segment between epochs, relative to the identity pose, computed once
+            epochs = np.asarray(log.epochs, dtype=np.int64)
+            starts, lengths = epochs[:-1], np.diff(epochs)
+            self.segments = {}
+            for n in np.unique(lengths):
+                sel = starts[lengths == n]
+                delta, Phi, Sig = relative_segments(self.model, self.controls, sel, int(n), self.Q)
+                for t, k in enumerate(sel.tolist()):
+                    self.segments[k] = (delta[t], Phi[t], Sig[t])
 
     # -------------------------------------------------------------------------------- motion
     def propagate(self, k0, k1):
+        if self.segments is not None:
+            delta, Phi, Sig = self.segments[k0]
+            phi = self.pose[:, 2]
+            if self.pv_zero:
+                self.Pv = rotate_cov(Sig, phi)
+            else:
+                body = rotate_cov(self.Pv, -phi)
+                self.Pv = rotate_cov(Phi @ body @ Phi.T + Sig, phi)
+            self.pose = compose(self.pose, delta)
+            self.pv_zero = False
+            return
+        self.pv_zero = False
         n = k1 - k0
         step = self.model.step
         controls = self.controls
@@ -289,4 +317,5 @@ class _FS2Run(ParticleFilterRun):
                         prop = -0.5 * (e0 * e0 + e1 * e1 + e2 * e2) - np.log(l00 * l11 * l22) - 1.5 * LOG2PI
                     self.logw += np.where(ok, prior - prop, 0.0)
         self.Pv = np.zeros_like(Pv)
+        self.pv_zero = True
 
