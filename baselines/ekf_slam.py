@@ -42,7 +42,7 @@ from datasets import (
     wrap_angle,
 )
 
-from .odometry import integrate
+from .odometry import compose, compose_jacobian, epoch_bounds, integrate, integrate_segments, is_equivariant, rot_block
 
 
 def residual_rb(a, b):
@@ -74,9 +74,30 @@ class SlamEKF(ExtendedKalmanFilter):
         pose, self._Phi, self._Sigma = integrate(self.model, self.x[:3], u, self.Q_u)
         self.x[:3] = pose
 
-    def predict(self, u=0):
-        """Predict over the controls ``u`` (n, 2) (or one control (2,)) using P's block structure."""
-        self.predict_x(u)
+    def predict_relative(self, delta, cov_rel):
+        """Mean and Phi, Sigma from a relative motion precomputed from the identity pose.
+
+        For a motion model that commutes with rigid motions (checked by the caller), integrating the
+        controls from the current mean equals composing the mean with ``delta`` (the same controls
+        integrated from the identity), the product of the per-step Jacobians is the Jacobian of that
+        composition, and the propagated noise is ``A cov_rel A^T`` with ``A = blockdiag(R(phi), 1)``.
+        """
+        pose = self.x[:3]
+        self._Phi = compose_jacobian(pose, delta)
+        A = rot_block(pose[2])
+        self._Sigma = A @ cov_rel @ A.T
+        self.x[:3] = compose(pose, delta)
+
+    def predict(self, u=0, relative=None):
+        """Predict over the controls ``u`` (n, 2) (or one control (2,)) using P's block structure.
+
+        ``relative = (delta, cov_rel)``: the same controls already integrated from the identity
+        (:meth:`predict_relative`), which is exact for equivariant models and avoids a per-step loop.
+        """
+        if relative is None:
+            self.predict_x(u)
+        else:
+            self.predict_relative(*relative)
         Phi, P = self._Phi, self.P
         P[:3, :3] = Phi @ P[:3, :3] @ Phi.T + self._Sigma
         if self.dim_x > 3:
@@ -146,16 +167,24 @@ def _positive(name, value):
 
 @dataclass(frozen=True)
 class EKFSLAM:
-    """EKF-SLAM (filterpy). ``sensor_noise_scale`` / ``motion_noise_scale`` multiply the sigmas the
-    filter assumes (the log's ``assumed_noise``): 1 for an honest filter, e.g. 0.1 to tell it the sensor
-    is 10x more precise than it is (a negative control for consistency checks)."""
+    """EKF-SLAM (filterpy).
+
+    ``sensor_noise_scale`` / ``motion_noise_scale`` multiply the sigmas the filter assumes (the log's
+    ``assumed_noise``): 1 for an honest filter, e.g. 0.1 to tell it the sensor is 10x more precise
+    than it is (a negative control for consistency checks). ``composed_prediction``: integrate each
+    inter-epoch segment once from the identity and compose (exact for motion models that commute
+    with rigid motions, checked at run time; ~2x faster); False integrates step by step from the
+    current mean."""
 
     sensor_noise_scale: float = 1.0
     motion_noise_scale: float = 1.0
+    composed_prediction: bool = True
 
     def __post_init__(self):
         _positive("sensor_noise_scale", self.sensor_noise_scale)
         _positive("motion_noise_scale", self.motion_noise_scale)
+        if not isinstance(self.composed_prediction, bool):
+            raise ConfigError(f"must be true or false, got {self.composed_prediction!r}", field="composed_prediction")
 
     def run(self, log: Log, rng=None) -> Estimate:  # rng unused: the EKF is deterministic
         t0 = time.perf_counter()
@@ -164,6 +193,11 @@ class EKFSLAM:
         epochs = log.epochs
         K = len(epochs)
         slices = log.obs_slices()
+        # the relative motion of every inter-epoch segment, integrated from the identity at once; used
+        # when the model commutes with rigid motions (both of ours do), else integrate step by step
+        relative = None
+        if self.composed_prediction and is_equivariant(log.motion_model, log.controls):
+            relative = integrate_segments(log.motion_model, log.controls, epoch_bounds(log), noise.Q)
         z_all = log.obs_z
         lm_all = log.obs_landmark
         pose_mean = np.empty((K, 3))
@@ -194,7 +228,10 @@ class EKFSLAM:
             pose_mean[e] = ekf.x[:3]
             pose_cov[e] = ekf.P[:3, :3]
             if e + 1 < K:
-                ekf.predict(log.controls[k:int(epochs[e + 1])])
+                if relative is None:
+                    ekf.predict(log.controls[k:int(epochs[e + 1])])
+                else:
+                    ekf.predict(relative=(relative[0][e], relative[1][e]))
 
         ids = np.array(sorted(ekf.slot), dtype=np.int64)
         slots = np.array([ekf.slot[i] for i in ids], dtype=np.int64)
@@ -220,5 +257,6 @@ class EKFSLAM:
             nis_step=np.asarray(nis_step, dtype=np.int64),
             nis_value=np.asarray(nis_value, dtype=float),
             info={"n_updates": n_updates, "n_landmarks": len(ids), "state_dim": int(ekf.dim_x),
-                  "motion_model": log.motion_model.name},
+                  "motion_model": log.motion_model.name,
+                  "prediction": "step-by-step" if relative is None else "composed segments"},
         )

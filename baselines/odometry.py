@@ -109,6 +109,50 @@ def integrate_segments(model, controls, bounds, Q):
     return pose, cov
 
 
+def compose(pose, delta) -> np.ndarray:
+    """``pose (+) delta``: the pose reached by the relative motion ``delta`` (in pose's frame), (..., 3)."""
+    pose = np.asarray(pose, dtype=float)
+    delta = np.asarray(delta, dtype=float)
+    c, s = np.cos(pose[..., 2]), np.sin(pose[..., 2])
+    out = np.empty(np.broadcast_shapes(pose.shape, delta.shape))
+    out[..., 0] = pose[..., 0] + c * delta[..., 0] - s * delta[..., 1]
+    out[..., 1] = pose[..., 1] + s * delta[..., 0] + c * delta[..., 1]
+    out[..., 2] = wrap_angle(pose[..., 2] + delta[..., 2])
+    return out
+
+
+def compose_jacobian(pose, delta) -> np.ndarray:
+    """d (pose (+) delta) / d pose, (3, 3)."""
+    c, s = np.cos(pose[2]), np.sin(pose[2])
+    dx = c * delta[0] - s * delta[1]
+    dy = s * delta[0] + c * delta[1]
+    return np.array([[1.0, 0.0, -dy], [0.0, 1.0, dx], [0.0, 0.0, 1.0]])
+
+
+def is_equivariant(model, controls, tol: float = 1e-9) -> bool:
+    """Check numerically that ``model`` commutes with rigid motions: step(T p, u) = T step(p, u).
+
+    Tried on a few of the given controls from a few fixed poses. Both of the suite's models pass; a
+    model that did not would make relative-pose composition wrong, so callers fall back to
+    integrating from the actual start pose.
+    """
+    controls = np.asarray(controls, dtype=float).reshape(-1, 2)
+    if len(controls) == 0:
+        return True
+    u = controls[np.linspace(0, len(controls) - 1, min(5, len(controls))).astype(int)]
+    base = np.array([[0.3, -0.2, 0.4], [-1.0, 2.0, -2.9], [5.0, 1.0, 3.1]])
+    T = np.array([[40.0, -25.0, 2.2], [-7.0, 13.0, -1.3]])
+    for p in base:
+        for t in T:
+            a = model.step(compose(t, p)[None, :].repeat(len(u), 0), u)
+            b = compose(t, model.step(np.repeat(p[None, :], len(u), 0), u))
+            d = a - b
+            d[:, 2] = wrap_angle(d[:, 2])
+            if not np.all(np.abs(d) <= tol * (1.0 + np.abs(b))):
+                return False
+    return True
+
+
 def floor_covariance(cov, floor_sigma: float, max_condition: float | None = None) -> np.ndarray:
     """Symmetrise and clamp the eigenvalues of covariance(s) from below.
 

@@ -8,7 +8,7 @@ import pytest
 
 from baselines import EKFSLAM
 from baselines.ekf_slam import SlamEKF
-from datasets import BicycleModel, ConfigError, validate_estimate, wrap_angle
+from datasets import BicycleModel, ConfigError, UnicycleModel, validate_estimate, wrap_angle
 
 
 def _spd(rng, n, scale=0.1):
@@ -169,10 +169,37 @@ def test_noise_scales_change_the_assumed_noise(log_small):
     assert np.mean(told_precise.nis_value) > 20 * np.mean(honest.nis_value)
     loose = EKFSLAM(motion_noise_scale=2.0).run(log, None)
     assert np.all(np.trace(loose.pose_cov[1:], axis1=1, axis2=2) > np.trace(honest.pose_cov[1:], axis1=1, axis2=2))
-    assert honest.config == {"sensor_noise_scale": 1.0, "motion_noise_scale": 1.0}
+    assert honest.config == {"sensor_noise_scale": 1.0, "motion_noise_scale": 1.0, "composed_prediction": True}
 
 
 @pytest.mark.parametrize("bad", [0.0, -1.0, float("nan"), "x"])
 def test_bad_config_is_refused(bad):
     with pytest.raises(ConfigError, match="sensor_noise_scale"):
         EKFSLAM(sensor_noise_scale=bad)
+
+
+def test_composed_prediction_equals_step_by_step(log_small):
+    log = log_small.head(1200)
+    a = EKFSLAM().run(log, None)
+    b = EKFSLAM(composed_prediction=False).run(log, None)
+    assert a.info["prediction"] == "composed segments" and b.info["prediction"] == "step-by-step"
+    np.testing.assert_allclose(a.pose_mean, b.pose_mean, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(a.pose_cov, b.pose_cov, rtol=0, atol=1e-10)
+    np.testing.assert_allclose(a.landmark_cov, b.landmark_cov, rtol=0, atol=1e-10)
+    np.testing.assert_allclose(a.nis_value, b.nis_value, rtol=1e-7)
+
+
+def test_non_equivariant_model_falls_back_to_step_by_step():
+    from baselines.odometry import is_equivariant
+
+    class Windy(BicycleModel):
+        """A model with a world-fixed drift: does not commute with rotations."""
+
+        def step(self, pose, u):
+            out = super().step(pose, u)
+            out[..., 0] += 0.01
+            return out
+
+    u = np.array([[3.0, 0.1], [3.0, -0.2]])
+    assert is_equivariant(BicycleModel(), u) and is_equivariant(UnicycleModel(), u)
+    assert not is_equivariant(Windy(), u)
