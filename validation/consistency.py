@@ -10,9 +10,10 @@ freedom, so ANEES(k) lies in the two-sided band
 with probability 1 - alpha. We report the share of epochs inside, below (over-cautious: covariance
 too large) and above (over-confident: covariance too small) the band.
 
-Undefined NEES values (NaN: a covariance that is not positive definite, e.g. the known start pose)
-are left out: at an epoch the average and the band use the number N_k of runs defined there, and an
-epoch where no run is defined does not count.
+Undefined NEES values (NaN, e.g. the known start pose with zero covariance and zero error) are left
+out: at an epoch the average and the band use the number N_k of runs defined there, and an epoch
+where no run is defined does not count. An infinite NEES (a run claiming certainty while wrong) is
+defined: it makes that epoch's ANEES infinite, above the band.
 """
 
 from __future__ import annotations
@@ -64,7 +65,7 @@ def consistency(nees_runs, dof: int, alpha: float = 0.05) -> Consistency:
         x = x[None, :]
     if x.ndim != 2:
         raise ValueError(f"nees_runs must be (N runs, K epochs), got shape {x.shape}")
-    defined = np.isfinite(x)
+    defined = ~np.isnan(x)
     n = defined.sum(axis=0)
     total = np.where(defined, x, 0.0).sum(axis=0)
     with np.errstate(invalid="ignore", divide="ignore"):

@@ -5,10 +5,14 @@ and world-frame covariance ``P_i``; the truth is ``x_i = log.true_poses[k_i]``. 
 
     e_i = (xhat_i - x_i) with the heading component wrap_angle(phihat_i - phi_i).
 
-* **pose NEES** (3 dof): ``eps_i = e_i^T P_i^{-1} e_i``. It is *undefined* (NaN) at an epoch whose
-  covariance is not positive definite (smallest eigenvalue <= 1e-12 x the largest, or non-finite),
-  e.g. the zero covariance of the known start pose; means are taken over the defined epochs and
-  ``n_nees_undefined`` counts the others.
+* **pose NEES** (3 dof): ``eps_i = e_i^T P_i^{-1} e_i``. When ``P_i`` is not positive definite
+  (smallest eigenvalue <= 1e-12 x the largest), the estimator claims (near) certainty: the NEES is
+  ``+inf`` if the error is not zero (|e| > 1e-9 in every unit: a collapsed particle cloud, a
+  one-particle filter), and *undefined* (NaN) if it is (0/0, e.g. the known start pose with zero
+  covariance). It is also NaN when the mean or covariance is non-finite (the run is diverged anyway).
+  ``mean_pose_nees`` is the mean over the defined epochs (``inf`` if any is infinite),
+  ``median_pose_nees`` their median, ``n_nees_undefined`` counts the NaN epochs and ``n_nees_inf``
+  the infinite ones.
 * **landmark NEES** (2 dof), per estimated landmark j with estimate ``m_j``, covariance ``C_j`` and
   true position ``l_j``: ``(m_j - l_j)^T C_j^{-1} (m_j - l_j)`` (same definedness rule).
 * **NIS**: the estimator's own normalised innovations (``nis_value``), if it reports them; the mean
@@ -44,6 +48,7 @@ DEFAULT_DIVERGENCE_THRESHOLD = 10.0  # metres of position error
 POSE_DOF = 3
 LANDMARK_DOF = 2
 _PD_RTOL = 1e-12
+_ZERO_ERROR = 1e-9  # an error this small (m, rad) counts as zero for a zero covariance
 
 #: The scalar metrics printed by ``fastslam-bench metrics --json`` (the issue's keys).
 CLI_KEYS = ("ate_raw", "ate_aligned", "map_rmse_raw", "map_rmse_aligned", "final_position_error",
@@ -81,7 +86,10 @@ def position_errors(log: Log, est: Estimate) -> np.ndarray:
 
 
 def nees(errors: np.ndarray, covs: np.ndarray) -> np.ndarray:
-    """``e^T P^{-1} e`` for stacked errors (N, d) and covariances (N, d, d); NaN where P is not PD."""
+    """``e^T P^{-1} e`` for stacked errors (N, d) and covariances (N, d, d).
+
+    Where P is not positive definite: ``inf`` for a non-zero error, NaN for a zero one; NaN for
+    non-finite input (see the module docstring)."""
     errors = np.asarray(errors, dtype=float)
     covs = np.asarray(covs, dtype=float)
     out = np.full(errors.shape[0], np.nan)
@@ -96,6 +104,8 @@ def nees(errors: np.ndarray, covs: np.ndarray) -> np.ndarray:
     if ok.any():
         sol = np.linalg.solve(sym[ok], errors[ok][..., None])[..., 0]
         out[ok] = np.einsum("ni,ni->n", errors[ok], sol)
+    certain = finite & ~ok  # claims certainty: infinitely over-confident unless the error is zero too
+    out[certain & (np.max(np.abs(errors), axis=-1, initial=0.0) > _ZERO_ERROR)] = np.inf
     return out
 
 
@@ -176,9 +186,16 @@ def chi2_interval(dof: int, alpha: float = 0.05, n_runs: int = 1) -> tuple[float
 
 
 def _nanmean(x) -> float:
+    """Mean over the values that are not NaN (an infinite value makes it infinite)."""
     x = np.asarray(x, dtype=float)
-    x = x[np.isfinite(x)]
+    x = x[~np.isnan(x)]
     return float(x.mean()) if x.size else float("nan")
+
+
+def _nanmedian(x) -> float:
+    x = np.asarray(x, dtype=float)
+    x = x[~np.isnan(x)]
+    return float(np.median(x)) if x.size else float("nan")
 
 
 # --------------------------------------------------------------------------------------- all at once
@@ -226,7 +243,7 @@ def _compute(log: Log, est: Estimate, divergence_threshold: float, alpha: float)
     if est.nis_value is not None:
         nis = np.asarray(est.nis_value, dtype=float)
         n_nis = int(np.isfinite(nis).sum())
-        mean_nis = _nanmean(nis)
+        mean_nis = float(nis[np.isfinite(nis)].mean()) if n_nis else float("nan")
 
     finite = all(np.all(np.isfinite(np.asarray(a))) for a in
                  (est.pose_mean, est.pose_cov, est.landmark_mean, est.landmark_cov))
@@ -234,7 +251,7 @@ def _compute(log: Log, est: Estimate, divergence_threshold: float, alpha: float)
     diverged = (not finite) or max_err > divergence_threshold
 
     lo, hi = chi2_interval(POSE_DOF, alpha)
-    defined = np.isfinite(p_nees)
+    defined = ~np.isnan(p_nees)
     nd = int(defined.sum())
     vals = p_nees[defined]
     share = (lambda mask: float(mask.sum() / nd)) if nd else (lambda mask: float("nan"))
@@ -248,12 +265,14 @@ def _compute(log: Log, est: Estimate, divergence_threshold: float, alpha: float)
         "final_heading_error": float(abs(e[-1, 2])),
         "max_position_error": max_err,
         "mean_pose_nees": _nanmean(p_nees),
+        "median_pose_nees": _nanmedian(p_nees),
         "mean_landmark_nees": _nanmean(l_nees),
         "mean_nis": mean_nis,
         "nees_share_in_band": share((vals >= lo) & (vals <= hi)),
         "nees_share_below": share(vals < lo),
         "nees_share_above": share(vals > hi),
         "n_nees_undefined": int(len(p_nees) - nd),
+        "n_nees_inf": int(np.isinf(p_nees).sum()),
         "n_epochs": int(len(epochs)),
         "n_landmarks_est": int(len(l_err)),
         "n_nis": n_nis,

@@ -51,7 +51,8 @@ RUN_COLUMNS = {
     "n_particles": "Int64", "weighting": "string", "status": "string", "error": "string",
     "ate_raw": "float64", "ate_aligned": "float64", "map_rmse_raw": "float64", "map_rmse_aligned": "float64",
     "final_position_error": "float64", "final_heading_error": "float64", "max_position_error": "float64",
-    "mean_pose_nees": "float64", "mean_landmark_nees": "float64", "mean_nis": "float64",
+    "mean_pose_nees": "float64", "median_pose_nees": "float64", "mean_landmark_nees": "float64",
+    "mean_nis": "float64", "n_nees_inf": "Int64",
     "nees_share_in_band": "float64", "nees_share_above": "float64", "nees_share_below": "float64",
     "n_nees_undefined": "Int64", "n_landmarks_est": "Int64", "n_nis": "Int64", "align_theta": "float64",
     "diverged": "bool", "divergence_threshold": "float64", "wall_time_s": "float64", "task_time_s": "float64",
@@ -61,7 +62,8 @@ RUN_COLUMNS = {
 }
 #: the metric columns (compared bit for bit between executors in the tests)
 METRIC_COLUMNS = ("ate_raw", "ate_aligned", "map_rmse_raw", "map_rmse_aligned", "final_position_error",
-                  "final_heading_error", "max_position_error", "mean_pose_nees", "mean_landmark_nees",
+                  "final_heading_error", "max_position_error", "mean_pose_nees", "median_pose_nees",
+                  "n_nees_inf", "mean_landmark_nees",
                   "mean_nis", "nees_share_in_band", "nees_share_above", "nees_share_below",
                   "n_nees_undefined", "n_landmarks_est", "n_nis", "align_theta", "diverged", "n_resamples",
                   "n_epochs")

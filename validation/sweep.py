@@ -494,10 +494,11 @@ def make_log_task(job: dict) -> dict:
 def _failed_metrics() -> dict:
     nan = float("nan")
     keys = ("ate_raw", "ate_aligned", "map_rmse_raw", "map_rmse_aligned", "final_position_error",
-            "final_heading_error", "max_position_error", "mean_pose_nees", "mean_landmark_nees", "mean_nis",
+            "final_heading_error", "max_position_error", "mean_pose_nees", "median_pose_nees",
+            "mean_landmark_nees", "mean_nis",
             "nees_share_in_band", "nees_share_below", "nees_share_above", "align_theta")
-    return {**{k: nan for k in keys}, "n_nees_undefined": None, "n_epochs": 0, "n_landmarks_est": None,
-            "n_nis": None, "diverged": False}
+    return {**{k: nan for k in keys}, "n_nees_undefined": None, "n_nees_inf": None, "n_epochs": 0,
+            "n_landmarks_est": None, "n_nis": None, "diverged": False}
 
 
 def estimator_task(job: dict) -> dict:

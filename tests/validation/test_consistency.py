@@ -93,3 +93,12 @@ def test_single_run_and_landmark_dof(log_small):
     x = stats.chi2.rvs(2, size=2000, random_state=np.random.default_rng(3))
     c = consistency(x, dof=2)  # a 1-D array is one run
     assert abs(c.share_inside - 0.95) < 4 * np.sqrt(0.95 * 0.05 / 2000)
+
+
+def test_infinite_nees_counts_above_the_band():
+    x = np.full((4, 3), 3.0)
+    x[0, 1] = np.inf  # one run claims certainty at epoch 1 while wrong
+    x[:, 2] = np.nan
+    c = consistency(x, dof=3)
+    assert c.anees[1] == np.inf and c.n_runs[1] == 4 and np.isnan(c.anees[2])
+    assert (c.share_inside, c.share_above, c.share_below) == pytest.approx((0.5, 0.5, 0.0))

@@ -98,8 +98,26 @@ def test_singular_covariance_gives_undefined_nees(tiny):
     n = M.pose_nees(tiny, est)
     assert np.isnan(n[0]) and np.all(np.isfinite(n[1:]))
     s = M.compute_metrics(tiny, est).scalars
-    assert s["n_nees_undefined"] == 1
+    assert s["n_nees_undefined"] == 1 and s["n_nees_inf"] == 0
     assert s["mean_pose_nees"] == pytest.approx(0.0, abs=1e-12)
+
+
+def test_claimed_certainty_with_an_error_is_infinitely_overconfident(tiny):
+    """A zero covariance (one particle, a collapsed cloud) with a non-zero error: NEES = inf, above the band."""
+    pm = truth(tiny)
+    pm[1:, 0] += 0.5
+    cov = np.zeros((3, 3, 3))
+    cov[2] = np.diag([1.0, 1.0, 1.0])
+    est = make_estimate(tiny, pm, cov)
+    n = M.pose_nees(tiny, est)
+    assert np.isnan(n[0]) and n[1] == np.inf and n[2] == pytest.approx(0.25)
+    s = M.compute_metrics(tiny, est).scalars
+    assert (s["n_nees_undefined"], s["n_nees_inf"]) == (1, 1)
+    assert s["mean_pose_nees"] == np.inf and s["median_pose_nees"] == np.inf
+    assert s["nees_share_above"] == pytest.approx(0.5) and s["nees_share_in_band"] == pytest.approx(0.5)
+    lm_est = make_estimate(tiny, truth(tiny), ids=tiny.landmark_ids[:1], lm_mean=tiny.landmarks[:1] + 0.1,
+                           lm_cov=np.zeros((1, 2, 2)))
+    assert M.landmark_nees(tiny, lm_est)[0] == np.inf
 
 
 def test_hand_worked_map_rmse_and_landmark_nees(tiny):
