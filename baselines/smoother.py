@@ -24,6 +24,18 @@ update with its marginal covariance, the map is the last estimate's. Pose covari
 converted from GTSAM's body-frame tangent space to the world-frame (x, y, phi) of the estimate file
 (``Sigma_world = J Sigma_body J^T``, ``J = blockdiag(R(theta), 1)``).
 
+Observations at (numerically) zero range are not used and counted in the info (a zero range has no
+bearing). If ``gtsam.Marginals`` finds the system indeterminate, the smoother keeps its solution and
+reports non-finite covariances (the metrics count that as diverged) with the error in the info. Each
+odometry covariance's eigenvalues are capped at a ratio ``odometry_max_condition`` (default 1e3;
+an 8-step segment spans ~5 decades because the lateral offset is nearly fixed by the heading change,
+and iSAM2's incremental Cholesky then throws "indeterminate linear system" on webmap); the batch
+smoother uses the same factors. iSAM2 retries with QR factorisation if Cholesky still fails.
+
+Marginals in iSAM2: ``ISAM2.marginalCovariance`` of the newest pose is cheap (it sits at the root of
+the Bayes tree; ~0.1 s for 2 400 epochs of webmap), so it is called at every epoch; most of iSAM2's
+time goes into the updates and ``calculateEstimate``.
+
 A landmark seen fewer than ``min_sightings`` times is left out of the graph (one range-bearing
 sighting determines a landmark but carries no information about the poses, so leaving it out does
 not change any pose estimate) and counted in the estimate's info. In iSAM2 a landmark's
@@ -42,6 +54,8 @@ import numpy as np
 from datasets import ConfigError, Estimate, Log, inverse_observe
 
 from .odometry import body_to_world, epoch_bounds, floor_covariance, integrate_segments, world_to_body
+
+MIN_RANGE = 1e-6  # m: observations at a smaller range are not used (their bearing is undefined)
 
 
 def X(i: int) -> int:
@@ -69,6 +83,7 @@ class _Problem:
     z: np.ndarray  # (O, 2) range, bearing
     used: np.ndarray  # (N,) bool: landmark enters the graph
     counts: np.ndarray  # (N,) sightings
+    n_unusable: int  # observations left out (range ~ 0)
     rb_noise: object  # bearing-range noise model
     prior_noise: object
     start: np.ndarray  # (3,)
@@ -84,15 +99,18 @@ def _build(log: Log, prior_sigma: float, min_sightings: int, floor_sigma: float,
     odo_noise = [gtsam.noiseModel.Gaussian.Covariance(c) for c in cov_body]
     R = noise.R  # (range, bearing)
     R_br = floor_covariance(R[::-1, ::-1], floor_sigma)  # GTSAM: (bearing, range)
-    obs_lm = np.asarray(log.obs_landmark_index, dtype=np.int64)
+    # a zero range has no bearing (the factor's Jacobian is singular): such observations are not used
+    usable = log.obs_range > MIN_RANGE
+    obs_lm = np.asarray(log.obs_landmark_index, dtype=np.int64)[usable]
     counts = np.bincount(obs_lm, minlength=len(log.landmark_ids))
     return _Problem(
         epochs=epochs,
         delta=delta,
         odo_noise=odo_noise,
-        obs_epoch=np.searchsorted(epochs, log.obs_step),
+        obs_epoch=np.searchsorted(epochs, log.obs_step[usable]),
         obs_lm=obs_lm,
-        z=log.obs_z,
+        z=log.obs_z[usable],
+        n_unusable=int((~usable).sum()),
         used=counts >= min_sightings,
         counts=counts,
         rb_noise=gtsam.noiseModel.Gaussian.Covariance(R_br),
@@ -123,6 +141,7 @@ def _left_out_info(log: Log, prob: _Problem, min_sightings: int) -> dict:
         "n_landmarks_left_out": int(out.sum()),
         "landmarks_left_out": [int(i) for i in log.landmark_ids[out]],
         "n_landmarks_never_seen": int((~seen).sum()),
+        "n_observations_unusable": prob.n_unusable,
     }
 
 
@@ -214,17 +233,20 @@ class Smoother:
         initial_error = graph.error(values)
         result = opt.optimize()
         t_opt = time.perf_counter() - t0
-        marg = gtsam.Marginals(graph, result)
         K = len(prob.epochs)
-        pose_mean = np.empty((K, 3))
-        cov_body = np.empty((K, 3, 3))
-        for i in range(K):
-            pose_mean[i] = _pose_array(result.atPose2(X(i)))
-            cov_body[i] = marg.marginalCovariance(X(i))
-        pose_cov = body_to_world(cov_body, pose_mean[:, 2])
         idx = np.flatnonzero(prob.used)
+        pose_mean = np.array([_pose_array(result.atPose2(X(i))) for i in range(K)])
         lm_mean = np.array([result.atPoint2(L(j)) for j in idx]).reshape(-1, 2)
-        lm_cov = np.array([marg.marginalCovariance(L(j)) for j in idx]).reshape(-1, 2, 2)
+        marginals_error = None
+        try:
+            marg = gtsam.Marginals(graph, result)
+            cov_body = np.array([marg.marginalCovariance(X(i)) for i in range(K)])
+            lm_cov = np.array([marg.marginalCovariance(L(j)) for j in idx]).reshape(-1, 2, 2)
+        except RuntimeError as e:  # an indeterminate system: keep the solution, mark the covariances
+            marginals_error = str(e).strip().splitlines()[0][:200]
+            cov_body = np.full((K, 3, 3), np.nan)
+            lm_cov = np.full((len(idx), 2, 2), np.nan)
+        pose_cov = body_to_world(cov_body, pose_mean[:, 2])
         wall = time.perf_counter() - t0
         info = {
             "iterations": int(opt.iterations()),
@@ -236,6 +258,8 @@ class Smoother:
             "motion_model": log.motion_model.name,
             **_left_out_info(log, prob, self.min_sightings),
         }
+        if marginals_error:
+            info["marginals_error"] = marginals_error
         return _estimate("smoother", asdict(self), log, pose_mean, pose_cov, log.landmark_ids[idx], lm_mean, lm_cov,
                          wall, info)
 
