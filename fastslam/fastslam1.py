@@ -100,7 +100,11 @@ class _FS1Run(ParticleFilterRun):
             b = int(same[0])
         starts = self.starts[i:i + b]
         e = self.normals.take(b * n).reshape(b, n, self.M, 2)
-        u = self.controls[starts[:, None] + np.arange(n)][:, :, None, :] + e @ self.LQt  # (b, n, M, 2)
+        ctrl = self.controls[starts[:, None] + np.arange(n)]  # (b, n, 2)
+        u = np.empty_like(e)  # (b, n, M, 2): u + L_Q e written out (L_Q lower triangular)
+        (l00, _), (l10, l11) = self.LQt.T
+        u[..., 0] = ctrl[:, :, None, 0] + l00 * e[..., 0]
+        u[..., 1] = ctrl[:, :, None, 1] + l10 * e[..., 0] + l11 * e[..., 1]
         q = np.zeros((b, self.M, 3))
         step = self.model.step
         for j in range(n):

@@ -272,15 +272,16 @@ class _FS2Run(ParticleFilterRun):
             kb = u0 * i01[:, None] + u1 * i11[:, None]  # K[:, :, 1]
             xv += kr * vr[:, None] + kb * vb[:, None]
             xv[:, 2] = wrap_angle(xv[:, 2])
-            # Joseph form: A P A^T + K S_f K^T, A = I - K H_v, H_v rows h0, h1
-            h0 = np.stack([-a, -b, np.zeros_like(a)], axis=1)
-            h1 = np.stack([-c, -e, -np.ones_like(a)], axis=1)
-            A = self.eye - (kr[:, :, None] * h0[:, None, :] + kb[:, :, None] * h1[:, None, :])
+            # Joseph form: A P A^T + K S_f K^T, A = I - K H_v, H_v rows h0 = (-a, -b, 0), h1 = (-c, -e, -1)
+            A = np.empty_like(Pv)
+            A[:, :, 0] = kr * a[:, None] + kb * c[:, None]
+            A[:, :, 1] = kr * b[:, None] + kb * e[:, None]
+            A[:, :, 2] = kb
+            A += self.eye
+            ksf0 = kr * f00[:, None] + kb * f01[:, None]  # (K S_f)[:, :, 0]
+            ksf1 = kr * f01[:, None] + kb * f11[:, None]
             Pv = A @ Pv @ A.swapaxes(1, 2)
-            krr = kr[:, :, None] * kr[:, None, :]
-            kbb = kb[:, :, None] * kb[:, None, :]
-            krb = kr[:, :, None] * kb[:, None, :]
-            Pv += f00[:, None, None] * krr + f11[:, None, None] * kbb + f01[:, None, None] * (krb + krb.swapaxes(1, 2))
+            Pv += ksf0[:, :, None] * kr[:, None, :] + ksf1[:, :, None] * kb[:, None, :]
             Pv = 0.5 * (Pv + Pv.swapaxes(1, 2))
         # sample the pose from the proposal
         L = chol3(Pv)

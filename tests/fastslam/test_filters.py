@@ -252,3 +252,37 @@ def test_simulated_log_is_used_with_its_assumed_noise(log_small):
     b = FastSLAM2(n_particles=5).run(log.replace(header=hdr), np.random.default_rng(0))
     assert not np.allclose(a.pose_mean, b.pose_mean)
     assert np.mean(b.nis_value) < np.mean(a.nis_value)
+
+
+@pytest.mark.parametrize("name,make", FILTERS, ids=IDS)
+def test_generic_motion_path_equals_the_equivariant_one(log_small, monkeypatch, name, make):
+    """Stepping every particle with the model at every step (the path for a model that is not
+    SE(2)-equivariant) gives the same estimate as composing body-frame segments."""
+    import fastslam.fastslam1 as f1
+    import fastslam.fastslam2 as f2
+
+    log = log_small.head(600)
+    fast = make(n_particles=12).run(log, np.random.default_rng(9))
+    monkeypatch.setattr(f1, "se2_equivariant", lambda *a: False)
+    monkeypatch.setattr(f2, "se2_equivariant", lambda *a: False)
+    slow = make(n_particles=12).run(log, np.random.default_rng(9))
+    np.testing.assert_allclose(slow.pose_mean, fast.pose_mean, rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(slow.pose_cov, fast.pose_cov, rtol=1e-8, atol=1e-13)
+    np.testing.assert_allclose(slow.landmark_mean, fast.landmark_mean, rtol=1e-9, atol=1e-9)
+    assert slow.n_resamples == fast.n_resamples
+
+
+def test_equivariance_check():
+    from datasets import BicycleModel
+    from fastslam.core import se2_equivariant
+
+    assert se2_equivariant(BicycleModel(), np.array([[3.0, 0.1]]))
+    assert se2_equivariant(UnicycleModel(), np.array([[1.0, 0.3]]))
+
+    class Drift(BicycleModel):  # a position-dependent drift breaks the symmetry
+        def step(self, pose, u):
+            out = super().step(pose, u)
+            out[..., 0] += 0.01 * np.asarray(pose)[..., 1]
+            return out
+
+    assert not se2_equivariant(Drift(), np.array([[3.0, 0.1]]))
