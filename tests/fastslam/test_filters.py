@@ -286,3 +286,17 @@ def test_equivariance_check():
             return out
 
     assert not se2_equivariant(Drift(), np.array([[3.0, 0.1]]))
+
+
+def test_disabling_the_proposal_degrades_fastslam2(tools):
+    """proposal=False (sampling from the propagated motion only) is the deliberately degraded
+    estimator: its importance weights are more uneven (lower mean ESS) on every seed."""
+    from datasets import get_regime, simulate
+
+    for seed in range(2):
+        log = simulate(tools.small_course(), get_regime("high_motion"), loops=1,
+                       rng=np.random.default_rng(3000 + seed), seed=seed)
+        good = FastSLAM2(n_particles=20).run(log, np.random.default_rng(seed))
+        bad = FastSLAM2(n_particles=20, proposal=False).run(log, np.random.default_rng(seed))
+        assert bad.ess.mean() < 0.8 * good.ess.mean()
+        assert bad.n_resamples > good.n_resamples
