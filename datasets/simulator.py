@@ -76,14 +76,18 @@ def simulate(
     sensor: Sensor | None = None,
     seed=None,
     max_steps: int | None = None,
+    trajectory: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> Log:
     """Simulate one trial's log. ``seed`` is recorded in the header (the caller's description of how
-    ``rng`` was made: an int, or e.g. ``{"root": 7, "spawn_key": [3]}``)."""
+    ``rng`` was made: an int, or e.g. ``{"root": 7, "spawn_key": [3]}``).
+
+    ``trajectory``: optionally the result of ``drive(course, loops, vehicle, max_steps)``, which does
+    not depend on the noise; a sweep computes it once and reuses it for every trial (same output)."""
     if not isinstance(rng, np.random.Generator):
         raise TypeError("simulate needs a numpy.random.Generator (rng=np.random.default_rng(seed))")
     vehicle = vehicle or Vehicle()
     sensor = sensor or Sensor()
-    true_controls, true_poses = drive(course, loops, vehicle, max_steps)
+    true_controls, true_poses = drive(course, loops, vehicle, max_steps) if trajectory is None else trajectory
     T = len(true_controls)
 
     steps, lms, zs = [], [], []

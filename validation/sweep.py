@@ -470,6 +470,22 @@ def rng_from(seed: dict) -> np.random.Generator:
 # Top-level functions of plain dicts, so that they pickle for process pools and dask.
 
 
+_DRIVES: dict = {}  # per process: the noise-free drive of the course last simulated (same for every trial)
+
+
+def _course_and_drive(spec: str, digest: str | None, loops: int):
+    from datasets import Vehicle
+    from datasets.simulator import drive
+
+    key = (spec, digest, loops)
+    if key not in _DRIVES:
+        _DRIVES.clear()
+        course = load_course(spec)
+        _DRIVES[key] = (course, drive(course, loops, Vehicle()))
+    course, (tc, tp) = _DRIVES[key]
+    return course, (tc.copy(), tp.copy())
+
+
 def make_log_task(job: dict) -> dict:
     """Simulate (or load, for real data) one trial's log and write it atomically."""
     t0 = time.perf_counter()
@@ -483,10 +499,11 @@ def make_log_task(job: dict) -> dict:
     else:
         from datasets import simulate
 
-        course = load_course(job["course"])
+        course, trajectory = _course_and_drive(job["course"], job.get("course_digest"), job["loops"])
         spec = RegimeSpec(**job["regime"])
         seed = job["seed"]
-        log = simulate(course, spec.regime(), loops=job["loops"], rng=rng_from(seed), seed=seed)
+        log = simulate(course, spec.regime(), loops=job["loops"], rng=rng_from(seed), seed=seed,
+                       trajectory=trajectory)
     save_log(log, path)
     return {"log_id": job["log_id"], "time_s": time.perf_counter() - t0, "skipped": False}
 
@@ -670,7 +687,8 @@ def run_sweep(cfg: SweepConfig, out_dir, *, workers: int | None = None, schedule
                 job.update(data=cfg.source["data"], robot=t.robot, start=cfg.source["start"],
                            duration=cfg.source["duration"])
             else:
-                job.update(course=cfg.course, regime=t.spec.__dict__, loops=cfg.loops,
+                job.update(course=cfg.course, course_digest=cfg.course_info.get("digest"), regime=t.spec.__dict__,
+                           loops=cfg.loops,
                            seed=log_seed(cfg.root_seed, t.index))
             jobs.append(job)
         bad_logs = {}
