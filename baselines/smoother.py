@@ -119,6 +119,10 @@ def _build(log: Log, prior_sigma: float, min_sightings: int, floor_sigma: float,
     )
 
 
+def _residual_dim(graph) -> int:
+    return int(sum(graph.at(i).dim() for i in range(graph.size())))
+
+
 def _pose2(p) -> gtsam.Pose2:
     return gtsam.Pose2(float(p[0]), float(p[1]), float(p[2]))
 
@@ -182,16 +186,25 @@ class Smoother:
     min_sightings: int = 2  # landmarks seen fewer times are left out of the map
     floor_sigma: float = 1e-9  # smallest sigma a factor covariance may have (singular-covariance guard)
     odometry_max_condition: float = 1e3  # eigenvalue ratio cap of each odometry covariance (0: no cap)
-    max_iterations: int = 100
+    max_iterations: int = 200
     relative_error_tol: float = 1e-10
     absolute_error_tol: float = 1e-10
     lambda_initial: float = 1e-5
+    lambda_upper_bound: float = 1e5
+    # Marquardt's scaling of the damping by the Hessian diagonal: without it LM stalls at the lambda
+    # bound far from the minimum when dead reckoning is poor (MRCLAM robot 2: error 1.5e5 vs 8.4e3)
+    diagonal_damping: bool = True
+    optimizer: str = "lm"  # "lm" (Levenberg-Marquardt) or "dogleg" (Powell's dogleg; often fewer iterations)
 
     def __post_init__(self):
         _check_common(self)
         if not (isinstance(self.max_iterations, int) and self.max_iterations >= 1):
             raise ConfigError(f"must be an integer >= 1, got {self.max_iterations!r}", field="max_iterations")
-        for name in ("relative_error_tol", "absolute_error_tol", "lambda_initial"):
+        if not isinstance(self.diagonal_damping, bool):
+            raise ConfigError(f"must be true or false, got {self.diagonal_damping!r}", field="diagonal_damping")
+        if self.optimizer not in ("lm", "dogleg"):
+            raise ConfigError(f"must be 'lm' or 'dogleg', got {self.optimizer!r}", field="optimizer")
+        for name in ("relative_error_tol", "absolute_error_tol", "lambda_initial", "lambda_upper_bound"):
             _positive(name, getattr(self, name))
 
     def graph(self, log: Log):
@@ -224,12 +237,18 @@ class Smoother:
     def run(self, log: Log, rng=None) -> Estimate:  # rng unused: deterministic
         t0 = time.perf_counter()
         prob, graph, values = self.graph(log)
-        params = gtsam.LevenbergMarquardtParams()
+        if self.optimizer == "lm":
+            params = gtsam.LevenbergMarquardtParams()
+            params.setlambdaInitial(self.lambda_initial)
+            params.setlambdaUpperBound(self.lambda_upper_bound)
+            params.setDiagonalDamping(self.diagonal_damping)
+        else:
+            params = gtsam.DoglegParams()
         params.setMaxIterations(self.max_iterations)
         params.setRelativeErrorTol(self.relative_error_tol)
         params.setAbsoluteErrorTol(self.absolute_error_tol)
-        params.setlambdaInitial(self.lambda_initial)
-        opt = gtsam.LevenbergMarquardtOptimizer(graph, values, params)
+        make = gtsam.LevenbergMarquardtOptimizer if self.optimizer == "lm" else gtsam.DoglegOptimizer
+        opt = make(graph, values, params)
         initial_error = graph.error(values)
         result = opt.optimize()
         t_opt = time.perf_counter() - t0
@@ -252,6 +271,9 @@ class Smoother:
             "iterations": int(opt.iterations()),
             "initial_error": float(initial_error),
             "final_error": float(graph.error(result)),
+            # 2 x error / (residual dimensions - unknowns): ~1 when the model and the noise are right
+            "chi2_per_dof": float(2.0 * graph.error(result) / max(1, _residual_dim(graph) - result.dim())),
+            "converged": bool(opt.iterations() < self.max_iterations),
             "n_factors": int(graph.size()),
             "optimise_s": t_opt,
             "marginals_s": wall - t_opt,

@@ -290,3 +290,12 @@ def test_unicycle_log_runs_unchanged(log_unicycle, cls):
     assert est.info["motion_model"] == "unicycle"
     e = pose_errors(log, est)
     assert np.max(np.hypot(e[:, 0], e[:, 1])) < 1e-3 and np.max(np.abs(e[:, 2])) < 1e-4
+
+
+@pytest.mark.parametrize("kw", [dict(optimizer="dogleg"), dict(diagonal_damping=False)])
+def test_optimizer_variants_reach_the_same_minimum(log_short, kw):
+    a = Smoother().run(log_short, None)
+    b = Smoother(**kw).run(log_short, None)
+    assert b.info["final_error"] == pytest.approx(a.info["final_error"], rel=1e-6)
+    np.testing.assert_allclose(b.pose_mean, a.pose_mean, atol=1e-5)
+    assert 0.5 < a.info["chi2_per_dof"] < 1.5 and a.info["converged"]
