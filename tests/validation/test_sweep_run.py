@@ -178,7 +178,7 @@ def test_sigkill_then_resume_runs_every_task_exactly_once(tmp_path, tools):
 
     cfg = load_sweep(path)
     s = run_sweep(cfg, out, workers=2, progress=False)
-    assert s.total == 16 and s.skipped >= done_before - 2 and s.done + s.skipped == 16 and s.failed == 0
+    assert s.total == 16 and s.skipped == done_before and s.done == 16 - done_before and s.failed == 0
     resumed = metric_frame(out)
     assert resumed["task_id"].is_unique and len(resumed) == 16
     assert sorted(resumed["task_id"]) == sorted(k.task_id for k in plan(cfg)[1])
