@@ -358,6 +358,7 @@ class ParticleFilterRun:
     """
 
     name = "fastslam"
+    motion_path = "per-step"  # or "se2-segments" when the model is SE(2)-equivariant
 
     def __init__(self, cfg, log: Log, rng: np.random.Generator):
         self.cfg = cfg
@@ -475,5 +476,6 @@ class ParticleFilterRun:
                 "min_ess": float(ess.min()),
                 "mean_ess": float(ess.mean()),
                 "nis": "mixture (moment-matched predictive of the weighted particles), per known landmark",
+                "motion": self.motion_path,
             },
         )

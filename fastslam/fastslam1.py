@@ -7,6 +7,12 @@
   log N(innovation; 0, H_l P H_l^T + R); a new landmark is initialised from the particle's pose
   with the inverse sensor model and covariance G_z R G_z^T.
 
+Implementation: when the model is SE(2)-equivariant (checked numerically at the start of the run,
+:func:`fastslam.core.se2_equivariant`), each particle's sampled controls over the segment between
+two epochs drive it from the identity pose, for a block of segments at once, and the result is
+composed onto the particle; otherwise every particle is stepped at every step. Both paths consume
+the same draws in the same order and agree to rounding.
+
 Draws (child stream ``motion`` of ``rng.spawn(2)``): for every control step k = 0..T-1 in order,
 M x 2 standard normals, particle-major (particle i's two numbers are e[k, i, 0:2]). Resampling draws
 from the child stream ``resample`` (see :mod:`fastslam.resampling` for each scheme's draws).
@@ -54,6 +60,7 @@ class _FS1Run(ParticleFilterRun):
         self.LQt = np.linalg.cholesky(self.Q).T
         self.controls = np.asarray(log.controls, dtype=float)
         self.equivariant = se2_equivariant(self.model, self.controls)
+        self.motion_path = "se2-segments" if self.equivariant else "per-step"
         epochs = np.asarray(log.epochs, dtype=np.int64)
         self.starts, self.lengths = epochs[:-1], np.diff(epochs)
         self.cache = {}

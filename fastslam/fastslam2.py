@@ -20,6 +20,13 @@
      covariance is exactly zero, i.e. at a scan at step 0);
   4. the pose covariance is reset to zero.
 
+Implementation: the pose covariance is exactly zero after every scan, so for an SE(2)-equivariant
+model (checked numerically, :func:`fastslam.core.se2_equivariant`) the motion over each segment
+between epochs is computed once for the whole log relative to the identity pose (relative pose and
+body-frame propagated covariance Sigma) and each particle gets pose (+) delta and
+J Sigma J^T, J = blockdiag(R(phi), 1); otherwise every particle is stepped and its covariance
+propagated at every step. Both paths agree to rounding.
+
 ``proposal=False`` is a deliberately degraded variant for negative controls: no refinement, the pose
 is sampled from the propagated covariance and weighted by the likelihood at the sample (the
 correct weight for that proposal); ``weighting`` is then ignored.
@@ -185,6 +192,7 @@ class _FS2Run(ParticleFilterRun):
             epochs = np.asarray(log.epochs, dtype=np.int64)
             starts, lengths = epochs[:-1], np.diff(epochs)
             self.segments = {}
+            self.motion_path = "se2-segments"
             for n in np.unique(lengths):
                 sel = starts[lengths == n]
                 delta, Phi, Sig = relative_segments(self.model, self.controls, sel, int(n), self.Q)
