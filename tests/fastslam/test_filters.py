@@ -300,3 +300,30 @@ def test_disabling_the_proposal_degrades_fastslam2(tools):
         bad = FastSLAM2(n_particles=20, proposal=False).run(log, np.random.default_rng(seed))
         assert bad.ess.mean() < 0.8 * good.ess.mean()
         assert bad.n_resamples > good.n_resamples
+
+
+@pytest.mark.parametrize("regime", ["nominal", "very_high_motion"])
+def test_ratio_and_marginal_weights_agree_without_resampling(tools, regime):
+    """Independent check of both FastSLAM 2.0 weightings: without resampling the particle states do
+    not depend on the weights, so both runs carry identical particles, and likelihood x prior /
+    proposal at the sample must match the marginal likelihood up to linearisation error (exact for a
+    linear-Gaussian model). Negative control: FastSLAM 1.0's weights on the same log do not."""
+    from datasets import get_regime, simulate
+    from fastslam.fastslam1 import _FS1Run
+    from fastslam.fastslam2 import _FS2Run
+
+    log = simulate(tools.small_course(), get_regime(regime), loops=1, rng=np.random.default_rng(11), seed=11).head(400)
+    runs = {}
+    for w in ("marginal", "ratio"):
+        r = _FS2Run(FastSLAM2(n_particles=200, weighting=w, resample_threshold=0.0), log, np.random.default_rng(1))
+        r.execute()
+        runs[w] = r
+    np.testing.assert_array_equal(runs["marginal"].pose, runs["ratio"].pose)
+    a, b = runs["marginal"].logw, runs["ratio"].logw
+    d = (a - b) - (a - b).mean()
+    assert a.std() > 1.0  # the weights do differ between particles
+    assert d.std() < 0.05 * a.std()
+    assert np.corrcoef(a, b)[0, 1] > 0.999
+    other = _FS1Run(FastSLAM1(n_particles=200, resample_threshold=0.0), log, np.random.default_rng(1))
+    other.execute()
+    assert abs(np.corrcoef(a, other.logw)[0, 1]) < 0.5
