@@ -30,7 +30,8 @@ time earlier than the row before, a duplicate subject or barcode, a negative ran
   landmark may share a scan.
 * **Data association.** Measurement barcodes map to subjects through ``Barcodes.dat``; landmarks are
   the subjects of ``Landmark_Groundtruth.dat`` (ids = subject numbers, 6..20 in MRCLAM). Measurements
-  of other robots (subjects 1..5) and of unknown barcodes are dropped and counted in
+  of other robots (subjects 1..5) and of unknown barcodes (not in ``Barcodes.dat``, or of a subject
+  that is neither a robot nor in the landmark file) are dropped and counted in
   ``header["mrclam"]``, over the whole measurement file: ``measurements`` = ``kept`` +
   ``dropped_robot`` + ``dropped_unknown_barcode`` + ``outside_window`` (landmark measurements
   outside the log's time window). Dataset 6, whole records: 1 534 / 3 239 / 4 348 / 2 023 / 4 239
