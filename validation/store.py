@@ -23,6 +23,8 @@ non-finite floats (they round-trip exactly, as do all floats).
 from __future__ import annotations
 
 import base64
+import contextlib
+import fcntl
 import json
 import math
 import subprocess
@@ -138,6 +140,21 @@ class Store:
 
     def estimate_path(self, task_id: str) -> Path:
         return self.root / "estimates" / f"{task_id}.npz"
+
+    @contextlib.contextmanager
+    def lock(self):
+        """Hold ``DIR/.lock`` (an exclusive ``flock``) while a sweep runs here: a second sweep on the same
+        directory is refused. The kernel drops the lock when the process dies, even by SIGKILL."""
+        self.root.mkdir(parents=True, exist_ok=True)
+        f = open(self.root / ".lock", "a+")  # held for the duration of the context
+        try:
+            try:
+                fcntl.flock(f.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                raise ConfigError("another sweep is running in this directory", path=self.root) from None
+            yield
+        finally:
+            f.close()
 
     # manifest
     def read_manifest(self) -> dict | None:

@@ -651,11 +651,19 @@ def run_sweep(cfg: SweepConfig, out_dir, *, workers: int | None = None, schedule
               scheduler_file: str | None = None, client=None, retry_failed: bool = False,
               progress: bool | None = None, stream=None) -> Summary:
     """Run (or resume) ``cfg`` into ``out_dir``; build runs.parquet and series.parquet at the end."""
+    store = Store(out_dir)
+    if store.read_manifest() is None and store.root.is_dir() and any(
+            not p.name.startswith(".") for p in store.root.iterdir()):
+        raise ConfigError("output directory exists, is not empty and holds no sweep manifest", path=store.root)
+    with store.lock():
+        return _run_sweep(cfg, store, workers, scheduler, scheduler_file, client, retry_failed, progress, stream)
+
+
+def _run_sweep(cfg, store, workers, scheduler, scheduler_file, client, retry_failed, progress, stream) -> Summary:
     from .executors import make_executor
 
     t_start = time.perf_counter()
     stream = stream or sys.stderr
-    store = Store(out_dir)
     sweep_hash = cfg.sweep_hash
     trials, tasks = plan(cfg)
     code = code_version()

@@ -341,3 +341,23 @@ def test_adding_estimators_and_particle_counts_changes_no_other_number(tmp_path,
     assert_same_metrics(a, b5)
     # and the two seeds really differ (the estimator is stochastic, the logs differ)
     assert a.ate_raw.nunique() == 2
+
+
+def test_a_second_sweep_on_the_same_directory_is_refused(reference, tmp_path):
+    import fcntl
+
+    cfg, _, _ = reference
+    out = tmp_path / "busy"
+    out.mkdir()
+    with open(out / ".lock", "a+") as f:
+        fcntl.flock(f.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)  # another sweep holds the directory
+        with pytest.raises(ConfigError, match="another sweep is running"):
+            run_sweep(cfg, out, workers=1, progress=False)
+    assert not (out / "manifest.json").exists()
+    s = run_sweep(cfg, out, workers=1, progress=False)  # the lock is free again
+    assert s.done == 8
+    (tmp_path / "junk").mkdir()
+    (tmp_path / "junk" / "notes.txt").write_text("mine")
+    with pytest.raises(ConfigError, match="not empty"):
+        run_sweep(cfg, tmp_path / "junk", workers=1, progress=False)
+    assert sorted(p.name for p in (tmp_path / "junk").iterdir()) == ["notes.txt"]
