@@ -7,8 +7,8 @@ and world-frame covariance ``P_i``; the truth is ``x_i = log.true_poses[k_i]``. 
 
 * **pose NEES** (3 dof): ``eps_i = e_i^T P_i^{-1} e_i``. When ``P_i`` is not positive definite
   (smallest eigenvalue <= 1e-12 x the largest), the estimator claims (near) certainty: the NEES is
-  ``+inf`` if the error is not zero (|e| > 1e-9 in every unit: a collapsed particle cloud, a
-  one-particle filter), and *undefined* (NaN) if it is (0/0, e.g. the known start pose with zero
+  ``+inf`` if the error is not zero (some component above 1e-9 m or rad: a collapsed particle cloud,
+  a one-particle filter), and *undefined* (NaN) if it is (0/0, e.g. the known start pose with zero
   covariance). It is also NaN when the mean or covariance is non-finite (the run is diverged anyway).
   ``mean_pose_nees`` is the mean over the defined epochs (``inf`` if any is infinite),
   ``median_pose_nees`` their median, ``n_nees_undefined`` counts the NaN epochs and ``n_nees_inf``
