@@ -183,7 +183,6 @@ class _FS2Run(ParticleFilterRun):
         self.Pv = np.zeros((M, 3, 3))
         self.normals = NormalStream(self.motion_rng, (M, 3), block_rows(M, 3))
         self.controls = np.asarray(log.controls, dtype=float)
-        self.eye = np.eye(3)
         self.shear = None  # F has the heading-shear form (decided on the first segment)
         self.pv_zero = True  # Pv is exactly zero (start, and after every scan)
         self.segments = None
@@ -280,16 +279,15 @@ class _FS2Run(ParticleFilterRun):
             kb = u0 * i01[:, None] + u1 * i11[:, None]  # K[:, :, 1]
             xv += kr * vr[:, None] + kb * vb[:, None]
             xv[:, 2] = wrap_angle(xv[:, 2])
-            # Joseph form: A P A^T + K S_f K^T, A = I - K H_v, H_v rows h0 = (-a, -b, 0), h1 = (-c, -e, -1)
-            A = np.empty_like(Pv)
-            A[:, :, 0] = kr * a[:, None] + kb * c[:, None]
-            A[:, :, 1] = kr * b[:, None] + kb * e[:, None]
-            A[:, :, 2] = kb
-            A += self.eye
+            # Joseph form A P A^T + K S_f K^T, A = I - K H_v, evaluated with outer products:
+            # A P = P - K (H_v P) = P - kr u0^T - kb u1^T; (A P) A^T = A P - (A P H_v^T) K^T;
+            # K S_f K^T = (K S_f)[:, 0] kr^T + (K S_f)[:, 1] kb^T.
+            AP = Pv - kr[:, :, None] * u0[:, None, :] - kb[:, :, None] * u1[:, None, :]
+            v0 = -(AP[:, :, 0] * a[:, None] + AP[:, :, 1] * b[:, None])  # (A P) h0^T
+            v1 = -(AP[:, :, 0] * c[:, None] + AP[:, :, 1] * e[:, None] + AP[:, :, 2])  # (A P) h1^T
             ksf0 = kr * f00[:, None] + kb * f01[:, None]  # (K S_f)[:, :, 0]
             ksf1 = kr * f01[:, None] + kb * f11[:, None]
-            Pv = A @ Pv @ A.swapaxes(1, 2)
-            Pv += ksf0[:, :, None] * kr[:, None, :] + ksf1[:, :, None] * kb[:, None, :]
+            Pv = AP + (ksf0 - v0)[:, :, None] * kr[:, None, :] + (ksf1 - v1)[:, :, None] * kb[:, None, :]
             Pv = 0.5 * (Pv + Pv.swapaxes(1, 2))
         # sample the pose from the proposal
         L = chol3(Pv)
