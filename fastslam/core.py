@@ -382,6 +382,7 @@ class ParticleFilterRun:
         self.n_resamples = 0
         self.n_updates = 0
         self.n_inits = 0
+        self.n_weight_resets = 0  # scans at which every weight underflowed (or went NaN)
 
     # hooks -------------------------------------------------------------------------------------
     def scan(self, k: int, lm_idx: np.ndarray, z: np.ndarray) -> None:  # pragma: no cover
@@ -442,6 +443,8 @@ class ParticleFilterRun:
                     self.scan(k, empty_idx, empty_z)
                 else:
                     self.scan(k, lm_index[sl], z_all[sl])
+                if not np.isfinite(self.logw.max()):
+                    self.n_weight_resets += 1
                 self.w = normalise_log_weights(self.logw)
             w = self.w
             ess[i] = 1.0 / (w @ w)
@@ -477,5 +480,6 @@ class ParticleFilterRun:
                 "mean_ess": float(ess.mean()),
                 "nis": "mixture (moment-matched predictive of the weighted particles), per known landmark",
                 "motion": self.motion_path,
+                "n_weight_resets": self.n_weight_resets,
             },
         )

@@ -327,3 +327,18 @@ def test_ratio_and_marginal_weights_agree_without_resampling(tools, regime):
     other = _FS1Run(FastSLAM1(n_particles=200, resample_threshold=0.0), log, np.random.default_rng(1))
     other.execute()
     assert abs(np.corrcoef(a, other.logw)[0, 1]) < 0.5
+
+
+@pytest.mark.parametrize("name,make", FILTERS, ids=IDS)
+def test_log_without_observations_is_dead_reckoning(log_small, name, make):
+    log = log_small.head(200)
+    none = log.replace(obs_step=log.obs_step[:0], obs_landmark=log.obs_landmark[:0],
+                       obs_range=log.obs_range[:0], obs_bearing=log.obs_bearing[:0])
+    est = make(n_particles=4).run(none, np.random.default_rng(0))
+    validate_estimate(est)
+    assert est.landmark_ids.size == 0 and est.landmark_mean.shape == (0, 2) and est.nis_value.size == 0
+    assert est.n_resamples == 0 and np.all(est.ess == 4)
+    assert est.info["n_weight_resets"] == 0
+    # pose uncertainty grows without observations
+    spread = np.trace(est.pose_cov[:, :2, :2], axis1=1, axis2=2)
+    assert spread[-1] > spread[1] > 0
