@@ -155,35 +155,54 @@ def test_local_pool_and_dask_give_identical_tables(reference, tmp_path, monkeypa
     pd.testing.assert_frame_equal(sa, sb, check_exact=True)
 
 
-def test_sigkill_then_resume_runs_every_task_exactly_once(tmp_path, tools):
-    path = make_sweep(tmp_path, tools, loops=2, seeds=4)
-    out = tmp_path / "killed"
+def _start_and_kill(path, out, total):
+    """Run the sweep CLI in its own process group and SIGKILL the group once 3 results exist.
+
+    Returns the number of results then, or None if the sweep ended first (a very fast machine)."""
     cmd = [sys.executable, "-m", "validation", "sweep", str(path), "-o", str(out), "--workers", "2", "--no-progress"]
     proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True)
     results = out / "results"
     deadline = time.monotonic() + 120
-    n = 0
     while time.monotonic() < deadline and proc.poll() is None:
         n = len([p for p in results.glob("*.json") if not p.name.startswith(".")]) if results.is_dir() else 0
         if n >= 3:
             break
         time.sleep(0.002)
-    assert proc.poll() is None, f"the sweep ended before it could be killed: {proc.communicate()}"
+    if proc.poll() is not None:
+        out_, err = proc.communicate()
+        assert proc.returncode == 0, err.decode()
+        return None
     os.killpg(proc.pid, signal.SIGKILL)
     proc.wait(timeout=30)
     assert proc.returncode == -signal.SIGKILL
-    done_before = len([p for p in results.glob("*.json") if not p.name.startswith(".")])
-    assert 3 <= done_before < 16
+    done = len([p for p in results.glob("*.json") if not p.name.startswith(".")])
+    if done == total:  # everything had finished, the kill hit the final collection
+        return None
     assert not (out / "runs.parquet").exists()
+    return done
 
+
+def test_sigkill_then_resume_runs_every_task_exactly_once(tmp_path, tools):
+    path = make_sweep(tmp_path, tools, loops=2, seeds=6)
     cfg = load_sweep(path)
+    total = len(plan(cfg)[1])
+    assert total == 24
+    for attempt in range(3):
+        out = tmp_path / f"killed{attempt}"
+        done_before = _start_and_kill(path, out, total)
+        if done_before is not None:
+            break
+    else:
+        pytest.fail("the sweep always finished before it could be killed")
+    assert 3 <= done_before < total
+
     s = run_sweep(cfg, out, workers=2, progress=False)
-    assert s.total == 16 and s.skipped == done_before and s.done == 16 - done_before and s.failed == 0
+    assert s.total == total and s.skipped == done_before and s.done == total - done_before and s.failed == 0
     resumed = metric_frame(out)
-    assert resumed["task_id"].is_unique and len(resumed) == 16
+    assert resumed["task_id"].is_unique and len(resumed) == total
     assert sorted(resumed["task_id"]) == sorted(k.task_id for k in plan(cfg)[1])
     clean = run_sweep(cfg, tmp_path / "clean", workers=1, progress=False)
-    assert clean.done == 16
+    assert clean.done == total
     assert_same_metrics(metric_frame(tmp_path / "clean"), resumed)
 
 
