@@ -31,15 +31,16 @@ TARGETS = {("webmap x2", "fastslam1", 100): 1.0, ("webmap x2", "fastslam2", 100)
            ("webmap x2", "fastslam1", 1000): 5.0}
 
 
-def logs():
+def logs(which="all"):
     out = []
-    if WEBMAP.exists():
+    if which in ("all", "webmap") and WEBMAP.exists():
         out.append(("webmap x2", simulate(load_course(WEBMAP), get_regime("nominal"), loops=2,
                                           rng=np.random.default_rng(1), seed=1)))
-    else:
+    elif which in ("all", "webmap"):
         print(f"(webmap course not found at {WEBMAP}; skipped)")
-    out.append(("default x1", simulate(default_course(), get_regime("nominal"), loops=1,
-                                       rng=np.random.default_rng(2), seed=2)))
+    if which in ("all", "default"):
+        out.append(("default x1", simulate(default_course(), get_regime("nominal"), loops=1,
+                                           rng=np.random.default_rng(2), seed=2)))
     return out
 
 
@@ -64,6 +65,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--max-particles", type=int, default=10000)
     ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--course", choices=["all", "webmap", "default"], default="all")
     ap.add_argument("--json", help="also write the rows to this JSON file")
     args = ap.parse_args(argv)
     rows = []
@@ -71,7 +73,7 @@ def main(argv=None) -> int:
               f"{'us/(particle step)':>18} | {'us/(particle obs)':>17} | {'peak MB':>7} | target |")
     print(header)
     print("|" + "|".join("-" * (len(c)) for c in header.split("|")[1:-1]) + "|")
-    for course, log in logs():
+    for course, log in logs(args.course):
         T, O = log.n_steps, int(log.obs_step.size)
         _ = log.sha256  # computed once, outside the timings
         for algo, cls in (("fastslam1", FastSLAM1), ("fastslam2", FastSLAM2)):
