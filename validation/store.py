@@ -143,14 +143,15 @@ class Store:
 
     @contextlib.contextmanager
     def lock(self):
-        """Hold ``DIR/.lock`` (an exclusive ``flock``) while a sweep runs here: a second sweep on the same
-        directory is refused. The kernel drops the lock when the process dies, even by SIGKILL."""
+        """Hold ``DIR/.lock`` (an exclusive POSIX record lock) while a sweep runs here: a second sweep on
+        the same directory is refused. The lock belongs to this process only (forked pool workers do
+        not inherit it) and the kernel drops it when the process dies, even by SIGKILL."""
         self.root.mkdir(parents=True, exist_ok=True)
         f = open(self.root / ".lock", "a+")  # held for the duration of the context
         try:
             try:
-                fcntl.flock(f.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
-            except BlockingIOError:
+                fcntl.lockf(f.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except OSError:  # EACCES or EAGAIN: another process holds it
                 raise ConfigError("another sweep is running in this directory", path=self.root) from None
             yield
         finally:

@@ -363,15 +363,20 @@ def test_adding_estimators_and_particle_counts_changes_no_other_number(tmp_path,
 
 
 def test_a_second_sweep_on_the_same_directory_is_refused(reference, tmp_path):
-    import fcntl
-
     cfg, _, _ = reference
     out = tmp_path / "busy"
     out.mkdir()
-    with open(out / ".lock", "a+") as f:
-        fcntl.flock(f.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)  # another sweep holds the directory
+    holder = subprocess.Popen(  # another process holds the directory's lock, as a running sweep does
+        [sys.executable, "-c", "import fcntl, sys, time; f = open(sys.argv[1], 'a+'); "
+         "fcntl.lockf(f.fileno(), fcntl.LOCK_EX); print('locked', flush=True); time.sleep(120)", str(out / ".lock")],
+        stdout=subprocess.PIPE)
+    try:
+        assert holder.stdout.readline().strip() == b"locked"
         with pytest.raises(ConfigError, match="another sweep is running"):
             run_sweep(cfg, out, workers=1, progress=False)
+    finally:
+        holder.kill()
+        holder.wait()
     assert not (out / "manifest.json").exists()
     s = run_sweep(cfg, out, workers=1, progress=False)  # the lock is free again
     assert s.done == 8
