@@ -31,6 +31,10 @@ propagated at every step. Both paths agree to rounding.
 is sampled from the propagated covariance and weighted by the likelihood at the sample (the
 correct weight for that proposal); ``weighting`` is then ignored.
 
+NIS (``nis_step``, ``nis_value``): for each landmark known before the scan, at the proposal stage,
+of the mixture's moment-matched predictive with the per-particle S = H_v P H_v^T + S_f and the
+current weights (with ``weighting="ratio"`` the weights from before the scan).
+
 Draws (child stream ``motion`` of ``rng.spawn(2)``): at every scan step, in order, M x 3 standard
 normals, particle-major (particle i's three numbers are e[s, i, 0:3]); nothing at control steps.
 Resampling draws from the child stream ``resample``.
