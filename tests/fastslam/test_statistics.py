@@ -9,7 +9,8 @@ here (42 m), so a filter that keeps below it is doing at least as well as odomet
 Measured on 16 nominal seeds (M = 100 unless stated; see the closing note of issue 3):
 median of per-run median errors FS1 4.5 m, FS2 marginal 4.6 m, FS2 ratio 6.8 m, FS2 with one
 particle 8.9 m (max error at most 36 m); under very_high_motion FS1 diverged on 8 of 16 seeds,
-FS2 on 5.
+FS2 on 5 -- a difference that depends on the threshold (max error > 30 m: 11 vs 12; > 40 m: 9 vs 8;
+> 60 m: 6 vs 5; > 80 m: 2 vs 3), i.e. no robust advantage of FS2 on this sparse course.
 """
 
 from __future__ import annotations
@@ -59,8 +60,9 @@ def test_single_particle_fastslam2_stays_bounded():
 @pytest.mark.slow
 @pytest.mark.xfail(strict=False, reason=(
     "measured: on the sparse default course (~1.2 landmarks per scan, a scan every 8 steps) FS2-100 is not "
-    "better than FS1-100 in median position error (16 seeds: 4.6 m vs 4.5 m; FS2 lower on 6 of 16); see the "
-    "closing note of issue 3"))
+    "better than FS1-100 in median position error (these 12 seeds: 4.2 m vs 4.0 m, FS2 lower on 4; 16 seeds: "
+    "4.6 m vs 4.5 m, FS2 lower on 6); the motion noise between scans is small next to the sensor noise, so FS1's "
+    "proposal is already close to FS2's; see the closing note of issue 3"))
 def test_fastslam2_median_error_not_above_fastslam1():
     med1, med2 = [], []
     for seed in range(12):
