@@ -71,9 +71,10 @@ def _cell(rows, key):
     vals = np.array([r[key] for r in ok], dtype=float)
     if not np.all(np.isfinite(vals)):
         return "—"
+    fmt = ".3g" if np.abs(vals).max() >= 1e3 else ".3f"
     if len(vals) == 1:
-        return f"{vals[0]:.3f}"
-    return f"{vals.mean():.3f} ± {vals.std(ddof=1):.3f}"
+        return f"{vals[0]:{fmt}}"
+    return f"{vals.mean():{fmt}} ± {vals.std(ddof=1):{fmt}}"
 
 
 def main(argv=None) -> int:
@@ -131,7 +132,8 @@ def main(argv=None) -> int:
                 cells.append(_cell(rows, key))
                 ok = [r[key] for r in rows if "error" not in r]
                 means.append(np.mean(ok) if ok else np.nan)
-            mean = f"{np.nanmean(means):.3f}" if np.any(np.isfinite(means)) else "—"
+            mu = np.nanmean(means) if np.any(np.isfinite(means)) else np.nan
+            mean = "—" if not np.isfinite(mu) else f"{mu:.3g}" if abs(mu) >= 1e3 else f"{mu:.3f}"
             print(f"| {name} | " + " | ".join(cells) + f" | {mean} |")
 
     span = "full length" if args.duration is None else f"first {args.duration:g} s"
@@ -140,6 +142,7 @@ def main(argv=None) -> int:
           + (f"; loader options {load}" if load else "") + (f"; estimator options {extra}" if extra else ""))
     table("ate", "ATE (m, raw, RMSE of position error over the epochs)")
     table("map_rmse", "Map RMSE (m, raw, estimated landmarks)")
+    table("mean_pose_nees", "Mean pose NEES (3 dof: 3 when consistent)")
     errors = [r for r in results if "error" in r]
     if errors:
         print("\nfailed runs:")
