@@ -16,6 +16,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 from matplotlib.collections import LineCollection  # noqa: E402
+from matplotlib.ticker import NullFormatter  # noqa: E402
 
 from .bootstrap import binomial, bootstrap  # noqa: E402
 from .claims import ACCURACY, CAP, DEFAULT_WEIGHTING, ladder_regimes, nees_matrix, pick_label  # noqa: E402
@@ -34,6 +35,17 @@ def _color(est: str, weighting=None) -> str:
     if est == "fastslam2" and weighting and weighting != DEFAULT_WEIGHTING:
         return "tab:cyan"
     return COLORS.get(est, "tab:gray")
+
+
+def _layout(fig, top: float = 0.92, bottom: float = 0.08, left: float = 0.07, hspace: float = 0.45,
+            wspace: float = 0.3) -> None:
+    """Fixed margins (tight_layout measures every tick label and dominated the report's run time)."""
+    fig.subplots_adjust(top=top, bottom=bottom, left=left, right=0.98, hspace=hspace, wspace=wspace)
+
+
+def _quiet_log(ax, axis: str = "y") -> None:
+    """No labels on minor ticks of a log axis (they crowd the panel and are slow to lay out)."""
+    getattr(ax, f"{axis}axis").set_minor_formatter(NullFormatter())
 
 
 def _save(fig, path: Path) -> Path:
@@ -98,7 +110,7 @@ def trajectories(out: Path, regime: str, items: list, title: str = "") -> list[P
         ax.axis("off")
     axes.flat[0].legend(fontsize=6, loc="best")
     fig.suptitle(title or f"Trajectories and maps, regime {regime} (representative seed)", fontsize=10)
-    fig.tight_layout()
+    _layout(fig, top=1 - 0.5 / (3.8 * nrows), bottom=0.25 / nrows, hspace=0.25, wspace=0.2)
     return [_save(fig, out / f"trajectories_{slug(regime)}.png")]
 
 
@@ -154,12 +166,14 @@ def versus_particles(out: Path, runs, rng) -> list[Path]:
                     ax.axhline(np.median(np.minimum(v, CAP)), color=_color(est), ls="--", lw=1, label=f"{lab} (median)")
             ax.set_xscale("log")
             ax.set_yscale("log")
+            _quiet_log(ax)
             ax.set_xlabel("particles")
             ax.set_ylabel(name)
             ax.set_title(f"{reg}: {name.split(' [')[0]} vs particles (median, 95% CI)", fontsize=9)
             ax.grid(True, which="both", alpha=0.3)
             ax.legend(fontsize=7)
-    fig.tight_layout()
+    _layout(fig, top=1 - 0.35 / (3.2 * len(regimes)), bottom=0.6 / (3.2 * len(regimes)), left=0.09,
+            hspace=0.5, wspace=0.25)
     return [_save(fig, out / "error_vs_particles.png")]
 
 
@@ -206,16 +220,18 @@ def ladder(out: Path, runs, rng) -> list[Path]:
         axes[0, 0].errorbar(xs, med, yerr=[med - lo, hi - med], marker="o", capsize=3, color=_color(est, w), label=name)
         axes[0, 1].errorbar(xs, dr, yerr=[dr - dlo, dhi - dr], marker="o", capsize=3, color=_color(est, w), label=name)
     axes[0, 0].set_yscale("log")
+    _quiet_log(axes[0, 0])
     axes[0, 0].set_ylabel("ATE [m] (median, 95% CI)")
     axes[0, 1].set_ylabel("divergence rate (Wilson 95% CI)")
     axes[0, 1].set_ylim(-0.02, 1.02)
     for ax in axes.flat:
         ax.set_xscale("log")
+        _quiet_log(ax, "x")
         ax.set_xlabel("motion-noise scale (x nominal), nominal sensor noise")
         ax.grid(True, which="both", alpha=0.3)
         ax.legend(fontsize=7)
     fig.suptitle("FS1 against FS2 as motion noise grows relative to measurement noise", fontsize=10)
-    fig.tight_layout()
+    _layout(fig, top=0.9, bottom=0.14, left=0.08, wspace=0.25)
     return [_save(fig, out / "ladder.png")]
 
 
@@ -258,7 +274,7 @@ def anees_vs_time(out: Path, runs, series) -> list[Path]:
             ax.axis("off")
         axes.flat[0].legend(fontsize=6)
         fig.suptitle(f"Average pose NEES (3 dof) against time, regime {reg}", fontsize=10)
-        fig.tight_layout()
+        _layout(fig, top=1 - 0.5 / (2.8 * nrows), bottom=0.4 / (2.8 * nrows), hspace=0.6, wspace=0.25)
         paths.append(_save(fig, out / f"anees_{slug(reg)}.png"))
     return paths
 
@@ -293,10 +309,11 @@ def distributions(out: Path, runs) -> list[Path]:
             ax.boxplot(data, showfliers=True)
             ax.set_xticks(range(1, len(labels) + 1), labels, rotation=60, ha="right", fontsize=7)
             ax.set_yscale("log")
+            _quiet_log(ax)
             ax.set_ylabel(name)
             ax.set_title(f"{reg}: {name.split(' [')[0]}", fontsize=9)
             ax.grid(True, axis="y", which="both", alpha=0.3)
-    fig.tight_layout()
+    _layout(fig, top=1 - 0.3 / (3.4 * len(regimes)), bottom=1.3 / (3.4 * len(regimes)), hspace=0.9, wspace=0.2)
     return [_save(fig, out / "distributions.png")]
 
 
@@ -305,7 +322,8 @@ def divergence(out: Path, runs) -> list[Path]:
     regimes = sorted(set(runs.regime))
     if not regimes:
         return []
-    fig, axes = plt.subplots(1, len(regimes), figsize=(max(4.0, 3.6 * len(regimes)), 4.5), squeeze=False)
+    width = 3.9 * len(regimes)  # per panel: 1.7 in of labels, 2.2 in of bars
+    fig, axes = plt.subplots(1, len(regimes), figsize=(width, 4.5), squeeze=False)
     for ax, reg in zip(axes.flat, regimes, strict=True):
         labels = _label_order(runs, reg)
         rates, lo, hi, colors = [], [], [], []
@@ -322,5 +340,5 @@ def divergence(out: Path, runs) -> list[Path]:
         ax.set_xlim(0, 1)
         ax.set_title(reg, fontsize=9)
         ax.set_xlabel("divergence rate")
-    fig.tight_layout()
+    _layout(fig, top=0.93, bottom=0.12, left=1.7 / width, wspace=1.7 / 2.2)
     return [_save(fig, out / "divergence.png")]

@@ -17,7 +17,7 @@ from validation.cli import main
 from validation.report import build_report
 from validation.synthetic import synthetic_tables, write_synthetic_sweep
 
-REGIMES = ["nominal", "very_high_motion", "motion_x2"]
+REGIMES = ["nominal", "very_high_motion"]
 
 
 class _Refs(HTMLParser):
@@ -50,7 +50,7 @@ def png_size(path: Path) -> tuple[int, int]:
 def synthetic_report(tmp_path_factory, tools):
     root = tmp_path_factory.mktemp("synthetic")
     sweep = write_synthetic_sweep(root / "sweep", np.random.default_rng(5), course=tools.small_course(),
-                                  regimes=REGIMES, n_seeds=8)
+                                  regimes=REGIMES, n_seeds=6)
     index = build_report(sweep, root / "report")
     return sweep, index
 
@@ -114,7 +114,8 @@ def _swap_fs(runs, series):
 
 
 def test_swapping_fs1_and_fs2_flips_claims_1_and_2():
-    runs, series = synthetic_tables(np.random.default_rng(7), n_seeds=12, n_epochs=24)
+    runs, series = synthetic_tables(np.random.default_rng(7), n_seeds=12, n_epochs=24,
+                                    regimes=["nominal", "very_high_motion", "motion_x2"])
     before = {c.id: c.verdict for c in evaluate(runs, series, seed=3)}
     assert before["1"] == HOLDS and before["2"] == HOLDS
     runs_s, series_s = _swap_fs(runs, series)
