@@ -7,7 +7,8 @@ the course's 250 m extent and above the largest dead-reckoning error seen on the
 here (42 m), so a filter that keeps below it is doing at least as well as odometry alone.
 
 Measured on 16 nominal seeds (M = 100 unless stated; see the closing note of issue 3):
-median of per-run median errors FS1 4.5 m, FS2 marginal 4.6 m, FS2 ratio 6.8 m, FS2 with one
+median of per-run median errors FS1 4.5 m, FS2 marginal 4.6 m (not significantly different: the
+"FS2 at least as accurate" check is therefore a paired non-inferiority test), FS2 ratio 6.8 m, FS2 with one
 particle 8.9 m (max error at most 36 m); under very_high_motion FS1 diverged on 8 of 16 seeds,
 FS2 on 5 -- a difference that depends on the threshold (max error > 30 m: 11 vs 12; > 40 m: 9 vs 8;
 > 60 m: 6 vs 5; > 80 m: 2 vs 3), i.e. no robust advantage of FS2 on this sparse course.
@@ -57,19 +58,46 @@ def test_single_particle_fastslam2_stays_bounded():
         assert e.max() < DIVERGED_M, (seed, e.max())
 
 
+def not_significantly_worse(a, b, alpha=0.05):
+    """Paired one-sided test on per-seed values (lower is better): True unless ``a`` is worse than
+    ``b`` with significance ``alpha``, i.e. unless mean(a - b) > t_{1-alpha, n-1} x SE(a - b).
+
+    "FS2 is at least as accurate as FS1" can only be checked as non-inferiority: where the two are
+    equally good (as on the sparse default course at nominal noise, where the motion noise between
+    scans is small next to the sensor noise) a plain comparison of two medians is a coin flip.
+    """
+    from scipy import stats
+
+    d = np.asarray(a, float) - np.asarray(b, float)
+    se = d.std(ddof=1) / np.sqrt(d.size)
+    return d.mean() <= stats.t.ppf(1 - alpha, d.size - 1) * se, (d.mean(), se)
+
+
+def test_non_inferiority_check_rejects_a_clearly_worse_filter():
+    """Negative control of the check itself: values 1.0 higher with spread 0.5 are rejected."""
+    rng = np.random.default_rng(5)
+    b = rng.uniform(3, 6, 12)
+    ok, _ = not_significantly_worse(b + 1.0 + rng.normal(0, 0.5, 12), b)
+    assert not ok
+    ok, _ = not_significantly_worse(b + rng.normal(0, 0.5, 12), b)
+    assert ok
+
+
 @pytest.mark.slow
-@pytest.mark.xfail(strict=False, reason=(
-    "measured: on the sparse default course (~1.2 landmarks per scan, a scan every 8 steps) FS2-100 is not "
-    "better than FS1-100 in median position error (these 12 seeds: 4.2 m vs 4.0 m, FS2 lower on 4; 16 seeds: "
-    "4.6 m vs 4.5 m, FS2 lower on 6); the motion noise between scans is small next to the sensor noise, so FS1's "
-    "proposal is already close to FS2's; see the closing note of issue 3"))
 def test_fastslam2_median_error_not_above_fastslam1():
-    med1, med2 = [], []
+    """FS2-100's per-seed median position error is not significantly above FS1-100's (paired, 12
+    seeds); negative control: FS1 with a single particle is significantly worse than FS1-100."""
+    med1, med2, med1_single = [], [], []
     for seed in range(12):
         log = trial("nominal", seed)
         med1.append(np.median(run_errors(FastSLAM1(n_particles=100), log, seed)))
         med2.append(np.median(run_errors(FastSLAM2(n_particles=100), log, seed)))
-    assert np.median(med2) <= np.median(med1), (np.median(med2), np.median(med1))
+        med1_single.append(np.median(run_errors(FastSLAM1(n_particles=1), log, seed)))
+    ok, (diff, se) = not_significantly_worse(med2, med1)
+    assert ok, f"FS2-100 worse than FS1-100 by {diff:.2f} m (SE {se:.2f} m); medians {np.median(med2):.2f} vs " \
+               f"{np.median(med1):.2f}"
+    worse, (diff1, se1) = not_significantly_worse(med1_single, med1)
+    assert not worse, f"negative control: FS1-1 not detected as worse than FS1-100 ({diff1:.2f} m, SE {se1:.2f})"
 
 
 @pytest.mark.slow
