@@ -262,7 +262,8 @@ def anees_vs_time(out: Path, runs, series) -> list[Path]:
             est = runs.loc[runs.label == lab, "estimator"]
             color = _color(est.iloc[0] if len(est) else "")
             ax.fill_between(t, c.lower, c.upper, color="0.85", label="95% band")
-            a = np.where(np.isfinite(c.anees) & (c.anees > 0), c.anees, np.nan)
+            # clipped for drawing: a diverged filter's NEES can reach 1e300, beyond what a log axis lays out
+            a = np.clip(np.where(np.isfinite(c.anees) & (c.anees > 0), c.anees, np.nan), 1e-3, 1e9)
             ax.plot(t, a, color=color, lw=0.8, label="ANEES")
             ax.axhline(3.0, color="k", lw=0.5, ls=":")
             ax.set_yscale("log")

@@ -29,7 +29,7 @@ import pandas as pd
 
 from datasets import load_estimate, load_log
 from datasets._io import write_text_atomic
-from datasets.errors import BenchError, ConfigError
+from datasets.errors import ConfigError
 
 from .bootstrap import binomial, bootstrap
 from .claims import ACCURACY, CAP, FAILS, HOLDS, INCONCLUSIVE, NOT_TESTED, evaluate, prepare_runs
@@ -236,7 +236,10 @@ class Figure:
 def _draw(title, fn, notes, *args):
     try:
         paths = fn(*args)
-    except (BenchError, OSError, ValueError, KeyError, IndexError, TypeError, np.linalg.LinAlgError) as e:
+    except Exception as e:  # noqa: BLE001 - one figure failing must not take the report down
+        import matplotlib.pyplot as plt
+
+        plt.close("all")
         notes.append(Figure(title, None, f"could not be drawn: {type(e).__name__}: {e}"))
         traceback.print_exc()
         return []

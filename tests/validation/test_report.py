@@ -156,10 +156,13 @@ def test_report_degrades_gracefully_with_few_estimators(tmp_path):
     sweep = tmp_path / "sweep"
     sweep.mkdir()
     runs[keep].to_parquet(sweep / "runs.parquet", index=False)
-    series[series.estimator.isin(["ekf", "smoother"])].to_parquet(sweep / "series.parquet", index=False)
+    series = series[series.estimator.isin(["ekf", "smoother"])].copy()
+    series.loc[series.estimator == "ekf", "pose_nees"] = 1e300  # a filter gone wild: still drawable
+    series.to_parquet(sweep / "series.parquet", index=False)
     index = build_report(sweep, tmp_path / "report")
     text = index.read_text()
-    assert "not tested" in text and "not drawn" in text
+    assert "not tested" in text and "not drawn" in text and "could not be drawn" not in text
+    assert (index.parent / "anees_very_high_motion.png").is_file()
     parser = _Refs()
     parser.feed(text)
     for ref in parser.refs:
