@@ -84,12 +84,13 @@ def test_profiles_keep_representative_estimates(name):
     assert load_profile(name).keep_estimates == "first"
 
 
-def test_ci_reference_matches_the_ci_profile():
-    ref = ROOT / "validation" / "reference" / "ci.json"
+@pytest.mark.parametrize("name", ["ci", "nightly"])
+def test_committed_reference_matches_its_profile(name):
+    ref = ROOT / "validation" / "reference" / f"{name}.json"
     if not ref.exists():
-        pytest.fail("validation/reference/ci.json is missing (fastslam-bench gate DIR --reference ... --update)")
+        pytest.fail(f"validation/reference/{name}.json is missing (fastslam-bench gate DIR --reference ... --update)")
     doc = json.loads(ref.read_text())
-    _, _, tasks, _, _ = grid("ci")
+    _, _, tasks, _, _ = grid(name)
     expected = {(t.trial.regime, t.estimator.label) for t in tasks}
     assert {(e["regime"], e["label"]) for e in doc["entries"]} == expected
-    assert all(e["n"] == load_profile("ci").seeds for e in doc["entries"])
+    assert all(e["n"] == load_profile(name).seeds for e in doc["entries"])
