@@ -18,7 +18,43 @@ The factor graph (one per log):
   (bearing, range)).
 
 ``smoother``: initial values from dead reckoning and first-sighting landmark positions, LM to
-convergence, marginals from ``gtsam.Marginals``. ``isam2``: the same factors fed epoch by epoch to
+convergence, marginals from ``gtsam.Marginals``. LM only finds the minimum of the basin it starts in;
+on long real logs dead reckoning starts it in the wrong one (MRCLAM Dataset 6 robot 1, 760 s: graph
+error 271 695, ATE 2.36 m, against 1 936 and 0.214 m at the minimum iSAM2's solution leads to).
+**Second start.** The converged solution is judged by ``chi2_per_dof = 2 error / (residual dims -
+unknowns)``: ~1 for a consistent model at its minimum (standard deviation sqrt(2 / dof), < 0.02 on
+any log here), 0.95-1.02 on the ci profile's simulated logs; on MRCLAM (model mismatch) 1.3-2.6 at
+the best minimum found for robots 1, 2 and 4, 7.5 and 12 for robots 3 and 5, whose gross bearing
+errors (105 and 91 beyond 5 sigma) dominate the plain cost, 0.95-2.4 on all five with Huber; a trapped
+solution is far above (plain: robot 1 179, robot 3 560, robot 5 14; Huber: robot 3 43).
+Rule: if ``chi2_per_dof > restart_chi2`` (default 3; 0 = always), LM is run again over the same graph
+from a second start, and the solution with the lower final graph error is kept (the MAP estimate is
+the lowest-error one; a trapped solution is a higher local minimum). The rule only catches gross
+traps: on simulated very_high_motion logs dead reckoning sometimes ends in a local minimum that is
+statistically plausible (ci trial 3: error 1435.03, chi2/dof 0.95, ATE 22.4 m; the EKF start finds
+1434.70, ATE 11.4 m); ``restart_chi2 = 0`` always makes the second start (about twice the cost). The
+info records ``start`` (which won), ``dead_reckoning_final_error`` and ``restart_final_error``.
+Second starts (``restart``): ``"ekf"`` (default), EKF-SLAM's filtered poses and final landmark means
+(:class:`baselines.ekf_slam.EKFSLAM` over the same log, ~1-10 s on MRCLAM); ``"incremental"``, the
+graph grown ``restart_window`` epochs at a time, each window's LM seeded by the previous solution
+extended with dead reckoning (same minima on robots 1 and 3 or worse - robot 3: error 36 249 vs the
+EKF start's 32 304 - at 5-8x the cost); ``"none"``. iSAM2 as a start was not used: it reaches the
+same minimum on robot 1 but takes minutes (256 s on robot 3) where the EKF takes seconds. Forcing the
+second start on the robots under the threshold (2 and 4; 2 and 5 with Huber) finds the same minimum
+(errors equal to 1e-9 relative), so the threshold loses nothing there.
+
+**Robust loss** (``robust`` = "huber" | "cauchy", ``robust_k`` in whitened units, both estimators):
+each bearing-range factor's Gaussian noise wrapped in ``gtsam.noiseModel.Robust`` with GTSAM's
+``mEstimator.Huber`` / ``Cauchy`` (defaults: none; k 1.345, the Huber constant of 95 % efficiency at
+the Gaussian; 2.385 is Cauchy's). Simulated data are Gaussian and the NEES tests rely on the plain
+model, so the default stays "none". With a robust loss the graph error (and so ``chi2_per_dof`` and
+the restart rule) is the robust cost, at most the Gaussian one. Marginals with robust factors: GTSAM
+linearises a robust factor as the Gaussian one reweighted by the M-estimator's weight
+``w(r) = rho'(r) / r`` at the solution (iteratively reweighted least squares), so the covariances are
+those of the weighted least-squares problem at convergence: an observation beyond ``k`` sigmas counts
+with weight ``k / |r|`` (Huber) or ``1 / (1 + r^2 / k^2)`` (Cauchy), a gross error almost not at all.
+They are a Laplace approximation of the robust posterior, not a Gaussian posterior, and for inliers
+(Huber: ``|r| < k``) the same as the plain model's. ``isam2``: the same factors fed epoch by epoch to
 ``gtsam.ISAM2``; the reported pose at each epoch is the filtered estimate right after that epoch's
 update with its marginal covariance, the map is the last estimate's. Pose covariances are
 converted from GTSAM's body-frame tangent space to the world-frame (x, y, phi) of the estimate file
@@ -53,6 +89,7 @@ import numpy as np
 
 from datasets import ConfigError, Estimate, Log, inverse_observe
 
+from .ekf_slam import EKFSLAM
 from .odometry import body_to_world, epoch_bounds, floor_covariance, integrate_segments, world_to_body
 
 MIN_RANGE = 1e-6  # m: observations at a smaller range are not used (their bearing is undefined)
@@ -89,8 +126,20 @@ class _Problem:
     start: np.ndarray  # (3,)
 
 
+ROBUST = ("none", "huber", "cauchy")
+RESTARTS = ("ekf", "incremental", "none")
+
+
+def _robust_noise(gaussian, robust: str, k: float):
+    """``gaussian`` wrapped in GTSAM's M-estimator (``k`` in whitened units), or unchanged for "none"."""
+    if robust == "none":
+        return gaussian
+    m = (gtsam.noiseModel.mEstimator.Huber if robust == "huber" else gtsam.noiseModel.mEstimator.Cauchy).Create(k)
+    return gtsam.noiseModel.Robust.Create(m, gaussian)
+
+
 def _build(log: Log, prior_sigma: float, min_sightings: int, floor_sigma: float,
-           max_condition: float | None) -> _Problem:
+           max_condition: float | None, robust: str = "none", robust_k: float = 1.345) -> _Problem:
     noise = log.assumed_noise
     epochs = np.asarray(log.epochs, dtype=np.int64)
     bounds = epoch_bounds(log)
@@ -113,7 +162,7 @@ def _build(log: Log, prior_sigma: float, min_sightings: int, floor_sigma: float,
         n_unusable=int((~usable).sum()),
         used=counts >= min_sightings,
         counts=counts,
-        rb_noise=gtsam.noiseModel.Gaussian.Covariance(R_br),
+        rb_noise=_robust_noise(gtsam.noiseModel.Gaussian.Covariance(R_br), robust, robust_k),
         prior_noise=gtsam.noiseModel.Isotropic.Sigma(3, prior_sigma),
         start=log.start_pose,
     )
@@ -176,6 +225,9 @@ def _check_common(cfg):
         raise ConfigError(f"must be 0 (no cap) or a finite number >= 1, got {c!r}", field="odometry_max_condition")
     if not (isinstance(cfg.min_sightings, int) and cfg.min_sightings >= 1):
         raise ConfigError(f"must be an integer >= 1, got {cfg.min_sightings!r}", field="min_sightings")
+    if cfg.robust not in ROBUST:
+        raise ConfigError(f"must be one of {', '.join(ROBUST)}, got {cfg.robust!r}", field="robust")
+    _positive("robust_k", cfg.robust_k)
 
 
 @dataclass(frozen=True)
@@ -195,6 +247,13 @@ class Smoother:
     # bound far from the minimum when dead reckoning is poor (MRCLAM robot 2: error 1.5e5 vs 8.4e3)
     diagonal_damping: bool = True
     optimizer: str = "lm"  # "lm" (Levenberg-Marquardt) or "dogleg" (Powell's dogleg; often fewer iterations)
+    # second start when the first converged solution is implausible (chi2 per dof > restart_chi2; 0: always):
+    # "ekf" (EKF-SLAM's filtered poses and map), "incremental" (windows of epochs), "none"
+    restart: str = "ekf"
+    restart_chi2: float = 3.0
+    restart_window: int = 500  # epochs per window of the "incremental" start
+    robust: str = "none"  # M-estimator on the bearing-range factors: "none" | "huber" | "cauchy"
+    robust_k: float = 1.345  # its threshold in whitened (sigma) units
 
     def __post_init__(self):
         _check_common(self)
@@ -204,12 +263,23 @@ class Smoother:
             raise ConfigError(f"must be true or false, got {self.diagonal_damping!r}", field="diagonal_damping")
         if self.optimizer not in ("lm", "dogleg"):
             raise ConfigError(f"must be 'lm' or 'dogleg', got {self.optimizer!r}", field="optimizer")
+        if self.restart not in RESTARTS:
+            raise ConfigError(f"must be one of {', '.join(RESTARTS)}, got {self.restart!r}", field="restart")
+        c = self.restart_chi2
+        if not (isinstance(c, int | float) and math.isfinite(c) and c >= 0):
+            raise ConfigError(f"must be a finite number >= 0 (0: always), got {c!r}", field="restart_chi2")
+        if not (isinstance(self.restart_window, int) and self.restart_window >= 1):
+            raise ConfigError(f"must be an integer >= 1, got {self.restart_window!r}", field="restart_window")
         for name in ("relative_error_tol", "absolute_error_tol", "lambda_initial", "lambda_upper_bound"):
             _positive(name, getattr(self, name))
 
+    def _problem(self, log: Log) -> _Problem:
+        return _build(log, self.prior_sigma, self.min_sightings, self.floor_sigma, self.odometry_max_condition or None,
+                      self.robust, self.robust_k)
+
     def graph(self, log: Log):
         """(problem, graph, initial values): the factor graph and its dead-reckoning initial values."""
-        prob = _build(log, self.prior_sigma, self.min_sightings, self.floor_sigma, self.odometry_max_condition or None)
+        prob = self._problem(log)
         graph = gtsam.NonlinearFactorGraph()
         values = gtsam.Values()
         graph.add(gtsam.PriorFactorPose2(X(0), _pose2(prob.start), prob.prior_noise))
@@ -234,9 +304,7 @@ class Smoother:
                 values.insert(L(j), inverse_observe(dr[prob.obs_epoch[o]], prob.z[o]))
         return prob, graph, values
 
-    def run(self, log: Log, rng=None) -> Estimate:  # rng unused: deterministic
-        t0 = time.perf_counter()
-        prob, graph, values = self.graph(log)
+    def _optimize(self, graph, values):
         if self.optimizer == "lm":
             params = gtsam.LevenbergMarquardtParams()
             params.setlambdaInitial(self.lambda_initial)
@@ -249,8 +317,83 @@ class Smoother:
         params.setAbsoluteErrorTol(self.absolute_error_tol)
         make = gtsam.LevenbergMarquardtOptimizer if self.optimizer == "lm" else gtsam.DoglegOptimizer
         opt = make(graph, values, params)
-        initial_error = graph.error(values)
         result = opt.optimize()
+        return result, int(opt.iterations())
+
+    def _ekf_start(self, log: Log, prob: _Problem) -> gtsam.Values:
+        """EKF-SLAM's filtered poses and final landmark means (a landmark the EKF has not mapped:
+        its first sighting from the EKF pose)."""
+        est = EKFSLAM().run(log)
+        values = gtsam.Values()
+        for i, p in enumerate(est.pose_mean):
+            values.insert(X(i), _pose2(p))
+        ekf_lm = dict(zip(est.landmark_ids.tolist(), est.landmark_mean, strict=True))
+        for o in range(len(prob.obs_lm)):
+            j = int(prob.obs_lm[o])
+            if prob.used[j] and not values.exists(L(j)):
+                lid = int(log.landmark_ids[j])
+                values.insert(L(j), ekf_lm[lid] if lid in ekf_lm else
+                              inverse_observe(est.pose_mean[prob.obs_epoch[o]], prob.z[o]))
+        return values
+
+    def _incremental_start(self, prob: _Problem):
+        """The graph grown ``restart_window`` epochs at a time, each LM seeded by the previous window's
+        solution, the new poses by composing the odometry from its last pose and the new landmarks
+        from their first sighting at the current pose values; returns the last window's solution."""
+        K = len(prob.epochs)
+        graph = gtsam.NonlinearFactorGraph()
+        values = gtsam.Values()
+        graph.add(gtsam.PriorFactorPose2(X(0), _pose2(prob.start), prob.prior_noise))
+        values.insert(X(0), _pose2(prob.start))
+        o = 0
+        n_obs = len(prob.obs_lm)
+        iters = 0
+        last = 0
+        for stop in range(self.restart_window, K + self.restart_window, self.restart_window):
+            stop = min(stop, K)
+            pose = values.atPose2(X(last))
+            for i in range(last, stop - 1):
+                rel = _pose2(prob.delta[i])
+                graph.add(gtsam.BetweenFactorPose2(X(i), X(i + 1), rel, prob.odo_noise[i]))
+                pose = pose.compose(rel)
+                values.insert(X(i + 1), pose)
+            while o < n_obs and prob.obs_epoch[o] < stop:
+                j = int(prob.obs_lm[o])
+                if prob.used[j]:
+                    graph.add(_br_factor(prob, o))
+                    if not values.exists(L(j)):
+                        p = _pose_array(values.atPose2(X(int(prob.obs_epoch[o]))))
+                        values.insert(L(j), inverse_observe(p, prob.z[o]))
+                o += 1
+            values, it = self._optimize(graph, values)
+            iters += it
+            last = stop - 1
+        return values, iters
+
+    def run(self, log: Log, rng=None) -> Estimate:  # rng unused: deterministic
+        t0 = time.perf_counter()
+        prob, graph, values = self.graph(log)
+        initial_error = graph.error(values)
+        result, iterations = self._optimize(graph, values)
+        dof = max(1, _residual_dim(graph) - result.dim())
+        final_error = graph.error(result)
+        info = {"start": "dead reckoning", "initial_error": float(initial_error), "iterations": iterations,
+                "dead_reckoning_final_error": float(final_error)}
+        if self.restart != "none" and 2.0 * final_error / dof > self.restart_chi2:
+            t1 = time.perf_counter()
+            if self.restart == "ekf":
+                start = self._ekf_start(log, prob)
+                result2, it2 = self._optimize(graph, start)
+            else:
+                start, it_inc = self._incremental_start(prob)
+                result2, it2 = self._optimize(graph, start)
+                it2 += it_inc
+            err2 = graph.error(result2)
+            info.update({"restart": self.restart, "restart_final_error": float(err2),
+                         "restart_iterations": it2, "restart_s": time.perf_counter() - t1})
+            if err2 < final_error:
+                result, final_error, iterations = result2, err2, it2
+                info.update({"start": self.restart, "iterations": it2})
         t_opt = time.perf_counter() - t0
         K = len(prob.epochs)
         idx = np.flatnonzero(prob.used)
@@ -267,19 +410,17 @@ class Smoother:
             lm_cov = np.full((len(idx), 2, 2), np.nan)
         pose_cov = body_to_world(cov_body, pose_mean[:, 2])
         wall = time.perf_counter() - t0
-        info = {
-            "iterations": int(opt.iterations()),
-            "initial_error": float(initial_error),
-            "final_error": float(graph.error(result)),
+        info.update({
+            "final_error": float(final_error),
             # 2 x error / (residual dimensions - unknowns): ~1 when the model and the noise are right
-            "chi2_per_dof": float(2.0 * graph.error(result) / max(1, _residual_dim(graph) - result.dim())),
-            "converged": bool(opt.iterations() < self.max_iterations),
+            "chi2_per_dof": float(2.0 * final_error / dof),
+            "converged": bool(iterations < self.max_iterations),
             "n_factors": int(graph.size()),
             "optimise_s": t_opt,
             "marginals_s": wall - t_opt,
             "motion_model": log.motion_model.name,
             **_left_out_info(log, prob, self.min_sightings),
-        }
+        })
         if marginals_error:
             info["marginals_error"] = marginals_error
         return _estimate("smoother", asdict(self), log, pose_mean, pose_cov, log.landmark_ids[idx], lm_mean, lm_cov,
@@ -297,6 +438,8 @@ class ISAM2Smoother:
     relinearize_threshold: float = 0.1  # GTSAM's defaults; 0.01 / 1 gives the same poses here, 4x slower
     relinearize_skip: int = 10
     extra_updates: int = 0  # additional iSAM2 iterations after each epoch's update
+    robust: str = "none"  # M-estimator on the bearing-range factors: "none" | "huber" | "cauchy"
+    robust_k: float = 1.345  # its threshold in whitened (sigma) units
 
     def __post_init__(self):
         _check_common(self)
@@ -308,7 +451,8 @@ class ISAM2Smoother:
 
     def run(self, log: Log, rng=None) -> Estimate:  # rng unused: deterministic
         t0 = time.perf_counter()
-        prob = _build(log, self.prior_sigma, self.min_sightings, self.floor_sigma, self.odometry_max_condition or None)
+        prob = _build(log, self.prior_sigma, self.min_sightings, self.floor_sigma, self.odometry_max_condition or None,
+                      self.robust, self.robust_k)
         try:
             out = self._run(log, prob, "CHOLESKY")
             note = "CHOLESKY"
