@@ -203,28 +203,26 @@ class EKFSLAM:
         pose_mean = np.empty((K, 3))
         pose_cov = np.empty((K, 3, 3))
         nis_step, nis_value = [], []
-        n_updates = 0
+
+        def update(o, k):
+            nis_value.append(ekf.update_landmark(z_all[o], int(lm_all[o])))
+            nis_step.append(k)
+
         for e, k in enumerate(epochs):
             k = int(k)
             sl = slices.get(k)
             if sl is not None:
                 new = []
                 for o in range(sl.start, sl.stop):
-                    lid = int(lm_all[o])
-                    if lid in ekf.slot:
-                        nis_value.append(ekf.update_landmark(z_all[o], lid))
-                        nis_step.append(k)
-                        n_updates += 1
+                    if int(lm_all[o]) in ekf.slot:
+                        update(o, k)
                     else:
                         new.append(o)
                 for o in new:  # new landmarks after the updates; a repeat within the scan updates
-                    lid = int(lm_all[o])
-                    if lid in ekf.slot:
-                        nis_value.append(ekf.update_landmark(z_all[o], lid))
-                        nis_step.append(k)
-                        n_updates += 1
+                    if int(lm_all[o]) in ekf.slot:
+                        update(o, k)
                     else:
-                        ekf.augment(z_all[o], lid)
+                        ekf.augment(z_all[o], int(lm_all[o]))
             pose_mean[e] = ekf.x[:3]
             pose_cov[e] = ekf.P[:3, :3]
             if e + 1 < K:
@@ -256,7 +254,7 @@ class EKFSLAM:
             n_resamples=0,
             nis_step=np.asarray(nis_step, dtype=np.int64),
             nis_value=np.asarray(nis_value, dtype=float),
-            info={"n_updates": n_updates, "n_landmarks": len(ids), "state_dim": int(ekf.dim_x),
+            info={"n_updates": len(nis_step), "n_landmarks": len(ids), "state_dim": int(ekf.dim_x),
                   "motion_model": log.motion_model.name,
                   "prediction": "step-by-step" if relative is None else "composed segments"},
         )
