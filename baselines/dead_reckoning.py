@@ -13,7 +13,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from datasets import Estimate, Log
+from datasets import ConfigError, Estimate, Log
 
 
 @dataclass(frozen=True)
@@ -24,7 +24,7 @@ class DeadReckoning:
 
     def __post_init__(self):
         if not (np.isfinite(self.q_scale) and self.q_scale > 0):
-            raise ValueError(f"q_scale must be a positive finite number, got {self.q_scale!r}")
+            raise ConfigError(f"must be a positive finite number, got {self.q_scale!r}", field="q_scale")
 
     def run(self, log: Log, rng: np.random.Generator | None = None) -> Estimate:
         t0 = time.perf_counter()

@@ -8,7 +8,7 @@ first sighting), covariance ``P`` over all of it. Known data association.
   unicycle), linearised at the predicted mean. Only the vehicle rows and columns of P change, so
   the prediction uses the block structure: ``P_vv <- Phi P_vv Phi^T + Sigma``, ``P_vm <- Phi P_vm``,
   where ``Phi`` is the product of the per-step Jacobians and ``Sigma`` the propagated control noise
-  (see :func:`baselines.odometry.integrate`). This equals the step-by-step full-state prediction
+  (see :func:`datasets.se2.integrate`). This equals the step-by-step full-state prediction
   ``F P F^T + G Q G^T`` exactly (the linearisation points depend on the mean only).
 * Update: filterpy's ``update`` (Joseph form) one observation at a time, with a measurement
   Jacobian that is zero except in the vehicle and the landmark's columns, and a residual that wraps
@@ -41,8 +41,9 @@ from datasets import (
     observe_jacobians,
     wrap_angle,
 )
+from datasets.se2 import compose, compose_jacobians, integrate, integrate_segments, is_equivariant, rot_block
 
-from .odometry import compose, compose_jacobian, epoch_bounds, integrate, integrate_segments, is_equivariant, rot_block
+from .odometry import epoch_bounds
 
 
 def residual_rb(a, b):
@@ -83,7 +84,7 @@ class SlamEKF(ExtendedKalmanFilter):
         composition, and the propagated noise is ``A cov_rel A^T`` with ``A = blockdiag(R(phi), 1)``.
         """
         pose = self.x[:3]
-        self._Phi = compose_jacobian(pose, delta)
+        self._Phi = compose_jacobians(pose, delta)[0]
         A = rot_block(pose[2])
         self._Sigma = A @ cov_rel @ A.T
         self.x[:3] = compose(pose, delta)

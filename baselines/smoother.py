@@ -9,7 +9,7 @@ The factor graph (one per log):
   between the two epochs integrated with the log's motion model, starting at the identity pose (so
   it is expressed in the frame of ``x_i``), and whose 3x3 covariance is the control noise ``Q``
   propagated through the motion model's Jacobians from zero at ``x_i``
-  (:func:`baselines.odometry.integrate_segments`). GTSAM's between error is
+  (:func:`datasets.se2.integrate_segments`). GTSAM's between error is
   ``Logmap(measured^-1 (x_i^-1 x_{i+1}))``, a tangent vector at the *measured* relative pose in its
   own body frame, so the covariance is rotated from the (x, y, phi) coordinates of ``x_i``'s frame
   into that body frame (``world_to_body`` with the measured relative heading). A singular covariance
@@ -88,9 +88,10 @@ import gtsam
 import numpy as np
 
 from datasets import ConfigError, Estimate, Log, inverse_observe
+from datasets.se2 import body_to_world, integrate_segments, world_to_body
 
 from .ekf_slam import EKFSLAM
-from .odometry import body_to_world, epoch_bounds, floor_covariance, integrate_segments, world_to_body
+from .odometry import epoch_bounds, floor_covariance
 
 MIN_RANGE = 1e-6  # m: observations at a smaller range are not used (their bearing is undefined)
 

@@ -28,9 +28,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ._io import write_npz_atomic
 from .errors import EstimateFormatError
-from .logfile import _parse_header, _read_npz, canonical_json
+from .files import parse_json_header, read_npz, write_npz_atomic
+from .logfile import canonical_json
 
 ESTIMATE_SCHEMA = "fastslam-bench.estimate"
 ESTIMATE_VERSION = 1
@@ -192,10 +192,10 @@ def save_estimate(est: Estimate, path) -> Path:
 
 def load_estimate(path) -> Estimate:
     """Read and validate an estimate file; EstimateFormatError names the file, field and record."""
-    a = _read_npz(path, EstimateFormatError)
+    a = read_npz(path, EstimateFormatError)
     if "header" not in a:
         _fail("missing array", path, "header")
-    h = _parse_header(a["header"], path, EstimateFormatError)
+    h = parse_json_header(a["header"], path, EstimateFormatError)
     _check_header(h, path)
     body = {k: v for k, v in a.items() if k != "header"}
     _check_arrays({"header": a["header"], **body}, path)

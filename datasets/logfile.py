@@ -30,15 +30,14 @@ from __future__ import annotations
 
 import hashlib
 import json
-import zipfile
 from dataclasses import dataclass, replace
 from functools import cached_property
 from pathlib import Path
 
 import numpy as np
 
-from ._io import write_npz_atomic
 from .errors import LogFormatError
+from .files import parse_json_header, read_npz, write_npz_atomic
 from .models import MOTION_MODELS, MotionModel, motion_model_from_header
 from .world import Noise
 
@@ -339,40 +338,10 @@ def save_log(log: Log, path) -> Path:
     return path
 
 
-def _read_npz(path, error_cls):
-    path = Path(path)
-    if not path.exists():
-        raise error_cls("no such file", path=path)
-    try:
-        z = np.load(path, allow_pickle=False)
-    except (zipfile.BadZipFile, EOFError, OSError, ValueError, KeyError) as e:
-        raise error_cls(f"not a readable .npz file ({type(e).__name__}: {e})", path=path) from None
-    if not isinstance(z, np.lib.npyio.NpzFile):  # a bare .npy array
-        raise error_cls(f"not a .npz archive (a single {type(z).__name__})", path=path)
-    out = {}
-    with z:
-        for name in z.files:
-            try:
-                out[name] = z[name]
-            except (zipfile.BadZipFile, EOFError, OSError, ValueError, KeyError) as e:
-                raise error_cls(f"unreadable array ({type(e).__name__}: {e})", path=path, field=name) from None
-    return out
-
-
-def _parse_header(arr, path, error_cls):
-    if arr.ndim != 0 or arr.dtype.kind not in "US":
-        raise error_cls(f"must be a 0-d string array holding JSON, got dtype {arr.dtype} shape {arr.shape}",
-                        path=path, field="header")
-    try:
-        return json.loads(str(arr[()]))
-    except json.JSONDecodeError as e:
-        raise error_cls(f"not valid JSON ({e.msg} at column {e.colno})", path=path, field="header") from None
-
-
 def load_log(path) -> Log:
     """Read and validate a log file. Raises LogFormatError naming the file, field and first bad record."""
-    arrays = _read_npz(path, LogFormatError)
+    arrays = read_npz(path, LogFormatError)
     _check_names(arrays, path)
-    header = validate_header(_parse_header(arrays["header"], path, LogFormatError), path)
+    header = validate_header(parse_json_header(arrays["header"], path, LogFormatError), path)
     _check_contents(arrays, header, path)
     return Log(header=header, **{name: arrays[name] for name in ARRAYS[1:]})

@@ -29,6 +29,8 @@ import time
 import numpy as np
 
 from datasets import Estimate, Log, wrap_angle
+from datasets.errors import ConfigError
+from datasets.se2 import integrate_segments
 
 from .resampling import RESAMPLERS, get_resampler
 
@@ -36,15 +38,16 @@ LOG2PI = math.log(2.0 * math.pi)
 
 
 def check_common(cfg) -> None:
-    """Validate the fields both filters share (ValueError names the field)."""
+    """Validate the fields both filters share (ConfigError names the field)."""
     m = cfg.n_particles
     if isinstance(m, bool) or not isinstance(m, int | np.integer) or m < 1:
-        raise ValueError(f"n_particles must be a positive integer, got {m!r}")
+        raise ConfigError(f"n_particles must be a positive integer, got {m!r}", field="n_particles")
     t = cfg.resample_threshold
     if isinstance(t, bool) or not isinstance(t, int | float) or not (0.0 <= float(t) <= 1.0):
-        raise ValueError(f"resample_threshold must be a number in [0, 1], got {t!r}")
+        raise ConfigError(f"resample_threshold must be a number in [0, 1], got {t!r}", field="resample_threshold")
     if cfg.resampler not in RESAMPLERS:
-        raise ValueError(f"resampler must be one of {', '.join(RESAMPLERS)}, got {cfg.resampler!r}")
+        raise ConfigError(f"resampler must be one of {', '.join(RESAMPLERS)}, got {cfg.resampler!r}",
+                          field="resampler")
 
 
 # ------------------------------------------------------------------------------------------ draws
@@ -83,88 +86,17 @@ def block_rows(m: int, per_row: int, budget: int = 1 << 18) -> int:
 # ------------------------------------------------------------------ motion in the body frame (SE(2))
 
 
-def compose(p, q):
-    """p (+) q: the pose q, given relative to pose p, in the world frame (..., 3)."""
-    c = np.cos(p[..., 2])
-    s = np.sin(p[..., 2])
-    out = np.empty(np.broadcast_shapes(np.shape(p), np.shape(q)))
-    out[..., 0] = p[..., 0] + c * q[..., 0] - s * q[..., 1]
-    out[..., 1] = p[..., 1] + s * q[..., 0] + c * q[..., 1]
-    out[..., 2] = wrap_angle(p[..., 2] + q[..., 2])
-    return out
-
-
-def rotate_cov(P, phi):
-    """J P J^T with J = blockdiag(R(phi), 1): a body-frame pose covariance (..., 3, 3) in the world
-    frame of a pose with heading phi (...,)."""
-    c = np.cos(phi)
-    s = np.sin(phi)
-    p00, p01, p02 = P[..., 0, 0], P[..., 0, 1], P[..., 0, 2]
-    p11, p12, p22 = P[..., 1, 1], P[..., 1, 2], P[..., 2, 2]
-    cc, ss, cs = c * c, s * s, c * s
-    out = np.empty(np.broadcast_shapes(np.shape(P), np.shape(phi) + (3, 3)))
-    out[..., 0, 0] = cc * p00 - 2.0 * cs * p01 + ss * p11
-    out[..., 1, 1] = ss * p00 + 2.0 * cs * p01 + cc * p11
-    out[..., 0, 1] = out[..., 1, 0] = cs * (p00 - p11) + (cc - ss) * p01
-    out[..., 0, 2] = out[..., 2, 0] = c * p02 - s * p12
-    out[..., 1, 2] = out[..., 2, 1] = s * p02 + c * p12
-    out[..., 2, 2] = p22
-    return out
-
-
-def se2_equivariant(model, controls) -> bool:
-    """Whether the motion model commutes with rigid motions of the plane, checked numerically:
-    step(p (+) q, u) = p (+) step(q, u), F(p (+) q, u) J = J F(q, u), G(p (+) q, u) = J G(q, u) with
-    J = blockdiag(R(phi_p), 1), for a few poses and controls (some taken from the log).
-
-    True for the bicycle and unicycle models (their increments are defined in the body frame). It
-    lets a filter step all particles (and all segments between scans) relative to the identity pose
-    and compose, which is what makes the per-step cost independent of the particle count."""
-    controls = np.asarray(controls, dtype=float)
-    us = [np.array([1.5, 0.2]), np.array([0.3, -0.4])]
-    if controls.shape[0]:
-        us += [controls[0], controls[controls.shape[0] // 2], controls[-1]]
-    p = np.array([[3.0, -2.0, 0.7], [-40.0, 15.0, -2.9], [0.5, 100.0, 3.1]])
-    q = np.array([[0.1, 0.2, 0.3], [1.0, -0.5, 2.0], [-2.0, 0.0, -1.0]])
-    c, s = np.cos(p[:, 2]), np.sin(p[:, 2])
-    J = np.zeros((3, 3, 3))
-    J[:, 0, 0], J[:, 0, 1], J[:, 1, 0], J[:, 1, 1], J[:, 2, 2] = c, -s, s, c, 1.0
-    pq = compose(p, q)
-    for u in us:
-        uu = np.broadcast_to(u, (3, 2))
-        a = model.step(pq, uu)
-        b = compose(p, model.step(q, uu))
-        if not (np.allclose(a[:, :2], b[:, :2], rtol=1e-9, atol=1e-9)
-                and np.allclose(wrap_angle(a[:, 2] - b[:, 2]), 0.0, atol=1e-9)):
-            return False
-        Fw, Gw = model.jacobians(pq, uu)
-        Fr, Gr = model.jacobians(q, uu)
-        if not (np.allclose(Fw @ J, J @ Fr, rtol=1e-9, atol=1e-9) and np.allclose(Gw, J @ Gr, rtol=1e-9, atol=1e-9)):
-            return False
-    return True
-
-
 def relative_segments(model, controls, starts, n, Q):
     """Motion over n control steps from each start step, relative to the identity pose.
 
     For start steps ``starts`` (S,) returns (delta (S, 3), Phi (S, 3, 3), Sigma (S, 3, 3)): the
     relative pose after the n logged controls, the product of the state Jacobians, and the
-    propagated control noise sum_j Phi_{j+1:n} G_j Q G_j^T Phi_{j+1:n}^T (body frame). With an
-    equivariant model the world-frame result for a pose p with covariance P0 is
+    propagated control noise (body frame, symmetrised); see :func:`datasets.se2.integrate_segments`.
+    With an equivariant model the world-frame result for a pose p with covariance P0 is
     pose = p (+) delta, P = J (Phi J^-1 P0 J^-T Phi^T + Sigma) J^T."""
     starts = np.asarray(starts, dtype=np.int64)
-    S = starts.size
-    q = np.zeros((S, 3))
-    Phi = np.broadcast_to(np.eye(3), (S, 3, 3)).copy()
-    Sig = np.zeros((S, 3, 3))
-    for j in range(n):
-        u = controls[starts + j]
-        F, G = model.jacobians(q, u)
-        q = model.step(q, u)
-        Phi = F @ Phi
-        Sig = F @ Sig @ F.swapaxes(1, 2) + (G @ Q) @ G.swapaxes(1, 2)
-    Sig = 0.5 * (Sig + Sig.swapaxes(1, 2))
-    return q, Phi, Sig
+    q, Phi, Sig = integrate_segments(model, controls, np.stack([starts, starts + int(n)], axis=1), Q, with_phi=True)
+    return q, Phi, 0.5 * (Sig + Sig.swapaxes(1, 2))
 
 
 # ------------------------------------------------------------------------------ landmark filters

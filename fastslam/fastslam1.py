@@ -8,7 +8,7 @@
   with the inverse sensor model and covariance G_z R G_z^T.
 
 Implementation: when the model is SE(2)-equivariant (checked numerically at the start of the run,
-:func:`fastslam.core.se2_equivariant`), each particle's sampled controls over the segment between
+:func:`datasets.se2.is_equivariant`), each particle's sampled controls over the segment between
 two epochs drive it from the identity pose, for a block of segments at once, and the result is
 composed onto the particle; otherwise every particle is stepped at every step. Both paths consume
 the same draws in the same order and agree to rounding.
@@ -25,16 +25,15 @@ from dataclasses import dataclass
 import numpy as np
 
 from datasets import Estimate, Log
+from datasets.se2 import compose, is_equivariant
 
 from .core import (
     NormalStream,
     ParticleFilterRun,
     block_rows,
     check_common,
-    compose,
     landmark_init,
     landmark_update,
-    se2_equivariant,
 )
 
 
@@ -59,7 +58,7 @@ class _FS1Run(ParticleFilterRun):
         self.normals = NormalStream(self.motion_rng, (self.M, 2), block_rows(self.M, 2))
         self.LQt = np.linalg.cholesky(self.Q).T
         self.controls = np.asarray(log.controls, dtype=float)
-        self.equivariant = se2_equivariant(self.model, self.controls)
+        self.equivariant = is_equivariant(self.model, self.controls)
         self.motion_path = "se2-segments" if self.equivariant else "per-step"
         epochs = np.asarray(log.epochs, dtype=np.int64)
         self.starts, self.lengths = epochs[:-1], np.diff(epochs)

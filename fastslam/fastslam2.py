@@ -21,7 +21,7 @@
   4. the pose covariance is reset to zero.
 
 Implementation: the pose covariance is exactly zero after every scan, so for an SE(2)-equivariant
-model (checked numerically, :func:`fastslam.core.se2_equivariant`) the motion over each segment
+model (checked numerically, :func:`datasets.se2.is_equivariant`) the motion over each segment
 between epochs is computed once for the whole log relative to the identity pose (relative pose and
 body-frame propagated covariance Sigma) and each particle gets pose (+) delta and
 J Sigma J^T, J = blockdiag(R(phi), 1); otherwise every particle is stepped and its covariance
@@ -47,6 +47,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from datasets import Estimate, Log, wrap_angle
+from datasets.errors import ConfigError
+from datasets.se2 import body_to_world, compose, is_equivariant, world_to_body
 
 from .core import (
     LOG2PI,
@@ -54,15 +56,12 @@ from .core import (
     ParticleFilterRun,
     block_rows,
     check_common,
-    compose,
     gauss_loglik,
     innovation_cov,
     landmark_init,
     landmark_update,
     predict_observation,
     relative_segments,
-    rotate_cov,
-    se2_equivariant,
 )
 
 WEIGHTINGS = ("marginal", "ratio")
@@ -79,9 +78,10 @@ class FastSLAM2:
     def __post_init__(self):
         check_common(self)
         if self.weighting not in WEIGHTINGS:
-            raise ValueError(f"weighting must be one of {', '.join(WEIGHTINGS)}, got {self.weighting!r}")
+            raise ConfigError(f"weighting must be one of {', '.join(WEIGHTINGS)}, got {self.weighting!r}",
+                              field="weighting")
         if not isinstance(self.proposal, bool | np.bool_):
-            raise ValueError(f"proposal must be true or false, got {self.proposal!r}")
+            raise ConfigError(f"proposal must be true or false, got {self.proposal!r}", field="proposal")
 
     def run(self, log: Log, rng: np.random.Generator) -> Estimate:
         return _FS2Run(self, log, rng).execute()
@@ -190,7 +190,7 @@ class _FS2Run(ParticleFilterRun):
         self.shear = None  # F has the heading-shear form (decided on the first segment)
         self.pv_zero = True  # Pv is exactly zero (start, and after every scan)
         self.segments = None
-        if se2_equivariant(self.model, self.controls):
+        if is_equivariant(self.model, self.controls):
             # every segment between epochs, relative to the identity pose, computed once
             epochs = np.asarray(log.epochs, dtype=np.int64)
             starts, lengths = epochs[:-1], np.diff(epochs)
@@ -208,10 +208,10 @@ class _FS2Run(ParticleFilterRun):
             delta, Phi, Sig = self.segments[k0]
             phi = self.pose[:, 2]
             if self.pv_zero:
-                self.Pv = rotate_cov(Sig, phi)
+                self.Pv = body_to_world(Sig, phi)
             else:
-                body = rotate_cov(self.Pv, -phi)
-                self.Pv = rotate_cov(Phi @ body @ Phi.T + Sig, phi)
+                body = world_to_body(self.Pv, phi)
+                self.Pv = body_to_world(Phi @ body @ Phi.T + Sig, phi)
             self.pose = compose(self.pose, delta)
             self.pv_zero = False
             return

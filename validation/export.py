@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from datasets import Estimate, Log
-from datasets._io import write_text_atomic
+from datasets.files import write_text_atomic
 
 FORMATS = ("tum",)
 

@@ -34,8 +34,8 @@ from pathlib import Path
 
 import numpy as np
 
-from datasets._io import write_text_atomic
 from datasets.errors import ConfigError
+from datasets.files import write_text_atomic
 
 from .bootstrap import binomial, bootstrap, fisher_greater
 from .claims import CAP, prepare_runs

@@ -43,6 +43,7 @@ from scipy import stats
 
 from datasets import Estimate, Log, wrap_angle
 from datasets.errors import EstimateFormatError
+from datasets.se2 import align_se2, apply_se2
 
 DEFAULT_DIVERGENCE_THRESHOLD = 10.0  # metres of position error
 POSE_DOF = 3
@@ -131,36 +132,6 @@ def landmark_errors(log: Log, est: Estimate) -> np.ndarray:
 def landmark_nees(log: Log, est: Estimate) -> np.ndarray:
     """(L,) landmark NEES (2 dof each), NaN where a covariance is not positive definite."""
     return nees(landmark_errors(log, est), est.landmark_cov)
-
-
-def align_se2(est_xy: np.ndarray, true_xy: np.ndarray) -> tuple[float, np.ndarray]:
-    """Closed-form least-squares SE(2) alignment: (theta, t) minimising sum ||R(theta) p + t - q||^2.
-
-    Points with a non-finite coordinate are left out; with fewer than one usable point the identity.
-    """
-    p = np.asarray(est_xy, dtype=float)
-    q = np.asarray(true_xy, dtype=float)
-    ok = np.all(np.isfinite(p), axis=1) & np.all(np.isfinite(q), axis=1)
-    p, q = p[ok], q[ok]
-    if len(p) == 0:
-        return 0.0, np.zeros(2)
-    pbar, qbar = p.mean(axis=0), q.mean(axis=0)
-    a, b = p - pbar, q - qbar
-    cross = float(np.sum(a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]))
-    dot = float(np.sum(a[:, 0] * b[:, 0] + a[:, 1] * b[:, 1]))
-    theta = float(np.arctan2(cross, dot)) if (cross or dot) else 0.0
-    R = rotation(theta)
-    return theta, qbar - R @ pbar
-
-
-def rotation(theta: float) -> np.ndarray:
-    c, s = np.cos(theta), np.sin(theta)
-    return np.array([[c, -s], [s, c]])
-
-
-def apply_se2(theta: float, t: np.ndarray, xy: np.ndarray) -> np.ndarray:
-    """R(theta) xy + t for points (N, 2)."""
-    return np.asarray(xy, dtype=float) @ rotation(theta).T + np.asarray(t)
 
 
 def rmse(d: np.ndarray) -> float:

@@ -28,8 +28,8 @@ import numpy as np
 import pandas as pd
 
 from datasets import load_estimate, load_log
-from datasets._io import write_text_atomic
 from datasets.errors import ConfigError
+from datasets.files import write_text_atomic
 
 from .bootstrap import binomial, bootstrap
 from .claims import ACCURACY, CAP, FAILS, HOLDS, INCONCLUSIVE, NOT_TESTED, evaluate, prepare_runs

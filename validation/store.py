@@ -37,8 +37,8 @@ import numpy as np
 import pandas as pd
 import pyarrow as pa
 
-from datasets._io import atomic_path, write_text_atomic
 from datasets.errors import ConfigError
+from datasets.files import atomic_path, write_text_atomic
 
 RESULT_SCHEMA = "fastslam-bench.result"
 MANIFEST_SCHEMA = "fastslam-bench.sweep"

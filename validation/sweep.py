@@ -753,7 +753,7 @@ def _run_sweep(cfg, store, workers, scheduler, scheduler_file, client, retry_fai
         executor.close()
     store.collect(sweep_hash)
     summary.wall_s = time.perf_counter() - t_start
-    from datasets._io import write_text_atomic
+    from datasets.files import write_text_atomic
 
     record = {k: v for k, v in summary.__dict__.items() if k != "failures"}
     record.update(overhead=summary.overhead, failures=[t for t, _ in summary.failures],

@@ -190,7 +190,7 @@ def test_composed_prediction_equals_step_by_step(log_small):
 
 
 def test_non_equivariant_model_falls_back_to_step_by_step():
-    from baselines.odometry import is_equivariant
+    from datasets.se2 import is_equivariant
 
     class Windy(BicycleModel):
         """A model with a world-fixed drift: does not commute with rotations."""

@@ -8,15 +8,7 @@ import numpy as np
 import pytest
 
 from baselines import EKFSLAM, ISAM2Smoother, Smoother
-from baselines.odometry import (
-    body_to_world,
-    epoch_bounds,
-    floor_covariance,
-    integrate,
-    integrate_segments,
-    rot_block,
-    world_to_body,
-)
+from baselines.odometry import epoch_bounds, floor_covariance
 from baselines.smoother import L, X
 from datasets import (
     NOMINAL,
@@ -29,6 +21,7 @@ from datasets import (
     validate_estimate,
     wrap_angle,
 )
+from datasets.se2 import body_to_world, integrate, integrate_segments, rot_block, world_to_body
 
 
 def pose_errors(log, est):

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from datasets import Estimate, EstimateFormatError, LogFormatError, load_estimate, load_log, save_estimate, save_log
-from datasets._io import write_text_atomic
+from datasets.files import write_text_atomic
 
 
 @pytest.fixture(scope="module")

@@ -263,8 +263,8 @@ def test_generic_motion_path_equals_the_equivariant_one(log_small, monkeypatch, 
 
     log = log_small.head(600)
     fast = make(n_particles=12).run(log, np.random.default_rng(9))
-    monkeypatch.setattr(f1, "se2_equivariant", lambda *a: False)
-    monkeypatch.setattr(f2, "se2_equivariant", lambda *a: False)
+    monkeypatch.setattr(f1, "is_equivariant", lambda *a: False)
+    monkeypatch.setattr(f2, "is_equivariant", lambda *a: False)
     slow = make(n_particles=12).run(log, np.random.default_rng(9))
     np.testing.assert_allclose(slow.pose_mean, fast.pose_mean, rtol=1e-9, atol=1e-9)
     np.testing.assert_allclose(slow.pose_cov, fast.pose_cov, rtol=1e-8, atol=1e-13)
@@ -274,7 +274,7 @@ def test_generic_motion_path_equals_the_equivariant_one(log_small, monkeypatch, 
 
 def test_equivariance_check():
     from datasets import BicycleModel
-    from fastslam.core import se2_equivariant
+    from datasets.se2 import is_equivariant as se2_equivariant
 
     assert se2_equivariant(BicycleModel(), np.array([[3.0, 0.1]]))
     assert se2_equivariant(UnicycleModel(), np.array([[1.0, 0.3]]))

@@ -10,6 +10,7 @@ import pytest
 
 from datasets import Estimate, wrap_angle
 from datasets.errors import EstimateFormatError
+from datasets.se2 import rotation
 from validation import metrics as M
 from validation.export import export_tum
 from validation.runner import run_estimator
@@ -194,7 +195,7 @@ def test_refuses_estimate_of_another_log(tiny, log_small):
 def random_se2_estimate(est, rng):
     th = rng.uniform(-np.pi, np.pi)
     t = rng.normal(0, 50, 2)
-    R = M.rotation(th)
+    R = rotation(th)
     pm = est.pose_mean.copy()
     pm[:, :2] = M.apply_se2(th, t, pm[:, :2])
     pm[:, 2] = wrap_angle(pm[:, 2] + th)

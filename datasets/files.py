@@ -1,11 +1,14 @@
-"""Atomic file writing: write to a temporary name in the same directory, then ``os.replace``."""
+"""Files of the suite: atomic writing (a temporary name in the same directory, then ``os.replace``)
+and the guarded reading of ``.npz`` archives with a JSON header (logs, estimates)."""
 
 from __future__ import annotations
 
 import contextlib
 import errno
+import json
 import os
 import tempfile
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -62,3 +65,34 @@ def write_text_atomic(path, text: str) -> None:
 def write_bytes_atomic(path, data: bytes) -> None:
     with atomic_path(path) as tmp:
         Path(tmp).write_bytes(data)
+
+
+def read_npz(path, error_cls):
+    """Every array of the ``.npz`` at ``path`` (no pickles); ``error_cls`` names the file and array."""
+    path = Path(path)
+    if not path.exists():
+        raise error_cls("no such file", path=path)
+    try:
+        z = np.load(path, allow_pickle=False)
+    except (zipfile.BadZipFile, EOFError, OSError, ValueError, KeyError) as e:
+        raise error_cls(f"not a readable .npz file ({type(e).__name__}: {e})", path=path) from None
+    if not isinstance(z, np.lib.npyio.NpzFile):  # a bare .npy array
+        raise error_cls(f"not a .npz archive (a single {type(z).__name__})", path=path)
+    out = {}
+    with z:
+        for name in z.files:
+            try:
+                out[name] = z[name]
+            except (zipfile.BadZipFile, EOFError, OSError, ValueError, KeyError) as e:
+                raise error_cls(f"unreadable array ({type(e).__name__}: {e})", path=path, field=name) from None
+    return out
+
+
+def parse_json_header(arr, path, error_cls):
+    if arr.ndim != 0 or arr.dtype.kind not in "US":
+        raise error_cls(f"must be a 0-d string array holding JSON, got dtype {arr.dtype} shape {arr.shape}",
+                        path=path, field="header")
+    try:
+        return json.loads(str(arr[()]))
+    except json.JSONDecodeError as e:
+        raise error_cls(f"not valid JSON ({e.msg} at column {e.colno})", path=path, field="header") from None
