@@ -83,6 +83,7 @@ from .angles import wrap_angle
 from .errors import ConfigError, DataFormatError
 from .logfile import LOG_SCHEMA, LOG_VERSION, Log, validate_log
 from .models import observe
+from .version import package_version
 from .world import Noise
 
 #: Default control step (s) and scan interval (control steps) of :func:`load_mrclam`.
@@ -432,7 +433,7 @@ def load_mrclam(
         "true_noise": assumed.as_dict(),  # replaced by this log's own estimate below
         "assumed_noise": assumed.as_dict(),
         "seed": None,
-        "generator": {"package": "fastslam-bench", "version": _package_version(), "mrclam_loader": LOADER_VERSION},
+        "generator": {"package": "fastslam-bench", "version": package_version(), "mrclam_loader": LOADER_VERSION},
         "mrclam": {
             "dataset": name,
             "robot": robot,
@@ -487,15 +488,6 @@ def load_mrclam(
                                           "predicted from the true pose at their scan step; controls as 1 s window "
                                           "means x sqrt(steps per window)")
     return validate_log(log, path=data_dir)
-
-
-def _package_version() -> str:
-    from importlib import metadata
-
-    try:
-        return metadata.version("fastslam-bench")
-    except metadata.PackageNotFoundError:  # running from a source tree
-        return "0+unknown"
 
 
 # --------------------------------------------------------------------------------- noise estimation

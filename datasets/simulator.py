@@ -13,8 +13,6 @@ Random draws, in this order, from the one generator: control noise (T, 2), then 
 
 from __future__ import annotations
 
-from importlib import metadata
-
 import numpy as np
 
 from .angles import wrap_angle
@@ -22,16 +20,10 @@ from .controller import WaypointFollower
 from .courses import Course
 from .logfile import LOG_SCHEMA, LOG_VERSION, Log, validate_log
 from .models import observe
+from .version import package_version
 from .world import Regime, Sensor, Vehicle
 
 GENERATOR_VERSION = 1  # bump when the simulator's output for a given seed changes
-
-
-def package_version() -> str:
-    try:
-        return metadata.version("fastslam-bench")
-    except metadata.PackageNotFoundError:  # running from a source tree
-        return "0+unknown"
 
 
 def drive(course: Course, loops: int, vehicle: Vehicle, max_steps: int | None = None):

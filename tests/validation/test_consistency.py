@@ -7,8 +7,8 @@ import pytest
 from scipy import stats
 
 from datasets import Estimate, wrap_angle
-from validation import metrics as M
-from validation.consistency import chi2_band, consistency
+from validation.judge import metrics as M
+from validation.judge.consistency import chi2_band, consistency
 
 
 def test_chi2_band_values():

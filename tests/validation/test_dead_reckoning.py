@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from datasets import get_regime, simulate
-from validation.consistency import consistency
-from validation.metrics import compute_metrics, pose_nees
+from validation.judge.consistency import consistency
+from validation.judge.metrics import compute_metrics, pose_nees
 from validation.runner import run_estimator
 
 

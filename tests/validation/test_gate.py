@@ -8,11 +8,11 @@ import json
 import numpy as np
 import pandas as pd
 import pytest
+from bench_synthetic import synthetic_tables
 
 from validation.cli import main
-from validation.gate import REGRESSED, compare, distributions, load_reference, make_reference, run_gate
-from validation.report import load_sweep_dir
-from validation.synthetic import synthetic_tables
+from validation.judge.gate import REGRESSED, compare, distributions, load_reference, make_reference, run_gate
+from validation.present.report import load_sweep_dir
 
 LABEL = "fastslam2-M100-marginal"
 

@@ -11,8 +11,9 @@ import pytest
 from datasets import Estimate, wrap_angle
 from datasets.errors import EstimateFormatError
 from datasets.se2 import rotation
-from validation import metrics as M
-from validation.export import export_tum
+from validation.judge import metrics as M
+from validation.judge.stats import chi2_band
+from validation.present.export import export_tum
 from validation.runner import run_estimator
 
 
@@ -179,7 +180,7 @@ def test_band_shares_single_run(tiny):
     pm[2, 0] += 1.0  # NEES 1: inside [0.216, 9.35]; epoch 0 NEES 0: below
     s = M.compute_metrics(tiny, make_estimate(tiny, pm, cov)).scalars
     assert (s["nees_share_below"], s["nees_share_in_band"], s["nees_share_above"]) == pytest.approx((1 / 3,) * 3)
-    lo, hi = M.chi2_interval(3, 0.05)
+    lo, hi = chi2_band(1, 3, 0.05)
     assert (lo, hi) == pytest.approx((0.2158, 9.3484), abs=1e-4)
 
 

@@ -11,11 +11,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from bench_synthetic import synthetic_tables, write_synthetic_sweep
 
-from validation.claims import FAILS, HOLDS, NOT_TESTED, evaluate
 from validation.cli import main
-from validation.report import build_report
-from validation.synthetic import synthetic_tables, write_synthetic_sweep
+from validation.judge.claims import FAILS, HOLDS, NOT_TESTED, evaluate
+from validation.present.report import build_report
 
 REGIMES = ["nominal", "very_high_motion"]
 

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from ..store import Store
+from ..sweep.store import Store
 
 
 def register(sub):

@@ -22,8 +22,8 @@ def register(sub):
 def run(args) -> int:
     from pathlib import Path
 
+    from ..present.report import build_report
     from ..profiles import load_profile
-    from ..report import build_report
     from ..sweep import run_sweep
 
     t0 = time.perf_counter()

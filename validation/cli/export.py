@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from datasets import load_estimate, load_log
 
-from ..export import FORMATS, export_tum
-from ..metrics import check_pair
+from ..judge.metrics import check_pair
+from ..present.export import FORMATS, export_tum
 
 
 def register(sub):

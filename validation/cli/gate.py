@@ -14,6 +14,6 @@ def register(sub):
 
 
 def run(args) -> int:
-    from ..gate import run_gate
+    from ..judge.gate import run_gate
 
     return run_gate(args.sweep_dir, args.reference, update=args.update)

@@ -6,7 +6,7 @@ import json
 
 from datasets import load_estimate, load_log
 
-from ..metrics import CLI_KEYS, DEFAULT_DIVERGENCE_THRESHOLD, cli_metrics
+from ..judge.metrics import CLI_KEYS, DEFAULT_DIVERGENCE_THRESHOLD, cli_metrics
 
 
 def register(sub):

@@ -14,7 +14,7 @@ def register(sub):
 def run(args) -> int:
     from pathlib import Path
 
-    from ..report import DEFAULT_SEED, build_report
+    from ..present.report import DEFAULT_SEED, build_report
 
     out = args.output or str(Path(args.sweep_dir) / "report")
     index = build_report(args.sweep_dir, out, seed=DEFAULT_SEED if args.seed is None else args.seed)

@@ -1,6 +1,6 @@
 """The seed paper's claims, each judged from a sweep's results with a seeded bootstrap interval.
 
-Every verdict is computed from ``runs`` / ``series`` (the store's tables, see notes/STORE_SCHEMA.md);
+Every verdict is computed from ``runs`` / ``series`` (the store's tables, :mod:`validation.schema`);
 nothing is hard-coded. A claim is
 
 - "holds" when the interval of its statistic lies on the claimed side of the criterion,
@@ -14,7 +14,7 @@ trial indices (paired). Accuracy is the raw ATE (RMSE of the position error over
 start pose being known); an undefined error (non-finite output) counts as +inf, capped at ``CAP`` m
 where a logarithm is taken.
 
-The claims and their criteria:
+The claims (entries of the registry :data:`CLAIMS`) and their criteria:
 
 1. FS2 with 100 particles is at least as accurate as FS1 with 1000 (nominal). Statistic: ratio of
    median ATEs FS2-100 / FS1-1000 (paired). Holds if its upper bound <= 1 + ``MARGIN``
@@ -46,22 +46,36 @@ its variance and so bias the shares.
 
 from __future__ import annotations
 
-import json
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
 import pandas as pd
 
-from .bootstrap import (
+from validation.encoding import json_number
+from validation.judge.metrics import DEFAULT_DIVERGENCE_THRESHOLD
+from validation.results import (
+    CAP,
+    DEFAULT_WEIGHTING,
+    NOMINAL,
+    degraded,
+    ladder_regimes,
+    nees_matrix,
+    paired,
+    pick_label,
+    prepare_runs,
+    values,
+)
+
+from .consistency import consistency
+from .stats import (
     DEFAULT_LEVEL,
     Interval,
-    as_finite_or_inf,
     binomial,
     bootstrap,
     paired_bootstrap,
     ratio_of_medians,
 )
-from .consistency import consistency
 
 HOLDS, FAILS, INCONCLUSIVE, NOT_TESTED = "holds", "does not hold", "inconclusive", "not tested"
 LEVEL = DEFAULT_LEVEL
@@ -70,12 +84,8 @@ MARGIN = 0.10
 MAX_DIVERGENCE_SINGLE = 0.25
 MIN_SHARE_IN_BAND = 0.8
 NEES_ALPHA = 0.05
-CAP = 1e3
-ACCURACY = "ate_raw"
 FILTERS = ("fastslam1", "fastslam2", "ekf")
 SMOOTHERS = ("smoother", "isam2")
-DEFAULT_WEIGHTING = "marginal"
-NOMINAL = "nominal"
 
 
 @dataclass
@@ -92,14 +102,11 @@ class ClaimResult:
 
     def as_dict(self) -> dict:
         d = asdict(self)
-        d["estimate"] = _jnum(self.estimate)
-        d["ci"] = [_jnum(x) for x in self.ci]
+        d["estimate"] = json_number(self.estimate)
+        d["ci"] = [json_number(x) for x in self.ci]
         return d
 
 
-def _jnum(x):
-    x = float(x)
-    return x if np.isfinite(x) else None
 
 
 def _not_tested(cid, text, reason):
@@ -133,90 +140,8 @@ def combine(verdicts) -> str:
 # Selecting runs
 
 
-def prepare_runs(runs: pd.DataFrame) -> pd.DataFrame:
-    """A copy with a failed run counted as diverged with undefined (+inf) errors, and pandas' nullable
-    string columns as plain objects (None for missing)."""
-    r = runs.copy()
-    for col in r.columns:
-        if isinstance(r[col].dtype, pd.StringDtype):
-            r[col] = r[col].astype(object).where(r[col].notna(), None)
-    if "status" in r:
-        failed = r["status"].astype(str) != "ok"
-    else:
-        failed = pd.Series(False, index=r.index)
-    r["diverged"] = r.get("diverged", pd.Series(False, index=r.index)).fillna(True).astype(bool) | failed
-    for col in ("ate_raw", "ate_aligned", "map_rmse_raw", "map_rmse_aligned", "final_position_error"):
-        if col in r:
-            r[col] = as_finite_or_inf(r[col].to_numpy(dtype=float))
-    if "n_particles" in r:
-        r["n_particles"] = pd.to_numeric(r["n_particles"], errors="coerce")
-    else:
-        r["n_particles"] = np.nan
-    if "weighting" not in r:
-        r["weighting"] = None
-    return r
-
-
-def _degraded(params: str) -> bool:
-    """A deliberately degraded configuration (a negative control) is never the claim's subject."""
-    try:
-        p = json.loads(params) if isinstance(params, str) else dict(params or {})
-    except (ValueError, TypeError):
-        return False
-    return p.get("proposal", True) is False or any(float(p.get(k, 1.0) or 1.0) != 1.0
-                                                   for k in ("sensor_noise_scale", "motion_noise_scale"))
-
-
-def pick_label(runs: pd.DataFrame, estimator: str, n_particles=None, weighting=None, regime=None):
-    """The label of the (standard) configuration of ``estimator`` with these settings, or None."""
-    r = runs[runs["estimator"] == estimator]
-    if regime is not None:
-        r = r[r["regime"] == regime]
-    if n_particles is not None:
-        r = r[r["n_particles"] == n_particles]
-    if weighting is not None and estimator == "fastslam2":
-        w = r["weighting"]
-        r = r[(w == weighting) | (w.isna() & (weighting == DEFAULT_WEIGHTING))]
-    if "status" in r:  # a configuration none of whose runs finished is absent, not "worst"
-        ok_labels = set(r.loc[r["status"].astype(str) == "ok", "label"])
-        r = r[r["label"].isin(ok_labels)]
-    if r.empty:
-        return None
-    if "params" in r:
-        ok = ~r["params"].map(_degraded)
-        if ok.any():
-            r = r[ok]
-    counts = r.groupby("label").size()
-    best = sorted(counts.index, key=lambda lab: (-counts[lab], len(lab), lab))
-    return best[0]
-
-
-def values(runs, regime, label, metric=ACCURACY) -> pd.Series:
-    r = runs[(runs["regime"] == regime) & (runs["label"] == label)]
-    return r.set_index("trial")[metric].sort_index()
-
-
-def paired(runs, regime, label_a, label_b, metric=ACCURACY):
-    a = values(runs, regime, label_a, metric)
-    b = values(runs, regime, label_b, metric)
-    common = a.index.intersection(b.index)
-    return a.loc[common].to_numpy(dtype=float), b.loc[common].to_numpy(dtype=float)
-
-
-def nees_matrix(series: pd.DataFrame, regime: str, label: str):
-    """(trials, epochs, N x K pose-NEES matrix); undefined NEES (NaN, e.g. the known start) stays NaN
-    and epochs where no run is defined are dropped."""
-    s = series[(series["regime"] == regime) & (series["label"] == label)]
-    if s.empty:
-        return np.array([], dtype=int), np.array([], dtype=int), np.zeros((0, 0))
-    m = s.pivot_table(index="trial", columns="epoch", values="pose_nees", aggfunc="first", dropna=False)
-    a = m.to_numpy(dtype=float)
-    keep = np.isfinite(a).any(axis=0)
-    return m.index.to_numpy(), m.columns.to_numpy()[keep], a[:, keep]
-
-
 def anees(nees: np.ndarray, dof: int = 3, alpha: float = NEES_ALPHA):
-    """ANEES per epoch over the runs (rows) of ``nees`` and the band, per validation.consistency
+    """ANEES per epoch over the runs (rows) of ``nees`` and the band, per validation.judge.consistency
     (runs with an undefined NEES at an epoch are left out there).
 
     Returns (anees, lower, upper) over the epochs where some run is defined.
@@ -256,7 +181,7 @@ def _interval(boot_with_point: np.ndarray, level=LEVEL, n=0) -> Interval:
 
 
 def claim1(runs, rng) -> ClaimResult:
-    text = "FS2 with 100 particles is at least as accurate as FS1 with 1000 (nominal)"
+    text = CLAIMS["1"].text
     if NOMINAL not in set(runs["regime"]):
         return _not_tested("1", text, "no nominal regime in the sweep")
     fs2 = pick_label(runs, "fastslam2", 100, DEFAULT_WEIGHTING, NOMINAL) or pick_label(runs, "fastslam2", 100,
@@ -274,16 +199,6 @@ def claim1(runs, rng) -> ClaimResult:
                        ci=(ci.lo, ci.hi), criterion=f"upper bound <= {1 + MARGIN:g}",
                        details=[f"{fs2}: median ATE {np.median(a):.3g} m; {fs1}: {np.median(b):.3g} m "
                                 f"over {a.size} paired trials"])
-
-
-def ladder_regimes(runs) -> pd.DataFrame:
-    """Regimes with nominal sensor noise and truthful assumed noise: (regime, motion_scale)."""
-    r = runs
-    ok = np.isclose(r["sensor_scale"].astype(float), 1.0)
-    if "inflation" in r:
-        ok &= np.isclose(r["inflation"].astype(float), 1.0)
-    reg = r[ok].groupby("regime")["motion_scale"].first().astype(float)
-    return reg.sort_values().reset_index()
 
 
 def _ladder_pair(runs, regimes, weighting):
@@ -309,8 +224,7 @@ def _ladder_pair(runs, regimes, weighting):
 
 
 def claim2(runs, rng, threshold: float, weighting: str) -> ClaimResult:
-    text = (f"as motion noise grows relative to measurement noise, FS1's error and divergence rate grow faster "
-            f"than FS2's ({weighting} weighting), and FS2's error stays bounded")
+    text = f"{CLAIMS['2'].text} ({weighting} weighting of FS2)"
     cid = "2" if weighting == DEFAULT_WEIGHTING else f"2-{weighting}"
     lad = ladder_regimes(runs)
     usable = [reg for reg in lad["regime"]
@@ -375,7 +289,7 @@ def claim2(runs, rng, threshold: float, weighting: str) -> ClaimResult:
 
 
 def claim3(runs, rng, threshold: float) -> ClaimResult:
-    text = "FS2 converges with a single particle (nominal)"
+    text = CLAIMS["3"].text
     if NOMINAL not in set(runs["regime"]):
         return _not_tested("3", text, "no nominal regime in the sweep")
     lab = pick_label(runs, "fastslam2", 1, DEFAULT_WEIGHTING, NOMINAL) or pick_label(runs, "fastslam2", 1,
@@ -402,7 +316,7 @@ def claim3(runs, rng, threshold: float) -> ClaimResult:
 
 
 def claim4(runs, series, rng) -> ClaimResult:
-    text = "the smoother is consistent (ANEES in the band) and the most accurate (nominal)"
+    text = CLAIMS["4"].text
     if NOMINAL not in set(runs["regime"]):
         return _not_tested("4", text, "no nominal regime in the sweep")
     sm = pick_label(runs, "smoother", regime=NOMINAL)
@@ -449,14 +363,14 @@ def claim4(runs, series, rng) -> ClaimResult:
 
 
 def claim5(runs, series, rng) -> ClaimResult:
-    text = "filters become optimistic over long runs (share of epochs above the band grows with time)"
+    text = CLAIMS["5"].text
     if series is None or series.empty:
         return _not_tested("5", text, "no per-epoch series in the sweep")
     regime = NOMINAL if NOMINAL in set(runs["regime"]) else None
     if regime is None:
         return _not_tested("5", text, "no nominal regime in the sweep")
     labels = sorted(set(runs.loc[(runs.regime == regime) & runs.estimator.isin(FILTERS), "label"]))
-    labels = [lab for lab in labels if not runs.loc[runs.label == lab, "params"].map(_degraded).any()] \
+    labels = [lab for lab in labels if not runs.loc[runs.label == lab, "params"].map(degraded).any()] \
         if "params" in runs else labels
     mats = {}
     for lab in labels:
@@ -485,24 +399,77 @@ def claim5(runs, series, rng) -> ClaimResult:
                        details=details)
 
 
-def evaluate(runs: pd.DataFrame, series: pd.DataFrame | None, seed: int = 0,
-             divergence_threshold: float = 10.0) -> list[ClaimResult]:
-    """All claims, in order; deterministic for a given ``seed``."""
-    runs = prepare_runs(runs)
-    if runs.empty:
-        texts = ["FS2-100 at least as accurate as FS1-1000", "FS1 degrades faster than FS2 with motion noise",
-                 "FS2 converges with one particle", "the smoother is consistent and most accurate",
-                 "filters become optimistic over long runs"]
-        return [_not_tested(str(i + 1), t, "the sweep has no runs") for i, t in enumerate(texts)]
+@dataclass(frozen=True)
+class ClaimContext:
+    """What a claim is judged on: the prepared runs, the per-epoch series, the sweep's settings."""
+
+    runs: pd.DataFrame
+    series: pd.DataFrame | None
+    seed: int
+    divergence_threshold: float
+
+
+@dataclass(frozen=True)
+class Claim:
+    """One claim of the paper: its id and text, the data it needs (said when it is not tested) and its
+    judge, ``judge(ctx, rng) -> [ClaimResult, ...]`` (one result, or one per variant, e.g. per FS2
+    weighting)."""
+
+    id: str
+    text: str
+    needs: str
+    judge: Callable
+
+
+#: The registry, in report order. Adding a claim is one entry here (the report, claims.json and the gate
+#: pick it up). Each claim draws from its own stream: child i of ``SeedSequence(seed)`` for the i-th
+#: entry, so appending a claim changes no existing claim's numbers.
+CLAIMS: dict[str, Claim] = {}
+
+
+def register(claim: Claim) -> Claim:
+    if claim.id in CLAIMS:
+        raise ValueError(f"claim {claim.id!r} is registered twice")
+    CLAIMS[claim.id] = claim
+    return claim
+
+
+def _judge2(ctx: ClaimContext, rng) -> list[ClaimResult]:
+    runs = ctx.runs
     weightings = [DEFAULT_WEIGHTING]
     present = set(runs.loc[runs.estimator == "fastslam2", "weighting"].dropna())
     weightings += sorted(present - {DEFAULT_WEIGHTING})
-    # one independent stream per claim; a claim's numbers do not depend on which other claims ran
-    rngs = [np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(5)]
-    rng2 = [np.random.default_rng(s) for s in np.random.SeedSequence([seed, 2]).spawn(len(weightings))]
-    out = [claim1(runs, rngs[0])]
-    out += [claim2(runs, r, divergence_threshold, w) for r, w in zip(rng2, weightings, strict=True)]
-    out.append(claim3(runs, rngs[2], divergence_threshold))
-    out.append(claim4(runs, series, rngs[3]))
-    out.append(claim5(runs, series, rngs[4]))
+    rng2 = [np.random.default_rng(s) for s in np.random.SeedSequence([ctx.seed, 2]).spawn(len(weightings))]
+    return [claim2(runs, r, ctx.divergence_threshold, w) for r, w in zip(rng2, weightings, strict=True)]
+
+
+register(Claim("1", 'FS2 with 100 particles is at least as accurate as FS1 with 1000 (nominal)',
+               'FS2-100 and FS1-1000 on the nominal regime',
+               lambda ctx, rng: [claim1(ctx.runs, rng)]))
+register(Claim("2", "as motion noise grows relative to measurement noise, FS1's error and divergence rate grow "
+               "faster than FS2's, and FS2's error stays bounded",
+               'FS1 and FS2 at a common particle count on two or more motion-noise scales with nominal sensor noise',
+               _judge2))
+register(Claim("3", 'FS2 converges with a single particle (nominal)',
+               'FS2-1 on the nominal regime',
+               lambda ctx, rng: [claim3(ctx.runs, rng, ctx.divergence_threshold)]))
+register(Claim("4", 'the smoother is consistent (ANEES in the band) and the most accurate (nominal)',
+               'the smoother and other estimators on nominal, per-epoch NEES series',
+               lambda ctx, rng: [claim4(ctx.runs, ctx.series, rng)]))
+register(Claim("5", 'filters become optimistic over long runs (share of epochs above the band grows with time)',
+               'FS1/FS2/EKF on nominal with per-epoch NEES series over two or more runs',
+               lambda ctx, rng: [claim5(ctx.runs, ctx.series, rng)]))
+
+
+def evaluate(runs: pd.DataFrame, series: pd.DataFrame | None, seed: int = 0,
+             divergence_threshold: float = DEFAULT_DIVERGENCE_THRESHOLD) -> list[ClaimResult]:
+    """Every registered claim, in order; deterministic for a given ``seed``."""
+    runs = prepare_runs(runs)
+    if runs.empty:
+        return [_not_tested(c.id, c.text, "the sweep has no runs") for c in CLAIMS.values()]
+    ctx = ClaimContext(runs, series, seed, divergence_threshold)
+    streams = np.random.SeedSequence(seed).spawn(len(CLAIMS))
+    out = []
+    for claim, ss in zip(CLAIMS.values(), streams, strict=True):
+        out += claim.judge(ctx, np.random.default_rng(ss))
     return out

@@ -21,94 +21,20 @@ import html
 import json
 import time
 import traceback
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
 from datasets import load_estimate, load_log
-from datasets.errors import ConfigError
 from datasets.files import write_text_atomic
-
-from .bootstrap import binomial, bootstrap
-from .claims import ACCURACY, CAP, FAILS, HOLDS, INCONCLUSIVE, NOT_TESTED, evaluate, prepare_runs
-
-DEFAULT_SEED = 20261213
-
-
-@dataclass
-class SweepData:
-    root: Path
-    runs: pd.DataFrame
-    series: pd.DataFrame
-    config: dict = field(default_factory=dict)
-    manifest: dict = field(default_factory=dict)
-
-    @property
-    def name(self) -> str:
-        return str(self.config.get("name") or self.manifest.get("name") or self.root.name)
-
-    @property
-    def divergence_threshold(self) -> float:
-        v = self.config.get("divergence_threshold")
-        if v is None and "divergence_threshold" in self.runs and self.runs["divergence_threshold"].notna().any():
-            v = float(self.runs["divergence_threshold"].dropna().iloc[0])
-        return float(v if v is not None else 10.0)
-
-
-def _plain_frame(df: pd.DataFrame) -> pd.DataFrame:
-    """pandas' nullable string columns to object with None (plain comparisons, no pd.NA)."""
-    df = df.copy()
-    for col in df.columns:
-        if isinstance(df[col].dtype, pd.StringDtype):
-            df[col] = df[col].astype(object).where(df[col].notna(), None)
-    return df
-
-
-def _read_json(path: Path) -> dict:
-    try:
-        return json.loads(path.read_text())
-    except FileNotFoundError:
-        return {}
-    except (ValueError, UnicodeDecodeError) as e:
-        raise ConfigError(f"not valid JSON ({e})", path=path) from None
-
-
-def load_sweep_dir(root) -> SweepData:
-    """The tables and settings of a sweep directory (ConfigError if it is not one)."""
-    root = Path(root)
-    if not root.is_dir():
-        raise ConfigError("not a directory", path=root)
-    runs_p, series_p = root / "runs.parquet", root / "series.parquet"
-    if not runs_p.exists() and (root / "results").is_dir():
-        from .store import Store
-
-        Store(root).collect()
-    if not runs_p.exists():
-        raise ConfigError("no runs.parquet (and no results/ to build it from): not a sweep directory", path=root)
-    try:
-        runs = pd.read_parquet(runs_p)
-        series = pd.read_parquet(series_p) if series_p.exists() else pd.DataFrame()
-    except (OSError, ValueError) as e:
-        raise ConfigError(f"cannot read the sweep tables ({e})", path=root) from None
-    missing = [c for c in ("regime", "label", "estimator", "trial", ACCURACY) if c not in runs]
-    if missing:
-        raise ConfigError(f"runs.parquet lacks column {missing[0]!r}", path=runs_p, field=missing[0])
-    return SweepData(root, _plain_frame(runs), _plain_frame(series), _read_json(root / "config.json"),
-                     _read_json(root / "manifest.json"))
-
+from validation.encoding import fmt as _fmt
+from validation.judge.claims import FAILS, HOLDS, INCONCLUSIVE, NOT_TESTED, evaluate
+from validation.judge.stats import DEFAULT_SEED, binomial, bootstrap
+from validation.results import ACCURACY, CAP, SweepData, label_order, load_sweep_dir, prepare_runs
 
 # ------------------------------------------------------------------------------------------ tables
-
-
-def _fmt(x, digits=3) -> str:
-    x = float(x)
-    if np.isnan(x):
-        return "n/a"
-    if np.isinf(x):
-        return "inf"
-    return f"{x:.{digits}g}"
 
 
 def summary_table(runs: pd.DataFrame, rng: np.random.Generator) -> pd.DataFrame:
@@ -194,7 +120,6 @@ def claims_table(claims) -> pd.DataFrame:
 def representative_items(data: SweepData, runs: pd.DataFrame, regime: str, max_panels: int = 12):
     """(label, estimator, log, estimate) of the representative seed (lowest seed index with kept
     estimates) of ``regime``; [] if no estimate was kept."""
-    from . import figures
 
     runs = runs[runs.regime == regime]
     est_dir = data.root / "estimates"
@@ -204,7 +129,7 @@ def representative_items(data: SweepData, runs: pd.DataFrame, regime: str, max_p
     for seed_index in sorted(set(runs.seed_index)):
         sel = runs[runs.seed_index == seed_index]
         trial_id = sel.trial_id.iloc[0]
-        order = figures._label_order(sel, regime)
+        order = label_order(sel, regime)
         items = []
         log = None
         for lab in order:
@@ -237,9 +162,6 @@ def _draw(title, fn, notes, *args):
     try:
         paths = fn(*args)
     except Exception as e:  # noqa: BLE001 - one figure failing must not take the report down
-        import matplotlib.pyplot as plt
-
-        plt.close("all")
         notes.append(Figure(title, None, f"could not be drawn: {type(e).__name__}: {e}"))
         traceback.print_exc()
         return []
@@ -266,7 +188,7 @@ details { margin-bottom: 0.4em; }
 
 def build_report(sweep_dir, out_dir, seed: int = DEFAULT_SEED) -> Path:
     """Write the report of ``sweep_dir`` into ``out_dir``; returns the path of index.html."""
-    from . import figures
+    from validation.present import figures
 
     t0 = time.perf_counter()
     data = load_sweep_dir(sweep_dir)

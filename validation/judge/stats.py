@@ -1,4 +1,5 @@
-"""Confidence intervals used by the report's claims and the regression gate.
+"""The suite's statistics: confidence intervals (used by the claims, the report and the gate) and the
+chi-square band of NEES consistency.
 
 - Percentile bootstrap of a statistic over independent runs (seeds), vectorised: ``B`` resamples of
   the run indices drawn from a seeded ``numpy.random.Generator``, the statistic evaluated along the
@@ -19,7 +20,11 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import stats
 
+from validation.encoding import fmt, json_number
+
 DEFAULT_BOOT = 2000
+#: the default seed of the suite's bootstrap streams (report, gate); any fixed value makes them reproducible
+DEFAULT_SEED = 20261213
 DEFAULT_LEVEL = 0.95
 
 
@@ -34,24 +39,10 @@ class Interval:
         return self.lo <= x <= self.hi
 
     def as_list(self) -> list:
-        return [_f(self.lo), _f(self.hi)]
+        return [json_number(self.lo), json_number(self.hi)]
 
     def fmt(self, digits: int = 3) -> str:
-        return f"{_g(self.estimate, digits)} [{_g(self.lo, digits)}, {_g(self.hi, digits)}]"
-
-
-def _f(x):
-    x = float(x)
-    return x if np.isfinite(x) else (None if np.isnan(x) else ("inf" if x > 0 else "-inf"))
-
-
-def _g(x, digits=3) -> str:
-    x = float(x)
-    if np.isnan(x):
-        return "n/a"
-    if np.isinf(x):
-        return "inf" if x > 0 else "-inf"
-    return f"{x:.{digits}g}"
+        return f"{fmt(self.estimate, digits)} [{fmt(self.lo, digits)}, {fmt(self.hi, digits)}]"
 
 
 def as_finite_or_inf(values) -> np.ndarray:
@@ -139,7 +130,15 @@ def fisher_greater(k_new: int, n_new: int, k_ref: int, n_ref: int) -> float:
     return float(stats.fisher_exact(table, alternative="greater").pvalue)
 
 
-def chi2_band(n_runs: int, dof: int, alpha: float = 0.05) -> tuple[float, float]:
-    """Two-sided band of the average NEES over ``n_runs`` runs: chi2.ppf([a/2, 1-a/2], N*dof)/N."""
-    lo, hi = stats.chi2.ppf([alpha / 2, 1 - alpha / 2], n_runs * dof) / n_runs
-    return float(lo), float(hi)
+def chi2_band(n_runs, dof: int, alpha: float = 0.05):
+    """Two-sided (1 - alpha) band of the average of ``n_runs`` NEES values of ``dof`` degrees of freedom
+    each: ``chi2.ppf([alpha/2, 1 - alpha/2], N dof) / N`` (N = 1: the band of a single NEES).
+
+    ``n_runs`` may be an array (one N per epoch): returns (lo, hi) arrays of its shape; for a scalar,
+    two floats."""
+    n = np.asarray(n_runs, dtype=float)
+    lo = stats.chi2.ppf(alpha / 2, n * dof) / n
+    hi = stats.chi2.ppf(1 - alpha / 2, n * dof) / n
+    if n.ndim == 0:
+        return float(lo), float(hi)
+    return lo, hi

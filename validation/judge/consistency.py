@@ -21,18 +21,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import stats
 
-
-def chi2_band(n_runs, dof: int, alpha: float = 0.05) -> tuple[np.ndarray, np.ndarray]:
-    """Band of the average of ``n_runs`` NEES values: ``chi2.ppf([a/2, 1-a/2], N dof) / N``.
-
-    ``n_runs`` may be an array (one N per epoch); returns (lo, hi) of the same shape.
-    """
-    n = np.asarray(n_runs, dtype=float)
-    lo = stats.chi2.ppf(alpha / 2, n * dof) / n
-    hi = stats.chi2.ppf(1 - alpha / 2, n * dof) / n
-    return lo, hi
+from .stats import chi2_band
 
 
 @dataclass(frozen=True)

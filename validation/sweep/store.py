@@ -1,6 +1,6 @@
 """The sweep store: one directory per sweep, every finished task in its own atomically written file.
 
-Layout (the contract with the report and the gate, see notes/STORE_SCHEMA.md)::
+Layout (the contract with the report and the gate; the table columns are :mod:`validation.schema`)::
 
     DIR/sweep.toml              the sweep file as given (for the record)
     DIR/config.json             the resolved sweep configuration
@@ -39,39 +39,12 @@ import pyarrow as pa
 
 from datasets.errors import ConfigError
 from datasets.files import atomic_path, write_text_atomic
+from validation.encoding import plain
+from validation.schema import RUN_COLUMNS, SERIES_COLUMNS
 
 RESULT_SCHEMA = "fastslam-bench.result"
 MANIFEST_SCHEMA = "fastslam-bench.sweep"
 STORE_VERSION = 1
-
-#: runs.parquet columns in order, with their pandas dtypes (extra keys of a row are appended).
-RUN_COLUMNS = {
-    "task_id": "string", "trial": "int64", "trial_id": "string", "regime": "string",
-    "motion_scale": "float64", "sensor_scale": "float64", "inflation": "float64",
-    "seed_index": "int64", "root_seed": "int64", "robot": "Int64", "source": "string", "course": "string",
-    "loops": "Int64", "estimator": "string", "label": "string", "params": "string",
-    "n_particles": "Int64", "weighting": "string", "status": "string", "error": "string",
-    "ate_raw": "float64", "ate_aligned": "float64", "map_rmse_raw": "float64", "map_rmse_aligned": "float64",
-    "final_position_error": "float64", "final_heading_error": "float64", "max_position_error": "float64",
-    "mean_pose_nees": "float64", "median_pose_nees": "float64", "mean_landmark_nees": "float64",
-    "mean_nis": "float64", "n_nees_inf": "Int64",
-    "nees_share_in_band": "float64", "nees_share_above": "float64", "nees_share_below": "float64",
-    "n_nees_undefined": "Int64", "n_landmarks_est": "Int64", "n_nis": "Int64", "align_theta": "float64",
-    "diverged": "bool", "divergence_threshold": "float64", "wall_time_s": "float64", "task_time_s": "float64",
-    "n_resamples": "int64", "n_epochs": "int64", "log_sha256": "string", "estimator_seed": "string",
-    "config_hash": "string", "sweep_name": "string", "sweep_hash": "string", "package_version": "string",
-    "library_versions": "string", "code_version": "string",
-}
-#: the metric columns (compared bit for bit between executors in the tests)
-METRIC_COLUMNS = ("ate_raw", "ate_aligned", "map_rmse_raw", "map_rmse_aligned", "final_position_error",
-                  "final_heading_error", "max_position_error", "mean_pose_nees", "median_pose_nees",
-                  "n_nees_inf", "mean_landmark_nees",
-                  "mean_nis", "nees_share_in_band", "nees_share_above", "nees_share_below",
-                  "n_nees_undefined", "n_landmarks_est", "n_nis", "align_theta", "diverged", "n_resamples",
-                  "n_epochs")
-SERIES_ID_COLUMNS = ("task_id", "trial", "regime", "seed_index", "estimator", "label", "config_hash")
-SERIES_COLUMNS = ("epoch", "time_s", "pose_nees", "position_error", "heading_error")
-
 
 # --------------------------------------------------------------------------------------- provenance
 
@@ -95,12 +68,6 @@ def _version(dist: str) -> str:
         return metadata.version(dist)
     except metadata.PackageNotFoundError:
         return "unknown"
-
-
-@lru_cache(maxsize=1)
-def package_version() -> str:
-    v = _version("fastslam-bench")
-    return "0+unknown" if v == "unknown" else v
 
 
 @lru_cache(maxsize=1)
@@ -193,7 +160,7 @@ class Store:
     def write_result(self, task_id: str, sweep_hash: str, row: dict, series: dict | None) -> None:
         enc = {k: encode_array(v) for k, v in (series or {}).items()}
         doc = {"schema": RESULT_SCHEMA, "version": STORE_VERSION, "task_id": task_id, "sweep_hash": sweep_hash,
-               "row": _plain(row), "series": enc, "complete": True}
+               "row": plain(row), "series": enc, "complete": True}
         write_text_atomic(self.result_path(task_id), json.dumps(doc, separators=(",", ":")))
 
     def read_result(self, task_id: str, sweep_hash: str | None = None) -> dict | None:
@@ -267,19 +234,6 @@ def read_result_file(path: Path, task_id: str | None = None, sweep_hash: str | N
     if not isinstance(doc.get("row"), dict) or not isinstance(doc.get("series"), dict):
         return None
     return doc
-
-
-def _plain(obj):
-    """Numpy values to plain Python for JSON (floats kept exactly, NaN/inf as JSON tokens)."""
-    if isinstance(obj, dict):
-        return {str(k): _plain(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_plain(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return obj.tolist()
-    if isinstance(obj, np.generic):
-        return obj.item()
-    return obj
 
 
 def runs_frame(rows: list[dict]) -> pd.DataFrame:

@@ -39,11 +39,13 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy import stats
 
 from datasets import Estimate, Log, wrap_angle
 from datasets.errors import EstimateFormatError
 from datasets.se2 import align_se2, apply_se2
+from validation.schema import CLI_METRICS, METRICS
+
+from .stats import chi2_band
 
 DEFAULT_DIVERGENCE_THRESHOLD = 10.0  # metres of position error
 POSE_DOF = 3
@@ -51,9 +53,8 @@ LANDMARK_DOF = 2
 _PD_RTOL = 1e-12
 _ZERO_ERROR = 1e-9  # an error this small (m, rad) counts as zero for a zero covariance
 
-#: The scalar metrics printed by ``fastslam-bench metrics --json`` (the issue's keys).
-CLI_KEYS = ("ate_raw", "ate_aligned", "map_rmse_raw", "map_rmse_aligned", "final_position_error",
-            "mean_pose_nees", "mean_landmark_nees", "mean_nis", "diverged")
+#: The scalar metrics printed by ``fastslam-bench metrics --json`` (validation.schema).
+CLI_KEYS = CLI_METRICS
 
 
 # ----------------------------------------------------------------------------------- building blocks
@@ -150,12 +151,6 @@ def ate(log: Log, est: Estimate, aligned: bool = False) -> float:
     return rmse(np.hypot(*(p - q).T))
 
 
-def chi2_interval(dof: int, alpha: float = 0.05, n_runs: int = 1) -> tuple[float, float]:
-    """Two-sided (1 - alpha) band of the mean of ``n_runs`` NEES values: chi2.ppf([a/2, 1-a/2], N dof)/N."""
-    lo, hi = stats.chi2.ppf([alpha / 2, 1 - alpha / 2], n_runs * dof) / n_runs
-    return float(lo), float(hi)
-
-
 def _nanmean(x) -> float:
     """Mean over the values that are not NaN (an infinite value makes it infinite)."""
     x = np.asarray(x, dtype=float)
@@ -221,7 +216,7 @@ def _compute(log: Log, est: Estimate, divergence_threshold: float, alpha: float)
     max_err = float(np.max(pos_err)) if np.all(np.isfinite(pos_err)) else float("inf")
     diverged = (not finite) or max_err > divergence_threshold
 
-    lo, hi = chi2_interval(POSE_DOF, alpha)
+    lo, hi = chi2_band(1, POSE_DOF, alpha)
     defined = ~np.isnan(p_nees)
     nd = int(defined.sum())
     vals = p_nees[defined]
@@ -250,6 +245,7 @@ def _compute(log: Log, est: Estimate, divergence_threshold: float, alpha: float)
         "align_theta": float(theta),
         "diverged": bool(diverged),
     }
+    scalars = {k: scalars[k] for k in METRICS}  # the schema's order (and a KeyError if one is missing)
     series = {
         "epoch": epochs.astype(np.int64),
         "time_s": epochs * log.dt,

@@ -1,7 +1,8 @@
-"""The report's figures (matplotlib, Agg backend, PNG). Each function draws from the store's tables or
+"""The report's figures (matplotlib ``Figure`` objects saved as PNG, without pyplot: drawing a report
+never changes the caller's matplotlib backend, e.g. a notebook's). Each function draws from the store's tables or
 the kept estimate files and returns the paths it wrote ([] when the sweep lacks the data it needs).
 
-Intervals are percentile bootstraps across seeds (``validation.bootstrap``) from a seeded Generator.
+Intervals are percentile bootstraps across seeds (``validation.judge.stats``) from a seeded Generator.
 """
 
 from __future__ import annotations
@@ -9,18 +10,14 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
-import matplotlib
+import numpy as np
+from matplotlib.collections import LineCollection
+from matplotlib.figure import Figure
+from matplotlib.ticker import NullFormatter
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-import pandas as pd  # noqa: E402
-from matplotlib.collections import LineCollection  # noqa: E402
-from matplotlib.ticker import NullFormatter  # noqa: E402
-
-from .bootstrap import binomial, bootstrap  # noqa: E402
-from .claims import ACCURACY, CAP, DEFAULT_WEIGHTING, ladder_regimes, nees_matrix, pick_label  # noqa: E402
-from .consistency import consistency  # noqa: E402
+from validation.judge.consistency import consistency
+from validation.judge.stats import binomial, bootstrap
+from validation.results import ACCURACY, CAP, DEFAULT_WEIGHTING, label_order, ladder_regimes, nees_matrix, pick_label
 
 DPI = 80
 COLORS = {"fastslam1": "tab:red", "fastslam2": "tab:blue", "ekf": "tab:green", "smoother": "tab:purple",
@@ -51,7 +48,6 @@ def _quiet_log(ax, axis: str = "y") -> None:
 def _save(fig, path: Path) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=DPI)
-    plt.close(fig)
     return path
 
 
@@ -85,7 +81,8 @@ def trajectories(out: Path, regime: str, items: list, title: str = "") -> list[P
     if not items:
         return []
     nrows, ncols = _grid(len(items))
-    fig, axes = plt.subplots(nrows, ncols, figsize=(4.2 * ncols, 3.8 * nrows), squeeze=False)
+    fig = Figure(figsize=(4.2 * ncols, 3.8 * nrows))
+    axes = fig.subplots(nrows, ncols, squeeze=False)
     for ax, (label, est_name, log, est) in zip(axes.flat, items, strict=False):
         tp = log.true_poses
         ax.plot(tp[:, 0], tp[:, 1], color="0.4", lw=1.0, label="true path")
@@ -143,7 +140,8 @@ def versus_particles(out: Path, runs, rng) -> list[Path]:
     if not regimes:
         return []
     metrics = [(ACCURACY, "ATE [m]"), ("final_position_error", "final position error [m]")]
-    fig, axes = plt.subplots(len(regimes), 2, figsize=(10, 3.2 * len(regimes)), squeeze=False)
+    fig = Figure(figsize=(10, 3.2 * len(regimes)))
+    axes = fig.subplots(len(regimes), 2, squeeze=False)
     for i, reg in enumerate(regimes):
         for j, (col, name) in enumerate(metrics):
             ax = axes[i, j]
@@ -202,7 +200,8 @@ def ladder(out: Path, runs, rng) -> list[Path]:
                     break
     if not curves:
         return []
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4), squeeze=False)
+    fig = Figure(figsize=(11, 4))
+    axes = fig.subplots(1, 2, squeeze=False)
     for name, est, w, pts in curves:
         xs, med, lo, hi, dr, dlo, dhi = [], [], [], [], [], [], []
         for x, reg, lab in sorted(pts):
@@ -257,7 +256,8 @@ def anees_vs_time(out: Path, runs, series) -> list[Path]:
         if not panels:
             continue
         nrows, ncols = _grid(len(panels))
-        fig, axes = plt.subplots(nrows, ncols, figsize=(4 * ncols, 2.8 * nrows), squeeze=False)
+        fig = Figure(figsize=(4 * ncols, 2.8 * nrows))
+        axes = fig.subplots(nrows, ncols, squeeze=False)
         for ax, (lab, t, c) in zip(axes.flat, panels, strict=False):
             est = runs.loc[runs.label == lab, "estimator"]
             color = _color(est.iloc[0] if len(est) else "")
@@ -283,23 +283,15 @@ def anees_vs_time(out: Path, runs, series) -> list[Path]:
 # ------------------------------------------------------------------------------------ distributions
 
 
-def _label_order(runs, regime):
-    r = runs[runs.regime == regime]
-    key = r.groupby("label").agg(est=("estimator", "first"), m=("n_particles", "first"))
-    key["m"] = pd.to_numeric(key["m"], errors="coerce").astype(float)
-    order = {"fastslam1": 0, "fastslam2": 1, "ekf": 2, "smoother": 3, "isam2": 4}
-    return sorted(key.index, key=lambda lab: (order.get(key.loc[lab, "est"], 9),
-                                              np.nan_to_num(float(key.loc[lab, "m"]), nan=0.0), lab))
-
-
 def distributions(out: Path, runs) -> list[Path]:
     """Box plots of ATE and map RMSE per estimator, one row per regime."""
     regimes = sorted(set(runs.regime))
     if not regimes:
         return []
-    fig, axes = plt.subplots(len(regimes), 2, figsize=(12, 3.4 * len(regimes)), squeeze=False)
+    fig = Figure(figsize=(12, 3.4 * len(regimes)))
+    axes = fig.subplots(len(regimes), 2, squeeze=False)
     for i, reg in enumerate(regimes):
-        labels = _label_order(runs, reg)
+        labels = label_order(runs, reg)
         for j, (col, name) in enumerate([(ACCURACY, "ATE [m]"), ("map_rmse_raw", "map RMSE [m]")]):
             ax = axes[i, j]
             data = []
@@ -324,9 +316,10 @@ def divergence(out: Path, runs) -> list[Path]:
     if not regimes:
         return []
     width = 3.9 * len(regimes)  # per panel: 1.7 in of labels, 2.2 in of bars
-    fig, axes = plt.subplots(1, len(regimes), figsize=(width, 4.5), squeeze=False)
+    fig = Figure(figsize=(width, 4.5))
+    axes = fig.subplots(1, len(regimes), squeeze=False)
     for ax, reg in zip(axes.flat, regimes, strict=True):
-        labels = _label_order(runs, reg)
+        labels = label_order(runs, reg)
         rates, lo, hi, colors = [], [], [], []
         for lab in labels:
             sel = runs[(runs.regime == reg) & (runs.label == lab)]

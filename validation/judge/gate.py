@@ -36,10 +36,11 @@ import numpy as np
 
 from datasets.errors import ConfigError
 from datasets.files import write_text_atomic
+from validation.encoding import fmt, from_json_number, json_number
+from validation.results import CAP, load_sweep_dir, prepare_runs
+from validation.schema import METRICS as SCHEMA
 
-from .bootstrap import binomial, bootstrap, fisher_greater
-from .claims import CAP, prepare_runs
-from .report import load_sweep_dir
+from .stats import DEFAULT_SEED, binomial, bootstrap, fisher_greater
 
 REFERENCE_SCHEMA = "fastslam-bench.gate-reference"
 REFERENCE_VERSION = 1
@@ -50,33 +51,14 @@ DEFAULT_SETTINGS = {
     "abs_tol": {"ate": 0.02, "map_rmse": 0.02, "nees_in_band": 0.05},
     "alpha": 0.01,
 }
-METRICS = {  # name: (runs column, direction in which larger is worse)
-    "ate": ("ate_raw", "up"),
-    "map_rmse": ("map_rmse_raw", "up"),
-    "nees_in_band": ("nees_share_in_band", "down"),
-}
+#: gated metric (the reference file's key) -> (runs column, direction in which it gets worse: the schema's)
+METRICS = {name: (col, SCHEMA[col].worse) for name, col in (
+    ("ate", "ate_raw"), ("map_rmse", "map_rmse_raw"), ("nees_in_band", "nees_share_in_band"))}
 REGRESSED, IMPROVED, UNCHANGED, MISSING, NEW = "REGRESSED", "improved", "unchanged", "missing", "new"
 
 
-def _num(x):
-    x = float(x)
-    if np.isnan(x):
-        return None
-    if np.isinf(x):
-        return "inf" if x > 0 else "-inf"
-    return x
-
-
-def _unnum(x) -> float:
-    if x is None:
-        return float("nan")
-    if isinstance(x, str):
-        return float(x)
-    return float(x)
-
-
 def _entry_rng(regime: str, label: str, what: str) -> np.random.Generator:
-    return np.random.default_rng([zlib.crc32(f"{regime}\x00{label}\x00{what}".encode()), 20261213])
+    return np.random.default_rng([zlib.crc32(f"{regime}\x00{label}\x00{what}".encode()), DEFAULT_SEED])
 
 
 def distributions(runs, settings: dict | None = None) -> dict:
@@ -100,11 +82,12 @@ def distributions(runs, settings: dict | None = None) -> dict:
                 if np.all(np.isnan(v)):
                     continue
             ci = bootstrap(v, _entry_rng(reg, lab, name), n_boot=int(s["n_boot"]), level=float(s["level"]))
-            e[name] = {"median": _num(ci.estimate), "ci": [_num(ci.lo), _num(ci.hi)],
-                       "values": [_num(x) for x in v]}
+            e[name] = {"median": json_number(ci.estimate), "ci": [json_number(ci.lo), json_number(ci.hi)],
+                       "values": [json_number(x) for x in v]}
         k = int(g["diverged"].sum())
         b = binomial(k, len(g), "wilson", float(s["level"]))
-        e["divergence"] = {"k": k, "n": int(len(g)), "rate": _num(b.estimate), "ci": [_num(b.lo), _num(b.hi)]}
+        e["divergence"] = {"k": k, "n": int(len(g)), "rate": json_number(b.estimate),
+                           "ci": [json_number(b.lo), json_number(b.hi)]}
         out[f"{reg}|{lab}"] = e
     return out
 
@@ -166,21 +149,12 @@ class GateResult:
         return [r for r in self.rows if r.status != UNCHANGED]
 
 
-def _fmt(x) -> str:
-    x = _unnum(x)
-    if np.isnan(x):
-        return "n/a"
-    if np.isinf(x):
-        return "inf"
-    return f"{x:.3g}"
-
-
 def _ci_text(d) -> str:
-    return f"{_fmt(d['median'])} [{_fmt(d['ci'][0])}, {_fmt(d['ci'][1])}]"
+    return f"{fmt(d['median'])} [{fmt(d['ci'][0])}, {fmt(d['ci'][1])}]"
 
 
 def _rel_change(new, ref) -> str:
-    new, ref = _unnum(new), _unnum(ref)
+    new, ref = from_json_number(new), from_json_number(ref)
     if not (np.isfinite(new) and np.isfinite(ref)):
         return "n/a"
     if ref == 0:
@@ -213,17 +187,17 @@ def compare(reference: dict, current: dict, settings: dict | None = None) -> Gat
                     res.rows.append(Row(r["regime"], r["label"], name, MISSING if name in r else NEW,
                                         detail="metric undefined on one side"))
                 continue
-            rlo, rhi = _unnum(r[name]["ci"][0]), _unnum(r[name]["ci"][1])
-            nlo, nhi = _unnum(c[name]["ci"][0]), _unnum(c[name]["ci"][1])
+            rlo, rhi = from_json_number(r[name]["ci"][0]), from_json_number(r[name]["ci"][1])
+            nlo, nhi = from_json_number(c[name]["ci"][0]), from_json_number(c[name]["ci"][1])
             tol = float(abs_tol.get(name, 0.0))
             if worse == "up":
                 regressed = nlo > rhi * (1 + rel) + tol
                 improved = nhi < rlo * (1 - rel) - tol
-                crit = f"regression if new lower bound > {_fmt(rhi * (1 + rel) + tol)}"
+                crit = f"regression if new lower bound > {fmt(rhi * (1 + rel) + tol)}"
             else:
                 regressed = nhi < rlo * (1 - rel) - tol
                 improved = nlo > rhi * (1 + rel) + tol
-                crit = f"regression if new upper bound < {_fmt(rlo * (1 - rel) - tol)}"
+                crit = f"regression if new upper bound < {fmt(rlo * (1 - rel) - tol)}"
             status = REGRESSED if regressed else IMPROVED if improved else UNCHANGED
             res.rows.append(Row(r["regime"], r["label"], name, status, _ci_text(r[name]), _ci_text(c[name]),
                                 _rel_change(c[name]["median"], r[name]["median"]), crit))

@@ -1,0 +1,193 @@
+"""The results layer: a sweep directory's tables and settings, and the selection of runs from them.
+
+Every consumer of a finished sweep (the claims, the gate, the report, its figures) reads through here:
+:func:`load_sweep_dir` (the tables, built from the result files if they are missing),
+:func:`prepare_runs` (a failed run counts as diverged with undefined, i.e. +inf, errors), and the
+selectors :func:`pick_label`, :func:`values`, :func:`paired`, :func:`nees_matrix`,
+:func:`ladder_regimes`, :func:`label_order`.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from datasets.errors import ConfigError
+from validation.judge.metrics import DEFAULT_DIVERGENCE_THRESHOLD
+from validation.judge.stats import as_finite_or_inf
+from validation.schema import ERROR_METRICS
+
+#: the accuracy metric of the claims and the report: raw ATE (the start pose is known)
+ACCURACY = "ate_raw"
+#: errors are capped at this many metres where a logarithm or a plot needs a finite value
+CAP = 1e3
+DEFAULT_WEIGHTING = "marginal"
+NOMINAL = "nominal"
+
+
+@dataclass
+class SweepData:
+    root: Path
+    runs: pd.DataFrame
+    series: pd.DataFrame
+    config: dict = field(default_factory=dict)
+    manifest: dict = field(default_factory=dict)
+
+    @property
+    def name(self) -> str:
+        return str(self.config.get("name") or self.manifest.get("name") or self.root.name)
+
+    @property
+    def divergence_threshold(self) -> float:
+        v = self.config.get("divergence_threshold")
+        if v is None and "divergence_threshold" in self.runs and self.runs["divergence_threshold"].notna().any():
+            v = float(self.runs["divergence_threshold"].dropna().iloc[0])
+        return float(v if v is not None else DEFAULT_DIVERGENCE_THRESHOLD)
+
+
+def plain_frame(df: pd.DataFrame) -> pd.DataFrame:
+    """pandas' nullable string columns to object with None (plain comparisons, no pd.NA)."""
+    df = df.copy()
+    for col in df.columns:
+        if isinstance(df[col].dtype, pd.StringDtype):
+            df[col] = df[col].astype(object).where(df[col].notna(), None)
+    return df
+
+
+def _read_json(path: Path) -> dict:
+    try:
+        return json.loads(path.read_text())
+    except FileNotFoundError:
+        return {}
+    except (ValueError, UnicodeDecodeError) as e:
+        raise ConfigError(f"not valid JSON ({e})", path=path) from None
+
+
+def load_sweep_dir(root) -> SweepData:
+    """The tables and settings of a sweep directory (ConfigError if it is not one)."""
+    root = Path(root)
+    if not root.is_dir():
+        raise ConfigError("not a directory", path=root)
+    runs_p, series_p = root / "runs.parquet", root / "series.parquet"
+    if not runs_p.exists() and (root / "results").is_dir():
+        from validation.sweep.store import Store
+
+        Store(root).collect()
+    if not runs_p.exists():
+        raise ConfigError("no runs.parquet (and no results/ to build it from): not a sweep directory", path=root)
+    try:
+        runs = pd.read_parquet(runs_p)
+        series = pd.read_parquet(series_p) if series_p.exists() else pd.DataFrame()
+    except (OSError, ValueError) as e:
+        raise ConfigError(f"cannot read the sweep tables ({e})", path=root) from None
+    missing = [c for c in ("regime", "label", "estimator", "trial", ACCURACY) if c not in runs]
+    if missing:
+        raise ConfigError(f"runs.parquet lacks column {missing[0]!r}", path=runs_p, field=missing[0])
+    return SweepData(root, plain_frame(runs), plain_frame(series), _read_json(root / "config.json"),
+                     _read_json(root / "manifest.json"))
+
+
+def prepare_runs(runs: pd.DataFrame) -> pd.DataFrame:
+    """A copy with a failed run counted as diverged with undefined (+inf) errors, and pandas' nullable
+    string columns as plain objects (None for missing)."""
+    r = runs.copy()
+    for col in r.columns:
+        if isinstance(r[col].dtype, pd.StringDtype):
+            r[col] = r[col].astype(object).where(r[col].notna(), None)
+    if "status" in r:
+        failed = r["status"].astype(str) != "ok"
+    else:
+        failed = pd.Series(False, index=r.index)
+    r["diverged"] = r.get("diverged", pd.Series(False, index=r.index)).fillna(True).astype(bool) | failed
+    for col in ERROR_METRICS:
+        if col in r:
+            r[col] = as_finite_or_inf(r[col].to_numpy(dtype=float))
+    if "n_particles" in r:
+        r["n_particles"] = pd.to_numeric(r["n_particles"], errors="coerce")
+    else:
+        r["n_particles"] = np.nan
+    if "weighting" not in r:
+        r["weighting"] = None
+    return r
+
+
+def degraded(params: str) -> bool:
+    """A deliberately degraded configuration (a negative control) is never the claim's subject."""
+    try:
+        p = json.loads(params) if isinstance(params, str) else dict(params or {})
+    except (ValueError, TypeError):
+        return False
+    return p.get("proposal", True) is False or any(float(p.get(k, 1.0) or 1.0) != 1.0
+                                                   for k in ("sensor_noise_scale", "motion_noise_scale"))
+
+
+def pick_label(runs: pd.DataFrame, estimator: str, n_particles=None, weighting=None, regime=None):
+    """The label of the (standard) configuration of ``estimator`` with these settings, or None."""
+    r = runs[runs["estimator"] == estimator]
+    if regime is not None:
+        r = r[r["regime"] == regime]
+    if n_particles is not None:
+        r = r[r["n_particles"] == n_particles]
+    if weighting is not None and estimator == "fastslam2":
+        w = r["weighting"]
+        r = r[(w == weighting) | (w.isna() & (weighting == DEFAULT_WEIGHTING))]
+    if "status" in r:  # a configuration none of whose runs finished is absent, not "worst"
+        ok_labels = set(r.loc[r["status"].astype(str) == "ok", "label"])
+        r = r[r["label"].isin(ok_labels)]
+    if r.empty:
+        return None
+    if "params" in r:
+        ok = ~r["params"].map(degraded)
+        if ok.any():
+            r = r[ok]
+    counts = r.groupby("label").size()
+    best = sorted(counts.index, key=lambda lab: (-counts[lab], len(lab), lab))
+    return best[0]
+
+
+def values(runs, regime, label, metric=ACCURACY) -> pd.Series:
+    r = runs[(runs["regime"] == regime) & (runs["label"] == label)]
+    return r.set_index("trial")[metric].sort_index()
+
+
+def paired(runs, regime, label_a, label_b, metric=ACCURACY):
+    a = values(runs, regime, label_a, metric)
+    b = values(runs, regime, label_b, metric)
+    common = a.index.intersection(b.index)
+    return a.loc[common].to_numpy(dtype=float), b.loc[common].to_numpy(dtype=float)
+
+
+def nees_matrix(series: pd.DataFrame, regime: str, label: str):
+    """(trials, epochs, N x K pose-NEES matrix); undefined NEES (NaN, e.g. the known start) stays NaN
+    and epochs where no run is defined are dropped."""
+    s = series[(series["regime"] == regime) & (series["label"] == label)]
+    if s.empty:
+        return np.array([], dtype=int), np.array([], dtype=int), np.zeros((0, 0))
+    m = s.pivot_table(index="trial", columns="epoch", values="pose_nees", aggfunc="first", dropna=False)
+    a = m.to_numpy(dtype=float)
+    keep = np.isfinite(a).any(axis=0)
+    return m.index.to_numpy(), m.columns.to_numpy()[keep], a[:, keep]
+
+
+def ladder_regimes(runs) -> pd.DataFrame:
+    """Regimes with nominal sensor noise and truthful assumed noise: (regime, motion_scale)."""
+    r = runs
+    ok = np.isclose(r["sensor_scale"].astype(float), 1.0)
+    if "inflation" in r:
+        ok &= np.isclose(r["inflation"].astype(float), 1.0)
+    reg = r[ok].groupby("regime")["motion_scale"].first().astype(float)
+    return reg.sort_values().reset_index()
+
+
+def label_order(runs, regime):
+    """The labels of ``regime`` in display order: FS1, FS2, EKF, smoother, iSAM2, then by particle count."""
+    r = runs[runs.regime == regime]
+    key = r.groupby("label").agg(est=("estimator", "first"), m=("n_particles", "first"))
+    key["m"] = pd.to_numeric(key["m"], errors="coerce").astype(float)
+    order = {"fastslam1": 0, "fastslam2": 1, "ekf": 2, "smoother": 3, "isam2": 4}
+    return sorted(key.index, key=lambda lab: (order.get(key.loc[lab, "est"], 9),
+                                              np.nan_to_num(float(key.loc[lab, "m"]), nan=0.0), lab))

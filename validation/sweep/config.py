@@ -1,0 +1,354 @@
+"""The sweep file: its schema (every key, its type and range) and parsing into a :class:`SweepConfig`.
+
+The file format is documented in :mod:`validation.sweep`. Unknown keys, bad values, unknown
+estimators or regimes: :class:`~datasets.errors.ConfigError` naming the file and the key.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import itertools
+import json
+import math
+import re
+import tomllib
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+from datasets import BUILTIN_COURSES, REGIMES, get_regime, load_course, make_regime
+from datasets.errors import BenchError, ConfigError
+from datasets.logfile import canonical_json
+from validation.judge.metrics import DEFAULT_DIVERGENCE_THRESHOLD
+from validation.registry import ESTIMATORS, config_hash, estimator_config, make_estimator
+
+TOP_KEYS = ("name", "description", "course", "loops", "seeds", "root_seed", "divergence_threshold",
+            "keep_estimates", "source", "regimes", "estimators")
+SOURCE_KEYS = {"simulated": ("kind",), "mrclam": ("kind", "data", "robots", "start", "duration")}
+REGIME_KEYS = ("name", "motion_scale", "sensor_scale", "inflation")
+ENTRY_KEYS = ("name", "regimes", "label")
+KEEP = ("first", "all", "none")
+_SAFE = re.compile(r"^[A-Za-z0-9_.+=-]+$")
+MRCLAM_ROBOTS = (1, 2, 3, 4, 5)
+
+
+
+
+@dataclass(frozen=True)
+class RegimeSpec:
+    name: str
+    motion_scale: float
+    sensor_scale: float
+    inflation: float
+
+    def regime(self):
+        if self.name in REGIMES and (self.motion_scale, self.sensor_scale) == REGIMES[self.name]:
+            return replace(get_regime(self.name, self.inflation), name=self.name)
+        return make_regime(self.motion_scale, self.sensor_scale, self.inflation, name=self.name)
+
+
+@dataclass(frozen=True)
+class EstimatorSpec:
+    name: str
+    label: str
+    params: dict  # as given in the sweep file
+    config: dict  # the full configuration (defaults filled in)
+    config_hash: str
+    regimes: tuple | None  # restriction, or None for all
+
+    def seed_words(self) -> tuple[int, int]:
+        return int(self.config_hash[:8], 16), int(self.config_hash[8:16], 16)
+
+
+@dataclass(frozen=True)
+class SweepConfig:
+    name: str
+    course: str
+    loops: int
+    seeds: int
+    root_seed: int
+    divergence_threshold: float
+    keep_estimates: str
+    source: dict
+    regimes: tuple[RegimeSpec, ...]
+    estimators: tuple[EstimatorSpec, ...]
+    description: str = ""
+    path: str | None = None
+    text: str | None = None
+    course_info: dict = field(default_factory=dict)
+
+    @property
+    def kind(self) -> str:
+        return self.source["kind"]
+
+    def regime_names(self) -> list[str]:
+        if self.kind == "mrclam":
+            return [f"robot{r}" for r in self.source["robots"]]
+        return [r.name for r in self.regimes]
+
+    def resolved(self) -> dict:
+        """The resolved configuration (JSON-able). ``hashed()`` is the part that identifies the sweep."""
+        d = self.hashed()
+        d["description"] = self.description
+        d["path"] = self.path
+        if self.kind == "simulated":
+            d["course_path"] = self.course
+        else:
+            d["source"] = {**d["source"], "data": self.source.get("data")}
+        return d
+
+    def hashed(self) -> dict:
+        src = {k: v for k, v in self.source.items() if k != "data"}
+        d = {
+            "name": self.name, "loops": self.loops, "seeds": self.seeds, "root_seed": self.root_seed,
+            "divergence_threshold": self.divergence_threshold, "keep_estimates": self.keep_estimates,
+            "source": src,
+            "estimators": [{"name": e.name, "label": e.label, "config": e.config, "config_hash": e.config_hash,
+                            "regimes": list(e.regimes) if e.regimes is not None else None}
+                           for e in self.estimators],
+        }
+        if self.kind == "simulated":
+            d["course"] = self.course_info
+            d["regimes"] = [r.__dict__ for r in self.regimes]
+        return d
+
+    @property
+    def sweep_hash(self) -> str:
+        return hashlib.sha256(canonical_json(self.hashed()).encode()).hexdigest()
+
+
+def _err(msg, path, fld):
+    return ConfigError(msg, path=path, field=fld)
+
+
+def _check_keys(d: dict, allowed, path, prefix=""):
+    for key in d:
+        if key not in allowed:
+            raise _err(f"unknown key {key!r} (known: {', '.join(allowed)})", path, f"{prefix}{key}")
+
+
+def _int(d, key, path, prefix="", default=None, minimum=None):
+    v = d.get(key, default)
+    if isinstance(v, bool) or not isinstance(v, int):
+        raise _err(f"must be an integer, got {v!r}", path, prefix + key)
+    if minimum is not None and v < minimum:
+        raise _err(f"must be >= {minimum}, got {v}", path, prefix + key)
+    return v
+
+
+def _pos_float(d, key, path, prefix="", default=None):
+    v = d.get(key, default)
+    if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v) or v <= 0:
+        raise _err(f"must be a positive finite number, got {v!r}", path, prefix + key)
+    return float(v)
+
+
+def _str(d, key, path, prefix="", default=None):
+    v = d.get(key, default)
+    if not isinstance(v, str) or not v:
+        raise _err(f"must be a non-empty string, got {v!r}", path, prefix + key)
+    return v
+
+
+def _find_path(spec: str, base: Path | None) -> str:
+    """A file path: as given if it exists (relative to the working directory), else beside the sweep file."""
+    p = Path(spec).expanduser()
+    if p.exists() or p.is_absolute() or base is None:
+        return str(p.resolve()) if p.exists() else str(p)
+    q = base / p
+    return str(q.resolve()) if q.exists() else str(p)
+
+
+def _course_info(spec: str, path) -> dict:
+    course = load_course(spec)
+    arr = {"landmarks": course.landmarks.tolist(), "waypoints": course.waypoints.tolist(),
+           "landmark_ids": course.landmark_ids.tolist(), "start": list(course.start)}
+    digest = hashlib.sha256(canonical_json(arr).encode()).hexdigest()
+    return {"name": course.name, "builtin": spec in BUILTIN_COURSES, "digest": digest}
+
+
+def _label_token(key, value) -> str:
+    if key == "n_particles":
+        return f"M{value}"
+    if isinstance(value, str):
+        return value
+    if isinstance(value, float):
+        return f"{key}{value:g}"
+    return f"{key}{value}"
+
+
+def _parse_regimes(doc, path) -> tuple[RegimeSpec, ...]:
+    regs = doc.get("regimes")
+    if not isinstance(regs, list) or not regs:
+        raise _err("needs at least one [[regimes]] entry", path, "regimes")
+    out, seen = [], set()
+    for i, r in enumerate(regs):
+        pre = f"regimes[{i}]."
+        if not isinstance(r, dict):
+            raise _err("must be a table", path, f"regimes[{i}]")
+        _check_keys(r, REGIME_KEYS, path, pre)
+        name = _str(r, "name", path, pre)
+        if not _SAFE.match(name):
+            raise _err(f"regime name {name!r} may only hold letters, digits and _ . + = -", path, pre + "name")
+        if name in seen:
+            raise _err(f"duplicate regime {name!r}", path, pre + "name")
+        seen.add(name)
+        inflation = _pos_float(r, "inflation", path, pre, 1.0)
+        inline = "motion_scale" in r or "sensor_scale" in r
+        if not inline:
+            if name not in REGIMES:
+                raise _err(f"unknown regime {name!r} (built-in: {', '.join(REGIMES)}; or give motion_scale / "
+                           f"sensor_scale for an inline regime)", path, pre + "name")
+            m, s = REGIMES[name]
+        else:
+            if name in REGIMES:
+                raise _err(f"{name!r} is a built-in regime name; give the inline regime another name", path,
+                           pre + "name")
+            m = _pos_float(r, "motion_scale", path, pre, 1.0)
+            s = _pos_float(r, "sensor_scale", path, pre, 1.0)
+        out.append(RegimeSpec(name, float(m), float(s), inflation))
+    return tuple(out)
+
+
+def _parse_estimators(doc, path, regime_names) -> tuple[EstimatorSpec, ...]:
+    ents = doc.get("estimators")
+    if not isinstance(ents, list) or not ents:
+        raise _err("needs at least one [[estimators]] entry", path, "estimators")
+    out, labels = [], {}
+    for i, e in enumerate(ents):
+        pre = f"estimators[{i}]."
+        if not isinstance(e, dict):
+            raise _err("must be a table", path, f"estimators[{i}]")
+        name = _str(e, "name", path, pre)
+        if name not in ESTIMATORS:
+            raise _err(f"unknown estimator {name!r} (known: {', '.join(ESTIMATORS)})", path, pre + "name")
+        only = e.get("regimes")
+        if only is not None:
+            if not isinstance(only, list) or not only or not all(isinstance(x, str) for x in only):
+                raise _err("must be a non-empty list of regime names", path, pre + "regimes")
+            for x in only:
+                if x not in regime_names:
+                    raise _err(f"unknown regime {x!r} (this sweep's: {', '.join(regime_names)})", path,
+                               pre + "regimes")
+            only = tuple(x for x in regime_names if x in only)
+        prefix = e.get("label", name)
+        if not isinstance(prefix, str) or not prefix or not _SAFE.match(prefix):
+            raise _err(f"label must be a non-empty string of letters, digits and _ . + = -, got {prefix!r}", path,
+                       pre + "label")
+        params = {k: v for k, v in e.items() if k not in ENTRY_KEYS}
+        axes = [(k, v) for k, v in params.items() if isinstance(v, list)]
+        for k, v in axes:
+            if not v:
+                raise _err("an empty grid axis", path, pre + k)
+        fixed = {k: v for k, v in params.items() if not isinstance(v, list)}
+        for combo in itertools.product(*[v for _, v in axes]) if axes else [()]:
+            p = {**fixed, **{k: c for (k, _), c in zip(axes, combo, strict=True)}}
+            try:
+                est = make_estimator(name, p)
+            except ConfigError as err:
+                bad = err.field.split(".")[-1] if err.field and err.field.count(".") >= 2 else None
+                raise _err(err.detail, path, pre + bad if bad else f"estimators[{i}]") from None
+            cfg = estimator_config(est)
+            tokens = [prefix]
+            if "n_particles" in p:
+                tokens.append(_label_token("n_particles", p["n_particles"]))
+            tokens += [_label_token(k, p[k]) for k, _ in axes if k != "n_particles"]
+            label = "-".join(str(t) for t in tokens)
+            if not _SAFE.match(label):
+                raise _err(f"label {label!r} would not be a safe file name; give a label", path, pre + "label")
+            if label in labels:
+                raise _err(f"label {label!r} is already used by estimators[{labels[label]}]; give a distinct label",
+                           path, pre + "label")
+            labels[label] = i
+            out.append(EstimatorSpec(name, label, p, _plain_cfg(cfg), config_hash(name, _plain_cfg(cfg)), only))
+    return tuple(out)
+
+
+def _plain_cfg(cfg: dict) -> dict:
+    return json.loads(json.dumps(cfg, default=lambda o: o.item() if hasattr(o, "item") else str(o)))
+
+
+def parse_sweep(doc: dict, path=None, text: str | None = None, course: str | None = None,
+                data: str | None = None) -> SweepConfig:
+    """Validate a parsed sweep document and resolve it (CLI overrides ``course`` and ``data``)."""
+    if not isinstance(doc, dict):
+        raise _err("top level must be a table", path, None)
+    _check_keys(doc, TOP_KEYS, path)
+    base = Path(path).resolve().parent if path else None
+    name = _str(doc, "name", path, default=Path(path).stem if path else "sweep")
+    if not _SAFE.match(name):
+        raise _err(f"sweep name {name!r} may only hold letters, digits and _ . + = -", path, "name")
+    description = doc.get("description", "")
+    if not isinstance(description, str):
+        raise _err("must be a string", path, "description")
+    loops = _int(doc, "loops", path, default=1, minimum=1)
+    seeds = _int(doc, "seeds", path, default=1, minimum=1)
+    root_seed = _int(doc, "root_seed", path, default=0, minimum=0)
+    thr = _pos_float(doc, "divergence_threshold", path, default=DEFAULT_DIVERGENCE_THRESHOLD)
+    keep = doc.get("keep_estimates", "first")
+    if keep not in KEEP:
+        raise _err(f"must be one of {', '.join(KEEP)}, got {keep!r}", path, "keep_estimates")
+
+    src = doc.get("source", {"kind": "simulated"})
+    if not isinstance(src, dict):
+        raise _err("must be a table", path, "source")
+    kind = src.get("kind", "simulated")
+    if kind not in SOURCE_KEYS:
+        raise _err(f"unknown source kind {kind!r} (known: {', '.join(SOURCE_KEYS)})", path, "source.kind")
+    _check_keys(src, SOURCE_KEYS[kind], path, "source.")
+    source = {"kind": kind}
+    course_spec = course or doc.get("course", "default")
+    if not isinstance(course_spec, str) or not course_spec:
+        raise _err(f"must be a course name or file, got {course_spec!r}", path, "course")
+    if not _is_builtin(course_spec):
+        course_spec = _find_path(course_spec, None if course else base)
+    course_info = {}
+    if kind == "mrclam":
+        if "regimes" in doc:
+            raise _err("not used with source.kind = \"mrclam\" (the robots are the trials)", path, "regimes")
+        if data is None:
+            data = src.get("data")
+        if data is None:
+            raise _err("the MRCLAM data directory is needed (source.data or --data)", path, "source.data")
+        if not isinstance(data, str):
+            raise _err(f"must be a directory path, got {data!r}", path, "source.data")
+        source["data"] = _find_path(data, base)
+        robots = src.get("robots", list(MRCLAM_ROBOTS))
+        if (not isinstance(robots, list) or not robots or len(set(robots)) != len(robots)
+                or not all(isinstance(r, int) and not isinstance(r, bool) and r in MRCLAM_ROBOTS for r in robots)):
+            raise _err(f"must be a list of distinct robot numbers 1..5, got {robots!r}", path, "source.robots")
+        source["robots"] = list(robots)
+        start = src.get("start", 0.0)
+        if isinstance(start, bool) or not isinstance(start, int | float) or not math.isfinite(start) or start < 0:
+            raise _err(f"must be a finite number >= 0, got {start!r}", path, "source.start")
+        source["start"] = float(start)
+        source["duration"] = None if src.get("duration") is None else _pos_float(src, "duration", path, "source.")
+        regimes = ()
+        regime_names = [f"robot{r}" for r in robots]
+    else:
+        try:
+            course_info = _course_info(course_spec, path)
+        except BenchError as e:
+            raise _err(f"cannot load course: {e}", path, "course") from None
+        regimes = _parse_regimes(doc, path)
+        regime_names = [r.name for r in regimes]
+    estimators = _parse_estimators(doc, path, regime_names)
+    return SweepConfig(name, course_spec, loops, seeds, root_seed, thr, keep, source, regimes, estimators,
+                       description, None if path is None else str(path), text, course_info)
+
+
+def _is_builtin(spec: str) -> bool:
+    return spec in BUILTIN_COURSES
+
+
+def load_sweep(path, course: str | None = None, data: str | None = None) -> SweepConfig:
+    """Read and validate a sweep TOML file (ConfigError names the file and the key)."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except UnicodeDecodeError:
+        raise _err("not a UTF-8 text file", path, None) from None
+    try:
+        doc = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise _err(f"not valid TOML: {e}", path, None) from None
+    return parse_sweep(doc, path, text, course, data)

@@ -1,0 +1,128 @@
+"""What a worker runs: making one trial's log, and one estimator config on one trial's log.
+
+Jobs are frozen dataclasses of plain values, so they pickle for process pools and dask; the task
+functions are top-level and write their own files into the sweep directory (atomically), returning a
+small summary to the orchestrator.
+"""
+
+from __future__ import annotations
+
+import time
+import traceback
+from dataclasses import dataclass
+from pathlib import Path
+
+from datasets import load_course, load_log, save_estimate, save_log
+from validation.judge.metrics import compute_metrics
+from validation.schema import failed_row
+
+from .config import RegimeSpec
+from .plan import rng_from
+from .store import Store
+
+
+@dataclass(frozen=True)
+class LogJob:
+    """Make (simulate, or load from real data) the log of one trial and write it to ``log_path``."""
+
+    log_id: str
+    log_path: str
+    kind: str  # "simulated" | "mrclam"
+    # simulated
+    seed: dict | None = None
+    course: str | None = None
+    course_digest: str | None = None
+    regime: RegimeSpec | None = None
+    loops: int = 1
+    # mrclam
+    data: str | None = None
+    robot: int | None = None
+    start: float = 0.0
+    duration: float | None = None
+
+
+@dataclass(frozen=True)
+class EstimatorJob:
+    """Run one estimator config on one trial's log, score it, write the result file (and estimate)."""
+
+    root: str
+    task_id: str
+    log_id: str
+    sweep_hash: str
+    params: dict
+    seed: dict
+    divergence_threshold: float
+    keep_estimate: bool
+    row: dict  # the task's identification columns (see validation.sweep.run)
+
+
+_DRIVES: dict = {}  # per process: the noise-free drive of the course last simulated (same for every trial)
+
+
+def _course_and_drive(spec: str, digest: str | None, loops: int):
+    from datasets import Vehicle
+    from datasets.simulator import drive
+
+    key = (spec, digest, loops)
+    if key not in _DRIVES:
+        _DRIVES.clear()
+        course = load_course(spec)
+        _DRIVES[key] = (course, drive(course, loops, Vehicle()))
+    course, (tc, tp) = _DRIVES[key]
+    return course, (tc.copy(), tp.copy())
+
+
+def make_log_task(job: LogJob) -> dict:
+    """Simulate (or load, for real data) one trial's log and write it atomically."""
+    t0 = time.perf_counter()
+    path = Path(job.log_path)
+    if path.exists():
+        return {"log_id": job.log_id, "time_s": 0.0, "skipped": True}
+    if job.kind == "mrclam":
+        from datasets.mrclam import load_mrclam
+
+        log = load_mrclam(job.data, job.robot, start=job.start, duration=job.duration)
+    else:
+        from datasets import simulate
+
+        course, trajectory = _course_and_drive(job.course, job.course_digest, job.loops)
+        log = simulate(course, job.regime.regime(), loops=job.loops, rng=rng_from(job.seed), seed=job.seed,
+                       trajectory=trajectory)
+    save_log(log, path)
+    return {"log_id": job.log_id, "time_s": time.perf_counter() - t0, "skipped": False}
+
+
+def estimator_task(job: EstimatorJob) -> dict:
+    """Run one estimator config on one trial's log; write its result file (and estimate) atomically."""
+    from validation.runner import run_estimator
+
+    t0 = time.perf_counter()
+    store = Store(job.root)
+    row = dict(job.row)
+    series = None
+    est_time = 0.0
+    t1 = None
+    try:
+        log = load_log(store.log_path(job.log_id))
+        row["log_sha256"] = log.sha256
+        t1 = time.perf_counter()
+        est = run_estimator(row["estimator"], job.params, log, rng_from(job.seed), seed=job.seed)
+        est_time = time.perf_counter() - t1
+        t1 = None
+        m = compute_metrics(log, est, job.divergence_threshold)
+        row.update(m.scalars)
+        row.update(status="ok", error=None, wall_time_s=float(est.wall_time_s), n_resamples=int(est.n_resamples))
+        series = m.series
+        if job.keep_estimate:
+            save_estimate(est, store.estimate_path(job.task_id))
+    except Exception as e:  # noqa: BLE001 - a failing estimator is recorded, the sweep goes on
+        if t1 is not None:  # the estimator itself raised: its time is still estimator time
+            est_time = time.perf_counter() - t1
+        tb = traceback.format_exception(type(e), e, e.__traceback__)
+        row = failed_row(row, f"{type(e).__name__}: {e}\n{''.join(tb[-6:])}".strip(),
+                         log_sha256=row.get("log_sha256"))
+        series = None
+    row["task_time_s"] = time.perf_counter() - t0
+    store.write_result(job.task_id, job.sweep_hash, row, series)
+    return {"task_id": job.task_id, "status": row["status"], "est_time_s": est_time,
+            "task_time_s": row["task_time_s"]}
