@@ -13,7 +13,8 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from datasets import ConfigError, Estimate, Log
+from datasets import Estimate, Log
+from datasets.errors import require_positive
 
 
 @dataclass(frozen=True)
@@ -23,8 +24,7 @@ class DeadReckoning:
     q_scale: float = 1.0
 
     def __post_init__(self):
-        if not (np.isfinite(self.q_scale) and self.q_scale > 0):
-            raise ConfigError(f"must be a positive finite number, got {self.q_scale!r}", field="q_scale")
+        require_positive(self.q_scale, "q_scale")
 
     def run(self, log: Log, rng: np.random.Generator | None = None) -> Estimate:
         t0 = time.perf_counter()

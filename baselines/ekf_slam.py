@@ -24,7 +24,6 @@ The start pose is known exactly (``P = 0`` at step 0).
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import asdict, dataclass
 
@@ -41,6 +40,7 @@ from datasets import (
     observe_jacobians,
     wrap_angle,
 )
+from datasets.errors import require_positive
 from datasets.se2 import compose, compose_jacobians, integrate, integrate_segments, is_equivariant, rot_block
 
 from .odometry import epoch_bounds
@@ -147,23 +147,25 @@ class SlamEKF(ExtendedKalmanFilter):
         P[n:, :n] = Pmx
         P[:n, n:] = Pmx.T
         P[n:, n:] = Gv @ self.P[:3, :3] @ Gv.T + Gz @ self.R @ Gz.T
-        self.x = np.concatenate([self.x, m])
+        self._grow_state(np.concatenate([self.x, m]), P)
+        self.slot[landmark_id] = n
+
+    def _grow_state(self, x, P) -> None:
+        """Adopt a state of another size. filterpy's ``ExtendedKalmanFilter`` sizes its work matrices at
+        construction (``dim_x``, the identity ``_I``, ``F``, ``Q``, the gain ``K``, the prior/posterior
+        copies); this is the one place that resizes them to ``x``."""
+        n = x.shape[0]
+        self.x = x
         self.P = P
-        self.dim_x = n + 2
-        self._I = np.eye(n + 2)
-        self.F = np.eye(n + 2)
-        self.Q = np.zeros((n + 2, n + 2))
-        self.K = np.zeros((n + 2, 2))
+        self.dim_x = n
+        self._I = np.eye(n)
+        self.F = np.eye(n)
+        self.Q = np.zeros((n, n))
+        self.K = np.zeros((n, self.dim_z))
         self.x_post = self.x.copy()
         self.P_post = self.P.copy()
         self.x_prior = self.x.copy()
         self.P_prior = self.P.copy()
-        self.slot[landmark_id] = n
-
-
-def _positive(name, value):
-    if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
-        raise ConfigError(f"must be a positive finite number, got {value!r}", field=name)
 
 
 @dataclass(frozen=True)
@@ -182,8 +184,8 @@ class EKFSLAM:
     composed_prediction: bool = True
 
     def __post_init__(self):
-        _positive("sensor_noise_scale", self.sensor_noise_scale)
-        _positive("motion_noise_scale", self.motion_noise_scale)
+        require_positive(self.sensor_noise_scale, "sensor_noise_scale")
+        require_positive(self.motion_noise_scale, "motion_noise_scale")
         if not isinstance(self.composed_prediction, bool):
             raise ConfigError(f"must be true or false, got {self.composed_prediction!r}", field="composed_prediction")
 

@@ -18,30 +18,21 @@ The factor graph (one per log):
   (bearing, range)).
 
 ``smoother``: initial values from dead reckoning and first-sighting landmark positions, LM to
-convergence, marginals from ``gtsam.Marginals``. LM only finds the minimum of the basin it starts in;
-on long real logs dead reckoning starts it in the wrong one (MRCLAM Dataset 6 robot 1, 760 s: graph
-error 271 695, ATE 2.36 m, against 1 936 and 0.214 m at the minimum iSAM2's solution leads to).
+convergence, marginals from ``gtsam.Marginals``. LM only finds the minimum of the basin it starts in,
+and on long real logs dead reckoning can start it in the wrong one.
 **Second start.** The converged solution is judged by ``chi2_per_dof = 2 error / (residual dims -
-unknowns)``: ~1 for a consistent model at its minimum (standard deviation sqrt(2 / dof), < 0.02 on
-any log here), 0.95-1.02 on the ci profile's simulated logs; on MRCLAM (model mismatch) 1.3-2.6 at
-the best minimum found for robots 1, 2 and 4, 7.5 and 12 for robots 3 and 5, whose gross bearing
-errors (105 and 91 beyond 5 sigma) dominate the plain cost, 0.95-2.4 on all five with Huber; a trapped
-solution is far above (plain: robot 1 179, robot 3 560, robot 5 14; Huber: robot 3 43).
-Rule: if ``chi2_per_dof > restart_chi2`` (default 3; 0 = always), LM is run again over the same graph
-from a second start, and the solution with the lower final graph error is kept (the MAP estimate is
-the lowest-error one; a trapped solution is a higher local minimum). The rule only catches gross
-traps: on simulated very_high_motion logs dead reckoning sometimes ends in a local minimum that is
-statistically plausible (ci trial 3: error 1435.03, chi2/dof 0.95, ATE 22.4 m; the EKF start finds
-1434.70, ATE 11.4 m); ``restart_chi2 = 0`` always makes the second start (about twice the cost). The
-info records ``start`` (which won), ``dead_reckoning_final_error`` and ``restart_final_error``.
-Second starts (``restart``): ``"ekf"`` (default), EKF-SLAM's filtered poses and final landmark means
-(:class:`baselines.ekf_slam.EKFSLAM` over the same log, ~1-10 s on MRCLAM); ``"incremental"``, the
-graph grown ``restart_window`` epochs at a time, each window's LM seeded by the previous solution
-extended with dead reckoning (same minima on robots 1 and 3 or worse - robot 3: error 36 249 vs the
-EKF start's 32 304 - at 5-8x the cost); ``"none"``. iSAM2 as a start was not used: it reaches the
-same minimum on robot 1 but takes minutes (256 s on robot 3) where the EKF takes seconds. Forcing the
-second start on the robots under the threshold (2 and 4; 2 and 5 with Huber) finds the same minimum
-(errors equal to 1e-9 relative), so the threshold loses nothing there.
+unknowns)``: about 1 for a consistent model at its minimum (standard deviation sqrt(2 / dof)); a
+trapped solution lies far above. Rule: if ``chi2_per_dof > restart_chi2`` (default 3; 0 = always), LM
+is run again over the same graph from a second start, and the solution with the lower final graph
+error is kept (the MAP estimate is the lowest-error one; a trapped solution is a higher local
+minimum). The rule only catches gross traps (a statistically plausible local minimum passes it);
+``restart_chi2 = 0`` always makes the second start (about twice the cost). The info records ``start``
+(which won), ``dead_reckoning_final_error`` and ``restart_final_error``. Second starts (``restart``):
+``"ekf"`` (default), EKF-SLAM's filtered poses and final landmark means
+(:class:`baselines.ekf_slam.EKFSLAM` over the same log); ``"incremental"``, the graph grown
+``restart_window`` epochs at a time, each window's LM seeded by the previous solution extended with
+dead reckoning; ``"none"``. The measurements behind these choices (MRCLAM Dataset 6 per robot, the ci
+profile's logs) are in ``docs/measurements.md``.
 
 **Robust loss** (``robust`` = "huber" | "cauchy", ``robust_k`` in whitened units, both estimators):
 each bearing-range factor's Gaussian noise wrapped in ``gtsam.noiseModel.Robust`` with GTSAM's
@@ -63,14 +54,12 @@ converted from GTSAM's body-frame tangent space to the world-frame (x, y, phi) o
 Observations at (numerically) zero range are not used and counted in the info (a zero range has no
 bearing). If ``gtsam.Marginals`` finds the system indeterminate, the smoother keeps its solution and
 reports non-finite covariances (the metrics count that as diverged) with the error in the info. Each
-odometry covariance's eigenvalues are capped at a ratio ``odometry_max_condition`` (default 1e3;
-an 8-step segment spans ~5 decades because the lateral offset is nearly fixed by the heading change,
-and iSAM2's incremental Cholesky then throws "indeterminate linear system" on webmap); the batch
-smoother uses the same factors. iSAM2 retries with QR factorisation if Cholesky still fails.
+odometry covariance's eigenvalues are capped at a ratio ``odometry_max_condition`` (default 1e3: a
+short segment's covariance is nearly singular, since the lateral offset is nearly fixed by the heading
+change, and iSAM2's incremental Cholesky then fails); the batch smoother uses the same factors. iSAM2 retries with QR factorisation if Cholesky still fails.
 
 Marginals in iSAM2: ``ISAM2.marginalCovariance`` of the newest pose is cheap (it sits at the root of
-the Bayes tree; ~0.1 s for 2 400 epochs of webmap), so it is called at every epoch; most of iSAM2's
-time goes into the updates and ``calculateEstimate``.
+the Bayes tree), so it is called at every epoch.
 
 A landmark seen fewer than ``min_sightings`` times is left out of the graph (one range-bearing
 sighting determines a landmark but carries no information about the poses, so leaving it out does
@@ -86,27 +75,16 @@ from dataclasses import asdict, dataclass
 
 import gtsam
 import numpy as np
+from gtsam.symbol_shorthand import L, X  # pose x_i at epoch i, landmark l_j (index into the log's ids)
 
 from datasets import ConfigError, Estimate, Log, inverse_observe
+from datasets.errors import require_positive
 from datasets.se2 import body_to_world, integrate_segments, world_to_body
 
 from .ekf_slam import EKFSLAM
 from .odometry import epoch_bounds, floor_covariance
 
 MIN_RANGE = 1e-6  # m: observations at a smaller range are not used (their bearing is undefined)
-
-
-def X(i: int) -> int:
-    return gtsam.symbol("x", int(i))
-
-
-def L(j: int) -> int:
-    return gtsam.symbol("l", int(j))
-
-
-def _positive(name, value):
-    if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
-        raise ConfigError(f"must be a positive finite number, got {value!r}", field=name)
 
 
 @dataclass
@@ -125,6 +103,21 @@ class _Problem:
     rb_noise: object  # bearing-range noise model
     prior_noise: object
     start: np.ndarray  # (3,)
+
+    # The graph's three stages, as GTSAM's examples keep them apart; every graph of this module (the
+    # batch smoother's, the incremental second start's, iSAM2's per-epoch updates) is built from them.
+    def prior_factor(self):
+        """The tight prior on the known start pose x_0."""
+        return gtsam.PriorFactorPose2(X(0), _pose2(self.start), self.prior_noise)
+
+    def odometry_factor(self, i: int):
+        """The between factor x_i -> x_{i+1} (the integrated controls between epochs i and i+1)."""
+        return gtsam.BetweenFactorPose2(X(i), X(i + 1), _pose2(self.delta[i]), self.odo_noise[i])
+
+    def sighting_factor(self, o: int):
+        """The bearing-range factor of observation o (GTSAM orders the measurement bearing, range)."""
+        return gtsam.BearingRangeFactor2D(X(self.obs_epoch[o]), L(self.obs_lm[o]), gtsam.Rot2(float(self.z[o, 1])),
+                                          float(self.z[o, 0]), self.rb_noise)
 
 
 ROBUST = ("none", "huber", "cauchy")
@@ -181,11 +174,6 @@ def _pose_array(p: gtsam.Pose2) -> np.ndarray:
     return np.array([p.x(), p.y(), p.theta()])
 
 
-def _br_factor(prob: _Problem, o: int):
-    return gtsam.BearingRangeFactor2D(X(prob.obs_epoch[o]), L(prob.obs_lm[o]), gtsam.Rot2(float(prob.z[o, 1])),
-                                      float(prob.z[o, 0]), prob.rb_noise)
-
-
 def _left_out_info(log: Log, prob: _Problem, min_sightings: int) -> dict:
     seen = prob.counts > 0
     out = seen & ~prob.used
@@ -219,8 +207,8 @@ def _estimate(name, cfg, log, pose_mean, pose_cov, ids, lm_mean, lm_cov, wall, i
 
 
 def _check_common(cfg):
-    _positive("prior_sigma", cfg.prior_sigma)
-    _positive("floor_sigma", cfg.floor_sigma)
+    require_positive(cfg.prior_sigma, "prior_sigma")
+    require_positive(cfg.floor_sigma, "floor_sigma")
     c = cfg.odometry_max_condition
     if not (isinstance(c, int | float) and math.isfinite(c) and (c == 0 or c >= 1)):
         raise ConfigError(f"must be 0 (no cap) or a finite number >= 1, got {c!r}", field="odometry_max_condition")
@@ -228,7 +216,7 @@ def _check_common(cfg):
         raise ConfigError(f"must be an integer >= 1, got {cfg.min_sightings!r}", field="min_sightings")
     if cfg.robust not in ROBUST:
         raise ConfigError(f"must be one of {', '.join(ROBUST)}, got {cfg.robust!r}", field="robust")
-    _positive("robust_k", cfg.robust_k)
+    require_positive(cfg.robust_k, "robust_k")
 
 
 @dataclass(frozen=True)
@@ -245,7 +233,7 @@ class Smoother:
     lambda_initial: float = 1e-5
     lambda_upper_bound: float = 1e5
     # Marquardt's scaling of the damping by the Hessian diagonal: without it LM stalls at the lambda
-    # bound far from the minimum when dead reckoning is poor (MRCLAM robot 2: error 1.5e5 vs 8.4e3)
+    # bound far from the minimum when dead reckoning is poor (docs/measurements.md)
     diagonal_damping: bool = True
     optimizer: str = "lm"  # "lm" (Levenberg-Marquardt) or "dogleg" (Powell's dogleg; often fewer iterations)
     # second start when the first converged solution is implausible (chi2 per dof > restart_chi2; 0: always):
@@ -272,7 +260,7 @@ class Smoother:
         if not (isinstance(self.restart_window, int) and self.restart_window >= 1):
             raise ConfigError(f"must be an integer >= 1, got {self.restart_window!r}", field="restart_window")
         for name in ("relative_error_tol", "absolute_error_tol", "lambda_initial", "lambda_upper_bound"):
-            _positive(name, getattr(self, name))
+            require_positive(getattr(self, name), name)
 
     def _problem(self, log: Log) -> _Problem:
         return _build(log, self.prior_sigma, self.min_sightings, self.floor_sigma, self.odometry_max_condition or None,
@@ -283,13 +271,13 @@ class Smoother:
         prob = self._problem(log)
         graph = gtsam.NonlinearFactorGraph()
         values = gtsam.Values()
-        graph.add(gtsam.PriorFactorPose2(X(0), _pose2(prob.start), prob.prior_noise))
+        graph.add(prob.prior_factor())
         pose = _pose2(prob.start)
         values.insert(X(0), pose)
         dr = [prob.start.copy()]
         for i, d in enumerate(prob.delta):
             rel = _pose2(d)
-            graph.add(gtsam.BetweenFactorPose2(X(i), X(i + 1), rel, prob.odo_noise[i]))
+            graph.add(prob.odometry_factor(i))
             pose = pose.compose(rel)
             values.insert(X(i + 1), pose)
             dr.append(_pose_array(pose))
@@ -299,7 +287,7 @@ class Smoother:
             j = int(prob.obs_lm[o])
             if not prob.used[j]:
                 continue
-            graph.add(_br_factor(prob, o))
+            graph.add(prob.sighting_factor(o))
             if j not in first:
                 first[j] = o
                 values.insert(L(j), inverse_observe(dr[prob.obs_epoch[o]], prob.z[o]))
@@ -344,7 +332,7 @@ class Smoother:
         K = len(prob.epochs)
         graph = gtsam.NonlinearFactorGraph()
         values = gtsam.Values()
-        graph.add(gtsam.PriorFactorPose2(X(0), _pose2(prob.start), prob.prior_noise))
+        graph.add(prob.prior_factor())
         values.insert(X(0), _pose2(prob.start))
         o = 0
         n_obs = len(prob.obs_lm)
@@ -355,13 +343,13 @@ class Smoother:
             pose = values.atPose2(X(last))
             for i in range(last, stop - 1):
                 rel = _pose2(prob.delta[i])
-                graph.add(gtsam.BetweenFactorPose2(X(i), X(i + 1), rel, prob.odo_noise[i]))
+                graph.add(prob.odometry_factor(i))
                 pose = pose.compose(rel)
                 values.insert(X(i + 1), pose)
             while o < n_obs and prob.obs_epoch[o] < stop:
                 j = int(prob.obs_lm[o])
                 if prob.used[j]:
-                    graph.add(_br_factor(prob, o))
+                    graph.add(prob.sighting_factor(o))
                     if not values.exists(L(j)):
                         p = _pose_array(values.atPose2(X(int(prob.obs_epoch[o]))))
                         values.insert(L(j), inverse_observe(p, prob.z[o]))
@@ -444,7 +432,7 @@ class ISAM2Smoother:
 
     def __post_init__(self):
         _check_common(self)
-        _positive("relinearize_threshold", self.relinearize_threshold)
+        require_positive(self.relinearize_threshold, "relinearize_threshold")
         if not (isinstance(self.relinearize_skip, int) and self.relinearize_skip >= 1):
             raise ConfigError(f"must be an integer >= 1, got {self.relinearize_skip!r}", field="relinearize_skip")
         if not (isinstance(self.extra_updates, int) and self.extra_updates >= 0):
@@ -485,23 +473,23 @@ class ISAM2Smoother:
             values = gtsam.Values()
             if i == 0:
                 pose = _pose2(prob.start)
-                graph.add(gtsam.PriorFactorPose2(X(0), pose, prob.prior_noise))
+                graph.add(prob.prior_factor())
             else:
                 rel = _pose2(prob.delta[i - 1])
-                graph.add(gtsam.BetweenFactorPose2(X(i - 1), X(i), rel, prob.odo_noise[i - 1]))
+                graph.add(prob.odometry_factor(i - 1))
                 pose = prev.compose(rel)
             values.insert(X(i), pose)
             p_arr = _pose_array(pose)
             for o in obs_by_epoch[i]:
                 j = int(prob.obs_lm[o])
                 if in_graph[j]:
-                    graph.add(_br_factor(prob, o))
+                    graph.add(prob.sighting_factor(o))
                     continue
                 pending.setdefault(j, []).append(int(o))
                 if len(pending[j]) >= self.min_sightings:
                     values.insert(L(j), inverse_observe(p_arr, prob.z[o]))
                     for oo in pending.pop(j):
-                        graph.add(_br_factor(prob, oo))
+                        graph.add(prob.sighting_factor(oo))
                     in_graph[j] = True
             isam.update(graph, values)
             for _ in range(self.extra_updates):

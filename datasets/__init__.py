@@ -1,6 +1,6 @@
 """The world and the data contracts of fastslam-bench.
 
-Imports nothing of the rest of the project. See ``shared/DESIGN.md`` section 3 and the README.
+Imports nothing of the rest of the project. See ``docs/architecture.md`` ("The world") and the README.
 """
 
 from .angles import circular_mean, wrap_angle

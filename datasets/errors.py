@@ -55,3 +55,20 @@ class DataFormatError(_LocatedError):
 
 class ConfigError(_LocatedError):
     """A configuration (sweep TOML, profile, command-line option) that is wrong."""
+
+
+def require_positive(value, field: str, *, path=None, allow_zero: bool = False, allow_none: bool = False,
+                     error: type[_LocatedError] = ConfigError):
+    """``value`` as a float if it is a finite number > 0 (>= 0 with ``allow_zero``; None passes with
+    ``allow_none``), else ``error`` naming the field (and file). Booleans are not numbers here."""
+    import math
+
+    if value is None and allow_none:
+        return None
+    ok = (not isinstance(value, bool) and isinstance(value, int | float)
+          or type(value).__module__ == "numpy" and hasattr(value, "dtype") and value.dtype.kind in "iuf")
+    ok = ok and math.isfinite(value) and (value > 0 or (allow_zero and value == 0))
+    if not ok:
+        kind = "non-negative" if allow_zero else "positive"
+        raise error(f"must be a {kind} finite number, got {value!r}", path=path, field=field)
+    return float(value)

@@ -36,7 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import LogFormatError
+from .errors import LogFormatError, require_positive
 from .files import parse_json_header, read_npz, write_npz_atomic
 from .models import MOTION_MODELS, MotionModel, motion_model_from_header
 from .world import Noise
@@ -188,12 +188,7 @@ def _fail(msg, path, field, record=None):
 
 
 def _positive(d, key, path, prefix, allow_zero=False):
-    v = d.get(key)
-    ok = isinstance(v, int | float) and not isinstance(v, bool) and np.isfinite(v) and v >= 0
-    if not ok or (v == 0 and not allow_zero):
-        _fail(f"must be a {'non-negative' if allow_zero else 'positive'} finite number, got {v!r}", path,
-              f"{prefix}.{key}")
-    return float(v)
+    return require_positive(d.get(key), f"{prefix}.{key}", path=path, allow_zero=allow_zero, error=LogFormatError)
 
 
 def validate_header(header, path=None) -> dict:

@@ -23,10 +23,9 @@ time earlier than the row before, a duplicate subject or barcode, a negative ran
 * **Scans.** A scan every ``observe_every`` steps (default 5: 0.1 s, 10 Hz, above the camera's
   ~4 Hz frame rate). Each kept measurement goes to the nearest scan step (ties up) — the contract's
   obs_step must be a scan step — unchanged: the snapping error (at most 0.05 s) is below the data's
-  own noise (pooled bearing sigma 0.0085 rad at the scan step, 0.0083 at the measurement's own time).
-  With ``compensate=True`` its range and bearing are instead moved to the scan time with the robot's
-  motion over that interval integrated from the logged odometry (the estimators' own information);
-  on Dataset 6 that does not help (0.0088 rad), so it is off by default. Several measurements of one
+  own noise (docs/measurements.md). With ``compensate=True`` its range and bearing are instead moved
+  to the scan time with the robot's motion over that interval integrated from the logged odometry
+  (the estimators' own information); on Dataset 6 that does not help, so it is off by default. Several measurements of one
   landmark may share a scan.
 * **Data association.** Measurement barcodes map to subjects through ``Barcodes.dat``; landmarks are
   the subjects of ``Landmark_Groundtruth.dat`` (ids = subject numbers, 6..20 in MRCLAM). Measurements
@@ -34,10 +33,7 @@ time earlier than the row before, a duplicate subject or barcode, a negative ran
   that is neither a robot nor in the landmark file) are dropped and counted in
   ``header["mrclam"]``, over the whole measurement file: ``measurements`` = ``kept`` +
   ``dropped_robot`` + ``dropped_unknown_barcode`` + ``outside_window`` (landmark measurements
-  outside the log's time window). Dataset 6, whole records: 1 534 / 3 239 / 4 348 / 2 023 / 4 239
-  measurements kept for robots 1..5; 407 / 792 / 1 277 / 373 / 1 139 of robots; 1 / 0 / 2 / 3 / 0
-  unknown barcodes. (Robot 1's Vicon record ends 128 s before its odometry: its log is 760 s long,
-  the others 884-887 s.)
+  outside the log's time window; the Dataset 6 counts are in docs/measurements.md).
 * **Gross errors** stay in the log (the estimators get what the sensor gave: Dataset 6 has a few
   bearings off by up to 3 rad, probably misread barcodes, and ranges off by up to 3 m); their
   number beyond 5 robust sigmas of this log's residuals is ``header["mrclam"]["outliers_5sigma"]``.
@@ -59,10 +55,9 @@ time earlier than the row before, a duplicate subject or barcode, a negative ran
   consecutive 1 s windows (50 steps; summing makes Vicon's jitter telescope, and the window keeps
   the odometry's short-term correlation), scaled by sqrt(window) to a per-step sigma. Every sigma is
   the robust MAD x 1.4826 about the median; the medians (biases) are recorded in the header too.
-  The odometry error is not white: the same estimate from 0.2 / 0.5 / 1 / 2 / 5 s windows gives
-  sigma_v 0.025 / 0.037 / 0.054 / 0.083 / 0.115 m/s and sigma_omega 0.098 / 0.101 / 0.111 / 0.134 /
-  0.175 rad/s per step (per-step differencing: 0.024, 0.103); 1 s is the documented compromise
-  (landmark sightings come every ~0.24 s while seen, with gaps of seconds between).
+  The odometry error is not white (the estimate grows with the window; docs/measurements.md has the
+  figures per window): 1 s is the documented compromise (landmark sightings come every ~0.24 s while
+  seen, with gaps of seconds between).
 
 Header: ``course`` = "<directory name>/Robot<i>", vehicle ``{"model": "unicycle", "dt": dt}`` with
 the bicycle fields null, sensor ``max_range`` = the largest range measured by the robot (whole file
@@ -80,7 +75,7 @@ from pathlib import Path
 import numpy as np
 
 from .angles import wrap_angle
-from .errors import ConfigError, DataFormatError
+from .errors import ConfigError, DataFormatError, require_positive
 from .logfile import LOG_SCHEMA, LOG_VERSION, Log, validate_log
 from .models import observe
 from .version import package_version
@@ -303,15 +298,6 @@ def _noise_arg(noise, field) -> Noise | None:
     raise ConfigError(f"must be a Noise or a dict of sigma_v, sigma_g, sigma_r, sigma_b, got {noise!r}", field=field)
 
 
-def _positive_finite(value, field, allow_none=False):
-    if value is None and allow_none:
-        return None
-    if isinstance(value, bool) or not isinstance(value, int | float | np.floating | np.integer) or \
-            not math.isfinite(value) or value <= 0:
-        raise ConfigError(f"must be a positive finite number, got {value!r}", field=field)
-    return float(value)
-
-
 def load_mrclam(
     data_dir,
     robot: int,
@@ -337,7 +323,7 @@ def load_mrclam(
     """
     data_dir = Path(data_dir)
     robot = _robot_number(robot)
-    dt = _positive_finite(dt, "dt")
+    dt = require_positive(dt, "dt")
     if isinstance(observe_every, bool) or not isinstance(observe_every, int | np.integer) or observe_every < 1:
         raise ConfigError(f"must be a positive integer, got {observe_every!r}", field="observe_every")
     observe_every = int(observe_every)
@@ -345,14 +331,14 @@ def load_mrclam(
             not math.isfinite(start) or start < 0:
         raise ConfigError(f"must be a non-negative number of seconds, got {start!r}", field="start")
     start = float(start)
-    duration = _positive_finite(duration, "duration", allow_none=True)
-    inflation = _positive_finite(inflation, "inflation")
+    duration = require_positive(duration, "duration", allow_none=True)
+    inflation = require_positive(inflation, "inflation")
     base = _noise_arg(assumed_noise, "assumed_noise")
     if base is None:  # the defaults are per 0.02 s step: white-noise equivalent for another step
         f = math.sqrt(DEFAULT_DT / dt)
         base = Noise(DATASET6_NOISE.sigma_v * f, DATASET6_NOISE.sigma_g * f, DATASET6_NOISE.sigma_r,
                      DATASET6_NOISE.sigma_b)
-    over = {k: _positive_finite(v, k) for k, v in
+    over = {k: require_positive(v, k) for k, v in
             (("sigma_v", sigma_v), ("sigma_g", sigma_g), ("sigma_r", sigma_r), ("sigma_b", sigma_b)) if v is not None}
     assumed = Noise(**{**base.as_dict(), **over}).scaled(inflation, inflation)
 

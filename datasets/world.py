@@ -11,7 +11,7 @@ from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
 
-from .errors import ConfigError
+from .errors import ConfigError, require_positive
 from .models import BicycleModel
 
 
@@ -134,8 +134,7 @@ def make_regime(
 ) -> Regime:
     """A regime from scale factors of the nominal noise; ``inflation`` scales the assumed sigmas."""
     for key, val in (("motion_scale", motion_scale), ("sensor_scale", sensor_scale), ("inflation", inflation)):
-        if not (isinstance(val, int | float) and math.isfinite(val) and val > 0):
-            raise ConfigError(f"must be a positive finite number, got {val!r}", field=key)
+        require_positive(val, key)
     true = base.scaled(motion_scale, sensor_scale)
     assumed = true.scaled(inflation, inflation)
     if name is None:

@@ -9,7 +9,7 @@ import numpy as np
 from datasets import load_log, save_estimate
 from datasets.errors import ConfigError
 
-from ..registry import ESTIMATORS
+from ..registry import ESTIMATORS, estimator_class
 from ..runner import final_position_error, run_estimator
 
 # command-line option -> estimator config field
@@ -28,15 +28,39 @@ def register(sub):
     p.add_argument("log", help="log file (.npz)")
     p.add_argument("-o", "--output", required=True, help="estimate file to write (.npz)")
     p.add_argument("--seed", type=int, default=0, help="seed of the estimator's random stream (default 0)")
-    p.add_argument("--particles", type=int, help="FastSLAM: number of particles (default 100)")
-    p.add_argument("--resampler", choices=["systematic", "stratified", "residual", "multinomial"],
-                   help="FastSLAM: resampling scheme (default systematic)")
+    fs1, fs2 = _defaults("fastslam1"), _defaults("fastslam2")
+    p.add_argument("--particles", type=int, help=f"FastSLAM: number of particles (default {fs1.get('n_particles')})")
+    p.add_argument("--resampler", choices=_resamplers(),
+                   help=f"FastSLAM: resampling scheme (default {fs1.get('resampler')})")
     p.add_argument("--resample-threshold", type=float,
-                   help="FastSLAM: resample when Neff < F x particles (default 0.75)")
-    p.add_argument("--weighting", choices=["marginal", "ratio"], help="FastSLAM 2.0 importance weighting")
+                   help=f"FastSLAM: resample when Neff < F x particles (default {fs1.get('resample_threshold')})")
+    p.add_argument("--weighting", choices=_weightings(),
+                   help=f"FastSLAM 2.0 importance weighting (default {fs2.get('weighting')})")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="any other config field of the estimator (value parsed as JSON, else a string)")
     p.set_defaults(func=run)
+
+
+def _defaults(name: str) -> dict:
+    """The config fields' defaults of estimator ``name`` (read from its dataclass, never restated)."""
+    import dataclasses
+
+    try:
+        return {f.name: f.default for f in dataclasses.fields(estimator_class(name))}
+    except ConfigError:  # the estimator is not available in this build: no default to show
+        return {}
+
+
+def _resamplers() -> list[str]:
+    from fastslam.resampling import RESAMPLERS
+
+    return list(RESAMPLERS)
+
+
+def _weightings() -> list[str]:
+    from fastslam.fastslam2 import WEIGHTINGS
+
+    return list(WEIGHTINGS)
 
 
 def parse_sets(items) -> dict:

@@ -16,7 +16,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from datasets import BUILTIN_COURSES, REGIMES, get_regime, load_course, make_regime
-from datasets.errors import BenchError, ConfigError
+from datasets.errors import BenchError, ConfigError, require_positive
 from datasets.logfile import canonical_json
 from validation.judge.metrics import DEFAULT_DIVERGENCE_THRESHOLD
 from validation.registry import ESTIMATORS, config_hash, estimator_config, make_estimator
@@ -136,10 +136,7 @@ def _int(d, key, path, prefix="", default=None, minimum=None):
 
 
 def _pos_float(d, key, path, prefix="", default=None):
-    v = d.get(key, default)
-    if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v) or v <= 0:
-        raise _err(f"must be a positive finite number, got {v!r}", path, prefix + key)
-    return float(v)
+    return require_positive(d.get(key, default), prefix + key, path=path)
 
 
 def _str(d, key, path, prefix="", default=None):
