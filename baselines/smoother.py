@@ -56,7 +56,8 @@ bearing). If ``gtsam.Marginals`` finds the system indeterminate, the smoother ke
 reports non-finite covariances (the metrics count that as diverged) with the error in the info. Each
 odometry covariance's eigenvalues are capped at a ratio ``odometry_max_condition`` (default 1e3: a
 short segment's covariance is nearly singular, since the lateral offset is nearly fixed by the heading
-change, and iSAM2's incremental Cholesky then fails); the batch smoother uses the same factors. iSAM2 retries with QR factorisation if Cholesky still fails.
+change, and iSAM2's incremental Cholesky then fails); the batch smoother uses the same factors.
+iSAM2 retries with QR factorisation if Cholesky still fails.
 
 Marginals in iSAM2: ``ISAM2.marginalCovariance`` of the newest pose is cheap (it sits at the root of
 the Bayes tree), so it is called at every epoch.
