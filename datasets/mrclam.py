@@ -26,8 +26,7 @@ time earlier than the row before, a duplicate subject or barcode, a negative ran
   own noise (docs/measurements.md). With ``compensate=True`` its range and bearing are instead moved
   to the scan time with the robot's motion over that interval integrated from the logged odometry
   (the estimators' own information); on Dataset 6 that does not help, so it is off by default.
-  Several measurements of one
-  landmark may share a scan.
+  Several measurements of one landmark may share a scan.
 * **Data association.** Measurement barcodes map to subjects through ``Barcodes.dat``; landmarks are
   the subjects of ``Landmark_Groundtruth.dat`` (ids = subject numbers, 6..20 in MRCLAM). Measurements
   of other robots (subjects 1..5) and of unknown barcodes (not in ``Barcodes.dat``, or of a subject
