@@ -116,12 +116,8 @@ def rotation(theta) -> np.ndarray:
 def rot_block(phi) -> np.ndarray:
     """J = blockdiag(R(phi), 1), shape (..., 3, 3)."""
     phi = np.asarray(phi, dtype=float)
-    c, s = np.cos(phi), np.sin(phi)
     J = np.zeros(phi.shape + (3, 3))
-    J[..., 0, 0] = c
-    J[..., 0, 1] = -s
-    J[..., 1, 0] = s
-    J[..., 1, 1] = c
+    J[..., :2, :2] = rotation(phi)
     J[..., 2, 2] = 1.0
     return J
 
