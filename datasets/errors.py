@@ -57,6 +57,10 @@ class ConfigError(_LocatedError):
     """A configuration (sweep TOML, profile, command-line option) that is wrong."""
 
 
+class DataFetchError(_LocatedError):
+    """A dataset of the catalogue that is unknown, absent, cannot be downloaded or fails its hash check."""
+
+
 def require_positive(value, field: str, *, path=None, allow_zero: bool = False, allow_none: bool = False,
                      error: type[_LocatedError] = ConfigError):
     """``value`` as a float if it is a finite number > 0 (>= 0 with ``allow_zero``; None passes with
