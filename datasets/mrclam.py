@@ -1,7 +1,7 @@
 """Loader for the UTIAS Multi-Robot Cooperative Localization and Mapping (MRCLAM) dataset.
 
 A dataset directory (e.g. ``MRCLAM_Dataset6``) holds ``Barcodes.dat`` (subject -> barcode),
-``Landmark_Groundtruth.dat`` (subject, x, y, sd x, sd y), and per robot i = 1..5
+``Landmark_Groundtruth.dat`` (subject, x, y, sd x, sd y), and per robot i
 ``Robot{i}_Odometry.dat`` (time, v, omega), ``Robot{i}_Measurement.dat`` (time, barcode, range,
 bearing) and ``Robot{i}_Groundtruth.dat`` (time, x, y, heading: Vicon). Lines starting with ``#`` and
 blank lines are skipped, columns are separated by whitespace, times are absolute seconds. Anything
@@ -27,10 +27,16 @@ time earlier than the row before, a duplicate subject or barcode, a negative ran
   to the scan time with the robot's motion over that interval integrated from the logged odometry
   (the estimators' own information); on Dataset 6 that does not help, so it is off by default.
   Several measurements of one landmark may share a scan.
+* **Datasets 1-9** share the format; what differs is read from the files, not fixed here: the robots
+  (robot numbers) are the subjects of ``Barcodes.dat`` that are not landmarks
+  (:func:`robot_subjects`; 1..5 in every MRCLAM dataset), those with files are
+  :func:`robots_in` (the default of :func:`estimate_noise`), the landmarks and their ids the
+  subjects of ``Landmark_Groundtruth.dat``. (Dataset 9 has barriers that
+  occlude measurements; the others differ in duration and landmark layout.)
 * **Data association.** Measurement barcodes map to subjects through ``Barcodes.dat``; landmarks are
   the subjects of ``Landmark_Groundtruth.dat`` (ids = subject numbers, 6..20 in MRCLAM). Measurements
-  of other robots (subjects 1..5) and of unknown barcodes (not in ``Barcodes.dat``, or of a subject
-  that is neither a robot nor in the landmark file) are dropped and counted in
+  of robots (the other subjects of ``Barcodes.dat``, 1..5 in MRCLAM) and of unknown barcodes (not in
+  ``Barcodes.dat``) are dropped and counted in
   ``header["mrclam"]``, over the whole measurement file: ``measurements`` = ``kept`` +
   ``dropped_robot`` + ``dropped_unknown_barcode`` + ``outside_window`` (landmark measurements
   outside the log's time window; the Dataset 6 counts are in docs/measurements.md).
@@ -42,11 +48,14 @@ time earlier than the row before, a duplicate subject or barcode, a negative ran
   controls of the ground truth: omega = heading change / dt, v = displacement along the mid-step
   heading / dt, so integrating them from ``true_poses[0]`` follows the true headings exactly and the
   positions up to Vicon's sideways jitter. The landmarks are the landmark file's positions.
-* **Noise.** ``assumed_noise`` (what the estimators use) defaults to :data:`DATASET6_NOISE`, estimated
-  by :func:`estimate_noise` over all five robots of Dataset 6 at full length with the default
-  step settings; it can be overridden (``assumed_noise=``, single ``sigma_*=``) or scaled
-  (``inflation=``). The control sigmas are per 0.02 s step; for another ``dt`` the default is
-  scaled by sqrt(0.02 / dt).
+* **Noise.** ``assumed_noise`` (what the estimators use) defaults to the dataset's estimate in
+  :data:`DATASET_NOISE` (the dataset number from the directory name ``MRCLAM_Dataset<N>``); only
+  Dataset 6 has been estimated (:data:`DATASET6_NOISE`, by :func:`estimate_noise` over all five
+  robots at full length with the default step settings), and the other datasets default to it,
+  recorded as such in ``header["mrclam"]["noise_default"]`` (estimate theirs with
+  :func:`estimate_noise` and add them to :data:`DATASET_NOISE`); it can be overridden
+  (``assumed_noise=``, single ``sigma_*=``) or scaled (``inflation=``). The control sigmas are per
+  0.02 s step; for another ``dt`` the default is scaled by sqrt(0.02 / dt).
   ``true_noise`` is the same estimate made on this log alone (the best knowledge of its noise; an
   entry with fewer than 20 residuals behind it is the assumed value instead).
   Estimation, against ground truth: measurement residuals (range, wrapped bearing) between the
@@ -69,6 +78,7 @@ and this log) rounded up to a metre, ``fov`` = twice the largest |bearing| round
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -86,7 +96,7 @@ DEFAULT_DT = 0.02
 DEFAULT_OBSERVE_EVERY = 5
 #: Window (s) over which control residuals are averaged by :func:`estimate_noise`.
 NOISE_WINDOW_S = 1.0
-#: Robot subjects of MRCLAM (measurements of them are dropped).
+#: Robot subjects of the MRCLAM datasets as published (the loader reads them from Barcodes.dat).
 ROBOT_SUBJECTS = (1, 2, 3, 4, 5)
 LOADER_VERSION = 1
 
@@ -96,6 +106,9 @@ LOADER_VERSION = 1
 #: equivalent). Pooled over 15 383 measurements and 4 301 one-second windows; the medians (biases)
 #: are +0.012 m range, -0.0014 rad bearing, +0.00003 m/s, +0.0014 rad/s.
 DATASET6_NOISE = Noise(sigma_v=0.05430, sigma_g=0.1111, sigma_r=0.1317, sigma_b=0.008534)
+#: Default assumed noise per MRCLAM dataset number (per 0.02 s control step); a dataset without an
+#: estimate here defaults to Dataset 6's.
+DATASET_NOISE = {6: DATASET6_NOISE}
 
 _FILES = {
     "odometry": ("Robot{robot}_Odometry.dat", 3, "time, v, omega"),
@@ -203,15 +216,53 @@ def read_landmarks(data_dir) -> tuple[np.ndarray, np.ndarray]:
     return ids[order], t.rows[order, 1:3].copy()
 
 
-def _robot_number(robot) -> int:
-    if isinstance(robot, bool) or not isinstance(robot, int | np.integer) or int(robot) not in ROBOT_SUBJECTS:
-        raise ConfigError(f"must be one of {list(ROBOT_SUBJECTS)}, got {robot!r}", field="robot")
+def robots_in(data_dir) -> tuple[int, ...]:
+    """The robot numbers of a dataset directory: those with a ``Robot<i>_Odometry.dat`` file."""
+    out = []
+    for p in Path(data_dir).glob("Robot*_Odometry.dat"):
+        m = re.fullmatch(r"Robot(\d+)_Odometry\.dat", p.name)
+        if m:
+            out.append(int(m.group(1)))
+    return tuple(sorted(out))
+
+
+def robot_subjects(barcodes: dict[int, int], landmark_ids) -> np.ndarray:
+    """The subjects of ``Barcodes.dat`` that are not landmarks: the robots (1..5 in MRCLAM)."""
+    lm = set(int(i) for i in landmark_ids)
+    return np.array(sorted(s for s in barcodes.values() if s not in lm), dtype=np.int64)
+
+
+def dataset_number(data_dir) -> int | None:
+    """N of a directory named ``MRCLAM_Dataset<N>`` (None for another name)."""
+    m = re.fullmatch(r"MRCLAM_Dataset(\d+)", Path(data_dir).resolve().name)
+    return int(m.group(1)) if m else None
+
+
+def default_noise(data_dir) -> tuple[Noise, str]:
+    """The dataset's default assumed noise (per 0.02 s step) and where it comes from."""
+    n = dataset_number(data_dir)
+    if n in DATASET_NOISE:
+        return DATASET_NOISE[n], f"estimated on MRCLAM Dataset {n}"
+    which = f"Dataset {n}" if n is not None else "this directory"
+    return DATASET6_NOISE, f"MRCLAM Dataset 6's estimate (none estimated for {which})"
+
+
+def _robot_number(robot, data_dir=None) -> int:
+    """Check a robot number: one of the dataset's robot subjects (Barcodes.dat's subjects that are not
+    landmarks; 1..5 in MRCLAM, and without a readable directory)."""
+    known = tuple(ROBOT_SUBJECTS)
+    if data_dir is not None and (Path(data_dir) / "Barcodes.dat").is_file() and \
+            (Path(data_dir) / "Landmark_Groundtruth.dat").is_file():
+        known = tuple(int(i) for i in robot_subjects(read_barcodes(data_dir), read_landmarks(data_dir)[0]))
+    if isinstance(robot, bool) or not isinstance(robot, int | np.integer) or int(robot) not in known:
+        raise ConfigError(f"must be one of {list(known)} (the robot subjects of the dataset), got {robot!r}",
+                          field="robot")
     return int(robot)
 
 
 def read_robot(data_dir, robot: int) -> dict[str, Table]:
     """A robot's odometry, measurement and ground-truth tables, each checked for time order."""
-    robot = _robot_number(robot)
+    robot = _robot_number(robot, data_dir)
     out = {}
     for key, (pattern, ncols, what) in _FILES.items():
         table = read_table(Path(data_dir) / pattern.format(robot=robot), ncols, what)
@@ -334,7 +385,7 @@ def load_mrclam(
     replacing single sigmas, then every sigma multiplied by ``inflation``.
     """
     data_dir = resolve_data_dir(data_dir)
-    robot = _robot_number(robot)
+    robot = _robot_number(robot, data_dir)
     dt = require_positive(dt, "dt")
     if isinstance(observe_every, bool) or not isinstance(observe_every, int | np.integer) or observe_every < 1:
         raise ConfigError(f"must be a positive integer, got {observe_every!r}", field="observe_every")
@@ -346,10 +397,11 @@ def load_mrclam(
     duration = require_positive(duration, "duration", allow_none=True)
     inflation = require_positive(inflation, "inflation")
     base = _noise_arg(assumed_noise, "assumed_noise")
+    noise_from = "given (assumed_noise)"
     if base is None:  # the defaults are per 0.02 s step: white-noise equivalent for another step
         f = math.sqrt(DEFAULT_DT / dt)
-        base = Noise(DATASET6_NOISE.sigma_v * f, DATASET6_NOISE.sigma_g * f, DATASET6_NOISE.sigma_r,
-                     DATASET6_NOISE.sigma_b)
+        d, noise_from = default_noise(data_dir)
+        base = Noise(d.sigma_v * f, d.sigma_g * f, d.sigma_r, d.sigma_b)
     over = {k: require_positive(v, k) for k, v in
             (("sigma_v", sigma_v), ("sigma_g", sigma_g), ("sigma_r", sigma_r), ("sigma_b", sigma_b)) if v is not None}
     assumed = Noise(**{**base.as_dict(), **over}).scaled(inflation, inflation)
@@ -391,7 +443,7 @@ def load_mrclam(
     t_m = meas.column(0) - t_begin
     codes = meas.column(1).astype(np.int64)
     subjects = np.array([barcodes.get(int(c), -1) for c in codes], dtype=np.int64)
-    is_robot = np.isin(subjects, ROBOT_SUBJECTS)
+    is_robot = np.isin(subjects, robot_subjects(barcodes, lm_ids))
     is_landmark = np.isin(subjects, lm_ids)
     unknown = ~is_robot & ~is_landmark
     in_window = (t_m >= 0) & (t_m <= T * dt + 1e-9)
@@ -435,6 +487,8 @@ def load_mrclam(
         "mrclam": {
             "dataset": name,
             "robot": robot,
+            "robots": list(robots_in(data_dir)),
+            "noise_default": noise_from,
             "t0": float(t0),
             "t_begin": float(t_begin),
             "start": start,
@@ -543,9 +597,11 @@ def noise_statistics(log_or_logs, window_s: float = NOISE_WINDOW_S) -> dict:
     }
 
 
-def estimate_noise(data_dir, robots=ROBOT_SUBJECTS, **load_kwargs) -> tuple[Noise, dict]:
-    """The noise of a dataset: :func:`noise_statistics` pooled over ``robots`` at full length.
-    Returns (Noise, the full statistics)."""
+def estimate_noise(data_dir, robots=None, **load_kwargs) -> tuple[Noise, dict]:
+    """The noise of a dataset: :func:`noise_statistics` pooled over ``robots`` (default: every robot of
+    the directory) at full length. Returns (Noise, the full statistics)."""
+    if robots is None:
+        robots = robots_in(resolve_data_dir(data_dir))
     logs = [load_mrclam(data_dir, r, **load_kwargs) for r in robots]
     stats = noise_statistics(logs)
     return Noise(stats["sigma_v"], stats["sigma_g"], stats["sigma_r"], stats["sigma_b"]), stats

@@ -23,6 +23,8 @@ from datasets.mrclam import (
     load_mrclam,
     measurement_residuals,
     noise_statistics,
+    read_barcodes,
+    read_landmarks,
     read_table,
     robust_sigma,
 )
@@ -567,3 +569,23 @@ def test_cli_missing_file_names_it(small_dir, tmp_path, capsys):
 
 def test_errors_are_bench_errors():
     assert issubclass(DataFormatError, BenchError) and issubclass(ConfigError, BenchError)
+
+
+# ------------------------------------------------------------------- datasets 1-9: data-driven
+
+
+def test_robots_and_noise_default_come_from_the_directory(tmp_path):
+    """Another dataset number and other robots: read from the files, the noise default recorded."""
+    from datasets.mrclam import DATASET6_NOISE, dataset_number, default_noise, robot_subjects, robots_in
+
+    d, _ = write_dataset(tmp_path, duration=10.0, robots=(2, 3), name="MRCLAM_Dataset3")
+    assert robots_in(d) == (2, 3) and dataset_number(d) == 3
+    noise, how = default_noise(d)
+    assert noise == DATASET6_NOISE and "Dataset 6" in how and "Dataset 3" in how
+    log = load_mrclam(d, 3)
+    assert log.header["mrclam"]["robots"] == [2, 3]
+    assert "none estimated for Dataset 3" in log.header["mrclam"]["noise_default"]
+    assert log.header["course"] == "MRCLAM_Dataset3/Robot3"
+    assert list(robot_subjects(read_barcodes(d), read_landmarks(d)[0])) == [1, 2, 3, 4, 5]
+    d6, _ = write_dataset(tmp_path / "six", duration=10.0, name="MRCLAM_Dataset6")
+    assert load_mrclam(d6, 1).header["mrclam"]["noise_default"] == "estimated on MRCLAM Dataset 6"
