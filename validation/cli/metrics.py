@@ -1,4 +1,5 @@
-"""``fastslam-bench metrics LOG EST [--json]``: the metrics of one estimate against its log."""
+"""``fastslam-bench metrics LOG EST [--reference REF_EST] [--json]``: the metrics of one estimate against
+its log's truth, or (``--reference``) against a reference estimate made from the same log."""
 
 from __future__ import annotations
 
@@ -6,13 +7,16 @@ import json
 
 from datasets import load_estimate, load_log
 
-from ..judge.metrics import CLI_KEYS, DEFAULT_DIVERGENCE_THRESHOLD, cli_metrics
+from ..judge.metrics import CLI_KEYS, DEFAULT_DIVERGENCE_THRESHOLD, REFERENCE_KEYS, cli_metrics, reference_metrics
 
 
 def register(sub):
     p = sub.add_parser("metrics", help="ATE, map RMSE, NEES, NIS and divergence of an estimate")
     p.add_argument("log", help="log file (.npz)")
     p.add_argument("estimate", help="estimate file (.npz) made from that log")
+    p.add_argument("--reference", metavar="REF_EST", default=None,
+                   help="a reference estimate from the same log (e.g. the smoother's) in place of the truth "
+                        "(for logs without ground truth); adds NIS consistency")
     p.add_argument("--json", action="store_true", help="print a JSON object (NaN as null)")
     p.add_argument("--divergence-threshold", type=float, default=DEFAULT_DIVERGENCE_THRESHOLD, metavar="M",
                    help="position error (m) above which a run counts as diverged (default %(default)s)")
@@ -30,11 +34,21 @@ def run(args) -> int:
         raise ConfigError(f"must be positive, got {args.divergence_threshold}", field="--divergence-threshold")
     log = load_log(args.log)
     est = load_estimate(args.estimate)
-    m = cli_metrics(log, est, args.divergence_threshold)
+    if args.reference is not None:
+        m = reference_metrics(log, est, load_estimate(args.reference), args.divergence_threshold)
+        keys = (*CLI_KEYS, *REFERENCE_KEYS)
+    elif not log.has_truth:
+        raise ConfigError(f"{args.log} has no ground truth: give a reference estimate (--reference REF_EST, e.g. "
+                          "the smoother's on the same log)", field="--reference")
+    else:
+        m = cli_metrics(log, est, args.divergence_threshold)
+        keys = CLI_KEYS
     if args.json:
         print(json.dumps(m, indent=2))
         return 0
-    for k in CLI_KEYS:
+    if args.reference is not None:
+        print(f"against the reference estimate {args.reference} (not the truth)")
+    for k in keys:
         v = m[k]
         text = "n/a" if v is None else (str(v).lower() if isinstance(v, bool) else f"{v:.6g}")
         print(f"{k:22s} {text} {UNITS.get(k, '') if v is not None else ''}".rstrip())

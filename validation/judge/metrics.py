@@ -32,6 +32,18 @@ and world-frame covariance ``P_i``; the truth is ``x_i = log.true_poses[k_i]``. 
   position error exceeds ``divergence_threshold`` metres (default 10 m) at any epoch.
 * **single-run NEES band shares**: the share of defined epochs whose pose NEES lies inside, below or
   above the two-sided (1 - alpha) chi-square(3) interval (alpha = 0.05).
+
+**Without ground truth** (:func:`reference_metrics`, ``fastslam-bench metrics LOG EST --reference
+REF``): the same keys with a reference estimate made from the same log (the GTSAM smoother's: the
+information limit) in place of the truth: ``x_i`` is the reference's pose at epoch ``k_i`` (every
+epoch of the estimate must be one of the reference's) and ``l_j`` the reference's landmark mean;
+the map metrics are over the landmarks both estimates have. The errors are then *relative* errors
+(the reference has its own), and the pose and landmark NEES use the estimate's covariance only:
+they measure the distance to the reference in the estimate's own units, not consistency. What
+needs no truth is the **NIS** consistency: ``nis_share_in_band``, the share of the NIS values
+inside the two-sided (1 - alpha) chi-square(2) interval, and ``nis_mean_in_band`` whether the
+mean of the n NIS values lies inside ``chi2.ppf([a/2, 1-a/2], 2 n) / n`` (the values treated as
+independent).
 """
 
 from __future__ import annotations
@@ -55,6 +67,9 @@ _ZERO_ERROR = 1e-9  # an error this small (m, rad) counts as zero for a zero cov
 
 #: The scalar metrics printed by ``fastslam-bench metrics --json`` (validation.schema).
 CLI_KEYS = CLI_METRICS
+#: What ``--reference`` adds: NIS consistency (no truth needed) and how many landmarks were compared.
+REFERENCE_KEYS = ("n_nis", "nis_share_in_band", "nis_mean_in_band", "n_landmarks_compared")
+NIS_DOF = 2
 
 
 # ----------------------------------------------------------------------------------- building blocks
@@ -261,6 +276,61 @@ def cli_metrics(log: Log, est: Estimate, divergence_threshold: float = DEFAULT_D
     s = compute_metrics(log, est, divergence_threshold).scalars
     out = {}
     for k in CLI_KEYS:
+        v = s[k]
+        out[k] = None if isinstance(v, float) and not np.isfinite(v) else v
+    return out
+
+
+# ------------------------------------------------------------------------------- without truth
+
+
+def nis_consistency(est: Estimate, alpha: float = 0.05) -> dict:
+    """NIS consistency of one run (needs no truth): count, mean, share of values inside the two-sided
+    chi-square(2) interval, and whether the mean lies inside the band of the mean of n values."""
+    nis = np.asarray(est.nis_value if est.nis_value is not None else [], dtype=float)
+    nis = nis[np.isfinite(nis)]
+    n = int(nis.size)
+    if n == 0:
+        return {"n_nis": 0, "mean_nis": float("nan"), "nis_share_in_band": float("nan"), "nis_mean_in_band": None}
+    lo1, hi1 = chi2_band(1, NIS_DOF, alpha)
+    lo, hi = chi2_band(n, NIS_DOF, alpha)
+    m = float(nis.mean())
+    return {"n_nis": n, "mean_nis": m, "nis_share_in_band": float(np.mean((nis >= lo1) & (nis <= hi1))),
+            "nis_mean_in_band": bool(lo <= m <= hi)}
+
+
+def reference_view(log: Log, est: Estimate, ref: Estimate) -> tuple[Log, Estimate]:
+    """(a log whose "truth" is the reference, the estimate restricted to the landmarks both have).
+
+    Only for the metrics: the returned log is not a valid log file (steps that are not reference
+    epochs have NaN poses)."""
+    check_pair(log, est)
+    check_pair(log, ref)
+    missing = np.setdiff1d(np.asarray(est.epochs), np.asarray(ref.epochs))
+    if missing.size:
+        raise EstimateFormatError(f"epoch {int(missing[0])} of the estimate is not an epoch of the reference",
+                                  field="epochs")
+    poses = np.full((log.n_steps + 1, 3), np.nan)
+    poses[np.asarray(ref.epochs)] = np.asarray(ref.pose_mean, dtype=float)
+    ref_lm = dict(zip(np.asarray(ref.landmark_ids).tolist(), np.asarray(ref.landmark_mean, dtype=float),
+                      strict=True))
+    landmarks = np.array([ref_lm.get(int(i), (np.nan, np.nan)) for i in log.landmark_ids]).reshape(-1, 2)
+    keep = np.isin(np.asarray(est.landmark_ids), np.asarray(ref.landmark_ids))
+    est_c = est.replace(landmark_ids=np.asarray(est.landmark_ids)[keep],
+                        landmark_mean=np.asarray(est.landmark_mean)[keep],
+                        landmark_cov=np.asarray(est.landmark_cov)[keep])
+    return log.replace(true_poses=poses, landmarks=landmarks), est_c
+
+
+def reference_metrics(log: Log, est: Estimate, ref: Estimate,
+                      divergence_threshold: float = DEFAULT_DIVERGENCE_THRESHOLD, alpha: float = 0.05) -> dict:
+    """:data:`CLI_KEYS` with ``ref`` in place of the truth, plus :data:`REFERENCE_KEYS` (NaN -> None)."""
+    view, est_c = reference_view(log, est, ref)
+    s = compute_metrics(view, est_c, divergence_threshold, alpha, check=False).scalars
+    s.update(nis_consistency(est, alpha))
+    s["n_landmarks_compared"] = int(len(est_c.landmark_ids))
+    out = {}
+    for k in (*CLI_KEYS, *REFERENCE_KEYS):
         v = s[k]
         out[k] = None if isinstance(v, float) and not np.isfinite(v) else v
     return out
