@@ -85,6 +85,8 @@ def run(args) -> int:
     log = load_log(args.log)
     est = run_estimator(args.estimator, params, log, np.random.default_rng(args.seed), seed=args.seed)
     save_estimate(est, args.output)
-    print(f"{args.estimator}: final position error {final_position_error(log, est):.3f} m, "
-          f"wall time {est.wall_time_s:.2f} s, {est.n_resamples} resamplings -> {args.output}")
+    final = (f"final position error {final_position_error(log, est):.3f} m" if log.has_truth
+             else "no ground truth (judge it with metrics --reference)")
+    print(f"{args.estimator}: {final}, wall time {est.wall_time_s:.2f} s, {est.n_resamples} resamplings "
+          f"-> {args.output}")
     return 0
