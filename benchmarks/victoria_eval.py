@@ -33,18 +33,33 @@ def main(argv=None):
     ap.add_argument("--odometry-inflation", type=float, default=1.0)
     ap.add_argument("--only", nargs="*", default=None, help="estimators to run (the smoother always runs)")
     ap.add_argument("--json", default=None)
+    ap.add_argument("--save", default=None, metavar="DIR", help="write every estimate to DIR/<name>.npz")
+    ap.add_argument("--reference", default=None, metavar="EST",
+                    help="a saved smoother estimate of the file's own log (same steps) instead of running it")
     args = ap.parse_args(argv)
     log = load_victoria(duration=args.duration, odometry_inflation=args.odometry_inflation)
     print(f"victoria_park: {log.n_steps} steps, {log.obs_step.size} observations, {log.landmark_ids.size} landmarks",
           flush=True)
     lo, hi = stats.chi2.ppf([0.025, 0.975], 2)
     rows, ref = [], None
+    if args.reference:
+        from datasets import load_estimate
+
+        ref = load_estimate(args.reference)  # may come from the uninflated log: compared by epoch
+        if not np.array_equal(ref.epochs, log.epochs):
+            raise SystemExit("the reference's epochs differ from this log's")
     for name, make in ESTIMATORS.items():
         if ref is not None and args.only is not None and name not in args.only:
             continue
         t0 = time.perf_counter()
         est = make().run(log, np.random.default_rng(1))
         wall = time.perf_counter() - t0
+        if args.save:
+            from pathlib import Path
+
+            from datasets import save_estimate
+
+            save_estimate(est, Path(args.save) / f"{name}.npz")
         if ref is None:
             ref = est
         d = est.pose_mean[:, :2] - ref.pose_mean[:, :2]
