@@ -61,6 +61,7 @@ import numpy as np
 from .errors import ConfigError, DataFormatError
 from .logfile import LOG_SCHEMA, LOG_VERSION, Log, validate_log
 from .se2 import body_to_world, compose
+from .version import package_version
 
 LOADER_VERSION = 1
 FILE_NAME = "victoria_park.txt"
@@ -273,7 +274,7 @@ def load_victoria(path=None, start: int | None = None, duration: int | None = No
         "true_noise": dict(noise),
         "assumed_noise": dict(noise),
         "seed": None,
-        "generator": {"package": "fastslam-bench", "version": _package_version(), "victoria_loader": LOADER_VERSION},
+        "generator": {"package": "fastslam-bench", "version": package_version(), "victoria_loader": LOADER_VERSION},
         "start_pose": [float(v) for v in poses[a]],
         "victoria": {
             "source": str(vf.path), "size": vf.path.stat().st_size, "sha256": _sha256(vf.path),
@@ -303,11 +304,3 @@ def load_victoria(path=None, start: int | None = None, duration: int | None = No
     )
     return validate_log(log, vf.path)
 
-
-def _package_version() -> str:
-    from importlib import metadata
-
-    try:
-        return metadata.version("fastslam-bench")
-    except metadata.PackageNotFoundError:  # pragma: no cover
-        return "0+unknown"
