@@ -14,7 +14,10 @@ Sweep file (every key optional unless marked; unknown keys are refused, named)::
     keep_estimates = "first"    # "first" (seed index 0 of every regime) | "all" | "none"
     [source]                    # optional, default kind = "simulated"
     kind = "simulated"          # or "mrclam": data = DIR (CLI --data overrides), robots = [1, ..., 5],
-                                # start = 0.0, duration = seconds (default: to the end)
+                                # start = 0.0, duration = seconds (default: to the end);
+                                # or "victoria": start, duration = steps, observation_noise =
+                                # "gtsam" | "propagated", odometry_inflation = 1.0 (no truth: judged
+                                # against the smoother's estimate, made with the log)
     [[regimes]]                 # required for simulated sources, refused for mrclam
     name = "nominal"            # a built-in regime (optionally with inflation = F) ...
     [[regimes]]
@@ -40,7 +43,10 @@ regime's position), so adding seeds keeps every existing trial. Its log is simul
 ``h = config_hash(name, full config)`` draws from ``SeedSequence(root_seed, spawn_key=(i, h1, h2))``
 where h1, h2 are the first two 32-bit words of h. Neither depends on what else the sweep holds.
 For ``kind = "mrclam"`` the "regimes" are the robots (regime = "robot<N>"), every seed index of a
-robot uses that robot's one log, and seeds vary only the estimators' streams.
+robot uses that robot's one log, and seeds vary only the estimators' streams. For ``kind =
+"victoria"`` there is one log (regime "victoria"); it has no ground truth, so every metric is
+relative to the GTSAM smoother's estimate on it (validation.judge.metrics.reference_view; the
+smoother's own row is then zero error by construction).
 
 A task = one estimator config on one trial. The sweep first makes the missing logs, then runs the
 missing estimator tasks; each writes its result file atomically (see validation/store.py). Re-running

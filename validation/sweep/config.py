@@ -23,7 +23,8 @@ from validation.registry import ESTIMATORS, config_hash, estimator_config, make_
 
 TOP_KEYS = ("name", "description", "course", "loops", "seeds", "root_seed", "divergence_threshold",
             "keep_estimates", "source", "regimes", "estimators")
-SOURCE_KEYS = {"simulated": ("kind",), "mrclam": ("kind", "data", "robots", "start", "duration")}
+SOURCE_KEYS = {"simulated": ("kind",), "mrclam": ("kind", "data", "robots", "start", "duration"),
+               "victoria": ("kind", "start", "duration", "observation_noise", "odometry_inflation")}
 REGIME_KEYS = ("name", "motion_scale", "sensor_scale", "inflation")
 ENTRY_KEYS = ("name", "regimes", "label")
 KEEP = ("first", "all", "none")
@@ -83,6 +84,8 @@ class SweepConfig:
     def regime_names(self) -> list[str]:
         if self.kind == "mrclam":
             return [f"robot{r}" for r in self.source["robots"]]
+        if self.kind == "victoria":
+            return ["victoria"]
         return [r.name for r in self.regimes]
 
     def resolved(self) -> dict:
@@ -321,6 +324,25 @@ def parse_sweep(doc: dict, path=None, text: str | None = None, course: str | Non
         source["duration"] = None if src.get("duration") is None else _pos_float(src, "duration", path, "source.")
         regimes = ()
         regime_names = [f"robot{r}" for r in robots]
+    elif kind == "victoria":  # gtsam's Victoria Park file: no truth, judged against the smoother
+        from datasets.victoria import OBSERVATION_NOISE
+
+        if "regimes" in doc:
+            raise _err("not used with source.kind = \"victoria\" (the data set is the trial)", path, "regimes")
+        for key in ("start", "duration"):
+            v = src.get(key)
+            if v is not None and (isinstance(v, bool) or not isinstance(v, int) or v < (0 if key == "start" else 1)):
+                raise _err(f"must be an integer number of steps ({'>= 0' if key == 'start' else '>= 1'}), got "
+                           f"{v!r}", path, f"source.{key}")
+            source[key] = v
+        obs = src.get("observation_noise", "gtsam")
+        if obs not in OBSERVATION_NOISE:
+            raise _err(f"must be one of {', '.join(OBSERVATION_NOISE)}, got {obs!r}", path, "source.observation_noise")
+        source["observation_noise"] = obs
+        source["odometry_inflation"] = (1.0 if src.get("odometry_inflation") is None
+                                        else _pos_float(src, "odometry_inflation", path, "source."))
+        regimes = ()
+        regime_names = ["victoria"]
     else:
         try:
             course_info = _course_info(course_spec, path)

@@ -39,6 +39,9 @@ def plan(cfg: SweepConfig) -> tuple[list[Trial], list[Task]]:
                 i = s * len(robots) + r
                 trials.append(Trial(i, f"t{i:04d}-robot{robot}-s{s:04d}", f"robot{robot}", s, f"robot{robot}",
                                     robot=robot))
+    elif cfg.kind == "victoria":  # one log; the seeds vary the estimators' streams only
+        for s in range(cfg.seeds):
+            trials.append(Trial(s, f"t{s:04d}-victoria-s{s:04d}", "victoria", s, "victoria"))
     else:
         for s in range(cfg.seeds):
             for r, spec in enumerate(cfg.regimes):

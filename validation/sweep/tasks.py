@@ -1,5 +1,10 @@
 """What a worker runs: making one trial's log, and one estimator config on one trial's log.
 
+A log without ground truth (``source.kind = "victoria"``) is judged against a reference: making the
+log also runs the GTSAM smoother (default config) on it and writes its estimate beside the log
+(``<log>.reference.npz``); every estimator's metrics are then :func:`validation.judge.metrics
+.reference_view`'s (the same keys, relative to the smoother; see that module).
+
 Jobs are frozen dataclasses of plain values, so they pickle for process pools and dask; the task
 functions are top-level and write their own files into the sweep directory (atomically), returning a
 small summary to the orchestrator.
@@ -12,8 +17,8 @@ import traceback
 from dataclasses import dataclass
 from pathlib import Path
 
-from datasets import load_course, load_log, save_estimate, save_log
-from validation.judge.metrics import compute_metrics
+from datasets import load_course, load_estimate, load_log, save_estimate, save_log
+from validation.judge.metrics import compute_metrics, reference_view
 from validation.schema import failed_row
 
 from .config import RegimeSpec
@@ -27,7 +32,7 @@ class LogJob:
 
     log_id: str
     log_path: str
-    kind: str  # "simulated" | "mrclam"
+    kind: str  # "simulated" | "mrclam" | "victoria"
     # simulated
     seed: dict | None = None
     course: str | None = None
@@ -37,8 +42,11 @@ class LogJob:
     # mrclam
     data: str | None = None
     robot: int | None = None
-    start: float = 0.0
+    start: float | None = 0.0
     duration: float | None = None
+    # victoria (start and duration in steps)
+    observation_noise: str = "gtsam"
+    odometry_inflation: float = 1.0
 
 
 @dataclass(frozen=True)
@@ -82,6 +90,13 @@ def make_log_task(job: LogJob) -> dict:
         from datasets.mrclam import load_mrclam
 
         log = load_mrclam(job.data, job.robot, start=job.start, duration=job.duration)
+    elif job.kind == "victoria":
+        from baselines import Smoother
+        from datasets.victoria import load_victoria
+
+        log = load_victoria(start=job.start, duration=job.duration, observation_noise=job.observation_noise,
+                            odometry_inflation=job.odometry_inflation)
+        save_estimate(Smoother().run(log), reference_path(path))
     else:
         from datasets import simulate
 
@@ -90,6 +105,12 @@ def make_log_task(job: LogJob) -> dict:
                        trajectory=trajectory)
     save_log(log, path)
     return {"log_id": job.log_id, "time_s": time.perf_counter() - t0, "skipped": False}
+
+
+def reference_path(log_path) -> Path:
+    """Where the reference estimate of a log without truth is kept."""
+    p = Path(log_path)
+    return p.with_name(p.stem + ".reference.npz")
 
 
 def estimator_task(job: EstimatorJob) -> dict:
@@ -109,7 +130,11 @@ def estimator_task(job: EstimatorJob) -> dict:
         est = run_estimator(row["estimator"], job.params, log, rng_from(job.seed), seed=job.seed)
         est_time = time.perf_counter() - t1
         t1 = None
-        m = compute_metrics(log, est, job.divergence_threshold)
+        if log.has_truth:
+            m = compute_metrics(log, est, job.divergence_threshold)
+        else:  # judged against the reference estimate made with the log
+            view, est_c = reference_view(log, est, load_estimate(reference_path(store.log_path(job.log_id))))
+            m = compute_metrics(view, est_c, job.divergence_threshold, check=False)
         row.update(m.scalars)
         row.update(status="ok", error=None, wall_time_s=float(est.wall_time_s), n_resamples=int(est.n_resamples))
         series = m.series

@@ -1,0 +1,59 @@
+"""A sweep over Victoria Park (no ground truth): judged against the smoother's estimate."""
+
+from __future__ import annotations
+
+import pandas as pd
+import pytest
+
+from datasets.errors import ConfigError
+from validation.sweep import load_sweep, plan, run_sweep
+
+SWEEP = """
+name = "vp_test"
+seeds = 2
+[source]
+kind = "victoria"
+duration = 120
+odometry_inflation = 2.0
+[[estimators]]
+name = "ekf"
+[[estimators]]
+name = "fastslam2"
+n_particles = 5
+[[estimators]]
+name = "smoother"
+"""
+
+
+@pytest.mark.needs_data
+def test_victoria_sweep_is_judged_against_the_smoother(tmp_path):
+    pytest.importorskip("gtsam")
+    p = tmp_path / "vp.toml"
+    p.write_text(SWEEP)
+    cfg = load_sweep(p)
+    trials, tasks = plan(cfg)
+    assert cfg.regime_names() == ["victoria"] and len(trials) == 2 and len(tasks) == 6
+    assert {t.log_id for t in trials} == {"victoria"}
+    s = run_sweep(cfg, tmp_path / "out", workers=1, progress=False)
+    assert (s.done, s.failed) == (6, 0)
+    assert (tmp_path / "out" / "logs" / "victoria.reference.npz").is_file()
+    runs = pd.read_parquet(tmp_path / "out" / "runs.parquet")
+    assert set(runs["status"]) == {"ok"} and set(runs["source"]) == {"victoria"}
+    sm = runs[runs["estimator"] == "smoother"]
+    assert (sm["ate_raw"] == 0).all()  # the reference itself
+    others = runs[runs["estimator"] != "smoother"]
+    assert (others["ate_raw"] > 0).all() and (others["ate_raw"] < 5).all()
+    assert others["mean_nis"].notna().all()
+
+
+@pytest.mark.parametrize("src,key", [('duration = 1.5', "source.duration"), ('start = -1', "source.start"),
+                                     ('observation_noise = "x"', "source.observation_noise"),
+                                     ('odometry_inflation = 0', "source.odometry_inflation"),
+                                     ('robots = [1]', "source.robots")])
+def test_bad_victoria_source(tmp_path, src, key):
+    p = tmp_path / "vp.toml"
+    text = SWEEP.replace("duration = 120\nodometry_inflation = 2.0", src)
+    p.write_text(text)
+    with pytest.raises(ConfigError) as e:
+        load_sweep(p)
+    assert key in str(e.value)
