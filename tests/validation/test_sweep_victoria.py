@@ -44,6 +44,12 @@ def test_victoria_sweep_is_judged_against_the_smoother(tmp_path):
     others = runs[runs["estimator"] != "smoother"]
     assert (others["ate_raw"] > 0).all() and (others["ate_raw"] < 5).all()
     assert others["mean_nis"].notna().all()
+    # the report handles a sweep without truth and says so
+    from validation.present.report import build_report
+
+    build_report(tmp_path / "out", tmp_path / "rep")
+    md = (tmp_path / "rep" / "summary.md").read_text()
+    assert "no ground truth" in md and (tmp_path / "rep" / "trajectories_victoria.png").is_file()
 
 
 @pytest.mark.parametrize("src,key", [('duration = 1.5', "source.duration"), ('start = -1', "source.start"),

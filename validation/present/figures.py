@@ -84,10 +84,14 @@ def trajectories(out: Path, regime: str, items: list, title: str = "") -> list[P
     fig = Figure(figsize=(4.2 * ncols, 3.8 * nrows))
     axes = fig.subplots(nrows, ncols, squeeze=False)
     for ax, (label, est_name, log, est) in zip(axes.flat, items, strict=False):
-        tp = log.true_poses
-        ax.plot(tp[:, 0], tp[:, 1], color="0.4", lw=1.0, label="true path")
-        ax.plot(log.landmarks[:, 0], log.landmarks[:, 1], "k+", ms=6, label="true landmarks")
         pm = np.asarray(est.pose_mean)
+        # a log without ground truth (Victoria Park): the extent comes from the estimate itself
+        tp = log.true_poses if log.has_truth else pm
+        true_lm = log.landmarks if log.has_map_truth else np.asarray(est.landmark_mean).reshape(-1, 2)
+        if log.has_truth:
+            ax.plot(tp[:, 0], tp[:, 1], color="0.4", lw=1.0, label="true path")
+        if log.has_map_truth:
+            ax.plot(true_lm[:, 0], true_lm[:, 1], "k+", ms=6, label="true landmarks")
         ok = np.all(np.isfinite(pm[:, :2]), axis=1)
         ax.plot(pm[ok, 0], pm[ok, 1], color=_color(est_name), lw=1.0, label="estimate")
         lm = np.asarray(est.landmark_mean)
@@ -98,8 +102,8 @@ def trajectories(out: Path, regime: str, items: list, title: str = "") -> list[P
         ax.set_title(label, fontsize=9)
         ax.set_aspect("equal", adjustable="box")
         ax.tick_params(labelsize=7)
-        lo = np.nanmin(np.vstack([tp[:, :2], log.landmarks]), axis=0)
-        hi = np.nanmax(np.vstack([tp[:, :2], log.landmarks]), axis=0)
+        lo = np.nanmin(np.vstack([tp[:, :2], true_lm]), axis=0)
+        hi = np.nanmax(np.vstack([tp[:, :2], true_lm]), axis=0)
         pad = 0.15 * (hi - lo).max()
         ax.set_xlim(lo[0] - pad, hi[0] + pad)
         ax.set_ylim(lo[1] - pad, hi[1] + pad)

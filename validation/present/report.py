@@ -205,6 +205,12 @@ def build_report(sweep_dir, out_dir, seed: int = DEFAULT_SEED) -> Path:
 
     figs: list[Figure] = []
     notes: list[Figure] = []
+    no_truth = "source" in runs and bool((runs["source"] == "victoria").any())
+    if no_truth:
+        notes.append(Figure("Without ground truth", None,
+                            "the data have no ground truth: every error is relative to the GTSAM smoother's "
+                            "estimate on the same log, and NEES is not a consistency measure here (NIS, run "
+                            "time and the relative errors are what the report shows); no ANEES figure"))
     for reg in sorted(set(runs.regime)):
         items, seed_index = representative_items(data, runs, reg)
         if items:
@@ -215,7 +221,7 @@ def build_report(sweep_dir, out_dir, seed: int = DEFAULT_SEED) -> Path:
     figs += _draw("Error against particle count", figures.versus_particles, notes, out, runs, rng_fig)
     figs += _draw("ATE and divergence against motion-noise scale (the ladder)", figures.ladder, notes, out, runs,
                   rng_fig)
-    for f in _draw("ANEES against time", figures.anees_vs_time, notes, out, runs, series):
+    for f in ([] if no_truth else _draw("ANEES against time", figures.anees_vs_time, notes, out, runs, series)):
         f.title = f"ANEES against time, {f.path.stem.removeprefix('anees_')}"
         figs.append(f)
     figs += _draw("Distributions of ATE and map RMSE", figures.distributions, notes, out, runs)
