@@ -4,7 +4,9 @@ Every consumer of a finished sweep (the claims, the gate, the report, its figure
 :func:`load_sweep_dir` (the tables, built from the result files if they are missing),
 :func:`prepare_runs` (a failed run counts as diverged with undefined, i.e. +inf, errors), and the
 selectors :func:`pick_label`, :func:`values`, :func:`paired`, :func:`nees_matrix`,
-:func:`ladder_regimes`, :func:`label_order`.
+:func:`ladder_regimes`, :func:`label_order`; the per-trial joins :func:`trial_table`,
+:func:`with_max_error`, :func:`excess_error` and :func:`relative_diverged` (an estimator against the
+smoother on the same log).
 """
 
 from __future__ import annotations
@@ -23,6 +25,9 @@ from validation.schema import ERROR_METRICS
 
 #: the accuracy metric of the claims and the report: raw ATE (the start pose is known)
 ACCURACY = "ate_raw"
+#: default k of the relative divergence (a filter's maximum position error above k times the smoother's
+#: on the same log); see README "Divergence" and validation/sweep/config.py for how it was chosen
+DEFAULT_RELATIVE_DIVERGENCE = 10.0
 #: errors are capped at this many metres where a logarithm or a plot needs a finite value
 CAP = 1e3
 DEFAULT_WEIGHTING = "marginal"
@@ -47,6 +52,11 @@ class SweepData:
         if v is None and "divergence_threshold" in self.runs and self.runs["divergence_threshold"].notna().any():
             v = float(self.runs["divergence_threshold"].dropna().iloc[0])
         return float(v if v is not None else DEFAULT_DIVERGENCE_THRESHOLD)
+
+    @property
+    def relative_divergence(self) -> float:
+        v = self.config.get("relative_divergence")
+        return float(v if v is not None else DEFAULT_RELATIVE_DIVERGENCE)
 
 
 def plain_frame(df: pd.DataFrame) -> pd.DataFrame:
@@ -191,3 +201,54 @@ def label_order(runs, regime):
     order = {"fastslam1": 0, "fastslam2": 1, "ekf": 2, "smoother": 3, "isam2": 4}
     return sorted(key.index, key=lambda lab: (order.get(key.loc[lab, "est"], 9),
                                               np.nan_to_num(float(key.loc[lab, "m"]), nan=0.0), lab))
+
+
+# ---------------------------------------------------------------------------------------------------
+# Per-trial joins: two or more estimators on the same logs
+
+
+def trial_table(runs, regime, labels, metric=ACCURACY) -> pd.DataFrame:
+    """``metric`` of each of ``labels`` on ``regime``, one row per trial that all of them ran (inner
+    join on the trial: the same log), columns in the order of ``labels``."""
+    cols = {lab: values(runs, regime, lab, metric) for lab in labels}
+    df = pd.concat(cols, axis=1, join="inner") if cols else pd.DataFrame()
+    return df.sort_index()
+
+
+def with_max_error(runs: pd.DataFrame, threshold: float = DEFAULT_DIVERGENCE_THRESHOLD) -> pd.DataFrame:
+    """A copy with column ``max_error``: the maximum position error, +inf where it is undefined (a
+    failed run, non-finite output) or where the run is diverged without exceeding its own threshold
+    (the non-finite-output rule), so that "diverged at threshold t" is exactly ``max_error > t`` and at
+    the sweep's threshold equals the stored ``diverged``."""
+    r = runs.copy()
+    mx = pd.to_numeric(r["max_position_error"], errors="coerce").to_numpy(dtype=float) \
+        if "max_position_error" in r else np.full(len(r), np.nan)
+    thr = np.full(len(r), float(threshold))
+    if "divergence_threshold" in r:
+        col = pd.to_numeric(r["divergence_threshold"], errors="coerce").to_numpy(dtype=float)
+        thr = np.where(np.isfinite(col), col, thr)
+    div = r["diverged"].to_numpy(dtype=bool) if "diverged" in r else np.zeros(len(r), bool)
+    failed = (r["status"].astype(str) != "ok").to_numpy() if "status" in r else np.zeros(len(r), bool)
+    eff = np.where(np.isfinite(mx) & ~failed, mx, np.inf)
+    eff = np.where(div & (eff <= thr), np.inf, eff)
+    r["max_error"] = eff
+    return r
+
+
+def excess_error(runs, regime, label, reference, metric=ACCURACY):
+    """(trials, a, b): ``metric`` of ``label`` and of ``reference`` (the smoother) on the trials both ran;
+    the excess error of a run is ``a / b`` (what the filter loses against what the data allow)."""
+    t = trial_table(runs, regime, [label, reference], metric)
+    return t.index.to_numpy(), t[label].to_numpy(dtype=float), t[reference].to_numpy(dtype=float)
+
+
+def relative_diverged(runs, regime, label, reference, k: float):
+    """(trials, flags): per trial whether ``label``'s maximum position error exceeds ``k`` times the
+    ``reference``'s on the same log (needs the ``max_error`` column of :func:`with_max_error`; an
+    undefined error is +inf: a filter failing where the smoother did not is diverged, both failing is
+    not a relative divergence)."""
+    t = trial_table(runs, regime, [label, reference], "max_error")
+    a, b = t[label].to_numpy(dtype=float), t[reference].to_numpy(dtype=float)
+    with np.errstate(invalid="ignore"):
+        flags = np.where(np.isinf(a) & np.isinf(b), False, a > k * b)
+    return t.index.to_numpy(), flags.astype(bool)

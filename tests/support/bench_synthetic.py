@@ -111,6 +111,7 @@ def synthetic_tables(rng: np.random.Generator, n_seeds: int = 12, n_epochs: int 
                     "ate_raw": ate, "ate_aligned": 0.8 * ate,
                     "map_rmse_raw": 0.9 * ate * np.exp(0.1 * rng.standard_normal()),
                     "map_rmse_aligned": 0.7 * ate, "final_position_error": float(pe[-1]),
+                    "max_position_error": float(pe.max()),
                     "final_heading_error": 0.01 * ate, "mean_pose_nees": float(nees.mean()),
                     "mean_landmark_nees": float(2 * nees.mean() / 3), "mean_nis": np.nan,
                     "nees_share_in_band": float(np.mean((nees >= single[0]) & (nees <= single[1]))),

@@ -56,28 +56,38 @@ from validation.encoding import json_number
 from validation.judge.metrics import DEFAULT_DIVERGENCE_THRESHOLD
 from validation.results import (
     CAP,
+    DEFAULT_RELATIVE_DIVERGENCE,
     DEFAULT_WEIGHTING,
     NOMINAL,
     degraded,
+    excess_error,
     ladder_regimes,
     nees_matrix,
     paired,
     pick_label,
     prepare_runs,
+    relative_diverged,
+    trial_table,
     values,
+    with_max_error,
 )
 
-from .consistency import consistency
+from .consistency import consistency, epoch_shares
 from .stats import (
     DEFAULT_LEVEL,
     Interval,
     binomial,
     bootstrap,
-    paired_bootstrap,
-    ratio_of_medians,
+    log_ratios,
+    mcnemar,
+    median_log_ratio,
+    threshold_grid,
 )
 
 HOLDS, FAILS, INCONCLUSIVE, NOT_TESTED = "holds", "does not hold", "inconclusive", "not tested"
+#: a divergence verdict that holds over part of [0.5x, 2x] of its threshold only
+THRESHOLD_DEPENDENT = "threshold-dependent"
+VERDICTS = (HOLDS, FAILS, INCONCLUSIVE, THRESHOLD_DEPENDENT, NOT_TESTED)
 LEVEL = DEFAULT_LEVEL
 N_BOOT = 2000
 MARGIN = 0.10
@@ -99,6 +109,9 @@ class ClaimResult:
     criterion: str = ""
     reason: str = ""
     details: list = field(default_factory=list)
+    decided_by: str = ""  # which criterion decided the verdict (claims 2 and 3: relative or absolute)
+    criteria: dict = field(default_factory=dict)  # verdict per criterion ("absolute", "relative")
+    conditions: dict = field(default_factory=dict)  # course, scales, M, seeds, thresholds (_conditions)
 
     def as_dict(self) -> dict:
         d = asdict(self)
@@ -176,8 +189,85 @@ def _interval(boot_with_point: np.ndarray, level=LEVEL, n=0) -> Interval:
     return Interval(float(b[0]), float(lo), float(hi), n)
 
 
+def _fmt_range(r) -> str:
+    return "nowhere" if r is None else f"[{r[0]:.3g}, {r[1]:.3g}]"
+
+
+@dataclass(frozen=True)
+class Robust:
+    """A threshold-based verdict judged over the grid of :func:`threshold_grid` around ``t0``."""
+
+    verdict: str  # the verdict at every threshold of the grid, or THRESHOLD_DEPENDENT
+    t0: float
+    at: tuple  # ((threshold, verdict), ...)
+    holds: tuple | None  # (lowest, highest) threshold of the grid at which it holds
+
+    def text(self, what: str, unit: str = "") -> str:
+        lo, hi = self.at[0][0], self.at[-1][0]
+        if self.verdict != THRESHOLD_DEPENDENT:
+            return f"{self.verdict} at every {what} in [{lo:.3g}, {hi:.3g}]{unit}"
+        fails = [t for t, v in self.at if v == FAILS]
+        nf = f"; does not hold at {fails[0]:.3g}-{fails[-1]:.3g}{unit}" if fails else ""
+        return f"threshold-dependent: holds for {what} in {_fmt_range(self.holds)}{unit}{nf} (at {self.t0:g}{unit}: " \
+               f"{dict(self.at).get(self.t0, '?')})"
+
+
+def robust_verdict(judge: Callable[[float], str], t0: float) -> Robust:
+    """``judge(t)`` over thresholds from 0.5 t0 to 2 t0: the common verdict if it is the same at all of
+    them, else "threshold-dependent" with the range where it holds."""
+    ts = threshold_grid(t0) if np.isfinite(t0) else np.array([t0])
+    at = tuple((float(t), judge(float(t))) for t in ts)
+    vs = {v for _, v in at}
+    held = [t for t, v in at if v == HOLDS]
+    holds = (held[0], held[-1]) if held else None
+    return Robust(vs.pop() if len(vs) == 1 else THRESHOLD_DEPENDENT, float(t0), at, holds)
+
+
+def _conditions(runs, regimes, labels, seeds: int, **thresholds) -> dict:
+    """The conditions a verdict holds under (item 7 of issue 11): course, landmarks seen per epoch,
+    sensor and motion scales, particle counts, seeds, thresholds."""
+    r = runs[runs.regime.isin(list(regimes)) & runs.label.isin(list(labels))]
+    out = {"course": sorted({str(c) for c in r["course"].dropna()}) if "course" in r else [],
+           "regimes": list(regimes),
+           "sensor_scale": sorted({float(x) for x in r["sensor_scale"].dropna()}) if "sensor_scale" in r else [],
+           "motion_scale": sorted({float(x) for x in r["motion_scale"].dropna()}) if "motion_scale" in r else [],
+           "n_particles": sorted({int(x) for x in r["n_particles"].dropna()}),
+           "labels": list(labels), "seeds": int(seeds)}
+    if "n_nis" in r and "n_epochs" in r:
+        ep = pd.to_numeric(r["n_epochs"], errors="coerce").replace(0, np.nan)
+        e = pd.to_numeric(r["n_nis"], errors="coerce") / ep
+        e = e[np.isfinite(e.to_numpy(dtype=float))]
+        if len(e):
+            out["landmarks_reobserved_per_epoch"] = round(float(np.median(e)), 3)
+    out.update({k: json_number(v) for k, v in thresholds.items()})
+    return out
+
+
+def conditions_text(c: dict) -> str:
+    if not c:
+        return ""
+    parts = []
+    if c.get("course"):
+        parts.append("course " + ", ".join(c["course"]))
+    if "landmarks_reobserved_per_epoch" in c:
+        parts.append(f"{c['landmarks_reobserved_per_epoch']:g} landmarks re-observed per epoch")
+    for k, name in (("sensor_scale", "sensor scale"), ("motion_scale", "motion scale"), ("n_particles", "M")):
+        if c.get(k):
+            parts.append(f"{name} {', '.join(f'{x:g}' for x in c[k])}")
+    parts.append(f"{c.get('seeds', 0)} seeds")
+    for k, name in (("divergence_threshold", "divergence threshold {} m"),
+                    ("relative_divergence", "relative divergence k = {}"), ("margin", "margin {}")):
+        if c.get(k) is not None:
+            parts.append(name.format(f"{c[k]:g}"))
+    return "; ".join(parts)
+
+
 # ---------------------------------------------------------------------------------------------------
 # The claims
+
+
+def _smoother_label(runs, regime):
+    return pick_label(runs, "smoother", regime=regime)
 
 
 def claim1(runs, rng) -> ClaimResult:
@@ -193,12 +283,20 @@ def claim1(runs, rng) -> ClaimResult:
     a, b = paired(runs, NOMINAL, fs2, fs1)
     if a.size < 2:
         return _not_tested("1", text, "fewer than two common trials")
-    ci = paired_bootstrap(a, b, rng, ratio_of_medians, N_BOOT, LEVEL)
-    verdict = decide(ci, 1 + MARGIN, "<=")
-    return ClaimResult("1", text, verdict, statistic=f"median ATE {fs2} / {fs1}", estimate=ci.estimate,
-                       ci=(ci.lo, ci.hi), criterion=f"upper bound <= {1 + MARGIN:g}",
+    ci = median_log_ratio(a, b, rng, N_BOOT, LEVEL)
+    crit = float(np.log1p(MARGIN))
+    verdict = decide(ci, crit, "<=")
+    da, db = paired(runs, NOMINAL, fs2, fs1, "diverged")
+    mc = mcnemar(da, db, LEVEL)
+    return ClaimResult("1", text, verdict, statistic=f"median ln(ATE {fs2} / ATE {fs1}) (paired)",
+                       estimate=ci.estimate, ci=(ci.lo, ci.hi),
+                       criterion=f"upper bound <= ln(1 + {MARGIN:g}) = {crit:.3g}",
                        details=[f"{fs2}: median ATE {np.median(a):.3g} m; {fs1}: {np.median(b):.3g} m "
-                                f"over {a.size} paired trials"])
+                                f"over {a.size} paired trials; ratio on the typical log exp(median) = "
+                                f"{np.exp(ci.estimate):.3g} [{np.exp(ci.lo):.3g}, {np.exp(ci.hi):.3g}]",
+                                f"divergence, a = {fs2}, b = {fs1}: {mc.fmt()}"],
+                       decided_by="paired log ratio of ATE",
+                       conditions=_conditions(runs, [NOMINAL], [fs2, fs1], a.size, margin=MARGIN))
 
 
 def _ladder_pair(runs, regimes, weighting):
@@ -223,7 +321,17 @@ def _ladder_pair(runs, regimes, weighting):
     return None
 
 
-def claim2(runs, rng, threshold: float, weighting: str) -> ClaimResult:
+def _final(abs_v: str, rel_v: str | None) -> tuple[str, str]:
+    """(verdict, which criterion decided): the smoother-relative criterion decides when it could be
+    judged (the smoother's error is what the data allow), else the absolute threshold."""
+    if rel_v is None:
+        return abs_v, "absolute threshold (no smoother on these logs)"
+    if rel_v == abs_v:
+        return rel_v, "relative to the smoother and absolute threshold agree"
+    return rel_v, f"relative to the smoother (the absolute threshold says: {abs_v})"
+
+
+def claim2(runs, rng, threshold: float, weighting: str, k: float = DEFAULT_RELATIVE_DIVERGENCE) -> ClaimResult:
     text = f"{CLAIMS['2'].text} ({weighting} weighting of FS2)"
     cid = "2" if weighting == DEFAULT_WEIGHTING else f"2-{weighting}"
     lad = ladder_regimes(runs)
@@ -241,54 +349,100 @@ def claim2(runs, rng, threshold: float, weighting: str) -> ClaimResult:
     x = np.log(scales.loc[regs].to_numpy())
     xc = x - x.mean()
     hi_reg = regs[int(np.argmax(x))]
-    # per regime paired samples, resampled independently per regime with shared indices for FS1/FS2
-    med1 = np.empty((N_BOOT + 1, len(regs)))
-    med2 = np.empty_like(med1)
-    div1 = np.empty_like(med1)
-    div2 = np.empty_like(med1)
+    # (a) per regime the paired log ratios ln(ATE_FS1 / ATE_FS2); trials resampled per regime, each
+    # keeping its pair; the slope of the per-regime median against log motion scale
+    med = np.empty((N_BOOT + 1, len(regs)))
     n_per = []
     for j, reg in enumerate(regs):
         a, b = paired(runs, reg, l1[reg], l2[reg])
-        da, db = paired(runs, reg, l1[reg], l2[reg], "diverged")
         n = a.size
         n_per.append(n)
         if n == 0:
             return _not_tested(cid, text, f"no common trials for FS1 and FS2 in regime {reg}")
+        lr = log_ratios(a, b)
         idx = np.vstack([np.arange(n), rng.integers(0, n, size=(N_BOOT, n))])
-        med1[:, j] = np.median(np.minimum(a, CAP)[idx], axis=1)
-        med2[:, j] = np.median(np.minimum(b, CAP)[idx], axis=1)
-        div1[:, j] = da.astype(float)[idx].mean(axis=1)
-        div2[:, j] = db.astype(float)[idx].mean(axis=1)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        y1, y2 = np.log(np.maximum(med1, 1e-12)), np.log(np.maximum(med2, 1e-12))
-        slope1 = (y1 - y1.mean(axis=1, keepdims=True)) @ xc / (xc @ xc)
-        slope2 = (y2 - y2.mean(axis=1, keepdims=True)) @ xc / (xc @ xc)
-    jhi = regs.index(hi_reg)
-    ddiv = ((div1 - div1.mean(axis=1, keepdims=True)) - (div2 - div2.mean(axis=1, keepdims=True))) @ xc / (xc @ xc)
+        med[:, j] = np.median(lr[idx], axis=1)
+    slope = (med - med.mean(axis=1, keepdims=True)) @ xc / (xc @ xc)
     n_min = min(n_per)
-    ci_a = _interval(slope1 - slope2, n=n_min)
-    ci_b = _interval(ddiv, n=n_min)
-    ci_c = _interval(med2[:, jhi], n=n_per[jhi])
+    ci_a = _interval(slope, n=n_min)
     va = decide(ci_a, 0.0, ">")
-    vb = FAILS if ci_b.hi < 0 else (HOLDS if ci_b.lo > 0 else INCONCLUSIVE)
-    vc = decide(ci_c, threshold, "<=") if np.isfinite(threshold) else HOLDS
-    verdict = FAILS if FAILS in (va, vb, vc) else HOLDS if (va == HOLDS and vc == HOLDS) else INCONCLUSIVE
+    # (b) divergence at the highest scale, McNemar on the paired logs; (c) FS2's error there
+    mx = runs  # has max_error (evaluate adds it)
+    f2 = values(runs, hi_reg, l2[hi_reg]).to_numpy(dtype=float)
+    ci_c = bootstrap(np.minimum(f2, CAP), rng, n_boot=N_BOOT, level=LEVEL)
+    t = trial_table(mx, hi_reg, [l1[hi_reg], l2[hi_reg]], "max_error")
+    e1, e2 = t[l1[hi_reg]].to_numpy(dtype=float), t[l2[hi_reg]].to_numpy(dtype=float)
+
+    def part_b(d1, d2):
+        mc = mcnemar(d1, d2, LEVEL)
+        side = mc.direction(1 - LEVEL)
+        return (FAILS if side == "b" else HOLDS if side == "a" else INCONCLUSIVE), mc
+
+    def absolute(thr):
+        vb, _ = part_b(e1 > thr, e2 > thr)
+        vc = decide(ci_c, thr, "<=")
+        return FAILS if FAILS in (va, vb, vc) else HOLDS if (va == HOLDS and vc == HOLDS) else INCONCLUSIVE
+
+    rob_abs = robust_verdict(absolute, threshold) if np.isfinite(threshold) else None
+    abs_v = rob_abs.verdict if rob_abs else va
+    vb0, mc0 = part_b(e1 > threshold, e2 > threshold)
     detail = [
-        f"(a) slope of log median ATE vs log motion scale, FS1 - FS2: {ci_a.fmt()} -> {va} "
-        f"(FS1 {_interval(slope1).fmt()}, FS2 {_interval(slope2).fmt()})",
-        f"(b) slope of divergence rate vs log motion scale, FS1 - FS2: {ci_b.fmt()} -> "
-        f"{'no divergences, not informative' if np.all(div1 == 0) and np.all(div2 == 0) else vb}",
-        f"(c) FS2 median ATE at {hi_reg} (x{scales[hi_reg]:g}): {ci_c.fmt()} m, threshold {threshold:g} m -> {vc}",
-        "median ATE / divergence rate per regime: " + ", ".join(
-            f"{r} (x{scales[r]:g}): FS1 {med1[0, j]:.3g} m / {div1[0, j]:.2f}, "
-            f"FS2 {med2[0, j]:.3g} m / {div2[0, j]:.2f}" for j, r in enumerate(regs)),
+        f"(a) slope of the median paired ln(ATE FS1 / ATE FS2) against ln motion scale: {ci_a.fmt()} -> {va}",
+        f"(b) divergence at {hi_reg} (x{scales[hi_reg]:g}), a = FS1, b = FS2, threshold {threshold:g} m: "
+        f"{mc0.fmt()} -> {vb0 if mc0.discordant else 'no discordant logs, not informative'}",
+        f"(c) FS2 median ATE at {hi_reg}: {ci_c.fmt()} m, threshold {threshold:g} m -> {decide(ci_c, threshold, '<=')}",
+        "absolute criterion ((a), (b), (c) over the threshold range): "
+        + (rob_abs.text("threshold", " m") if rob_abs else abs_v),
+        "median paired ln(ATE FS1 / ATE FS2) per regime: " + ", ".join(
+            f"{r} (x{scales[r]:g}): {med[0, j]:.3g} ({n_per[j]} trials)" for j, r in enumerate(regs)),
     ]
-    return ClaimResult(cid, text, verdict, statistic=f"slope difference FS1-M{m} minus FS2-M{m}-{weighting}",
+    # relative to the smoother on the same logs at the highest scale: excess error and relative divergence
+    sm = _smoother_label(runs, hi_reg)
+    rel_v, rob_rel = None, None
+    if sm is not None:
+        tr2, a2, s2 = excess_error(runs, hi_reg, l2[hi_reg], sm)
+        ts = trial_table(mx, hi_reg, [l1[hi_reg], l2[hi_reg], sm], "max_error")
+        if a2.size >= 2 and len(ts) >= 2:
+            ex2 = median_log_ratio(a2, s2, rng, N_BOOT, LEVEL)
+            _, a1, s1 = excess_error(runs, hi_reg, l1[hi_reg], sm)
+            ex1 = median_log_ratio(a1, s1, rng, N_BOOT, LEVEL) if a1.size >= 2 else None
+            r1, r2, rs = (ts[c].to_numpy(dtype=float) for c in (l1[hi_reg], l2[hi_reg], sm))
+
+            def rel_div(a_, kk):
+                with np.errstate(invalid="ignore"):
+                    return np.where(np.isinf(a_) & np.isinf(rs), False, a_ > kk * rs)
+
+            def relative(kk):
+                vb, _ = part_b(rel_div(r1, kk), rel_div(r2, kk))
+                vc = decide(ex2, float(np.log(kk)), "<=")
+                return FAILS if FAILS in (va, vb, vc) else HOLDS if (va == HOLDS and vc == HOLDS) else INCONCLUSIVE
+
+            rob_rel = robust_verdict(relative, k)
+            rel_v = rob_rel.verdict
+            _, mck = part_b(rel_div(r1, k), rel_div(r2, k))
+            detail += [
+                f"(b') relative divergence at {hi_reg} (max position error > {k:g} x the smoother's, same log), "
+                f"a = FS1, b = FS2: {mck.fmt()}",
+                f"(c') FS2 excess error at {hi_reg}, median ln(ATE FS2 / ATE {sm}): {ex2.fmt()} "
+                f"(x{np.exp(ex2.estimate):.3g}), bound ln {k:g} = {np.log(k):.3g}"
+                + (f"; FS1: {ex1.fmt()} (x{np.exp(ex1.estimate):.3g})" if ex1 else ""),
+                "relative criterion ((a), (b'), (c') over the k range): " + rob_rel.text("k"),
+            ]
+    else:
+        detail.append(f"no smoother on {hi_reg}: the relative criterion is not judged")
+    verdict, decided = _final(abs_v, rel_v)
+    return ClaimResult(cid, text, verdict,
+                       statistic=f"slope of median ln(ATE FS1-M{m} / ATE FS2-M{m}-{weighting}) vs ln motion scale",
                        estimate=ci_a.estimate, ci=(ci_a.lo, ci_a.hi),
-                       criterion="(a) > 0 and (c) below threshold, (b) not < 0", details=detail)
+                       criterion="(a) > 0 and FS2 bounded at the highest scale ((c) ATE below threshold / (c') "
+                                 "excess error below k), divergence ((b) / (b')) not against FS2",
+                       details=detail, decided_by=decided,
+                       criteria={"absolute": abs_v, "relative": rel_v},
+                       conditions=_conditions(runs, regs, [*l1.values(), *l2.values()], n_min,
+                                              divergence_threshold=threshold, relative_divergence=k))
 
 
-def claim3(runs, rng, threshold: float) -> ClaimResult:
+def claim3(runs, rng, threshold: float, k: float = DEFAULT_RELATIVE_DIVERGENCE) -> ClaimResult:
     text = CLAIMS["3"].text
     if NOMINAL not in set(runs["regime"]):
         return _not_tested("3", text, "no nominal regime in the sweep")
@@ -296,23 +450,76 @@ def claim3(runs, rng, threshold: float) -> ClaimResult:
                                                                                       regime=NOMINAL)
     if lab is None:
         return _not_tested("3", text, "no FS2 with 1 particle on nominal with finished runs in the sweep")
-    div = values(runs, NOMINAL, lab, "diverged").to_numpy(dtype=bool)
+    mx = values(runs, NOMINAL, lab, "max_error").to_numpy(dtype=float)
     ate = values(runs, NOMINAL, lab).to_numpy(dtype=float)
-    rate = binomial(int(div.sum()), div.size, method="wilson", level=LEVEL)
     med = bootstrap(ate, rng, n_boot=N_BOOT, level=LEVEL)
-    v_div = decide(rate, MAX_DIVERGENCE_SINGLE, "<=")
-    v_ate = decide(med, threshold, "<=") if np.isfinite(threshold) else HOLDS
-    details = [f"{lab}: {int(div.sum())}/{div.size} diverged, rate {rate.fmt()} (Wilson) -> {v_div}",
-               f"median ATE {med.fmt()} m, threshold {threshold:g} m -> {v_ate}"]
+
+    def absolute(thr):
+        div = mx > thr
+        rate = binomial(int(div.sum()), div.size, method="wilson", level=LEVEL)
+        return combine([decide(rate, MAX_DIVERGENCE_SINGLE, "<="), decide(med, thr, "<=")])
+
+    div = mx > threshold
+    rate = binomial(int(div.sum()), div.size, method="wilson", level=LEVEL)
+    rob_abs = robust_verdict(absolute, threshold) if np.isfinite(threshold) else None
+    abs_v = rob_abs.verdict if rob_abs else decide(rate, MAX_DIVERGENCE_SINGLE, "<=")
+    details = [f"{lab}: {int(div.sum())}/{div.size} diverged (max position error > {threshold:g} m), rate "
+               f"{rate.fmt()} (Wilson), bound {MAX_DIVERGENCE_SINGLE:g}",
+               f"median ATE {med.fmt()} m, threshold {threshold:g} m",
+               "absolute criterion over the threshold range: "
+               + (rob_abs.text("threshold", " m") if rob_abs else abs_v)]
     fs1 = pick_label(runs, "fastslam1", 1, regime=NOMINAL)
     if fs1:
-        d1 = values(runs, NOMINAL, fs1, "diverged").to_numpy(dtype=bool)
-        details.append(f"for comparison {fs1}: {int(d1.sum())}/{d1.size} diverged, median ATE "
+        t = trial_table(runs, NOMINAL, [lab, fs1], "max_error")
+        mc = mcnemar(t[lab].to_numpy() > threshold, t[fs1].to_numpy() > threshold, LEVEL)
+        details.append(f"for comparison, divergence a = {lab}, b = {fs1}: {mc.fmt()}; {fs1} median ATE "
                        f"{np.median(values(runs, NOMINAL, fs1).to_numpy(dtype=float)):.3g} m")
-    return ClaimResult("3", text, combine([v_div, v_ate]), statistic=f"divergence rate of {lab}",
-                       estimate=rate.estimate, ci=(rate.lo, rate.hi),
-                       criterion=f"upper bound <= {MAX_DIVERGENCE_SINGLE:g} and median ATE below threshold",
-                       details=details)
+    sm = _smoother_label(runs, NOMINAL)
+    rel_v, est, ci, stat = None, rate.estimate, (rate.lo, rate.hi), f"divergence rate of {lab}"
+    if sm is not None:
+        _, a, s = excess_error(runs, NOMINAL, lab, sm)
+        tr, flags = relative_diverged(runs, NOMINAL, lab, sm, k)
+        if a.size >= 2:
+            ex = median_log_ratio(a, s, rng, N_BOOT, LEVEL)
+            t = trial_table(runs, NOMINAL, [lab, sm], "max_error")
+            ra, rs = t[lab].to_numpy(dtype=float), t[sm].to_numpy(dtype=float)
+
+            def relative(kk):
+                with np.errstate(invalid="ignore"):
+                    f = np.where(np.isinf(ra) & np.isinf(rs), False, ra > kk * rs)
+                r = binomial(int(f.sum()), f.size, method="wilson", level=LEVEL)
+                return combine([decide(r, MAX_DIVERGENCE_SINGLE, "<="), decide(ex, float(np.log(kk)), "<=")])
+
+            rob_rel = robust_verdict(relative, k)
+            rel_v = rob_rel.verdict
+            rrate = binomial(int(flags.sum()), flags.size, method="wilson", level=LEVEL)
+            details += [f"relative divergence (max position error > {k:g} x {sm}'s on the same log): "
+                        f"{int(flags.sum())}/{flags.size}, rate {rrate.fmt()} (Wilson)",
+                        f"excess error, median ln(ATE {lab} / ATE {sm}): {ex.fmt()} (x{np.exp(ex.estimate):.3g}), "
+                        f"bound ln {k:g} = {np.log(k):.3g}",
+                        "relative criterion over the k range: " + rob_rel.text("k")]
+            est, ci, stat = rrate.estimate, (rrate.lo, rrate.hi), f"relative divergence rate of {lab} (k = {k:g})"
+    verdict, decided = _final(abs_v, rel_v)
+    if rel_v is None:
+        est, ci = rate.estimate, (rate.lo, rate.hi)
+    return ClaimResult("3", text, verdict, statistic=stat, estimate=est, ci=ci,
+                       criterion=f"divergence rate upper bound <= {MAX_DIVERGENCE_SINGLE:g} and median error below the "
+                                 "threshold (absolute: ATE < threshold; relative: excess error < k), over [0.5x, 2x]",
+                       details=details, decided_by=decided, criteria={"absolute": abs_v, "relative": rel_v},
+                       conditions=_conditions(runs, [NOMINAL], [lab], int(mx.size), divergence_threshold=threshold,
+                                              relative_divergence=k))
+
+
+def _runs_share(mat_flags: np.ndarray, defined: np.ndarray, rng, cols=None):
+    """Share of the defined (run, epoch) cells flagged, with the bootstrap over runs (rows): row 0 the
+    share itself. ``cols``: restrict to these epochs."""
+    f = mat_flags if cols is None else mat_flags[:, cols]
+    d = defined if cols is None else defined[:, cols]
+    num, den = f.sum(axis=1).astype(float), d.sum(axis=1).astype(float)
+    n = num.size
+    idx = np.vstack([np.arange(n), rng.integers(0, n, size=(N_BOOT, n))])
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return num[idx].sum(axis=1) / den[idx].sum(axis=1)
 
 
 def claim4(runs, series, rng) -> ClaimResult:
@@ -325,6 +532,7 @@ def claim4(runs, series, rng) -> ClaimResult:
     details = []
     verdicts = []
     est = ci = None
+    n_runs = 0
     if series is None or series.empty:
         details.append("(a) no per-epoch series: consistency not tested")
         verdicts.append(INCONCLUSIVE)
@@ -334,32 +542,38 @@ def claim4(runs, series, rng) -> ClaimResult:
             details.append("(a) fewer than two runs with NEES: consistency not tested")
             verdicts.append(INCONCLUSIVE)
         else:
-            ane, lo, hi = anees(m)
-            inside = (ane >= lo) & (ane <= hi)
-            ci_a = _interval(block_means(inside, rng), n=m.shape[0])
+            n_runs = m.shape[0]
+            sh = epoch_shares(m, 3, NEES_ALPHA)
+            ci_a = _interval(_runs_share(sh.inside_cells, sh.defined_cells, rng), n=n_runs)
             va = decide(ci_a, MIN_SHARE_IN_BAND, ">=")
             verdicts.append(va)
             est, ci = ci_a.estimate, (ci_a.lo, ci_a.hi)
-            details.append(f"(a) share of epochs with ANEES in the band (about "
-                           f"[{np.median(lo):.3g}, {np.median(hi):.3g}])"
-                           f" over {m.shape[0]} runs: {ci_a.fmt()} (above {np.mean(ane > hi):.2f}, below "
-                           f"{np.mean(ane < lo):.2f}) -> {va}")
+            ane, lo, hi = anees(m)
+            details.append(f"(a) share of (run, epoch) pose NEES inside the single-run 95% band "
+                           f"[{sh.lower:.3g}, {sh.upper:.3g}] over {n_runs} runs (bootstrap over runs): "
+                           f"{ci_a.fmt()} (below {sh.share_below:.2f}, above {sh.share_above:.2f}; median over epochs "
+                           f"of the per-epoch median NEES {np.nanmedian(sh.median):.3g}) -> {va}")
+            details.append(f"(a, for reference) share of epochs whose ANEES lies in its band: "
+                           f"{np.mean((ane >= lo) & (ane <= hi)):.2f} (the mean is dominated by collapse epochs)")
     others = sorted(set(runs.loc[(runs.regime == NOMINAL) & (runs.label != sm), "label"]))
     if not others:
         details.append("(b) no other estimator on nominal: accuracy not compared")
         verdicts.append(INCONCLUSIVE)
+    crit = float(np.log1p(MARGIN))
     for lab in others:
         a, b = paired(runs, NOMINAL, sm, lab)
         if a.size < 2:
             continue
-        r = paired_bootstrap(a, b, rng, ratio_of_medians, N_BOOT, LEVEL)
-        v = decide(r, 1 + MARGIN, "<=")
+        r = median_log_ratio(a, b, rng, N_BOOT, LEVEL)
+        v = decide(r, crit, "<=")
         verdicts.append(v)
-        details.append(f"(b) median ATE {sm} / {lab}: {r.fmt()} -> {v}")
-    return ClaimResult("4", text, combine(verdicts), statistic=f"share of epochs in band ({sm})",
+        details.append(f"(b) median paired ln(ATE {sm} / ATE {lab}): {r.fmt()} (x{np.exp(r.estimate):.3g}) -> {v}")
+    return ClaimResult("4", text, combine(verdicts), statistic=f"share of NEES inside the band ({sm})",
                        estimate=np.nan if est is None else est, ci=ci or (np.nan, np.nan),
-                       criterion=f"(a) lower bound >= {MIN_SHARE_IN_BAND:g}; (b) every ratio's upper bound "
-                                 f"<= {1 + MARGIN:g}", details=details)
+                       criterion=f"(a) lower bound >= {MIN_SHARE_IN_BAND:g}; (b) every median paired log ratio's "
+                                 f"upper bound <= ln(1 + {MARGIN:g}) = {crit:.3g}", details=details,
+                       decided_by="(a) NEES shares and (b) paired log ratios, all must hold",
+                       conditions=_conditions(runs, [NOMINAL], [sm, *others], n_runs, margin=MARGIN))
 
 
 def claim5(runs, series, rng) -> ClaimResult:
@@ -382,21 +596,28 @@ def claim5(runs, series, rng) -> ClaimResult:
     diffs = []
     details = []
     for lab, (_trials, m) in mats.items():
-        ane, _lo, hi = anees(m)
-        above = ane > hi
-        third = above.size // 3
-        d = block_means(above[-third:], rng) - block_means(above[:third], rng)
+        sh = epoch_shares(m, 3, NEES_ALPHA)
+        k = m.shape[1]
+        third = k // 3
+        first, last = np.arange(third), np.arange(k - third, k)
+        sub = np.random.default_rng(rng.integers(2 ** 63))
+        d_last = _runs_share(sh.above_cells, sh.defined_cells, sub, last)
+        sub = np.random.default_rng(rng.integers(2 ** 63))
+        d_first = _runs_share(sh.above_cells, sh.defined_cells, sub, first)
+        d = d_last - d_first
         diffs.append(d)
         ci = _interval(d, n=m.shape[0])
-        details.append(f"{lab}: share of epochs above the band, last third {above[-third:].mean():.2f} vs first "
-                       f"third {above[:third].mean():.2f}, difference {ci.fmt()} ({m.shape[0]} runs)")
+        details.append(f"{lab}: share of (run, epoch) NEES above the single-run band, last third {d_last[0]:.2f} vs "
+                       f"first third {d_first[0]:.2f}, difference {ci.fmt()} ({m.shape[0]} runs; overall below "
+                       f"{sh.share_below:.2f}, inside {sh.share_inside:.2f}, above {sh.share_above:.2f})")
     n = min(m.shape[0] for _, m in mats.values())
     pooled = _interval(np.mean(diffs, axis=0), n=n)
     verdict = decide(pooled, 0.0, ">")
-    return ClaimResult("5", text, verdict, statistic=f"share above band, last third minus first third, mean over "
-                                                     f"{len(mats)} filters",
+    return ClaimResult("5", text, verdict, statistic=f"share of NEES above the band, last third minus first third, "
+                                                     f"mean over {len(mats)} filters",
                        estimate=pooled.estimate, ci=(pooled.lo, pooled.hi), criterion="lower bound > 0",
-                       details=details)
+                       details=details, decided_by="NEES shares above the band (bootstrap over runs)",
+                       conditions=_conditions(runs, [regime], list(mats), n))
 
 
 @dataclass(frozen=True)
@@ -407,6 +628,7 @@ class ClaimContext:
     series: pd.DataFrame | None
     seed: int
     divergence_threshold: float
+    relative_divergence: float = DEFAULT_RELATIVE_DIVERGENCE
 
 
 @dataclass(frozen=True)
@@ -440,7 +662,8 @@ def _judge2(ctx: ClaimContext, rng) -> list[ClaimResult]:
     present = set(runs.loc[runs.estimator == "fastslam2", "weighting"].dropna())
     weightings += sorted(present - {DEFAULT_WEIGHTING})
     rng2 = [np.random.default_rng(s) for s in np.random.SeedSequence([ctx.seed, 2]).spawn(len(weightings))]
-    return [claim2(runs, r, ctx.divergence_threshold, w) for r, w in zip(rng2, weightings, strict=True)]
+    return [claim2(runs, r, ctx.divergence_threshold, w, ctx.relative_divergence)
+            for r, w in zip(rng2, weightings, strict=True)]
 
 
 register(Claim("1", 'FS2 with 100 particles is at least as accurate as FS1 with 1000 (nominal)',
@@ -452,7 +675,7 @@ register(Claim("2", "as motion noise grows relative to measurement noise, FS1's 
                _judge2))
 register(Claim("3", 'FS2 converges with a single particle (nominal)',
                'FS2-1 on the nominal regime',
-               lambda ctx, rng: [claim3(ctx.runs, rng, ctx.divergence_threshold)]))
+               lambda ctx, rng: [claim3(ctx.runs, rng, ctx.divergence_threshold, ctx.relative_divergence)]))
 register(Claim("4", 'the smoother is consistent (ANEES in the band) and the most accurate (nominal)',
                'the smoother and other estimators on nominal, per-epoch NEES series',
                lambda ctx, rng: [claim4(ctx.runs, ctx.series, rng)]))
@@ -462,12 +685,13 @@ register(Claim("5", 'filters become optimistic over long runs (share of epochs a
 
 
 def evaluate(runs: pd.DataFrame, series: pd.DataFrame | None, seed: int = 0,
-             divergence_threshold: float = DEFAULT_DIVERGENCE_THRESHOLD) -> list[ClaimResult]:
+             divergence_threshold: float = DEFAULT_DIVERGENCE_THRESHOLD,
+             relative_divergence: float = DEFAULT_RELATIVE_DIVERGENCE) -> list[ClaimResult]:
     """Every registered claim, in order; deterministic for a given ``seed``."""
-    runs = prepare_runs(runs)
+    runs = with_max_error(prepare_runs(runs), divergence_threshold)
     if runs.empty:
         return [_not_tested(c.id, c.text, "the sweep has no runs") for c in CLAIMS.values()]
-    ctx = ClaimContext(runs, series, seed, divergence_threshold)
+    ctx = ClaimContext(runs, series, seed, divergence_threshold, relative_divergence)
     streams = np.random.SeedSequence(seed).spawn(len(CLAIMS))
     out = []
     for claim, ss in zip(CLAIMS.values(), streams, strict=True):

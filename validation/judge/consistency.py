@@ -74,3 +74,62 @@ def consistency(nees_runs, dof: int, alpha: float = 0.05) -> Consistency:
     else:
         inside = below = above = float("nan")
     return Consistency(anees, n, lo, hi, inside, below, above, dof, alpha)
+
+
+@dataclass(frozen=True)
+class EpochShares:
+    """NEES that survives collapse: per epoch the median NEES across runs and the shares of runs below /
+    inside / above the two-sided (1 - alpha) band of a single NEES, ``chi2.ppf([alpha/2, 1-alpha/2], dof)``.
+
+    A collapsed particle filter's NEES (1e8, inf) moves a mean without bound but a median or a share by
+    at most one run, so these are robust where ANEES is not. Undefined values (NaN) are left out.
+    """
+
+    median: np.ndarray  # (K,) median NEES across the runs defined at the epoch (NaN if none)
+    below: np.ndarray  # (K,) shares of the defined runs
+    inside: np.ndarray
+    above: np.ndarray
+    n_runs: np.ndarray  # (K,)
+    lower: float
+    upper: float
+    defined_cells: np.ndarray  # (N, K) bool
+    below_cells: np.ndarray
+    inside_cells: np.ndarray
+    above_cells: np.ndarray
+
+    def _pooled(self, cells) -> float:
+        d = self.defined_cells.sum()
+        return float(cells.sum() / d) if d else float("nan")
+
+    @property
+    def share_below(self) -> float:
+        return self._pooled(self.below_cells)
+
+    @property
+    def share_inside(self) -> float:
+        return self._pooled(self.inside_cells)
+
+    @property
+    def share_above(self) -> float:
+        return self._pooled(self.above_cells)
+
+
+def epoch_shares(nees_runs, dof: int, alpha: float = 0.05) -> EpochShares:
+    """Per-epoch median NEES and shares of runs against the single-run band (see :class:`EpochShares`)."""
+    x = np.asarray(nees_runs, dtype=float)
+    if x.ndim == 1:
+        x = x[None, :]
+    lo, hi = chi2_band(1, dof, alpha)
+    defined = ~np.isnan(x)
+    n = defined.sum(axis=0)
+    with np.errstate(invalid="ignore"):
+        below, above = defined & (x < lo), defined & (x > hi)
+    inside = defined & ~below & ~above
+    with np.errstate(invalid="ignore", divide="ignore"):
+        med = np.full(x.shape[1], np.nan)
+        has = n > 0
+        if has.any():
+            # nanmedian handles +inf (sorted last); all-NaN columns are skipped
+            med[has] = np.nanmedian(x[:, has], axis=0)
+        frac = lambda c: np.where(n > 0, c.sum(axis=0) / np.maximum(n, 1), np.nan)  # noqa: E731
+    return EpochShares(med, frac(below), frac(inside), frac(above), n, lo, hi, defined, below, inside, above)

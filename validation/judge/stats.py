@@ -7,6 +7,13 @@ chi-square band of NEES consistency.
 - Paired bootstrap: two estimators run on the same trials (the same logs) are resampled with the same
   trial indices, so the trial-to-trial variation they share cancels in a ratio or a difference.
 - Binomial intervals (divergence rates): Wilson score and Clopper-Pearson (exact), from scipy.stats.
+- Paired comparisons of two estimators on the same logs (the claims): :func:`median_log_ratio`, the
+  median over trials of ``ln(a / b)`` with a **paired bootstrap over trials** (the trials are resampled,
+  each trial keeping its pair), and :func:`mcnemar`, the discordant counts of a binary outcome
+  (divergence) with the exact binomial test and a Clopper-Pearson interval of the share of discordant
+  pairs in which ``a`` is the one that diverged.
+- Repeated looks (``sweep --until-decided``): :func:`look_level`, the Bonferroni split of alpha over
+  the planned looks.
 
 Non-finite values (a diverged run's error can be inf or NaN) are treated as +inf, so a median or a
 share is still defined; a statistic that is itself undefined in a resample is dropped from the
@@ -15,6 +22,7 @@ percentiles (``nanpercentile``).
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -115,9 +123,90 @@ def ratio_of_medians(a, b):
         return np.median(a, axis=-1) / np.median(b, axis=-1)
 
 
+#: errors are floored/capped here before a logarithm (a perfect or an unbounded run stays comparable)
+LOG_FLOOR, LOG_CAP = 1e-9, 1e3
+
+
+def log_ratios(a, b) -> np.ndarray:
+    """Per-trial ``ln(a / b)`` with both sides clipped to [LOG_FLOOR, LOG_CAP] (an undefined error, NaN,
+    counts as the cap: a diverged run against a finite one is a large positive log ratio)."""
+    a = np.clip(as_finite_or_inf(a), LOG_FLOOR, LOG_CAP)
+    b = np.clip(as_finite_or_inf(b), LOG_FLOOR, LOG_CAP)
+    return np.log(a) - np.log(b)
+
+
+def median_log_ratio(a, b, rng: np.random.Generator, n_boot: int = DEFAULT_BOOT,
+                     level: float = DEFAULT_LEVEL) -> Interval:
+    """The median over trials of ``ln(a_i / b_i)`` (a, b: one value per trial, the same trial order)
+    with a percentile interval from the paired bootstrap over trials (each resample draws trials,
+    keeping each trial's pair). Negative: ``a`` has the smaller error on the typical log."""
+    a = np.asarray(a, dtype=float)
+    b = np.asarray(b, dtype=float)
+    if a.shape != b.shape:
+        raise ValueError("paired samples must have the same length")
+    return bootstrap(log_ratios(a, b), rng, n_boot=n_boot, level=level)
+
+
+@dataclass(frozen=True)
+class McNemar:
+    """Discordant pairs of a binary outcome on paired trials: ``only_a`` trials where only ``a`` has it,
+    ``only_b`` where only ``b`` has it, ``both``, ``n`` trials; ``p_value``: the exact two-sided binomial
+    test of ``only_a ~ Binomial(only_a + only_b, 1/2)``; ``share``: only_a / (only_a + only_b) with
+    its Clopper-Pearson interval (> 1/2: ``a`` has the outcome more often)."""
+
+    only_a: int
+    only_b: int
+    both: int
+    n: int
+    p_value: float
+    share: Interval
+
+    @property
+    def discordant(self) -> int:
+        return self.only_a + self.only_b
+
+    def direction(self, alpha: float = 1 - DEFAULT_LEVEL) -> str:
+        """"a" / "b": that side has the outcome significantly more often; "" if not shown."""
+        if self.discordant == 0 or self.p_value >= alpha:
+            return ""
+        return "a" if self.only_a > self.only_b else "b"
+
+    def fmt(self) -> str:
+        return (f"only a {self.only_a}, only b {self.only_b}, both {self.both} of {self.n} "
+                f"(exact binomial p = {self.p_value:.3g})")
+
+
+def mcnemar(a, b, level: float = DEFAULT_LEVEL) -> McNemar:
+    """McNemar-style exact test on paired booleans ``a``, ``b`` (e.g. diverged per trial)."""
+    a = np.asarray(a, dtype=bool)
+    b = np.asarray(b, dtype=bool)
+    if a.shape != b.shape:
+        raise ValueError("paired samples must have the same length")
+    oa, ob, both = int(np.sum(a & ~b)), int(np.sum(~a & b)), int(np.sum(a & b))
+    d = oa + ob
+    if d == 0:
+        return McNemar(oa, ob, both, int(a.size), 1.0, Interval(np.nan, np.nan, np.nan, 0))
+    # exact two-sided binomial test at 1/2 (symmetric: twice the smaller tail), Clopper-Pearson interval
+    p = float(min(1.0, 2 * stats.binom.cdf(min(oa, ob), d, 0.5)))
+    q = (1 - level) / 2
+    lo = float(stats.beta.ppf(q, oa, d - oa + 1)) if oa > 0 else 0.0
+    hi = float(stats.beta.ppf(1 - q, oa + 1, d - oa)) if oa < d else 1.0
+    return McNemar(oa, ob, both, int(a.size), p, Interval(oa / d, lo, hi, d))
+
+
+def look_level(level: float, n_looks: int) -> float:
+    """Confidence level of each of ``n_looks`` planned looks so that all of them cover together with
+    probability >= ``level`` (Bonferroni: alpha / n_looks per look)."""
+    return 1 - (1 - level) / max(1, int(n_looks))
+
+
 def binomial(k: int, n: int, method: str = "wilson", level: float = DEFAULT_LEVEL) -> Interval:
     """Rate k/n with a Wilson (default) or Clopper-Pearson ("exact") interval."""
-    k, n = int(k), int(n)
+    return _binomial(int(k), int(n), str(method), float(level))
+
+
+@functools.lru_cache(maxsize=4096)
+def _binomial(k: int, n: int, method: str, level: float) -> Interval:
     if n == 0:
         return Interval(np.nan, np.nan, np.nan, 0)
     ci = stats.binomtest(k, n).proportion_ci(confidence_level=level, method=method)
@@ -142,3 +231,27 @@ def chi2_band(n_runs, dof: int, alpha: float = 0.05):
     if n.ndim == 0:
         return float(lo), float(hi)
     return lo, hi
+
+
+#: a threshold-based verdict must hold over [THRESHOLD_SPAN[0] x, THRESHOLD_SPAN[1] x] the configured threshold
+THRESHOLD_SPAN = (0.5, 2.0)
+#: thresholds tried over that span (geometric, the configured one among them: factor 2^(1/6) apart)
+THRESHOLD_STEPS = 13
+
+
+def threshold_grid(t0: float, span=THRESHOLD_SPAN, steps: int = THRESHOLD_STEPS) -> np.ndarray:
+    """Geometric grid of ``steps`` thresholds from span[0] t0 to span[1] t0 (t0 itself in the middle when
+    the span is symmetric in the logarithm, as the default is)."""
+    g = float(t0) * np.geomspace(span[0], span[1], int(steps))
+    g[int(steps) // 2] = float(t0) if np.isclose(span[0] * span[1], 1.0) else g[int(steps) // 2]
+    return g
+
+
+def exceedance(max_errors, thresholds) -> np.ndarray:
+    """Survival curve: for each threshold t, the share of runs whose maximum error exceeds t (an
+    undefined error, NaN, counts as +inf: always above). The divergence rate as a function of t."""
+    x = as_finite_or_inf(max_errors)
+    t = np.asarray(thresholds, dtype=float)
+    if x.size == 0:
+        return np.full(t.shape, np.nan)
+    return (x[None, :] > t.reshape(-1, 1)).mean(axis=1).reshape(t.shape)
