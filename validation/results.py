@@ -19,15 +19,12 @@ import numpy as np
 import pandas as pd
 
 from datasets.errors import ConfigError
-from validation.judge.metrics import DEFAULT_DIVERGENCE_THRESHOLD
+from validation.judge.metrics import DEFAULT_DIVERGENCE_THRESHOLD, DEFAULT_RELATIVE_DIVERGENCE
 from validation.judge.stats import as_finite_or_inf
 from validation.schema import ERROR_METRICS
 
 #: the accuracy metric of the claims and the report: raw ATE (the start pose is known)
 ACCURACY = "ate_raw"
-#: default k of the relative divergence (a filter's maximum position error above k times the smoother's
-#: on the same log); see README "Divergence" and validation/sweep/config.py for how it was chosen
-DEFAULT_RELATIVE_DIVERGENCE = 10.0
 #: errors are capped at this many metres where a logarithm or a plot needs a finite value
 CAP = 1e3
 DEFAULT_WEIGHTING = "marginal"
@@ -160,7 +157,8 @@ def pick_label(runs: pd.DataFrame, estimator: str, n_particles=None, weighting=N
 
 
 def values(runs, regime, label, metric=ACCURACY) -> pd.Series:
-    r = runs[(runs["regime"] == regime) & (runs["label"] == label)]
+    sel = (runs["regime"].to_numpy() == regime) & (runs["label"].to_numpy() == label)
+    r = runs.loc[sel, ["trial", metric]]
     return r.set_index("trial")[metric].sort_index()
 
 

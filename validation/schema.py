@@ -49,7 +49,7 @@ METRICS: dict[str, Metric] = {m.name: m for m in (
     _M("mean_nis", "float64", NAN, cli=True, doc="mean of the estimator's own NIS values"),
     _M("nees_share_in_band", "float64", NAN, worse="down", doc="share of epochs inside the chi2(3) band"),
     _M("nees_share_below", "float64", NAN, doc="share of epochs below the band (over-cautious)"),
-    _M("nees_share_above", "float64", NAN, doc="share of epochs above the band (over-confident)"),
+    _M("nees_share_above", "float64", NAN, worse="up", doc="share of epochs above the band (over-confident)"),
     _M("n_nees_undefined", "Int64", None, doc="epochs with an undefined NEES (0/0)"),
     _M("n_nees_inf", "Int64", None, doc="epochs with an infinite NEES (certain and wrong)"),
     _M("n_epochs", "int64", 0, doc="epochs reported"),

@@ -9,14 +9,20 @@ The reference holds, per (regime, label) of a sweep (label = one estimator confi
   the sweep holds), and the per-seed values;
 - ``divergence``: diverged runs k of n (a failed run counts as diverged), with a Wilson interval;
 - ``nees_in_band``: the median over seeds of the per-run share of epochs whose pose NEES lies inside
-  the 95 % chi-square(3) band, with its bootstrap interval.
+  the 95 % chi-square(3) band, with its bootstrap interval;
+- ``nees_above``: the same for the share of epochs *above* the band (over-confidence). Shares are
+  robust to a particle filter's collapse epochs (NEES 1e8 or inf count as one epoch above, where they
+  would dominate a mean). Added by issue 11 beside ``nees_in_band``, which keeps its meaning: a
+  reference without it (validation/reference/ci.json, nightly.json) reports the entry as ``new``,
+  never as a failure, until ``--update`` adopts it.
 
 A change is a **regression** (gate fails, exit 1) only when the intervals make it meaningful:
 
 - ATE / map RMSE: the new interval lies entirely above the reference interval widened by the
   tolerance, ``new.lo > ref.hi * (1 + rel_tol) + abs_tol``;
 - divergence: the new rate is higher and Fisher's exact test (one-sided) gives p < ``alpha``;
-- NEES share in band: ``new.hi < ref.lo * (1 - rel_tol) - abs_tol``.
+- NEES share in band: ``new.hi < ref.lo * (1 - rel_tol) - abs_tol``; share above the band:
+  ``new.lo > ref.hi * (1 + rel_tol) + abs_tol``.
 
 The mirror-image conditions are reported as **improved** (the gate passes; ``--update`` adopts them).
 Entries present in only one of the two are reported as ``missing`` / ``new``, never a failure. The gate
@@ -48,12 +54,13 @@ DEFAULT_SETTINGS = {
     "level": 0.95,
     "n_boot": 2000,
     "rel_tol": 0.10,
-    "abs_tol": {"ate": 0.02, "map_rmse": 0.02, "nees_in_band": 0.05},
+    "abs_tol": {"ate": 0.02, "map_rmse": 0.02, "nees_in_band": 0.05, "nees_above": 0.05},
     "alpha": 0.01,
 }
 #: gated metric (the reference file's key) -> (runs column, direction in which it gets worse: the schema's)
 METRICS = {name: (col, SCHEMA[col].worse) for name, col in (
-    ("ate", "ate_raw"), ("map_rmse", "map_rmse_raw"), ("nees_in_band", "nees_share_in_band"))}
+    ("ate", "ate_raw"), ("map_rmse", "map_rmse_raw"), ("nees_in_band", "nees_share_in_band"),
+    ("nees_above", "nees_share_above"))}
 REGRESSED, IMPROVED, UNCHANGED, MISSING, NEW = "REGRESSED", "improved", "unchanged", "missing", "new"
 
 
@@ -73,7 +80,7 @@ def distributions(runs, settings: dict | None = None) -> dict:
             if col not in g:
                 continue
             v = g.sort_values("trial")[col].to_numpy(dtype=float)
-            if name == "nees_in_band":
+            if name in ("nees_in_band", "nees_above"):
                 v = v[~np.isnan(v)]
                 if v.size == 0:
                     continue

@@ -48,6 +48,11 @@ from validation.schema import CLI_METRICS, METRICS
 from .stats import chi2_band
 
 DEFAULT_DIVERGENCE_THRESHOLD = 10.0  # metres of position error
+#: k of the relative divergence (issue 11): a run's maximum position error above k times the GTSAM
+#: smoother's on the same log. Chosen from data (README "Divergence"): at nominal noise a filter's
+#: maximum error is above 3x the smoother's on 30-50 % of logs, so 3 would call ordinary filtering
+#: "diverged"; 10 is far out in that distribution's tail and stays so over [0.5x, 2x] = [5, 20].
+DEFAULT_RELATIVE_DIVERGENCE = 10.0
 POSE_DOF = 3
 LANDMARK_DOF = 2
 _PD_RTOL = 1e-12

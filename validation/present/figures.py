@@ -15,9 +15,18 @@ from matplotlib.collections import LineCollection
 from matplotlib.figure import Figure
 from matplotlib.ticker import NullFormatter
 
-from validation.judge.consistency import consistency
-from validation.judge.stats import binomial, bootstrap
-from validation.results import ACCURACY, CAP, DEFAULT_WEIGHTING, label_order, ladder_regimes, nees_matrix, pick_label
+from validation.judge.consistency import consistency, epoch_shares
+from validation.judge.stats import binomial, bootstrap, exceedance
+from validation.results import (
+    ACCURACY,
+    CAP,
+    DEFAULT_WEIGHTING,
+    label_order,
+    ladder_regimes,
+    nees_matrix,
+    pick_label,
+    values,
+)
 
 DPI = 80
 COLORS = {"fastslam1": "tab:red", "fastslam2": "tab:blue", "ekf": "tab:green", "smoother": "tab:purple",
@@ -238,8 +247,10 @@ def ladder(out: Path, runs, rng) -> list[Path]:
 
 
 def anees_vs_time(out: Path, runs, series) -> list[Path]:
-    """Average pose NEES against time with the two-sided 95% chi-square band (log y), one figure per
-    regime, one panel per estimator."""
+    """Pose NEES against time (log y), one figure per regime, one panel per estimator: the per-epoch
+    median across runs (robust to a filter's collapse epochs) with the 95% band of a single NEES, and
+    the average (ANEES, dashed) with its own band; the title gives the shares of (run, epoch) NEES
+    below / inside / above the single-NEES band."""
     if series is None or series.empty:
         return []
     paths = []
@@ -252,29 +263,32 @@ def anees_vs_time(out: Path, runs, series) -> list[Path]:
                 continue
             c = consistency(m, 3, 0.05)
             t = series.loc[(series.regime == reg) & (series.label == lab)].groupby("epoch")["time_s"].first()
-            panels.append((lab, t.reindex(epochs).to_numpy(dtype=float), c))
+            panels.append((lab, t.reindex(epochs).to_numpy(dtype=float), c, epoch_shares(m, 3, 0.05)))
         if not panels:
             continue
         nrows, ncols = _grid(len(panels))
         fig = Figure(figsize=(4 * ncols, 2.8 * nrows))
         axes = fig.subplots(nrows, ncols, squeeze=False)
-        for ax, (lab, t, c) in zip(axes.flat, panels, strict=False):
+        for ax, (lab, t, c, sh) in zip(axes.flat, panels, strict=False):
             est = runs.loc[runs.label == lab, "estimator"]
             color = _color(est.iloc[0] if len(est) else "")
-            ax.fill_between(t, c.lower, c.upper, color="0.85", label="95% band")
+            ax.axhspan(sh.lower, sh.upper, color="0.93", label="95% band of one NEES")
+            ax.fill_between(t, c.lower, c.upper, color="0.8", label="95% band of the ANEES")
             # clipped for drawing: a diverged filter's NEES can reach 1e300, beyond what a log axis lays out
             a = np.clip(np.where(np.isfinite(c.anees) & (c.anees > 0), c.anees, np.nan), 1e-3, 1e9)
-            ax.plot(t, a, color=color, lw=0.8, label="ANEES")
+            ax.plot(t, a, color=color, lw=0.6, ls="--", alpha=0.7, label="ANEES (mean)")
+            med = np.clip(np.where(sh.median > 0, sh.median, np.nan), 1e-3, 1e9)
+            ax.plot(t, med, color=color, lw=1.0, label="median NEES")
             ax.axhline(3.0, color="k", lw=0.5, ls=":")
             ax.set_yscale("log")
-            ax.set_title(f"{lab}: inside {c.share_inside:.0%}, above {c.share_above:.0%} "
-                         f"(N={int(c.n_runs.max())})", fontsize=8)
+            ax.set_title(f"{lab}: NEES below/inside/above {sh.share_below:.0%}/{sh.share_inside:.0%}/"
+                         f"{sh.share_above:.0%} (N={int(c.n_runs.max())})", fontsize=8)
             ax.set_xlabel("time [s]", fontsize=8)
             ax.tick_params(labelsize=7)
         for ax in list(axes.flat)[len(panels):]:
             ax.axis("off")
         axes.flat[0].legend(fontsize=6)
-        fig.suptitle(f"Average pose NEES (3 dof) against time, regime {reg}", fontsize=10)
+        fig.suptitle(f"Pose NEES (3 dof) against time: median and mean across runs, regime {reg}", fontsize=10)
         _layout(fig, top=1 - 0.5 / (2.8 * nrows), bottom=0.4 / (2.8 * nrows), hspace=0.6, wspace=0.25)
         paths.append(_save(fig, out / f"anees_{slug(reg)}.png"))
     return paths
@@ -336,3 +350,69 @@ def divergence(out: Path, runs) -> list[Path]:
         ax.set_xlabel("divergence rate")
     _layout(fig, top=0.93, bottom=0.12, left=1.7 / width, wspace=1.7 / 2.2)
     return [_save(fig, out / "divergence.png")]
+
+
+# ------------------------------------------------------------------------------------ threshold curves
+
+
+def threshold_curves(out: Path, runs, threshold: float, k: float) -> list[Path]:
+    """Per regime the divergence rate as a function of the threshold: the survival curve of each
+    estimator's maximum position error (top), and, where the smoother ran, of the maximum error
+    relative to the smoother's on the same log (bottom; the relative divergence's k). The configured
+    threshold / k is the dashed line; the shaded span [0.5x, 2x] is where a verdict must hold.
+    ``runs`` needs the ``max_error`` column of ``validation.results.with_max_error``."""
+    if "max_error" not in runs or not np.isfinite(runs["max_error"]).any():
+        return []
+    paths = []
+    for reg in sorted(set(runs.regime)):
+        r = runs[runs.regime == reg]
+        labels = label_order(runs, reg)
+        sm = pick_label(runs, "smoother", regime=reg)
+        rows = 2 if sm is not None else 1
+        fig = Figure(figsize=(7.5, 3.2 * rows))
+        axes = fig.subplots(rows, 1, squeeze=False)[:, 0]
+        finite = r["max_error"].to_numpy(dtype=float)
+        finite = finite[np.isfinite(finite) & (finite > 0)]
+        if finite.size == 0:
+            continue
+        ts = np.geomspace(max(finite.min() / 2, 1e-3), max(finite.max() * 1.2, 2 * threshold), 200)
+        ax = axes[0]
+        for lab in labels:
+            g = r[r.label == lab]
+            ax.step(ts, exceedance(g["max_error"].to_numpy(dtype=float), ts), where="post", lw=1,
+                    color=_color(g.estimator.iloc[0], g.weighting.iloc[0]), label=lab)
+        ax.axvline(threshold, color="k", ls="--", lw=0.8)
+        ax.axvspan(0.5 * threshold, 2 * threshold, color="0.9", zorder=0)
+        ax.set_xscale("log")
+        ax.set_ylim(-0.02, 1.02)
+        ax.set_xlabel("threshold on the maximum position error [m]", fontsize=8)
+        ax.set_ylabel("share of runs above", fontsize=8)
+        ax.set_title(f"{reg}: divergence rate against the threshold (configured {threshold:g} m)", fontsize=9)
+        ax.legend(fontsize=6, ncol=2)
+        if sm is not None:
+            ax = axes[1]
+            ref = values(runs, reg, sm, "max_error")
+            ks = np.geomspace(0.1, 1000, 200)
+            for lab in labels:
+                if lab == sm:
+                    continue
+                g = values(runs, reg, lab, "max_error")
+                common = g.index.intersection(ref.index)
+                if common.empty:
+                    continue
+                with np.errstate(invalid="ignore", divide="ignore"):
+                    ratio = g.loc[common].to_numpy(dtype=float) / ref.loc[common].to_numpy(dtype=float)
+                ratio = np.where(np.isnan(ratio), 1.0, ratio)  # both undefined: not a relative divergence
+                est = r.loc[r.label == lab]
+                ax.step(ks, exceedance(ratio, ks), where="post", lw=1,
+                        color=_color(est.estimator.iloc[0], est.weighting.iloc[0]), label=lab)
+            ax.axvline(k, color="k", ls="--", lw=0.8)
+            ax.axvspan(0.5 * k, 2 * k, color="0.9", zorder=0)
+            ax.set_xscale("log")
+            ax.set_ylim(-0.02, 1.02)
+            ax.set_xlabel(f"k: maximum position error / {sm}'s on the same log", fontsize=8)
+            ax.set_ylabel("share of runs above", fontsize=8)
+            ax.set_title(f"{reg}: relative divergence rate against k (configured {k:g})", fontsize=9)
+        _layout(fig, top=0.93, bottom=0.1, left=0.1, hspace=0.45)
+        paths.append(_save(fig, out / f"threshold_{slug(reg)}.png"))
+    return paths

@@ -30,9 +30,27 @@ import pandas as pd
 from datasets import load_estimate, load_log
 from datasets.files import write_text_atomic
 from validation.encoding import fmt as _fmt
-from validation.judge.claims import FAILS, HOLDS, INCONCLUSIVE, NOT_TESTED, evaluate
+from validation.judge.claims import (
+    FAILS,
+    HOLDS,
+    INCONCLUSIVE,
+    NOT_TESTED,
+    THRESHOLD_DEPENDENT,
+    conditions_text,
+    evaluate,
+)
+from validation.judge.consistency import consistency, epoch_shares
 from validation.judge.stats import DEFAULT_SEED, binomial, bootstrap
-from validation.results import ACCURACY, CAP, SweepData, label_order, load_sweep_dir, prepare_runs
+from validation.results import (
+    ACCURACY,
+    CAP,
+    SweepData,
+    label_order,
+    load_sweep_dir,
+    nees_matrix,
+    prepare_runs,
+    with_max_error,
+)
 
 # ------------------------------------------------------------------------------------------ tables
 
@@ -58,6 +76,26 @@ def summary_table(runs: pd.DataFrame, rng: np.random.Generator) -> pd.DataFrame:
             "NEES in band (median share)": _fmt(np.nanmedian(band), 2) if np.isfinite(band).any() else "n/a",
             "wall time median [s]": _fmt(np.nanmedian(wall)) if np.isfinite(wall).any() else "n/a",
         })
+    return pd.DataFrame(rows)
+
+
+def nees_table(series: pd.DataFrame) -> pd.DataFrame:
+    """Per (regime, label): NEES beside the mean: the mean ANEES over epochs, the median over epochs of
+    the per-epoch median NEES across runs, and the shares of (run, epoch) pose NEES below / inside /
+    above the 95 % band of a single chi-square(3) NEES (shares and medians survive collapse epochs)."""
+    if series is None or series.empty or "pose_nees" not in series:
+        return pd.DataFrame()
+    rows = []
+    for (reg, lab), _ in series.groupby(["regime", "label"], sort=True):
+        _, _, m = nees_matrix(series, reg, lab)
+        if m.size == 0:
+            continue
+        c = consistency(m, 3, 0.05)
+        sh = epoch_shares(m, 3, 0.05)
+        rows.append({"regime": reg, "label": lab, "runs": m.shape[0], "mean ANEES": _fmt(c.mean_anees),
+                     "median NEES (median over epochs)": _fmt(float(np.nanmedian(sh.median))),
+                     "below band": _fmt(sh.share_below, 2), "inside band": _fmt(sh.share_inside, 2),
+                     "above band": _fmt(sh.share_above, 2)})
     return pd.DataFrame(rows)
 
 
@@ -98,7 +136,8 @@ def _html_table(df: pd.DataFrame, cls: str = "") -> str:
             if isinstance(v, float):
                 v = _fmt(v)
             s = str(v)
-            klass = {HOLDS: "holds", FAILS: "fails", INCONCLUSIVE: "inconclusive", NOT_TESTED: "nottested"}.get(s)
+            klass = {HOLDS: "holds", FAILS: "fails", INCONCLUSIVE: "inconclusive", NOT_TESTED: "nottested",
+                     THRESHOLD_DEPENDENT: "thresholddep"}.get(s)
             cells.append(f'<td class="{klass}">{html.escape(s)}</td>' if klass else f"<td>{html.escape(s)}</td>")
         body.append("<tr>" + "".join(cells) + "</tr>")
     return f'<table class="{cls}"><thead><tr>{head}</tr></thead><tbody>{"".join(body)}</tbody></table>'
@@ -110,7 +149,9 @@ def claims_table(claims) -> pd.DataFrame:
         ci = "" if c.verdict == NOT_TESTED else f"{_fmt(c.estimate)} [{_fmt(c.ci[0])}, {_fmt(c.ci[1])}]"
         rows.append({"claim": f"({c.id}) {c.claim}", "verdict": c.verdict,
                      "statistic (95% CI)": f"{c.statistic}: {ci}" if c.statistic else "",
-                     "criterion / reason": c.reason if c.verdict == NOT_TESTED else c.criterion})
+                     "criterion / reason": c.reason if c.verdict == NOT_TESTED else c.criterion,
+                     "decided by": c.decided_by,
+                     "conditions": conditions_text(c.conditions)})
     return pd.DataFrame(rows)
 
 
@@ -180,6 +221,7 @@ th, td { border: 1px solid #bbb; padding: 0.2em 0.5em; text-align: left; vertica
 th { background: #eee; }
 td.holds { background: #c8f0c8; } td.fails { background: #f4c0c0; }
 td.inconclusive { background: #f5e6b0; } td.nottested { background: #ddd; }
+td.thresholddep { background: #f0d8f5; }
 img { max-width: 100%; border: 1px solid #ddd; margin: 0.3em 0; }
 .note { color: #666; font-style: italic; }
 details { margin-bottom: 0.4em; }
@@ -198,8 +240,10 @@ def build_report(sweep_dir, out_dir, seed: int = DEFAULT_SEED) -> Path:
     series = data.series
     ss = np.random.SeedSequence(seed)
     r_claims, r_tab, r_fig = (int(s.generate_state(1)[0]) for s in ss.spawn(3))
-    claims = evaluate(runs, series, seed=r_claims, divergence_threshold=data.divergence_threshold)
+    claims = evaluate(runs, series, seed=r_claims, divergence_threshold=data.divergence_threshold,
+                      relative_divergence=data.relative_divergence)
     summ = summary_table(runs, np.random.default_rng(r_tab))
+    ntab = nees_table(series)
     rt = runtime_table(runs)
     rng_fig = np.random.default_rng(r_fig)
 
@@ -220,13 +264,18 @@ def build_report(sweep_dir, out_dir, seed: int = DEFAULT_SEED) -> Path:
         figs.append(f)
     figs += _draw("Distributions of ATE and map RMSE", figures.distributions, notes, out, runs)
     figs += _draw("Divergence rates", figures.divergence, notes, out, runs)
+    for f in _draw("Divergence rate against the threshold", figures.threshold_curves, notes, out,
+                   with_max_error(runs, data.divergence_threshold), data.divergence_threshold,
+                   data.relative_divergence):
+        f.title = f"Divergence rate against the threshold, {f.path.stem.removeprefix('threshold_')}"
+        figs.append(f)
 
     ctab = claims_table(claims)
     write_text_atomic(out / "claims.json", json.dumps([c.as_dict() for c in claims], indent=1) + "\n")
     info = _info(data, runs, time.perf_counter() - t0)
-    write_text_atomic(out / "summary.md", _markdown(data, info, claims, ctab, summ, rt, figs, notes, out))
+    write_text_atomic(out / "summary.md", _markdown(data, info, claims, ctab, summ, rt, figs, notes, out, ntab))
     index = out / "index.html"
-    write_text_atomic(index, _html(data, info, claims, ctab, summ, rt, figs, notes, out))
+    write_text_atomic(index, _html(data, info, claims, ctab, summ, rt, figs, notes, out, ntab))
     return index
 
 
@@ -237,7 +286,9 @@ def _info(data: SweepData, runs, elapsed) -> dict:
         "loops": data.config.get("loops"), "seeds": data.config.get("seeds"),
         "regimes": ", ".join(sorted(set(runs.regime))), "estimator configs": runs.label.nunique(),
         "runs": len(runs), "failed runs": int((runs.status.astype(str) != "ok").sum()) if "status" in runs else 0,
-        "divergence threshold [m]": data.divergence_threshold, "code version": m.get("code_version", "unknown"),
+        "divergence threshold [m]": data.divergence_threshold,
+        "relative divergence k (x the smoother's maximum error)": data.relative_divergence,
+        "code version": m.get("code_version", "unknown"),
         "package version": m.get("package_version", "unknown"), "created": m.get("created", "unknown"),
         "report made": time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime()),
     }
@@ -249,7 +300,7 @@ def _course_text(c) -> str:
     return str(c)
 
 
-def _markdown(data, info, claims, ctab, summ, rt, figs, notes, out) -> str:
+def _markdown(data, info, claims, ctab, summ, rt, figs, notes, out, ntab=None) -> str:
     lines = [f"# fastslam-bench report: {info['sweep']}", ""]
     for k, v in info.items():
         lines.append(f"- {k}: {_course_text(v) if k == 'course' else v}")
@@ -258,7 +309,9 @@ def _markdown(data, info, claims, ctab, summ, rt, figs, notes, out) -> str:
         if c.details:
             lines.append(f"({c.id}) {c.verdict}:")
             lines += [f"  - {d}" for d in c.details]
-    lines += ["", "## Results per regime and estimator", "", _md_table(summ), "## Run time per estimator", "",
+    lines += ["", "## Results per regime and estimator", "", _md_table(summ),
+              "## Pose NEES: mean, median and shares against the band", "",
+              _md_table(ntab if ntab is not None else pd.DataFrame()), "## Run time per estimator", "",
               _md_table(rt), "## Figures", ""]
     for f in figs:
         lines.append(f"- [{f.title}]({f.path.relative_to(out).as_posix()})")
@@ -267,7 +320,7 @@ def _markdown(data, info, claims, ctab, summ, rt, figs, notes, out) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _html(data, info, claims, ctab, summ, rt, figs, notes, out) -> str:
+def _html(data, info, claims, ctab, summ, rt, figs, notes, out, ntab=None) -> str:
     e = html.escape
     parts = [f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>fastslam-bench report: {e(info['sweep'])}"
              f"</title><style>{CSS}</style></head><body>",
@@ -278,7 +331,14 @@ def _html(data, info, claims, ctab, summ, rt, figs, notes, out) -> str:
     parts.append("<p>Each verdict is computed from this sweep's data with a seeded bootstrap interval (95%): "
                  "<em>holds</em> when the interval lies on the claimed side of the criterion, <em>does not "
                  "hold</em> when it lies on the other side, <em>inconclusive</em> when it straddles, <em>not "
-                 "tested</em> when the sweep lacks the estimators or regimes the claim needs.</p>")
+                 "tested</em> when the sweep lacks the estimators or regimes the claim needs. Comparisons of two "
+                 "estimators are paired by log: the median over logs of ln(ATE a / ATE b) with a paired "
+                 "bootstrap over logs, and for divergence the logs on which only one of the two diverged "
+                 "(exact binomial test). A divergence verdict must hold over [0.5x, 2x] of its threshold, "
+                 "else it is <em>threshold-dependent</em> (with the range where it holds); claims 2 and 3 are "
+                 "judged against the absolute threshold and relative to the smoother on the same log (excess "
+                 "error ATE / ATE smoother, relative divergence k), and <em>decided by</em> says which "
+                 "criterion decided. Each verdict states its conditions.</p>")
     parts.append(_html_table(ctab, "claims"))
     for c in claims:
         if c.details:
@@ -288,6 +348,11 @@ def _html(data, info, claims, ctab, summ, rt, figs, notes, out) -> str:
     parts.append("<p>Medians with 95% bootstrap intervals across seeds; divergence rates with Wilson "
                  "intervals.</p>")
     parts.append(_html_table(summ))
+    parts.append("<h2>Pose NEES: mean, median and shares against the band</h2><p>The mean (ANEES) of a "
+                 "particle filter is dominated by a few collapse epochs (NEES 1e8 or inf); the median across "
+                 "runs and the shares of NEES below / inside / above the 95% band of a single chi-square(3) "
+                 "NEES are not.</p>")
+    parts.append(_html_table(ntab if ntab is not None else pd.DataFrame()))
     parts.append("<h2>Run time per estimator</h2>" + _html_table(rt))
     parts.append("<h2>Figures</h2>")
     for f in figs:

@@ -11,6 +11,8 @@ Sweep file (every key optional unless marked; unknown keys are refused, named)::
     root_seed = 20261213        # default 0
     divergence_threshold = 10.0 # metres: a run whose position error exceeds it at any epoch (or whose
                                 # output is non-finite) is diverged
+    relative_divergence = 10.0  # judging only (no run changes, not hashed): a run is relatively diverged
+                                # when its maximum position error exceeds k x the smoother's on its log
     keep_estimates = "first"    # "first" (seed index 0 of every regime) | "all" | "none"
     [source]                    # optional, default kind = "simulated"
     kind = "simulated"          # or "mrclam": data = DIR (CLI --data overrides), robots = [1, ..., 5],

@@ -18,10 +18,11 @@ from pathlib import Path
 from datasets import BUILTIN_COURSES, REGIMES, get_regime, load_course, make_regime
 from datasets.errors import BenchError, ConfigError, require_positive
 from datasets.logfile import canonical_json
-from validation.judge.metrics import DEFAULT_DIVERGENCE_THRESHOLD
+from validation.judge.metrics import DEFAULT_DIVERGENCE_THRESHOLD, DEFAULT_RELATIVE_DIVERGENCE
 from validation.registry import ESTIMATORS, config_hash, estimator_config, make_estimator
 
 TOP_KEYS = ("name", "description", "course", "loops", "seeds", "root_seed", "divergence_threshold",
+            "relative_divergence",
             "keep_estimates", "source", "regimes", "estimators")
 SOURCE_KEYS = {"simulated": ("kind",), "mrclam": ("kind", "data", "robots", "start", "duration")}
 REGIME_KEYS = ("name", "motion_scale", "sensor_scale", "inflation")
@@ -75,6 +76,8 @@ class SweepConfig:
     path: str | None = None
     text: str | None = None
     course_info: dict = field(default_factory=dict)
+    #: k of the relative divergence (judging only: not part of the sweep hash, changes no run)
+    relative_divergence: float = DEFAULT_RELATIVE_DIVERGENCE
 
     @property
     def kind(self) -> str:
@@ -90,6 +93,7 @@ class SweepConfig:
         d = self.hashed()
         d["description"] = self.description
         d["path"] = self.path
+        d["relative_divergence"] = self.relative_divergence
         if self.kind == "simulated":
             d["course_path"] = self.course
         else:
@@ -281,6 +285,7 @@ def parse_sweep(doc: dict, path=None, text: str | None = None, course: str | Non
     seeds = _int(doc, "seeds", path, default=1, minimum=1)
     root_seed = _int(doc, "root_seed", path, default=0, minimum=0)
     thr = _pos_float(doc, "divergence_threshold", path, default=DEFAULT_DIVERGENCE_THRESHOLD)
+    rel_k = _pos_float(doc, "relative_divergence", path, default=DEFAULT_RELATIVE_DIVERGENCE)
     keep = doc.get("keep_estimates", "first")
     if keep not in KEEP:
         raise _err(f"must be one of {', '.join(KEEP)}, got {keep!r}", path, "keep_estimates")
@@ -330,7 +335,7 @@ def parse_sweep(doc: dict, path=None, text: str | None = None, course: str | Non
         regime_names = [r.name for r in regimes]
     estimators = _parse_estimators(doc, path, regime_names)
     return SweepConfig(name, course_spec, loops, seeds, root_seed, thr, keep, source, regimes, estimators,
-                       description, None if path is None else str(path), text, course_info)
+                       description, None if path is None else str(path), text, course_info, rel_k)
 
 
 def _is_builtin(spec: str) -> bool:
