@@ -208,8 +208,9 @@ class Robust:
             return f"{self.verdict} at every {what} in [{lo:.3g}, {hi:.3g}]{unit}"
         fails = [t for t, v in self.at if v == FAILS]
         nf = f"; does not hold at {fails[0]:.3g}-{fails[-1]:.3g}{unit}" if fails else ""
-        return f"threshold-dependent: holds for {what} in {_fmt_range(self.holds)}{unit}{nf} (at {self.t0:g}{unit}: " \
-               f"{dict(self.at).get(self.t0, '?')})"
+        where = f"holds for {what} in {_fmt_range(self.holds)}{unit}" if self.holds else \
+            f"holds at no {what} in [{lo:.3g}, {hi:.3g}]{unit}"
+        return f"threshold-dependent: {where}{nf} (at {self.t0:g}{unit}: {dict(self.at).get(self.t0, '?')})"
 
 
 def robust_verdict(judge: Callable[[float], str], t0: float) -> Robust:
@@ -232,7 +233,7 @@ def _conditions(runs, regimes, labels, seeds: int, **thresholds) -> dict:
            "sensor_scale": sorted({float(x) for x in r["sensor_scale"].dropna()}) if "sensor_scale" in r else [],
            "motion_scale": sorted({float(x) for x in r["motion_scale"].dropna()}) if "motion_scale" in r else [],
            "n_particles": sorted({int(x) for x in r["n_particles"].dropna()}),
-           "labels": list(labels), "seeds": int(seeds)}
+           "labels": list(dict.fromkeys(labels)), "seeds": int(seeds)}
     if "n_nis" in r and "n_epochs" in r:
         ep = pd.to_numeric(r["n_epochs"], errors="coerce").replace(0, np.nan)
         e = pd.to_numeric(r["n_nis"], errors="coerce") / ep
@@ -554,7 +555,8 @@ def claim4(runs, series, rng) -> ClaimResult:
                            f"{ci_a.fmt()} (below {sh.share_below:.2f}, above {sh.share_above:.2f}; median over epochs "
                            f"of the per-epoch median NEES {np.nanmedian(sh.median):.3g}) -> {va}")
             details.append(f"(a, for reference) share of epochs whose ANEES lies in its band: "
-                           f"{np.mean((ane >= lo) & (ane <= hi)):.2f} (the mean is dominated by collapse epochs)")
+                           f"{np.mean((ane >= lo) & (ane <= hi)):.2f} (a mean: where a filter collapses, its "
+                           "few collapse epochs dominate it; the shares above do not)")
     others = sorted(set(runs.loc[(runs.regime == NOMINAL) & (runs.label != sm), "label"]))
     if not others:
         details.append("(b) no other estimator on nominal: accuracy not compared")

@@ -21,7 +21,7 @@ from datasets.logfile import canonical_json
 from validation.judge.metrics import DEFAULT_DIVERGENCE_THRESHOLD, DEFAULT_RELATIVE_DIVERGENCE
 from validation.registry import ESTIMATORS, config_hash, estimator_config, make_estimator
 
-TOP_KEYS = ("name", "description", "course", "loops", "seeds", "root_seed", "divergence_threshold",
+TOP_KEYS = ("name", "description", "course", "courses", "loops", "seeds", "root_seed", "divergence_threshold",
             "relative_divergence",
             "keep_estimates", "source", "regimes", "estimators")
 SOURCE_KEYS = {"simulated": ("kind",), "mrclam": ("kind", "data", "robots", "start", "duration")}
@@ -78,6 +78,12 @@ class SweepConfig:
     course_info: dict = field(default_factory=dict)
     #: k of the relative divergence (judging only: not part of the sweep hash, changes no run)
     relative_divergence: float = DEFAULT_RELATIVE_DIVERGENCE
+    #: further courses of a ``courses = [...]`` grid axis after the first (``course``): (spec, info) pairs
+    extra_courses: tuple = ()
+
+    def courses(self) -> list[tuple[str, dict]]:
+        """(spec, info) of every course of the grid, the first being ``course``."""
+        return [(self.course, self.course_info), *self.extra_courses]
 
     @property
     def kind(self) -> str:
@@ -96,6 +102,8 @@ class SweepConfig:
         d["relative_divergence"] = self.relative_divergence
         if self.kind == "simulated":
             d["course_path"] = self.course
+            if self.extra_courses:
+                d["extra_course_paths"] = [spec for spec, _ in self.extra_courses]
         else:
             d["source"] = {**d["source"], "data": self.source.get("data")}
         return d
@@ -113,6 +121,8 @@ class SweepConfig:
         if self.kind == "simulated":
             d["course"] = self.course_info
             d["regimes"] = [r.__dict__ for r in self.regimes]
+            if self.extra_courses:  # absent for one course: the existing sweeps keep their hash
+                d["extra_courses"] = [info for _, info in self.extra_courses]
         return d
 
     @property
@@ -298,11 +308,24 @@ def parse_sweep(doc: dict, path=None, text: str | None = None, course: str | Non
         raise _err(f"unknown source kind {kind!r} (known: {', '.join(SOURCE_KEYS)})", path, "source.kind")
     _check_keys(src, SOURCE_KEYS[kind], path, "source.")
     source = {"kind": kind}
-    course_spec = course or doc.get("course", "default")
+    specs = doc.get("courses")
+    if specs is not None:
+        if "course" in doc:
+            raise _err("give course or courses, not both", path, "courses")
+        if (not isinstance(specs, list) or not specs or not all(isinstance(c, str) and c for c in specs)
+                or len(set(specs)) != len(specs)):
+            raise _err(f"must be a non-empty list of distinct course names or files, got {specs!r}", path, "courses")
+        if course:  # the CLI override replaces the whole axis
+            specs = [course]
+    else:
+        specs = [course or doc.get("course", "default")]
+    course_spec = specs[0]
     if not isinstance(course_spec, str) or not course_spec:
         raise _err(f"must be a course name or file, got {course_spec!r}", path, "course")
     if not _is_builtin(course_spec):
         course_spec = _find_path(course_spec, None if course else base)
+    extra_specs = [c if _is_builtin(c) else _find_path(c, base) for c in specs[1:]]
+    extra_courses = ()
     course_info = {}
     if kind == "mrclam":
         if "regimes" in doc:
@@ -329,13 +352,17 @@ def parse_sweep(doc: dict, path=None, text: str | None = None, course: str | Non
     else:
         try:
             course_info = _course_info(course_spec, path)
+            extra_courses = tuple((c, _course_info(c, path)) for c in extra_specs)
         except BenchError as e:
-            raise _err(f"cannot load course: {e}", path, "course") from None
+            raise _err(f"cannot load course: {e}", path, "courses" if specs[1:] else "course") from None
+        names = [course_info["name"], *(i["name"] for _, i in extra_courses)]
+        if len(set(names)) != len(names):
+            raise _err(f"two courses share a name ({', '.join(names)})", path, "courses")
         regimes = _parse_regimes(doc, path)
         regime_names = [r.name for r in regimes]
     estimators = _parse_estimators(doc, path, regime_names)
     return SweepConfig(name, course_spec, loops, seeds, root_seed, thr, keep, source, regimes, estimators,
-                       description, None if path is None else str(path), text, course_info, rel_k)
+                       description, None if path is None else str(path), text, course_info, rel_k, extra_courses)
 
 
 def _is_builtin(spec: str) -> bool:

@@ -1,6 +1,11 @@
 """Planning a sweep: its trials (seed index x regime, or robot), tasks (trial x estimator config), and
 the seeding rule (see :mod:`validation.sweep`: ``SeedSequence(root_seed, spawn_key=(i,))`` for trial
-i's log, ``(i, h1, h2)`` for an estimator config with config-hash words h1, h2)."""
+i's log, ``(i, h1, h2)`` for an estimator config with config-hash words h1, h2).
+
+A ``courses = [...]`` grid axis appends its courses after the first one's trial index space: trial i of
+course c > 0 has index ``c * COURSE_STRIDE + i`` and regime name ``regime@course``, so the first course's
+trials (ids, seeds, regime names) are those of the one-course sweep, and adding a course moves no trial.
+"""
 
 from __future__ import annotations
 
@@ -9,6 +14,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from .config import EstimatorSpec, RegimeSpec, SweepConfig
+
+#: trial-index offset of each further course of a ``courses`` axis (a course holds fewer trials)
+COURSE_STRIDE = 1_000_000
 
 
 @dataclass(frozen=True)
@@ -20,6 +28,7 @@ class Trial:
     log_id: str
     robot: int | None = None
     spec: RegimeSpec | None = None
+    course_index: int = 0
 
 
 @dataclass(frozen=True)
@@ -40,13 +49,18 @@ def plan(cfg: SweepConfig) -> tuple[list[Trial], list[Task]]:
                 trials.append(Trial(i, f"t{i:04d}-robot{robot}-s{s:04d}", f"robot{robot}", s, f"robot{robot}",
                                     robot=robot))
     else:
-        for s in range(cfg.seeds):
-            for r, spec in enumerate(cfg.regimes):
-                i = s * len(cfg.regimes) + r
-                tid = f"t{i:04d}-{spec.name}-s{s:04d}"
-                trials.append(Trial(i, tid, spec.name, s, tid, spec=spec))
+        courses = cfg.courses()
+        if len(courses) > 1 and cfg.seeds * len(cfg.regimes) > COURSE_STRIDE:
+            raise ValueError(f"at most {COURSE_STRIDE} trials per course")
+        for c, (_spec, info) in enumerate(courses):
+            for s in range(cfg.seeds):
+                for r, spec in enumerate(cfg.regimes):
+                    i = c * COURSE_STRIDE + s * len(cfg.regimes) + r
+                    reg = spec.name if c == 0 else f"{spec.name}@{info['name']}"
+                    tid = f"t{i:04d}-{reg}-s{s:04d}"
+                    trials.append(Trial(i, tid, reg, s, tid, spec=spec, course_index=c))
     tasks = [Task(f"{t.trial_id}--{e.label}", t, e) for t in trials for e in cfg.estimators
-             if e.regimes is None or t.regime in e.regimes]
+             if e.regimes is None or (t.spec.name if t.spec else t.regime) in e.regimes]
     return trials, tasks
 
 
