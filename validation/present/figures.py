@@ -416,3 +416,56 @@ def threshold_curves(out: Path, runs, threshold: float, k: float) -> list[Path]:
         _layout(fig, top=0.93, bottom=0.1, left=0.1, hspace=0.45)
         paths.append(_save(fig, out / f"threshold_{slug(reg)}.png"))
     return paths
+
+
+# ------------------------------------------------------------------------------------ the claim map
+
+
+def claim_map(out: Path, cells) -> list[Path]:
+    """Per course a figure, per particle count M a row of heat maps (rows sensor scale, columns motion
+    scale): the median paired ln(ATE FS2 / ATE FS1) with each cell's verdict ("FS2" / "FS1" better,
+    "-" no difference shown), and where the smoother ran the excess error ln(ATE / ATE smoother) of
+    FS2 and of FS1."""
+    paths = []
+    for course in sorted({c.course for c in cells}):
+        cc = [c for c in cells if c.course == course]
+        ms_all = sorted({c.n_particles for c in cc})
+        motion = sorted({c.motion_scale for c in cc})
+        sensor = sorted({c.sensor_scale for c in cc}, reverse=True)
+        has_ex = any(np.isfinite(c.excess_a) for c in cc)
+        ncols = 3 if has_ex else 1
+        fig = Figure(figsize=(4.2 * ncols, 2.9 * len(ms_all)))
+        axes = fig.subplots(len(ms_all), ncols, squeeze=False)
+        for row, m in zip(axes, ms_all, strict=True):
+            grid = {(c.sensor_scale, c.motion_scale): c for c in cc if c.n_particles == m}
+            panels = [("median ln(ATE FS2 / ATE FS1)", lambda c: c.statistic, "RdBu_r")]
+            if has_ex:
+                panels += [("FS2 excess ln(ATE / smoother)", lambda c: c.excess_a, "Purples"),
+                           ("FS1 excess ln(ATE / smoother)", lambda c: c.excess_b, "Purples")]
+            for ax, (title, get, cmap) in zip(row, panels, strict=True):
+                z = np.full((len(sensor), len(motion)), np.nan)
+                for (s, mo), c in grid.items():
+                    z[sensor.index(s), motion.index(mo)] = get(c)
+                finite = z[np.isfinite(z)]
+                if cmap == "RdBu_r":
+                    v = max(float(np.max(np.abs(finite))) if finite.size else 1.0, 0.1)
+                    im = ax.imshow(z, cmap=cmap, vmin=-v, vmax=v, aspect="auto")
+                else:
+                    im = ax.imshow(z, cmap=cmap, vmin=0, vmax=max(float(finite.max()) if finite.size else 1.0, 0.1),
+                                   aspect="auto")
+                for (s, mo), c in grid.items():
+                    val = get(c)
+                    mark = {"a better": "FS2", "b better": "FS1"}.get(c.verdict, "-") if cmap == "RdBu_r" else ""
+                    ax.text(motion.index(mo), sensor.index(s), f"{val:.2f}\n{mark}" if np.isfinite(val) else "n/a",
+                            ha="center", va="center", fontsize=7)
+                ax.set_xticks(range(len(motion)), [f"x{x:g}" for x in motion], fontsize=7)
+                ax.set_yticks(range(len(sensor)), [f"x{x:.3g}" for x in sensor], fontsize=7)
+                ax.set_xlabel("motion-noise scale", fontsize=7)
+                ax.set_ylabel("sensor-noise scale", fontsize=7)
+                ax.set_title(f"M = {m}: {title}", fontsize=8)
+                fig.colorbar(im, ax=ax, shrink=0.8)
+        fig.suptitle(f"Claim map, course {course}: where FS2 beats FS1 (blue, 'FS2': interval below 0)", fontsize=9)
+        _layout(fig, top=1 - 0.45 / (2.9 * len(ms_all)), bottom=0.5 / (2.9 * len(ms_all)), left=0.07, hspace=0.6,
+                wspace=0.35)
+        paths.append(_save(fig, out / f"map_{slug(course)}.png"))
+    return paths

@@ -5,7 +5,9 @@ are built from the result files first if they are missing) and writes into REPOR
 
 - ``index.html``: one static page that opens offline, the PNG figures beside it;
 - ``summary.md``: the same tables in Markdown, with links to the figures;
-- ``claims.json``: the claims with their verdicts, statistics and intervals;
+- ``claims.json``: the claims with their verdicts, statistics, intervals, deciding criterion and conditions;
+- ``map.json`` (when the grid holds FS1 and FS2 at a common M): the claim map's cells
+  (:mod:`validation.judge.claim_map`), and its heat maps per course;
 - the figures (``validation.figures``): trajectories and maps of the representative seed per regime,
   error against particle count, the motion-noise ladder, ANEES against time per regime, error
   distributions, divergence rates.
@@ -30,6 +32,7 @@ import pandas as pd
 from datasets import load_estimate, load_log
 from datasets.files import write_text_atomic
 from validation.encoding import fmt as _fmt
+from validation.judge import claim_map
 from validation.judge.claims import (
     FAILS,
     HOLDS,
@@ -108,6 +111,21 @@ def runtime_table(runs: pd.DataFrame) -> pd.DataFrame:
     est = runs.groupby("label")["estimator"].first()
     t.insert(1, "estimator", t["label"].map(est))
     return t.sort_values(["estimator", "label"]).reset_index(drop=True)
+
+
+MAP_NOTE = ("Per cell the median over logs of ln(ATE FS2 / ATE FS1) with a 95% paired bootstrap interval over "
+            "logs (negative: FS2 has the smaller error on the typical log); 'a better' = FS2, 'b better' = FS1 "
+            "when the interval excludes 0. Excess error: median ln(ATE / ATE smoother) on the same logs. "
+            "The cells are in map.json.")
+
+
+def map_table(cells) -> pd.DataFrame:
+    rows = [{"course": c.course, "M": c.n_particles, "sensor scale": _fmt(c.sensor_scale),
+             "motion scale": _fmt(c.motion_scale), "a / b": f"{c.a} / {c.b}",
+             "median ln(ATE a / ATE b) (95% CI)": f"{_fmt(c.statistic)} [{_fmt(c.ci_low)}, {_fmt(c.ci_high)}]",
+             "trials": c.n_trials, "verdict": c.verdict, "excess a": _fmt(c.excess_a), "excess b": _fmt(c.excess_b)}
+            for c in cells]
+    return pd.DataFrame(rows)
 
 
 def _md_table(df: pd.DataFrame) -> str:
@@ -270,12 +288,20 @@ def build_report(sweep_dir, out_dir, seed: int = DEFAULT_SEED) -> Path:
         f.title = f"Divergence rate against the threshold, {f.path.stem.removeprefix('threshold_')}"
         figs.append(f)
 
+    course_name = _course_text(data.config.get("course", "")) if data.config.get("course") else ""
+    cells = claim_map.cells(runs, seed=r_claims, default_course=course_name)
+    mtab = map_table(cells)
+    if cells:
+        figs += _draw("Claim map", figures.claim_map, notes, out, cells)
+        write_text_atomic(out / "map.json", json.dumps([c.as_dict() for c in cells], indent=1) + "\n")
+    elif (out / "map.json").exists():
+        (out / "map.json").unlink()
     ctab = claims_table(claims)
     write_text_atomic(out / "claims.json", json.dumps([c.as_dict() for c in claims], indent=1) + "\n")
     info = _info(data, runs, time.perf_counter() - t0)
-    write_text_atomic(out / "summary.md", _markdown(data, info, claims, ctab, summ, rt, figs, notes, out, ntab))
+    write_text_atomic(out / "summary.md", _markdown(data, info, claims, ctab, summ, rt, figs, notes, out, ntab, mtab))
     index = out / "index.html"
-    write_text_atomic(index, _html(data, info, claims, ctab, summ, rt, figs, notes, out, ntab))
+    write_text_atomic(index, _html(data, info, claims, ctab, summ, rt, figs, notes, out, ntab, mtab))
     return index
 
 
@@ -300,7 +326,7 @@ def _course_text(c) -> str:
     return str(c)
 
 
-def _markdown(data, info, claims, ctab, summ, rt, figs, notes, out, ntab=None) -> str:
+def _markdown(data, info, claims, ctab, summ, rt, figs, notes, out, ntab=None, mtab=None) -> str:
     lines = [f"# fastslam-bench report: {info['sweep']}", ""]
     for k, v in info.items():
         lines.append(f"- {k}: {_course_text(v) if k == 'course' else v}")
@@ -309,6 +335,9 @@ def _markdown(data, info, claims, ctab, summ, rt, figs, notes, out, ntab=None) -
         if c.details:
             lines.append(f"({c.id}) {c.verdict}:")
             lines += [f"  - {d}" for d in c.details]
+    if mtab is not None and not mtab.empty:
+        lines += ["", "## Claim map: FS2 against FS1 per course, noise scales and M", "", MAP_NOTE, "",
+                  _md_table(mtab)]
     lines += ["", "## Results per regime and estimator", "", _md_table(summ),
               "## Pose NEES: mean, median and shares against the band", "",
               _md_table(ntab if ntab is not None else pd.DataFrame()), "## Run time per estimator", "",
@@ -320,7 +349,7 @@ def _markdown(data, info, claims, ctab, summ, rt, figs, notes, out, ntab=None) -
     return "\n".join(lines) + "\n"
 
 
-def _html(data, info, claims, ctab, summ, rt, figs, notes, out, ntab=None) -> str:
+def _html(data, info, claims, ctab, summ, rt, figs, notes, out, ntab=None, mtab=None) -> str:
     e = html.escape
     parts = [f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>fastslam-bench report: {e(info['sweep'])}"
              f"</title><style>{CSS}</style></head><body>",
@@ -344,6 +373,9 @@ def _html(data, info, claims, ctab, summ, rt, figs, notes, out, ntab=None) -> st
         if c.details:
             parts.append(f"<details><summary>({e(c.id)}) details: {e(c.verdict)}</summary><ul>"
                          + "".join(f"<li>{e(d)}</li>" for d in c.details) + "</ul></details>")
+    if mtab is not None and not mtab.empty:
+        parts.append(f"<h2>Claim map: FS2 against FS1 per course, noise scales and M</h2><p>{e(MAP_NOTE)}</p>")
+        parts.append(_html_table(mtab))
     parts.append("<h2>Results per regime and estimator</h2>")
     parts.append("<p>Medians with 95% bootstrap intervals across seeds; divergence rates with Wilson "
                  "intervals.</p>")

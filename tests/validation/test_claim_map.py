@@ -1,0 +1,75 @@
+"""The claim map (issue 11, item 4) on synthetic sweep tables: cells, verdicts, map.json's keys, and
+the heat maps in the report."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pandas as pd
+from bench_synthetic import synthetic_tables
+
+from validation.judge.claim_map import A_BETTER, B_BETTER, MAP_KEYS, NO_DIFFERENCE, cells
+from validation.present.report import build_report
+from validation.results import prepare_runs
+
+
+def _two_courses(rng):
+    runs, series = synthetic_tables(rng, n_seeds=8, n_epochs=10, regimes=["nominal", "precise_sensor"])
+    runs["course"] = "default"
+    other = runs.copy()
+    other["course"] = "bailey_webmap"
+    other["regime"] = other["regime"] + "@bailey_webmap"
+    other["trial"] = other["trial"] + 1_000_000
+    # on the second course FS2 is no better than FS1: FS1's errors, trial by trial, times small noise
+    key = ["trial", "n_particles"]
+    fs1 = other[other.estimator == "fastslam1"].set_index(key)["ate_raw"]
+    sel = other.estimator == "fastslam2"
+    k = list(zip(other.loc[sel, "trial"], other.loc[sel, "n_particles"], strict=True))
+    other.loc[sel, "ate_raw"] = fs1.reindex(k).to_numpy() * np.exp(0.01 * rng.standard_normal(sel.sum()))
+    return pd.concat([runs, other], ignore_index=True), series
+
+
+def test_map_cells_on_a_synthetic_sweep():
+    runs, _ = _two_courses(np.random.default_rng(4))
+    cs = cells(prepare_runs(runs), seed=1, n_boot=500)
+    # 2 courses x 2 regimes x 4 particle counts, FS2 marginal against FS1
+    assert len(cs) == 16
+    assert {c.course for c in cs} == {"default", "bailey_webmap"}
+    assert all(c.a.startswith("fastslam2") and c.a.endswith("marginal") and c.b.startswith("fastslam1") for c in cs)
+    default = [c for c in cs if c.course == "default"]
+    # the synthetic model: FS2 is far more accurate than FS1 at M = 1 and 10 on every regime
+    assert all(c.verdict == A_BETTER and c.ci_high < 0 for c in default if c.n_particles <= 10)
+    # and on the second course there is no difference
+    assert all(c.verdict == NO_DIFFERENCE for c in cs if c.course == "bailey_webmap")
+    sens = {(c.regime, c.sensor_scale) for c in cs}
+    assert ("precise_sensor", 0.2) in sens and ("nominal", 1.0) in sens
+    # swapping a and b's data flips the cell: FS1 better
+    sw = runs.copy()
+    r1, r2 = sw.estimator == "fastslam1", sw.estimator == "fastslam2"
+    sw.loc[r1, "estimator"], sw.loc[r2, "estimator"] = "fastslam2", "fastslam1"
+    sw.loc[sw.estimator == "fastslam2", "weighting"] = "marginal"
+    sw = sw[~((sw.estimator == "fastslam1") & (sw.weighting == "ratio"))]
+    flipped = {(c.course, c.regime, c.n_particles): c.verdict for c in cells(prepare_runs(sw), seed=1, n_boot=500)}
+    assert all(flipped[(c.course, c.regime, c.n_particles)] == B_BETTER for c in default if c.n_particles <= 10)
+    # each cell's interval is its own stream: dropping a course moves no other cell
+    alone = cells(prepare_runs(runs[runs.course == "default"]), seed=1, n_boot=500)
+    assert [c.as_dict() for c in alone] == [c.as_dict() for c in default]
+
+
+def test_report_writes_map_json_and_heat_maps(tmp_path):
+    runs, series = _two_courses(np.random.default_rng(6))
+    sweep = tmp_path / "sweep"
+    sweep.mkdir()
+    runs.to_parquet(sweep / "runs.parquet", index=False)
+    series.to_parquet(sweep / "series.parquet", index=False)
+    index = build_report(sweep, tmp_path / "report")
+    doc = json.loads((index.parent / "map.json").read_text())
+    assert len(doc) == 16
+    for cell in doc:
+        assert tuple(cell) == MAP_KEYS
+        assert cell["verdict"] in (A_BETTER, B_BETTER, NO_DIFFERENCE)
+        assert cell["ci_low"] <= cell["statistic"] <= cell["ci_high"]
+    for course in ("default", "bailey_webmap"):
+        assert (index.parent / f"map_{course}.png").is_file()
+    assert "Claim map" in index.read_text()
