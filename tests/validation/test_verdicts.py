@@ -23,9 +23,16 @@ from validation.results import excess_error, prepare_runs, relative_diverged, tr
 
 def test_median_log_ratio_by_hand():
     a, b = np.array([2.0, 4.0, 1.0]), np.array([1.0, 1.0, 1.0])
-    ci = median_log_ratio(a, b, np.random.default_rng(0), n_boot=200)
+    ci = median_log_ratio(a, b, np.random.default_rng(0), n_boot=200, method="bootstrap")
     assert ci.estimate == pytest.approx(np.log(2.0))
     assert np.log(1.0) <= ci.lo <= ci.estimate <= ci.hi <= np.log(4.0)
+    # the default, exact sign-test interval: three logs cannot exclude anything at 95 %
+    assert median_log_ratio(a, b).lo == -np.inf
+    # ten logs with log ratios 1..10 (b's errors e times smaller than a's on the i-th log, i = 1..10):
+    # median 5.5; P(Binomial(10, 1/2) <= 1) = 11/1024 <= 0.025 < P(<= 2), so the interval is [x_(2), x_(9)]
+    b = np.exp(-np.arange(1.0, 11.0)) * 3.0
+    ci = median_log_ratio(3.0 * np.ones(10), b)
+    assert (ci.estimate, ci.lo, ci.hi) == pytest.approx((5.5, 2.0, 9.0))
     # an undefined error counts as the cap: diverged against finite is a large positive ratio
     assert log_ratios([np.nan], [1.0])[0] == pytest.approx(np.log(1e3))
     # the pairing matters: the same values unpaired would give a ratio of medians of 2, paired it is 1

@@ -20,6 +20,12 @@ def register(sub):
     p.add_argument("--data", help="override the MRCLAM data directory (source.kind = mrclam)")
     p.add_argument("--retry-failed", action="store_true", help="run failed tasks again when resuming")
     p.add_argument("--no-progress", action="store_true", help="no progress output")
+    p.add_argument("--until-decided", action="store_true", help="add seeds in batches until every named claim and "
+                   "claim-map cell is decided (intervals Bonferroni-split over the planned looks)")
+    p.add_argument("--max-seeds", type=int, help="with --until-decided: stop here (default 4 x the sweep's seeds)")
+    p.add_argument("--batch", type=int, help="with --until-decided: seeds added per look (default the sweep's seeds)")
+    p.add_argument("--claims", help="with --until-decided: comma-separated claim ids to decide (default every "
+                   "tested claim; '' for the map cells only)")
     p.set_defaults(func=run)
 
 
@@ -35,9 +41,25 @@ def run(args) -> int:
         cfg = load_sweep(args.config, course=args.course, data=args.data)
     else:
         cfg = load_profile(args.profile, course=args.course, data=args.data)
-    summary = run_sweep(cfg, args.output, workers=args.workers, scheduler=args.scheduler,
-                        scheduler_file=args.scheduler_file, retry_failed=args.retry_failed,
-                        progress=not args.no_progress)
+    if not args.until_decided and (args.max_seeds is not None or args.batch is not None or args.claims is not None):
+        raise ConfigError("--max-seeds, --batch and --claims go with --until-decided", field="--until-decided")
+    kw = {"workers": args.workers, "scheduler": args.scheduler, "scheduler_file": args.scheduler_file,
+          "retry_failed": args.retry_failed, "progress": not args.no_progress}
+    if args.until_decided:
+        from ..sweep.run import run_until_decided
+
+        for opt in ("max_seeds", "batch"):
+            v = getattr(args, opt)
+            if v is not None and v < 1:
+                raise ConfigError(f"must be >= 1, got {v}", field=f"--{opt.replace('_', '-')}")
+        claims = None if args.claims is None else [c.strip() for c in args.claims.split(",") if c.strip()]
+        res = run_until_decided(cfg, args.output, max_seeds=args.max_seeds, batch=args.batch, claims=claims, **kw)
+        for s in res.summaries[-1:]:
+            for task_id, err in s.failures[:5]:
+                print(f"failed: {task_id}: {err.splitlines()[0] if err else '?'}", file=sys.stderr)
+        print(res.line())
+        return 0
+    summary = run_sweep(cfg, args.output, **kw)
     for task_id, err in summary.failures[:5]:
         print(f"failed: {task_id}: {err.splitlines()[0] if err else '?'}", file=sys.stderr)
     if len(summary.failures) > 5:

@@ -3,7 +3,9 @@
 For every cell of a sweep's grid (course x motion scale x sensor scale x particle count M) that holds
 FS1 and FS2 (marginal weighting, else the FS2 configuration present) at the same M on the same logs,
 the paired statistic of the claims: the median over trials of ``ln(ATE_a / ATE_b)`` with a = FS2,
-b = FS1 and a 95 % paired-bootstrap interval over trials (:func:`validation.judge.stats.median_log_ratio`).
+b = FS1 and the exact 95 % sign-test interval of the median of the paired log ratios
+(:func:`validation.judge.stats.median_log_ratio`; it needs no resampling, and at least 6 trials to
+exclude 0 at 95 %).
 Verdict: "a better" if the interval lies below 0, "b better" if above, else "no difference shown".
 
 Each cell draws its own stream, ``default_rng([seed, crc32(cell key)])``, so a cell's interval does not

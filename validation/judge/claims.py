@@ -8,17 +8,26 @@ nothing is hard-coded. A claim is
 - "inconclusive" when it straddles the criterion,
 - "not tested" when the sweep lacks the estimators or regimes the claim needs (the reason is given).
 
-Intervals: percentile bootstrap over trials (seeds), ``N_BOOT`` resamples at level ``LEVEL`` from
-``numpy.random.default_rng(seed)``. Estimators compared on the same trials are resampled with the same
-trial indices (paired). Accuracy is the raw ATE (RMSE of the position error over all epochs, the
-start pose being known); an undefined error (non-finite output) counts as +inf, capped at ``CAP`` m
+Intervals (issue 11): a comparison of two estimators is paired by log (trial): the median over trials
+of ``ln(ATE_a / ATE_b)`` with the exact sign-test interval of the median of the paired log ratios
+(:func:`validation.judge.stats.median_log_ratio`), and for divergence McNemar's discordant counts (logs
+on which only one of the two diverged) with the exact binomial test. Other statistics (slopes, single
+medians) use the percentile bootstrap over trials, ``N_BOOT`` resamples at level ``LEVEL`` from
+``numpy.random.default_rng(seed)``, resampling paired estimators with the same trial indices.
+A divergence verdict must hold at every threshold of [0.5x, 2x] the configured one (13 thresholds),
+else it is "threshold-dependent" with the range where it holds. Claims 2 and 3 are judged on the
+absolute threshold and relative to the smoother on the same log (excess error ``ATE / ATE_smoother``,
+relative divergence ``max error > k x the smoother's``); the relative criterion decides where the
+smoother ran (``decided_by`` says so, ``criteria`` gives both verdicts). Accuracy is the raw ATE (RMSE
+of the position error over all epochs, the start pose being known); an undefined error (non-finite
+output) counts as +inf, capped at ``CAP`` m
 where a logarithm is taken.
 
 The claims (entries of the registry :data:`CLAIMS`) and their criteria:
 
-1. FS2 with 100 particles is at least as accurate as FS1 with 1000 (nominal). Statistic: ratio of
-   median ATEs FS2-100 / FS1-1000 (paired). Holds if its upper bound <= 1 + ``MARGIN``
-   (non-inferiority), does not hold if its lower bound > 1 + ``MARGIN``.
+1. FS2 with 100 particles is at least as accurate as FS1 with 1000 (nominal). Statistic: median paired
+   ln(ATE FS2-100 / ATE FS1-1000). Holds if its upper bound <= ln(1 + ``MARGIN``) (non-inferiority),
+   does not hold if its lower bound > ln(1 + ``MARGIN``).
 2. As motion noise grows relative to measurement noise, FS1's error and divergence rate grow faster
    than FS2's, and FS2's error stays bounded. Over the regimes with nominal sensor noise (the ladder,
    ``high_motion``, ``very_high_motion``), at 100 particles (or the largest count both have):
@@ -180,7 +189,8 @@ def block_means(indicator: np.ndarray, rng: np.random.Generator, n_boot: int = N
     return np.concatenate([[x.mean()], x[idx].mean(axis=1)])
 
 
-def _interval(boot_with_point: np.ndarray, level=LEVEL, n=0) -> Interval:
+def _interval(boot_with_point: np.ndarray, level=None, n=0) -> Interval:
+    level = LEVEL if level is None else level
     b = np.asarray(boot_with_point, dtype=float)
     rest = b[1:][~np.isnan(b[1:])]
     if rest.size == 0:
@@ -688,8 +698,20 @@ register(Claim("5", 'filters become optimistic over long runs (share of epochs a
 
 def evaluate(runs: pd.DataFrame, series: pd.DataFrame | None, seed: int = 0,
              divergence_threshold: float = DEFAULT_DIVERGENCE_THRESHOLD,
-             relative_divergence: float = DEFAULT_RELATIVE_DIVERGENCE) -> list[ClaimResult]:
-    """Every registered claim, in order; deterministic for a given ``seed``."""
+             relative_divergence: float = DEFAULT_RELATIVE_DIVERGENCE, level: float | None = None) -> list[ClaimResult]:
+    """Every registered claim, in order; deterministic for a given ``seed``. ``level``: the intervals'
+    confidence level (default ``LEVEL``, 95 %; ``sweep --until-decided`` passes its per-look level)."""
+    global LEVEL
+    if level is None or level == LEVEL:
+        return _evaluate(runs, series, seed, divergence_threshold, relative_divergence)
+    old, LEVEL = LEVEL, float(level)
+    try:
+        return _evaluate(runs, series, seed, divergence_threshold, relative_divergence)
+    finally:
+        LEVEL = old
+
+
+def _evaluate(runs, series, seed, divergence_threshold, relative_divergence) -> list[ClaimResult]:
     runs = with_max_error(prepare_runs(runs), divergence_threshold)
     if runs.empty:
         return [_not_tested(c.id, c.text, "the sweep has no runs") for c in CLAIMS.values()]

@@ -8,8 +8,9 @@ chi-square band of NEES consistency.
   trial indices, so the trial-to-trial variation they share cancels in a ratio or a difference.
 - Binomial intervals (divergence rates): Wilson score and Clopper-Pearson (exact), from scipy.stats.
 - Paired comparisons of two estimators on the same logs (the claims): :func:`median_log_ratio`, the
-  median over trials of ``ln(a / b)`` with a **paired bootstrap over trials** (the trials are resampled,
-  each trial keeping its pair), and :func:`mcnemar`, the discordant counts of a binary outcome
+  median over trials of ``ln(a / b)`` with the **exact sign-test interval of the median** of the paired
+  log ratios (distribution-free order statistics; the paired bootstrap over trials is available as
+  ``method="bootstrap"`` but under-covers at small n), and :func:`mcnemar`, the discordant counts of a binary outcome
   (divergence) with the exact binomial test and a Clopper-Pearson interval of the share of discordant
   pairs in which ``a`` is the one that diverged.
 - Repeated looks (``sweep --until-decided``): :func:`look_level`, the Bonferroni split of alpha over
@@ -135,16 +136,47 @@ def log_ratios(a, b) -> np.ndarray:
     return np.log(a) - np.log(b)
 
 
-def median_log_ratio(a, b, rng: np.random.Generator, n_boot: int = DEFAULT_BOOT,
-                     level: float = DEFAULT_LEVEL) -> Interval:
-    """The median over trials of ``ln(a_i / b_i)`` (a, b: one value per trial, the same trial order)
-    with a percentile interval from the paired bootstrap over trials (each resample draws trials,
-    keeping each trial's pair). Negative: ``a`` has the smaller error on the typical log."""
+def median_interval(x, level: float = DEFAULT_LEVEL) -> Interval:
+    """The median of ``x`` with the distribution-free interval of the sign test: the order statistics
+    ``[x_(k), x_(n+1-k)]`` with the largest k such that ``P(Binomial(n, 1/2) < k) <= (1 - level) / 2``.
+    Its coverage is at least ``level`` at any n for any continuous distribution (exact, no resampling);
+    where n is too small for the level the interval is (-inf, inf)."""
+    v = np.sort(as_finite_or_inf(x))
+    n = v.size
+    if n == 0:
+        return Interval(np.nan, np.nan, np.nan, 0)
+    est = float(np.median(v))
+    q = (1 - level) / 2
+    k = int(stats.binom.ppf(q, n, 0.5))  # smallest k with P(B <= k) >= q
+    while k > 0 and stats.binom.cdf(k - 1, n, 0.5) > q:
+        k -= 1
+    while stats.binom.cdf(k, n, 0.5) <= q:
+        k += 1
+    # now P(B <= k-1) <= q < P(B <= k): the interval [x_(k), x_(n+1-k)] (1-based), k >= 1
+    if k < 1:
+        return Interval(est, -np.inf, np.inf, n)
+    return Interval(est, float(v[k - 1]), float(v[n - k]), n)
+
+
+def median_log_ratio(a, b, rng: np.random.Generator | None = None, n_boot: int = DEFAULT_BOOT,
+                     level: float = DEFAULT_LEVEL, method: str = "sign") -> Interval:
+    """The median over trials of ``ln(a_i / b_i)`` (a, b: one value per trial, the same trial order).
+    Negative: ``a`` has the smaller error on the typical log.
+
+    Interval (``method``): "sign" (default), the exact distribution-free interval of the median of the
+    paired log ratios (:func:`median_interval`; coverage >= level at any number of trials, which the
+    repeated looks of ``sweep --until-decided`` need); "bootstrap", the percentile interval of the
+    paired bootstrap over trials (each resample draws trials keeping each trial's pair; it under-covers
+    at small n: 11 % misses over five looks at 99 % each for n = 6..30 where 5 % was promised)."""
     a = np.asarray(a, dtype=float)
     b = np.asarray(b, dtype=float)
     if a.shape != b.shape:
         raise ValueError("paired samples must have the same length")
-    return bootstrap(log_ratios(a, b), rng, n_boot=n_boot, level=level)
+    if method == "sign":
+        return median_interval(log_ratios(a, b), level)
+    if method == "bootstrap":
+        return bootstrap(log_ratios(a, b), rng, n_boot=n_boot, level=level)
+    raise ValueError(f"unknown method {method!r}")
 
 
 @dataclass(frozen=True)

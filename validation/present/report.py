@@ -113,9 +113,10 @@ def runtime_table(runs: pd.DataFrame) -> pd.DataFrame:
     return t.sort_values(["estimator", "label"]).reset_index(drop=True)
 
 
-MAP_NOTE = ("Per cell the median over logs of ln(ATE FS2 / ATE FS1) with a 95% paired bootstrap interval over "
-            "logs (negative: FS2 has the smaller error on the typical log); 'a better' = FS2, 'b better' = FS1 "
-            "when the interval excludes 0. Excess error: median ln(ATE / ATE smoother) on the same logs. "
+MAP_NOTE = ("Per cell the median over logs of ln(ATE FS2 / ATE FS1) with the exact 95% sign-test interval of "
+            "the median of the paired log ratios (negative: FS2 has the smaller error on the typical log); "
+            "'a better' = FS2, 'b better' = FS1 when the interval excludes 0. "
+            "Excess error: median ln(ATE / ATE smoother) on the same logs. "
             "The cells are in map.json.")
 
 
@@ -361,9 +362,10 @@ def _html(data, info, claims, ctab, summ, rt, figs, notes, out, ntab=None, mtab=
                  "<em>holds</em> when the interval lies on the claimed side of the criterion, <em>does not "
                  "hold</em> when it lies on the other side, <em>inconclusive</em> when it straddles, <em>not "
                  "tested</em> when the sweep lacks the estimators or regimes the claim needs. Comparisons of two "
-                 "estimators are paired by log: the median over logs of ln(ATE a / ATE b) with a paired "
-                 "bootstrap over logs, and for divergence the logs on which only one of the two diverged "
-                 "(exact binomial test). A divergence verdict must hold over [0.5x, 2x] of its threshold, "
+                 "estimators are paired by log: the median over logs of ln(ATE a / ATE b) with the exact "
+                 "sign-test interval of the median (distribution-free), and for divergence the logs on which "
+                 "only one of the two diverged (exact binomial test). "
+                 "A divergence verdict must hold over [0.5x, 2x] of its threshold, "
                  "else it is <em>threshold-dependent</em> (with the range where it holds); claims 2 and 3 are "
                  "judged against the absolute threshold and relative to the smoother on the same log (excess "
                  "error ATE / ATE smoother, relative divergence k), and <em>decided by</em> says which "

@@ -9,6 +9,8 @@ import sys
 import time
 from dataclasses import dataclass, field
 
+import numpy as np
+
 from datasets.errors import ConfigError
 from datasets.files import write_text_atomic
 from datasets.logfile import canonical_json
@@ -84,17 +86,20 @@ class RunOptions:
     retry_failed: bool = False
     progress: bool | None = None
     stream: object = None
+    #: run only the tasks of seed indices below this (``--until-decided``'s looks); None: all
+    seed_limit: int | None = None
 
 
 def run_sweep(cfg: SweepConfig, out_dir, *, workers: int | None = None, scheduler: str | None = None,
               scheduler_file: str | None = None, client=None, retry_failed: bool = False,
-              progress: bool | None = None, stream=None) -> Summary:
-    """Run (or resume) ``cfg`` into ``out_dir``; build runs.parquet and series.parquet at the end."""
+              progress: bool | None = None, stream=None, seed_limit: int | None = None) -> Summary:
+    """Run (or resume) ``cfg`` into ``out_dir``; build runs.parquet and series.parquet at the end.
+    ``seed_limit``: run only the seed indices below it (the tables then hold those)."""
     store = Store(out_dir)
     if store.read_manifest() is None and store.root.is_dir() and any(
             not p.name.startswith(".") for p in store.root.iterdir()):
         raise ConfigError("output directory exists, is not empty and holds no sweep manifest", path=store.root)
-    opts = RunOptions(workers, scheduler, scheduler_file, client, retry_failed, progress, stream)
+    opts = RunOptions(workers, scheduler, scheduler_file, client, retry_failed, progress, stream, seed_limit)
     with store.lock():
         return _run_sweep(cfg, store, opts)
 
@@ -131,6 +136,8 @@ def _run_sweep(cfg: SweepConfig, store: Store, opts: RunOptions) -> Summary:
     finished = store.finished(sweep_hash)
     if opts.retry_failed:
         finished = {k: v for k, v in finished.items() if v.get("status") == "ok"}
+    if opts.seed_limit is not None:
+        tasks = [k for k in tasks if k.trial.seed_index < opts.seed_limit]
     todo = [k for k in tasks if k.task_id not in finished]
     summary = Summary(cfg.name, str(store.root), total=len(tasks), skipped=len(tasks) - len(todo))
 
@@ -201,3 +208,125 @@ def _run_sweep(cfg: SweepConfig, store: Store, opts: RunOptions) -> Summary:
 def load_config_for(store_dir) -> dict:
     """The resolved configuration stored in a sweep directory."""
     return json.loads(Store(store_dir).config_path.read_text())
+
+
+# ---------------------------------------------------------------------------------------------------
+# Seeds until decided (issue 11, item 5)
+
+
+@dataclass
+class Look:
+    seeds: int
+    level: float
+    undecided: list
+    decided: list
+
+
+@dataclass
+class UntilDecided:
+    """What ``sweep --until-decided`` did: the looks, the seeds it stopped at, what stayed undecided."""
+
+    name: str
+    root: str
+    max_seeds: int
+    level: float  # the overall level; each look uses ``look_level``
+    look_level: float
+    looks: list = field(default_factory=list)
+    summaries: list = field(default_factory=list)
+    planned_looks: int = 0
+
+    @property
+    def seeds(self) -> int:
+        return self.looks[-1].seeds if self.looks else 0
+
+    @property
+    def undecided(self) -> list:
+        return self.looks[-1].undecided if self.looks else []
+
+    def line(self) -> str:
+        last = self.looks[-1] if self.looks else None
+        if last is None:
+            return f"sweep {self.name}: nothing run"
+        head = (f"sweep {self.name} --until-decided: {self.seeds} seeds ({len(self.looks)} look(s), each at "
+                f"level {self.look_level:.4g}: Bonferroni over {self.planned_looks} planned looks for {self.level:g} "
+                "overall)")
+        if not last.undecided:
+            return f"{head}: every named claim and map cell decided ({len(last.decided)})"
+        return f"{head}: undecided at --max-seeds {self.max_seeds}: {', '.join(last.undecided)}"
+
+
+def look_sizes(start: int, max_seeds: int, batch: int) -> list[int]:
+    """The seed counts of the planned looks: ``start``, ``start + batch``, ..., ``max_seeds``."""
+    start = max(1, min(int(start), int(max_seeds)))
+    sizes = list(range(start, int(max_seeds), max(1, int(batch)))) or [start]
+    if sizes[-1] != int(max_seeds):
+        sizes.append(int(max_seeds))
+    return sizes
+
+
+def judge_state(root, claims=None, level: float = 0.95, seed: int | None = None) -> tuple[list, list]:
+    """(decided, undecided) names of a sweep directory's claims and map cells at ``level``.
+
+    ``claims``: claim ids to decide (variants such as "2-ratio" follow their id); None: every claim
+    that is tested; []: none (map cells only). A claim is decided when it holds or does not hold; a
+    map cell when one side is better. A named claim that is not tested stays undecided."""
+    from validation.judge import claim_map
+    from validation.judge.claims import FAILS, HOLDS, NOT_TESTED, evaluate
+    from validation.judge.stats import DEFAULT_SEED
+    from validation.results import load_sweep_dir, prepare_runs
+
+    data = load_sweep_dir(root)
+    seed = DEFAULT_SEED if seed is None else seed
+    r_claims = int(np.random.SeedSequence(seed).spawn(3)[0].generate_state(1)[0])  # the report's stream
+    decided, undecided = [], []
+    if claims is None or claims:
+        res = evaluate(data.runs, data.series, seed=r_claims, divergence_threshold=data.divergence_threshold,
+                       relative_divergence=data.relative_divergence, level=level)
+        for c in res:
+            named = c.id.split("-")[0] in set(claims) if claims is not None else c.verdict != NOT_TESTED
+            if not named:
+                continue
+            (decided if c.verdict in (HOLDS, FAILS) else undecided).append(f"claim {c.id} ({c.verdict})")
+    for c in claim_map.cells(prepare_runs(data.runs), seed=r_claims, level=level):
+        name = f"map {c.course or '-'}/{c.regime}/M{c.n_particles}"
+        (undecided if c.verdict == claim_map.NO_DIFFERENCE else decided).append(name)
+    return decided, undecided
+
+
+def run_until_decided(cfg: SweepConfig, out_dir, *, max_seeds: int | None = None, batch: int | None = None,
+                      claims=None, level: float = 0.95, seed: int | None = None, stream=None,
+                      **run_kwargs) -> UntilDecided:
+    """Run ``cfg`` with ``cfg.seeds`` seeds, then ``batch`` more at a time (the next seed indices), until
+    every named claim and map cell is decided or ``max_seeds`` is reached.
+
+    The directory holds the sweep planned at ``max_seeds`` (its hash) of which only the first seeds ran;
+    a seed's logs and estimator seeds depend only on its trial index, so the rows equal those of the
+    fixed-seed sweep of the size it stopped at, bit for bit. The intervals it stops on keep their
+    coverage under the repeated looks by the Bonferroni split: each of the L planned looks uses level
+    ``1 - (1 - level) / L`` (:func:`validation.judge.stats.look_level`)."""
+    import dataclasses
+
+    from validation.judge.stats import look_level
+
+    max_seeds = int(max_seeds or 4 * cfg.seeds)
+    batch = int(batch or cfg.seeds)
+    if max_seeds < 1 or batch < 1:
+        raise ConfigError("--max-seeds and --batch must be >= 1", field="--max-seeds")
+    sizes = look_sizes(cfg.seeds, max_seeds, batch)
+    per = look_level(level, len(sizes))
+    full = dataclasses.replace(cfg, seeds=max_seeds)
+    out = UntilDecided(cfg.name, str(out_dir), max_seeds, level, per, planned_looks=len(sizes))
+    stream = stream or sys.stderr
+    for n in sizes:
+        summary = run_sweep(full, out_dir, seed_limit=n, stream=stream, **run_kwargs)
+        out.summaries.append(summary)
+        decided, undecided = judge_state(out_dir, claims, per, seed)
+        out.looks.append(Look(n, per, undecided, decided))
+        print(f"look at {n} seeds: {len(decided)} decided, {len(undecided)} undecided", file=stream)
+        if not undecided:
+            break
+    write_text_atomic(Store(out_dir).root / "until_decided.json", json.dumps({
+        "seeds_run": out.seeds, "max_seeds": max_seeds, "batch": batch, "level": level, "look_level": per,
+        "planned_looks": len(sizes), "rule": "Bonferroni: alpha split evenly over the planned looks",
+        "looks": [lk.__dict__ for lk in out.looks]}, indent=1) + "\n")
+    return out
