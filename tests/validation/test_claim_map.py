@@ -73,3 +73,48 @@ def test_report_writes_map_json_and_heat_maps(tmp_path):
     for course in ("default", "bailey_webmap"):
         assert (index.parent / f"map_{course}.png").is_file()
     assert "Claim map" in index.read_text()
+
+
+def test_a_courses_axis_keeps_the_first_course_trials_and_seeds(tmp_path):
+    from validation.profiles import load_profile
+    from validation.sweep import parse_sweep, plan
+    from validation.sweep.plan import COURSE_STRIDE, estimator_seed, log_seed
+
+    ci = load_profile("ci")
+    assert ci.sweep_hash == "ce30be22ece79bfda2a88639d951b6ce321e79f42b540812a95bc9c87d923c6a"  # ci.json's sweep
+    doc = {"name": "c", "seeds": 3, "root_seed": 7,
+           "regimes": [{"name": "nominal"}, {"name": "m2", "motion_scale": 2.0}],
+           "estimators": [{"name": "deadreckoning"}]}
+    one = parse_sweep({**doc, "course": "default"})
+    axis1 = parse_sweep({**doc, "courses": ["default"]})
+    more = parse_sweep({**doc, "courses": ["default", str(_course(tmp_path))]})
+    assert axis1.sweep_hash == one.sweep_hash  # a one-course axis is the plain sweep
+    t1, k1 = plan(one)
+    t2, k2 = plan(more)
+    first = [t for t in t2 if t.course_index == 0]
+    assert [(t.index, t.trial_id, t.regime) for t in first] == [(t.index, t.trial_id, t.regime) for t in t1]
+    assert [log_seed(7, t.index) for t in first] == [log_seed(7, t.index) for t in t1]
+    assert [estimator_seed(7, k.trial.index, k.estimator) for k in k2[:len(k1)]] == \
+        [estimator_seed(7, k.trial.index, k.estimator) for k in k1]
+    rest = [t for t in t2 if t.course_index == 1]
+    assert len(rest) == len(t1) and all(t.index >= COURSE_STRIDE and t.regime.endswith("@tiny") for t in rest)
+    assert len({t.index for t in t2}) == len(t2)
+
+
+def _course(tmp_path):
+    p = tmp_path / "tiny.json"
+    p.write_text(json.dumps({"name": "tiny", "landmarks": [[5.0, 5.0], [10.0, -3.0], [0.0, 8.0]],
+                             "waypoints": [[0.0, 0.0], [10.0, 0.0], [10.0, 10.0], [0.0, 10.0]]}))
+    return p
+
+
+def test_the_gate_passes_an_old_reference_without_nees_above():
+    from validation.judge.gate import NEW, compare, distributions
+
+    runs, _ = synthetic_tables(np.random.default_rng(2), n_seeds=6, n_epochs=10, regimes=["nominal"])
+    cur = distributions(runs)
+    old = {"entries": [{k: v for k, v in e.items() if k != "nees_above"} for e in cur.values()]}
+    res = compare(old, cur)
+    assert res.passed
+    rows = [r for r in res.rows if r.metric == "nees_above"]
+    assert rows and all(r.status == NEW for r in rows)
