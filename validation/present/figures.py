@@ -456,8 +456,9 @@ def claim_map(out: Path, cells) -> list[Path]:
                 for (s, mo), c in grid.items():
                     val = get(c)
                     mark = {"a better": "FS2", "b better": "FS1"}.get(c.verdict, "-") if cmap == "RdBu_r" else ""
+                    dark = np.isfinite(val) and abs(im.norm(val) - (0.5 if cmap == "RdBu_r" else 0.0)) > 0.3
                     ax.text(motion.index(mo), sensor.index(s), f"{val:.2f}\n{mark}" if np.isfinite(val) else "n/a",
-                            ha="center", va="center", fontsize=7)
+                            ha="center", va="center", fontsize=7, color="white" if dark else "black")
                 ax.set_xticks(range(len(motion)), [f"x{x:g}" for x in motion], fontsize=7)
                 ax.set_yticks(range(len(sensor)), [f"x{x:.3g}" for x in sensor], fontsize=7)
                 ax.set_xlabel("motion-noise scale", fontsize=7)
