@@ -14,8 +14,8 @@ from validation.present.report import build_report
 from validation.results import prepare_runs
 
 
-def _two_courses(rng):
-    runs, series = synthetic_tables(rng, n_seeds=8, n_epochs=10, regimes=["nominal", "precise_sensor"])
+def _two_courses(rng, regimes=("nominal", "precise_sensor")):
+    runs, series = synthetic_tables(rng, n_seeds=8, n_epochs=10, regimes=list(regimes))
     runs["course"] = "default"
     other = runs.copy()
     other["course"] = "bailey_webmap"
@@ -58,14 +58,15 @@ def test_map_cells_on_a_synthetic_sweep():
 
 
 def test_report_writes_map_json_and_heat_maps(tmp_path):
-    runs, series = _two_courses(np.random.default_rng(6))
+    runs, series = _two_courses(np.random.default_rng(6), regimes=("nominal",))
+    series = series[series.estimator.isin(["smoother"])]  # a small report: one NEES figure panel per regime
     sweep = tmp_path / "sweep"
     sweep.mkdir()
     runs.to_parquet(sweep / "runs.parquet", index=False)
     series.to_parquet(sweep / "series.parquet", index=False)
     index = build_report(sweep, tmp_path / "report")
     doc = json.loads((index.parent / "map.json").read_text())
-    assert len(doc) == 16
+    assert len(doc) == 8  # 2 courses x 1 regime x 4 particle counts
     for cell in doc:
         assert tuple(cell) == MAP_KEYS
         assert cell["verdict"] in (A_BETTER, B_BETTER, NO_DIFFERENCE)
