@@ -15,9 +15,18 @@ from matplotlib.collections import LineCollection
 from matplotlib.figure import Figure
 from matplotlib.ticker import NullFormatter
 
-from validation.judge.consistency import consistency
-from validation.judge.stats import binomial, bootstrap
-from validation.results import ACCURACY, CAP, DEFAULT_WEIGHTING, label_order, ladder_regimes, nees_matrix, pick_label
+from validation.judge.consistency import consistency, epoch_shares
+from validation.judge.stats import binomial, bootstrap, exceedance
+from validation.results import (
+    ACCURACY,
+    CAP,
+    DEFAULT_WEIGHTING,
+    label_order,
+    ladder_regimes,
+    nees_matrix,
+    pick_label,
+    values,
+)
 
 DPI = 80
 COLORS = {"fastslam1": "tab:red", "fastslam2": "tab:blue", "ekf": "tab:green", "smoother": "tab:purple",
@@ -242,8 +251,10 @@ def ladder(out: Path, runs, rng) -> list[Path]:
 
 
 def anees_vs_time(out: Path, runs, series) -> list[Path]:
-    """Average pose NEES against time with the two-sided 95% chi-square band (log y), one figure per
-    regime, one panel per estimator."""
+    """Pose NEES against time (log y), one figure per regime, one panel per estimator: the per-epoch
+    median across runs (robust to a filter's collapse epochs) with the 95% band of a single NEES, and
+    the average (ANEES, dashed) with its own band; the title gives the shares of (run, epoch) NEES
+    below / inside / above the single-NEES band."""
     if series is None or series.empty:
         return []
     paths = []
@@ -256,29 +267,32 @@ def anees_vs_time(out: Path, runs, series) -> list[Path]:
                 continue
             c = consistency(m, 3, 0.05)
             t = series.loc[(series.regime == reg) & (series.label == lab)].groupby("epoch")["time_s"].first()
-            panels.append((lab, t.reindex(epochs).to_numpy(dtype=float), c))
+            panels.append((lab, t.reindex(epochs).to_numpy(dtype=float), c, epoch_shares(m, 3, 0.05)))
         if not panels:
             continue
         nrows, ncols = _grid(len(panels))
         fig = Figure(figsize=(4 * ncols, 2.8 * nrows))
         axes = fig.subplots(nrows, ncols, squeeze=False)
-        for ax, (lab, t, c) in zip(axes.flat, panels, strict=False):
+        for ax, (lab, t, c, sh) in zip(axes.flat, panels, strict=False):
             est = runs.loc[runs.label == lab, "estimator"]
             color = _color(est.iloc[0] if len(est) else "")
-            ax.fill_between(t, c.lower, c.upper, color="0.85", label="95% band")
+            ax.axhspan(sh.lower, sh.upper, color="0.93", label="95% band of one NEES")
+            ax.fill_between(t, c.lower, c.upper, color="0.8", label="95% band of the ANEES")
             # clipped for drawing: a diverged filter's NEES can reach 1e300, beyond what a log axis lays out
             a = np.clip(np.where(np.isfinite(c.anees) & (c.anees > 0), c.anees, np.nan), 1e-3, 1e9)
-            ax.plot(t, a, color=color, lw=0.8, label="ANEES")
+            ax.plot(t, a, color=color, lw=0.6, ls="--", alpha=0.7, label="ANEES (mean)")
+            med = np.clip(np.where(sh.median > 0, sh.median, np.nan), 1e-3, 1e9)
+            ax.plot(t, med, color=color, lw=1.0, label="median NEES")
             ax.axhline(3.0, color="k", lw=0.5, ls=":")
             ax.set_yscale("log")
-            ax.set_title(f"{lab}: inside {c.share_inside:.0%}, above {c.share_above:.0%} "
-                         f"(N={int(c.n_runs.max())})", fontsize=8)
+            ax.set_title(f"{lab}: NEES below/inside/above {sh.share_below:.0%}/{sh.share_inside:.0%}/"
+                         f"{sh.share_above:.0%} (N={int(c.n_runs.max())})", fontsize=8)
             ax.set_xlabel("time [s]", fontsize=8)
             ax.tick_params(labelsize=7)
         for ax in list(axes.flat)[len(panels):]:
             ax.axis("off")
         axes.flat[0].legend(fontsize=6)
-        fig.suptitle(f"Average pose NEES (3 dof) against time, regime {reg}", fontsize=10)
+        fig.suptitle(f"Pose NEES (3 dof) against time: median and mean across runs, regime {reg}", fontsize=10)
         _layout(fig, top=1 - 0.5 / (2.8 * nrows), bottom=0.4 / (2.8 * nrows), hspace=0.6, wspace=0.25)
         paths.append(_save(fig, out / f"anees_{slug(reg)}.png"))
     return paths
@@ -340,3 +354,123 @@ def divergence(out: Path, runs) -> list[Path]:
         ax.set_xlabel("divergence rate")
     _layout(fig, top=0.93, bottom=0.12, left=1.7 / width, wspace=1.7 / 2.2)
     return [_save(fig, out / "divergence.png")]
+
+
+# ------------------------------------------------------------------------------------ threshold curves
+
+
+def threshold_curves(out: Path, runs, threshold: float, k: float) -> list[Path]:
+    """Per regime the divergence rate as a function of the threshold: the survival curve of each
+    estimator's maximum position error (top), and, where the smoother ran, of the maximum error
+    relative to the smoother's on the same log (bottom; the relative divergence's k). The configured
+    threshold / k is the dashed line; the shaded span [0.5x, 2x] is where a verdict must hold.
+    ``runs`` needs the ``max_error`` column of ``validation.results.with_max_error``."""
+    if "max_error" not in runs or not np.isfinite(runs["max_error"]).any():
+        return []
+    paths = []
+    for reg in sorted(set(runs.regime)):
+        r = runs[runs.regime == reg]
+        labels = label_order(runs, reg)
+        sm = pick_label(runs, "smoother", regime=reg)
+        rows = 2 if sm is not None else 1
+        fig = Figure(figsize=(7.5, 3.2 * rows))
+        axes = fig.subplots(rows, 1, squeeze=False)[:, 0]
+        finite = r["max_error"].to_numpy(dtype=float)
+        finite = finite[np.isfinite(finite) & (finite > 0)]
+        if finite.size == 0:
+            continue
+        ts = np.geomspace(max(finite.min() / 2, 1e-3), max(finite.max() * 1.2, 2 * threshold), 200)
+        ax = axes[0]
+        for lab in labels:
+            g = r[r.label == lab]
+            ax.step(ts, exceedance(g["max_error"].to_numpy(dtype=float), ts), where="post", lw=1,
+                    color=_color(g.estimator.iloc[0], g.weighting.iloc[0]), label=lab)
+        ax.axvline(threshold, color="k", ls="--", lw=0.8)
+        ax.axvspan(0.5 * threshold, 2 * threshold, color="0.9", zorder=0)
+        ax.set_xscale("log")
+        ax.set_ylim(-0.02, 1.02)
+        ax.set_xlabel("threshold on the maximum position error [m]", fontsize=8)
+        ax.set_ylabel("share of runs above", fontsize=8)
+        ax.set_title(f"{reg}: divergence rate against the threshold (configured {threshold:g} m)", fontsize=9)
+        ax.legend(fontsize=6, ncol=2)
+        if sm is not None:
+            ax = axes[1]
+            ref = values(runs, reg, sm, "max_error")
+            ks = np.geomspace(0.1, 1000, 200)
+            for lab in labels:
+                if lab == sm:
+                    continue
+                g = values(runs, reg, lab, "max_error")
+                common = g.index.intersection(ref.index)
+                if common.empty:
+                    continue
+                with np.errstate(invalid="ignore", divide="ignore"):
+                    ratio = g.loc[common].to_numpy(dtype=float) / ref.loc[common].to_numpy(dtype=float)
+                ratio = np.where(np.isnan(ratio), 1.0, ratio)  # both undefined: not a relative divergence
+                est = r.loc[r.label == lab]
+                ax.step(ks, exceedance(ratio, ks), where="post", lw=1,
+                        color=_color(est.estimator.iloc[0], est.weighting.iloc[0]), label=lab)
+            ax.axvline(k, color="k", ls="--", lw=0.8)
+            ax.axvspan(0.5 * k, 2 * k, color="0.9", zorder=0)
+            ax.set_xscale("log")
+            ax.set_ylim(-0.02, 1.02)
+            ax.set_xlabel(f"k: maximum position error / {sm}'s on the same log", fontsize=8)
+            ax.set_ylabel("share of runs above", fontsize=8)
+            ax.set_title(f"{reg}: relative divergence rate against k (configured {k:g})", fontsize=9)
+        _layout(fig, top=0.93, bottom=0.1, left=0.1, hspace=0.45)
+        paths.append(_save(fig, out / f"threshold_{slug(reg)}.png"))
+    return paths
+
+
+# ------------------------------------------------------------------------------------ the claim map
+
+
+def claim_map(out: Path, cells) -> list[Path]:
+    """Per course a figure, per particle count M a row of heat maps (rows sensor scale, columns motion
+    scale): the median paired ln(ATE FS2 / ATE FS1) with each cell's verdict ("FS2" / "FS1" better,
+    "-" no difference shown), and where the smoother ran the excess error ln(ATE / ATE smoother) of
+    FS2 and of FS1."""
+    paths = []
+    for course in sorted({c.course for c in cells}):
+        cc = [c for c in cells if c.course == course]
+        ms_all = sorted({c.n_particles for c in cc})
+        motion = sorted({c.motion_scale for c in cc})
+        sensor = sorted({c.sensor_scale for c in cc}, reverse=True)
+        has_ex = any(np.isfinite(c.excess_a) for c in cc)
+        ncols = 3 if has_ex else 1
+        fig = Figure(figsize=(4.2 * ncols, 2.9 * len(ms_all)))
+        axes = fig.subplots(len(ms_all), ncols, squeeze=False)
+        for row, m in zip(axes, ms_all, strict=True):
+            grid = {(c.sensor_scale, c.motion_scale): c for c in cc if c.n_particles == m}
+            panels = [("median ln(ATE FS2 / ATE FS1)", lambda c: c.statistic, "RdBu_r")]
+            if has_ex:
+                panels += [("FS2 excess ln(ATE / smoother)", lambda c: c.excess_a, "Purples"),
+                           ("FS1 excess ln(ATE / smoother)", lambda c: c.excess_b, "Purples")]
+            for ax, (title, get, cmap) in zip(row, panels, strict=True):
+                z = np.full((len(sensor), len(motion)), np.nan)
+                for (s, mo), c in grid.items():
+                    z[sensor.index(s), motion.index(mo)] = get(c)
+                finite = z[np.isfinite(z)]
+                if cmap == "RdBu_r":
+                    v = max(float(np.max(np.abs(finite))) if finite.size else 1.0, 0.1)
+                    im = ax.imshow(z, cmap=cmap, vmin=-v, vmax=v, aspect="auto")
+                else:
+                    im = ax.imshow(z, cmap=cmap, vmin=0, vmax=max(float(finite.max()) if finite.size else 1.0, 0.1),
+                                   aspect="auto")
+                for (s, mo), c in grid.items():
+                    val = get(c)
+                    mark = {"a better": "FS2", "b better": "FS1"}.get(c.verdict, "-") if cmap == "RdBu_r" else ""
+                    dark = np.isfinite(val) and abs(im.norm(val) - (0.5 if cmap == "RdBu_r" else 0.0)) > 0.3
+                    ax.text(motion.index(mo), sensor.index(s), f"{val:.2f}\n{mark}" if np.isfinite(val) else "n/a",
+                            ha="center", va="center", fontsize=7, color="white" if dark else "black")
+                ax.set_xticks(range(len(motion)), [f"x{x:g}" for x in motion], fontsize=7)
+                ax.set_yticks(range(len(sensor)), [f"x{x:.3g}" for x in sensor], fontsize=7)
+                ax.set_xlabel("motion-noise scale", fontsize=7)
+                ax.set_ylabel("sensor-noise scale", fontsize=7)
+                ax.set_title(f"M = {m}: {title}", fontsize=8)
+                fig.colorbar(im, ax=ax, shrink=0.8)
+        fig.suptitle(f"Claim map, course {course}: where FS2 beats FS1 (blue, 'FS2': interval below 0)", fontsize=9)
+        _layout(fig, top=1 - 0.45 / (2.9 * len(ms_all)), bottom=0.5 / (2.9 * len(ms_all)), left=0.07, hspace=0.6,
+                wspace=0.35)
+        paths.append(_save(fig, out / f"map_{slug(course)}.png"))
+    return paths
