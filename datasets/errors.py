@@ -45,6 +45,10 @@ class EstimateFormatError(_LocatedError):
     """An estimate file (or in-memory estimate) that breaks the estimate contract."""
 
 
+class TrajectoryFormatError(_LocatedError):
+    """A trajectory file written by another tool (TUM, KITTI) that cannot be read."""
+
+
 class CourseFormatError(_LocatedError):
     """A course (landmark and waypoint map) that cannot be read or makes no sense."""
 

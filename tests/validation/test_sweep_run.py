@@ -286,6 +286,15 @@ def test_collect_verb_rebuilds_tables(reference, tmp_path, capsys):
     assert "8 of 8 tasks finished (0 failed)" in capsys.readouterr().out
     assert_same_metrics(metric_frame(root), metric_frame(work))
     assert main(["collect", str(tmp_path)]) == 2
+    capsys.readouterr()
+    assert main(["collect", str(work), "--csv"]) == 0
+    assert "runs.csv" in capsys.readouterr().out
+    csv = pd.read_csv(work / "runs.csv").sort_values("task_id").reset_index(drop=True)
+    par = metric_frame(work)
+    assert list(csv.columns) == list(par.columns) and len(csv) == len(par)
+    for col in METRIC_COLUMNS:
+        if par[col].dtype.kind == "f":
+            np.testing.assert_allclose(csv[col].to_numpy(float), par[col].to_numpy(float), rtol=1e-15)
 
 
 def test_metrics_and_export_verbs(reference, tmp_path, capsys):

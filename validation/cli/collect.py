@@ -1,17 +1,32 @@
-"""``fastslam-bench collect DIR``: (re)build runs.parquet and series.parquet from a sweep's result files."""
+"""``fastslam-bench collect DIR [--csv]``: (re)build runs.parquet and series.parquet from a sweep's result files."""
 
 from __future__ import annotations
 
-from ..sweep.store import Store
+import argparse
+
+EXAMPLES = """examples:
+  fastslam-bench collect out/ci           # runs.parquet, series.parquet
+  fastslam-bench collect out/ci --csv     # and runs.csv (one row per run, for spreadsheets)
+"""
 
 
 def register(sub):
-    p = sub.add_parser("collect", help="build runs.parquet and series.parquet of a sweep directory")
+    p = sub.add_parser("collect", help="build runs.parquet and series.parquet (and runs.csv) of a sweep directory",
+                       description="Rebuild the tables of a sweep directory from its per-task result files "
+                                   "(also of a sweep that is still running or was killed).",
+                       epilog=EXAMPLES, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("directory", help="sweep directory")
+    p.add_argument("--csv", action="store_true", help="also write runs.csv (the runs table as CSV)")
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
+    from pathlib import Path
+
+    from datasets.files import write_text_atomic
+
+    from ..sweep.store import Store
+
     store = Store(args.directory)
     manifest = store.read_manifest()
     if manifest is None:
@@ -21,6 +36,10 @@ def run(args) -> int:
     runs, n_series = store.collect(manifest.get("sweep_hash"))
     n_tasks = manifest.get("n_tasks", len(runs))
     failed = int((runs["status"] == "failed").sum()) if len(runs) else 0
+    extra = ""
+    if args.csv:
+        write_text_atomic(Path(args.directory) / "runs.csv", runs.to_csv(index=False))
+        extra = ", runs.csv"
     print(f"{args.directory}: {len(runs)} of {n_tasks} tasks finished ({failed} failed), {n_series} series rows "
-          f"-> runs.parquet, series.parquet")
+          f"-> runs.parquet, series.parquet{extra}")
     return 0

@@ -1,26 +1,58 @@
-"""``fastslam-bench export LOG EST -o DIR --format tum``: trajectories for evo."""
+"""``fastslam-bench export LOG EST -o DIR --format tum|kitti|g2o``: trajectories for evo, the factor graph for g2o."""
 
 from __future__ import annotations
 
-from datasets import load_estimate, load_log
+import argparse
 
-from ..judge.metrics import check_pair
-from ..present.export import FORMATS, export_tum
+from ..present.export import FORMATS
+
+EXAMPLES = """examples:
+  fastslam-bench export log.npz est.npz -o out/tum              # true.tum, estimate.tum
+  evo_ape tum out/tum/true.tum out/tum/estimate.tum -a
+  fastslam-bench export log.npz est.npz -o out/kitti --format kitti   # true.kitti, estimate.kitti, times.txt
+  fastslam-bench export log.npz -o out/graph --format g2o       # graph.g2o (gtsam.readG2o)
+"""
 
 
 def register(sub):
-    p = sub.add_parser("export", help="write the true and estimated trajectories (TUM format, for evo)")
+    p = sub.add_parser("export", help="write trajectories (TUM, KITTI: for evo) or the log's factor graph (g2o)",
+                       description="Write the true and estimated trajectories at the estimate's epochs (TUM or "
+                                   "KITTI, for evo and other trajectory tools), or the log's factor graph as "
+                                   "the GTSAM smoother builds it (g2o, readable by gtsam.readG2o; initial values "
+                                   "from EST if given, else dead reckoning).",
+                       epilog=EXAMPLES, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("log", help="log file (.npz)")
-    p.add_argument("estimate", help="estimate file (.npz) made from that log")
-    p.add_argument("-o", "--output", required=True, help="directory to write true.tum and estimate.tum into")
+    p.add_argument("estimate", nargs="?", help="estimate file (.npz) made from that log (optional for g2o)")
+    p.add_argument("-o", "--output", required=True, help="directory to write the files into")
     p.add_argument("--format", choices=FORMATS, default="tum", help="output format (default tum)")
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
+    from datasets import load_estimate, load_log
+    from datasets.errors import ConfigError
+
+    from ..judge.metrics import check_pair
+    from ..present.export import export_g2o, export_kitti, export_tum
+
     log = load_log(args.log)
-    est = load_estimate(args.estimate)
-    check_pair(log, est)
-    true_path, est_path = export_tum(log, est, args.output)
-    print(f"wrote {true_path} and {est_path} ({len(est.epochs)} poses); e.g. evo_ape tum {true_path} {est_path} -a")
+    est = None
+    if args.estimate:
+        est = load_estimate(args.estimate)
+        check_pair(log, est)
+    elif args.format != "g2o":
+        raise ConfigError(f"--format {args.format} needs an estimate file EST", field="estimate")
+    if args.format == "tum":
+        true_path, est_path = export_tum(log, est, args.output)
+        print(f"wrote {true_path} and {est_path} ({len(est.epochs)} poses); "
+              f"e.g. evo_ape tum {true_path} {est_path} -a")
+    elif args.format == "kitti":
+        true_path, est_path, times = export_kitti(log, est, args.output)
+        print(f"wrote {true_path}, {est_path} and {times} ({len(est.epochs)} poses); "
+              f"e.g. evo_ape kitti {true_path} {est_path} -a")
+    else:
+        path, c = export_g2o(log, est, args.output)
+        print(f"wrote {path}: {c['poses']} poses, {c['landmarks']} landmarks, {c['odometry']} odometry and "
+              f"{c['range_bearing']} range-bearing edges (initial values: "
+              f"{'the estimate' if est is not None else 'dead reckoning'}); read with gtsam.readG2o(path, False)")
     return 0
