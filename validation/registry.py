@@ -10,8 +10,8 @@ import dataclasses
 import hashlib
 import importlib
 
-from datasets.errors import ConfigError
-from datasets.logfile import canonical_json
+# datasets is imported inside the functions: the command line reads ESTIMATORS to build its --help,
+# which must not pay for numpy (benchmarks/bench_cli_startup.py)
 
 ESTIMATORS: dict[str, str] = {
     "fastslam1": "fastslam:FastSLAM1",
@@ -24,6 +24,8 @@ ESTIMATORS: dict[str, str] = {
 
 
 def estimator_class(name: str):
+    from datasets.errors import ConfigError
+
     if name not in ESTIMATORS:
         raise ConfigError(f"unknown estimator {name!r} (known: {', '.join(ESTIMATORS)})", field="estimator")
     module, cls = ESTIMATORS[name].split(":")
@@ -35,6 +37,8 @@ def estimator_class(name: str):
 
 def make_estimator(name: str, params: dict | None = None):
     """Instantiate estimator ``name`` with ``params`` (unknown parameters refused, named)."""
+    from datasets.errors import ConfigError
+
     cls = estimator_class(name)
     params = dict(params or {})
     fields = {f.name for f in dataclasses.fields(cls)}
@@ -54,4 +58,6 @@ def estimator_config(est) -> dict:
 
 def config_hash(name: str, config: dict) -> str:
     """Stable hex digest of an estimator's name and configuration (independent of dict order)."""
+    from datasets.logfile import canonical_json
+
     return hashlib.sha256(canonical_json({"estimator": name, "config": config}).encode()).hexdigest()

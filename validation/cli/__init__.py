@@ -1,8 +1,18 @@
+# PYTHON_ARGCOMPLETE_OK
 """The ``fastslam-bench`` command line.
 
 Each verb is a module in this package with ``register(subparsers)``, which adds its sub-parser and
 sets ``func`` to a callable taking the parsed arguments and returning an exit status. Verbs are found
 by listing the package, so a new verb is one new module.
+
+Registration is cheap: building the parser imports every verb module, so a verb module imports only
+the standard library (and light modules of ours: ``validation.registry``, ``validation.profiles``) at
+its top, and numpy, pandas, scipy, gtsam, matplotlib, duckdb inside its ``run``. ``fastslam-bench
+--help`` then starts in a fraction of a second (``benchmarks/bench_cli_startup.py``; a test checks
+that it imports none of those libraries). Every verb's ``--help`` ends with examples (``EXAMPLES``).
+
+Shell completion (argcomplete): ``eval "$(register-python-argcomplete fastslam-bench)"`` in bash/zsh,
+or ``activate-global-python-argcomplete`` once.
 
 Exit status: 0 success, 1 a failed check (e.g. the regression gate), 2 bad input (one line on stderr,
 no traceback).
@@ -12,10 +22,18 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import pkgutil
 import sys
 
-from datasets.errors import BenchError
+EXAMPLES = """examples:
+  fastslam-bench demo                                  # a small sweep and its report (< 3 min)
+  fastslam-bench simulate -o log.npz --seed 1
+  fastslam-bench run fastslam2 log.npz -o est.npz
+  fastslam-bench metrics log.npz est.npz --stats
+  fastslam-bench sweep --profile ci -o out/ci && fastslam-bench gate out/ci --reference validation/reference/ci.json
+  fastslam-bench VERB --help                           # each verb's options and examples
+"""
 
 
 class _Parser(argparse.ArgumentParser):
@@ -23,8 +41,73 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message}\n")
 
 
+class _Version(argparse.Action):
+    """``--version``: the package version (and the source tree's git describe), looked up only when asked."""
+
+    def __init__(self, option_strings, dest=argparse.SUPPRESS, default=argparse.SUPPRESS, help=None):
+        super().__init__(option_strings, dest=dest, default=default, nargs=0, help=help)
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        from datasets.version import package_version
+        from validation.sweep.store import code_version
+
+        code = code_version()
+        print(f"fastslam-bench {package_version()}" + (f" (code {code})" if code != "unknown" else ""))
+        parser.exit(0)
+
+
+class LazyText:
+    """A help text computed when the help is shown (argparse only formats it then): lets a verb show a
+    default read from a heavy module without importing it while the parser is built."""
+
+    def __init__(self, fn):
+        self._fn = fn
+
+    def __str__(self) -> str:
+        return str(self._fn())
+
+    def __mod__(self, params) -> str:
+        return str(self) % params
+
+    def strip(self) -> str:
+        return str(self).strip()
+
+    def __bool__(self) -> bool:
+        return True
+
+
+class LazyChoices:
+    """``choices`` computed when first needed (parsing the option, or showing the help)."""
+
+    def __init__(self, fn):
+        self._fn = fn
+        self._items = None
+
+    def _get(self) -> list:
+        if self._items is None:
+            self._items = list(self._fn())
+        return self._items
+
+    def __contains__(self, x) -> bool:
+        return x in self._get()
+
+    def __iter__(self):
+        return iter(self._get())
+
+    def __len__(self) -> int:
+        return len(self._get())
+
+
+def add_verb(sub, name: str, help: str, examples: str, description: str | None = None, **kw):
+    """A verb's sub-parser with its one-line help, a description and an ``examples:`` epilog."""
+    return sub.add_parser(name, help=help, description=description or help[:1].upper() + help[1:] + ".",
+                          epilog=examples, formatter_class=argparse.RawDescriptionHelpFormatter, **kw)
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="fastslam-bench", description="Validation and benchmarking suite for FastSLAM.")
+    parser = _Parser(prog="fastslam-bench", description="Validation and benchmarking suite for FastSLAM.",
+                     epilog=EXAMPLES, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--version", action=_Version, help="print the version and exit")
     sub = parser.add_subparsers(dest="verb", metavar="VERB", parser_class=_Parser)
     sub.required = True
     for info in sorted(pkgutil.iter_modules(__path__), key=lambda m: m.name):
@@ -36,12 +119,26 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _autocomplete(parser) -> None:
+    """Shell completion: only when the shell asks (argcomplete sets _ARGCOMPLETE); exits there."""
+    if "_ARGCOMPLETE" not in os.environ:
+        return
+    try:
+        import argcomplete
+    except ImportError:  # pragma: no cover - argcomplete is a dependency
+        return
+    argcomplete.autocomplete(parser)
+
+
 def main(argv=None) -> int:
     parser = build_parser()
+    _autocomplete(parser)
     try:
         args = parser.parse_args(argv)
     except SystemExit as e:  # bad option (one line already printed, status 2) or --help (0)
         return e.code if isinstance(e.code, int) else 2
+    from datasets.errors import BenchError  # here: --help never imports datasets (numpy)
+
     try:
         status = args.func(args)
     except BenchError as e:

@@ -8,9 +8,16 @@ from __future__ import annotations
 
 import time
 
+from . import add_verb
+
+EXAMPLES = """examples:
+  fastslam-bench demo                     # out/demo, report in out/demo/report/index.html
+  fastslam-bench demo -o /tmp/demo --workers 2 --no-progress
+"""
+
 
 def register(sub):
-    p = sub.add_parser("demo", help="run the small demo sweep (default course) and write its report")
+    p = add_verb(sub, "demo", "run the small demo sweep (default course) and write its report", EXAMPLES)
     p.add_argument("-o", "--output", default="out/demo", metavar="DIR",
                    help="sweep directory (default: out/demo); the report goes to DIR/report")
     p.add_argument("--workers", type=int, help="local worker processes (default: the CPU count)")

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from ..present.export import FORMATS
+FORMATS = ("tum", "kitti", "g2o")  # validation.present.export.FORMATS (not imported here: numpy); a test checks
 
 EXAMPLES = """examples:
   fastslam-bench export log.npz est.npz -o out/tum              # true.tum, estimate.tum

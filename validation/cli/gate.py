@@ -2,10 +2,18 @@
 
 from __future__ import annotations
 
+from . import add_verb
+
+EXAMPLES = """examples:
+  fastslam-bench gate out/ci --reference validation/reference/ci.json
+  fastslam-bench gate out/ci --reference validation/reference/ci.json --update   # accept this sweep
+exit status: 0 pass, 1 a regression, 2 bad input
+"""
+
 
 def register(sub):
-    p = sub.add_parser("gate", help="compare a sweep with a reference of metric distributions (exit 1 on a "
-                       "statistically meaningful regression)")
+    p = add_verb(sub, "gate", "compare a sweep with a reference of metric distributions (exit 1 on a "
+                 "statistically meaningful regression)", EXAMPLES)
     p.add_argument("sweep_dir", metavar="DIR", help="sweep directory (runs.parquet)")
     p.add_argument("--reference", required=True, metavar="FILE", help="reference JSON (e.g. validation/reference/"
                    "ci.json)")

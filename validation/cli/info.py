@@ -4,12 +4,17 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
+from . import add_verb
 
-from datasets import load_log
+EXAMPLES = """examples:
+  fastslam-bench info log.npz
+  fastslam-bench info log.npz --json
+"""
 
 
 def summarize(log) -> dict:
+    import numpy as np
+
     scans = log.scan_steps
     steps, counts = np.unique(log.obs_step, return_counts=True)
     per_scan = np.zeros(len(scans))
@@ -54,13 +59,15 @@ def _noise(n: dict) -> str:
 
 
 def register(sub):
-    p = sub.add_parser("info", help="summarise a log file")
+    p = add_verb(sub, "info", "summarise a log file", EXAMPLES)
     p.add_argument("log", help="log file (.npz)")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
+    from datasets import load_log
+
     log = load_log(args.log)
     s = summarize(log)
     if args.json:

@@ -2,12 +2,21 @@
 
 from __future__ import annotations
 
-from datasets import save_log
-from datasets.mrclam import DEFAULT_DT, DEFAULT_OBSERVE_EVERY, load_mrclam
+import argparse
+
+# datasets.mrclam.DEFAULT_DT and DEFAULT_OBSERVE_EVERY, not imported here (numpy); a test checks they agree
+DEFAULT_DT = 0.02
+DEFAULT_OBSERVE_EVERY = 5
+
+EXAMPLES = """examples:
+  fastslam-bench mrclam ../shared/data/mrclam/MRCLAM_Dataset6 --robot 1 -o robot1.npz
+  fastslam-bench mrclam ../shared/data/mrclam/MRCLAM_Dataset6 --robot 2 --start 60 --duration 300 -o r2.npz
+"""
 
 
 def register(sub):
     p = sub.add_parser("mrclam", help="convert one robot of a UTIAS MRCLAM dataset directory into a log file",
+                       epilog=EXAMPLES, formatter_class=argparse.RawDescriptionHelpFormatter,
                        description="Read one robot of a UTIAS MRCLAM dataset directory (odometry, range-bearing "
                                    "measurements, Vicon ground truth) and write it as an ordinary log file. "
                                    "The noise the estimators are told defaults to the figures estimated from "
@@ -35,6 +44,9 @@ def register(sub):
 
 
 def run(args) -> int:
+    from datasets import save_log
+    from datasets.mrclam import load_mrclam
+
     log = load_mrclam(
         args.data, args.robot, start=args.start, duration=args.duration, dt=args.dt,
         observe_every=args.observe_every, compensate=args.compensate, sigma_v=args.sigma_v, sigma_g=args.sigma_g,

@@ -2,9 +2,16 @@
 
 from __future__ import annotations
 
+from . import add_verb
+
+EXAMPLES = """examples:
+  fastslam-bench report out/ci                  # out/ci/report/index.html and report.md
+  fastslam-bench report out/ci -o /tmp/ci-report --seed 7
+"""
+
 
 def register(sub):
-    p = sub.add_parser("report", help="write the HTML/Markdown report (figures, claims table) of a sweep")
+    p = add_verb(sub, "report", "write the HTML/Markdown report (figures, claims table) of a sweep", EXAMPLES)
     p.add_argument("sweep_dir", metavar="DIR", help="sweep directory (runs.parquet, series.parquet, estimates/)")
     p.add_argument("-o", "--output", metavar="REPORT_DIR", help="report directory (default: DIR/report)")
     p.add_argument("--seed", type=int, default=None, help="seed of the bootstrap intervals (default: fixed)")

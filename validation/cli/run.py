@@ -4,13 +4,14 @@ from __future__ import annotations
 
 import json
 
-import numpy as np
-
-from datasets import load_log, save_estimate
-from datasets.errors import ConfigError
-
 from ..registry import ESTIMATORS, estimator_class
-from ..runner import final_position_error, run_estimator
+from . import LazyChoices, LazyText, add_verb
+
+EXAMPLES = """examples:
+  fastslam-bench run fastslam2 log.npz -o est.npz --particles 100 --seed 1
+  fastslam-bench run ekf log.npz -o ekf.npz
+  fastslam-bench run fastslam1 log.npz -o est.npz --set resample_threshold=0.5
+"""
 
 # command-line option -> estimator config field
 OPTION_FIELDS = {
@@ -22,20 +23,27 @@ OPTION_FIELDS = {
 
 
 def register(sub):
-    p = sub.add_parser("run", help="run one estimator on a log file and write its estimate")
+    p = add_verb(sub, "run", "run one estimator on a log file and write its estimate", EXAMPLES)
     p.add_argument("estimator", choices=sorted(ESTIMATORS), metavar="ESTIMATOR",
                    help=f"one of: {', '.join(ESTIMATORS)}")
     p.add_argument("log", help="log file (.npz)")
     p.add_argument("-o", "--output", required=True, help="estimate file to write (.npz)")
     p.add_argument("--seed", type=int, default=0, help="seed of the estimator's random stream (default 0)")
-    fs1, fs2 = _defaults("fastslam1"), _defaults("fastslam2")
-    p.add_argument("--particles", type=int, help=f"FastSLAM: number of particles (default {fs1.get('n_particles')})")
-    p.add_argument("--resampler", choices=_resamplers(),
-                   help=f"FastSLAM: resampling scheme (default {fs1.get('resampler')})")
+    # defaults and choices are read from the estimators when the help is shown or the option is parsed
+    # (LazyText, LazyChoices): building the parser must not import fastslam or baselines (gtsam)
+    def fs1(key):
+        return lambda: _defaults("fastslam1").get(key)
+
+    p.add_argument("--particles", type=int,
+                   help=LazyText(lambda: f"FastSLAM: number of particles (default {fs1('n_particles')()})"))
+    p.add_argument("--resampler", choices=LazyChoices(_resamplers),
+                   help=LazyText(lambda: f"FastSLAM: resampling scheme (default {fs1('resampler')()})"))
     p.add_argument("--resample-threshold", type=float,
-                   help=f"FastSLAM: resample when Neff < F x particles (default {fs1.get('resample_threshold')})")
-    p.add_argument("--weighting", choices=_weightings(),
-                   help=f"FastSLAM 2.0 importance weighting (default {fs2.get('weighting')})")
+                   help=LazyText(lambda: "FastSLAM: resample when Neff < F x particles (default "
+                                         f"{fs1('resample_threshold')()})"))
+    p.add_argument("--weighting", choices=LazyChoices(_weightings),
+                   help=LazyText(lambda: "FastSLAM 2.0 importance weighting (default "
+                                         f"{_defaults('fastslam2').get('weighting')})"))
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="any other config field of the estimator (value parsed as JSON, else a string)")
     p.set_defaults(func=run)
@@ -44,6 +52,8 @@ def register(sub):
 def _defaults(name: str) -> dict:
     """The config fields' defaults of estimator ``name`` (read from its dataclass, never restated)."""
     import dataclasses
+
+    from datasets.errors import ConfigError
 
     try:
         return {f.name: f.default for f in dataclasses.fields(estimator_class(name))}
@@ -64,6 +74,8 @@ def _weightings() -> list[str]:
 
 
 def parse_sets(items) -> dict:
+    from datasets.errors import ConfigError
+
     out = {}
     for item in items:
         if "=" not in item:
@@ -77,6 +89,12 @@ def parse_sets(items) -> dict:
 
 
 def run(args) -> int:
+    import numpy as np
+
+    from datasets import load_log, save_estimate
+
+    from ..runner import final_position_error, run_estimator
+
     params = parse_sets(args.set)
     for opt, field in OPTION_FIELDS.items():
         value = getattr(args, opt)

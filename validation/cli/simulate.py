@@ -2,13 +2,17 @@
 
 from __future__ import annotations
 
-import numpy as np
+from . import add_verb
 
-from datasets import get_regime, load_course, save_log, simulate
+EXAMPLES = """examples:
+  fastslam-bench simulate -o log.npz
+  fastslam-bench simulate --regime very_high_motion --seed 3 --loops 2 -o hard.npz
+  fastslam-bench simulate --course ../shared/data/courses/bailey_webmap.json --inflation 2 -o web.npz
+"""
 
 
 def register(sub):
-    p = sub.add_parser("simulate", help="simulate a log file from a course, a noise regime and a seed")
+    p = add_verb(sub, "simulate", "simulate a log file from a course, a noise regime and a seed", EXAMPLES)
     p.add_argument("--course", default="default", help="built-in course name (default) or a .json/.mat file")
     p.add_argument("--regime", default="nominal",
                    help="nominal, high_motion, very_high_motion or precise_sensor (default: nominal)")
@@ -21,6 +25,9 @@ def register(sub):
 
 
 def run(args) -> int:
+    import numpy as np
+
+    from datasets import get_regime, load_course, save_log, simulate
     from datasets.errors import ConfigError
 
     if args.loops < 1:

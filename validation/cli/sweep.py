@@ -2,15 +2,36 @@
 
 from __future__ import annotations
 
+import argparse
 import sys
+import textwrap
 
-from datasets.errors import ConfigError
+from ..profiles import describe_profiles
+
+EXAMPLES = """examples:
+  fastslam-bench sweep --profile ci -o out/ci
+  fastslam-bench sweep my_sweep.toml -o out/mine --workers 2
+  fastslam-bench sweep --profile full -o runs/full --scheduler tcp://SCHEDULER:8786
+  fastslam-bench sweep --profile mrclam --data ../shared/data/mrclam/MRCLAM_Dataset6 -o out/mrclam
+exit status: 0 every task ok, 1 some task failed (unless --allow-failures), 2 bad input
+"""
+
+
+def _profiles_text() -> str:
+    lines = ["profiles (--profile NAME):"]
+    for name, desc in describe_profiles():
+        lines += textwrap.wrap(desc or "-", width=100, initial_indent=f"  {name:9s} ", subsequent_indent=" " * 12)
+    return "\n".join(lines) + "\n\n"
 
 
 def register(sub):
-    p = sub.add_parser("sweep", help="run (or resume) a Monte Carlo sweep into a result directory")
+    p = sub.add_parser("sweep", help="run (or resume) a Monte Carlo sweep into a result directory",
+                       description="Run (or resume) a Monte Carlo sweep: a sweep file or a named profile gives "
+                                   "regimes, course, estimators and seeds; every finished task is stored at once, "
+                                   "so a killed sweep resumes where it stopped.",
+                       epilog=_profiles_text() + EXAMPLES, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("config", nargs="?", help="sweep file (.toml)")
-    p.add_argument("--profile", help="a named built-in profile instead of a file (e.g. smoke, ci, nightly)")
+    p.add_argument("--profile", metavar="NAME", help="a named built-in profile instead of a file (listed below)")
     p.add_argument("-o", "--output", required=True, help="sweep directory (created, or resumed if it exists)")
     p.add_argument("--workers", type=int, help="local worker processes (default: the CPU count; 1 = in-process)")
     p.add_argument("--scheduler", metavar="ADDR", help="dask.distributed scheduler address, e.g. tcp://host:8786 "
@@ -19,6 +40,8 @@ def register(sub):
     p.add_argument("--course", help="override the sweep's course (built-in name or file)")
     p.add_argument("--data", help="override the MRCLAM data directory (source.kind = mrclam)")
     p.add_argument("--retry-failed", action="store_true", help="run failed tasks again when resuming")
+    p.add_argument("--allow-failures", action="store_true",
+                   help="exit 0 even when tasks failed (default: exit 1 if any task of the sweep failed)")
     p.add_argument("--no-progress", action="store_true", help="no progress output")
     p.add_argument("--until-decided", action="store_true", help="add seeds in batches until every named claim and "
                    "claim-map cell is decided (intervals Bonferroni-split over the planned looks)")
@@ -30,6 +53,8 @@ def register(sub):
 
 
 def run(args) -> int:
+    from datasets.errors import ConfigError
+
     from ..profiles import load_profile
     from ..sweep import load_sweep, run_sweep
 
@@ -65,4 +90,22 @@ def run(args) -> int:
     if len(summary.failures) > 5:
         print(f"... and {len(summary.failures) - 5} more failures (see runs.parquet, column error)", file=sys.stderr)
     print(summary.line())
+    n_failed = _failed_in_directory(args.output)
+    if n_failed and not args.allow_failures:
+        print(f"sweep: {n_failed} of {summary.total} tasks failed (exit 1; --allow-failures to accept)",
+              file=sys.stderr)
+        return 1
     return 0
+
+
+def _failed_in_directory(root) -> int:
+    """Failed tasks of the whole sweep directory (also those of an earlier run that this one skipped)."""
+    from pathlib import Path
+
+    import pandas as pd
+
+    path = Path(root) / "runs.parquet"
+    if not path.exists():
+        return 0
+    runs = pd.read_parquet(path, columns=["status"])
+    return int((runs["status"] != "ok").sum())

@@ -52,7 +52,7 @@ STORE_VERSION = 1
 @lru_cache(maxsize=1)
 def code_version() -> str:
     """``git describe --always --dirty`` of the source tree this package runs from, else "unknown"."""
-    root = Path(__file__).resolve().parents[1]
+    root = Path(__file__).resolve().parents[2]  # validation/sweep/store.py -> the source tree
     if not (root / ".git").exists():
         return "unknown"
     try:
