@@ -100,3 +100,7 @@ def tools():
         MRCLAM6 = MRCLAM6
 
     return _Tools
+
+# Sweeps in tests skip the calibration workload (a second or two per sweep); the tests of the
+# calibration and of the speed gate switch it on explicitly.
+os.environ.setdefault("FASTSLAM_BENCH_CALIBRATION_REPEAT", "0")

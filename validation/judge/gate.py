@@ -24,10 +24,23 @@ A change is a **regression** (gate fails, exit 1) only when the intervals make i
 - NEES share in band: ``new.hi < ref.lo * (1 - rel_tol) - abs_tol``; share above the band:
   ``new.lo > ref.hi * (1 + rel_tol) + abs_tol``.
 
+- wall time (when both sides have a calibration, :mod:`validation.sweep.calibration`): per entry the
+  estimator wall time of each run divided by the sweep's calibration time (the median time of a fixed
+  workload on the sweep's workers), median and bootstrap interval as above; a regression when
+  ``new.lo > ref.hi * (1 + wall_rel_tol)`` (default 0.5: a 2x slower estimator fails, timing noise does
+  not). A slower machine slows the calibration as much as the estimators, so it does not fail; the gate
+  notes when the calibration itself moved by more than a factor ``calibration_warn`` (default 1.5).
+
 The mirror-image conditions are reported as **improved** (the gate passes; ``--update`` adopts them).
 Entries present in only one of the two are reported as ``missing`` / ``new``, never a failure. The gate
 prints a Markdown table of what moved and by how much, and writes ``gate.md`` (every entry) and
 ``gate.json`` into DIR. ``--update`` rewrites the reference from the sweep.
+
+Before the table it prints, first, how many runs of the sweep failed (they count as diverged), and a
+warning when the sweep's profile (name) or config hash differs from the reference's: the comparison is
+then across different sweeps. ``--db FILE [--window K]`` compares with the pooled last K sweeps of the
+same profile in the history (:mod:`validation.history`), instead of or besides ``--reference``; the gate
+fails if any comparison fails. When ``$GITHUB_STEP_SUMMARY`` is set, the Markdown is appended to it.
 """
 
 from __future__ import annotations
@@ -56,6 +69,8 @@ DEFAULT_SETTINGS = {
     "rel_tol": 0.10,
     "abs_tol": {"ate": 0.02, "map_rmse": 0.02, "nees_in_band": 0.05, "nees_above": 0.05},
     "alpha": 0.01,
+    "wall_rel_tol": 0.5,
+    "calibration_warn": 1.5,
 }
 #: gated metric (the reference file's key) -> (runs column, direction in which it gets worse: the schema's)
 METRICS = {name: (col, SCHEMA[col].worse) for name, col in (
@@ -68,9 +83,12 @@ def _entry_rng(regime: str, label: str, what: str) -> np.random.Generator:
     return np.random.default_rng([zlib.crc32(f"{regime}\x00{label}\x00{what}".encode()), DEFAULT_SEED])
 
 
-def distributions(runs, settings: dict | None = None) -> dict:
-    """(regime|label) -> the entry's distributions (see the module docstring)."""
+def distributions(runs, settings: dict | None = None, calibration_s: float | None = None) -> dict:
+    """(regime|label) -> the entry's distributions (see the module docstring); with ``calibration_s``
+    also the normalised wall time."""
     s = {**DEFAULT_SETTINGS, **(settings or {})}
+    raw_wall = runs[["task_id", "wall_time_s"]].set_index("task_id")["wall_time_s"] \
+        if "wall_time_s" in runs and "task_id" in runs else None
     runs = prepare_runs(runs)
     out = {}
     for (reg, lab), g in runs.groupby(["regime", "label"], sort=True):
@@ -91,6 +109,13 @@ def distributions(runs, settings: dict | None = None) -> dict:
             ci = bootstrap(v, _entry_rng(reg, lab, name), n_boot=int(s["n_boot"]), level=float(s["level"]))
             e[name] = {"median": json_number(ci.estimate), "ci": [json_number(ci.lo), json_number(ci.hi)],
                        "values": [json_number(x) for x in v]}
+        if calibration_s and raw_wall is not None and "task_id" in g:
+            w = raw_wall.reindex(g.sort_values("trial")["task_id"]).to_numpy(dtype=float) / float(calibration_s)
+            w = w[np.isfinite(w) & (w > 0)]  # failed runs have no wall time
+            if w.size:
+                ci = bootstrap(w, _entry_rng(reg, lab, "wall_time"), n_boot=int(s["n_boot"]), level=float(s["level"]))
+                e["wall_time"] = {"median": json_number(ci.estimate), "ci": [json_number(ci.lo), json_number(ci.hi)],
+                                  "values": [json_number(x) for x in w]}
         k = int(g["diverged"].sum())
         b = binomial(k, len(g), "wilson", float(s["level"]))
         e["divergence"] = {"k": k, "n": int(len(g)), "rate": json_number(b.estimate),
@@ -99,12 +124,23 @@ def distributions(runs, settings: dict | None = None) -> dict:
     return out
 
 
+def _calibration(data) -> float | None:
+    from validation.sweep.calibration import calibration_seconds
+
+    c = calibration_seconds(data.root)
+    return c if np.isfinite(c) else None
+
+
 def make_reference(data, settings: dict | None = None) -> dict:
     s = {**DEFAULT_SETTINGS, **(settings or {})}
-    return {"schema": REFERENCE_SCHEMA, "version": REFERENCE_VERSION, "sweep": data.name,
-            "sweep_hash": data.manifest.get("sweep_hash"), "code_version": data.manifest.get("code_version"),
-            "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), "settings": s,
-            "entries": list(distributions(data.runs, s).values())}
+    cal = _calibration(data)
+    doc = {"schema": REFERENCE_SCHEMA, "version": REFERENCE_VERSION, "sweep": data.name,
+           "sweep_hash": data.manifest.get("sweep_hash"), "code_version": data.manifest.get("code_version"),
+           "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), "settings": s,
+           "entries": list(distributions(data.runs, s, cal).values())}
+    if cal is not None:
+        doc["calibration_s"] = cal
+    return doc
 
 
 def load_reference(path) -> dict:
@@ -208,6 +244,15 @@ def compare(reference: dict, current: dict, settings: dict | None = None) -> Gat
             status = REGRESSED if regressed else IMPROVED if improved else UNCHANGED
             res.rows.append(Row(r["regime"], r["label"], name, status, _ci_text(r[name]), _ci_text(c[name]),
                                 _rel_change(c[name]["median"], r[name]["median"]), crit))
+        if "wall_time" in r and "wall_time" in c:
+            wt = float(s.get("wall_rel_tol", DEFAULT_SETTINGS["wall_rel_tol"]))
+            rlo, rhi = from_json_number(r["wall_time"]["ci"][0]), from_json_number(r["wall_time"]["ci"][1])
+            nlo, nhi = from_json_number(c["wall_time"]["ci"][0]), from_json_number(c["wall_time"]["ci"][1])
+            status = REGRESSED if nlo > rhi * (1 + wt) else IMPROVED if nhi < rlo / (1 + wt) else UNCHANGED
+            rw, cw = r["wall_time"], c["wall_time"]
+            res.rows.append(Row(r["regime"], r["label"], "wall_time", status, _ci_text(rw), _ci_text(cw),
+                                _rel_change(cw["median"], rw["median"]),
+                                f"x calibration; regression if new lower bound > {fmt(rhi * (1 + wt))}"))
         rd, cd = r.get("divergence"), c.get("divergence")
         if rd and cd:
             p_up = fisher_greater(cd["k"], cd["n"], rd["k"], rd["n"])
@@ -247,14 +292,57 @@ def summary_line(res: GateResult) -> str:
     return f"{head} ({n_entries} entries compared{', ' + extra if extra else ''})"
 
 
-def run_gate(sweep_dir, reference_path, update: bool = False, stream=None) -> int:
-    """Compare (or with ``update``, rewrite the reference); returns the exit status (0 pass, 1 fail)."""
+def preamble(data, ref: dict, what: str) -> list[str]:
+    """Warnings printed before the table: a different profile or config hash than the reference's."""
+    out = []
+    name, h = data.name, data.manifest.get("sweep_hash")
+    rname, rh = ref.get("sweep"), ref.get("sweep_hash")
+    hashes = ref.get("sweep_hashes") or ([rh] if rh else [])
+    if rname and rname != name:
+        out.append(f"warning: this sweep is profile {name!r}, {what} is {rname!r}: comparing different sweeps")
+    if h and hashes and h not in hashes:
+        out.append(f"warning: this sweep's config hash {str(h)[:12]} differs from {what}'s "
+                   f"({', '.join(str(x)[:12] for x in hashes)}): comparing different sweep configurations")
+    return out
+
+
+def calibration_note(ref: dict, cal: float | None, settings: dict) -> str | None:
+    rc = ref.get("calibration_s")
+    if not rc or not cal:
+        if rc and not cal:
+            return "this sweep has no calibration (calibration.json): wall time not gated"
+        if cal and not rc:
+            return "the reference has no calibration: wall time not gated"
+        return None
+    ratio = cal / float(rc)
+    warn = float(settings.get("calibration_warn", DEFAULT_SETTINGS["calibration_warn"]))
+    if ratio > warn or ratio < 1 / warn:
+        return (f"the calibration workload took {cal:.3g} s here and {float(rc):.3g} s for the reference "
+                f"(x{ratio:.2f}): a different machine or load; wall times are compared divided by it")
+    return None
+
+
+def _failed_runs(data) -> tuple[int, int]:
+    runs = data.runs
+    return (int((runs["status"] != "ok").sum()) if "status" in runs and len(runs) else 0), int(len(runs))
+
+
+def run_gate(sweep_dir, reference_path=None, update: bool = False, stream=None, db=None, window: int = 5) -> int:
+    """Compare with a reference file and/or the history (or with ``update``, rewrite the reference);
+    returns the exit status (0 pass, 1 fail)."""
+    import os
     import sys
 
     stream = stream or sys.stdout
     data = load_sweep_dir(sweep_dir)
     root = Path(sweep_dir)
+    n_failed, n_runs = _failed_runs(data)
+    if n_failed:  # first: a sweep with failed tasks is not what it claims to be
+        print(f"gate: {n_failed} of {n_runs} runs of this sweep FAILED (counted as diverged; see runs.parquet, "
+              f"column error)", file=stream)
     if update:
+        if reference_path is None:
+            raise ConfigError("--update needs --reference FILE", field="--update")
         old = None
         if Path(reference_path).exists():
             try:
@@ -268,19 +356,59 @@ def run_gate(sweep_dir, reference_path, update: bool = False, stream=None) -> in
         write_text_atomic(reference_path, json.dumps(doc, indent=1) + "\n")
         print(f"gate: reference {reference_path} written from {root} ({len(doc['entries'])} entries)", file=stream)
         return 0
-    ref = load_reference(reference_path)
-    cur = distributions(data.runs, ref.get("settings"))
-    res = compare(ref, cur)
-    moved = res.moved()
-    line = summary_line(res)
-    text = markdown(res, moved, "What moved") if moved else "_nothing moved_\n"
-    print(text, file=stream)
-    print(line, file=stream)
-    full = f"# Regression gate: {data.name} against {reference_path}\n\n{line}\n\n" \
-        + markdown(res, moved, "What moved") \
-        + "\n" + markdown(res, res.rows, "Every entry")
+    refs = []
+    if reference_path is not None:
+        refs.append((str(reference_path), load_reference(reference_path)))
+    if db is not None:
+        from validation.history import reference_from_history, sweep_id
+
+        ref = reference_from_history(db, data.name, window, exclude=sweep_id(data.manifest, data.runs))
+        refs.append((ref["source"], ref))
+    if not refs:
+        raise ConfigError("give --reference FILE and/or --db FILE", field="--reference")
+    cal = _calibration(data)
+    results, sections, lines = [], [], []
+    for what, ref in refs:
+        for w in preamble(data, ref, f"the reference ({what})"):
+            print(w, file=stream)
+            lines.append(w)
+        cur = distributions(data.runs, ref.get("settings"), cal if ref.get("calibration_s") else None)
+        res = compare(ref, cur)
+        note = calibration_note(ref, cal, {**DEFAULT_SETTINGS, **(ref.get("settings") or {})})
+        if note:
+            res.notes.insert(0, note)
+        results.append((what, res))
+    for what, res in results:
+        moved = res.moved()
+        line = summary_line(res) + (f" against {what}" if len(results) > 1 else "")
+        text = markdown(res, moved, "What moved") if moved else "_nothing moved_\n" + "".join(
+            f"- note: {n}\n" for n in res.notes)
+        print(text, file=stream)
+        print(line, file=stream)
+        lines.append(line)
+        sections.append((what, res, line))
+    passed = all(res.passed for _, res in results)
+    head = (f"**{n_failed} of {n_runs} runs failed** (counted as diverged)\n\n" if n_failed else "")
+    full = f"# Regression gate: {data.name}\n\n{head}" + "".join(
+        f"- {w}\n" for w in lines if w.startswith("warning")) + "\n"
+    for what, res, line in sections:
+        full += f"## Against {what}\n\n{line}\n\n" + markdown(res, res.moved(), "What moved") + "\n" \
+            + markdown(res, res.rows, "Every entry") + "\n"
     write_text_atomic(root / "gate.md", full)
     write_text_atomic(root / "gate.json", json.dumps({
-        "passed": res.passed, "summary": line, "reference": str(reference_path),
-        "rows": [r.__dict__ for r in res.rows], "notes": res.notes}, indent=1) + "\n")
-    return 0 if res.passed else 1
+        "passed": passed, "summary": " | ".join(line for _, _, line in sections), "n_failed_runs": n_failed,
+        "warnings": [w for w in lines if w.startswith("warning")],
+        "comparisons": [{"reference": what, "passed": res.passed, "summary": line,
+                         "rows": [r.__dict__ for r in res.rows], "notes": res.notes}
+                        for what, res, line in sections],
+        "reference": sections[0][0], "rows": [r.__dict__ for r in sections[0][1].rows],
+        "notes": sections[0][1].notes}, indent=1) + "\n")
+    summary_file = os.environ.get("GITHUB_STEP_SUMMARY")
+    if summary_file:
+        step = f"# Regression gate: {data.name}\n\n{head}" + "".join(f"- {w}\n" for w in lines
+                                                                    if w.startswith("warning")) + "\n"
+        for what, res, line in sections:
+            step += f"{line}\n\n" + markdown(res, res.moved(), f"What moved against {what}") + "\n"
+        with open(summary_file, "a") as f:
+            f.write(step)
+    return 0 if passed else 1

@@ -17,6 +17,7 @@ from datasets.logfile import canonical_json
 from datasets.version import package_version
 from validation.schema import failed_row
 
+from .calibration import append_calibration, calibrate
 from .config import SweepConfig
 from .plan import Task, estimator_seed, log_seed, plan
 from .progress import Progress
@@ -88,18 +89,24 @@ class RunOptions:
     stream: object = None
     #: run only the tasks of seed indices below this (``--until-decided``'s looks); None: all
     seed_limit: int | None = None
+    calibration_repeat: int | None = None  # None: $FASTSLAM_BENCH_CALIBRATION_REPEAT or the default; 0: off
 
 
 def run_sweep(cfg: SweepConfig, out_dir, *, workers: int | None = None, scheduler: str | None = None,
               scheduler_file: str | None = None, client=None, retry_failed: bool = False,
-              progress: bool | None = None, stream=None, seed_limit: int | None = None) -> Summary:
+              progress: bool | None = None, stream=None, seed_limit: int | None = None,
+              calibration_repeat: int | None = None) -> Summary:
     """Run (or resume) ``cfg`` into ``out_dir``; build runs.parquet and series.parquet at the end.
-    ``seed_limit``: run only the seed indices below it (the tables then hold those)."""
+    ``seed_limit``: run only the seed indices below it (the tables then hold those).
+
+    When there are tasks to run, every worker first times the calibration workload
+    (:mod:`validation.sweep.calibration`, appended to ``DIR/calibration.json``)."""
     store = Store(out_dir)
     if store.read_manifest() is None and store.root.is_dir() and any(
             not p.name.startswith(".") for p in store.root.iterdir()):
         raise ConfigError("output directory exists, is not empty and holds no sweep manifest", path=store.root)
-    opts = RunOptions(workers, scheduler, scheduler_file, client, retry_failed, progress, stream, seed_limit)
+    opts = RunOptions(workers, scheduler, scheduler_file, client, retry_failed, progress, stream, seed_limit,
+                      calibration_repeat)
     with store.lock():
         return _run_sweep(cfg, store, opts)
 
@@ -154,6 +161,11 @@ def _run_sweep(cfg: SweepConfig, store: Store, opts: RunOptions) -> Summary:
         summary.failures.append((task_id, error))
 
     try:
+        # phase 0: the calibration workload on every worker (the unit of the gate's normalised wall time)
+        if todo:
+            cal = calibrate(executor, opts.calibration_repeat)
+            if cal is not None:
+                append_calibration(store.root, cal)
         # phase 1: the logs the remaining tasks need
         need = {k.trial.log_id: k.trial for k in todo}
         jobs = [_log_job(cfg, store, log_id, t) for log_id, t in need.items() if not store.log_path(log_id).exists()]
