@@ -113,7 +113,8 @@ def _finite(x):
 
 
 def sweep_id(manifest: dict, runs) -> str:
-    state = sorted(zip(runs["task_id"].astype(str), runs["status"].astype(str), strict=True)) if len(runs) else []
+    ids = runs["task_id"] if "task_id" in runs else runs["trial_id"].astype(str) + "--" + runs["label"].astype(str)
+    state = sorted(zip(ids.astype(str), runs["status"].astype(str), strict=True)) if len(runs) else []
     text = json.dumps([manifest.get("sweep_hash"), manifest.get("created"), state])
     return hashlib.sha256(text.encode()).hexdigest()[:20]
 

@@ -87,9 +87,7 @@ def distributions(runs, settings: dict | None = None, calibration_s: float | Non
     """(regime|label) -> the entry's distributions (see the module docstring); with ``calibration_s``
     also the normalised wall time."""
     s = {**DEFAULT_SETTINGS, **(settings or {})}
-    raw_wall = runs[["task_id", "wall_time_s"]].set_index("task_id")["wall_time_s"] \
-        if "wall_time_s" in runs and "task_id" in runs else None
-    runs = prepare_runs(runs)
+    runs = prepare_runs(runs)  # (leaves wall_time_s as it is: NaN for a failed run)
     out = {}
     for (reg, lab), g in runs.groupby(["regime", "label"], sort=True):
         e = {"regime": reg, "label": lab, "estimator": str(g["estimator"].iloc[0]),
@@ -109,8 +107,8 @@ def distributions(runs, settings: dict | None = None, calibration_s: float | Non
             ci = bootstrap(v, _entry_rng(reg, lab, name), n_boot=int(s["n_boot"]), level=float(s["level"]))
             e[name] = {"median": json_number(ci.estimate), "ci": [json_number(ci.lo), json_number(ci.hi)],
                        "values": [json_number(x) for x in v]}
-        if calibration_s and raw_wall is not None and "task_id" in g:
-            w = raw_wall.reindex(g.sort_values("trial")["task_id"]).to_numpy(dtype=float) / float(calibration_s)
+        if calibration_s and "wall_time_s" in g:
+            w = g.sort_values("trial")["wall_time_s"].to_numpy(dtype=float) / float(calibration_s)
             w = w[np.isfinite(w) & (w > 0)]  # failed runs have no wall time
             if w.size:
                 ci = bootstrap(w, _entry_rng(reg, lab, "wall_time"), n_boot=int(s["n_boot"]), level=float(s["level"]))

@@ -1,0 +1,200 @@
+"""The sweep history (DuckDB): idempotent and concurrency-safe adds, the trend report, the gate on the
+pooled history, the speed gate normalised by the calibration workload, failed runs and warnings first."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from bench_synthetic import synthetic_tables
+
+from validation.cli import main
+from validation.history import add, load, reference_from_history
+from validation.judge.gate import REGRESSED, run_gate
+from validation.sweep.calibration import CALIBRATION_SCHEMA
+
+ROOT = Path(__file__).resolve().parents[2]
+REGIMES = ("nominal",)
+LABELS = ("fastslam1-M100", "fastslam2-M100-marginal", "smoother")
+
+
+def synthetic_sweep(root, i: int, *, name="ci", code=None, sweep_hash="hash-a", wall_scale=1.0, calibration=1.0,
+                    ate_scale=None, gate_passed=None, n_failed=0, seed=None, n_seeds=8) -> Path:
+    """A sweep directory of synthetic runs (seeded by ``seed``, default ``i``) with manifest, calibration
+    and optionally a gate result; ``wall_scale`` plants a slowdown, ``calibration`` a slower machine."""
+    root = Path(root)
+    root.mkdir(parents=True, exist_ok=True)
+    rng = np.random.default_rng(1000 + (i if seed is None else seed))
+    runs, series = synthetic_tables(rng, n_seeds=n_seeds, n_epochs=10, regimes=REGIMES)
+    runs = runs[runs["label"].isin(LABELS)].reset_index(drop=True)
+    series = series[series["label"].isin(LABELS)].reset_index(drop=True)
+    runs["task_id"] = runs["trial_id"] + "--" + runs["label"]
+    runs["wall_time_s"] = runs["wall_time_s"] * np.exp(0.05 * rng.standard_normal(len(runs))) * wall_scale
+    for label, factor in (ate_scale or {}).items():
+        runs.loc[runs["label"] == label, "ate_raw"] *= factor
+    if n_failed:
+        idx = runs.index[:n_failed]
+        runs.loc[idx, "status"] = "failed"
+        runs.loc[idx, "error"] = "RuntimeError: planted"
+        runs.loc[idx, "wall_time_s"] = np.nan
+    runs.to_parquet(root / "runs.parquet", index=False)
+    series.to_parquet(root / "series.parquet", index=False)
+    manifest = {"name": name, "sweep_hash": sweep_hash, "created": f"2026-12-{i + 1:02d}T02:00:00Z",
+                "code_version": code or f"v{i}", "package_version": "0.1.0", "n_tasks": len(runs),
+                "library_versions": {"numpy": "x"}}
+    (root / "manifest.json").write_text(json.dumps(manifest))
+    (root / "config.json").write_text(json.dumps({"name": name, "divergence_threshold": 10.0}))
+    cal = {"schema": CALIBRATION_SCHEMA, "version": 1, "runs": [{"started": manifest["created"], "workers": 2,
+           "repeat": 4, "jobs": [{"time_s": calibration * f, "host": "ci-host", "pid": p}
+                                 for p, f in ((1, 0.98), (2, 1.02))]}]}
+    (root / "calibration.json").write_text(json.dumps(cal))
+    if gate_passed is not None:
+        (root / "gate.json").write_text(json.dumps({"passed": gate_passed, "summary": "planted"}))
+    return root
+
+
+def test_history_add_is_idempotent(tmp_path, capsys):
+    db = tmp_path / "h.duckdb"
+    d = synthetic_sweep(tmp_path / "s0", 0)
+    added, row = add(db, d)
+    assert added and row["profile"] == "ci" and row["code_version"] == "v0" and row["host"] == "ci-host"
+    sweeps, entries = load(db)
+    n_entries = len(entries)
+    assert len(sweeps) == 1 and n_entries > 0
+    assert set(entries["metric"]) >= {"ate", "map_rmse", "nees_in_band", "divergence", "wall_time", "nees_below",
+                                      "nees_above", "wall_time_s"}
+    assert sweeps["calibration_s"].iloc[0] == pytest.approx(1.0)
+    assert main(["history", "add", str(d), "--db", str(db)]) == 0
+    assert "already in the history" in capsys.readouterr().out
+    sweeps, entries = load(db)
+    assert len(sweeps) == 1 and len(entries) == n_entries
+    # a resumed sweep that finished differently is a new state
+    runs_path = d / "runs.parquet"
+    import pandas as pd
+
+    runs = pd.read_parquet(runs_path)
+    runs.loc[0, "status"] = "failed"
+    runs.to_parquet(runs_path, index=False)
+    assert add(db, d)[0]
+    assert len(load(db)[0]) == 2
+
+
+def test_concurrent_adds_do_not_corrupt_the_file(tmp_path):
+    """Four processes add at once (three sweeps, one of them twice): every add succeeds, each sweep is in
+    the file once with all its entries."""
+    db = tmp_path / "h.duckdb"
+    dirs = [synthetic_sweep(tmp_path / f"s{i}", i) for i in range(3)]
+    code = "import sys\nfrom validation.history import add\nadd(sys.argv[1], sys.argv[2])\n"
+    env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    procs = [subprocess.Popen([sys.executable, "-c", code, str(db), str(d)], env=env, stderr=subprocess.PIPE,
+                              text=True) for d in dirs + [dirs[0]]]
+    errs = [(p.wait(timeout=300), p.stderr.read()) for p in procs]
+    assert all(rc == 0 for rc, _ in errs), errs
+    sweeps, entries = load(db)
+    assert len(sweeps) == 3 and sweeps["sweep_id"].is_unique
+    per = entries.groupby("sweep_id").size()
+    assert per.nunique() == 1 and len(per) == 3  # the same number of entries for every sweep
+    assert not entries.duplicated(["sweep_id", "regime", "label", "metric"]).any()
+
+
+def test_trend_report_of_a_history(tmp_path, capsys):
+    """Six synthetic nightly sweeps, a config change at the fourth, a failed gate at the fifth."""
+    db = tmp_path / "h.duckdb"
+    for i in range(6):
+        d = synthetic_sweep(tmp_path / f"s{i}", i, sweep_hash="hash-a" if i < 3 else "hash-b",
+                            gate_passed=(i != 4))
+        assert main(["history", "add", str(d), "--db", str(db)]) == 0
+    out = tmp_path / "trends"
+    assert main(["history", "report", "--db", str(db), "-o", str(out)]) == 0
+    assert "index.html" in capsys.readouterr().out
+    page = (out / "index.html").read_text()
+    pngs = sorted(out.glob("trend_*.png"))
+    assert [p.name for p in pngs] == ["trend_ci_nominal.png"]
+    assert page.count("data:image/png;base64,") == len(pngs) and "<script" not in page  # self-contained, static
+    md = (out / "trends.md").read_text()
+    rows = [ln for ln in md.splitlines() if ln.startswith("| 2026-12-")]
+    assert len(rows) == 6 and sum("FAIL" in r for r in rows) == 1 and sum("pass" in r for r in rows) == 5
+    from matplotlib.image import imread
+
+    img = imread(pngs[0])
+    assert img.shape[0] > 800 and img.std() > 0.05  # 150 dpi, five panels, not blank
+    # one profile only, and an empty history
+    assert main(["history", "report", "--db", str(db), "-o", str(tmp_path / "t2"), "--profile", "nope"]) == 0
+    assert "0 sweep(s)" in (tmp_path / "t2" / "index.html").read_text()
+    assert main(["history", "report", "--db", str(tmp_path / "missing.duckdb"), "-o", str(tmp_path / "t3")]) == 2
+
+
+def test_gate_on_the_pooled_history(tmp_path, capsys):
+    db = tmp_path / "h.duckdb"
+    for i in range(6):
+        add(db, synthetic_sweep(tmp_path / f"s{i}", i))
+    ref = reference_from_history(db, "ci", window=5)
+    assert "last 5 sweep(s)" in ref["source"] and ref["entries"][0]["n_sweeps"] == 5
+    assert len(ref["entries"][0]["ate"]["values"]) == 5 * 8  # pooled seeds
+    good = synthetic_sweep(tmp_path / "good", 7, seed=99)
+    assert main(["gate", str(good), "--db", str(db), "--window", "5"]) == 0
+    assert "gate: PASS" in capsys.readouterr().out
+    label = "fastslam1-M100"
+    bad = synthetic_sweep(tmp_path / "bad", 7, seed=99, ate_scale={label: 3.0})
+    assert main(["gate", str(bad), "--db", str(db), "--window", "5"]) == 1
+    doc = json.loads((bad / "gate.json").read_text())
+    assert {(r["label"], r["metric"]) for r in doc["rows"] if r["status"] == REGRESSED} == {(label, "ate")}
+    # a different profile: a warning, first
+    other = synthetic_sweep(tmp_path / "other", 7, seed=99, name="ci", sweep_hash="hash-z")
+    capsys.readouterr()
+    assert main(["gate", str(other), "--db", str(db)]) == 0
+    assert capsys.readouterr().out.startswith("warning: this sweep's config hash")
+    with pytest.raises(Exception, match="no sweep of profile"):
+        reference_from_history(db, "nightly", 5)
+
+
+def test_speed_gate_normalised_by_the_calibration(tmp_path, capsys):
+    """A 2x slower estimator fails; the same code on a 2x slower machine (calibration 2x) passes."""
+    ref_dir = synthetic_sweep(tmp_path / "ref", 0)
+    ref = tmp_path / "ref.json"
+    assert run_gate(ref_dir, ref, update=True) == 0
+    assert json.loads(ref.read_text())["calibration_s"] == pytest.approx(1.0)
+    same = synthetic_sweep(tmp_path / "same", 1, seed=0)
+    assert run_gate(same, ref) == 0
+    slow_code = synthetic_sweep(tmp_path / "slow_code", 2, seed=0, wall_scale=2.0)
+    capsys.readouterr()
+    assert run_gate(slow_code, ref) == 1
+    doc = json.loads((slow_code / "gate.json").read_text())
+    regressed = {(r["label"], r["metric"]) for r in doc["rows"] if r["status"] == REGRESSED}
+    assert regressed and {m for _, m in regressed} == {"wall_time"}
+    assert len(regressed) == len({r["label"] for r in doc["rows"]})  # every label got slower
+    slow_machine = synthetic_sweep(tmp_path / "slow_machine", 3, seed=0, wall_scale=2.0, calibration=2.0)
+    capsys.readouterr()
+    assert run_gate(slow_machine, ref) == 0
+    out = capsys.readouterr().out
+    assert "calibration workload took 2 s here and 1 s for the reference (x2.00)" in out
+    # the reference (ci.json) made before calibrations: wall time is not gated, said once
+    old = json.loads(ref.read_text())
+    old.pop("calibration_s")
+    for e in old["entries"]:
+        e.pop("wall_time", None)
+    ref.write_text(json.dumps(old))
+    assert run_gate(slow_code, ref) == 0
+    assert "the reference has no calibration: wall time not gated" in capsys.readouterr().out
+
+
+def test_failed_runs_and_step_summary(tmp_path, capsys, monkeypatch):
+    ref_dir = synthetic_sweep(tmp_path / "ref", 0)
+    ref = tmp_path / "ref.json"
+    run_gate(ref_dir, ref, update=True)
+    summary = tmp_path / "step_summary.md"
+    summary.write_text("earlier step\n")
+    monkeypatch.setenv("GITHUB_STEP_SUMMARY", str(summary))
+    d = synthetic_sweep(tmp_path / "d", 1, seed=0, n_failed=3, name="demo")
+    capsys.readouterr()
+    run_gate(d, ref)
+    out = capsys.readouterr().out.splitlines()
+    assert out[0].startswith("gate: 3 of") and "FAILED" in out[0]
+    assert out[1].startswith("warning: this sweep is profile 'demo', the reference")
+    text = summary.read_text()
+    assert text.startswith("earlier step\n") and "**3 of" in text and "gate: " in text and "warning:" in text

@@ -1,0 +1,54 @@
+"""``fastslam-bench history add DIR --db FILE`` and ``history report --db FILE -o DIR``: the sweep history."""
+
+from __future__ import annotations
+
+import argparse
+
+from . import _Parser
+
+EXAMPLES = """examples:
+  fastslam-bench history add out/nightly --db history.duckdb        # idempotent: a second add is a no-op
+  fastslam-bench history report --db history.duckdb -o out/trends   # out/trends/index.html + PNGs
+  fastslam-bench history report --db history.duckdb -o out/trends --profile nightly
+  fastslam-bench gate out/nightly --db history.duckdb --window 5     # gate against the last 5 nightlies
+"""
+
+
+def register(sub):
+    p = sub.add_parser("history", help="keep sweep summaries in a DuckDB history and draw their trends",
+                       description="A history database (DuckDB) of sweep summaries: per regime, label and "
+                                   "metric the median, interval, n, divergence counts, NEES-band shares and "
+                                   "wall time, with date, code version, config hash, profile, host and library "
+                                   "versions (validation/history.py).",
+                       epilog=EXAMPLES, formatter_class=argparse.RawDescriptionHelpFormatter)
+    hs = p.add_subparsers(dest="history_verb", metavar="ACTION", parser_class=_Parser)
+    hs.required = True
+    a = hs.add_parser("add", help="append a sweep directory's summary (a no-op if it is already there)",
+                      epilog=EXAMPLES, formatter_class=argparse.RawDescriptionHelpFormatter)
+    a.add_argument("sweep_dir", metavar="DIR", help="sweep directory")
+    a.add_argument("--db", required=True, metavar="FILE", help="history database (created if missing)")
+    a.set_defaults(func=run_add)
+    r = hs.add_parser("report", help="draw the trends of a history (HTML page and PNGs)",
+                      epilog=EXAMPLES, formatter_class=argparse.RawDescriptionHelpFormatter)
+    r.add_argument("--db", required=True, metavar="FILE", help="history database")
+    r.add_argument("-o", "--output", required=True, metavar="DIR", help="report directory")
+    r.add_argument("--profile", metavar="NAME", help="only this profile (default: every profile)")
+    r.set_defaults(func=run_report)
+
+
+def run_add(args) -> int:
+    from ..history import add
+
+    added, row = add(args.db, args.sweep_dir)
+    what = "added" if added else "already in the history (nothing added)"
+    print(f"history: {args.sweep_dir}: profile {row['profile']}, code {row['code_version']}, "
+          f"{row['n_runs']} runs ({row['n_failed']} failed): {what} -> {args.db}")
+    return 0
+
+
+def run_report(args) -> int:
+    from ..present.trends import build_trends
+
+    index = build_trends(args.db, args.output, profile=args.profile)
+    print(f"history report: {index}")
+    return 0

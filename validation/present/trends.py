@@ -1,0 +1,156 @@
+"""The trend report of a history database: how each metric moved from sweep to sweep.
+
+``fastslam-bench history report --db FILE -o DIR [--profile NAME]`` writes, per profile and regime, one
+PNG (150 dpi) with a panel per metric (median raw ATE, map RMSE, share of epochs in the NEES band,
+divergence rate, wall time / calibration), a line per label with its 95 % interval as a band; the
+x axis is the sequence of sweeps (oldest left, labelled with date and code version). Vertical lines
+mark the sweeps where the code version changed (dotted grey) or the sweep's config hash changed
+(dashed orange); a red cross under a sweep marks a failed gate. ``index.html`` holds every figure
+inline (base64 PNG: one self-contained file, works offline) and the table of sweeps; ``trends.md`` the
+same table in Markdown.
+
+No interactive plotting library that works offline (plotly, bokeh) is a dependency of the suite, so the
+page is static images rather than hover/zoom plots.
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import io
+from pathlib import Path
+
+import numpy as np
+from matplotlib.figure import Figure
+
+from datasets.files import write_bytes_atomic, write_text_atomic
+from validation.encoding import fmt
+
+PANELS = (("ate", "median raw ATE [m]", True), ("map_rmse", "median map RMSE [m]", True),
+          ("nees_in_band", "NEES share in band", False), ("divergence", "divergence rate", False),
+          ("wall_time", "wall time / calibration", True))
+DPI = 150
+
+
+def _slug(text: str) -> str:
+    return "".join(c if c.isalnum() or c in "-_." else "_" for c in text)
+
+
+def _gate(v):
+    """The stored gate outcome: True, False or None (no gate result)."""
+    import pandas as pd
+
+    return None if v is None or pd.isna(v) else bool(v)
+
+
+def _fig_png(fig: Figure) -> bytes:
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=DPI, bbox_inches="tight")
+    return buf.getvalue()
+
+
+def trend_figure(sweeps, entries, profile: str, regime: str) -> Figure:
+    """One regime of one profile: a panel per metric, a line per label (see the module docstring)."""
+    sw = sweeps.reset_index(drop=True)
+    pos = {sid: i for i, sid in enumerate(sw["sweep_id"])}
+    ent = entries[(entries["regime"] == regime) & entries["sweep_id"].isin(pos)]
+    panels = [p for p in PANELS if (ent["metric"] == p[0]).any()]
+    fig = Figure(figsize=(10, 2.3 * max(len(panels), 1) + 0.8))
+    axes = fig.subplots(max(len(panels), 1), 1, sharex=True, squeeze=False)[:, 0]
+    labels = sorted(ent["label"].unique())
+    colors = {lab: f"C{i % 10}" for i, lab in enumerate(labels)}
+    x_all = np.arange(len(sw))
+    code_change = [i for i in range(1, len(sw)) if sw["code_version"].iloc[i] != sw["code_version"].iloc[i - 1]]
+    hash_change = [i for i in range(1, len(sw)) if sw["sweep_hash"].iloc[i] != sw["sweep_hash"].iloc[i - 1]]
+    failed_gate = [i for i, g in enumerate(sw["gate_passed"]) if _gate(g) is False]
+    for ax, (metric, title, log) in zip(axes, panels, strict=False):
+        rows = ent[ent["metric"] == metric]
+        for lab in labels:
+            r = rows[rows["label"] == lab].assign(x=lambda d: d["sweep_id"].map(pos)).sort_values("x")
+            if r.empty:
+                continue
+            x = r["x"].to_numpy()
+            y = r["median"].to_numpy(dtype=float)
+            ax.plot(x, y, "o-", ms=3, lw=1.2, color=colors[lab], label=lab)
+            lo, hi = r["lo"].to_numpy(dtype=float), r["hi"].to_numpy(dtype=float)
+            ok = np.isfinite(lo) & np.isfinite(hi)
+            if ok.any():
+                ax.fill_between(x[ok], lo[ok], hi[ok], color=colors[lab], alpha=0.15, lw=0)
+        for i in code_change:
+            ax.axvline(i - 0.5, color="0.5", ls=":", lw=1)
+        for i in hash_change:
+            ax.axvline(i - 0.5, color="tab:orange", ls="--", lw=1)
+        if log and (rows["median"].dropna() > 0).all() and len(rows):
+            ax.set_yscale("log")
+        ax.set_ylabel(title, fontsize=8)
+        ax.grid(alpha=0.3)
+        if failed_gate:
+            ax.plot(failed_gate, [0.02] * len(failed_gate), "x", color="red", ms=8, mew=2,
+                    transform=ax.get_xaxis_transform(), clip_on=False, label="gate failed")
+    if len(panels):
+        handles, names = axes[0].get_legend_handles_labels()
+        from matplotlib.lines import Line2D
+
+        handles += [Line2D([], [], color="0.5", ls=":"), Line2D([], [], color="tab:orange", ls="--")]
+        names += ["code version changed", "config hash changed"]
+        axes[0].legend(handles, names, fontsize=7, ncol=3, loc="upper left", bbox_to_anchor=(0, 1.45 + 0.05 * (
+            len(labels) // 3)), frameon=False)
+    ticks = [f"{str(c)[:10]}\n{str(v)[:12]}" for c, v in zip(sw["created"], sw["code_version"], strict=True)]
+    axes[-1].set_xticks(x_all, ticks, fontsize=7, rotation=0 if len(sw) <= 8 else 45)
+    axes[-1].set_xlabel("sweep (created, code version)", fontsize=8)
+    axes[-1].set_xlim(-0.5, max(len(sw) - 0.5, 0.5))
+    fig.suptitle(f"{profile}: {regime}", fontsize=10, y=1.0)
+    return fig
+
+
+def _sweep_table(sw) -> tuple[list[str], list[list[str]]]:
+    head = ["created", "profile", "code version", "config hash", "host", "runs", "failed", "calibration [s]", "gate"]
+    rows = []
+    for _, r in sw.iterrows():
+        gate = {None: "", True: "pass", False: "FAIL"}[_gate(r["gate_passed"])]
+        rows.append([str(r["created"]), str(r["profile"]), str(r["code_version"]), str(r["sweep_hash"])[:12],
+                     str(r["host"]), str(r["n_runs"]), str(r["n_failed"]), fmt(r["calibration_s"]), gate])
+    return head, rows
+
+
+def build_trends(db, out_dir, profile: str | None = None) -> Path:
+    """Write the trend report of ``db`` into ``out_dir``; returns the path of index.html."""
+    from validation.history import load
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    sweeps, entries = load(db, profile)
+    parts = ["<!doctype html><html><head><meta charset='utf-8'><title>fastslam-bench trends</title>",
+             "<style>body{font-family:sans-serif;max-width:1100px;margin:auto}img{max-width:100%}"
+             "table{border-collapse:collapse;font-size:12px}td,th{border:1px solid #ccc;padding:2px 6px}</style>",
+             "</head><body>", f"<h1>Trends: {html.escape(str(db))}</h1>",
+             f"<p>{len(sweeps)} sweep(s). Bands: 95 % intervals. Dotted line: code version changed; dashed: "
+             "config hash changed; red cross: gate failed. Static images (no offline interactive plotting "
+             "library is installed).</p>"]
+    md = [f"# Trends: {db}", "", f"{len(sweeps)} sweep(s).", ""]
+    if sweeps.empty:
+        parts.append("<p>The history is empty.</p>")
+    for prof, sw in sweeps.groupby("profile", sort=True):
+        sw = sw.sort_values(["created", "added"])
+        parts.append(f"<h2>Profile {html.escape(str(prof))}</h2>")
+        md += [f"## Profile {prof}", ""]
+        head, rows = _sweep_table(sw)
+        parts.append("<table><tr>" + "".join(f"<th>{h}</th>" for h in head) + "</tr>" + "".join(
+            "<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in r) + "</tr>" for r in rows) + "</table>")
+        md += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)] + ["| " + " | ".join(r) + " |" for r in rows]
+        md.append("")
+        ent = entries[entries["sweep_id"].isin(set(sw["sweep_id"]))]
+        for regime in sorted(ent["regime"].unique()):
+            fig = trend_figure(sw, ent, str(prof), str(regime))
+            png = _fig_png(fig)
+            name = f"trend_{_slug(str(prof))}_{_slug(str(regime))}.png"
+            write_bytes_atomic(out / name, png)
+            parts.append(f"<h3>{html.escape(str(regime))}</h3><img alt='{html.escape(name)}' "
+                         f"src='data:image/png;base64,{base64.b64encode(png).decode()}'>")
+            md.append(f"![{prof} {regime}]({name})")
+        md.append("")
+    parts.append("</body></html>")
+    write_text_atomic(out / "trends.md", "\n".join(md) + "\n")
+    index = out / "index.html"
+    write_text_atomic(index, "\n".join(parts) + "\n")
+    return index
