@@ -257,9 +257,18 @@ def test_failed_task_is_recorded_and_does_not_stop_the_sweep(tmp_path, tools, mo
     path = make_sweep(tmp_path, tools, seeds=1, extra='[[estimators]]\nname = "failing"\n')
     status = main(["sweep", str(path), "-o", str(tmp_path / "out"), "--workers", "1", "--no-progress"])
     cap = capsys.readouterr()
-    assert status == 0
+    assert status == 1  # a failed task fails the sweep (issue 16)
     assert "6 tasks: 6 done, 0 skipped, 2 failed" in cap.out
     assert "boom: estimator exploded" in cap.err
+    assert "sweep: 2 of 6 tasks failed (exit 1; --allow-failures to accept)" in cap.err
+    # resuming without retrying still has the failures; --allow-failures keeps the old exit status
+    assert main(["sweep", str(path), "-o", str(tmp_path / "out"), "--workers", "1", "--no-progress"]) == 1
+    assert main(["sweep", str(path), "-o", str(tmp_path / "out"), "--workers", "1", "--no-progress",
+                 "--allow-failures"]) == 0
+    capsys.readouterr()
+    assert main(["report", str(tmp_path / "out"), "-o", str(tmp_path / "report")]) == 0
+    assert capsys.readouterr().out.startswith("report: 2 of 6 runs FAILED")
+    assert "**2 of 6 runs FAILED" in (tmp_path / "report" / "summary.md").read_text()
     runs = metric_frame(tmp_path / "out")
     bad = runs[runs.estimator == "failing"]
     assert len(bad) == 2 and (bad.status == "failed").all()
@@ -271,6 +280,32 @@ def test_failed_task_is_recorded_and_does_not_stop_the_sweep(tmp_path, tools, mo
     assert (s.done, s.skipped) == (0, 6)
     s = run_sweep(load_sweep(path), tmp_path / "out", workers=1, progress=False, retry_failed=True)
     assert (s.done, s.skipped, s.failed) == (2, 4, 2)
+
+
+def test_sweep_exit_status_zero_without_failures(tmp_path, tools, capsys):
+    from validation.cli import main
+
+    path = make_sweep(tmp_path, tools, seeds=1)
+    assert main(["sweep", str(path), "-o", str(tmp_path / "out"), "--workers", "1", "--no-progress"]) == 0
+    assert "4 tasks: 4 done, 0 skipped, 0 failed" in capsys.readouterr().out
+
+
+def test_calibration_is_timed_on_every_worker(tmp_path, tools, monkeypatch):
+    from validation.sweep.calibration import calibration_seconds, read_calibration
+
+    monkeypatch.setenv("FASTSLAM_BENCH_CALIBRATION_REPEAT", "1")
+    path = make_sweep(tmp_path, tools, seeds=1)
+    run_sweep(load_sweep(path), tmp_path / "out", workers=2, progress=False)
+    doc = read_calibration(tmp_path / "out")
+    (run,) = doc["runs"]
+    assert run["workers"] == 2 and run["repeat"] == 1 and len(run["jobs"]) == 2 and run["failed"] == 0
+    assert all(j["time_s"] > 0 and j["host"] and j["pid"] != os.getpid() for j in run["jobs"])
+    assert calibration_seconds(tmp_path / "out", repeat=1) > 0
+    # a resume with nothing to do does not calibrate again; no calibration when switched off
+    run_sweep(load_sweep(path), tmp_path / "out", workers=2, progress=False)
+    assert len(read_calibration(tmp_path / "out")["runs"]) == 1
+    run_sweep(load_sweep(path), tmp_path / "off", workers=1, progress=False, calibration_repeat=0)
+    assert read_calibration(tmp_path / "off") is None
 
 
 def test_collect_verb_rebuilds_tables(reference, tmp_path, capsys):

@@ -22,8 +22,13 @@ def run(args) -> int:
     from pathlib import Path
 
     from ..present.report import DEFAULT_SEED, build_report
+    from ..results import load_sweep_dir
 
     out = args.output or str(Path(args.sweep_dir) / "report")
+    runs = load_sweep_dir(args.sweep_dir).runs
+    n_failed = int((runs["status"].astype(str) != "ok").sum()) if "status" in runs and len(runs) else 0
+    if n_failed:  # first: a sweep with failed tasks
+        print(f"report: {n_failed} of {len(runs)} runs FAILED (counted as diverged; see runs.parquet, column error)")
     index = build_report(args.sweep_dir, out, seed=DEFAULT_SEED if args.seed is None else args.seed)
     print(f"report: {index}")
     return 0

@@ -28,7 +28,7 @@ from validation.results import (
     values,
 )
 
-DPI = 80
+DPI = 150  # issue 16: figures users read (was 80)
 COLORS = {"fastslam1": "tab:red", "fastslam2": "tab:blue", "ekf": "tab:green", "smoother": "tab:purple",
           "isam2": "tab:brown"}
 

@@ -312,6 +312,33 @@ def build_report(sweep_dir, out_dir, seed: int = DEFAULT_SEED) -> Path:
     return index
 
 
+def _failed_banner(info: dict) -> str | None:
+    n = info.get("failed runs", 0)
+    return f"{n} of {info['runs']} runs FAILED (counted as diverged; see runs.parquet, column error)" if n else None
+
+
+def _provenance(data: SweepData) -> dict:
+    """Host (where the calibration ran), library versions and the gate's result, when the sweep has them."""
+    from validation.sweep.calibration import calibration_seconds, read_calibration
+
+    out = {}
+    cal = read_calibration(data.root)
+    hosts = sorted({j.get("host") for r in (cal or {}).get("runs", []) for j in r.get("jobs", [])} - {None})
+    if hosts:
+        out["host"] = ", ".join(hosts)
+        out["calibration [s]"] = _fmt(calibration_seconds(cal))
+    libs = data.manifest.get("library_versions")
+    if isinstance(libs, dict) and libs:
+        out["library versions"] = ", ".join(f"{k} {v}" for k, v in sorted(libs.items()))
+    gate = data.root / "gate.json"
+    if gate.exists():
+        try:
+            out["gate"] = str(json.loads(gate.read_text()).get("summary", ""))
+        except (OSError, ValueError):
+            pass
+    return out
+
+
 def _info(data: SweepData, runs, elapsed) -> dict:
     m = data.manifest
     return {
@@ -324,6 +351,7 @@ def _info(data: SweepData, runs, elapsed) -> dict:
         "code version": m.get("code_version", "unknown"),
         "package version": m.get("package_version", "unknown"), "created": m.get("created", "unknown"),
         "report made": time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime()),
+        **_provenance(data),
     }
 
 
@@ -335,6 +363,8 @@ def _course_text(c) -> str:
 
 def _markdown(data, info, claims, ctab, summ, rt, figs, notes, out, ntab=None, mtab=None) -> str:
     lines = [f"# fastslam-bench report: {info['sweep']}", ""]
+    if _failed_banner(info):
+        lines += [f"**{_failed_banner(info)}**", ""]
     for k, v in info.items():
         lines.append(f"- {k}: {_course_text(v) if k == 'course' else v}")
     lines += ["", "## Claims", "", _md_table(ctab)]
@@ -360,7 +390,10 @@ def _html(data, info, claims, ctab, summ, rt, figs, notes, out, ntab=None, mtab=
     e = html.escape
     parts = [f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>fastslam-bench report: {e(info['sweep'])}"
              f"</title><style>{CSS}</style></head><body>",
-             f"<h1>fastslam-bench report: {e(info['sweep'])}</h1><table>"]
+             f"<h1>fastslam-bench report: {e(info['sweep'])}</h1>"]
+    if _failed_banner(info):
+        parts.append(f"<p class='fails'><strong>{e(_failed_banner(info))}</strong></p>")
+    parts.append("<table>")
     for k, v in info.items():
         parts.append(f"<tr><th>{e(k)}</th><td>{e(_course_text(v) if k == 'course' else str(v))}</td></tr>")
     parts.append("</table><h2>Claims</h2>")
