@@ -36,14 +36,15 @@ def register(sub):
 
     p.add_argument("--particles", type=int,
                    help=LazyText(lambda: f"FastSLAM: number of particles (default {fs1('n_particles')()})"))
-    p.add_argument("--resampler", choices=LazyChoices(_resamplers),
-                   help=LazyText(lambda: f"FastSLAM: resampling scheme (default {fs1('resampler')()})"))
+    p.add_argument("--resampler", choices=LazyChoices(_resamplers), metavar="SCHEME",  # metavar: not formatted now
+                   help=LazyText(lambda: f"FastSLAM: resampling scheme, one of {', '.join(_resamplers())} "
+                                         f"(default {fs1('resampler')()})"))
     p.add_argument("--resample-threshold", type=float,
                    help=LazyText(lambda: "FastSLAM: resample when Neff < F x particles (default "
                                          f"{fs1('resample_threshold')()})"))
-    p.add_argument("--weighting", choices=LazyChoices(_weightings),
-                   help=LazyText(lambda: "FastSLAM 2.0 importance weighting (default "
-                                         f"{_defaults('fastslam2').get('weighting')})"))
+    p.add_argument("--weighting", choices=LazyChoices(_weightings), metavar="W",
+                   help=LazyText(lambda: f"FastSLAM 2.0 importance weighting, one of {', '.join(_weightings())} "
+                                         f"(default {_defaults('fastslam2').get('weighting')})"))
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="any other config field of the estimator (value parsed as JSON, else a string)")
     p.set_defaults(func=run)
