@@ -187,3 +187,20 @@ def test_demo_verb_runs_a_sweep_and_prints_the_report(tmp_path, capsys):
     assert any(ref.startswith("trajectories_") for ref in parser.refs)
     for ref in parser.refs:
         assert (index.parent / ref).is_file()
+
+
+def test_report_polish(synthetic_report):
+    """Issue 16: a per-seed table, 150 dpi figures, labelled rungs on the ladder."""
+    from matplotlib.image import imread
+
+    _, index = synthetic_report
+    out = index.parent
+    page = (out / "index.html").read_text()
+    assert "<h2>Per seed</h2>" in page and (out / "per_seed.csv").is_file()
+    import pandas as pd
+
+    per_seed = pd.read_csv(out / "per_seed.csv")
+    assert {"seed", "regime"} <= set(per_seed.columns) and per_seed["seed"].nunique() > 1
+    assert per_seed.astype(str).apply(lambda c: c.str.contains(r"\(div\)")).to_numpy().any()
+    img = imread(out / "ladder.png")
+    assert img.shape[1] >= 11 * 150 * 0.95  # 11 in wide at 150 dpi

@@ -236,9 +236,12 @@ def ladder(out: Path, runs, rng) -> list[Path]:
     axes[0, 0].set_ylabel("ATE [m] (median, 95% CI)")
     axes[0, 1].set_ylabel("divergence rate (Wilson 95% CI)")
     axes[0, 1].set_ylim(-0.02, 1.02)
+    rungs = sorted({x for _, _, _, pts in curves for x, _, _ in pts})
     for ax in axes.flat:
         ax.set_xscale("log")
-        _quiet_log(ax, "x")
+        ax.xaxis.set_minor_formatter(NullFormatter())
+        ax.set_xticks(rungs, [f"x{r:g}" for r in rungs], minor=False)  # every rung labelled
+        ax.set_xticks([], minor=True)
         ax.set_xlabel("motion-noise scale (x nominal), nominal sensor noise")
         ax.grid(True, which="both", alpha=0.3)
         ax.legend(fontsize=7)

@@ -129,6 +129,24 @@ def map_table(cells) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+def per_seed_tables(runs: pd.DataFrame) -> dict:
+    """regime -> a table with a row per seed index and a column per label: the raw ATE of that run,
+    marked ``(div)`` when it diverged and ``failed`` when the task failed."""
+    out = {}
+    if runs.empty or "seed_index" not in runs:
+        return out
+    for reg, g in runs.groupby("regime", sort=True):
+        def cell(r):
+            if str(r.get("status", "ok")) != "ok":
+                return "failed"
+            return _fmt(r[ACCURACY]) + (" (div)" if bool(r["diverged"]) else "")
+
+        g = g.assign(cell=g.apply(cell, axis=1))
+        t = g.pivot_table(index="seed_index", columns="label", values="cell", aggfunc="first")
+        out[str(reg)] = t.reset_index().rename(columns={"seed_index": "seed"})
+    return out
+
+
 def _md_table(df: pd.DataFrame) -> str:
     if df.empty:
         return "_(none)_\n"
@@ -264,6 +282,10 @@ def build_report(sweep_dir, out_dir, seed: int = DEFAULT_SEED) -> Path:
     summ = summary_table(runs, np.random.default_rng(r_tab))
     ntab = nees_table(series)
     rt = runtime_table(runs)
+    per_seed = per_seed_tables(runs)
+    if per_seed:
+        write_text_atomic(out / "per_seed.csv", pd.concat([t.assign(regime=r) for r, t in per_seed.items()])
+                          .to_csv(index=False))
     rng_fig = np.random.default_rng(r_fig)
 
     figs: list[Figure] = []
@@ -378,7 +400,8 @@ def _markdown(data, info, claims, ctab, summ, rt, figs, notes, out, ntab=None, m
     lines += ["", "## Results per regime and estimator", "", _md_table(summ),
               "## Pose NEES: mean, median and shares against the band", "",
               _md_table(ntab if ntab is not None else pd.DataFrame()), "## Run time per estimator", "",
-              _md_table(rt), "## Figures", ""]
+              _md_table(rt), "## Per seed", "", "Raw ATE of every run by seed and configuration: "
+              "[per_seed.csv](per_seed.csv)", "", "## Figures", ""]
     for f in figs:
         lines.append(f"- [{f.title}]({f.path.relative_to(out).as_posix()})")
     for n in notes:
@@ -427,6 +450,12 @@ def _html(data, info, claims, ctab, summ, rt, figs, notes, out, ntab=None, mtab=
                  "NEES are not.</p>")
     parts.append(_html_table(ntab if ntab is not None else pd.DataFrame()))
     parts.append("<h2>Run time per estimator</h2>" + _html_table(rt))
+    per_seed = per_seed_tables(prepare_runs(data.runs))
+    if per_seed:
+        parts.append("<h2>Per seed</h2><p>Raw ATE [m] of every run, by seed index (rows) and estimator "
+                     "configuration (columns); (div) = diverged. Also in per_seed.csv.</p>")
+        for reg, t in per_seed.items():
+            parts.append(f"<details><summary>{e(reg)}</summary>{_html_table(t)}</details>")
     parts.append("<h2>Figures</h2>")
     for f in figs:
         rel = f.path.relative_to(out).as_posix()
