@@ -80,7 +80,8 @@ def trend_figure(sweeps, entries, profile: str, regime: str) -> Figure:
             ax.axvline(i - 0.5, color="0.5", ls=":", lw=1)
         for i in hash_change:
             ax.axvline(i - 0.5, color="tab:orange", ls="--", lw=1)
-        if log and (rows["median"].dropna() > 0).all() and len(rows):
+        med = rows["median"].dropna()
+        if log and len(med) and (med > 0).all() and med.max() / med.min() > 20:  # log only for a wide range
             ax.set_yscale("log")
         ax.set_ylabel(title, fontsize=8)
         ax.grid(alpha=0.3)
@@ -93,13 +94,14 @@ def trend_figure(sweeps, entries, profile: str, regime: str) -> Figure:
 
         handles += [Line2D([], [], color="0.5", ls=":"), Line2D([], [], color="tab:orange", ls="--")]
         names += ["code version changed", "config hash changed"]
-        axes[0].legend(handles, names, fontsize=7, ncol=3, loc="upper left", bbox_to_anchor=(0, 1.45 + 0.05 * (
-            len(labels) // 3)), frameon=False)
-    ticks = [f"{str(c)[:10]}\n{str(v)[:12]}" for c, v in zip(sw["created"], sw["code_version"], strict=True)]
+        axes[0].legend(handles, names, fontsize=7, ncol=4, loc="lower left", bbox_to_anchor=(0, 1.02),
+                       frameon=False)
+    ticks = [f"{str(c)[:16].replace('T', ' ')}\n{str(v)[:12]}"
+             for c, v in zip(sw["created"], sw["code_version"], strict=True)]
     axes[-1].set_xticks(x_all, ticks, fontsize=7, rotation=0 if len(sw) <= 8 else 45)
     axes[-1].set_xlabel("sweep (created, code version)", fontsize=8)
     axes[-1].set_xlim(-0.5, max(len(sw) - 0.5, 0.5))
-    fig.suptitle(f"{profile}: {regime}", fontsize=10, y=1.0)
+    fig.suptitle(f"{profile}: {regime}", fontsize=10, y=1.0 + 0.012 * (len(labels) // 4))
     return fig
 
 
