@@ -2,13 +2,19 @@
 
 from __future__ import annotations
 
+import argparse
 import json
 
-from datasets import catalog
+EXAMPLES = """examples:
+  fastslam-bench data list
+  fastslam-bench data fetch mrclam-6 --progress
+  fastslam-bench data path bailey-webmap
+"""
 
 
 def register(sub):
-    p = sub.add_parser("data", help="list, fetch and locate the external datasets (Bailey's maps, MRCLAM, "
+    p = sub.add_parser("data", epilog=EXAMPLES, formatter_class=argparse.RawDescriptionHelpFormatter,
+                       help="list, fetch and locate the external datasets (Bailey's maps, MRCLAM, "
                                     "Victoria Park)",
                        description="The catalogue of external datasets (datasets/catalog.py): what each is, its "
                                    "source and citation, whether it is present on this machine and where. "
@@ -26,6 +32,8 @@ def register(sub):
 
 
 def run(args) -> int:
+    from datasets import catalog
+
     if args.action == "list":
         rows = [catalog.describe(name) for name in catalog.CATALOG]
         if args.json:

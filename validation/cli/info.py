@@ -43,6 +43,8 @@ def summarize(log) -> dict:
 
 
 def _path(log):
+    import numpy as np
+
     if log.has_truth:
         return log.true_poses
     poses = np.empty((log.n_steps + 1, 3))

@@ -2,12 +2,25 @@
 
 from __future__ import annotations
 
-from datasets import save_log
-from datasets.victoria import OBSERVATION_NOISE, load_victoria
+import argparse
+
+from . import LazyChoices, LazyText
+
+EXAMPLES = """examples:
+  fastslam-bench victoria -o victoria.npz
+  fastslam-bench victoria -o vp500.npz --start 0 --duration 500 --observation-noise propagated
+"""
+
+
+def _noise_choices():
+    from datasets.victoria import OBSERVATION_NOISE  # not at registration: datasets imports numpy
+
+    return OBSERVATION_NOISE
 
 
 def register(sub):
     p = sub.add_parser("victoria", help="convert the Victoria Park run shipped with gtsam into a log file",
+                       epilog=EXAMPLES, formatter_class=argparse.RawDescriptionHelpFormatter,
                        description="Read gtsam's victoria_park.txt (relative odometry with covariances, "
                                    "body-frame landmark sightings, known association, no ground truth) and "
                                    "write it as an ordinary log (se2_increment controls, range-bearing "
@@ -17,15 +30,19 @@ def register(sub):
     p.add_argument("--file", default=None, help="the data file (default: the gtsam wheel's victoria_park.txt)")
     p.add_argument("--start", type=int, default=None, help="first step (pose index along the chain, default 0)")
     p.add_argument("--duration", type=int, default=None, help="number of steps to keep (default: to the end)")
-    p.add_argument("--observation-noise", choices=OBSERVATION_NOISE, default="gtsam",
-                   help="range-bearing noise: gtsam's own reading of the file (default) or the file's (x, y) "
-                        "covariance propagated at the median range")
+    p.add_argument("--observation-noise", choices=LazyChoices(_noise_choices), default="gtsam", metavar="KIND",
+                   help=LazyText(lambda: f"range-bearing noise, one of {', '.join(_noise_choices())}: gtsam's own "
+                                         "reading of the file (default gtsam) or the file's (x, y) covariance "
+                                         "propagated at the median range"))
     p.add_argument("--odometry-inflation", type=float, default=1.0,
                    help="factor on the odometry sigmas (default 1: the file's covariances)")
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
+    from datasets import save_log
+    from datasets.victoria import load_victoria
+
     log = load_victoria(args.file, start=args.start, duration=args.duration,
                         observation_noise=args.observation_noise, odometry_inflation=args.odometry_inflation)
     save_log(log, args.output)
