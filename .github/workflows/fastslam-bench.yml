@@ -3,7 +3,8 @@
 #   regression gate against validation/reference/ci.json; the job fails on a meaningful regression),
 #   then the README's main command (the demo sweep and its report, uploaded as an artifact);
 # - nightly (schedule, or by hand): the slow tests, the `nightly` sweep, its report uploaded as an
-#   artifact, and the gate against validation/reference/nightly.json.
+#   artifact, the gate against validation/reference/nightly.json and the last five nightlies, the history
+#   database (kept in the actions cache between nights) and its trend report.
 name: fastslam-bench
 
 on:
@@ -48,16 +49,39 @@ jobs:
         run: python3 -m venv .venv && .venv/bin/pip install -q -e '.[test]'
       - name: Slow tests
         run: .venv/bin/python -m pytest -m slow -q
+      - name: restore the nightly history
+        uses: actions/cache/restore@v4
+        with:
+          path: history.duckdb
+          key: fastslam-bench-history-${{ github.ref_name }}-${{ github.run_id }}
+          restore-keys: fastslam-bench-history-${{ github.ref_name }}-
       - name: nightly sweep
-        run: .venv/bin/fastslam-bench sweep --profile nightly -o out/nightly --no-progress
+        run: .venv/bin/fastslam-bench sweep --profile nightly -o out/nightly --no-progress --allow-failures
+      - name: regression gate (reference, and the last 5 nightlies once there are any)
+        id: gate
+        run: |
+          if [ -f history.duckdb ]; then db="--db history.duckdb --window 5"; else db=""; fi
+          .venv/bin/fastslam-bench gate out/nightly --reference validation/reference/nightly.json $db
+      - name: history and trends
+        if: always()
+        run: |
+          .venv/bin/fastslam-bench history add out/nightly --db history.duckdb
+          .venv/bin/fastslam-bench history report --db history.duckdb -o out/trends
+      - name: save the nightly history
+        if: always()
+        uses: actions/cache/save@v4
+        with:
+          path: history.duckdb
+          key: fastslam-bench-history-${{ github.ref_name }}-${{ github.run_id }}
       - name: report
         if: always()
         run: .venv/bin/fastslam-bench report out/nightly -o out/nightly/report
-      - name: upload the report
+      - name: upload the report, the trends and the history
         if: always()
         uses: actions/upload-artifact@v4
         with:
           name: nightly-report
-          path: out/nightly/report
-      - name: regression gate
-        run: .venv/bin/fastslam-bench gate out/nightly --reference validation/reference/nightly.json
+          path: |
+            out/nightly/report
+            out/trends
+            history.duckdb
