@@ -76,12 +76,17 @@ jobs:
       - name: report
         if: always()
         run: .venv/bin/fastslam-bench report out/nightly -o out/nightly/report
-      - name: upload the report, the trends and the history
+      - name: upload the report
         if: always()
         uses: actions/upload-artifact@v4
         with:
           name: nightly-report
+          path: out/nightly/report
+      - name: upload the trends and the history
+        if: always()
+        uses: actions/upload-artifact@v4
+        with:
+          name: nightly-trends
           path: |
-            out/nightly/report
             out/trends
             history.duckdb
