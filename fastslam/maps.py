@@ -23,7 +23,7 @@ particle's map. After resampling, a particle drawn exactly once keeps its stamp 
 see its owned nodes); every other particle gets a fresh stamp, so all it holds is shared.
 
 Memory: pools grow on demand; when one is full, a mark-and-sweep collection from the roots frees
-what no particle can reach, and the pool doubles if less than half of it came free. Memory is thus
+what no particle can reach, and the pool grows if more than a quarter of it is still alive. Memory is thus
 within a small factor of the distinct nodes and EKFs alive, whatever N and M; :meth:`stats` counts
 them.
 
@@ -54,7 +54,7 @@ WIDTH = 5  # floats per landmark EKF: mean (x, y), packed covariance (xx, xy, yy
 class ParticleMaps:
     """Per-particle landmark maps with copy-on-write sharing (see the module docstring)."""
 
-    def __init__(self, n_particles: int, capacity: int = 1, fanout: int = 16, reserve: int = 64):
+    def __init__(self, n_particles: int, capacity: int = 1, fanout: int = 16, reserve: int | None = None):
         if fanout < 2:
             raise ValueError("fanout must be at least 2")
         self.M = M = int(n_particles)
@@ -62,7 +62,9 @@ class ParticleMaps:
         self.depth = 1
         while self.F ** self.depth < max(1, int(capacity)):
             self.depth += 1
-        n_nodes = max(16, int(reserve))
+        if reserve is None:  # room for the map and several scans' copies before the first collection
+            reserve = 2 * int(capacity) + 16 * M
+        n_nodes = max(16, int(reserve) // 4)
         n_ekf = max(16, int(reserve))
         self.child = np.zeros(n_nodes * self.F, dtype=np.int64)
         self.node_owner = np.full(n_nodes, -1, dtype=np.int64)
@@ -116,20 +118,21 @@ class ParticleMaps:
         return mark_n, mark_e
 
     def _collect(self, need_nodes: int = 0, need_ekf: int = 0) -> None:
-        """Mark and sweep; grow a pool that is still short or less than half free."""
+        """Mark and sweep; grow a pool that is still short or more than a quarter full (so a
+        collection, O(pool), comes at most every 3/4 pool of allocations: amortised O(1))."""
         self.n_collections += 1
         mark_n, mark_e = self._mark()
         alive_n = int(mark_n.sum())
         alive_e = int(mark_e.sum())
         self.peak_alive_ekf = max(self.peak_alive_ekf, alive_e - 1)
         cap_n, cap_e = mark_n.size, mark_e.size
-        if cap_n - alive_n < max(need_nodes, cap_n // 2):
-            new = max(2 * cap_n, 2 * (alive_n + need_nodes))
+        if cap_n - alive_n < max(need_nodes, 3 * cap_n // 4):
+            new = max(2 * cap_n, 4 * (alive_n + need_nodes))
             self.child = np.concatenate([self.child, np.zeros((new - cap_n) * self.F, dtype=np.int64)])
             self.node_owner = np.concatenate([self.node_owner, np.full(new - cap_n, -1, dtype=np.int64)])
             mark_n = np.concatenate([mark_n, np.zeros(new - cap_n, dtype=bool)])
-        if cap_e - alive_e < max(need_ekf, cap_e // 2):
-            new = max(2 * cap_e, 2 * (alive_e + need_ekf))
+        if cap_e - alive_e < max(need_ekf, 3 * cap_e // 4):
+            new = max(2 * cap_e, 4 * (alive_e + need_ekf))
             self.ekf = np.concatenate([self.ekf, np.zeros((new - cap_e, WIDTH))])
             self.ekf_owner = np.concatenate([self.ekf_owner, np.full(new - cap_e, -1, dtype=np.int64)])
             mark_e = np.concatenate([mark_e, np.zeros(new - cap_e, dtype=bool)])
