@@ -9,7 +9,8 @@ Particle state (M particles), all particles at once:
 * ``logw`` (M,) float: log weights, normalised with logsumexp after every scan.
 
 The map representation. Each particle's map is a radix tree (``FANOUT`` = 16 children per node,
-``ceil(log16 N)`` levels: 2 for Bailey's 35-landmark webmap, 4 for 25,000 landmarks) whose leaves
+``ceil(log16 N)`` levels, 4 for 25,000 landmarks; one level of up to 64 children for maps of up
+to 64 landmarks such as Bailey's 35-landmark webmap) whose leaves
 point into one pool of landmark EKFs; the nodes live in a second pool. Particles descending from
 one ancestor share every node and EKF neither has written since: resampling copies the M root
 references, not maps (O(M), not O(M N)); a write copies only the path from the root to the EKF that
@@ -56,6 +57,7 @@ from .resampling import RESAMPLERS, get_resampler
 
 LOG2PI = math.log(2.0 * math.pi)
 FANOUT = 16  # children per node of the particle maps' tree (chosen by benchmarks/bench_map_scaling.py)
+SINGLE_LEVEL = 64  # maps of up to this many landmarks use one level (fanout = N rounded up to 2^k)
 
 
 def check_common(cfg) -> None:
@@ -358,7 +360,9 @@ class ParticleFilterRun:
         self.motion_rng, self.resample_rng = rng.spawn(2)
         self.resampler = get_resampler(cfg.resampler)
         self.pose = np.tile(np.asarray(log.start_pose, dtype=float), (M, 1))
-        self.maps = ParticleMaps(M, capacity=N, fanout=FANOUT)
+        # one level (the root holds the EKF pointers) for maps of up to SINGLE_LEVEL landmarks
+        fanout = max(FANOUT, 1 << max(0, N - 1).bit_length()) if N <= SINGLE_LEVEL else FANOUT
+        self.maps = ParticleMaps(M, capacity=N, fanout=fanout)
         self.logw = np.full(M, -math.log(M))
         self.w = np.full(M, 1.0 / M)
         self.nis_step: list[int] = []

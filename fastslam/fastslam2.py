@@ -255,7 +255,12 @@ class _FS2Run(ParticleFilterRun):
         # the proposal reads the landmarks as they were before the scan; with no repeated landmark
         # in the scan the same paths serve the updates (prepared now, nothing written in between)
         prepared = maps.prepare(lm_idx) if lm_idx.size and len(runs) == 1 else None
-        ent = prepared[1] if prepared is not None else maps.lookup(lm_idx)  # (K, M)
+        if prepared is not None:
+            ent = prepared[1]  # (K, M)
+        elif lm_idx.size:
+            ent = maps.lookup(lm_idx)
+        else:
+            ent = np.empty((0, self.M), dtype=np.int64)
         lm0 = maps.ekf[ent]
         known = (ent[:, 0] != 0).tolist()
         Pv = self.Pv  # symmetric: propagate() keeps it so

@@ -313,19 +313,19 @@ class ParticleMaps:
         """Write EKF ``values`` (..., 5) at prepared positions (see :meth:`prepare`; ``rows`` as
         given there); in place where the particle owns the EKF, else into a new entry."""
         values = np.asarray(values, dtype=float)
+        absent = ent == 0
+        any_absent = bool(absent.any())
         if rows is None:  # shared keys: slot, ent (K, M)
             stamp = self.stamp[None, :]
-            absent = ent == 0
-            if absent.any():
+            if any_absent:
                 self.count += absent.sum(axis=0)
         else:
             rows = np.asarray(rows, dtype=np.int64)
             stamp = self.stamp[rows]
-            absent = ent == 0
-            if absent.any():
+            if any_absent:
                 np.add.at(self.count, rows[absent], 1)
         owned = self.ekf_owner[ent] == stamp
-        if not absent.any() and owned.all():
+        if not any_absent and owned.all():
             self.ekf[ent] = values
             return
         owned &= ~absent

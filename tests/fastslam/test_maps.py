@@ -185,3 +185,21 @@ def test_repeated_landmark_in_one_scan_is_sequential(log_small):
         np.testing.assert_array_equal(est.pose_mean, ref.pose_mean)
         np.testing.assert_array_equal(est.nis_value, ref.nis_value)
         np.testing.assert_allclose(est.landmark_mean, ref.landmark_mean, rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("cfg", [FastSLAM1(n_particles=50), FastSLAM2(n_particles=50, weighting="ratio")],
+                         ids=["FastSLAM1", "FastSLAM2-ratio"])
+def test_filters_equal_the_dense_implementation_with_a_deep_tree(ci_log, cfg, monkeypatch):
+    """The same with narrow nodes (fanout 4: three levels for the 35 landmarks), so that path
+    copying through several levels is exercised by the filters too."""
+    import fastslam.core
+
+    monkeypatch.setattr(fastslam.core, "SINGLE_LEVEL", 0)
+    monkeypatch.setattr(fastslam.core, "FANOUT", 4)
+    run_cls = dense_reference.DenseFS2Run if isinstance(cfg, FastSLAM2) else dense_reference.DenseFS1Run
+    ref = run_cls(cfg, ci_log, np.random.default_rng(3)).execute()
+    est = cfg.run(ci_log, np.random.default_rng(3))
+    assert est.n_resamples == ref.n_resamples > 0
+    for f in ("pose_mean", "pose_cov", "ess", "nis_value"):
+        np.testing.assert_array_equal(getattr(est, f), getattr(ref, f), err_msg=f)
+    np.testing.assert_allclose(est.landmark_mean, ref.landmark_mean, rtol=1e-12, atol=1e-12)
