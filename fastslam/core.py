@@ -240,10 +240,13 @@ def distinct_runs(keys) -> list[tuple[int, int]]:
     starts a new run (it must see the earlier observation's update)."""
     keys = np.asarray(keys)
     n = keys.size
-    if n <= 1 or np.unique(keys).size == n:
+    if n <= 1:
+        return [(0, n)]
+    ks = keys.tolist()
+    if len(set(ks)) == n:
         return [(0, n)]
     runs, start, held = [], 0, set()
-    for i, k in enumerate(keys.tolist()):
+    for i, k in enumerate(ks):
         if k in held:
             runs.append((start, i))
             start, held = i, set()

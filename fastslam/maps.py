@@ -79,6 +79,7 @@ class ParticleMaps:
         self._next_stamp = M
         self.count = np.zeros(M, dtype=np.int64)  # landmarks held by each particle
         self.next_key = np.zeros(M, dtype=np.int64)  # append() hands out keys from here
+        self._shared_next = 0  # a lower bound of next_key (shared keys below it need no update)
         self.n_collections = 0
         self.peak_alive_ekf = 0
 
@@ -251,7 +252,9 @@ class ParticleMaps:
             if top >= self.F ** self.depth:
                 self._grow(top)
             if rows is None:
-                np.maximum(self.next_key, top + 1, out=self.next_key)
+                if top >= self._shared_next:  # every particle's next_key is at least _shared_next
+                    np.maximum(self.next_key, top + 1, out=self.next_key)
+                    self._shared_next = top + 1
             else:
                 np.maximum.at(self.next_key, np.asarray(rows, dtype=np.int64), keys + 1)
         F, D = self.F, self.depth
@@ -259,6 +262,9 @@ class ParticleMaps:
             stamp = self.stamp
             if (self.node_owner[self.root] != stamp).any():
                 self._own_roots(np.arange(self.M))
+            if D == 1:  # the roots hold the EKF pointers
+                slot = self.root * F + keys[:, None]
+                return slot, self.child[slot]
             K = keys.size
             if K > 1 and (keys[1:] < keys[:-1]).any():
                 order = np.argsort(keys, kind="stable")
@@ -313,22 +319,17 @@ class ParticleMaps:
         """Write EKF ``values`` (..., 5) at prepared positions (see :meth:`prepare`; ``rows`` as
         given there); in place where the particle owns the EKF, else into a new entry."""
         values = np.asarray(values, dtype=float)
-        absent = ent == 0
-        any_absent = bool(absent.any())
-        if rows is None:  # shared keys: slot, ent (K, M)
-            stamp = self.stamp[None, :]
-            if any_absent:
-                self.count += absent.sum(axis=0)
-        else:
-            rows = np.asarray(rows, dtype=np.int64)
-            stamp = self.stamp[rows]
-            if any_absent:
-                np.add.at(self.count, rows[absent], 1)
-        owned = self.ekf_owner[ent] == stamp
-        if not any_absent and owned.all():
+        stamp = self.stamp if rows is None else self.stamp[np.asarray(rows, dtype=np.int64)]
+        owned = self.ekf_owner[ent] == stamp  # never true at the sentinel 0 (owner -1)
+        if owned.all():
             self.ekf[ent] = values
             return
-        owned &= ~absent
+        absent = ent == 0
+        if absent.any():
+            if rows is None:  # shared keys: slot, ent (K, M)
+                self.count += absent.sum(axis=0)
+            else:
+                np.add.at(self.count, np.asarray(rows, dtype=np.int64)[absent], 1)
         if owned.any():
             self.ekf[ent[owned]] = values[owned]
         fresh = ~owned

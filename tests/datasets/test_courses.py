@@ -207,3 +207,26 @@ def test_non_text_json_and_non_numeric_mat_are_course_errors(tmp_path):
     with pytest.raises(CourseFormatError) as e:
         load_course(p)
     assert e.value.field == "landmarks"
+
+
+def test_lawnmower_course_keeps_density_fixed_while_the_map_grows():
+    from datasets import ConfigError, get_regime, is_builtin_course, load_course, simulate
+
+    small, large = load_course("lawnmower:2:300"), load_course("lawnmower:8:1200")
+    assert small.name == "lawnmower:2:300" and is_builtin_course("lawnmower:8:1200")
+    assert not is_builtin_course("lawnmower.json")
+    np.testing.assert_array_equal(load_course("lawnmower:2:300").landmarks, small.landmarks)  # deterministic
+    assert len(large.landmarks) > 10 * len(small.landmarks)
+
+    def per_scan(log):
+        return np.bincount(log.obs_step // log.observe_every, minlength=log.n_steps // log.observe_every + 1)
+
+    log = simulate(small, get_regime("nominal"), loops=1, rng=np.random.default_rng(0), seed=0)
+    assert 4.0 < per_scan(log).mean() < 6.5  # about 5 landmarks in view at every scan
+    assert np.hypot(*log.true_poses[-1, :2]) < 2.0  # the loop ends at the start
+    short = simulate(large, get_regime("nominal"), rng=np.random.default_rng(0), max_steps=3000, truncate=True)
+    assert short.n_steps == 3000 and short.header["truncated_steps"] == 3000
+    assert 4.0 < per_scan(short).mean() < 6.5  # the same in the large field
+    for bad in ("lawnmower:0:100", "lawnmower:2", "lawnmower:2.5:100", "lawnmower:2:-1", "lawnmower:2:nan"):
+        with pytest.raises(ConfigError):
+            load_course(bad)

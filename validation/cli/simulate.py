@@ -13,7 +13,8 @@ EXAMPLES = """examples:
 
 def register(sub):
     p = add_verb(sub, "simulate", "simulate a log file from a course, a noise regime and a seed", EXAMPLES)
-    p.add_argument("--course", default="default", help="built-in course name (default) or a .json/.mat file")
+    p.add_argument("--course", default="default",
+                   help="built-in course (default, lawnmower:LANES:LENGTH) or a .json/.mat file")
     p.add_argument("--regime", default="nominal",
                    help="nominal, high_motion, very_high_motion or precise_sensor (default: nominal)")
     p.add_argument("--inflation", type=float, default=1.0,
