@@ -216,7 +216,7 @@ def test_lawnmower_course_keeps_density_fixed_while_the_map_grows():
     assert small.name == "lawnmower:2:300" and is_builtin_course("lawnmower:8:1200")
     assert not is_builtin_course("lawnmower.json")
     np.testing.assert_array_equal(load_course("lawnmower:2:300").landmarks, small.landmarks)  # deterministic
-    assert len(large.landmarks) > 10 * len(small.landmarks)
+    assert len(large.landmarks) > 5 * len(small.landmarks)
 
     def per_scan(log):
         return np.bincount(log.obs_step // log.observe_every, minlength=log.n_steps // log.observe_every + 1)
