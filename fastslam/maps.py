@@ -62,9 +62,9 @@ class ParticleMaps:
         self.depth = 1
         while self.F ** self.depth < max(1, int(capacity)):
             self.depth += 1
-        if reserve is None:  # room for the map and several scans' copies before the first collection
-            reserve = 2 * int(capacity) + 16 * M
-        n_nodes = max(16, int(reserve) // 4)
+        if reserve is None:  # room for the map and many scans' copies before the first collection
+            reserve = 2 * int(capacity) + 32 * M
+        n_nodes = max(16, int(reserve))
         n_ekf = max(16, int(reserve))
         self.child = np.zeros(n_nodes * self.F, dtype=np.int64)
         self.node_owner = np.full(n_nodes, -1, dtype=np.int64)
