@@ -1,6 +1,6 @@
 """Per-step cost and memory of FastSLAM 1.0 / 2.0 as the map grows, at a fixed local landmark density.
 
-    python benchmarks/bench_map_scaling.py [--steps 8000] [--particles 100 1000]
+    python benchmarks/bench_map_scaling.py [--steps 2000] [--particles 100 1000]
         [--courses lawnmower:4:600 lawnmower:12:2400 lawnmower:40:8500] [--fanout F] [--json out.json]
 
 Courses: the built-in lawnmower courses (:func:`datasets.courses.lawnmower_course`), whose landmark
@@ -88,7 +88,7 @@ def measure(algo, M, log, repeat):
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--steps", type=int, default=8000, help="control steps per run (default 8000)")
+    ap.add_argument("--steps", type=int, default=2000, help="control steps per run (default 2000)")
     ap.add_argument("--particles", type=int, nargs="+", default=[100, 1000])
     ap.add_argument("--courses", nargs="+", default=list(COURSES))
     ap.add_argument("--algorithms", nargs="+", default=list(ALGOS), choices=list(ALGOS))
