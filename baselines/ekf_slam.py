@@ -1,7 +1,9 @@
 """EKF-SLAM on filterpy's ``ExtendedKalmanFilter``.
 
 State ``x = [x_v (3), m_1 (2), m_2 (2), ...]`` (vehicle pose, then landmarks in the order of their
-first sighting), covariance ``P`` over all of it. Known data association.
+first sighting), covariance ``P`` over all of it. Data association: ``association = "known"`` reads
+the log's landmark ids (false returns, ``obs_landmark = -1``, are skipped); ``"nn"`` and ``"jcbb"``
+associate each scan themselves (:mod:`baselines.association`; see "Unknown association" below).
 
 * Prediction (:meth:`SlamEKF.predict`, overriding filterpy's linear ``F x + B u``): the controls
   between two epochs are applied one step at a time with the log's motion model (bicycle or
@@ -20,13 +22,33 @@ first sighting), covariance ``P`` over all of it. Known data association.
   are added (as in Bailey's ``ekfslam_sim``).
 
 The start pose is known exactly (``P = 0`` at step 0).
+
+Unknown association (``"nn"`` / ``"jcbb"``): at each scan every observation is paired against every
+landmark in the state (confirmed or provisional) at the predicted state, by greedy nearest neighbour
+or by JCBB, inside the chi-square gate ``gate_probability`` (2 dof); the pairs update the filter one
+at a time, then:
+
+* an unpaired observation whose Mahalanobis distance to *every* landmark exceeds the wider
+  new-landmark gate (``new_landmark_probability``, 0.9999 by default) starts a new, **provisional**
+  landmark (augmented like a first sighting, with an internal id: 0, 1, 2, ... in order of
+  creation); an unpaired observation inside it (it lost to another observation, JCBB left it out,
+  or it fell just outside the association gate, as 1 % of the right pairs do at 0.99) is treated as
+  clutter. (With one gate for both, every such 1 % observation would duplicate its landmark.)
+* a provisional landmark is **confirmed** when it has been paired ``confirm_hits`` times in all
+  (its creating observation counts as the first; 2 = "seen twice before kept"); one not confirmed
+  within ``confirm_scans`` scans after its creation is removed from the state (its rows and columns
+  dropped, which is exact marginalisation) and its observations count as clutter. Clutter is uniform
+  over the field of view, so two false returns rarely fall inside one gate on consecutive scans.
+
+The estimate's landmarks are the confirmed ones with their internal ids, and ``obs_assoc`` gives
+every observation's landmark (an index into them) or -1 (clutter, or a landmark later removed).
 """
 
 from __future__ import annotations
 
 import math
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
@@ -35,6 +57,7 @@ from datasets import (
     ConfigError,
     Estimate,
     Log,
+    config_dict,
     inverse_observe,
     inverse_observe_jacobians,
     observe,
@@ -43,7 +66,10 @@ from datasets import (
 )
 from datasets.se2 import compose, compose_jacobians, integrate, integrate_segments, is_equivariant, rot_block
 
+from . import association as assoc_mod
 from .odometry import epoch_bounds
+
+ASSOCIATION_MODES = ("known", "nn", "jcbb")
 
 
 def residual_rb(a, b):
@@ -160,6 +186,25 @@ class SlamEKF(ExtendedKalmanFilter):
         self.P_prior = self.P.copy()
         self.slot[landmark_id] = n
 
+    def remove(self, landmark_id) -> None:
+        """Drop a landmark from the state (marginalise it out: delete its rows and columns)."""
+        i = self.slot.pop(landmark_id)
+        keep = np.r_[0:i, i + 2:self.dim_x]
+        self.x = self.x[keep]
+        self.P = self.P[np.ix_(keep, keep)]
+        for k, s in self.slot.items():
+            if s > i:
+                self.slot[k] = s - 2
+        n = self.dim_x = self.dim_x - 2
+        self._I = np.eye(n)
+        self.F = np.eye(n)
+        self.Q = np.zeros((n, n))
+        self.K = np.zeros((n, 2))
+        self.x_post = self.x.copy()
+        self.P_post = self.P.copy()
+        self.x_prior = self.x.copy()
+        self.P_prior = self.P.copy()
+
 
 def _positive(name, value):
     if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
@@ -175,19 +220,46 @@ class EKFSLAM:
     than it is (a negative control for consistency checks). ``composed_prediction``: integrate each
     inter-epoch segment once from the identity and compose (exact for motion models that commute
     with rigid motions, checked at run time; ~2x faster); False integrates step by step from the
-    current mean."""
+    current mean.
+
+    ``association``: "known" (the log's ids), "nn" or "jcbb" (see the module docstring, with
+    ``gate_probability``, ``new_landmark_probability``, ``confirm_hits``, ``confirm_scans`` and
+    ``jcbb_max_nodes``). With "known" the association parameters are left out of the recorded
+    configuration (and so of its hash)."""
 
     sensor_noise_scale: float = 1.0
     motion_noise_scale: float = 1.0
     composed_prediction: bool = True
+    association: str = "known"
+    gate_probability: float = field(default=0.99, metadata={"association": True})
+    new_landmark_probability: float = field(default=0.9999, metadata={"association": True})
+    confirm_hits: int = field(default=2, metadata={"association": True})
+    confirm_scans: int = field(default=5, metadata={"association": True})
+    jcbb_max_nodes: int = field(default=20000, metadata={"association": True})
 
     def __post_init__(self):
         _positive("sensor_noise_scale", self.sensor_noise_scale)
         _positive("motion_noise_scale", self.motion_noise_scale)
         if not isinstance(self.composed_prediction, bool):
             raise ConfigError(f"must be true or false, got {self.composed_prediction!r}", field="composed_prediction")
+        if self.association not in ASSOCIATION_MODES:
+            raise ConfigError(f"must be one of {', '.join(ASSOCIATION_MODES)} for the EKF, got {self.association!r}",
+                              field="association")
+        for name in ("gate_probability", "new_landmark_probability"):
+            gp = getattr(self, name)
+            if not (isinstance(gp, int | float) and not isinstance(gp, bool) and 0 < gp < 1):
+                raise ConfigError(f"must be a probability in (0, 1), got {gp!r}", field=name)
+        if self.new_landmark_probability < self.gate_probability:
+            raise ConfigError(f"must be at least gate_probability ({self.gate_probability}), got "
+                              f"{self.new_landmark_probability!r}", field="new_landmark_probability")
+        for name in ("confirm_hits", "confirm_scans", "jcbb_max_nodes"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                raise ConfigError(f"must be a positive integer, got {v!r}", field=name)
 
     def run(self, log: Log, rng=None) -> Estimate:  # rng unused: the EKF is deterministic
+        if self.association != "known":
+            return self._run_unknown(log)
         t0 = time.perf_counter()
         noise = log.assumed_noise.scaled(self.motion_noise_scale, self.sensor_noise_scale)
         ekf = SlamEKF(log.start_pose, log.motion_model, noise.Q, noise.R)
@@ -215,6 +287,8 @@ class EKFSLAM:
             if sl is not None:
                 new = []
                 for o in range(sl.start, sl.stop):
+                    if lm_all[o] < 0:  # a false return: known association knows it is one
+                        continue
                     if int(lm_all[o]) in ekf.slot:
                         update(o, k)
                     else:
@@ -242,7 +316,7 @@ class EKFSLAM:
         wall = time.perf_counter() - t0
         return Estimate(
             estimator="ekf",
-            config=asdict(self),
+            config=config_dict(self),
             log_sha256=log.sha256,
             epochs=np.asarray(epochs, dtype=np.int64).copy(),
             pose_mean=pose_mean,
@@ -258,4 +332,115 @@ class EKFSLAM:
             info={"n_updates": len(nis_step), "n_landmarks": len(ids), "state_dim": int(ekf.dim_x),
                   "motion_model": log.motion_model.name,
                   "prediction": "step-by-step" if relative is None else "composed segments"},
+        )
+
+    # ------------------------------------------------------------------ unknown association
+    def _run_unknown(self, log: Log) -> Estimate:
+        """EKF-SLAM that associates every scan itself ("nn" / "jcbb"; see the module docstring)."""
+        t0 = time.perf_counter()
+        noise = log.assumed_noise.scaled(self.motion_noise_scale, self.sensor_noise_scale)
+        ekf = SlamEKF(log.start_pose, log.motion_model, noise.Q, noise.R)
+        R = ekf.R
+        epochs = log.epochs
+        K = len(epochs)
+        slices = log.obs_slices()
+        relative = None
+        if self.composed_prediction and is_equivariant(log.motion_model, log.controls):
+            relative = integrate_segments(log.motion_model, log.controls, epoch_bounds(log), noise.Q)
+        z_all = log.obs_z
+        obs_lm = np.full(len(z_all), -1, dtype=np.int64)  # internal landmark id per observation
+        g_new = assoc_mod.gate(self.new_landmark_probability)
+        hits: dict[int, int] = {}  # provisional landmark -> times paired so far
+        born: dict[int, int] = {}  # provisional landmark -> scan index of its creation
+        confirmed: set[int] = set()
+        next_id = 0
+        n_clutter = n_removed = jcbb_nodes = jcbb_cut = 0
+        pose_mean = np.empty((K, 3))
+        pose_cov = np.empty((K, 3, 3))
+        nis_step, nis_value = [], []
+
+        for e, k in enumerate(epochs):
+            k = int(k)
+            sl = slices.get(k)
+            if sl is not None:
+                ids = list(ekf.slot)
+                c = assoc_mod.candidates(ekf.x, ekf.P, R, z_all[sl], [ekf.slot[i] for i in ids])
+                if self.association == "nn":
+                    a = assoc_mod.nearest_neighbour(c, self.gate_probability)
+                else:
+                    res = assoc_mod.jcbb(c, ekf.P, R, self.gate_probability, self.jcbb_max_nodes)
+                    a = res.assoc
+                    jcbb_nodes += res.nodes
+                    jcbb_cut += not res.complete
+                new = []
+                for i, o in enumerate(range(sl.start, sl.stop)):
+                    if a[i] >= 0:
+                        lid = ids[int(a[i])]
+                        nis_value.append(ekf.update_landmark(z_all[o], lid))
+                        nis_step.append(k)
+                        obs_lm[o] = lid
+                        if lid not in confirmed:
+                            hits[lid] += 1
+                            if hits[lid] >= self.confirm_hits:
+                                confirmed.add(lid)
+                                del hits[lid], born[lid]
+                    elif c.d2.shape[1] == 0 or not np.any(c.d2[i] <= g_new):
+                        new.append(o)
+                    else:
+                        n_clutter += 1
+                for o in new:
+                    lid = next_id
+                    next_id += 1
+                    ekf.augment(z_all[o], lid)
+                    obs_lm[o] = lid
+                    if self.confirm_hits <= 1:
+                        confirmed.add(lid)
+                    else:
+                        hits[lid], born[lid] = 1, e
+                for lid in [i for i, b in born.items() if e - b >= self.confirm_scans]:
+                    ekf.remove(lid)
+                    del hits[lid], born[lid]
+                    n_removed += 1
+            pose_mean[e] = ekf.x[:3]
+            pose_cov[e] = ekf.P[:3, :3]
+            if e + 1 < K:
+                if relative is None:
+                    ekf.predict(log.controls[k:int(epochs[e + 1])])
+                else:
+                    ekf.predict(relative=(relative[0][e], relative[1][e]))
+
+        ids = np.array(sorted(confirmed), dtype=np.int64)
+        index = {int(i): j for j, i in enumerate(ids)}
+        obs_assoc = np.array([index.get(int(i), -1) for i in obs_lm], dtype=np.int64)
+        lm_mean = np.empty((len(ids), 2))
+        lm_cov = np.empty((len(ids), 2, 2))
+        for j, i in enumerate(ids):
+            s = ekf.slot[int(i)]
+            lm_mean[j] = ekf.x[s:s + 2]
+            lm_cov[j] = ekf.P[s:s + 2, s:s + 2]
+        info = {"n_updates": len(nis_step), "n_landmarks": len(ids), "state_dim": int(ekf.dim_x),
+                "motion_model": log.motion_model.name,
+                "prediction": "step-by-step" if relative is None else "composed segments",
+                "association": self.association, "n_clutter": int((obs_assoc < 0).sum()),
+                "n_gated_unpaired": n_clutter, "n_provisional_removed": n_removed,
+                "n_provisional_left": len(born)}
+        if self.association == "jcbb":
+            info.update(jcbb_nodes=jcbb_nodes, jcbb_scans_cut=jcbb_cut)
+        return Estimate(
+            estimator="ekf",
+            config=config_dict(self),
+            log_sha256=log.sha256,
+            epochs=np.asarray(epochs, dtype=np.int64).copy(),
+            pose_mean=pose_mean,
+            pose_cov=pose_cov,
+            landmark_ids=ids,
+            landmark_mean=lm_mean,
+            landmark_cov=lm_cov,
+            ess=np.ones(K),
+            wall_time_s=time.perf_counter() - t0,
+            n_resamples=0,
+            nis_step=np.asarray(nis_step, dtype=np.int64),
+            nis_value=np.asarray(nis_value, dtype=float),
+            obs_assoc=obs_assoc,
+            info=info,
         )

@@ -13,7 +13,7 @@ from .errors import (
     EstimateFormatError,
     LogFormatError,
 )
-from .estimate import Estimate, load_estimate, save_estimate, validate_estimate
+from .estimate import Estimate, config_dict, load_estimate, save_estimate, validate_estimate
 from .logfile import Log, load_log, save_log, validate_log
 from .models import (
     BicycleModel,
@@ -30,7 +30,7 @@ from .world import NOMINAL, REGIMES, Noise, Regime, Sensor, Vehicle, get_regime,
 __all__ = [
     "BUILTIN_COURSES", "NOMINAL", "REGIMES", "BenchError", "BicycleModel", "ConfigError", "Course",
     "CourseFormatError", "DataFormatError", "Estimate", "EstimateFormatError", "Log", "LogFormatError", "Noise",
-    "Regime", "Sensor", "UnicycleModel", "Vehicle", "circular_mean", "default_course", "get_regime",
+    "Regime", "Sensor", "UnicycleModel", "Vehicle", "circular_mean", "config_dict", "default_course", "get_regime",
     "inverse_observe", "inverse_observe_jacobians", "load_course", "load_estimate", "load_log", "make_regime",
     "motion_model_from_header", "observe", "observe_jacobians", "save_estimate", "save_log", "simulate",
     "validate_estimate", "validate_log", "wrap_angle", "with_assumed",

@@ -15,6 +15,12 @@ An uncompressed ``.npz`` with (K epochs, L mapped landmarks):
 ``ess``           (K,) f8         effective sample size at each epoch (1 for single-hypothesis filters)
 ``nis_step``      (P,) int        optional: step of each innovation the estimator scored
 ``nis_value``     (P,) f8         optional: its normalised innovation squared (2 dof)
+``obs_assoc``     (O,) int        optional, for estimators that associate the observations
+                                  themselves: per observation of the log (in the log's order), the
+                                  index into ``landmark_ids`` of the landmark it was associated
+                                  with in the estimator's best hypothesis (the highest-weight
+                                  particle for FastSLAM), -1 = treated as clutter. The landmark ids
+                                  are then the estimator's own (internal), not the log's.
 ================  ==============  ==========================================================
 
 Float arrays may hold non-finite numbers: a diverged estimator still leaves a valid record, and the
@@ -23,7 +29,7 @@ metrics count it as diverged. Shapes, dtypes and the header are checked strictly
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 
 import numpy as np
@@ -35,7 +41,7 @@ from .logfile import canonical_json
 ESTIMATE_SCHEMA = "fastslam-bench.estimate"
 ESTIMATE_VERSION = 1
 REQUIRED = ("header", "epochs", "pose_mean", "pose_cov", "landmark_ids", "landmark_mean", "landmark_cov", "ess")
-OPTIONAL = ("nis_step", "nis_value")
+OPTIONAL = ("nis_step", "nis_value", "obs_assoc")
 HEADER_KEYS = ("schema", "version", "estimator", "config", "log_sha256", "seed", "wall_time_s", "n_resamples")
 
 
@@ -57,6 +63,7 @@ class Estimate:
     nis_step: np.ndarray | None = None
     nis_value: np.ndarray | None = None
     info: dict = field(default_factory=dict)
+    obs_assoc: np.ndarray | None = None
 
     def header(self) -> dict:
         h = {
@@ -80,10 +87,26 @@ class Estimate:
         if self.nis_step is not None:
             out["nis_step"] = np.asarray(self.nis_step)
             out["nis_value"] = np.asarray(self.nis_value)
+        if self.obs_assoc is not None:
+            out["obs_assoc"] = np.asarray(self.obs_assoc)
         return out
 
     def replace(self, **changes) -> Estimate:
         return replace(self, **changes)
+
+
+def config_dict(cfg) -> dict:
+    """An estimator configuration (a dataclass) as a dict, without what only unknown association uses
+    when ``association`` is "known": the ``association`` field itself and the fields whose metadata
+    says ``association``. So a configuration written before association existed keeps its hash (and
+    its estimator's random stream) and a known-association estimate its header."""
+    out = asdict(cfg)
+    if out.get("association") == "known":
+        del out["association"]
+        for f in fields(cfg):
+            if f.metadata.get("association"):
+                out.pop(f.name, None)
+    return out
 
 
 def _jsonable(obj):
@@ -144,7 +167,7 @@ def _check_arrays(a: dict, path) -> None:
         _fail("unexpected array", path, extra[0])
     if ("nis_step" in names) != ("nis_value" in names):
         _fail("nis_step and nis_value come together", path, "nis_value" if "nis_step" in names else "nis_step")
-    ints = ["epochs", "landmark_ids"] + (["nis_step"] if "nis_step" in names else [])
+    ints = ["epochs", "landmark_ids"] + [n for n in ("nis_step", "obs_assoc") if n in names]
     floats = ["pose_mean", "pose_cov", "landmark_mean", "landmark_cov", "ess"] + (
         ["nis_value"] if "nis_value" in names else [])
     for n in ints:
@@ -175,6 +198,14 @@ def _check_arrays(a: dict, path) -> None:
         if a["nis_step"].ndim != 1 or a["nis_value"].shape != a["nis_step"].shape:
             _fail(f"nis_step and nis_value must be 1-D of equal length, got {a['nis_step'].shape} and "
                   f"{a['nis_value'].shape}", path, "nis_value")
+    if "obs_assoc" in names:
+        oa = a["obs_assoc"]
+        if oa.ndim != 1:
+            _fail(f"must be 1-D, got shape {oa.shape}", path, "obs_assoc")
+        bad = np.flatnonzero((oa < -1) | (oa >= L))
+        if bad.size:
+            _fail(f"must be -1 or an index into landmark_ids (0..{L - 1}), got {int(oa[bad[0]])}", path,
+                  "obs_assoc", int(bad[0]))
 
 
 def validate_estimate(est: Estimate, path=None) -> Estimate:
@@ -209,6 +240,7 @@ def load_estimate(path) -> Estimate:
         info=h.get("info", {}),
         nis_step=body.get("nis_step"),
         nis_value=body.get("nis_value"),
+        obs_assoc=body.get("obs_assoc"),
         **{n: body[n] for n in REQUIRED[1:]},
     )
 

@@ -11,6 +11,7 @@ import hashlib
 import importlib
 
 from datasets.errors import ConfigError
+from datasets.estimate import config_dict
 from datasets.logfile import canonical_json
 
 ESTIMATORS: dict[str, str] = {
@@ -49,7 +50,9 @@ def make_estimator(name: str, params: dict | None = None):
 
 
 def estimator_config(est) -> dict:
-    return dataclasses.asdict(est)
+    """The configuration that identifies ``est`` (and keys its random stream): the dataclass's fields,
+    without the association-only ones when association is "known" (:func:`datasets.config_dict`)."""
+    return config_dict(est)
 
 
 def config_hash(name: str, config: dict) -> str:

@@ -258,3 +258,17 @@ def test_a_log_is_not_an_estimate(tmp_path, log_small):
     with pytest.raises(EstimateFormatError) as e:
         load_estimate(p)
     assert not isinstance(e.value, LogFormatError)
+
+
+def test_obs_assoc_roundtrip_and_range_refused(tmp_path, est):
+    oa = np.array([0, 6, -1, 3, -1], dtype=np.int64)
+    e = est.replace(obs_assoc=oa)
+    b = load_estimate(save_estimate(e, tmp_path / "a.npz"))
+    np.testing.assert_array_equal(b.obs_assoc, oa)
+    assert load_estimate(save_estimate(est, tmp_path / "b.npz")).obs_assoc is None
+    for bad, record in ((np.array([0, 7]), 1), (np.array([-2, 0]), 0)):
+        with pytest.raises(EstimateFormatError) as err:
+            save_estimate(est.replace(obs_assoc=bad), tmp_path / "c.npz")
+        assert err.value.field == "obs_assoc" and err.value.record == record
+    with pytest.raises(EstimateFormatError, match="integer"):
+        save_estimate(est.replace(obs_assoc=np.array([0.0])), tmp_path / "d.npz")
