@@ -57,6 +57,14 @@ METRICS: dict[str, Metric] = {m.name: m for m in (
     _M("n_nis", "Int64", None, doc="finite NIS values"),
     _M("align_theta", "float64", NAN, "rad", doc="rotation of the SE(2) alignment"),
     _M("diverged", "bool", False, cli=True, doc="non-finite output or position error above the threshold"),
+    _M("map_ospa", "float64", NAN, "m", cli=True, error=True, worse="up",
+       doc="OSPA distance of the estimated to the observed true landmarks (c = 5 m, p = 2)"),
+    _M("map_rmse_assigned", "float64", NAN, "m", error=True, worse="up",
+       doc="map RMSE over the optimal assignment within the gate (5 m)"),
+    _M("n_missed_landmarks", "Int64", None, cli=True, worse="up", doc="observed true landmarks left unassigned"),
+    _M("n_spurious_landmarks", "Int64", None, cli=True, worse="up", doc="estimated landmarks left unassigned"),
+    _M("association_error_rate", "float64", NAN, cli=True, worse="up",
+       doc="share of observations associated against the truth (NaN for known association)"),
 )}
 
 CLI_METRICS = tuple(k for k, m in METRICS.items() if m.cli)
@@ -74,7 +82,8 @@ RUN_COLUMNS: dict[str, str] = {
         "ate_raw", "ate_aligned", "map_rmse_raw", "map_rmse_aligned", "final_position_error",
         "final_heading_error", "max_position_error", "mean_pose_nees", "median_pose_nees", "mean_landmark_nees",
         "mean_nis", "n_nees_inf", "nees_share_in_band", "nees_share_above", "nees_share_below",
-        "n_nees_undefined", "n_landmarks_est", "n_nis", "align_theta", "diverged")},
+        "n_nees_undefined", "n_landmarks_est", "n_nis", "align_theta", "diverged", "map_ospa",
+        "map_rmse_assigned", "n_missed_landmarks", "n_spurious_landmarks", "association_error_rate")},
     "divergence_threshold": "float64", "wall_time_s": "float64", "task_time_s": "float64",
     "n_resamples": "int64", "n_epochs": "int64", "log_sha256": "string", "estimator_seed": "string",
     "config_hash": "string", "sweep_name": "string", "sweep_hash": "string", "package_version": "string",

@@ -299,7 +299,9 @@ def test_metrics_and_export_verbs(reference, tmp_path, capsys):
     assert main(["metrics", str(log), str(est), "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert set(out) == {"ate_raw", "ate_aligned", "map_rmse_raw", "map_rmse_aligned", "final_position_error",
-                        "mean_pose_nees", "mean_landmark_nees", "mean_nis", "diverged"}
+                        "mean_pose_nees", "mean_landmark_nees", "mean_nis", "diverged", "map_ospa",
+                        "n_missed_landmarks", "n_spurious_landmarks", "association_error_rate"}
+    assert out["association_error_rate"] is None  # known association
     row = metric_frame(root).set_index("task_id").loc[k.task_id]
     assert out["ate_raw"] == row["ate_raw"] and out["map_rmse_raw"] is None and out["mean_nis"] is None
     assert main(["metrics", str(log), str(est)]) == 0

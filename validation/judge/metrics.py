@@ -32,6 +32,31 @@ and world-frame covariance ``P_i``; the truth is ``x_i = log.true_poses[k_i]``. 
   position error exceeds ``divergence_threshold`` metres (default 10 m) at any epoch.
 * **single-run NEES band shares**: the share of defined epochs whose pose NEES lies inside, below or
   above the two-sided (1 - alpha) chi-square(3) interval (alpha = 0.05).
+
+Map metrics when the estimated and true landmark sets differ (unknown association). The true set
+``Y`` is the log's landmarks observed at least once (no estimator can map the others); ``X`` the
+estimated landmark means, in the shared (raw) frame.
+
+* **OSPA** (Schuhmacher, Vo & Vo 2008, "A consistent metric for performance evaluation of multi-object
+  filters"), cut-off ``c`` (``ospa_cutoff``, default 5 m) and order ``p`` (``ospa_order``, default 2):
+  with ``|X| = m <= n = |Y|`` (else swap) and ``d_c(x, y) = min(c, ||x - y||)``,
+  ``ospa = ( (min over injections pi of sum_i d_c(x_i, y_pi(i))^p + c^p (n - m)) / n )^(1/p)``;
+  0 when both sets are empty, ``c`` when exactly one is. The minimum is a linear assignment
+  (``scipy.optimize.linear_sum_assignment``) on the cost ``d_c^p``. It is a metric on finite sets
+  (identity, symmetry, triangle inequality), bounded by ``c``: a missed or spurious landmark costs
+  ``c``, a matched one its (cut-off) distance.
+* **optimal assignment within a gate** (``assignment_gate``, default 5 m): the pairing of estimated
+  and true landmarks that has the most pairs closer than the gate and, among those, the smallest sum
+  of distances (a linear assignment whose out-of-gate cost exceeds any in-gate total, then the
+  out-of-gate pairs dropped). **map_rmse_assigned** is the RMSE over the pairs (NaN with none);
+  **n_missed_landmarks** the true landmarks left unpaired; **n_spurious_landmarks** the estimated
+  ones left unpaired. It is made from positions only, for every estimator (ids are not read).
+* **association error rate** (estimates with ``obs_assoc``; NaN for known association): the share of
+  observations whose association disagrees with the truth under that assignment: an observation of
+  true landmark t is right when it was associated with the estimated landmark paired with t; a false
+  return (``obs_landmark = -1``) is right only when it was treated as clutter (``obs_assoc = -1``).
+* An estimate with ``obs_assoc`` has internal landmark ids: its landmark errors, landmark NEES and the
+  id-based map RMSE (raw and aligned) are computed over the pairs of the assignment instead of by id.
 """
 
 from __future__ import annotations
@@ -39,6 +64,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.optimize import linear_sum_assignment
 
 from datasets import Estimate, Log, wrap_angle
 from datasets.errors import EstimateFormatError
@@ -52,6 +78,9 @@ POSE_DOF = 3
 LANDMARK_DOF = 2
 _PD_RTOL = 1e-12
 _ZERO_ERROR = 1e-9  # an error this small (m, rad) counts as zero for a zero covariance
+DEFAULT_OSPA_CUTOFF = 5.0  # metres (c)
+DEFAULT_OSPA_ORDER = 2  # p
+DEFAULT_ASSIGNMENT_GATE = 5.0  # metres
 
 #: The scalar metrics printed by ``fastslam-bench metrics --json`` (validation.schema).
 CLI_KEYS = CLI_METRICS
@@ -61,13 +90,19 @@ CLI_KEYS = CLI_METRICS
 
 
 def check_pair(log: Log, est: Estimate) -> None:
-    """Refuse an estimate that was not made from this log (digest, epoch range, landmark ids)."""
+    """Refuse an estimate that was not made from this log (digest, epoch range, landmark ids; with
+    ``obs_assoc`` the ids are the estimator's own and ``obs_assoc`` must cover the log's observations)."""
     if est.log_sha256 != log.sha256:
         raise EstimateFormatError(f"estimate was made from log {est.log_sha256[:12]}..., not this log "
                                   f"({log.sha256[:12]}...)", field="log_sha256")
     ep = np.asarray(est.epochs)
     if ep.size and (ep[0] < 0 or ep[-1] > log.n_steps):
         raise EstimateFormatError(f"epochs outside the log's steps 0..{log.n_steps}", field="epochs")
+    if est.obs_assoc is not None:
+        if len(est.obs_assoc) != len(log.obs_step):
+            raise EstimateFormatError(f"obs_assoc has {len(est.obs_assoc)} entries, the log "
+                                      f"{len(log.obs_step)} observations", field="obs_assoc")
+        return
     unknown = np.setdiff1d(np.asarray(est.landmark_ids), log.landmark_ids)
     if unknown.size:
         raise EstimateFormatError(f"landmark id {int(unknown[0])} is not in the log", field="landmark_ids")
@@ -123,16 +158,99 @@ def _true_landmarks(log: Log, ids: np.ndarray) -> np.ndarray:
 
 
 def landmark_errors(log: Log, est: Estimate) -> np.ndarray:
-    """(L, 2) estimated minus true position of each estimated landmark."""
+    """(L, 2) estimated minus true position of each estimated landmark (with ``obs_assoc``: of each
+    landmark paired by :func:`assign_landmarks`, in the order of the estimate's landmarks)."""
+    if est.obs_assoc is not None:
+        ei, ti = map_assignment(log, est)
+        order = np.argsort(ei)
+        return np.asarray(est.landmark_mean, dtype=float)[ei[order]] - observed_landmarks(log)[1][ti[order]]
     ids = np.asarray(est.landmark_ids)
     if ids.size == 0:
         return np.zeros((0, 2))
     return np.asarray(est.landmark_mean, dtype=float) - _true_landmarks(log, ids)
 
 
+def _landmark_covs(log: Log, est: Estimate) -> np.ndarray:
+    """The covariances in the order of :func:`landmark_errors`."""
+    if est.obs_assoc is not None:
+        ei = np.sort(map_assignment(log, est)[0])
+        return np.asarray(est.landmark_cov, dtype=float)[ei]
+    return est.landmark_cov
+
+
 def landmark_nees(log: Log, est: Estimate) -> np.ndarray:
     """(L,) landmark NEES (2 dof each), NaN where a covariance is not positive definite."""
-    return nees(landmark_errors(log, est), est.landmark_cov)
+    return nees(landmark_errors(log, est), _landmark_covs(log, est))
+
+
+# ---------------------------------------------------------------------------- maps as sets of points
+
+
+def observed_landmarks(log: Log) -> tuple[np.ndarray, np.ndarray]:
+    """Ids and positions of the log's landmarks observed at least once (false returns excluded)."""
+    seen = np.unique(log.obs_landmark[log.obs_landmark >= 0])
+    keep = np.isin(log.landmark_ids, seen)
+    return np.asarray(log.landmark_ids)[keep], np.asarray(log.landmarks, dtype=float)[keep]
+
+
+def _distances(X, Y) -> np.ndarray:
+    X = np.asarray(X, dtype=float).reshape(-1, 2)
+    Y = np.asarray(Y, dtype=float).reshape(-1, 2)
+    return np.hypot(X[:, None, 0] - Y[None, :, 0], X[:, None, 1] - Y[None, :, 1])
+
+
+def ospa(X, Y, c: float = DEFAULT_OSPA_CUTOFF, p: float = DEFAULT_OSPA_ORDER) -> float:
+    """OSPA distance between point sets X (m, 2) and Y (n, 2) with cut-off ``c`` > 0 and order
+    ``p`` >= 1 (module docstring). Non-finite points are at the cut-off from everything."""
+    if not (c > 0 and p >= 1):
+        raise ValueError(f"OSPA needs c > 0 and p >= 1, got c={c!r}, p={p!r}")
+    X = np.asarray(X, dtype=float).reshape(-1, 2)
+    Y = np.asarray(Y, dtype=float).reshape(-1, 2)
+    m, n = len(X), len(Y)
+    if m > n:
+        X, Y, m, n = Y, X, n, m
+    if n == 0:
+        return 0.0
+    if m == 0:
+        return float(c)
+    D = np.minimum(_distances(X, Y), c)
+    D[~np.isfinite(D)] = c
+    cost = D**p
+    r, k = linear_sum_assignment(cost)
+    return float(((cost[r, k].sum() + c**p * (n - m)) / n) ** (1.0 / p))
+
+
+def assign_landmarks(X, Y, gate: float = DEFAULT_ASSIGNMENT_GATE) -> tuple[np.ndarray, np.ndarray]:
+    """Indices (i into X, j into Y) of the optimal assignment within ``gate``: the most pairs closer
+    than the gate, then the smallest sum of distances (module docstring)."""
+    D = _distances(X, Y)
+    if D.size == 0:
+        return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
+    inside = np.isfinite(D) & (D <= gate)
+    big = (min(D.shape) + 1) * gate + 1.0  # one more pair inside the gate always beats any distances
+    cost = np.where(inside, D, big)
+    r, k = linear_sum_assignment(cost)
+    ok = inside[r, k]
+    return r[ok].astype(np.int64), k[ok].astype(np.int64)
+
+
+def map_assignment(log: Log, est: Estimate, gate: float = DEFAULT_ASSIGNMENT_GATE):
+    """:func:`assign_landmarks` of the estimate's landmarks to the observed true ones."""
+    return assign_landmarks(est.landmark_mean, observed_landmarks(log)[1], gate)
+
+
+def association_error_rate(log: Log, est: Estimate, gate: float = DEFAULT_ASSIGNMENT_GATE) -> float:
+    """Share of observations associated against the truth under the map assignment (NaN without
+    ``obs_assoc`` or observations)."""
+    if est.obs_assoc is None or len(log.obs_step) == 0:
+        return float("nan")
+    ids = observed_landmarks(log)[0]
+    ei, ti = map_assignment(log, est, gate)
+    truth_of = np.full(len(est.landmark_ids) + 1, -2, dtype=np.int64)  # -2: paired with no true landmark
+    truth_of[ei] = ids[ti]
+    truth_of[-1] = -1  # obs_assoc -1 (clutter) indexes the last entry: right only for a false return
+    a = np.asarray(est.obs_assoc, dtype=np.int64)
+    return float(np.mean(truth_of[a] != np.asarray(log.obs_landmark)))
 
 
 def rmse(d: np.ndarray) -> float:
@@ -176,15 +294,18 @@ class RunMetrics:
 
 
 def compute_metrics(log: Log, est: Estimate, divergence_threshold: float = DEFAULT_DIVERGENCE_THRESHOLD,
-                    alpha: float = 0.05, check: bool = True) -> RunMetrics:
+                    alpha: float = 0.05, check: bool = True, ospa_cutoff: float = DEFAULT_OSPA_CUTOFF,
+                    ospa_order: float = DEFAULT_OSPA_ORDER,
+                    assignment_gate: float = DEFAULT_ASSIGNMENT_GATE) -> RunMetrics:
     """All metrics of ``est`` on ``log`` (see the module docstring for the formulas)."""
     if check:
         check_pair(log, est)
     with np.errstate(invalid="ignore", over="ignore"):  # a diverged (non-finite) estimate is scored, not warned
-        return _compute(log, est, divergence_threshold, alpha)
+        return _compute(log, est, divergence_threshold, alpha, ospa_cutoff, ospa_order, assignment_gate)
 
 
-def _compute(log: Log, est: Estimate, divergence_threshold: float, alpha: float) -> RunMetrics:
+def _compute(log: Log, est: Estimate, divergence_threshold: float, alpha: float, ospa_cutoff: float,
+             ospa_order: float, assignment_gate: float) -> RunMetrics:
     epochs = np.asarray(est.epochs)
     e = pose_errors(log, est)
     pos_err = np.hypot(e[:, 0], e[:, 1])
@@ -194,10 +315,20 @@ def _compute(log: Log, est: Estimate, divergence_threshold: float, alpha: float)
     theta, t = align_se2(p, q)
     pos_err_aligned = np.hypot(*(apply_se2(theta, t, p) - q).T)
 
-    l_err = landmark_errors(log, est)
-    l_nees = nees(l_err, est.landmark_cov)
+    true_ids, true_pos = observed_landmarks(log)
+    est_pos = np.asarray(est.landmark_mean, dtype=float)
+    ai, aj = assign_landmarks(est_pos, true_pos, assignment_gate)
+    if est.obs_assoc is None:
+        l_err = landmark_errors(log, est)
+        l_cov = est.landmark_cov
+        m = est_pos
+    else:  # internal ids: the assignment pairs the landmarks
+        order = np.argsort(ai)
+        l_err = est_pos[ai[order]] - true_pos[aj[order]]
+        l_cov = np.asarray(est.landmark_cov, dtype=float)[ai[order]]
+        m = est_pos[ai[order]]
+    l_nees = nees(l_err, l_cov)
     if len(l_err):
-        m = np.asarray(est.landmark_mean, dtype=float)
         truth_l = m - l_err
         map_raw = rmse(np.hypot(*l_err.T))
         map_aligned = rmse(np.hypot(*(apply_se2(theta, t, m) - truth_l).T))
@@ -240,10 +371,15 @@ def _compute(log: Log, est: Estimate, divergence_threshold: float, alpha: float)
         "n_nees_undefined": int(len(p_nees) - nd),
         "n_nees_inf": int(np.isinf(p_nees).sum()),
         "n_epochs": int(len(epochs)),
-        "n_landmarks_est": int(len(l_err)),
+        "n_landmarks_est": int(len(est_pos)),
         "n_nis": n_nis,
         "align_theta": float(theta),
         "diverged": bool(diverged),
+        "map_ospa": ospa(est_pos, true_pos, ospa_cutoff, ospa_order),
+        "map_rmse_assigned": rmse(np.hypot(*(est_pos[ai] - true_pos[aj]).T)) if len(ai) else float("nan"),
+        "n_missed_landmarks": int(len(true_pos) - len(aj)),
+        "n_spurious_landmarks": int(len(est_pos) - len(ai)),
+        "association_error_rate": association_error_rate(log, est, assignment_gate),
     }
     scalars = {k: scalars[k] for k in METRICS}  # the schema's order (and a KeyError if one is missing)
     series = {
