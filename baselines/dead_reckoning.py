@@ -36,7 +36,8 @@ class DeadReckoning:
             poses[k + 1] = model.step(poses[k], log.controls[k])
         # Jacobians at every step at once (the models are vectorised over leading dimensions)
         F, Gu = model.jacobians(poses[:-1], log.controls)
-        Qd = np.einsum("kij,jl,kml->kim", Gu, self.q_scale * log.assumed_noise.Q, Gu)
+        Q = log.control_covariance  # (c, c), or per step (T, c, c) for se2_increment
+        Qd = np.einsum("kij,jl,kml->kim" if Q.ndim == 2 else "kij,kjl,kml->kim", Gu, self.q_scale * Q, Gu)
         epochs = log.epochs
         want = np.zeros(T + 1, dtype=bool)
         want[epochs] = True

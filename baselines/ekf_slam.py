@@ -70,9 +70,10 @@ class SlamEKF(ExtendedKalmanFilter):
         self._Sigma = np.zeros((3, 3))
 
     # ---------------------------------------------------------------- prediction
-    def predict_x(self, u=0):
-        """Nonlinear mean prediction over the control steps ``u`` (n, 2); keeps Phi and Sigma."""
-        pose, self._Phi, self._Sigma = integrate(self.model, self.x[:3], u, self.Q_u)
+    def predict_x(self, u=0, Q=None):
+        """Nonlinear mean prediction over the control steps ``u`` (n, c); keeps Phi and Sigma. ``Q``: the
+        steps' own control covariances (n, c, c) (se2_increment), else ``Q_u`` for every step."""
+        pose, self._Phi, self._Sigma = integrate(self.model, self.x[:3], u, self.Q_u if Q is None else Q)
         self.x[:3] = pose
 
     def predict_relative(self, delta, cov_rel):
@@ -89,14 +90,14 @@ class SlamEKF(ExtendedKalmanFilter):
         self._Sigma = A @ cov_rel @ A.T
         self.x[:3] = compose(pose, delta)
 
-    def predict(self, u=0, relative=None):
+    def predict(self, u=0, relative=None, Q=None):
         """Predict over the controls ``u`` (n, 2) (or one control (2,)) using P's block structure.
 
         ``relative = (delta, cov_rel)``: the same controls already integrated from the identity
         (:meth:`predict_relative`), which is exact for equivariant models and avoids a per-step loop.
         """
         if relative is None:
-            self.predict_x(u)
+            self.predict_x(u, Q)
         else:
             self.predict_relative(*relative)
         Phi, P = self._Phi, self.P
@@ -190,7 +191,10 @@ class EKFSLAM:
     def run(self, log: Log, rng=None) -> Estimate:  # rng unused: the EKF is deterministic
         t0 = time.perf_counter()
         noise = log.assumed_noise.scaled(self.motion_noise_scale, self.sensor_noise_scale)
-        ekf = SlamEKF(log.start_pose, log.motion_model, noise.Q, noise.R)
+        # the control covariance: the noise's Q, or each step's own (se2_increment), scaled likewise
+        Q = noise.Q if log.control_cov is None else log.control_cov * self.motion_noise_scale**2
+        per_step = Q.ndim == 3
+        ekf = SlamEKF(log.start_pose, log.motion_model, Q[0] if per_step else Q, noise.R)
         epochs = log.epochs
         K = len(epochs)
         slices = log.obs_slices()
@@ -198,7 +202,7 @@ class EKFSLAM:
         # when the model commutes with rigid motions (both of ours do), else integrate step by step
         relative = None
         if self.composed_prediction and is_equivariant(log.motion_model, log.controls):
-            relative = integrate_segments(log.motion_model, log.controls, epoch_bounds(log), noise.Q)
+            relative = integrate_segments(log.motion_model, log.controls, epoch_bounds(log), Q)
         z_all = log.obs_z
         lm_all = log.obs_landmark
         pose_mean = np.empty((K, 3))
@@ -228,7 +232,8 @@ class EKFSLAM:
             pose_cov[e] = ekf.P[:3, :3]
             if e + 1 < K:
                 if relative is None:
-                    ekf.predict(log.controls[k:int(epochs[e + 1])])
+                    k1 = int(epochs[e + 1])
+                    ekf.predict(log.controls[k:k1], Q=Q[k:k1] if per_step else None)
                 else:
                     ekf.predict(relative=(relative[0][e], relative[1][e]))
 

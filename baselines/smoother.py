@@ -144,7 +144,9 @@ def _build(log: Log, prior_sigma: float, min_sightings: int, floor_sigma: float,
     noise = log.assumed_noise
     epochs = np.asarray(log.epochs, dtype=np.int64)
     bounds = epoch_bounds(log)
-    delta, cov_frame = integrate_segments(log.motion_model, log.controls, bounds, noise.Q)
+    # the logged controls' covariance: the assumed Q, or each step's own (se2_increment: an epoch of one
+    # step then gets the increment itself as the measurement and its covariance, rotated to GTSAM's frame)
+    delta, cov_frame = integrate_segments(log.motion_model, log.controls, bounds, log.control_covariance)
     cov_body = floor_covariance(world_to_body(cov_frame, delta[:, 2]), floor_sigma, max_condition)
     odo_noise = [gtsam.noiseModel.Gaussian.Covariance(c) for c in cov_body]
     R = noise.R  # (range, bearing)

@@ -1,29 +1,53 @@
 """The log file: the one versioned record of a trial that every estimator reads.
 
-A log is an uncompressed ``.npz`` holding exactly these arrays (T control steps, N landmarks,
-O observations):
+A log is an uncompressed ``.npz`` holding these arrays (T control steps, N landmarks, O observations,
+c the motion model's control dimension: 2 for ``bicycle`` and ``unicycle``, 3 for ``se2_increment``):
 
-==================  ===========  ===========================================================
-``header``          0-d str      JSON object, see below
-``controls``        (T, 2) f8    controls as the estimators see them (with the regime's noise)
-``true_controls``   (T, 2) f8    noise-free controls the true vehicle followed
-``true_poses``      (T+1, 3) f8  true pose at every step k = 0..T (pose k is after k controls)
-``obs_step``        (O,) int     step of each observation, sorted, a scan step (k % observe_every == 0)
-``obs_landmark``    (O,) int     landmark id (known data association), one of ``landmark_ids``
-``obs_range``       (O,) f8      measured range, m
-``obs_bearing``     (O,) f8      measured bearing relative to the heading, rad, in [-pi, pi]
-``landmark_ids``    (N,) int     unique landmark ids
-``landmarks``       (N, 2) f8    true landmark positions
-==================  ===========  ===========================================================
+==================  ==============  ========================================================================
+``header``          0-d str         JSON object, see below
+``controls``        (T, c) f8       controls as the estimators see them (with the noise)
+``true_controls``   (T, c) f8       noise-free controls the true vehicle followed (optional in version 2)
+``true_poses``      (T+1, 3) f8     true pose at every step k = 0..T (pose k is after k controls; optional
+                                    in version 2: real data without ground truth)
+``control_cov``     (T, c, c) f8    version 2, ``se2_increment`` only (and required there): the covariance
+                                    of each step's control (what the estimators assume), symmetric PSD
+``obs_step``        (O,) int        step of each observation, sorted, a scan step (k % observe_every == 0)
+``obs_landmark``    (O,) int        landmark id (known data association), one of ``landmark_ids``; in
+                                    version 2 also -1: a false return (clutter), from no landmark
+``obs_range``       (O,) f8         measured range, m
+``obs_bearing``     (O,) f8         measured bearing relative to the heading, rad, in [-pi, pi]
+``landmark_ids``    (N,) int        unique landmark ids (non-negative in version 2; -1 is clutter)
+``landmarks``       (N, 2) f8       true landmark positions (optional in version 2, absent without truth)
+==================  ==============  ========================================================================
 
-Header keys: ``schema`` = "fastslam-bench.log", ``version`` = 1, ``course``, ``vehicle`` (``model``,
-``wheelbase``, ``speed``, ``max_steer``, ``steer_rate``, ``dt``), ``sensor`` (``max_range``, ``fov``,
-``observe_every``), ``regime``, ``true_noise`` and ``assumed_noise`` (``sigma_v``, ``sigma_g``,
-``sigma_r``, ``sigma_b``, SI), ``seed``, ``generator`` (package and version that wrote it). Extra
-header keys are allowed (e.g. a real-data loader's provenance) and kept.
+Version 1 holds exactly header, controls, true_controls, true_poses, obs_*, landmark_ids, landmarks
+(controls (T, 2)); version 1 files keep loading. The suite writes version 2. A version 2 log holds the
+required arrays (header, controls, obs_*, landmark_ids), ``control_cov`` exactly when the model is
+``se2_increment``, and any of the optional truth arrays; no others.
+
+Header keys: ``schema`` = "fastslam-bench.log", ``version`` = 1 or 2, ``course``, ``vehicle``
+(``model`` in bicycle, unicycle, se2_increment (version 2); ``dt`` > 0, nominal for se2_increment;
+``wheelbase`` > 0 for the bicycle; ``speed``, ``max_steer``, ``steer_rate`` informative),
+``sensor`` (``max_range`` > 0, ``fov`` in (0, 2 pi], ``observe_every`` >= 1), ``regime``,
+``true_noise`` and ``assumed_noise`` (``sigma_v``, ``sigma_g``, ``sigma_r``, ``sigma_b``, SI; true ones
+>= 0, assumed ones > 0; for ``se2_increment`` only ``sigma_r`` and ``sigma_b``: the control noise is
+``control_cov``), ``seed``, ``generator`` (package and version that wrote it). Version 2 adds:
+
+* ``start_pose`` ([x, y, phi]): the known start pose; required when ``true_poses`` is absent
+  (otherwise the start is ``true_poses[0]``, and a ``start_pose`` given as well must equal it);
+* ``clutter`` (>= 0, default 0): the mean number of false returns per scan the sensor produces;
+* ``detection_probability`` (in (0, 1], default 1): the probability that a landmark in view is
+  measured at a scan.
+
+Extra header keys are allowed (e.g. a real-data loader's provenance, such as how it converted the
+source's measurements) and kept.
 
 A measured range is refused when it is negative or beyond ``max_range`` by more than five true range
 sigmas (noise can push an in-range landmark slightly past the limit, never that far).
+
+:class:`Log` gives convenient views: ``has_truth`` (true poses present), ``has_map_truth``
+(landmark positions present), ``start_pose``, ``clutter``, ``detection_probability``,
+``control_covariance`` (the per-step ``control_cov`` or the assumed (2, 2) ``Q``), ``is_clutter``.
 """
 
 from __future__ import annotations
@@ -42,7 +66,9 @@ from .models import MOTION_MODELS, MotionModel, motion_model_from_header
 from .world import Noise
 
 LOG_SCHEMA = "fastslam-bench.log"
-LOG_VERSION = 1
+LOG_VERSION = 2  # what the suite writes
+READ_VERSIONS = (1, 2)  # what it reads
+CLUTTER = -1  # obs_landmark of a false return (version 2)
 
 FLOAT_ARRAYS = {
     "controls": 2,
@@ -51,12 +77,17 @@ FLOAT_ARRAYS = {
     "obs_range": 1,
     "obs_bearing": 1,
     "landmarks": 2,
+    "control_cov": 3,
 }
 INT_ARRAYS = {"obs_step": 1, "obs_landmark": 1, "landmark_ids": 1}
 ARRAYS = ("header", *FLOAT_ARRAYS, *INT_ARRAYS)
+V1_ARRAYS = tuple(a for a in ARRAYS if a != "control_cov")
+OPTIONAL_ARRAYS = ("true_controls", "true_poses", "landmarks", "control_cov")  # version 2
+REQUIRED_ARRAYS = tuple(a for a in ARRAYS if a not in OPTIONAL_ARRAYS)
 HEADER_KEYS = ("schema", "version", "course", "vehicle", "sensor", "regime", "true_noise", "assumed_noise",
                "seed", "generator")
 NOISE_KEYS = ("sigma_v", "sigma_g", "sigma_r", "sigma_b")
+SENSOR_NOISE_KEYS = ("sigma_r", "sigma_b")
 
 
 def canonical_json(obj) -> str:
@@ -67,14 +98,15 @@ def canonical_json(obj) -> str:
 class Log:
     header: dict
     controls: np.ndarray
-    true_controls: np.ndarray
-    true_poses: np.ndarray
-    obs_step: np.ndarray
-    obs_landmark: np.ndarray
-    obs_range: np.ndarray
-    obs_bearing: np.ndarray
-    landmark_ids: np.ndarray
-    landmarks: np.ndarray
+    true_controls: np.ndarray | None = None
+    true_poses: np.ndarray | None = None
+    obs_step: np.ndarray = None
+    obs_landmark: np.ndarray = None
+    obs_range: np.ndarray = None
+    obs_bearing: np.ndarray = None
+    landmark_ids: np.ndarray = None
+    landmarks: np.ndarray | None = None
+    control_cov: np.ndarray | None = None
 
     # ------------------------------------------------------------------ convenience views
     @property
@@ -103,8 +135,48 @@ class Log:
         return Noise.from_dict(self.header["assumed_noise"])
 
     @property
+    def version(self) -> int:
+        return int(self.header["version"])
+
+    @property
+    def has_truth(self) -> bool:
+        """Whether the log carries the true poses (simulated data, or real data with ground truth)."""
+        return self.true_poses is not None
+
+    @property
+    def has_map_truth(self) -> bool:
+        """Whether the log carries the true landmark positions."""
+        return self.landmarks is not None
+
+    @property
+    def clutter(self) -> float:
+        """Mean number of false returns per scan (header ``clutter``, default 0)."""
+        return float(self.header.get("clutter", 0.0))
+
+    @property
+    def detection_probability(self) -> float:
+        """Probability that a landmark in view is measured (header ``detection_probability``, default 1)."""
+        return float(self.header.get("detection_probability", 1.0))
+
+    @property
+    def is_clutter(self) -> np.ndarray:
+        """(O,) bool: observations that are false returns (``obs_landmark == -1``)."""
+        return np.asarray(self.obs_landmark) == CLUTTER
+
+    @property
+    def control_covariance(self) -> np.ndarray:
+        """The control noise the estimators assume: the per-step ``control_cov`` (T, c, c) when the log
+        has one (``se2_increment``), else the assumed noise's (2, 2) ``Q`` for every step. Accepted as
+        ``Q`` by :func:`datasets.se2.integrate` and :func:`datasets.se2.integrate_segments`."""
+        if self.control_cov is not None:
+            return self.control_cov
+        return self.assumed_noise.Q
+
+    @property
     def start_pose(self) -> np.ndarray:
-        """The known start pose (the true pose at step 0)."""
+        """The known start pose (header ``start_pose``, else the true pose at step 0)."""
+        if "start_pose" in self.header:
+            return np.asarray(self.header["start_pose"], dtype=float).copy()
         return self.true_poses[0].copy()
 
     @cached_property
@@ -121,10 +193,13 @@ class Log:
 
     @cached_property
     def obs_landmark_index(self) -> np.ndarray:
-        """Position of each observation's landmark in ``landmark_ids`` (0..N-1)."""
+        """Position of each observation's landmark in ``landmark_ids`` (0..N-1); -1 for clutter."""
         order = np.argsort(self.landmark_ids, kind="stable")
+        if order.size == 0:
+            return np.full(self.obs_landmark.shape, -1, dtype=np.int64)
         pos = np.searchsorted(self.landmark_ids[order], self.obs_landmark)
-        return order[pos]
+        out = order[np.minimum(pos, order.size - 1)]
+        return np.where(self.obs_landmark == CLUTTER, -1, out)
 
     def obs_slices(self) -> dict[int, slice]:
         """Map scan step -> slice of the observation arrays taken at that step (only steps with any)."""
@@ -137,9 +212,12 @@ class Log:
         return np.stack([self.obs_range, self.obs_bearing], axis=1)
 
     def arrays(self) -> dict:
+        """The arrays of the file (the absent optional ones left out)."""
         out = {"header": np.array(canonical_json(self.header))}
         for name in ARRAYS[1:]:
-            out[name] = getattr(self, name)
+            a = getattr(self, name)
+            if a is not None:
+                out[name] = a
         return out
 
     @cached_property
@@ -156,12 +234,17 @@ class Log:
         if not 1 <= n <= self.n_steps:
             raise ValueError(f"n_steps must be in 1..{self.n_steps}, got {n}")
         keep = self.obs_step <= n
+
+        def cut(a, m):
+            return None if a is None else a[:m].copy()
+
         return replace(
             self,
             header={**self.header},
             controls=self.controls[:n].copy(),
-            true_controls=self.true_controls[:n].copy(),
-            true_poses=self.true_poses[: n + 1].copy(),
+            true_controls=cut(self.true_controls, n),
+            true_poses=cut(self.true_poses, n + 1),
+            control_cov=cut(self.control_cov, n),
             obs_step=self.obs_step[keep].copy(),
             obs_landmark=self.obs_landmark[keep].copy(),
             obs_range=self.obs_range[keep].copy(),
@@ -196,13 +279,18 @@ def _positive(d, key, path, prefix, allow_zero=False):
     return float(v)
 
 
+def _number(v) -> bool:
+    return isinstance(v, int | float) and not isinstance(v, bool) and bool(np.isfinite(v))
+
+
 def validate_header(header, path=None) -> dict:
     if not isinstance(header, dict):
         _fail("must be a JSON object", path, "header")
     if header.get("schema") != LOG_SCHEMA:
         _fail(f"unknown schema {header.get('schema')!r} (expected {LOG_SCHEMA!r})", path, "header.schema")
-    if header.get("version") != LOG_VERSION or isinstance(header.get("version"), bool | float):
-        _fail(f"unsupported version {header.get('version')!r} (this build reads {LOG_VERSION})", path,
+    version = header.get("version")
+    if version not in READ_VERSIONS or isinstance(version, bool | float):
+        _fail(f"unsupported version {version!r} (this build reads {', '.join(map(str, READ_VERSIONS))})", path,
               "header.version")
     for key in HEADER_KEYS:
         if key not in header:
@@ -210,8 +298,9 @@ def validate_header(header, path=None) -> dict:
     veh = header["vehicle"]
     if not isinstance(veh, dict):
         _fail("must be an object", path, "header.vehicle")
-    if veh.get("model") not in MOTION_MODELS:
-        _fail(f"unknown motion model {veh.get('model')!r} (known: {', '.join(MOTION_MODELS)})", path,
+    models = MOTION_MODELS if version >= 2 else ("bicycle", "unicycle")
+    if veh.get("model") not in models:
+        _fail(f"unknown motion model {veh.get('model')!r} (known in version {version}: {', '.join(models)})", path,
               "header.vehicle.model")
     _positive(veh, "dt", path, "header.vehicle")
     if veh["model"] == "bicycle":
@@ -226,34 +315,64 @@ def validate_header(header, path=None) -> dict:
     oe = sen.get("observe_every")
     if not isinstance(oe, int) or isinstance(oe, bool) or oe < 1:
         _fail(f"must be a positive integer, got {oe!r}", path, "header.sensor.observe_every")
+    keys = SENSOR_NOISE_KEYS if veh["model"] == "se2_increment" else NOISE_KEYS
     for nk in ("true_noise", "assumed_noise"):
         nd = header[nk]
         if not isinstance(nd, dict):
             _fail("must be an object", path, f"header.{nk}")
-        for key in NOISE_KEYS:
+        for key in keys:
             _positive(nd, key, path, f"header.{nk}", allow_zero=(nk == "true_noise"))
+    if version >= 2:
+        if "clutter" in header and not (_number(header["clutter"]) and header["clutter"] >= 0):
+            _fail(f"must be a non-negative finite number, got {header['clutter']!r}", path, "header.clutter")
+        if "detection_probability" in header:
+            pd = header["detection_probability"]
+            if not (_number(pd) and 0.0 < pd <= 1.0):
+                _fail(f"must be a number in (0, 1], got {pd!r}", path, "header.detection_probability")
+        if "start_pose" in header:
+            sp = header["start_pose"]
+            if not (isinstance(sp, list) and len(sp) == 3 and all(_number(v) for v in sp)):
+                _fail(f"must be a list of three finite numbers [x, y, phi], got {sp!r}", path, "header.start_pose")
+            if abs(sp[2]) > np.pi + 1e-12:
+                _fail(f"heading {sp[2]!r} outside [-pi, pi]", path, "header.start_pose")
     return header
 
 
-def _check_names(names, path) -> None:
+def _check_names(names, header, path) -> None:
     names = set(names)
-    missing = [n for n in ARRAYS if n not in names]
+    version = header["version"]
+    se2 = header["vehicle"]["model"] == "se2_increment"
+    if version == 1:
+        required, allowed = V1_ARRAYS, set(V1_ARRAYS)
+    else:
+        required = REQUIRED_ARRAYS + (("control_cov",) if se2 else ())
+        allowed = set(REQUIRED_ARRAYS) | {"true_controls", "true_poses", "landmarks"}
+        if se2:
+            allowed.add("control_cov")
+    missing = [n for n in required if n not in names]
     if missing:
-        _fail("missing array", path, missing[0])
-    extra = sorted(names - set(ARRAYS))
+        why = " (the se2_increment model needs its per-step covariance)" if missing[0] == "control_cov" else ""
+        _fail("missing array" + why, path, missing[0])
+    extra = sorted(names - allowed)
     if extra:
-        _fail("unexpected array (a log holds exactly the arrays of the contract)", path, extra[0])
+        why = " (only the se2_increment model has one)" if extra[0] == "control_cov" else ""
+        _fail(f"unexpected array in a version {version} log{why} (a log holds exactly the arrays of the contract)",
+              path, extra[0])
+    if version >= 2 and "true_poses" not in names and "start_pose" not in header:
+        _fail("missing (a log without true_poses must give its start pose)", path, "header.start_pose")
 
 
 def _check_contents(arrays: dict, header: dict, path) -> None:
     """Check the arrays (all but ``header``) against the contract and the parsed header."""
     for name, ndim in FLOAT_ARRAYS.items():
+        if name not in arrays:
+            continue
         a = arrays[name]
         if a.dtype.kind != "f":
             _fail(f"must be floating point, got dtype {a.dtype}", path, name)
         if a.ndim != ndim:
             _fail(f"must have {ndim} dimension(s), got shape {a.shape}", path, name)
-        bad = ~np.isfinite(a) if ndim == 1 else ~np.all(np.isfinite(a), axis=1)
+        bad = ~np.isfinite(a) if ndim == 1 else ~np.all(np.isfinite(a.reshape(a.shape[0], -1)), axis=1)
         if bad.any():
             _fail("non-finite value", path, name, int(np.flatnonzero(bad)[0]))
     for name in INT_ARRAYS:
@@ -263,25 +382,45 @@ def _check_contents(arrays: dict, header: dict, path) -> None:
         if a.ndim != 1:
             _fail(f"must be one-dimensional, got shape {a.shape}", path, name)
 
+    version = header["version"]
+    c = 3 if header["vehicle"]["model"] == "se2_increment" else 2
     T = arrays["controls"].shape[0]
     if T < 1:
         _fail("a log needs at least one control step", path, "controls")
-    for name, shape in (("controls", (T, 2)), ("true_controls", (T, 2)), ("true_poses", (T + 1, 3))):
-        if arrays[name].shape != shape:
+    for name, shape in (("controls", (T, c)), ("true_controls", (T, c)), ("true_poses", (T + 1, 3)),
+                        ("control_cov", (T, c, c))):
+        if name in arrays and arrays[name].shape != shape:
             _fail(f"must have shape {shape} (T = {T} control steps), got {arrays[name].shape}", path, name)
-    heading = arrays["true_poses"][:, 2]
-    bad = np.flatnonzero(np.abs(heading) > np.pi + 1e-12)
-    if bad.size:
-        _fail(f"heading {heading[bad[0]]!r} outside [-pi, pi]", path, "true_poses", int(bad[0]))
+    if "control_cov" in arrays:
+        cc = arrays["control_cov"]
+        asym = np.abs(cc - np.swapaxes(cc, 1, 2)).max(axis=(1, 2)) > 1e-12 * (1.0 + np.abs(cc).max(axis=(1, 2)))
+        if asym.any():
+            _fail("covariance not symmetric", path, "control_cov", int(np.flatnonzero(asym)[0]))
+        ev = np.linalg.eigvalsh(0.5 * (cc + np.swapaxes(cc, 1, 2)))
+        bad = ev[:, 0] < -1e-12 * np.maximum(1.0, ev[:, -1])
+        if bad.any():
+            _fail(f"covariance not positive semi-definite (eigenvalue {ev[np.flatnonzero(bad)[0], 0]!r})", path,
+                  "control_cov", int(np.flatnonzero(bad)[0]))
+    if "true_poses" in arrays:
+        heading = arrays["true_poses"][:, 2]
+        bad = np.flatnonzero(np.abs(heading) > np.pi + 1e-12)
+        if bad.size:
+            _fail(f"heading {heading[bad[0]]!r} outside [-pi, pi]", path, "true_poses", int(bad[0]))
+        sp = header.get("start_pose")
+        if sp is not None and not np.allclose(sp, arrays["true_poses"][0], rtol=0, atol=1e-9):
+            _fail(f"start_pose {sp!r} differs from true_poses[0]", path, "header.start_pose")
 
     ids = arrays["landmark_ids"]
     n = ids.shape[0]
-    if arrays["landmarks"].shape != (n, 2):
+    if "landmarks" in arrays and arrays["landmarks"].shape != (n, 2):
         _fail(f"must have shape ({n}, 2) to match landmark_ids, got {arrays['landmarks'].shape}", path, "landmarks")
     uniq, first, counts = np.unique(ids, return_index=True, return_counts=True)
     if np.any(counts > 1):
         dup = uniq[counts > 1][0]
         _fail(f"duplicate landmark id {int(dup)}", path, "landmark_ids", int(np.flatnonzero(ids == dup)[1]))
+    if version >= 2 and n and ids.min() < 0:
+        _fail(f"landmark id {int(ids.min())} is negative (-1 marks clutter)", path, "landmark_ids",
+              int(np.argmin(ids)))
 
     o = arrays["obs_step"].shape[0]
     for name in ("obs_landmark", "obs_range", "obs_bearing"):
@@ -301,10 +440,14 @@ def _check_contents(arrays: dict, header: dict, path) -> None:
         if bad.size:
             _fail(f"step {int(step[bad[0]])} is not a scan step (multiple of observe_every = {oe})", path,
                   "obs_step", int(bad[0]))
-        known = np.isin(arrays["obs_landmark"], ids)
+        lm = arrays["obs_landmark"]
+        known = np.isin(lm, ids)
+        if version >= 2:
+            known |= lm == CLUTTER
         if not known.all():
             i = int(np.flatnonzero(~known)[0])
-            _fail(f"landmark id {int(arrays['obs_landmark'][i])} not in landmark_ids", path, "obs_landmark", i)
+            hint = " (-1, clutter, needs a version 2 log)" if version == 1 and lm[i] == CLUTTER else ""
+            _fail(f"landmark id {int(lm[i])} not in landmark_ids{hint}", path, "obs_landmark", i)
         rng_ = arrays["obs_range"]
         bad = np.flatnonzero(rng_ < 0)
         if bad.size:
@@ -323,7 +466,9 @@ def _check_contents(arrays: dict, header: dict, path) -> None:
 def validate_log(log: Log, path=None) -> Log:
     """Check an in-memory log against the contract; raise LogFormatError on the first problem."""
     validate_header(log.header, path)
-    _check_contents({name: np.asarray(getattr(log, name)) for name in ARRAYS[1:]}, log.header, path)
+    arrays = {name: np.asarray(getattr(log, name)) for name in ARRAYS[1:] if getattr(log, name) is not None}
+    _check_names(["header", *arrays], log.header, path)
+    _check_contents(arrays, log.header, path)
     return log
 
 
@@ -341,7 +486,9 @@ def save_log(log: Log, path) -> Path:
 def load_log(path) -> Log:
     """Read and validate a log file. Raises LogFormatError naming the file, field and first bad record."""
     arrays = read_npz(path, LogFormatError)
-    _check_names(arrays, path)
+    if "header" not in arrays:
+        _fail("missing array", path, "header")
     header = validate_header(parse_json_header(arrays["header"], path, LogFormatError), path)
+    _check_names(arrays, header, path)
     _check_contents(arrays, header, path)
-    return Log(header=header, **{name: arrays[name] for name in ARRAYS[1:]})
+    return Log(header=header, **{name: arrays[name] for name in ARRAYS[1:] if name in arrays})

@@ -19,6 +19,21 @@ Motion models (selected by the log header's ``vehicle.model``):
       y'   = y + v dt sin(a)
       phi' = phi + omega dt
 
+* ``se2_increment`` (odometry given as relative poses, e.g. a graph-SLAM data set such as Victoria
+  Park), controls u = (dx, dy, dphi), the increment in the body frame of the pose before the step::
+
+      pose' = pose (+) u      (SE(2) composition, :func:`datasets.se2.compose`)
+
+  with Jacobians F = d/dpose = [[1, 0, -(s dx + c dy)], [0, 1, c dx - s dy], [0, 0, 1]] and
+  G = d/du = blockdiag(R(phi), 1) (c, s = cos, sin(phi)). Its noise is not a pair of sigmas but a
+  3x3 covariance per step (the log's ``control_cov`` array, :mod:`datasets.logfile`): the true
+  increment is u + w, w ~ N(0, Sigma_k), additive on the increment's (dx, dy, dphi) components. (A
+  covariance given in GTSAM's ``Pose2`` tangent space at the increment, xi with
+  u_true = u * Exp(xi), is Sigma_k = J(dphi) Sigma_xi J(dphi)^T to first order,
+  :func:`datasets.se2.body_to_world`.) ``dt`` is nominal (the step is the time unit).
+
+Every model has ``control_dim`` (2 for bicycle and unicycle, 3 for se2_increment).
+
 Sensor: range r = |m - p|, bearing b = atan2(m_y - y, m_x - x) - phi (relative to the heading).
 The inverse model gives the landmark from a pose and a measurement: m = p + r (cos(phi+b), sin(phi+b)).
 """
@@ -32,6 +47,7 @@ import numpy as np
 
 from .angles import wrap_angle
 from .errors import LogFormatError
+from .se2 import compose, compose_jacobians
 
 
 class MotionModel(Protocol):
@@ -39,6 +55,7 @@ class MotionModel(Protocol):
 
     name: str
     dt: float
+    control_dim: int
 
     def step(self, pose: np.ndarray, u: np.ndarray) -> np.ndarray: ...
 
@@ -54,6 +71,7 @@ class BicycleModel:
     wheelbase: float = 4.0
     dt: float = 0.025
     name: str = "bicycle"
+    control_dim = 2
 
     def step(self, pose, u):
         pose = np.asarray(pose, dtype=float)
@@ -101,6 +119,7 @@ class UnicycleModel:
 
     dt: float = 0.02
     name: str = "unicycle"
+    control_dim = 2
 
     def step(self, pose, u):
         pose = np.asarray(pose, dtype=float)
@@ -140,7 +159,26 @@ class UnicycleModel:
         return {"model": self.name, "dt": self.dt}
 
 
-MOTION_MODELS = ("bicycle", "unicycle")
+@dataclass(frozen=True)
+class SE2IncrementModel:
+    """Odometry as body-frame SE(2) increments: pose' = pose (+) (dx, dy, dphi)."""
+
+    dt: float = 1.0
+    name: str = "se2_increment"
+    control_dim = 3
+
+    def step(self, pose, u):
+        return compose(pose, u)
+
+    def jacobians(self, pose, u):
+        """Return (F, G_u): d step / d pose (..., 3, 3) and d step / d increment (..., 3, 3)."""
+        return compose_jacobians(pose, u)
+
+    def header(self) -> dict:
+        return {"model": self.name, "dt": self.dt}
+
+
+MOTION_MODELS = ("bicycle", "unicycle", "se2_increment")
 
 
 def motion_model_from_header(vehicle: dict, path=None) -> MotionModel:
@@ -150,6 +188,8 @@ def motion_model_from_header(vehicle: dict, path=None) -> MotionModel:
         return BicycleModel(wheelbase=float(vehicle["wheelbase"]), dt=float(vehicle["dt"]))
     if model == "unicycle":
         return UnicycleModel(dt=float(vehicle["dt"]))
+    if model == "se2_increment":
+        return SE2IncrementModel(dt=float(vehicle["dt"]))
     raise LogFormatError(
         f"unknown motion model {model!r} (known: {', '.join(MOTION_MODELS)})",
         path=path,

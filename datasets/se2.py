@@ -164,18 +164,19 @@ def is_equivariant(model, controls, tol: float = 1e-9) -> bool:
     ``G(p (+) q, u) = J G(q, u)`` with ``J = blockdiag(R(phi_p), 1)``, for a few fixed poses and a few
     controls (two fixed ones and some taken from ``controls``).
 
-    True for the bicycle and unicycle models. It lets an estimator integrate a segment of controls once
+    True for the bicycle, unicycle and se2_increment models. It lets an estimator integrate a segment of controls once
     from the identity pose and compose the result onto any start pose; callers fall back to
     integrating from the actual pose when it is False."""
-    controls = np.asarray(controls, dtype=float).reshape(-1, 2)
-    us = [np.array([1.5, 0.2]), np.array([0.3, -0.4])]
+    dim = int(getattr(model, "control_dim", 2))
+    controls = np.asarray(controls, dtype=float).reshape(-1, dim)
+    us = [np.array([1.5, 0.2, -0.3][:dim]), np.array([0.3, -0.4, 2.5][:dim])]
     if controls.shape[0]:
         us += [controls[i] for i in np.linspace(0, controls.shape[0] - 1, min(5, controls.shape[0])).astype(int)]
     p, q = _TEST_POSES, _TEST_RELATIVE
     J = rot_block(p[:, 2])
     pq = compose(p, q)
     for u in us:
-        uu = np.broadcast_to(u, (len(p), 2))
+        uu = np.broadcast_to(u, (len(p), dim))
         a = model.step(pq, uu)
         b = compose(p, model.step(q, uu))
         d = a - b
@@ -192,16 +193,27 @@ def is_equivariant(model, controls, tol: float = 1e-9) -> bool:
 # ---------------------------------------------------------------------------- segment integration
 
 
+def step_covariances(Q, n: int, offset=0) -> np.ndarray:
+    """The control covariance of each of ``n`` steps: ``Q`` is one (c, c) matrix for every step, or
+    per step (T, c, c) (a log's ``control_cov``), then rows ``offset .. offset + n - 1``."""
+    Q = np.asarray(Q, dtype=float)
+    if Q.ndim == 2:
+        return np.broadcast_to(Q, (n,) + Q.shape)
+    return Q[offset:offset + n]
+
+
 def integrate(model, pose, controls, Q):
-    """Integrate ``controls`` (n, 2) from ``pose`` (3,) one step at a time with the motion model.
+    """Integrate ``controls`` (n, c) from ``pose`` (3,) one step at a time with the motion model.
 
     Returns ``(pose_end (3,), Phi (3, 3), Sigma (3, 3))``: the dead-reckoned end pose, the Jacobian of
     the end pose with respect to the start pose (product of the per-step F), and the covariance the
-    control noise ``Q`` (2, 2, per step) adds, propagated from zero at the start (world frame). The
+    control noise adds, propagated from zero at the start (world frame). ``Q`` is the control
+    covariance (c, c) of every step, or one per step (n, c, c) aligned with ``controls``. The
     linearisation points are the dead-reckoned poses, as in the sequential EKF prediction, so
     ``Phi P Phi^T + Sigma`` equals n sequential EKF predictions of a pose covariance ``P``.
     """
-    controls = np.asarray(controls, dtype=float).reshape(-1, 2)
+    dim = int(getattr(model, "control_dim", 2))
+    controls = np.asarray(controls, dtype=float).reshape(-1, dim)
     n = controls.shape[0]
     poses = np.empty((n + 1, 3))
     poses[0] = pose
@@ -211,7 +223,8 @@ def integrate(model, pose, controls, Q):
     Sigma = np.zeros((3, 3))
     if n:
         F, G = model.jacobians(poses[:-1], controls)
-        GQG = G @ Q @ np.swapaxes(G, -1, -2)
+        Q = np.asarray(Q, dtype=float)
+        GQG = G @ (Q if Q.ndim == 2 else Q[:n]) @ np.swapaxes(G, -1, -2)
         for j in range(n):
             Fj = F[j]
             Sigma = Fj @ Sigma @ Fj.T + GQG[j]
@@ -228,6 +241,11 @@ def integrate_segments(model, controls, bounds, Q, with_phi: bool = False):
     (:func:`is_equivariant`), which is what a relative-pose (between) factor presumes. Vectorised over
     segments: one model call per step index.
 
+    ``Q`` is the control covariance (c, c) of every step, or one per step (T, c, c) indexed like
+    ``controls`` (the se2_increment model's ``control_cov``): segment ``(a, b)`` then uses
+    ``Q[a:b]``. With one step per segment the result is the increment itself, ``delta = u_a`` and
+    ``Sigma = Q[a]`` (from the identity pose G = I).
+
     Returns ``(delta (S, 3), Sigma (S, 3, 3))``, or with ``with_phi`` ``(delta, Phi, Sigma)`` where
     ``Phi`` (S, 3, 3) is the product of the per-step state Jacobians (d end / d start, body frame).
     """
@@ -237,6 +255,8 @@ def integrate_segments(model, controls, bounds, Q, with_phi: bool = False):
     if np.any(lengths < 0):
         raise ValueError("segment bounds must satisfy a <= b")
     controls = np.asarray(controls, dtype=float)
+    Q = np.asarray(Q, dtype=float)
+    per_step = Q.ndim == 3
     pose = np.zeros((S, 3))
     cov = np.zeros((S, 3, 3))
     Phi = np.broadcast_to(np.eye(3), (S, 3, 3)).copy() if with_phi else None
@@ -246,7 +266,8 @@ def integrate_segments(model, controls, bounds, Q, with_phi: bool = False):
         if uniform:  # every segment active: plain slices, no gather/scatter
             u = controls[bounds[:, 0] + j]
             F, G = model.jacobians(pose, u)
-            cov = F @ cov @ np.swapaxes(F, -1, -2) + (G @ Q) @ np.swapaxes(G, -1, -2)
+            Qj = Q[bounds[:, 0] + j] if per_step else Q
+            cov = F @ cov @ np.swapaxes(F, -1, -2) + (G @ Qj) @ np.swapaxes(G, -1, -2)
             pose = model.step(pose, u)
             if with_phi:
                 Phi = F @ Phi
@@ -255,7 +276,8 @@ def integrate_segments(model, controls, bounds, Q, with_phi: bool = False):
         u = controls[bounds[idx, 0] + j]
         p = pose[idx]
         F, G = model.jacobians(p, u)
-        cov[idx] = F @ cov[idx] @ np.swapaxes(F, -1, -2) + (G @ Q) @ np.swapaxes(G, -1, -2)
+        Qj = Q[bounds[idx, 0] + j] if per_step else Q
+        cov[idx] = F @ cov[idx] @ np.swapaxes(F, -1, -2) + (G @ Qj) @ np.swapaxes(G, -1, -2)
         pose[idx] = model.step(p, u)
         if with_phi:
             Phi[idx] = F @ Phi[idx]

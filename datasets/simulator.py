@@ -22,6 +22,7 @@ from .controller import WaypointFollower
 from .courses import Course
 from .logfile import LOG_SCHEMA, LOG_VERSION, Log, validate_log
 from .models import observe
+from .se2 import between
 from .world import Regime, Sensor, Vehicle
 
 GENERATOR_VERSION = 1  # bump when the simulator's output for a given seed changes
@@ -134,3 +135,29 @@ def simulate(
     )
     return validate_log(log)
 
+
+
+def as_se2_increment_log(log: Log, cov, rng: np.random.Generator) -> Log:
+    """The same trial with its odometry given as noisy body-frame SE(2) increments (``se2_increment``).
+
+    The true increments are ``between(true_poses[k], true_poses[k+1])`` (so the true poses are kept
+    exactly); the logged ones are ``u_k + w_k``, ``w_k ~ N(0, cov_k)``, with ``cov`` one (3, 3)
+    covariance for every step or one per step (T, 3, 3), recorded as ``control_cov`` (what the
+    estimators assume). The observations, landmarks and sensor noise are those of ``log``. The
+    header's noise entries keep only the sensor sigmas. Draws: T x 3 standard normals, step-major."""
+    if not isinstance(rng, np.random.Generator):
+        raise TypeError("as_se2_increment_log needs a numpy.random.Generator")
+    T = log.n_steps
+    cov = np.asarray(cov, dtype=float)
+    cov = np.broadcast_to(cov, (T, 3, 3)).copy() if cov.ndim == 2 else cov.copy()
+    true_u = between(log.true_poses[:-1], log.true_poses[1:])
+    L = np.linalg.cholesky(cov)
+    w = (L @ rng.standard_normal((T, 3, 1)))[..., 0]
+    u = true_u + w
+    header = {**log.header, "version": LOG_VERSION,
+              "vehicle": {"model": "se2_increment", "dt": float(log.header["vehicle"]["dt"])},
+              "true_noise": {k: log.header["true_noise"][k] for k in ("sigma_r", "sigma_b")},
+              "assumed_noise": {k: log.header["assumed_noise"][k] for k in ("sigma_r", "sigma_b")},
+              "converted_from": {"model": log.header["vehicle"]["model"], "log_sha256": log.sha256}}
+    out = log.replace(header=header, controls=u, true_controls=true_u, control_cov=cov)
+    return validate_log(out)

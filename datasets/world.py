@@ -88,7 +88,10 @@ class Noise:
 
     @classmethod
     def from_dict(cls, d: dict) -> Noise:
-        return cls(float(d["sigma_v"]), float(d["sigma_g"]), float(d["sigma_r"]), float(d["sigma_b"]))
+        """From a log header's noise entry; an se2_increment log gives no control sigmas (its control
+        noise is the per-step ``control_cov``), and they are then NaN."""
+        return cls(float(d.get("sigma_v", math.nan)), float(d.get("sigma_g", math.nan)), float(d["sigma_r"]),
+                   float(d["sigma_b"]))
 
 
 #: The seed paper's noise: sigma_V 0.3 m/s, sigma_G 3 deg, sigma_r 0.1 m, sigma_b 1 deg.

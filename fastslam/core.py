@@ -78,6 +78,17 @@ class NormalStream:
         return out
 
 
+def noise_factors(Q) -> np.ndarray:
+    """Lower square-root factors L (L L^T = Q) of a stack of control covariances (..., c, c): Cholesky,
+    or for a singular one the symmetric square root from its eigen-decomposition."""
+    Q = np.asarray(Q, dtype=float)
+    try:
+        return np.linalg.cholesky(Q)
+    except np.linalg.LinAlgError:
+        w, V = np.linalg.eigh(0.5 * (Q + np.swapaxes(Q, -1, -2)))
+        return (V * np.sqrt(np.maximum(w, 0.0))[..., None, :]) @ np.swapaxes(V, -1, -2)
+
+
 def block_rows(m: int, per_row: int, budget: int = 1 << 18) -> int:
     """Rows per pre-drawn block: about ``budget`` numbers, at least one row."""
     return max(1, budget // max(1, m * per_row))
@@ -299,7 +310,7 @@ class ParticleFilterRun:
         self.N = N = int(log.landmark_ids.shape[0])
         self.model = log.motion_model
         noise = log.assumed_noise
-        self.Q = np.asarray(noise.Q, dtype=float)
+        self.Q = np.asarray(log.control_covariance, dtype=float)  # (2, 2), or per step (T, 3, 3) for se2_increment
         self.R = np.asarray(noise.R, dtype=float)
         self.motion_rng, self.resample_rng = rng.spawn(2)
         self.resampler = get_resampler(cfg.resampler)

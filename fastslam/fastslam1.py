@@ -1,7 +1,9 @@
 """FastSLAM 1.0 (Montemerlo et al. 2002), all particles at once.
 
 * Control step k: every particle samples its own control u_k + L_Q e (L_Q the lower Cholesky factor
-  of the assumed control covariance Q, e ~ N(0, I_2)) and moves with the log's motion model.
+  of the assumed control covariance Q, e ~ N(0, I_c)) and moves with the log's motion model. For the
+  ``se2_increment`` model the control is the body-frame increment (c = 3) and Q is that step's own
+  covariance (the log's ``control_cov[k]``).
 * Scan at step k, observation by observation in log order: a landmark seen before gets an EKF
   update in every particle (Joseph form) and the particle's log weight gains
   log N(innovation; 0, H_l P H_l^T + R); a new landmark is initialised from the particle's pose
@@ -14,7 +16,8 @@ composed onto the particle; otherwise every particle is stepped at every step. B
 the same draws in the same order and agree to rounding.
 
 Draws (child stream ``motion`` of ``rng.spawn(2)``): for every control step k = 0..T-1 in order,
-M x 2 standard normals, particle-major (particle i's two numbers are e[k, i, 0:2]). Resampling draws
+M x c standard normals (c = the model's control dimension), particle-major (particle i's numbers are
+e[k, i, 0:c]). Resampling draws
 from the child stream ``resample`` (see :mod:`fastslam.resampling` for each scheme's draws).
 """
 
@@ -34,6 +37,7 @@ from .core import (
     check_common,
     landmark_init,
     landmark_update,
+    noise_factors,
 )
 
 
@@ -55,8 +59,10 @@ class _FS1Run(ParticleFilterRun):
 
     def __init__(self, cfg, log, rng):
         super().__init__(cfg, log, rng)
-        self.normals = NormalStream(self.motion_rng, (self.M, 2), block_rows(self.M, 2))
-        self.LQt = np.linalg.cholesky(self.Q).T
+        self.dim = c = int(getattr(self.model, "control_dim", 2))
+        self.normals = NormalStream(self.motion_rng, (self.M, c), block_rows(self.M, c))
+        self.per_step = self.Q.ndim == 3  # a covariance per step (se2_increment)
+        self.LQt = noise_factors(self.Q).swapaxes(-1, -2) if self.per_step else np.linalg.cholesky(self.Q).T
         self.controls = np.asarray(log.controls, dtype=float)
         self.equivariant = is_equivariant(self.model, self.controls)
         self.motion_path = "se2-segments" if self.equivariant else "per-step"
@@ -84,8 +90,8 @@ class _FS1Run(ParticleFilterRun):
             self.pose = compose(self.pose, self.cache.pop(k0))
             return
         n = k1 - k0
-        e = self.normals.take(n)  # (n, M, 2)
-        u = self.controls[k0:k1, None, :] + e @ self.LQt
+        e = self.normals.take(n)  # (n, M, c)
+        u = self.controls[k0:k1, None, :] + e @ (self.LQt[k0:k1] if self.per_step else self.LQt)
         step = self.model.step
         pose = self.pose
         for j in range(n):
@@ -100,17 +106,21 @@ class _FS1Run(ParticleFilterRun):
         order, exactly as segment-by-segment propagation would take them."""
         i = int(np.searchsorted(self.starts, k0))
         n = int(self.lengths[i])
-        b = min(max(1, block_rows(self.M, 2 * n)), self.starts.size - i)
+        b = min(max(1, block_rows(self.M, self.dim * n)), self.starts.size - i)
         same = np.flatnonzero(self.lengths[i:i + b] != n)
         if same.size:
             b = int(same[0])
         starts = self.starts[i:i + b]
-        e = self.normals.take(b * n).reshape(b, n, self.M, 2)
-        ctrl = self.controls[starts[:, None] + np.arange(n)]  # (b, n, 2)
-        u = np.empty_like(e)  # (b, n, M, 2): u + L_Q e written out (L_Q lower triangular)
-        (l00, _), (l10, l11) = self.LQt.T
-        u[..., 0] = ctrl[:, :, None, 0] + l00 * e[..., 0]
-        u[..., 1] = ctrl[:, :, None, 1] + l10 * e[..., 0] + l11 * e[..., 1]
+        e = self.normals.take(b * n).reshape(b, n, self.M, self.dim)
+        steps = starts[:, None] + np.arange(n)
+        ctrl = self.controls[steps]  # (b, n, c)
+        if self.per_step:  # u + L_k e with each step's own factor
+            u = ctrl[:, :, None, :] + e @ self.LQt[steps]
+        else:
+            u = np.empty_like(e)  # (b, n, M, 2): u + L_Q e written out (L_Q lower triangular)
+            (l00, _), (l10, l11) = self.LQt.T
+            u[..., 0] = ctrl[:, :, None, 0] + l00 * e[..., 0]
+            u[..., 1] = ctrl[:, :, None, 1] + l10 * e[..., 0] + l11 * e[..., 1]
         q = np.zeros((b, self.M, 3))
         step = self.model.step
         for j in range(n):

@@ -1,7 +1,8 @@
 """FastSLAM 2.0 (Montemerlo et al. 2003; Bailey's reference structure), all particles at once.
 
 * Control step k: each particle's pose mean moves with the logged (noisy) control, no sampling, and
-  its pose covariance propagates, P <- F P F^T + G_u Q G_u^T (Jacobians of the log's motion model).
+  its pose covariance propagates, P <- F P F^T + G_u Q G_u^T (Jacobians of the log's motion model;
+  for ``se2_increment`` G_u = d/d increment and Q = Sigma_k, the step's own covariance).
 * Scan at step k:
 
   1. proposal (``proposal=True``): for each landmark seen before this scan, in log order, at the
@@ -228,10 +229,11 @@ class _FS2Run(ParticleFilterRun):
         F, G = self.model.jacobians(buf, controls[k0:k1, None, :])
         if self.shear is None:
             self.shear = _heading_shear(F)
-        if self.shear and _heading_shear(F[0]):
-            self.Pv = _propagate_shear(self.Pv, F, G, self.Q)
+        Q = self.Q[k0:k1, None] if self.Q.ndim == 3 else self.Q  # per-step covariances (se2_increment)
+        if self.shear and Q.ndim == 2 and _heading_shear(F[0]):
+            self.Pv = _propagate_shear(self.Pv, F, G, Q)
             return
-        GQG = (G @ self.Q) @ G.swapaxes(-1, -2)
+        GQG = (G @ Q) @ G.swapaxes(-1, -2)
         Ft = F.swapaxes(-1, -2)
         P = self.Pv
         tmp = np.empty_like(P)

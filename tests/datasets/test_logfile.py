@@ -14,7 +14,9 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from datasets import LogFormatError, load_log, save_log, validate_log
-from datasets.logfile import ARRAYS, FLOAT_ARRAYS, canonical_json
+from datasets.logfile import FLOAT_ARRAYS, REQUIRED_ARRAYS, V1_ARRAYS, canonical_json
+
+BASE_FLOATS = [n for n in FLOAT_ARRAYS if n != "control_cov"]  # the float arrays of a bicycle log
 
 HYPO = settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 
@@ -80,7 +82,7 @@ def test_valid_log_roundtrips(tmp_path, log_small):
     assert back.sha256 == log_small.sha256
     assert back.header == log_small.header
     with np.load(p) as z:
-        assert sorted(z.files) == sorted(ARRAYS)
+        assert sorted(z.files) == sorted(V1_ARRAYS)  # a simulated bicycle log: every v1 array
     # a file written by raw np.savez of the same arrays is accepted just the same
     assert load_log(write(tmp_path / "raw.npz", raw(log_small.arrays()))).sha256 == log_small.sha256
 
@@ -101,7 +103,13 @@ def test_log_views(log_small):
 # ------------------------------------------------------------------------------ arrays present
 
 
-@pytest.mark.parametrize("name", ARRAYS)
+@pytest.mark.parametrize("name", V1_ARRAYS)
+def test_missing_array_version1(tmp_path, base, name):
+    """A version 1 log holds every one of its arrays."""
+    refused(write(tmp_path / "m.npz", raw(base, header_changes={"version": 1}, **{name: None})), name)
+
+
+@pytest.mark.parametrize("name", REQUIRED_ARRAYS)
 def test_missing_array(tmp_path, base, name):
     refused(write(tmp_path / "m.npz", raw(base, **{name: None})), name)
 
@@ -159,7 +167,7 @@ def test_object_array_names_the_field(tmp_path, base):
 
 
 @pytest.mark.parametrize("value", [np.nan, np.inf, -np.inf])
-@pytest.mark.parametrize("name", list(FLOAT_ARRAYS))
+@pytest.mark.parametrize("name", BASE_FLOATS)
 def test_non_finite(tmp_path, base, name, value):
     a = raw(base)
     i = len(a[name]) // 3
@@ -170,7 +178,7 @@ def test_non_finite(tmp_path, base, name, value):
 @HYPO
 @given(data=st.data())
 def test_non_finite_anywhere_generated(tmp_path_factory, base, data):
-    name = data.draw(st.sampled_from(sorted(FLOAT_ARRAYS)), label="array")
+    name = data.draw(st.sampled_from(sorted(BASE_FLOATS)), label="array")
     a = raw(base)
     arr = a[name]
     i = data.draw(st.integers(0, arr.shape[0] - 1), label="row")
@@ -285,7 +293,7 @@ def test_obs_step_not_a_scan_step(tmp_path_factory, base, data):
     [
         ({"schema": "fastslam-bench.estimate"}, "header.schema"),
         ({"schema": _DELETE}, "header.schema"),
-        ({"version": 2}, "header.version"),
+        ({"version": 3}, "header.version"),
         ({"version": "1"}, "header.version"),
         ({"version": True}, "header.version"),  # JSON true == 1 in Python: must still be refused
         ({"version": 1.0}, "header.version"),

@@ -19,7 +19,7 @@ from datasets import (
     simulate,
     wrap_angle,
 )
-from datasets.logfile import ARRAYS
+from datasets.logfile import V1_ARRAYS
 
 # ----------------------------------------------------------------------------------- determinism
 
@@ -32,7 +32,7 @@ def test_same_seed_gives_identical_arrays_and_header(course_small, tmp_path):
     a = _sim(course_small, 42)
     b = _sim(course_small, 42)
     assert a.header == b.header
-    for name in ARRAYS[1:]:
+    for name in V1_ARRAYS[1:]:
         x, y = getattr(a, name), getattr(b, name)
         assert x.dtype == y.dtype and x.shape == y.shape, name
         assert x.tobytes() == y.tobytes(), f"{name} differs between two runs with the same seed"
