@@ -27,7 +27,9 @@ def summarize(log) -> dict:
         "landmarks_seen": int(len(np.unique(log.obs_landmark))),
         "visible_per_scan_mean": float(per_scan.mean()),
         "visible_per_scan_max": int(per_scan.max()) if len(per_scan) else 0,
-        "path_length_m": float(np.sum(np.hypot(*np.diff(log.true_poses[:, :2], axis=0).T))),
+        "has_truth": log.has_truth,
+        # the true path, or without truth the dead-reckoned one (the controls integrated from the start)
+        "path_length_m": float(np.sum(np.hypot(*np.diff(_path(log)[:, :2], axis=0).T))),
         "regime": log.header.get("regime"),
         "true_noise": log.header["true_noise"],
         "assumed_noise": log.header["assumed_noise"],
@@ -35,9 +37,20 @@ def summarize(log) -> dict:
     }
 
 
+def _path(log):
+    if log.has_truth:
+        return log.true_poses
+    poses = np.empty((log.n_steps + 1, 3))
+    poses[0] = log.start_pose
+    for k in range(log.n_steps):
+        poses[k + 1] = log.motion_model.step(poses[k], log.controls[k])
+    return poses
+
+
 def _noise(n: dict) -> str:
-    return (f"sigma_v {n['sigma_v']:.3g} m/s, sigma_g {math.degrees(n['sigma_g']):.3g} deg, "
-            f"sigma_r {n['sigma_r']:.3g} m, sigma_b {math.degrees(n['sigma_b']):.3g} deg")
+    motion = (f"sigma_v {n['sigma_v']:.3g} m/s, sigma_g {math.degrees(n['sigma_g']):.3g} deg, "
+              if "sigma_v" in n else "control noise per step (control_cov), ")
+    return motion + f"sigma_r {n['sigma_r']:.3g} m, sigma_b {math.degrees(n['sigma_b']):.3g} deg"
 
 
 def register(sub):
@@ -64,7 +77,7 @@ def run(args) -> int:
     print(f"observations {s['observations']}")
     print(f"landmarks    {s['landmarks_seen']} seen of {s['landmarks']}")
     print(f"visible/scan mean {s['visible_per_scan_mean']:.2f}, max {s['visible_per_scan_max']}")
-    print(f"regime       {rname}, seed {s['seed']}")
+    print(f"regime       {rname}, seed {s['seed']}" + ("" if s["has_truth"] else "  (no ground truth)"))
     print(f"true noise   {_noise(s['true_noise'])}")
     print(f"assumed      {_noise(s['assumed_noise'])}")
     return 0

@@ -1,0 +1,69 @@
+"""Every estimator on the Victoria Park run (gtsam's example file), judged against the smoother.
+
+    python benchmarks/victoria_eval.py [--duration STEPS] [--odometry-inflation F] [--json out.json]
+
+Victoria Park has no ground truth: the reference is the GTSAM batch smoother's estimate on the same
+log (the information limit). Per estimator, run once: wall time, ATE relative to the smoother (RMSE
+of the position difference over all epochs, raw and after a closed-form SE(2) alignment), final
+position difference, mean NIS (2 dof; 2 for a consistent filter) and the share of NIS values inside
+the two-sided 95 % chi-square(2) interval. Seeds: 1 for the particle filters.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+import numpy as np
+from scipy import stats
+
+from baselines import EKFSLAM, ISAM2Smoother, Smoother
+from datasets.se2 import align_se2, apply_se2
+from datasets.victoria import load_victoria
+from fastslam import FastSLAM1, FastSLAM2
+
+ESTIMATORS = {"smoother": Smoother, "fs1-100": lambda: FastSLAM1(n_particles=100),
+              "fs2-100": lambda: FastSLAM2(n_particles=100), "ekf": EKFSLAM, "isam2": ISAM2Smoother}
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--duration", type=int, default=None)
+    ap.add_argument("--odometry-inflation", type=float, default=1.0)
+    ap.add_argument("--only", nargs="*", default=None, help="estimators to run (the smoother always runs)")
+    ap.add_argument("--json", default=None)
+    args = ap.parse_args(argv)
+    log = load_victoria(duration=args.duration, odometry_inflation=args.odometry_inflation)
+    print(f"victoria_park: {log.n_steps} steps, {log.obs_step.size} observations, {log.landmark_ids.size} landmarks",
+          flush=True)
+    lo, hi = stats.chi2.ppf([0.025, 0.975], 2)
+    rows, ref = [], None
+    for name, make in ESTIMATORS.items():
+        if ref is not None and args.only is not None and name not in args.only:
+            continue
+        t0 = time.perf_counter()
+        est = make().run(log, np.random.default_rng(1))
+        wall = time.perf_counter() - t0
+        if ref is None:
+            ref = est
+        d = est.pose_mean[:, :2] - ref.pose_mean[:, :2]
+        theta, t = align_se2(est.pose_mean[:, :2], ref.pose_mean[:, :2])
+        da = apply_se2(theta, t, est.pose_mean[:, :2]) - ref.pose_mean[:, :2]
+        nis = est.nis_value if est.nis_value is not None else np.zeros(0)
+        row = {"estimator": name, "wall_s": wall, "ate_vs_smoother": float(np.sqrt(np.mean(np.sum(d**2, 1)))),
+               "ate_aligned_vs_smoother": float(np.sqrt(np.mean(np.sum(da**2, 1)))),
+               "final_vs_smoother": float(np.hypot(*d[-1])),
+               "mean_nis": float(nis.mean()) if nis.size else None,
+               "nis_in_95": float(np.mean((nis > lo) & (nis < hi))) if nis.size else None,
+               "info": {k: est.info.get(k) for k in ("chi2_per_dof", "start", "n_resamples", "min_ess")
+                        if k in est.info}}
+        rows.append(row)
+        print(json.dumps(row), flush=True)
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump({"steps": log.n_steps, "rows": rows}, f, indent=2)
+
+
+if __name__ == "__main__":
+    main()

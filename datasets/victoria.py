@@ -1,0 +1,313 @@
+"""Loader for the Victoria Park run as shipped with GTSAM (``victoria_park.txt``).
+
+The classic outdoor FastSLAM data set (a car with a laser range finder driving through a park, the
+trees are the landmarks; Guivant and Nebot), in the pre-processed form of GTSAM's example data:
+``gtsam.findExampleDataFile("victoria_park.txt")`` (:func:`default_path`; read where it is, never
+copied). Two kinds of line, fields separated by whitespace:
+
+* ``ODOMETRY i j dx dy dtheta c11 c12 c13 c22 c23 c33``: pose ``j`` relative to pose ``i``
+  (``gtsam.Pose2(dx, dy, dtheta)``) with its 3x3 covariance given by its upper triangle. The
+  covariance is that of the ``BetweenFactorPose2`` gtsam.load2D builds from the line (its sigmas are
+  the square roots of c11, c22, c33), i.e. in the ``Pose2`` tangent space at the increment:
+  ``xi`` with ``true = measured * Exp(xi)``. The file has 6 968 lines, every one
+  ``diag(1e-4, 4e-6, 4e-6)``; the lines form one chain of 6 969 poses, ids 0..7119 without the
+  landmark ids (the two share one id space).
+* ``LANDMARK i l dx dy c11 c12 c22``: landmark ``l`` seen from pose ``i`` at ``(dx, dy)`` in the
+  pose's body frame, with a 2x2 matrix (every line: ``0.4 0 0.4``). 3 640 lines, 151 landmarks; the
+  association is known (the id); there is no ground truth.
+
+:func:`load_victoria` makes an ordinary log (format version 2, no truth arrays):
+
+* motion model ``se2_increment``: control k = the k-th ODOMETRY line's (dx, dy, dtheta) along the
+  chain; ``control_cov[k] = J(dtheta) C_k J(dtheta)^T`` (``J = blockdiag(R, 1)``,
+  :func:`datasets.se2.body_to_world`), the file's tangent-space covariance ``C_k`` as a covariance
+  of additive noise on (dx, dy, dtheta) (first order). The GTSAM smoother rotates it back, so its
+  between factor for a one-step epoch is exactly the file's (measurement and covariance);
+* one control step per pose (``observe_every = 1``, every pose an epoch); ``dt = 1`` is nominal
+  (the file has no time stamps);
+* observations: range ``hypot(dx, dy)`` and bearing ``atan2(dy, dx)``, at the step of pose ``i``,
+  sorted by step (file order within a step; repeated lines kept, as gtsam.load2D keeps them);
+* observation noise, ``observation_noise="gtsam"`` (default): what gtsam.load2D uses for this file
+  (``sigma_range = sqrt(c11)``, ``sigma_bearing = sqrt(c11 / 10)`` from the first LANDMARK line:
+  0.632 m, 0.2 rad), so the suite's smoother builds GTSAM's own graph of the file;
+  ``"propagated"``: the 2x2 position covariance propagated to (range, bearing) to first order at
+  the median observed range (range variance along the ray, bearing variance across it divided by
+  r^2) -- the log holds one sensor noise for all observations, so the range dependence of the
+  bearing sigma (sqrt(0.4) / r, 0.02-0.3 rad here) cannot be carried per observation;
+* ``start_pose`` the pose at the first step of the window composed from the file's start (pose 0
+  at the origin), so windows share one frame with the whole run; ``landmark_ids`` the landmarks
+  seen in the window; ``sensor.max_range`` the largest range rounded up to a metre; ``fov`` twice
+  the largest |bearing| rounded up to 0.01 rad (at most 2 pi).
+
+The header's ``victoria`` entry records the source file (path, size, sha256), the window, the
+counts and both conversions in words. ``start`` and ``duration`` are in steps (poses), the window
+``[start, start + duration]`` of poses.
+
+A malformed line (unknown tag, wrong number of fields, a non-numeric or non-finite value, an id that
+is not an integer, a chain that breaks, an observation from an unknown pose, a covariance that is
+not symmetric positive definite) raises :class:`~datasets.errors.DataFormatError` naming the file
+and the line.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .errors import ConfigError, DataFormatError
+from .logfile import LOG_SCHEMA, LOG_VERSION, Log, validate_log
+from .se2 import body_to_world, compose
+
+LOADER_VERSION = 1
+FILE_NAME = "victoria_park.txt"
+OBSERVATION_NOISE = ("gtsam", "propagated")
+_FIELDS = {"ODOMETRY": 12, "LANDMARK": 8}
+_FORMS = {"ODOMETRY": "ODOMETRY i j dx dy dtheta c11 c12 c13 c22 c23 c33",
+          "LANDMARK": "LANDMARK pose landmark dx dy c11 c12 c22"}
+
+
+def default_path() -> Path:
+    """Where the GTSAM wheel keeps ``victoria_park.txt`` (ConfigError if gtsam is not installed)."""
+    try:
+        import gtsam
+    except ImportError:  # pragma: no cover - gtsam is a dependency
+        raise ConfigError("the Victoria Park file comes with gtsam, which is not installed", field="data") from None
+    try:
+        return Path(gtsam.findExampleDataFile(FILE_NAME))
+    except (RuntimeError, ValueError) as e:  # pragma: no cover
+        raise ConfigError(f"gtsam does not ship {FILE_NAME}: {e}", field="data") from None
+
+
+@dataclass(frozen=True)
+class VictoriaFile:
+    """The parsed file: the odometry chain and the observations, with line numbers."""
+
+    path: Path
+    pose_ids: np.ndarray  # (T+1,) pose ids along the chain
+    odometry: np.ndarray  # (T, 3) dx, dy, dtheta
+    odometry_cov: np.ndarray  # (T, 3, 3) the file's covariances (Pose2 tangent space)
+    odometry_lines: np.ndarray  # (T,)
+    obs_pose: np.ndarray  # (O,) pose id
+    obs_landmark: np.ndarray  # (O,) landmark id
+    obs_xy: np.ndarray  # (O, 2) body-frame position
+    obs_cov: np.ndarray  # (O, 2, 2)
+    obs_lines: np.ndarray  # (O,)
+
+
+def _fail(msg, path, line):
+    raise DataFormatError(msg, path=path, record=f"line {line}")
+
+
+def _int(text, path, line, what) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        _fail(f"{what} must be an integer, got {text!r}", path, line)
+    return v
+
+
+def read_victoria(path=None) -> VictoriaFile:
+    """Parse and check the file (default: the gtsam wheel's copy)."""
+    path = default_path() if path is None else Path(path)
+    if not path.is_file():
+        raise DataFormatError("missing file (the Victoria Park data of the gtsam wheel)", path=path)
+    text = path.read_text(errors="replace")
+    chain: list[int] = []
+    odo, odo_cov, odo_lines = [], [], []
+    ob_pose, ob_lm, ob_xy, ob_cov, ob_lines = [], [], [], [], []
+    for n, raw in enumerate(text.splitlines(), start=1):
+        s = raw.strip()
+        if not s or s.startswith("#"):
+            continue
+        parts = s.split()
+        tag = parts[0]
+        if tag not in _FIELDS:
+            _fail(f"unknown record {tag[:20]!r} (expected ODOMETRY or LANDMARK)", path, n)
+        if len(parts) != _FIELDS[tag]:
+            _fail(f"expected {_FIELDS[tag]} fields ({_FORMS[tag]}), got {len(parts)}", path, n)
+        a = _int(parts[1], path, n, "pose id")
+        b = _int(parts[2], path, n, "pose id" if tag == "ODOMETRY" else "landmark id")
+        vals = []
+        for p in parts[3:]:
+            try:
+                v = float(p)
+            except ValueError:
+                _fail(f"not a number: {p[:20]!r}", path, n)
+            if not math.isfinite(v):
+                _fail(f"not a finite number: {p!r}", path, n)
+            vals.append(v)
+        if tag == "ODOMETRY":
+            if not chain:
+                chain.append(a)
+            elif a != chain[-1]:
+                _fail(f"odometry from pose {a} does not continue the chain (last pose {chain[-1]})", path, n)
+            if b in chain[-2:] or b == a:
+                _fail(f"odometry to pose {b} goes back along the chain", path, n)
+            c11, c12, c13, c22, c23, c33 = vals[3:]
+            C = np.array([[c11, c12, c13], [c12, c22, c23], [c13, c23, c33]])
+            if np.linalg.eigvalsh(C)[0] <= 0:
+                _fail("odometry covariance not positive definite", path, n)
+            chain.append(b)
+            odo.append(vals[:3])
+            odo_cov.append(C)
+            odo_lines.append(n)
+        else:
+            c11, c12, c22 = vals[2:]
+            C = np.array([[c11, c12], [c12, c22]])
+            if c11 <= 0 or c11 * c22 - c12 * c12 <= 0:
+                _fail("landmark covariance not positive definite", path, n)
+            ob_pose.append(a)
+            ob_lm.append(b)
+            ob_xy.append(vals[:2])
+            ob_cov.append(C)
+            ob_lines.append(n)
+    if not odo:
+        raise DataFormatError("no ODOMETRY lines (not a Victoria Park file?)", path=path)
+    pose_ids = np.asarray(chain, dtype=np.int64)
+    if np.unique(pose_ids).size != pose_ids.size:
+        dup = int(np.flatnonzero(np.bincount(np.unique(pose_ids, return_inverse=True)[1]) > 1)[0])
+        raise DataFormatError(f"the odometry chain visits pose {int(np.unique(pose_ids)[dup])} twice", path=path)
+    known = set(chain)
+    for p, line in zip(ob_pose, ob_lines, strict=True):
+        if p not in known:
+            _fail(f"observation from pose {p}, which is not on the odometry chain", path, line)
+    return VictoriaFile(
+        path=path, pose_ids=pose_ids, odometry=np.asarray(odo, float).reshape(-1, 3),
+        odometry_cov=np.asarray(odo_cov, float).reshape(-1, 3, 3), odometry_lines=np.asarray(odo_lines, np.int64),
+        obs_pose=np.asarray(ob_pose, np.int64), obs_landmark=np.asarray(ob_lm, np.int64),
+        obs_xy=np.asarray(ob_xy, float).reshape(-1, 2), obs_cov=np.asarray(ob_cov, float).reshape(-1, 2, 2),
+        obs_lines=np.asarray(ob_lines, np.int64))
+
+
+def dead_reckoning(vf: VictoriaFile) -> np.ndarray:
+    """The poses (T+1, 3) composed along the chain from pose 0 at the origin."""
+    poses = np.zeros((vf.odometry.shape[0] + 1, 3))
+    for k, u in enumerate(vf.odometry):
+        poses[k + 1] = compose(poses[k], u)
+    return poses
+
+
+def _sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def _window(start, duration, T):
+    for name, v in (("start", start), ("duration", duration)):
+        if v is not None and (isinstance(v, bool) or not isinstance(v, int | np.integer)):
+            raise ConfigError(f"must be an integer number of steps, got {v!r}", field=name)
+    start = 0 if start is None else int(start)
+    if not 0 <= start < T:
+        raise ConfigError(f"must be in 0..{T - 1} (the file has {T} odometry steps), got {start}", field="start")
+    end = T if duration is None else start + int(duration)
+    if duration is not None and int(duration) < 1:
+        raise ConfigError(f"must be at least 1 step, got {duration}", field="duration")
+    if end > T:
+        raise ConfigError(f"start + duration = {end} is beyond the file's {T} odometry steps", field="duration")
+    return start, end
+
+
+def load_victoria(path=None, start: int | None = None, duration: int | None = None,
+                  observation_noise: str = "gtsam", odometry_inflation: float = 1.0) -> Log:
+    """Victoria Park as a log: steps ``start .. start + duration`` (default: the whole run).
+
+    ``odometry_inflation`` multiplies the odometry sigmas (the covariances by its square; default 1,
+    the file's own)."""
+    f = odometry_inflation
+    if isinstance(f, bool) or not isinstance(f, int | float) or not (math.isfinite(f) and f > 0):
+        raise ConfigError(f"must be a positive finite number, got {f!r}", field="odometry_inflation")
+    if observation_noise not in OBSERVATION_NOISE:
+        raise ConfigError(f"must be one of {', '.join(OBSERVATION_NOISE)}, got {observation_noise!r}",
+                          field="observation_noise")
+    vf = read_victoria(path)
+    T_all = vf.odometry.shape[0]
+    a, b = _window(start, duration, T_all)
+    step_of = {int(p): k for k, p in enumerate(vf.pose_ids)}
+    obs_step_all = np.array([step_of[int(p)] for p in vf.obs_pose], dtype=np.int64)
+    keep = (obs_step_all >= a) & (obs_step_all <= b)
+    order = np.flatnonzero(keep)[np.argsort(obs_step_all[keep], kind="stable")]
+    xy = vf.obs_xy[order]
+    rng_ = np.hypot(xy[:, 0], xy[:, 1])
+    bearing = np.arctan2(xy[:, 1], xy[:, 0])
+    u = vf.odometry[a:b]
+    cov = body_to_world(vf.odometry_cov[a:b], u[:, 2])
+    cov = 0.5 * (cov + cov.swapaxes(1, 2)) * float(f) ** 2
+    poses = dead_reckoning(vf)
+
+    if vf.obs_cov.shape[0] == 0:
+        raise DataFormatError("no LANDMARK lines", path=vf.path)
+    c0 = vf.obs_cov[0]
+    distinct = int(np.unique(vf.obs_cov.reshape(-1, 4), axis=0).shape[0])
+    if observation_noise == "gtsam":
+        sigma_r, sigma_b = math.sqrt(c0[0, 0]), math.sqrt(c0[0, 0] / 10.0)
+        how = ("as gtsam.load2D reads this file: a diagonal (bearing, range) noise from the first LANDMARK "
+               "line's c11, sigma_range = sqrt(c11), sigma_bearing = sqrt(c11 / 10)")
+    else:
+        r_med = float(np.median(rng_)) if rng_.size else float(np.median(np.hypot(*vf.obs_xy.T)))
+        ang = np.arctan2(vf.obs_xy[:, 1], vf.obs_xy[:, 0])
+        cs, sn = np.cos(ang), np.sin(ang)
+        radial = cs * cs * vf.obs_cov[:, 0, 0] + 2 * cs * sn * vf.obs_cov[:, 0, 1] + sn * sn * vf.obs_cov[:, 1, 1]
+        across = sn * sn * vf.obs_cov[:, 0, 0] - 2 * cs * sn * vf.obs_cov[:, 0, 1] + cs * cs * vf.obs_cov[:, 1, 1]
+        sigma_r = math.sqrt(float(np.median(radial)))
+        sigma_b = math.sqrt(float(np.median(across))) / r_med
+        how = (f"first-order propagation of the LANDMARK lines' (x, y) covariance to (range, bearing): median "
+               f"variance along the ray, median variance across it / r^2 at the median range {r_med:.3f} m")
+    max_b = float(np.max(np.abs(bearing))) if bearing.size else math.pi / 2
+    ids = np.unique(vf.obs_landmark[order]) if order.size else np.zeros(0, np.int64)
+    noise = {"sigma_r": sigma_r, "sigma_b": sigma_b}
+    header = {
+        "schema": LOG_SCHEMA,
+        "version": LOG_VERSION,
+        "course": "victoria_park",
+        "vehicle": {"model": "se2_increment", "dt": 1.0},
+        "sensor": {"max_range": float(math.ceil(float(rng_.max()) if rng_.size else 1.0)),
+                   "fov": min(2 * math.pi, 2 * math.ceil(max_b * 100) / 100), "observe_every": 1},
+        "regime": {"name": "victoria_park"},
+        "true_noise": dict(noise),
+        "assumed_noise": dict(noise),
+        "seed": None,
+        "generator": {"package": "fastslam-bench", "version": _package_version(), "victoria_loader": LOADER_VERSION},
+        "start_pose": [float(v) for v in poses[a]],
+        "victoria": {
+            "source": str(vf.path), "size": vf.path.stat().st_size, "sha256": _sha256(vf.path),
+            "start": a, "duration": b - a, "pose_ids": [int(vf.pose_ids[a]), int(vf.pose_ids[b])],
+            "file_odometry": int(T_all), "file_observations": int(vf.obs_pose.size),
+            "file_landmarks": int(np.unique(vf.obs_landmark).size),
+            "observations": int(order.size), "landmarks": int(ids.size),
+            "odometry_covariance": ("the file's 3x3 covariance, in gtsam.Pose2's tangent space at the increment "
+                                    "(as gtsam.load2D reads it), as additive noise on (dx, dy, dtheta): "
+                                    "J(dtheta) C J(dtheta)^T, J = blockdiag(R(dtheta), 1)"),
+            "observation_noise": observation_noise,
+            "odometry_inflation": float(f),
+            "observation_conversion": "range = hypot(dx, dy), bearing = atan2(dy, dx); noise " + how,
+            "landmark_covariances_distinct": distinct,
+            "time": "no time stamps in the file: one step per pose, dt = 1 nominal",
+        },
+    }
+    log = Log(
+        header=header,
+        controls=u.copy(),
+        control_cov=cov,
+        obs_step=obs_step_all[order] - a,
+        obs_landmark=vf.obs_landmark[order].copy(),
+        obs_range=rng_,
+        obs_bearing=bearing,
+        landmark_ids=ids.astype(np.int64),
+    )
+    return validate_log(log, vf.path)
+
+
+def _package_version() -> str:
+    from importlib import metadata
+
+    try:
+        return metadata.version("fastslam-bench")
+    except metadata.PackageNotFoundError:  # pragma: no cover
+        return "0+unknown"

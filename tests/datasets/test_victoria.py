@@ -1,0 +1,202 @@
+"""The Victoria Park loader: fixture files written here, and the real file of the gtsam wheel."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from datasets import DataFormatError, load_log, save_log
+from datasets.errors import ConfigError
+from datasets.se2 import body_to_world, compose
+from datasets.victoria import dead_reckoning, load_victoria, read_victoria
+from validation.cli import main
+
+ODO_COV = "0.0001 0 0 4e-06 0 4e-06"
+LM_COV = "0.4 0 0.4"
+
+
+def fixture_text():
+    """Poses 0, 1, 2, 4, 6 (ids 3 and 5 are landmarks, as in the real file), landmarks 3, 5."""
+    return "\n".join([
+        f"ODOMETRY 0 1 1.0 0.0 0.1 {ODO_COV}",
+        f"LANDMARK 1 3 10.0 2.0 {LM_COV}",
+        f"ODOMETRY 1 2 1.5 0.1 -0.2 {ODO_COV}",
+        f"LANDMARK 2 3 9.0 1.0 {LM_COV}",
+        f"LANDMARK 2 5 -3.0 4.0 {LM_COV}",
+        f"LANDMARK 2 5 -3.0 4.0 {LM_COV}",  # repeated lines are kept (gtsam.load2D keeps them)
+        f"ODOMETRY 2 4 0.5 0.0 0.3 {ODO_COV}",
+        "",
+        "# a comment",
+        f"ODOMETRY 4 6 2.0 -0.5 0.0 {ODO_COV}",
+        f"LANDMARK 6 5 1.0 1.0 {LM_COV}",
+    ]) + "\n"
+
+
+@pytest.fixture()
+def vfile(tmp_path):
+    p = tmp_path / "victoria.txt"
+    p.write_text(fixture_text())
+    return p
+
+
+def test_fixture_file_converts(vfile, tmp_path):
+    log = load_victoria(vfile)
+    assert log.n_steps == 4 and log.motion_model.name == "se2_increment" and not log.has_truth
+    np.testing.assert_array_equal(log.obs_step, [1, 2, 2, 2, 4])
+    np.testing.assert_array_equal(log.obs_landmark, [3, 3, 5, 5, 5])
+    np.testing.assert_array_equal(log.landmark_ids, [3, 5])
+    np.testing.assert_allclose(log.obs_range[0], math.hypot(10, 2))
+    np.testing.assert_allclose(log.obs_bearing[2], math.atan2(4, -3))
+    np.testing.assert_allclose(log.controls[1], [1.5, 0.1, -0.2])
+    C = np.diag([1e-4, 4e-6, 4e-6])
+    np.testing.assert_allclose(log.control_cov[1], body_to_world(C, -0.2), rtol=1e-12)
+    h = log.header
+    assert h["assumed_noise"]["sigma_r"] == pytest.approx(math.sqrt(0.4))
+    assert h["assumed_noise"]["sigma_b"] == pytest.approx(math.sqrt(0.04))
+    assert h["victoria"]["file_odometry"] == 4 and h["victoria"]["file_observations"] == 5
+    assert h["start_pose"] == [0.0, 0.0, 0.0] and h["sensor"]["observe_every"] == 1
+    back = load_log(save_log(log, tmp_path / "v.npz"))
+    assert back.sha256 == log.sha256
+
+
+def test_window_keeps_the_frame(vfile):
+    full = load_victoria(vfile)
+    part = load_victoria(vfile, start=2, duration=2)
+    assert part.n_steps == 2
+    p = compose(compose(np.zeros(3), full.controls[0]), full.controls[1])
+    np.testing.assert_allclose(part.start_pose, p, atol=1e-12)
+    np.testing.assert_array_equal(part.obs_step, [0, 0, 0, 2])
+    np.testing.assert_array_equal(part.landmark_ids, [3, 5])
+    for bad in (dict(start=4), dict(start=-1), dict(duration=0), dict(start=1, duration=4), dict(start=1.5)):
+        with pytest.raises(ConfigError):
+            load_victoria(vfile, **bad)
+
+
+def test_propagated_observation_noise(vfile):
+    log = load_victoria(vfile, observation_noise="propagated")
+    r_med = np.median(log.obs_range)
+    assert log.header["assumed_noise"]["sigma_r"] == pytest.approx(math.sqrt(0.4))
+    assert log.header["assumed_noise"]["sigma_b"] == pytest.approx(math.sqrt(0.4) / r_med)
+    with pytest.raises(ConfigError):
+        load_victoria(vfile, observation_noise="magic")
+
+
+@pytest.mark.parametrize("line,lineno,words", [
+    ("SCAN 1 2 3", 2, "unknown record"),
+    (f"ODOMETRY 1 2 1.0 0.0 {ODO_COV}", 2, "expected 12 fields"),
+    (f"ODOMETRY 1 2 1.0 zero 0.1 {ODO_COV}", 2, "not a number"),
+    (f"ODOMETRY 1 2 1.0 nan 0.1 {ODO_COV}", 2, "not a finite"),
+    (f"ODOMETRY 1 2.5 1.0 0.0 0.1 {ODO_COV}", 2, "integer"),
+    (f"ODOMETRY 7 8 1.0 0.0 0.1 {ODO_COV}", 2, "chain"),
+    ("ODOMETRY 1 2 1.0 0.0 0.1 0.0001 0 0 -4e-06 0 4e-06", 2, "positive definite"),
+    (f"LANDMARK 9 3 1.0 1.0 {LM_COV}", 2, "not on the odometry chain"),
+    ("LANDMARK 1 3 1.0 1.0 0.4 0.5 0.4", 2, "positive definite"),
+    ("LANDMARK 1 3 1.0 1.0 0.4 0", 2, "expected 8 fields"),
+])
+def test_malformed_line(tmp_path, line, lineno, words, capsys):
+    p = tmp_path / "bad.txt"
+    p.write_text(f"ODOMETRY 0 1 1.0 0.0 0.1 {ODO_COV}\n{line}\n")
+    with pytest.raises(DataFormatError) as e:
+        load_victoria(p)
+    msg = str(e.value)
+    assert str(p) in msg and f"line {lineno}" in msg and words in msg and "\n" not in msg
+    assert main(["victoria", "--file", str(p), "-o", str(tmp_path / "out.npz")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and str(p) in err[0] and f"line {lineno}" in err[0]
+    assert not (tmp_path / "out.npz").exists()
+
+
+def test_missing_and_empty_file(tmp_path):
+    with pytest.raises(DataFormatError):
+        load_victoria(tmp_path / "nope.txt")
+    (tmp_path / "empty.txt").write_text("# nothing\n")
+    with pytest.raises(DataFormatError, match="no ODOMETRY"):
+        load_victoria(tmp_path / "empty.txt")
+
+
+def test_cli_writes_a_log(vfile, tmp_path, capsys):
+    out = tmp_path / "v.npz"
+    assert main(["victoria", "--file", str(vfile), "-o", str(out), "--odometry-inflation", "2"]) == 0
+    log = load_log(out)
+    np.testing.assert_allclose(log.control_cov, load_victoria(vfile).control_cov * 4)
+    assert "no ground truth" in capsys.readouterr().out
+
+
+# ------------------------------------------------------------------------------ the real file
+
+@pytest.fixture(scope="module")
+def real():
+    gtsam = pytest.importorskip("gtsam")
+    path = gtsam.findExampleDataFile("victoria_park.txt")
+    return gtsam, path
+
+
+def test_real_file_counts(real):
+    log = load_victoria()
+    assert log.n_steps == 6968 and log.obs_step.size == 3640 and log.landmark_ids.size == 151
+    assert log.header["victoria"]["pose_ids"] == [0, 7119]
+
+
+def test_real_file_dead_reckoning_matches_gtsam(real):
+    """The odometry integrated end to end equals GTSAM's own composition of the file's relative poses
+    (gtsam.load2D's initial values), at every pose."""
+    gtsam, path = real
+    vf = read_victoria(path)
+    _, initial = gtsam.load2D(path)
+    ours = dead_reckoning(vf)
+    theirs = np.array([[initial.atPose2(int(p)).x(), initial.atPose2(int(p)).y(), initial.atPose2(int(p)).theta()]
+                       for p in vf.pose_ids])
+    d = ours - theirs
+    d[:, 2] = (d[:, 2] + np.pi) % (2 * np.pi) - np.pi
+    assert np.abs(d).max() < 1e-9
+    # and the log's controls integrated with the motion model from its start pose
+    log = load_victoria(path)
+    p = log.start_pose
+    for u in log.controls:
+        p = log.motion_model.step(p, u)
+    np.testing.assert_allclose(p, theirs[-1], atol=1e-8)
+
+
+def test_real_file_factors_are_gtsams(real):
+    """The smoother's between factors and bearing-range noise equal gtsam.load2D's for this file."""
+    from baselines.smoother import Smoother
+
+    gtsam, path = real
+    log = load_victoria(path, duration=50)
+    prob = Smoother()._problem(log)
+    graph, _ = gtsam.load2D(path)
+    between = [graph.at(i) for i in range(graph.size()) if isinstance(graph.at(i), gtsam.BetweenFactorPose2)][:50]
+    for i, f in enumerate(between):
+        m = f.measured()
+        np.testing.assert_allclose(prob.delta[i], [m.x(), m.y(), m.theta()], atol=1e-12)
+        np.testing.assert_allclose(prob.odo_noise[i].covariance(), f.noiseModel().covariance(), rtol=1e-9,
+                                   atol=1e-15)
+    br = next(graph.at(i) for i in range(graph.size()) if isinstance(graph.at(i), gtsam.BearingRangeFactor2D))
+    np.testing.assert_allclose(prob.rb_noise.covariance(), br.noiseModel().covariance(), rtol=1e-9)
+
+
+def test_estimators_on_a_short_prefix(real):
+    """The first 300 poses: every estimator finishes; the filters report NIS (the first 2000 poses: slow test)."""
+    _run_prefix(300)
+
+
+@pytest.mark.slow
+def test_estimators_on_the_first_2000_poses(real):
+    _run_prefix(2000)
+
+
+def _run_prefix(n):
+    from baselines.ekf_slam import EKFSLAM
+    from baselines.smoother import Smoother
+    from fastslam import FastSLAM1, FastSLAM2
+
+    log = load_victoria(duration=n)
+    ref = Smoother().run(log)
+    assert np.all(np.isfinite(ref.pose_mean)) and np.isfinite(ref.info["chi2_per_dof"])
+    for est in (FastSLAM1(n_particles=100).run(log, np.random.default_rng(1)),
+                FastSLAM2(n_particles=100).run(log, np.random.default_rng(1)), EKFSLAM().run(log)):
+        assert est.pose_mean.shape == ref.pose_mean.shape and np.all(np.isfinite(est.pose_mean))
+        assert est.nis_value.size > 0.5 * log.obs_step.size
+        assert np.isfinite(np.mean(est.nis_value))
