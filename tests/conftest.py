@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import numpy as np
@@ -12,6 +13,35 @@ from datasets import Course, default_course, get_regime, make_regime, simulate
 SHARED = Path(__file__).resolve().parents[1] / ".." / "shared" / "data"
 WEBMAP = SHARED / "courses" / "bailey_webmap.json"
 MRCLAM6 = SHARED / "mrclam" / "MRCLAM_Dataset6"
+
+
+REQUIRE_DATA_ENV = "FASTSLAM_BENCH_REQUIRE_DATA"
+
+
+def require_data() -> bool:
+    """Whether a missing external dataset fails the tests that need it (``FASTSLAM_BENCH_REQUIRE_DATA=1``)."""
+    return os.environ.get(REQUIRE_DATA_ENV, "").strip() not in ("", "0")
+
+
+DATA_FIXTURES = ("webmap_path",)  # fixtures that read external data: their tests are needs_data
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        if any(f in getattr(item, "fixturenames", ()) for f in DATA_FIXTURES):
+            item.add_marker(pytest.mark.needs_data)
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_makereport(item, call):
+    """A ``needs_data`` test that skips (its dataset is missing) fails instead when data are required:
+    a CI that provides the data must never skip these tests silently."""
+    outcome = yield
+    rep = outcome.get_result()
+    if rep.skipped and require_data() and item.get_closest_marker("needs_data") is not None:
+        reason = rep.longrepr[2] if isinstance(rep.longrepr, tuple) else str(rep.longrepr)
+        rep.outcome = "failed"
+        rep.longrepr = f"{REQUIRE_DATA_ENV}=1 and a needs_data test skipped: {reason}"
 
 
 def small_course() -> Course:

@@ -15,6 +15,8 @@ from datasets.mrclam import (
     robust_sigma,
 )
 
+pytestmark = pytest.mark.needs_data
+
 
 @pytest.fixture(scope="module")
 def data6(tools):

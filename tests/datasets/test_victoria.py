@@ -133,12 +133,14 @@ def real():
     return gtsam, path
 
 
+@pytest.mark.needs_data
 def test_real_file_counts(real):
     log = load_victoria()
     assert log.n_steps == 6968 and log.obs_step.size == 3640 and log.landmark_ids.size == 151
     assert log.header["victoria"]["pose_ids"] == [0, 7119]
 
 
+@pytest.mark.needs_data
 def test_real_file_dead_reckoning_matches_gtsam(real):
     """The odometry integrated end to end equals GTSAM's own composition of the file's relative poses
     (gtsam.load2D's initial values), at every pose."""
@@ -159,6 +161,7 @@ def test_real_file_dead_reckoning_matches_gtsam(real):
     np.testing.assert_allclose(p, theirs[-1], atol=1e-8)
 
 
+@pytest.mark.needs_data
 def test_real_file_factors_are_gtsams(real):
     """The smoother's between factors and bearing-range noise equal gtsam.load2D's for this file."""
     from baselines.smoother import Smoother
@@ -177,12 +180,14 @@ def test_real_file_factors_are_gtsams(real):
     np.testing.assert_allclose(prob.rb_noise.covariance(), br.noiseModel().covariance(), rtol=1e-9)
 
 
+@pytest.mark.needs_data
 def test_estimators_on_a_short_prefix(real):
     """The first 300 poses: every estimator finishes; the filters report NIS (the first 2000 poses: slow test)."""
     _run_prefix(300)
 
 
 @pytest.mark.slow
+@pytest.mark.needs_data
 def test_estimators_on_the_first_2000_poses(real):
     _run_prefix(2000)
 

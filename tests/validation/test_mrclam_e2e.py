@@ -27,6 +27,8 @@ ESTIMATORS = {
 }
 SEED = 20261213
 
+pytestmark = pytest.mark.needs_data
+
 
 @pytest.fixture(scope="module")
 def log6(tools):
