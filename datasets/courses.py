@@ -189,10 +189,16 @@ def load_course_mat(path) -> Course:
 
 
 def load_course(name_or_path) -> Course:
-    """A built-in course by name (``default``) or a course file (``.json`` or ``.mat``)."""
+    """A built-in course by name (``default``), a course of the data catalogue by name
+    (``bailey-webmap`` etc., :mod:`datasets.catalog`: the cache or a local copy), or a course file
+    (``.json`` or ``.mat``)."""
     key = str(name_or_path)
     if key in BUILTIN_COURSES:
         return BUILTIN_COURSES[key]()
+    from . import catalog
+
+    if key in catalog.CATALOG and catalog.CATALOG[key].kind == "course" and not Path(key).exists():
+        return load_course(catalog.require(key))
     path = Path(key)
     if not path.exists():
         raise CourseFormatError(

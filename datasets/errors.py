@@ -55,3 +55,7 @@ class DataFormatError(_LocatedError):
 
 class ConfigError(_LocatedError):
     """A configuration (sweep TOML, profile, command-line option) that is wrong."""
+
+
+class DataFetchError(_LocatedError):
+    """A dataset of the catalogue that is unknown, absent, cannot be downloaded or fails its hash check."""

@@ -291,6 +291,18 @@ def _compensate(z: np.ndarray, motion: np.ndarray) -> np.ndarray:
 # ------------------------------------------------------------------------------------ the loader
 
 
+def resolve_data_dir(data_dir) -> Path:
+    """A dataset directory, or a catalogue name (``mrclam-6``; :mod:`datasets.catalog`) resolved to where
+    that dataset is (the cache or a local copy). An existing path always wins."""
+    p = Path(data_dir)
+    if not p.exists():
+        from . import catalog
+
+        if str(data_dir) in catalog.CATALOG and catalog.CATALOG[str(data_dir)].kind == "mrclam":
+            return catalog.require(str(data_dir))
+    return p
+
+
 def _noise_arg(noise, field) -> Noise | None:
     if noise is None or isinstance(noise, Noise):
         return noise
@@ -334,7 +346,7 @@ def load_mrclam(
     estimators is ``assumed_noise`` (default :data:`DATASET6_NOISE`), with any of ``sigma_*``
     replacing single sigmas, then every sigma multiplied by ``inflation``.
     """
-    data_dir = Path(data_dir)
+    data_dir = resolve_data_dir(data_dir)
     robot = _robot_number(robot)
     dt = _positive_finite(dt, "dt")
     if isinstance(observe_every, bool) or not isinstance(observe_every, int | np.integer) or observe_every < 1:

@@ -1,0 +1,48 @@
+"""``fastslam-bench data list|fetch NAME|path NAME``: the catalogue of external datasets."""
+
+from __future__ import annotations
+
+import json
+
+from datasets import catalog
+
+
+def register(sub):
+    p = sub.add_parser("data", help="list, fetch and locate the external datasets (Bailey's maps, MRCLAM, "
+                                    "Victoria Park)",
+                       description="The catalogue of external datasets (datasets/catalog.py): what each is, its "
+                                   "source and citation, whether it is present on this machine and where. "
+                                   "fetch downloads into the user's cache directory and checks sha256 hashes.")
+    s = p.add_subparsers(dest="action", metavar="ACTION")
+    s.required = True
+    ls = s.add_parser("list", help="every known dataset and whether it is present")
+    ls.add_argument("--json", action="store_true", help="print the list as JSON")
+    f = s.add_parser("fetch", help="download, check and unpack a dataset into the cache")
+    f.add_argument("name", help="dataset name (see data list)")
+    f.add_argument("--progress", action="store_true", help="show a progress bar")
+    pa = s.add_parser("path", help="print where a dataset is (exit 2 if absent)")
+    pa.add_argument("name", help="dataset name (see data list)")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    if args.action == "list":
+        rows = [catalog.describe(name) for name in catalog.CATALOG]
+        if args.json:
+            print(json.dumps({"cache": str(catalog.cache_dir()), "datasets": rows}, indent=2))
+            return 0
+        print(f"cache directory: {catalog.cache_dir()}")
+        for r in rows:
+            print(f"{r['name']:15s} {r['status']:8s} {r['title']}")
+            print(f"{'':15s} source {r['source']}; size {r['size']}")
+            print(f"{'':15s} {r['citation']}")
+            if r["path"]:
+                print(f"{'':15s} at {r['path']}")
+            if r["notes"]:
+                print(f"{'':15s} note: {r['notes']}")
+        return 0
+    if args.action == "fetch":
+        print(catalog.fetch(args.name, progress=args.progress))
+        return 0
+    print(catalog.require(args.name))
+    return 0
