@@ -152,7 +152,9 @@ def _build(log: Log, prior_sigma: float, min_sightings: int, floor_sigma: float,
     R = noise.R  # (range, bearing)
     R_br = floor_covariance(R[::-1, ::-1], floor_sigma)  # GTSAM: (bearing, range)
     # a zero range has no bearing (the factor's Jacobian is singular): such observations are not used
-    usable = log.obs_range > MIN_RANGE
+    # false returns (obs_landmark = -1): the smoother has the true association and leaves them out
+    real = ~log.is_clutter
+    usable = (log.obs_range > MIN_RANGE) & real
     obs_lm = np.asarray(log.obs_landmark_index, dtype=np.int64)[usable]
     counts = np.bincount(obs_lm, minlength=len(log.landmark_ids))
     return _Problem(
@@ -162,7 +164,7 @@ def _build(log: Log, prior_sigma: float, min_sightings: int, floor_sigma: float,
         obs_epoch=np.searchsorted(epochs, log.obs_step[usable]),
         obs_lm=obs_lm,
         z=log.obs_z[usable],
-        n_unusable=int((~usable).sum()),
+        n_unusable=int((real & ~usable).sum()),
         used=counts >= min_sightings,
         counts=counts,
         rb_noise=_robust_noise(gtsam.noiseModel.Gaussian.Covariance(R_br), robust, robust_k),

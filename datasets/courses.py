@@ -127,7 +127,24 @@ def default_course() -> Course:
     )
 
 
-BUILTIN_COURSES = {"default": default_course}
+def ambiguous_course() -> Course:
+    """The default course with every landmark doubled: a partner 1-2 m away in a random direction
+    (fixed private seed), 70 landmarks. The nominal sensor's 3-sigma footprint at 20 m is about
+    +-0.3 m in range by +-1 m across (3 deg), so the two of a pair fall into each other's gates: the
+    data association is ambiguous by design (issue 13's ``ambiguous`` regime)."""
+    base = default_course()
+    rng = np.random.default_rng(20261216)
+    n = len(base.landmarks)
+    d = rng.uniform(1.0, 2.0, n)
+    a = rng.uniform(-np.pi, np.pi, n)
+    partner = base.landmarks + np.stack([d * np.cos(a), d * np.sin(a)], axis=1)
+    lm = np.empty((2 * n, 2))
+    lm[0::2], lm[1::2] = base.landmarks, np.round(partner, 3)
+    return Course(name="ambiguous", landmarks=lm, waypoints=base.waypoints.copy(),
+                  source="fastslam-bench built-in (datasets.courses.ambiguous_course)")
+
+
+BUILTIN_COURSES = {"default": default_course, "ambiguous": ambiguous_course}
 
 
 # --------------------------------------------------------------------------------------- loaders

@@ -18,11 +18,11 @@ import numpy as np
 from .angles import wrap_angle
 from .controller import WaypointFollower
 from .courses import Course
-from .logfile import LOG_SCHEMA, LOG_VERSION, Log, validate_log
+from .logfile import CLUTTER, LOG_SCHEMA, LOG_VERSION, Log, validate_log
 from .models import observe
 from .se2 import between
 from .version import package_version
-from .world import Regime, Sensor, Vehicle
+from .world import Regime, Sensor, Vehicle, check_clutter
 
 GENERATOR_VERSION = 1  # bump when the simulator's output for a given seed changes
 
@@ -70,9 +70,18 @@ def simulate(
     seed=None,
     max_steps: int | None = None,
     trajectory: tuple[np.ndarray, np.ndarray] | None = None,
+    clutter: float | None = None,
+    detection_probability: float | None = None,
 ) -> Log:
     """Simulate one trial's log. ``seed`` is recorded in the header (the caller's description of how
     ``rng`` was made: an int, or e.g. ``{"root": 7, "spawn_key": [3]}``).
+
+    ``clutter`` (false returns per scan, Poisson) and ``detection_probability`` default to the
+    regime's. Each visible landmark is measured with probability P; a false return has
+    ``obs_landmark = -1`` and a range and bearing uniform over the field of view (range in
+    [0, max_range), bearing in (-fov/2, fov/2)). Their draws come after the noise's, and only when
+    clutter > 0 or P < 1, so a log without them is the one this seed always gave; with clutter the
+    observations of a scan are in random order (their order must not tell the false returns apart).
 
     ``trajectory``: optionally the result of ``drive(course, loops, vehicle, max_steps)``, which does
     not depend on the noise; a sweep computes it once and reuses it for every trial (same output)."""
@@ -99,6 +108,26 @@ def simulate(
     z_noise = rng.standard_normal(z_true.shape) * np.array([n.sigma_r, n.sigma_b])
     obs_range = z_true[:, 0] + z_noise[:, 0]
     obs_bearing = wrap_angle(z_true[:, 1] + z_noise[:, 1]).reshape(-1)
+    clutter = regime.clutter if clutter is None else clutter
+    pd = regime.detection_probability if detection_probability is None else detection_probability
+    check_clutter(clutter, pd)
+    if pd < 1.0:
+        keep = rng.random(len(obs_step)) < pd
+        obs_step, obs_landmark, obs_range, obs_bearing = (a[keep] for a in (obs_step, obs_landmark, obs_range,
+                                                                            obs_bearing))
+    if clutter > 0.0:
+        scans = np.arange(0, T + 1, sensor.observe_every, dtype=np.int64)
+        counts = rng.poisson(clutter, len(scans))
+        nc = int(counts.sum())
+        c_range = rng.uniform(0.0, sensor.max_range, nc)
+        c_bearing = rng.uniform(-0.5 * sensor.fov, 0.5 * sensor.fov, nc)
+        obs_step = np.concatenate([obs_step, np.repeat(scans, counts)])
+        obs_landmark = np.concatenate([obs_landmark, np.full(nc, CLUTTER, dtype=np.int64)])
+        obs_range = np.concatenate([obs_range, c_range])
+        obs_bearing = np.concatenate([obs_bearing, c_bearing])
+        order = np.lexsort((rng.random(len(obs_step)), obs_step))  # by step, random within a scan
+        obs_step, obs_landmark, obs_range, obs_bearing = (a[order] for a in (obs_step, obs_landmark, obs_range,
+                                                                             obs_bearing))
 
     header = {
         "schema": LOG_SCHEMA,
@@ -112,6 +141,8 @@ def simulate(
         "seed": seed,
         "generator": {"package": "fastslam-bench", "version": package_version(), "simulator": GENERATOR_VERSION},
         "loops": int(loops),
+        "clutter": float(clutter),
+        "detection_probability": float(pd),
     }
     log = Log(
         header=header,

@@ -109,14 +109,25 @@ class Regime:
     sensor_scale: float = 1.0
     inflation: float = 1.0
     meta: dict = field(default_factory=dict, compare=False)
+    clutter: float = 0.0  # false returns per scan (Poisson mean)
+    detection_probability: float = 1.0  # each landmark in view is measured with this probability
+    course: str | None = None  # a built-in course the regime prescribes (``ambiguous``), else the caller's
 
     def header(self) -> dict:
-        return {
+        h = {
             "name": self.name,
             "motion_scale": self.motion_scale,
             "sensor_scale": self.sensor_scale,
             "inflation": self.inflation,
         }
+        # only when set, so that the header of a regime without them is what it always was
+        if self.clutter != 0.0:
+            h["clutter"] = self.clutter
+        if self.detection_probability != 1.0:
+            h["detection_probability"] = self.detection_probability
+        if self.course is not None:
+            h["course"] = self.course
+        return h
 
 
 #: Named regimes: (motion scale, sensor scale) of the nominal noise. Names are part of the interface.
@@ -125,7 +136,25 @@ REGIMES = {
     "high_motion": (3.0, 1.0),
     "very_high_motion": (6.0, 1.0),
     "precise_sensor": (1.0, 0.2),
+    "cluttered": (1.0, 1.0),
+    "ambiguous": (1.0, 1.0),
 }
+#: What the named regimes set beyond the noise scales (issue 13: unknown data association).
+REGIME_WORLD = {
+    "cluttered": {"clutter": 2.0, "detection_probability": 0.9},
+    "ambiguous": {"course": "ambiguous"},
+}
+
+
+def check_clutter(clutter, detection_probability, prefix: str = "") -> None:
+    """ConfigError naming the option for a negative/non-finite clutter rate or P outside (0, 1]."""
+    if isinstance(clutter, bool) or not (isinstance(clutter, int | float) and math.isfinite(clutter)
+                                         and clutter >= 0):
+        raise ConfigError(f"must be a non-negative finite number of false returns per scan, got {clutter!r}",
+                          field=f"{prefix}clutter")
+    pd = detection_probability
+    if isinstance(pd, bool) or not (isinstance(pd, int | float) and 0 < pd <= 1):
+        raise ConfigError(f"must be a probability in (0, 1], got {pd!r}", field=f"{prefix}detection_probability")
 
 
 def make_regime(
@@ -134,8 +163,13 @@ def make_regime(
     inflation: float = 1.0,
     name: str | None = None,
     base: Noise = NOMINAL,
+    clutter: float = 0.0,
+    detection_probability: float = 1.0,
+    course: str | None = None,
 ) -> Regime:
-    """A regime from scale factors of the nominal noise; ``inflation`` scales the assumed sigmas."""
+    """A regime from scale factors of the nominal noise; ``inflation`` scales the assumed sigmas;
+    ``clutter`` (false returns per scan), ``detection_probability`` and ``course`` as in :class:`Regime`."""
+    check_clutter(clutter, detection_probability)
     for key, val in (("motion_scale", motion_scale), ("sensor_scale", sensor_scale), ("inflation", inflation)):
         if not (isinstance(val, int | float) and math.isfinite(val) and val > 0):
             raise ConfigError(f"must be a positive finite number, got {val!r}", field=key)
@@ -145,15 +179,19 @@ def make_regime(
         name = f"motion_x{motion_scale:g}_sensor_x{sensor_scale:g}"
         if inflation != 1.0:
             name += f"_infl_x{inflation:g}"
-    return Regime(name, true, assumed, float(motion_scale), float(sensor_scale), float(inflation))
+    return Regime(name, true, assumed, float(motion_scale), float(sensor_scale), float(inflation),
+                  clutter=float(clutter), detection_probability=float(detection_probability), course=course)
 
 
 def get_regime(name: str, inflation: float = 1.0) -> Regime:
-    """A named regime (``nominal``, ``high_motion``, ``very_high_motion``, ``precise_sensor``)."""
+    """A named regime (``nominal``, ``high_motion``, ``very_high_motion``, ``precise_sensor``;
+    ``cluttered``: nominal noise, 2 false returns per scan, detection probability 0.9; ``ambiguous``:
+    nominal noise on the built-in ``ambiguous`` course, landmarks in pairs 1-2 m apart)."""
     if name not in REGIMES:
         raise ConfigError(f"unknown regime {name!r} (known: {', '.join(REGIMES)})", field="regime")
     m, s = REGIMES[name]
-    return make_regime(m, s, inflation, name=name if inflation == 1.0 else f"{name}_infl_x{inflation:g}")
+    return make_regime(m, s, inflation, name=name if inflation == 1.0 else f"{name}_infl_x{inflation:g}",
+                       **REGIME_WORLD.get(name, {}))
 
 
 def with_assumed(regime: Regime, assumed: Noise) -> Regime:

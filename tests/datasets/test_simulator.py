@@ -20,6 +20,7 @@ from datasets import (
     wrap_angle,
 )
 from datasets.logfile import V1_ARRAYS
+from datasets.world import REGIME_WORLD
 
 # ----------------------------------------------------------------------------------- determinism
 
@@ -99,7 +100,7 @@ def _check_moments(err, sigmas, names, k=3.0):
     return fails
 
 
-@pytest.fixture(scope="module", params=sorted(REGIMES))
+@pytest.fixture(scope="module", params=sorted(set(REGIMES) - set(REGIME_WORLD)))  # the noise regimes
 def long_log(request):
     """Three loops of the default course (~31 000 control steps, ~4 600 observations)."""
     return simulate(default_course(), get_regime(request.param), loops=3, rng=np.random.default_rng(2026),
@@ -146,7 +147,8 @@ def test_assumed_noise_defaults_to_true_and_inflation_scales_it(course_small):
 
 def test_named_regimes_scale_the_nominal_noise():
     nom = get_regime("nominal").true
-    assert set(REGIMES) == {"nominal", "high_motion", "very_high_motion", "precise_sensor"}
+    assert set(REGIMES) == {"nominal", "high_motion", "very_high_motion", "precise_sensor", "cluttered",
+                            "ambiguous"}
     assert nom.sigma_v == pytest.approx(0.3) and nom.sigma_g == pytest.approx(math.radians(3))
     assert nom.sigma_r == pytest.approx(0.1) and nom.sigma_b == pytest.approx(math.radians(1))
     for name, (m, s) in {"high_motion": (3, 1), "very_high_motion": (6, 1), "precise_sensor": (1, 0.2)}.items():
@@ -230,3 +232,67 @@ def test_noise_moments_over_many_seeds_are_standard_normal():
     for name, z in (("means", zs_mean), ("sds", zs_sd)):
         p = stats.kstest(z, "norm").pvalue
         assert p > 1e-3, f"standardised {name} not N(0, 1): KS p = {p:.2e}"
+
+
+# ------------------------------------------------------------------ clutter and missed detections
+
+
+def test_clutter_and_detection_probability(course_small):
+    """Detections thinned with probability P (binomial, 4 SE), false returns Poisson per scan (4 SE)
+    and uniform over the field of view; a log without them is the log this seed always gave."""
+    base = simulate(course_small, get_regime("nominal"), loops=2, rng=np.random.default_rng(5), seed=5)
+    log = simulate(course_small, get_regime("nominal"), loops=2, rng=np.random.default_rng(5), seed=5,
+                   clutter=2.0, detection_probability=0.8)
+    assert log.header["clutter"] == 2.0 and log.header["detection_probability"] == 0.8
+    assert base.header["clutter"] == 0.0 and base.header["detection_probability"] == 1.0
+    np.testing.assert_array_equal(log.controls, base.controls)
+    n = len(base.obs_step)
+    real = ~log.is_clutter
+    assert abs(real.sum() - 0.8 * n) < 4 * math.sqrt(n * 0.8 * 0.2)
+    scans = len(log.scan_steps)
+    nc = int(log.is_clutter.sum())
+    assert abs(nc - 2.0 * scans) < 4 * math.sqrt(2.0 * scans)
+    r, b = log.obs_range[log.is_clutter], log.obs_bearing[log.is_clutter]
+    assert r.min() >= 0 and r.max() < 30.0 and np.abs(b).max() < math.pi / 2
+    assert abs(r.mean() - 15.0) < 4 * 30 / math.sqrt(12 * nc) and abs(b.mean()) < 4 * math.pi / math.sqrt(12 * nc)
+    assert np.all(np.diff(log.obs_step) >= 0)
+    # the detected ones are a subset of the base log's observations, with the same noise
+    key = set(zip(base.obs_step.tolist(), base.obs_landmark.tolist(), base.obs_range.tolist(), strict=True))
+    assert set(zip(log.obs_step[real].tolist(), log.obs_landmark[real].tolist(), log.obs_range[real].tolist(),
+                   strict=True)) <= key
+    # the false returns are not all at the end of their scans
+    last = np.r_[log.obs_step[1:] != log.obs_step[:-1], True]
+    assert (log.is_clutter & ~last).sum() > 0.2 * nc
+
+
+def test_named_association_regimes(course_small):
+    r = get_regime("cluttered")
+    assert (r.clutter, r.detection_probability, r.course) == (2.0, 0.9, None)
+    assert r.true == get_regime("nominal").true
+    a = get_regime("ambiguous")
+    assert a.course == "ambiguous" and a.clutter == 0.0 and a.true == get_regime("nominal").true
+    log = simulate(course_small, r, loops=1, rng=np.random.default_rng(1))
+    assert log.header["regime"]["clutter"] == 2.0 and log.clutter == 2.0 and log.detection_probability == 0.9
+    assert "clutter" not in get_regime("nominal").header()
+
+
+def test_ambiguous_course_pairs_lie_inside_the_sensor_footprint():
+    from datasets import load_course
+    c = load_course("ambiguous")
+    d = default_course()
+    assert len(c.landmarks) == 2 * len(d.landmarks)
+    np.testing.assert_array_equal(c.landmarks[0::2], d.landmarks)
+    gap = np.hypot(*(c.landmarks[1::2] - c.landmarks[0::2]).T)
+    assert gap.min() >= 0.99 and gap.max() <= 2.01
+    # the 3-sigma cross-range footprint of the nominal sensor at 20 m is 3 x 1 deg x 20 m ~ 1.05 m
+    assert gap.min() < 3 * math.radians(1) * 30
+
+
+@pytest.mark.parametrize("kw, field", [({"clutter": -1.0}, "clutter"), ({"detection_probability": 0.0},
+                                        "detection_probability"), ({"detection_probability": 1.5},
+                                                                   "detection_probability")])
+def test_bad_clutter_or_detection_probability(course_small, kw, field):
+    from datasets import ConfigError
+    with pytest.raises(ConfigError) as err:
+        simulate(course_small, get_regime("nominal"), rng=np.random.default_rng(1), **kw)
+    assert err.value.field == field

@@ -186,3 +186,56 @@ def test_sweep_needs_exactly_one_of_file_and_profile(tmp_path, capsys):
     assert main(["sweep", "x.toml", "--profile", "smoke", "-o", str(tmp_path / "o")]) == 2
     assert main(["sweep", "--profile", "nope", "-o", str(tmp_path / "o")]) == 2
     assert "unknown profile 'nope'" in capsys.readouterr().err
+
+
+ASSOC = """
+name = "t13"
+seeds = 1
+[[regimes]]
+name = "cl"
+clutter = 1.5
+detection_probability = 0.95
+[[regimes]]
+name = "ambiguous"
+[[regimes]]
+name = "nominal"
+[[estimators]]
+name = "ekf"
+association = ["known", "nn", "jcbb"]
+"""
+
+
+def test_association_regimes_and_estimators(tmp_path):
+    p = tmp_path / "a.toml"
+    p.write_text(ASSOC)
+    cfg = load_sweep(p)
+    cl, amb, nom = cfg.regimes
+    assert (cl.clutter, cl.detection_probability, cl.course) == (1.5, 0.95, None)
+    assert cl.regime().clutter == 1.5 and amb.regime().course == "ambiguous" and amb.course == "ambiguous"
+    assert nom.as_dict() == {"name": "nominal", "motion_scale": 1.0, "sensor_scale": 1.0, "inflation": 1.0}
+    assert [e.label for e in cfg.estimators] == ["ekf-known", "ekf-nn", "ekf-jcbb"]
+    known = cfg.estimators[0]
+    assert "association" not in known.config  # a known configuration keeps the hash it had
+    assert known.config_hash == config_hash("ekf", {"sensor_noise_scale": 1.0, "motion_noise_scale": 1.0,
+                                                    "composed_prediction": True})
+
+
+@pytest.mark.parametrize("old, new, named", [
+    ("clutter = 1.5", "clutter = -1.0", "regimes[0].clutter"),
+    ("detection_probability = 0.95", "detection_probability = 0.0", "regimes[0].detection_probability"),
+    ('"known", "nn", "jcbb"', '"known", "ml"', "association"),
+])
+def test_bad_association_input_exits_2_naming_the_option(tmp_path, capsys, old, new, named):
+    p = tmp_path / "a.toml"
+    p.write_text(ASSOC.replace(old, new))
+    assert main(["sweep", str(p), "-o", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert named in err and len(err.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize("args, named", [(["--clutter", "-0.5"], "--clutter"),
+                                         (["--detection-probability", "1.5"], "--detection-probability")])
+def test_simulate_bad_clutter_exits_2(tmp_path, capsys, args, named):
+    assert main(["simulate", *args, "-o", str(tmp_path / "x.npz")]) == 2
+    err = capsys.readouterr().err
+    assert named in err and len(err.strip().splitlines()) == 1

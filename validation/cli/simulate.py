@@ -5,13 +5,20 @@ from __future__ import annotations
 import numpy as np
 
 from datasets import get_regime, load_course, save_log, simulate
+from datasets.world import check_clutter
 
 
 def register(sub):
     p = sub.add_parser("simulate", help="simulate a log file from a course, a noise regime and a seed")
-    p.add_argument("--course", default="default", help="built-in course name (default) or a .json/.mat file")
+    p.add_argument("--course", default=None,
+                   help="built-in course name or a .json/.mat file (default: the regime's course, else default)")
     p.add_argument("--regime", default="nominal",
-                   help="nominal, high_motion, very_high_motion or precise_sensor (default: nominal)")
+                   help="nominal, high_motion, very_high_motion, precise_sensor, cluttered or ambiguous "
+                        "(default: nominal)")
+    p.add_argument("--clutter", type=float, default=None, metavar="RATE",
+                   help="false returns per scan (Poisson, uniform over the field of view; default: the regime's, 0)")
+    p.add_argument("--detection-probability", type=float, default=None, metavar="P",
+                   help="probability that a landmark in view is detected, in (0, 1] (default: the regime's, 1)")
     p.add_argument("--inflation", type=float, default=1.0,
                    help="factor on the noise sigmas the estimators are told (default 1: the true noise)")
     p.add_argument("--loops", type=int, default=1, help="loops around the course (default 1)")
@@ -25,10 +32,18 @@ def run(args) -> int:
 
     if args.loops < 1:
         raise ConfigError(f"must be >= 1, got {args.loops}", field="--loops")
-    course = load_course(args.course)
     regime = get_regime(args.regime, inflation=args.inflation)
-    log = simulate(course, regime, loops=args.loops, rng=np.random.default_rng(args.seed), seed=args.seed)
+    for opt, v in (("--clutter", args.clutter), ("--detection-probability", args.detection_probability)):
+        try:
+            check_clutter(0.0 if opt != "--clutter" else v, 1.0 if opt == "--clutter" else v)
+        except ConfigError as e:
+            if v is not None:
+                raise ConfigError(e.detail, field=opt) from None
+    course = load_course(args.course or regime.course or "default")
+    log = simulate(course, regime, loops=args.loops, rng=np.random.default_rng(args.seed), seed=args.seed,
+                   clutter=args.clutter, detection_probability=args.detection_probability)
     save_log(log, args.output)
     print(f"wrote {args.output}: {log.n_steps} steps, {len(log.obs_step)} observations, "
-          f"course {course.name}, regime {regime.name}, seed {args.seed}")
+          f"course {course.name}, regime {regime.name}, seed {args.seed}"
+          + (f", {int(log.is_clutter.sum())} false returns" if log.clutter > 0 else ""))
     return 0

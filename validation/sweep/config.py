@@ -18,13 +18,14 @@ from pathlib import Path
 from datasets import BUILTIN_COURSES, REGIMES, get_regime, load_course, make_regime
 from datasets.errors import BenchError, ConfigError
 from datasets.logfile import canonical_json
+from datasets.world import REGIME_WORLD, check_clutter
 from validation.judge.metrics import DEFAULT_DIVERGENCE_THRESHOLD
 from validation.registry import ESTIMATORS, config_hash, estimator_config, make_estimator
 
 TOP_KEYS = ("name", "description", "course", "loops", "seeds", "root_seed", "divergence_threshold",
             "keep_estimates", "source", "regimes", "estimators")
 SOURCE_KEYS = {"simulated": ("kind",), "mrclam": ("kind", "data", "robots", "start", "duration")}
-REGIME_KEYS = ("name", "motion_scale", "sensor_scale", "inflation")
+REGIME_KEYS = ("name", "motion_scale", "sensor_scale", "inflation", "clutter", "detection_probability")
 ENTRY_KEYS = ("name", "regimes", "label")
 KEEP = ("first", "all", "none")
 _SAFE = re.compile(r"^[A-Za-z0-9_.+=-]+$")
@@ -39,11 +40,23 @@ class RegimeSpec:
     motion_scale: float
     sensor_scale: float
     inflation: float
+    clutter: float = 0.0
+    detection_probability: float = 1.0
+    course: str | None = None  # a built-in course the regime prescribes (the named ``ambiguous``)
 
     def regime(self):
         if self.name in REGIMES and (self.motion_scale, self.sensor_scale) == REGIMES[self.name]:
             return replace(get_regime(self.name, self.inflation), name=self.name)
-        return make_regime(self.motion_scale, self.sensor_scale, self.inflation, name=self.name)
+        return make_regime(self.motion_scale, self.sensor_scale, self.inflation, name=self.name,
+                           clutter=self.clutter, detection_probability=self.detection_probability)
+
+    def as_dict(self) -> dict:
+        """For the sweep's hash: the association fields only when set (older sweeps keep their hash)."""
+        d = dict(self.__dict__)
+        for k, default in (("clutter", 0.0), ("detection_probability", 1.0), ("course", None)):
+            if d[k] == default:
+                del d[k]
+        return d
 
 
 @dataclass(frozen=True)
@@ -108,7 +121,7 @@ class SweepConfig:
         }
         if self.kind == "simulated":
             d["course"] = self.course_info
-            d["regimes"] = [r.__dict__ for r in self.regimes]
+            d["regimes"] = [r.as_dict() for r in self.regimes]
         return d
 
     @property
@@ -193,19 +206,28 @@ def _parse_regimes(doc, path) -> tuple[RegimeSpec, ...]:
             raise _err(f"duplicate regime {name!r}", path, pre + "name")
         seen.add(name)
         inflation = _pos_float(r, "inflation", path, pre, 1.0)
-        inline = "motion_scale" in r or "sensor_scale" in r
+        inline = any(k in r for k in ("motion_scale", "sensor_scale", "clutter", "detection_probability"))
+        world = {}
         if not inline:
             if name not in REGIMES:
                 raise _err(f"unknown regime {name!r} (built-in: {', '.join(REGIMES)}; or give motion_scale / "
-                           f"sensor_scale for an inline regime)", path, pre + "name")
+                           f"sensor_scale / clutter / detection_probability for an inline regime)", path,
+                           pre + "name")
             m, s = REGIMES[name]
+            world = REGIME_WORLD.get(name, {})
         else:
             if name in REGIMES:
                 raise _err(f"{name!r} is a built-in regime name; give the inline regime another name", path,
                            pre + "name")
             m = _pos_float(r, "motion_scale", path, pre, 1.0)
             s = _pos_float(r, "sensor_scale", path, pre, 1.0)
-        out.append(RegimeSpec(name, float(m), float(s), inflation))
+            world = {"clutter": r.get("clutter", 0.0), "detection_probability": r.get("detection_probability", 1.0)}
+            try:
+                check_clutter(world["clutter"], world["detection_probability"])
+            except ConfigError as e:
+                raise _err(e.detail, path, pre + e.field) from None
+            world = {k: float(v) for k, v in world.items()}
+        out.append(RegimeSpec(name, float(m), float(s), inflation, **world))
     return tuple(out)
 
 

@@ -62,7 +62,7 @@ def _row_base(cfg: SweepConfig, task: Task, sweep_hash: str, code: str) -> dict:
         "motion_scale": spec.motion_scale if spec else nan, "sensor_scale": spec.sensor_scale if spec else nan,
         "inflation": spec.inflation if spec else nan, "seed_index": t.seed_index, "root_seed": cfg.root_seed,
         "robot": t.robot, "source": cfg.kind,
-        "course": cfg.course_info.get("name") if cfg.kind == "simulated" else "mrclam",
+        "course": (spec.course or cfg.course_info.get("name")) if cfg.kind == "simulated" else "mrclam",
         "loops": cfg.loops if cfg.kind == "simulated" else None,
         "estimator": e.name, "label": e.label, "params": canonical_json(e.config),
         "n_particles": e.config.get("n_particles"), "weighting": e.config.get("weighting"),
@@ -104,7 +104,9 @@ def _log_job(cfg: SweepConfig, store: Store, log_id: str, trial) -> LogJob:
     if cfg.kind == "mrclam":
         return LogJob(**common, data=cfg.source["data"], robot=trial.robot, start=cfg.source["start"],
                       duration=cfg.source["duration"])
-    return LogJob(**common, course=cfg.course, course_digest=cfg.course_info.get("digest"), regime=trial.spec,
+    own = trial.spec.course  # a regime that prescribes its (built-in) course
+    return LogJob(**common, course=own or cfg.course, course_digest=None if own else cfg.course_info.get("digest"),
+                  regime=trial.spec,
                   loops=cfg.loops, seed=log_seed(cfg.root_seed, trial.index))
 
 
