@@ -32,9 +32,11 @@ from datasets import Estimate, Log, wrap_angle
 from datasets.errors import ConfigError
 from datasets.se2 import integrate_segments
 
+from .maps import ParticleMaps
 from .resampling import RESAMPLERS, get_resampler
 
 LOG2PI = math.log(2.0 * math.pi)
+FANOUT = 16  # children per node of the particle maps' tree (chosen by benchmarks/bench_map_scaling.py)
 
 
 def check_common(cfg) -> None:
@@ -137,19 +139,17 @@ def gauss_loglik(vr, vb, s00, s01, s11):
     return -0.5 * (quad + np.log(det)) - LOG2PI, i00, i01, i11
 
 
-def landmark_update(pose, lm_mean, lm_cov, j, z, R):
-    """EKF update of landmark j in every particle from the particle's pose (in place, Joseph form).
+def ekf_update(x, y, phi, L, zr, zb, R, out):
+    """EKF update (Joseph form) of landmark EKFs ``L`` (..., 5) from poses (x, y, phi), broadcast
+    against L[..., 0], by the measurements (zr, zb); the new EKFs are written to ``out`` (..., 5).
 
-    Returns (loglik (M,), vr, vb, s00, s01, s11): log N(innovation; 0, S) with
-    S = H_l P H_l^T + R at the particle's pose, and the innovation and S themselves.
-    """
-    x, y, phi = pose[:, 0], pose[:, 1], pose[:, 2]
-    mx, my = lm_mean[:, j, 0], lm_mean[:, j, 1]
-    P = lm_cov[:, j]
-    p00, p01, p11 = P[:, 0], P[:, 1], P[:, 2]
+    Returns (loglik, vr, vb, s00, s01, s11): log N(innovation; 0, S) with S = H_l P H_l^T + R at the
+    particle's pose, and the innovation and S themselves."""
+    mx, my = L[..., 0], L[..., 1]
+    p00, p01, p11 = L[..., 2], L[..., 3], L[..., 4]
     d, bearing, a, b, c, e = predict_observation(x, y, phi, mx, my)
-    vr = z[0] - d
-    vb = wrap_angle(z[1] - bearing)
+    vr = zr - d
+    vb = wrap_angle(zb - bearing)
     s00, s01, s11, t00, t01, t10, t11 = innovation_cov(a, b, c, e, p00, p01, p11, R)
     ll, i00, i01, i11 = gauss_loglik(vr, vb, s00, s01, s11)
     # gain K = P H^T S^-1
@@ -157,8 +157,8 @@ def landmark_update(pose, lm_mean, lm_cov, j, z, R):
     k01 = t00 * i01 + t01 * i11
     k10 = t10 * i00 + t11 * i01
     k11 = t10 * i01 + t11 * i11
-    new_mx = mx + k00 * vr + k01 * vb
-    new_my = my + k10 * vr + k11 * vb
+    out[..., 0] = mx + k00 * vr + k01 * vb
+    out[..., 1] = my + k10 * vr + k11 * vb
     # Joseph form: A P A^T + K R K^T with A = I - K H
     a00 = 1.0 - (k00 * a + k01 * c)
     a01 = -(k00 * b + k01 * e)
@@ -173,26 +173,21 @@ def landmark_update(pose, lm_mean, lm_cov, j, z, R):
     kr01 = k00 * r01 + k01 * r11
     kr10 = k10 * r00 + k11 * r01
     kr11 = k10 * r01 + k11 * r11
-    n00 = ap00 * a00 + ap01 * a01 + kr00 * k00 + kr01 * k01
-    n01 = ap00 * a10 + ap01 * a11 + kr00 * k10 + kr01 * k11
-    n11 = ap10 * a10 + ap11 * a11 + kr10 * k10 + kr11 * k11
-    lm_mean[:, j, 0] = new_mx
-    lm_mean[:, j, 1] = new_my
-    P[:, 0] = n00
-    P[:, 1] = n01
-    P[:, 2] = n11
+    out[..., 2] = ap00 * a00 + ap01 * a01 + kr00 * k00 + kr01 * k01
+    out[..., 3] = ap00 * a10 + ap01 * a11 + kr00 * k10 + kr01 * k11
+    out[..., 4] = ap10 * a10 + ap11 * a11 + kr10 * k10 + kr11 * k11
     return ll, vr, vb, s00, s01, s11
 
 
-def landmark_init(pose, lm_mean, lm_cov, j, z, R) -> None:
-    """Initialise landmark j in every particle: m = inverse_observe(pose, z), P = G_z R G_z^T."""
-    x, y, phi = pose[:, 0], pose[:, 1], pose[:, 2]
-    r = z[0]
-    ang = phi + z[1]
+def ekf_init(x, y, phi, zr, zb, R, out) -> None:
+    """New landmark EKFs from poses and measurements, written to ``out`` (..., 5):
+    m = inverse_observe(pose, z), P = G_z R G_z^T."""
+    r = zr
+    ang = phi + zb
     c = np.cos(ang)
     s = np.sin(ang)
-    lm_mean[:, j, 0] = x + r * c
-    lm_mean[:, j, 1] = y + r * s
+    out[..., 0] = x + r * c
+    out[..., 1] = y + r * s
     # G_z = [[c, -r s], [s, r c]]
     r00, r01, r11 = R[0, 0], R[0, 1], R[1, 1]
     rs = r * s
@@ -201,9 +196,28 @@ def landmark_init(pose, lm_mean, lm_cov, j, z, R) -> None:
     g01 = c * r01 - rs * r11
     g10 = s * r00 + rc * r01
     g11 = s * r01 + rc * r11
-    lm_cov[:, j, 0] = g00 * c - g01 * rs
-    lm_cov[:, j, 1] = g00 * s + g01 * rc
-    lm_cov[:, j, 2] = g10 * s + g11 * rc
+    out[..., 2] = g00 * c - g01 * rs
+    out[..., 3] = g00 * s + g01 * rc
+    out[..., 4] = g10 * s + g11 * rc
+
+
+def distinct_runs(keys) -> list[tuple[int, int]]:
+    """Split a scan's landmark keys into consecutive runs without repeats: [(start, stop), ...].
+
+    Observations within a run touch distinct landmarks, so they can be processed at once; a repeat
+    starts a new run (it must see the earlier observation's update)."""
+    keys = np.asarray(keys)
+    n = keys.size
+    if n <= 1 or np.unique(keys).size == n:
+        return [(0, n)]
+    runs, start, held = [], 0, set()
+    for i, k in enumerate(keys.tolist()):
+        if k in held:
+            runs.append((start, i))
+            start, held = i, set()
+        held.add(k)
+    runs.append((start, n))
+    return runs
 
 
 def mixture_nis(w, vr, vb, s00, s01, s11) -> float:
@@ -260,20 +274,30 @@ def pose_moments(w, pose, pose_cov=None):
     return mean, cov
 
 
-def map_moments(w, lm_mean, lm_cov, seen):
-    """Weighted mixture moments of each seen landmark: (index (L,), mean (L, 2), cov (L, 2, 2))."""
-    idx = np.flatnonzero(seen)
-    mu = lm_mean[:, idx]  # (M, L, 2)
-    pc = lm_cov[:, idx]  # (M, L, 3)
-    mean = np.tensordot(w, mu, axes=1)  # (L, 2)
-    dev = mu - mean
-    packed = np.tensordot(w, pc, axes=1)  # (L, 3)
-    cov = np.empty((idx.size, 2, 2))
-    cov[:, 0, 0] = packed[:, 0] + np.tensordot(w, dev[..., 0] ** 2, axes=1)
-    cov[:, 0, 1] = packed[:, 1] + np.tensordot(w, dev[..., 0] * dev[..., 1], axes=1)
-    cov[:, 1, 0] = cov[:, 0, 1]
-    cov[:, 1, 1] = packed[:, 2] + np.tensordot(w, dev[..., 1] ** 2, axes=1)
-    return idx, mean, cov
+def map_moments(w, maps, budget: int = 1 << 22):
+    """Weighted mixture moments of each landmark the particles hold: (keys (L,), mean (L, 2),
+    cov (L, 2, 2)). Landmarks are gathered from the maps in blocks of about ``budget`` floats
+    (all at once for small maps)."""
+    keys = maps.keys_held()
+    M = w.size
+    step = max(1, budget // (M * 5))
+    mean = np.empty((keys.size, 2))
+    cov = np.empty((keys.size, 2, 2))
+    for a in range(0, keys.size, step):
+        kb = keys[a:a + step]
+        vals = maps.ekf[maps.lookup(kb).T]  # (M, L, 5)
+        mu = vals[..., :2]
+        pc = vals[..., 2:]
+        m = np.tensordot(w, mu, axes=1)  # (L, 2)
+        dev = mu - m
+        packed = np.tensordot(w, pc, axes=1)  # (L, 3)
+        c = cov[a:a + step]
+        c[:, 0, 0] = packed[:, 0] + np.tensordot(w, dev[..., 0] ** 2, axes=1)
+        c[:, 0, 1] = packed[:, 1] + np.tensordot(w, dev[..., 0] * dev[..., 1], axes=1)
+        c[:, 1, 0] = c[:, 0, 1]
+        c[:, 1, 1] = packed[:, 2] + np.tensordot(w, dev[..., 1] ** 2, axes=1)
+        mean[a:a + step] = m
+    return keys, mean, cov
 
 
 # -------------------------------------------------------------------------------- the run harness
@@ -304,9 +328,7 @@ class ParticleFilterRun:
         self.motion_rng, self.resample_rng = rng.spawn(2)
         self.resampler = get_resampler(cfg.resampler)
         self.pose = np.tile(np.asarray(log.start_pose, dtype=float), (M, 1))
-        self.lm_mean = np.zeros((M, N, 2))
-        self.lm_cov = np.zeros((M, N, 3))
-        self.seen = np.zeros(N, dtype=bool)
+        self.maps = ParticleMaps(M, capacity=N, fanout=FANOUT)
         self.logw = np.full(M, -math.log(M))
         self.w = np.full(M, 1.0 / M)
         self.nis_step: list[int] = []
@@ -331,6 +353,36 @@ class ParticleFilterRun:
         """Copy any filter-specific per-particle state by ``idx``."""
 
     # -------------------------------------------------------------------------------------------
+    def update_landmarks(self, pose, keys, z, prepared=None):
+        """EKF-update (or initialise, where not held) the distinct landmarks ``keys`` (K,) in every
+        particle from ``pose`` (M, 3) with measurements ``z`` (K, 2), all at once.
+
+        ``prepared``: the result of ``self.maps.prepare(keys)`` if already taken (nothing written
+        since). Returns (known (K,) bool, (ll, vr, vb, s00, s01, s11)), the arrays (Ku, M) for the
+        Ku known landmarks in order (see :func:`ekf_update`). With known data association every
+        particle holds the same landmarks, so ``known`` is read off particle 0."""
+        R, maps = self.R, self.maps
+        slot, ent = maps.prepare(keys) if prepared is None else prepared  # (K, M)
+        known = ent[:, 0] != 0
+        x, y, phi = pose[:, 0], pose[:, 1], pose[:, 2]
+        new = np.empty(ent.shape + (5,))
+        zr, zb = z[:, 0:1], z[:, 1:2]
+        res = (None,) * 6
+        if known.all():
+            res = ekf_update(x, y, phi, maps.ekf[ent], zr, zb, R, new)
+        elif not known.any():
+            ekf_init(x, y, phi, zr, zb, R, new)
+        else:
+            cu, ci = np.flatnonzero(known), np.flatnonzero(~known)
+            upd = np.empty((cu.size,) + new.shape[1:])
+            ini = np.empty((ci.size,) + new.shape[1:])
+            res = ekf_update(x, y, phi, maps.ekf[ent[cu]], zr[cu], zb[cu], R, upd)
+            ekf_init(x, y, phi, zr[ci], zb[ci], R, ini)
+            new[cu] = upd
+            new[ci] = ini
+        maps.store(slot, ent, new)
+        return known, res
+
     def current_weights(self) -> np.ndarray:
         lw = self.logw
         w = np.exp(lw - lw.max())
@@ -344,8 +396,7 @@ class ParticleFilterRun:
     def resample(self) -> None:
         idx = self.resampler(self.w, self.resample_rng)
         self.pose = self.pose[idx]
-        self.lm_mean = self.lm_mean[idx]
-        self.lm_cov = self.lm_cov[idx]
+        self.maps.resample(idx)
         self.resample_extra(idx)
         self.logw.fill(-math.log(self.M))
         self.w = np.full(self.M, 1.0 / self.M)
@@ -385,7 +436,8 @@ class ParticleFilterRun:
                 self.resample()
             if i + 1 < K:
                 self.propagate(k, int(epochs[i + 1]))
-        idx, lmean, lcov = map_moments(self.w, self.lm_mean, self.lm_cov, self.seen)
+        self.loop_wall_s = time.perf_counter() - t0
+        idx, lmean, lcov = map_moments(self.w, self.maps)
         wall = time.perf_counter() - t0
         return Estimate(
             estimator=self.name,

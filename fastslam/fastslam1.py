@@ -32,8 +32,7 @@ from .core import (
     ParticleFilterRun,
     block_rows,
     check_common,
-    landmark_init,
-    landmark_update,
+    distinct_runs,
 )
 
 
@@ -65,16 +64,23 @@ class _FS1Run(ParticleFilterRun):
         self.cache = {}
 
     def scan(self, k, lm_idx, z):
-        seen, R = self.seen, self.R
-        for j, zj in zip(lm_idx.tolist(), z, strict=True):
-            if seen[j]:
-                ll, vr, vb, s00, s01, s11 = landmark_update(self.pose, self.lm_mean, self.lm_cov, j, zj, R)
-                self.record_nis(k, vr, vb, s00, s01, s11)
-                self.logw += ll
+        if lm_idx.size == 0:
+            return
+        for a, b in distinct_runs(lm_idx):
+            self._scan_run(k, lm_idx[a:b], z[a:b])
+
+    def _scan_run(self, k, keys, z):
+        """Observations of distinct landmarks: all updated (or initialised) at once, in every
+        particle; weights and NIS then accumulated observation by observation in log order."""
+        known, (ll, vr, vb, s00, s01, s11) = self.update_landmarks(self.pose, keys, z)
+        u = 0
+        for kn in known.tolist():
+            if kn:
+                self.record_nis(k, vr[u], vb[u], s00[u], s01[u], s11[u])
+                self.logw += ll[u]
                 self.n_updates += 1
+                u += 1
             else:
-                landmark_init(self.pose, self.lm_mean, self.lm_cov, j, zj, R)
-                seen[j] = True
                 self.n_inits += 1
 
     def propagate(self, k0, k1):

@@ -56,10 +56,9 @@ from .core import (
     ParticleFilterRun,
     block_rows,
     check_common,
+    distinct_runs,
     gauss_loglik,
     innovation_cov,
-    landmark_init,
-    landmark_update,
     predict_observation,
     relative_segments,
 )
@@ -249,24 +248,29 @@ class _FS2Run(ParticleFilterRun):
 
     # ---------------------------------------------------------------------------------- scan
     def scan(self, k, lm_idx, z):
-        cfg, R, seen = self.cfg, self.R, self.seen
-        lm_list = lm_idx.tolist()
-        known = [seen[j] for j in lm_list]
+        cfg, R, maps = self.cfg, self.R, self.maps
+        runs = distinct_runs(lm_idx)
+        # the proposal reads the landmarks as they were before the scan; with no repeated landmark
+        # in the scan the same paths serve the updates (prepared now, nothing written in between)
+        prepared = maps.prepare(lm_idx) if lm_idx.size and len(runs) == 1 else None
+        ent = prepared[1] if prepared is not None else maps.lookup(lm_idx)  # (K, M)
+        lm0 = maps.ekf[ent]
+        known = (ent[:, 0] != 0).tolist()
         Pv = self.Pv  # symmetric: propagate() keeps it so
         xv = self.pose.copy()
         ratio = cfg.weighting == "ratio" or not cfg.proposal
         if ratio and cfg.proposal:
             xv0 = xv.copy()
             Pv0 = Pv.copy()
-        for j, zj, kn in zip(lm_list, z, known, strict=True):
+        for col, (zj, kn) in enumerate(zip(z, known, strict=True)):
             if not kn:
                 continue
             x, y, phi = xv[:, 0], xv[:, 1], xv[:, 2]
-            P = self.lm_cov[:, j]
-            d, bearing, a, b, c, e = predict_observation(x, y, phi, self.lm_mean[:, j, 0], self.lm_mean[:, j, 1])
+            Lj = lm0[col]
+            d, bearing, a, b, c, e = predict_observation(x, y, phi, Lj[:, 0], Lj[:, 1])
             vr = zj[0] - d
             vb = wrap_angle(zj[1] - bearing)
-            f00, f01, f11 = innovation_cov(a, b, c, e, P[:, 0], P[:, 1], P[:, 2], R)[:3]
+            f00, f01, f11 = innovation_cov(a, b, c, e, Lj[:, 2], Lj[:, 3], Lj[:, 4], R)[:3]
             # u0 = P_v h0^T, u1 = P_v h1^T with h0 = (-a, -b, 0), h1 = (-c, -e, -1)
             u0 = -(Pv[:, :, 0] * a[:, None] + Pv[:, :, 1] * b[:, None])
             u1 = -(Pv[:, :, 0] * c[:, None] + Pv[:, :, 1] * e[:, None] + Pv[:, :, 2])
@@ -304,16 +308,19 @@ class _FS2Run(ParticleFilterRun):
         xs[:, 2] = wrap_angle(xv[:, 2] + l20 * e0 + l21 * e1 + l22 * e2)
         self.pose = xs
         like = np.zeros(self.M) if ratio else None
-        for j, zj, kn in zip(lm_list, z, known, strict=True):
-            if seen[j]:
-                ll = landmark_update(xs, self.lm_mean, self.lm_cov, j, zj, R)[0]
-                self.n_updates += 1
-                if ratio and kn:
-                    like += ll
-            else:
-                landmark_init(xs, self.lm_mean, self.lm_cov, j, zj, R)
-                seen[j] = True
-                self.n_inits += 1
+        for a, b in runs:
+            if a == b:
+                continue
+            kn_now, res = self.update_landmarks(xs, lm_idx[a:b], z[a:b], prepared)
+            u = 0
+            for col, held in enumerate(kn_now.tolist(), start=a):
+                if held:
+                    self.n_updates += 1
+                    if ratio and known[col]:
+                        like += res[0][u]
+                    u += 1
+                else:
+                    self.n_inits += 1
         if ratio:
             self.logw += like
             if cfg.proposal:

@@ -110,8 +110,7 @@ def test_fastslam1_diverges_more_often_under_very_high_motion():
     assert div1 > div2, (div1, div2)
 
 
-def _check_psd_packed(lm_cov, seen):
-    c = lm_cov[:, seen]
+def _check_psd_packed(c):
     det = c[..., 0] * c[..., 2] - c[..., 1] ** 2
     scale = np.maximum(c[..., 0] * c[..., 2], 1e-300)
     assert np.all(c[..., 0] > 0) and np.all(c[..., 2] > 0)
@@ -136,6 +135,8 @@ def test_long_run_stays_finite_and_psd(kind):
         np.testing.assert_allclose(C, C.swapaxes(1, 2), atol=1e-12)
         ev = np.linalg.eigvalsh(C)
         assert np.all(ev >= -1e-9 * np.maximum(ev.max(axis=1, keepdims=True), 1e-300))
-    assert np.all(np.isfinite(run.lm_mean)) and np.all(np.isfinite(run.pose))
-    _check_psd_packed(run.lm_cov, run.seen)
+    vals, held = run.maps.get(run.maps.keys_held())  # every particle's landmark EKFs (K, M, 5)
+    assert held.all()
+    assert np.all(np.isfinite(vals)) and np.all(np.isfinite(run.pose))
+    _check_psd_packed(vals[..., 2:])
     assert np.all(est.nis_value >= 0)
