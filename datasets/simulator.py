@@ -26,8 +26,11 @@ from .world import Regime, Sensor, Vehicle
 GENERATOR_VERSION = 1  # bump when the simulator's output for a given seed changes
 
 
-def drive(course: Course, loops: int, vehicle: Vehicle, max_steps: int | None = None):
-    """Noise-free drive around the course: (true_controls (T, 2), true_poses (T+1, 3))."""
+def drive(course: Course, loops: int, vehicle: Vehicle, max_steps: int | None = None, truncate: bool = False):
+    """Noise-free drive around the course: (true_controls (T, 2), true_poses (T+1, 3)).
+
+    With ``truncate`` the drive simply ends after ``max_steps`` control steps, course finished or
+    not (the first part of a long course); otherwise an unfinished course is an error."""
     model = vehicle.motion_model()
     follower = WaypointFollower(course.route(), loops, vehicle.max_steer, vehicle.steer_rate, vehicle.dt,
                                 vehicle.at_waypoint)
@@ -47,6 +50,8 @@ def drive(course: Course, loops: int, vehicle: Vehicle, max_steps: int | None = 
         controls.append(u)
         poses.append(pose)
     else:
+        if truncate:
+            return np.asarray(controls, dtype=float).reshape(-1, 2), np.asarray(poses, dtype=float)
         raise RuntimeError(f"vehicle did not finish {loops} loop(s) of course {course.name!r} in {max_steps} steps")
     return np.asarray(controls, dtype=float).reshape(-1, 2), np.asarray(poses, dtype=float)
 
@@ -69,17 +74,23 @@ def simulate(
     seed=None,
     max_steps: int | None = None,
     trajectory: tuple[np.ndarray, np.ndarray] | None = None,
+    truncate: bool = False,
 ) -> Log:
     """Simulate one trial's log. ``seed`` is recorded in the header (the caller's description of how
     ``rng`` was made: an int, or e.g. ``{"root": 7, "spawn_key": [3]}``).
 
     ``trajectory``: optionally the result of ``drive(course, loops, vehicle, max_steps)``, which does
-    not depend on the noise; a sweep computes it once and reuses it for every trial (same output)."""
+    not depend on the noise; a sweep computes it once and reuses it for every trial (same output).
+    ``truncate``: the log covers only the first ``max_steps`` control steps of the course (the
+    map-scaling benchmark's long courses); the header then records ``"truncated_steps"``."""
     if not isinstance(rng, np.random.Generator):
         raise TypeError("simulate needs a numpy.random.Generator (rng=np.random.default_rng(seed))")
     vehicle = vehicle or Vehicle()
     sensor = sensor or Sensor()
-    true_controls, true_poses = drive(course, loops, vehicle, max_steps) if trajectory is None else trajectory
+    if trajectory is None:
+        true_controls, true_poses = drive(course, loops, vehicle, max_steps, truncate=truncate)
+    else:
+        true_controls, true_poses = trajectory
     T = len(true_controls)
 
     steps, lms, zs = [], [], []
@@ -112,6 +123,8 @@ def simulate(
         "generator": {"package": "fastslam-bench", "version": package_version(), "simulator": GENERATOR_VERSION},
         "loops": int(loops),
     }
+    if truncate:
+        header["truncated_steps"] = int(max_steps)
     log = Log(
         header=header,
         controls=controls,

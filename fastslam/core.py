@@ -274,7 +274,7 @@ def pose_moments(w, pose, pose_cov=None):
     return mean, cov
 
 
-def map_moments(w, maps, budget: int = 1 << 22):
+def map_moments(w, maps, budget: int = 1 << 20):
     """Weighted mixture moments of each landmark the particles hold: (keys (L,), mean (L, 2),
     cov (L, 2, 2)). Landmarks are gathered from the maps in blocks of about ``budget`` floats
     (all at once for small maps)."""
@@ -402,8 +402,13 @@ class ParticleFilterRun:
         self.w = np.full(self.M, 1.0 / self.M)
         self.n_resamples += 1
 
+    def map_estimate(self):
+        """(keys (L,), mean (L, 2), cov (L, 2, 2)) of the landmarks held, weighted mixture moments."""
+        return map_moments(self.w, self.maps)
+
     def execute(self) -> Estimate:
         t0 = time.perf_counter()
+        c0 = time.process_time()
         log, cfg, M = self.log, self.cfg, self.M
         epochs = np.asarray(log.epochs, dtype=np.int64)
         oe = log.observe_every
@@ -436,8 +441,9 @@ class ParticleFilterRun:
                 self.resample()
             if i + 1 < K:
                 self.propagate(k, int(epochs[i + 1]))
-        self.loop_wall_s = time.perf_counter() - t0
-        idx, lmean, lcov = map_moments(self.w, self.maps)
+        self.loop_wall_s = time.perf_counter() - t0  # the step loop alone (benchmarks/bench_map_scaling.py)
+        self.loop_cpu_s = time.process_time() - c0
+        idx, lmean, lcov = self.map_estimate()
         wall = time.perf_counter() - t0
         return Estimate(
             estimator=self.name,

@@ -1,0 +1,125 @@
+"""Per-step cost and memory of FastSLAM 1.0 / 2.0 as the map grows, at a fixed local landmark density.
+
+    python benchmarks/bench_map_scaling.py [--steps 8000] [--particles 100 1000]
+        [--courses lawnmower:4:600 lawnmower:12:2400 lawnmower:40:8500] [--json out.json]
+
+Courses: the built-in lawnmower courses (:func:`datasets.courses.lawnmower_course`), whose landmark
+field has the same local density whatever its size (about 5 landmarks in view at every scan), with
+262, 2,411 and 25,460 landmarks by default. A full run of the large course would be 4.6 million
+control steps, so each run covers the first ``--steps`` control steps of its course (nominal noise,
+seed 1; the simulator's ``truncate`` option), with the map pre-seeded: before the run, every
+particle holds all N landmarks of the course (mean = true position + N(0, 0.5 m) per axis, covariance
+0.25 m^2 I; one EKF per landmark, shared by all particles, as after the particles of a long run have
+coalesced on the landmarks seen long ago). The scans then update landmarks of a full-size map, which
+is the steady state whose per-step cost should not grow with N.
+
+Reported per (course, algorithm, M): CPU microseconds per control step of the filter's step loop
+(``ParticleFilterRun.loop_cpu_s`` / steps: scans, resampling, motion and the per-epoch moments;
+the final map moments, O(M N) once per run, are left out; process CPU time, since the machine is
+shared), the best of ``--repeat`` runs; the peak
+traced memory of one more run under :mod:`tracemalloc` (pre-seeding included); the distinct landmark
+EKFs alive at the end of that run and the most seen at any collection of the map pools; and the
+dense representation's M x N x 5 floats for comparison. Printed as a Markdown table.
+
+If the run object has the dense arrays of the implementation before the map tree (``lm_mean``,
+``lm_cov``, ``seen``), the script pre-seeds those instead, so the same script measures an older
+checkout.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+import tracemalloc
+from pathlib import Path
+
+import numpy as np
+
+from datasets import get_regime, load_course, simulate
+from fastslam.fastslam1 import FastSLAM1, _FS1Run
+from fastslam.fastslam2 import FastSLAM2, _FS2Run
+
+COURSES = ("lawnmower:4:600", "lawnmower:12:2400", "lawnmower:40:8500")
+ALGOS = {"fastslam1": (FastSLAM1, _FS1Run), "fastslam2": (FastSLAM2, _FS2Run)}
+
+
+def make_log(spec: str, steps: int):
+    course = load_course(spec)
+    return simulate(course, get_regime("nominal"), loops=1, rng=np.random.default_rng(1), seed=1,
+                    max_steps=steps, truncate=True)
+
+
+def seeded_run(algo, M, log):
+    cfg_cls, run_cls = ALGOS[algo]
+    run = run_cls(cfg_cls(n_particles=M), log, np.random.default_rng(0))
+    N = log.landmarks.shape[0]
+    g = np.random.default_rng(99)
+    vals = np.empty((N, 5))
+    vals[:, :2] = log.landmarks + g.normal(0.0, 0.5, (N, 2))
+    vals[:, 2:] = (0.25, 0.0, 0.25)
+    if hasattr(run, "maps"):
+        run.maps.assign_shared(np.arange(N), vals)
+    else:  # the dense implementation of an older checkout
+        run.lm_mean[:] = vals[None, :, :2]
+        run.lm_cov[:] = vals[None, :, 2:]
+        run.seen[:] = True
+    return run
+
+
+def measure(algo, M, log, repeat):
+    best = None
+    for _ in range(repeat):
+        run = seeded_run(algo, M, log)
+        t0 = time.process_time()
+        run.execute()
+        wall = getattr(run, "loop_cpu_s", time.process_time() - t0)
+        best = wall if best is None else min(best, wall)
+        if wall > 30.0:
+            break
+    tracemalloc.start()
+    run = seeded_run(algo, M, log)
+    run.execute()
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    stats = run.maps.stats() if hasattr(run, "maps") else {}
+    return best, peak, stats
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--steps", type=int, default=8000, help="control steps per run (default 8000)")
+    ap.add_argument("--particles", type=int, nargs="+", default=[100, 1000])
+    ap.add_argument("--courses", nargs="+", default=list(COURSES))
+    ap.add_argument("--algorithms", nargs="+", default=list(ALGOS), choices=list(ALGOS))
+    ap.add_argument("--repeat", type=int, default=2)
+    ap.add_argument("--json", help="also write the rows to this JSON file")
+    args = ap.parse_args(argv)
+    rows = []
+    print(f"first {args.steps} control steps of each course, map pre-seeded with all N landmarks\n")
+    print("| course | N | algorithm | M | us/step | x (smallest N) | peak MB | dense M N 5 floats MB "
+          "| EKFs alive (end) | EKFs alive (max) |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    logs = {spec: make_log(spec, args.steps) for spec in args.courses}
+    first = {}
+    for algo in args.algorithms:
+        for M in args.particles:
+            for spec, log in logs.items():
+                N = log.landmarks.shape[0]
+                wall, peak, stats = measure(algo, M, log, args.repeat)
+                us = 1e6 * wall / log.n_steps
+                ratio = us / first.setdefault((algo, M), us)
+                dense = M * N * 5 * 8 / 2**20
+                row = {"course": spec, "N": N, "algorithm": algo, "M": M, "steps": log.n_steps,
+                       "observations": int(log.obs_step.size), "us_per_step": us, "ratio_to_smallest": ratio,
+                       "peak_mb": peak / 2**20, "dense_mb": dense, **{f"maps_{k}": v for k, v in stats.items()}}
+                rows.append(row)
+                print(f"| {spec} | {N} | {algo} | {M} | {us:.0f} | {ratio:.2f} | {peak / 2**20:.1f} | {dense:.0f} "
+                      f"| {stats.get('ekf_alive', '-')} | {stats.get('peak_ekf_alive', '-')} |", flush=True)
+    if args.json:
+        Path(args.json).write_text(json.dumps(rows, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
