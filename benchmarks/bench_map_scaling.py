@@ -1,7 +1,7 @@
 """Per-step cost and memory of FastSLAM 1.0 / 2.0 as the map grows, at a fixed local landmark density.
 
     python benchmarks/bench_map_scaling.py [--steps 8000] [--particles 100 1000]
-        [--courses lawnmower:4:600 lawnmower:12:2400 lawnmower:40:8500] [--json out.json]
+        [--courses lawnmower:4:600 lawnmower:12:2400 lawnmower:40:8500] [--fanout F] [--json out.json]
 
 Courses: the built-in lawnmower courses (:func:`datasets.courses.lawnmower_course`), whose landmark
 field has the same local density whatever its size (about 5 landmarks in view at every scan), with
@@ -93,10 +93,18 @@ def main(argv=None) -> int:
     ap.add_argument("--courses", nargs="+", default=list(COURSES))
     ap.add_argument("--algorithms", nargs="+", default=list(ALGOS), choices=list(ALGOS))
     ap.add_argument("--repeat", type=int, default=2)
+    ap.add_argument("--fanout", type=int, help="children per node of the map tree (default: fastslam.core.FANOUT)")
     ap.add_argument("--json", help="also write the rows to this JSON file")
     args = ap.parse_args(argv)
+    if args.fanout:
+        import fastslam.core
+
+        fastslam.core.FANOUT = args.fanout
     rows = []
-    print(f"first {args.steps} control steps of each course, map pre-seeded with all N landmarks\n")
+    import fastslam.core
+
+    print(f"first {args.steps} control steps of each course, map pre-seeded with all N landmarks, "
+          f"tree fanout {getattr(fastslam.core, 'FANOUT', '-')}\n")
     print("| course | N | algorithm | M | us/step | x (smallest N) | peak MB | dense M N 5 floats MB "
           "| EKFs alive (end) | EKFs alive (max) |")
     print("|---|---|---|---|---|---|---|---|---|---|")

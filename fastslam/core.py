@@ -1,17 +1,36 @@
 """Shared machinery of FastSLAM 1.0 and 2.0: particle arrays, the landmark EKF, moments, draws.
 
-Particle state (M particles, N landmarks of the log), all particles at once:
+Particle state (M particles), all particles at once:
 
 * ``pose`` (M, 3) float: (x, y, phi) of each particle;
-* ``lm_mean`` (M, N, 2) and ``lm_cov`` (M, N, 3): each particle's landmark EKFs, the symmetric 2x2
-  covariance packed as (xx, xy, yy) -- 5 floats per particle-landmark;
-* ``seen`` (N,) bool: with known data association every particle initialises a landmark at the same
-  scan, so one mask serves all particles;
+* ``maps`` (:class:`fastslam.maps.ParticleMaps`): every particle's landmark EKFs, 5 floats each
+  (mean x, y and the symmetric 2x2 covariance packed as xx, xy, yy), keyed by the landmark's index
+  in the log (known data association);
 * ``logw`` (M,) float: log weights, normalised with logsumexp after every scan.
 
-Resampling copies rows by fancy indexing. The per-landmark arithmetic is written out on (M,) arrays
-(faster than stacks of 2x2 matrix products): range-bearing prediction and Jacobian, innovation
-covariance, gain, Joseph-form covariance update.
+The map representation. Each particle's map is a radix tree (``FANOUT`` = 16 children per node,
+``ceil(log16 N)`` levels: 2 for Bailey's 35-landmark webmap, 4 for 25,000 landmarks) whose leaves
+point into one pool of landmark EKFs; the nodes live in a second pool. Particles descending from
+one ancestor share every node and EKF neither has written since: resampling copies the M root
+references, not maps (O(M), not O(M N)); a write copies only the path from the root to the EKF that
+the particle does not own yet (path copying, Montemerlo et al.'s binary tree with wider nodes), so
+writing one particle's landmark never changes another's. Ownership is a per-particle stamp on the
+nodes and EKFs it created since it was last duplicated by resampling, which lets a particle update
+its own EKFs in place. Unreachable nodes and EKFs are reclaimed by mark-and-sweep when a pool
+fills, so memory follows the number of distinct EKFs alive (about N plus the recently observed
+landmarks' per-lineage copies), not M x N x 5 floats; a particle may hold landmarks another does
+not (``ParticleMaps.append``, ``ParticleMaps.delete``), so nothing assumes one "seen" mask. With
+known association every particle initialises a landmark at the same scan, and the filters read
+whether a landmark is known off particle 0. Per observation the cost is O(M log N) with a small
+log (a handful of gathers per tree level); see ``fastslam/maps.py`` and
+``benchmarks/bench_map_scaling.py``.
+
+A scan's observations of distinct landmarks are processed at once: one walk of the tree for all of
+them, the EKF arithmetic written out on (K, M) arrays (range-bearing prediction and Jacobian,
+innovation covariance, gain, Joseph-form covariance update; faster than stacks of 2x2 matrix
+products), then the weights and NIS accumulated observation by observation in log order, so the
+results are those of updating landmark by landmark. A landmark observed twice in one scan splits
+the scan into runs of distinct landmarks, processed in order.
 
 Random streams: ``run(log, rng)`` spawns two child generators, ``motion, resample = rng.spawn(2)``.
 ``motion`` serves only standard normals, consumed in a fixed order (documented in the filter
@@ -274,7 +293,7 @@ def pose_moments(w, pose, pose_cov=None):
     return mean, cov
 
 
-def map_moments(w, maps, budget: int = 1 << 20):
+def map_moments(w, maps, budget: int = 1 << 18):
     """Weighted mixture moments of each landmark the particles hold: (keys (L,), mean (L, 2),
     cov (L, 2, 2)). Landmarks are gathered from the maps in blocks of about ``budget`` floats
     (all at once for small maps)."""
