@@ -4,7 +4,7 @@ Imports nothing of the rest of the project. See ``docs/architecture.md`` ("The w
 """
 
 from .angles import circular_mean, wrap_angle
-from .courses import BUILTIN_COURSES, Course, default_course, load_course
+from .courses import BUILTIN_COURSES, Course, default_course, is_builtin_course, load_course
 from .errors import (
     BenchError,
     ConfigError,
@@ -31,7 +31,8 @@ __all__ = [
     "BUILTIN_COURSES", "NOMINAL", "REGIMES", "BenchError", "BicycleModel", "ConfigError", "Course",
     "CourseFormatError", "DataFormatError", "Estimate", "EstimateFormatError", "Log", "LogFormatError", "Noise",
     "Regime", "Sensor", "UnicycleModel", "Vehicle", "circular_mean", "default_course", "get_regime",
-    "inverse_observe", "inverse_observe_jacobians", "load_course", "load_estimate", "load_log", "make_regime",
+    "inverse_observe", "inverse_observe_jacobians", "is_builtin_course", "load_course", "load_estimate", "load_log",
+    "make_regime",
     "motion_model_from_header", "observe", "observe_jacobians", "save_estimate", "save_log", "simulate",
     "validate_estimate", "validate_log", "wrap_angle", "with_assumed",
 ]

@@ -192,6 +192,12 @@ BUILTIN_COURSES = {"default": default_course}
 PARAMETRISED_COURSES = {"lawnmower": (lawnmower_course, (int, float), "lawnmower:LANES:LENGTH")}
 
 
+def is_builtin_course(spec: str) -> bool:
+    """True if ``spec`` names a built-in course (``default``, ``lawnmower:...``), not a file."""
+    spec = str(spec)
+    return spec in BUILTIN_COURSES or spec.partition(":")[0] in PARAMETRISED_COURSES and ":" in spec
+
+
 def builtin_course(key: str) -> Course | None:
     """A built-in course by name: ``default``, or a parametrised one such as ``lawnmower:4:700``;
     None if ``key`` names none."""

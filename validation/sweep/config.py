@@ -15,7 +15,7 @@ import tomllib
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
-from datasets import BUILTIN_COURSES, REGIMES, get_regime, load_course, make_regime
+from datasets import REGIMES, get_regime, is_builtin_course, load_course, make_regime
 from datasets.errors import BenchError, ConfigError, require_positive
 from datasets.logfile import canonical_json
 from validation.judge.metrics import DEFAULT_DIVERGENCE_THRESHOLD
@@ -160,7 +160,7 @@ def _course_info(spec: str, path) -> dict:
     arr = {"landmarks": course.landmarks.tolist(), "waypoints": course.waypoints.tolist(),
            "landmark_ids": course.landmark_ids.tolist(), "start": list(course.start)}
     digest = hashlib.sha256(canonical_json(arr).encode()).hexdigest()
-    return {"name": course.name, "builtin": spec in BUILTIN_COURSES, "digest": digest}
+    return {"name": course.name, "builtin": is_builtin_course(spec), "digest": digest}
 
 
 def _label_token(key, value) -> str:
@@ -334,7 +334,7 @@ def parse_sweep(doc: dict, path=None, text: str | None = None, course: str | Non
 
 
 def _is_builtin(spec: str) -> bool:
-    return spec in BUILTIN_COURSES
+    return is_builtin_course(spec)
 
 
 def load_sweep(path, course: str | None = None, data: str | None = None) -> SweepConfig:
