@@ -46,7 +46,6 @@ every observation's landmark (an index into them) or -1 (clutter, or a landmark 
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass, field
 
@@ -64,6 +63,7 @@ from datasets import (
     observe_jacobians,
     wrap_angle,
 )
+from datasets.errors import require_positive
 from datasets.se2 import compose, compose_jacobians, integrate, integrate_segments, is_equivariant, rot_block
 
 from . import association as assoc_mod
@@ -174,42 +174,34 @@ class SlamEKF(ExtendedKalmanFilter):
         P[n:, :n] = Pmx
         P[:n, n:] = Pmx.T
         P[n:, n:] = Gv @ self.P[:3, :3] @ Gv.T + Gz @ self.R @ Gz.T
-        self.x = np.concatenate([self.x, m])
+        self._grow_state(np.concatenate([self.x, m]), P)
+        self.slot[landmark_id] = n
+
+    def _grow_state(self, x, P) -> None:
+        """Adopt a state of another size. filterpy's ``ExtendedKalmanFilter`` sizes its work matrices at
+        construction (``dim_x``, the identity ``_I``, ``F``, ``Q``, the gain ``K``, the prior/posterior
+        copies); this is the one place that resizes them to ``x``."""
+        n = x.shape[0]
+        self.x = x
         self.P = P
-        self.dim_x = n + 2
-        self._I = np.eye(n + 2)
-        self.F = np.eye(n + 2)
-        self.Q = np.zeros((n + 2, n + 2))
-        self.K = np.zeros((n + 2, 2))
+        self.dim_x = n
+        self._I = np.eye(n)
+        self.F = np.eye(n)
+        self.Q = np.zeros((n, n))
+        self.K = np.zeros((n, self.dim_z))
         self.x_post = self.x.copy()
         self.P_post = self.P.copy()
         self.x_prior = self.x.copy()
         self.P_prior = self.P.copy()
-        self.slot[landmark_id] = n
 
     def remove(self, landmark_id) -> None:
         """Drop a landmark from the state (marginalise it out: delete its rows and columns)."""
         i = self.slot.pop(landmark_id)
         keep = np.r_[0:i, i + 2:self.dim_x]
-        self.x = self.x[keep]
-        self.P = self.P[np.ix_(keep, keep)]
         for k, s in self.slot.items():
             if s > i:
                 self.slot[k] = s - 2
-        n = self.dim_x = self.dim_x - 2
-        self._I = np.eye(n)
-        self.F = np.eye(n)
-        self.Q = np.zeros((n, n))
-        self.K = np.zeros((n, 2))
-        self.x_post = self.x.copy()
-        self.P_post = self.P.copy()
-        self.x_prior = self.x.copy()
-        self.P_prior = self.P.copy()
-
-
-def _positive(name, value):
-    if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
-        raise ConfigError(f"must be a positive finite number, got {value!r}", field=name)
+        self._grow_state(self.x[keep], self.P[np.ix_(keep, keep)])
 
 
 @dataclass(frozen=True)
@@ -239,8 +231,8 @@ class EKFSLAM:
     jcbb_max_nodes: int = field(default=20000, metadata={"association": True})
 
     def __post_init__(self):
-        _positive("sensor_noise_scale", self.sensor_noise_scale)
-        _positive("motion_noise_scale", self.motion_noise_scale)
+        require_positive(self.sensor_noise_scale, "sensor_noise_scale")
+        require_positive(self.motion_noise_scale, "motion_noise_scale")
         if not isinstance(self.composed_prediction, bool):
             raise ConfigError(f"must be true or false, got {self.composed_prediction!r}", field="composed_prediction")
         if self.association not in ASSOCIATION_MODES:

@@ -23,29 +23,37 @@ from the child stream ``resample`` (see :mod:`fastslam.resampling` for each sche
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from datasets import Estimate, Log
 from datasets.se2 import compose, is_equivariant
 
+from .association import apply as apply_association
+from .association import associate
 from .core import (
     NormalStream,
     ParticleFilterRun,
     block_rows,
     check_common,
-    landmark_init,
-    landmark_update,
+    distinct_runs,
     noise_factors,
 )
 
 
 @dataclass(frozen=True)
 class FastSLAM1:
+    """FastSLAM 1.0. ``association``: "known" (the log's landmark ids) or "ml" (per-particle maximum
+    likelihood with ``gate_probability`` and the new-landmark threshold ``new_landmark_probability``,
+    :mod:`fastslam.association`; left out of the recorded configuration when "known")."""
+
     n_particles: int = 100
     resample_threshold: float = 0.75
     resampler: str = "systematic"
+    association: str = "known"
+    gate_probability: float = field(default=0.999, metadata={"association": True})
+    new_landmark_probability: float = field(default=0.9999, metadata={"association": True})
 
     def __post_init__(self):
         check_common(self)
@@ -70,17 +78,31 @@ class _FS1Run(ParticleFilterRun):
         self.starts, self.lengths = epochs[:-1], np.diff(epochs)
         self.cache = {}
 
+    def scan_ml(self, k, sl, z):
+        """Unknown association: each particle associates the scan itself (fastslam.association)."""
+        A = associate(self.pose, None, self.maps, z, self.R, self.gate_d2, self.lp0, self.max_range, self.fov)
+        ll, record = apply_association(self, self.pose, A, z, self.R)
+        self.logw += np.where(A.pick >= 0, ll, self.lp0).sum(axis=0)
+        self.history.append(("scan", sl, record))
+
     def scan(self, k, lm_idx, z):
-        seen, R = self.seen, self.R
-        for j, zj in zip(lm_idx.tolist(), z, strict=True):
-            if seen[j]:
-                ll, vr, vb, s00, s01, s11 = landmark_update(self.pose, self.lm_mean, self.lm_cov, j, zj, R)
-                self.record_nis(k, vr, vb, s00, s01, s11)
-                self.logw += ll
+        if lm_idx.size == 0:
+            return
+        for a, b in distinct_runs(lm_idx):
+            self._scan_run(k, lm_idx[a:b], z[a:b])
+
+    def _scan_run(self, k, keys, z):
+        """Observations of distinct landmarks: all updated (or initialised) at once, in every
+        particle; weights and NIS then accumulated observation by observation in log order."""
+        known, (ll, vr, vb, s00, s01, s11) = self.update_landmarks(self.pose, keys, z)
+        u = 0
+        for kn in known.tolist():
+            if kn:
+                self.record_nis(k, vr[u], vb[u], s00[u], s01[u], s11[u])
+                self.logw += ll[u]
                 self.n_updates += 1
+                u += 1
             else:
-                landmark_init(self.pose, self.lm_mean, self.lm_cov, j, zj, R)
-                seen[j] = True
                 self.n_inits += 1
 
     def propagate(self, k0, k1):

@@ -15,8 +15,8 @@ import tomllib
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
-from datasets import BUILTIN_COURSES, REGIMES, get_regime, load_course, make_regime
-from datasets.errors import BenchError, ConfigError
+from datasets import REGIMES, get_regime, is_builtin_course, load_course, make_regime
+from datasets.errors import BenchError, ConfigError, require_positive
 from datasets.logfile import canonical_json
 from datasets.world import REGIME_WORLD, check_clutter
 from validation.judge.metrics import DEFAULT_DIVERGENCE_THRESHOLD
@@ -149,10 +149,7 @@ def _int(d, key, path, prefix="", default=None, minimum=None):
 
 
 def _pos_float(d, key, path, prefix="", default=None):
-    v = d.get(key, default)
-    if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v) or v <= 0:
-        raise _err(f"must be a positive finite number, got {v!r}", path, prefix + key)
-    return float(v)
+    return require_positive(d.get(key, default), prefix + key, path=path)
 
 
 def _str(d, key, path, prefix="", default=None):
@@ -176,7 +173,7 @@ def _course_info(spec: str, path) -> dict:
     arr = {"landmarks": course.landmarks.tolist(), "waypoints": course.waypoints.tolist(),
            "landmark_ids": course.landmark_ids.tolist(), "start": list(course.start)}
     digest = hashlib.sha256(canonical_json(arr).encode()).hexdigest()
-    return {"name": course.name, "builtin": spec in BUILTIN_COURSES, "digest": digest}
+    return {"name": course.name, "builtin": is_builtin_course(spec), "digest": digest}
 
 
 def _label_token(key, value) -> str:
@@ -359,7 +356,7 @@ def parse_sweep(doc: dict, path=None, text: str | None = None, course: str | Non
 
 
 def _is_builtin(spec: str) -> bool:
-    return spec in BUILTIN_COURSES
+    return is_builtin_course(spec)
 
 
 def load_sweep(path, course: str | None = None, data: str | None = None) -> SweepConfig:
