@@ -31,7 +31,9 @@ landmarks held (a spatial index over the map would bound it; the benchmark in
 ``benchmarks/bench_association.py`` measures it).
 
 The estimate (:func:`best_hypothesis`): the pose moments stay the weighted mixture's; the map is the
-highest-weight particle's (its landmarks, means and EKF covariances, ids = its keys) and
+highest-weight particle's (its landmarks with an existence counter of at least 2, i.e. seen again
+after their creation: a landmark seen once and then out of view, as most false returns are, keeps
+its counter of 1 and is not reported; means and EKF covariances, ids = its keys) and
 ``obs_assoc`` is that particle's lineage's association of every observation (traced back through
 the resampling ancestry; an observation on a landmark the lineage later removed is -1).
 """
@@ -48,6 +50,7 @@ from datasets import wrap_angle
 from .core import LOG2PI, ekf_init, ekf_update, gauss_loglik, innovation_cov, predict_observation
 
 ASSOC_WIDTH = 6  # map entry: EKF (mean x, y, packed covariance xx, xy, yy) and the existence counter
+MIN_REPORTED = 2.0  # existence counter a landmark needs to be in the estimate (seen at least twice)
 CLUTTER = -1
 NEW = -2
 
@@ -196,6 +199,7 @@ def best_hypothesis(w, maps, history, n_obs: int):
     ent = maps.lookup(keys_all, rows=np.full(keys_all.size, p, dtype=np.int64)) if keys_all.size else \
         np.zeros(0, dtype=np.int64)
     held = ent != 0
+    held[held] = maps.ekf[ent[held], 5] >= MIN_REPORTED  # seen once only: provisional, not reported
     keys = keys_all[held]
     vals = maps.ekf[ent[held]]
     mean = vals[:, :2].copy()

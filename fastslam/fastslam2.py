@@ -43,7 +43,7 @@ Resampling draws from the child stream ``resample``.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -51,6 +51,8 @@ from datasets import Estimate, Log, wrap_angle
 from datasets.errors import ConfigError
 from datasets.se2 import body_to_world, compose, is_equivariant, world_to_body
 
+from .association import apply as apply_association
+from .association import associate
 from .core import (
     LOG2PI,
     NormalStream,
@@ -74,9 +76,15 @@ class FastSLAM2:
     resampler: str = "systematic"
     weighting: str = "marginal"
     proposal: bool = True
+    association: str = "known"
+    gate_probability: float = field(default=0.999, metadata={"association": True})
+    new_landmark_probability: float = field(default=0.9999, metadata={"association": True})
 
     def __post_init__(self):
         check_common(self)
+        if self.association == "ml" and (self.weighting != "marginal" or not self.proposal):
+            raise ConfigError("association \"ml\" is implemented with weighting = \"marginal\" and proposal = true",
+                              field="association")
         if self.weighting not in WEIGHTINGS:
             raise ConfigError(f"weighting must be one of {', '.join(WEIGHTINGS)}, got {self.weighting!r}",
                               field="weighting")
@@ -249,6 +257,66 @@ class _FS2Run(ParticleFilterRun):
         self.Pv = self.Pv[idx]
 
     # ---------------------------------------------------------------------------------- scan
+    def scan_ml(self, k, sl, z):
+        """Unknown association (fastslam.association): each particle associates the scan at its
+        predicted pose with S = H_v P_v H_v^T + H_l P_l H_l^T + R; the proposal is then refined, in
+        observation order, with the landmarks each particle associated (marginal weighting: the
+        likelihood before each refinement; p0 for a new landmark or clutter), the pose sampled, and
+        the associated landmarks updated and the new ones initialised from the sample."""
+        R = self.R
+        Pv = self.Pv
+        xv = self.pose.copy()
+        A = associate(xv, None if self.pv_zero else Pv, self.maps, z, R, self.gate_d2, self.lp0, self.max_range,
+                      self.fov)
+        M = self.M
+        cols = np.arange(M)
+        for j in range(z.shape[0]):
+            mask = A.pick[j] >= 0
+            if not mask.any():
+                self.logw += self.lp0
+                continue
+            Lj = A.vals[np.where(mask, A.pick[j], 0), cols]  # (M, 6)
+            Lj[~mask, 0] = xv[~mask, 0] + 1e3  # particles without a pair: a harmless placeholder, masked
+            Lj[~mask, 1] = xv[~mask, 1]
+            Lj[~mask, 2:5] = (1.0, 0.0, 1.0)
+            x, y, phi = xv[:, 0], xv[:, 1], xv[:, 2]
+            d, bearing, a, b, c, e = predict_observation(x, y, phi, Lj[:, 0], Lj[:, 1])
+            vr = z[j, 0] - d
+            vb = wrap_angle(z[j, 1] - bearing)
+            f00, f01, f11 = innovation_cov(a, b, c, e, Lj[:, 2], Lj[:, 3], Lj[:, 4], R)[:3]
+            u0 = -(Pv[:, :, 0] * a[:, None] + Pv[:, :, 1] * b[:, None])
+            u1 = -(Pv[:, :, 0] * c[:, None] + Pv[:, :, 1] * e[:, None] + Pv[:, :, 2])
+            s00 = f00 - (a * u0[:, 0] + b * u0[:, 1])
+            s01 = f01 - (a * u1[:, 0] + b * u1[:, 1])
+            s11 = f11 - (c * u1[:, 0] + e * u1[:, 1] + u1[:, 2])
+            ll, i00, i01, i11 = gauss_loglik(vr, vb, s00, s01, s11)
+            self.logw += np.where(mask, ll, self.lp0)
+            m = mask[:, None]
+            kr = np.where(m, u0 * i00[:, None] + u1 * i01[:, None], 0.0)
+            kb = np.where(m, u0 * i01[:, None] + u1 * i11[:, None], 0.0)
+            xv += kr * vr[:, None] + kb * vb[:, None]
+            xv[:, 2] = wrap_angle(xv[:, 2])
+            AP = Pv - kr[:, :, None] * u0[:, None, :] - kb[:, :, None] * u1[:, None, :]
+            v0 = -(AP[:, :, 0] * a[:, None] + AP[:, :, 1] * b[:, None])
+            v1 = -(AP[:, :, 0] * c[:, None] + AP[:, :, 1] * e[:, None] + AP[:, :, 2])
+            ksf0 = kr * f00[:, None] + kb * f01[:, None]
+            ksf1 = kr * f01[:, None] + kb * f11[:, None]
+            Pn = AP + (ksf0 - v0)[:, :, None] * kr[:, None, :] + (ksf1 - v1)[:, :, None] * kb[:, None, :]
+            Pv = np.where(mask[:, None, None], 0.5 * (Pn + Pn.swapaxes(1, 2)), Pv)
+        L = chol3(Pv)
+        l00, l10, l11, l20, l21, l22 = L
+        eps = self.normals.take(1)[0]
+        e0, e1, e2 = eps[:, 0], eps[:, 1], eps[:, 2]
+        xs = np.empty_like(xv)
+        xs[:, 0] = xv[:, 0] + l00 * e0
+        xs[:, 1] = xv[:, 1] + l10 * e0 + l11 * e1
+        xs[:, 2] = wrap_angle(xv[:, 2] + l20 * e0 + l21 * e1 + l22 * e2)
+        self.pose = xs
+        _, record = apply_association(self, xs, A, z, R)
+        self.history.append(("scan", sl, record))
+        self.Pv = np.zeros_like(Pv)
+        self.pv_zero = True
+
     def scan(self, k, lm_idx, z):
         cfg, R, maps = self.cfg, self.R, self.maps
         runs = distinct_runs(lm_idx)
