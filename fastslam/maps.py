@@ -218,19 +218,19 @@ class ParticleMaps:
             self.node_owner[new] = self.stamp[rn]
             self.root[rn] = new
 
-    def _own_level(self, par, digit, stamp_of):
-        """One level of path copying for unique pairs: par, digit, stamp (u,) of each pair's parent
-        node (owned), child digit and owner stamp. Returns the (now owned) children (u,)."""
-        F = self.F
-        slot = par * F + digit
+    def _own_level(self, slot, stamp_of):
+        """One level of path copying: ``slot`` (positions in ``child``, in owned parents, no
+        position repeated) and the owner stamps (broadcast against ``slot``). Children there that
+        the owner does not own are replaced by owned copies; returns the children (now owned)."""
         c = self.child[slot]
         need = self.node_owner[c] != stamp_of
         if need.any():
             sn = slot[need]
+            st = np.broadcast_to(stamp_of, slot.shape)[need]
             new = self._alloc_nodes(sn.size)
-            child = self.child.reshape(-1, F)
+            child = self.child.reshape(-1, self.F)
             child[new] = child[c[need]]
-            self.node_owner[new] = stamp_of[need]
+            self.node_owner[new] = st
             self.child[sn] = new
             c = self.child[slot]
         return c
@@ -243,90 +243,102 @@ class ParticleMaps:
         pair's EKF pointer in ``child`` and the current EKF id (0 = absent), shaped (K, M) for shared
         keys and (n,) for pairs. Nothing else may write to the maps between prepare and store."""
         keys = np.asarray(keys, dtype=np.int64)
-        if keys.size and keys.max() >= self.F ** self.depth:
-            self._grow(int(keys.max()))
-        F, D, M = self.F, self.depth, self.M
+        if keys.size:
+            top = int(keys.max())
+            if top >= self.F ** self.depth:
+                self._grow(top)
+            if rows is None:
+                np.maximum(self.next_key, top + 1, out=self.next_key)
+            else:
+                np.maximum.at(self.next_key, np.asarray(rows, dtype=np.int64), keys + 1)
+        F, D = self.F, self.depth
         if rows is None:
+            stamp = self.stamp
+            if (self.node_owner[self.root] != stamp).any():
+                self._own_roots(np.arange(self.M))
             K = keys.size
-            self._own_roots(np.arange(M))
-            order = np.argsort(keys, kind="stable")
-            sk = keys[order]
-            par = self.root[None, :]  # (u, M) parents of the unique prefixes at this level
-            stamp = self.stamp[None, :]
-            group = np.zeros(K, dtype=np.int64)  # column -> unique prefix (sorted order)
+            if K > 1 and (keys[1:] < keys[:-1]).any():
+                order = np.argsort(keys, kind="stable")
+                sk = keys[order]
+            else:
+                order, sk = None, keys
+            powers = F ** np.arange(D - 1, -1, -1, dtype=np.int64)
+            digits = (sk[:, None] // powers) % F  # (K, D), most significant first
+            par = self.root[None, :]  # (u, M): owned nodes of the unique prefixes so far
+            group = np.zeros(K, dtype=np.int64)  # sorted key -> its prefix's row in par
             for level in range(D - 1):
-                pre = sk // F ** (D - 1 - level)  # prefix through this level's digit
-                first = np.ones(K, dtype=bool)
-                first[1:] = pre[1:] != pre[:-1]
-                ucols = np.flatnonzero(first)
-                parent = par[group[ucols]]
-                dig = self._digit(sk[ucols], level)[:, None]
-                c = self._own_level(parent.ravel(), np.broadcast_to(dig, parent.shape).ravel(),
-                                    np.broadcast_to(stamp, parent.shape).ravel())
-                par = c.reshape(ucols.size, M)
-                group = np.cumsum(first) - 1
-            slot_sorted = par[group] * F + self._digit(sk, D - 1)[:, None]
-            slot = np.empty((K, M), dtype=np.int64)
-            slot[order] = slot_sorted
+                pre = sk // powers[level]  # prefix through this level's digit
+                first = np.empty(K, dtype=bool)
+                first[0] = True
+                np.not_equal(pre[1:], pre[:-1], out=first[1:])
+                if first.all():
+                    slot = par[group] * F + digits[:, level, None]
+                    group = np.arange(K)
+                else:
+                    u = np.flatnonzero(first)
+                    slot = par[group[u]] * F + digits[u, level, None]
+                    group = np.cumsum(first) - 1
+                par = self._own_level(slot, stamp)
+            slot = par[group] * F + digits[:, D - 1, None]
+            if order is not None:
+                out = np.empty_like(slot)
+                out[order] = slot
+                slot = out
             return slot, self.child[slot]
         rows = np.asarray(rows, dtype=np.int64)
         n = rows.size
         if n == 0:
             e = np.empty(0, dtype=np.int64)
             return e, e
-        urows = np.unique(rows)
-        self._own_roots(urows)
+        self._own_roots(np.unique(rows))
         order = np.lexsort((keys, rows))
         sr, sk = rows[order], keys[order]
         stamp = self.stamp[sr]
-        par = self.root[sr]  # per pair (sorted), the parent at the current level
+        par = self.root[sr]  # per pair (sorted), its owned node at the current level
         for level in range(D - 1):
             pre = sk // F ** (D - 1 - level)
             first = np.ones(n, dtype=bool)
             first[1:] = (pre[1:] != pre[:-1]) | (sr[1:] != sr[:-1])
             u = np.flatnonzero(first)
-            c = self._own_level(par[u], self._digit(sk[u], level), stamp[u])
+            c = self._own_level(par[u] * F + self._digit(sk[u], level), stamp[u])
             par = c[np.cumsum(first) - 1]
         slot = np.empty(n, dtype=np.int64)
         slot[order] = par * F + self._digit(sk, D - 1)
         return slot, self.child[slot]
 
     def store(self, slot, ent, values, rows=None) -> None:
-        """Write EKF ``values`` (..., 5) at prepared positions (see :meth:`prepare`); in place where
-        the particle owns the EKF, else into a new entry."""
-        slot = np.asarray(slot).ravel()
-        ent = np.asarray(ent).ravel()
-        values = np.asarray(values, dtype=float).reshape(-1, WIDTH)
-        if rows is None:
-            stamp = np.tile(self.stamp, slot.size // self.M)
-            rws = np.tile(np.arange(self.M), slot.size // self.M)
+        """Write EKF ``values`` (..., 5) at prepared positions (see :meth:`prepare`; ``rows`` as
+        given there); in place where the particle owns the EKF, else into a new entry."""
+        values = np.asarray(values, dtype=float)
+        if rows is None:  # shared keys: slot, ent (K, M)
+            stamp = self.stamp[None, :]
+            absent = ent == 0
+            if absent.any():
+                self.count += absent.sum(axis=0)
         else:
-            rws = np.asarray(rows, dtype=np.int64).ravel()
-            stamp = self.stamp[rws]
-        absent = ent == 0
-        if absent.any():
-            np.add.at(self.count, rws[absent], 1)
-        owned = (self.ekf_owner[ent] == stamp) & ~absent
-        if owned.all():
+            rows = np.asarray(rows, dtype=np.int64)
+            stamp = self.stamp[rows]
+            absent = ent == 0
+            if absent.any():
+                np.add.at(self.count, rows[absent], 1)
+        owned = self.ekf_owner[ent] == stamp
+        if not absent.any() and owned.all():
             self.ekf[ent] = values
             return
+        owned &= ~absent
         if owned.any():
             self.ekf[ent[owned]] = values[owned]
-            fresh = ~owned
-            slot, stamp, values = slot[fresh], stamp[fresh], values[fresh]
-        new = self._alloc_ekf(slot.size)
-        self.ekf[new] = values
-        self.ekf_owner[new] = stamp
-        self.child[slot] = new
+        fresh = ~owned
+        sl = slot[fresh]
+        new = self._alloc_ekf(sl.size)
+        self.ekf[new] = values[fresh]
+        self.ekf_owner[new] = np.broadcast_to(stamp, slot.shape)[fresh]
+        self.child[sl] = new
 
     def set(self, rows, keys, values) -> None:
         """Write EKFs for pairs (rows (n,), keys (n,), distinct pairs), adding absent keys."""
         slot, ent = self.prepare(keys, rows=rows)
         self.store(slot, ent, values, rows=rows)
-        rows = np.asarray(rows, dtype=np.int64)
-        keys = np.asarray(keys, dtype=np.int64)
-        if rows.size:
-            np.maximum.at(self.next_key, rows, keys + 1)
 
     def append(self, rows, values) -> np.ndarray:
         """Each particle in ``rows`` (distinct) adds one landmark under its next free key; returns the keys."""

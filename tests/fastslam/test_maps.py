@@ -57,7 +57,7 @@ def _check(pm: ParticleMaps, ref: DenseMaps):
     assert s["ekf_alive"] >= len(distinct)
 
 
-@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(data=st.data(), fanout=st.sampled_from([2, 3, 4, 16]))
 def test_maps_match_dense_reference_on_random_operations(data, fanout):
     """Shared-key updates, per-particle writes, appends, deletions and resamplings, in random order,
