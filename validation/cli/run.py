@@ -18,6 +18,7 @@ OPTION_FIELDS = {
     "resampler": "resampler",
     "resample_threshold": "resample_threshold",
     "weighting": "weighting",
+    "association": "association",
 }
 
 
@@ -36,6 +37,9 @@ def register(sub):
                    help=f"FastSLAM: resample when Neff < F x particles (default {fs1.get('resample_threshold')})")
     p.add_argument("--weighting", choices=_weightings(),
                    help=f"FastSLAM 2.0 importance weighting (default {fs2.get('weighting')})")
+    p.add_argument("--association", choices=("known", "ml", "nn", "jcbb"),
+                   help="data association: known (the log's landmark ids; default), ml (FastSLAM), nn or jcbb "
+                        "(EKF); the ids stay in the log for scoring only")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="any other config field of the estimator (value parsed as JSON, else a string)")
     p.set_defaults(func=run)
