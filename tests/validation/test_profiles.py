@@ -94,3 +94,12 @@ def test_committed_reference_matches_its_profile(name):
     expected = {(t.trial.regime, t.estimator.label) for t in tasks}
     assert {(e["regime"], e["label"]) for e in doc["entries"]} == expected
     assert all(e["n"] == load_profile(name).seeds for e in doc["entries"])
+
+
+def test_association_profile_has_what_claim6_needs():
+    cfg = load_profile("association")
+    assert [r.name for r in cfg.regimes] == ["cluttered", "ambiguous"]
+    assert cfg.regimes[0].regime().clutter == 2.0 and cfg.regimes[1].course == "ambiguous"
+    assoc = {e.label: e.config.get("association", "known") for e in cfg.estimators}
+    assert assoc == {"fastslam1-ml-M10": "ml", "fastslam1-ml-M100": "ml", "fastslam2-ml-M10": "ml",
+                     "fastslam2-ml-M100": "ml", "ekf-nn": "nn", "ekf-jcbb": "jcbb", "smoother": "known"}
