@@ -22,7 +22,9 @@ each particle associates the scan's observations with its own landmarks:
 * **existence** (Montemerlo et al.'s FastSLAM 2.0 paper, section "unknown data association": a
   counter per landmark): a new landmark starts at 1; every scan it is paired adds 1, every scan it
   is predicted inside the sensor's range and field of view (its 3-sigma predicted measurement
-  inside both limits) and not paired subtracts 1; below 0 the
+  inside both limits) and not paired subtracts ``existence_miss`` (1 by default: a real landmark
+  gains on average while P_D > 1/2; a sensor that misses most landmarks in view, as MRCLAM's
+  camera does, needs a small value, below P_D / (1 - P_D)); below 0 the
   landmark is removed from that particle. The counter is the sixth float of the map entry.
 
 The candidates of a scan are the landmarks any particle holds (looked up for all particles at
@@ -151,7 +153,8 @@ def apply(run, pose, A: Association, z, R):
     record = np.full((n, M), CLUTTER, dtype=np.int64)
     ll_out = np.full((n, M), np.nan)
     paired = A.pick >= 0
-    delta = -A.visible.astype(np.int64)  # (K, M): -1 where expected and (so far) not paired
+    miss = float(getattr(run, "existence_miss", 1.0))
+    delta = -miss * A.visible  # (K, M): -miss where expected and (so far) not paired
     jj, mm = np.nonzero(paired)
     kk = A.pick[jj, mm]
     if K:

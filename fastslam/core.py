@@ -66,6 +66,9 @@ def check_common(cfg) -> None:
     if getattr(cfg, "association", "known") not in ASSOCIATION_MODES:
         raise ConfigError(f"must be one of {', '.join(ASSOCIATION_MODES)} for FastSLAM, got {cfg.association!r}",
                           field="association")
+    em = getattr(cfg, "existence_miss", 1.0)
+    if isinstance(em, bool) or not isinstance(em, int | float) or not (0.0 <= em < math.inf):
+        raise ConfigError(f"must be a finite number >= 0, got {em!r}", field="existence_miss")
     for name in ("gate_probability", "new_landmark_probability"):
         q = getattr(cfg, name, 0.5)
         if isinstance(q, bool) or not isinstance(q, int | float) or not (0.0 < q < 1.0):
@@ -374,6 +377,7 @@ class ParticleFilterRun:
             from .association import log_p0
 
             self.gate_d2 = float(chi2.ppf(cfg.gate_probability, 2))
+            self.existence_miss = float(cfg.existence_miss)
             self.lp0 = log_p0(self.R, cfg.new_landmark_probability)
             sensor = log.header["sensor"]
             self.max_range, self.fov = float(sensor["max_range"]), float(sensor["fov"])

@@ -45,8 +45,9 @@ from .core import (
 @dataclass(frozen=True)
 class FastSLAM1:
     """FastSLAM 1.0. ``association``: "known" (the log's landmark ids) or "ml" (per-particle maximum
-    likelihood with ``gate_probability`` and the new-landmark threshold ``new_landmark_probability``,
-    :mod:`fastslam.association`; left out of the recorded configuration when "known")."""
+    likelihood with ``gate_probability``, the new-landmark threshold ``new_landmark_probability`` and
+    the existence penalty ``existence_miss``, :mod:`fastslam.association`; left out of the recorded
+    configuration when "known")."""
 
     n_particles: int = 100
     resample_threshold: float = 0.75
@@ -54,6 +55,7 @@ class FastSLAM1:
     association: str = "known"
     gate_probability: float = field(default=0.999, metadata={"association": True})
     new_landmark_probability: float = field(default=0.9999, metadata={"association": True})
+    existence_miss: float = field(default=1.0, metadata={"association": True})
 
     def __post_init__(self):
         check_common(self)
