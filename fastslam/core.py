@@ -42,13 +42,12 @@ a time consumes exactly the same numbers. ``resample`` serves the resampling sch
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import time
 
 import numpy as np
 
-from datasets import Estimate, Log, wrap_angle
+from datasets import Estimate, Log, config_dict, wrap_angle
 from datasets.errors import ConfigError
 from datasets.se2 import integrate_segments
 
@@ -56,6 +55,7 @@ from .maps import ParticleMaps
 from .resampling import RESAMPLERS, get_resampler
 
 LOG2PI = math.log(2.0 * math.pi)
+ASSOCIATION_MODES = ("known", "ml")
 FANOUT = 16  # children per node of the particle maps' tree (chosen by benchmarks/bench_map_scaling.py)
 SINGLE_LEVEL = 64  # maps of up to this many landmarks use one level (fanout = N rounded up to 2^k)
 
@@ -65,6 +65,16 @@ def check_common(cfg) -> None:
     m = cfg.n_particles
     if isinstance(m, bool) or not isinstance(m, int | np.integer) or m < 1:
         raise ConfigError(f"n_particles must be a positive integer, got {m!r}", field="n_particles")
+    if getattr(cfg, "association", "known") not in ASSOCIATION_MODES:
+        raise ConfigError(f"must be one of {', '.join(ASSOCIATION_MODES)} for FastSLAM, got {cfg.association!r}",
+                          field="association")
+    em = getattr(cfg, "existence_miss", 1.0)
+    if isinstance(em, bool) or not isinstance(em, int | float) or not (0.0 <= em < math.inf):
+        raise ConfigError(f"must be a finite number >= 0, got {em!r}", field="existence_miss")
+    for name in ("gate_probability", "new_landmark_probability"):
+        q = getattr(cfg, name, 0.5)
+        if isinstance(q, bool) or not isinstance(q, int | float) or not (0.0 < q < 1.0):
+            raise ConfigError(f"must be a probability in (0, 1), got {q!r}", field=name)
     t = cfg.resample_threshold
     if isinstance(t, bool) or not isinstance(t, int | float) or not (0.0 <= float(t) <= 1.0):
         raise ConfigError(f"resample_threshold must be a number in [0, 1], got {t!r}", field="resample_threshold")
@@ -363,9 +373,24 @@ class ParticleFilterRun:
         self.motion_rng, self.resample_rng = rng.spawn(2)
         self.resampler = get_resampler(cfg.resampler)
         self.pose = np.tile(np.asarray(log.start_pose, dtype=float), (M, 1))
-        # one level (the root holds the EKF pointers) for maps of up to SINGLE_LEVEL landmarks
-        fanout = max(FANOUT, 1 << max(0, N - 1).bit_length()) if N <= SINGLE_LEVEL else FANOUT
-        self.maps = ParticleMaps(M, capacity=N, fanout=fanout)
+        self.ml = getattr(cfg, "association", "known") == "ml"
+        # one level (the root holds the EKF pointers) for maps of up to SINGLE_LEVEL landmarks; with "ml" a
+        # particle's map can outgrow the log's landmark count, so the multi-level tree
+        single = N <= SINGLE_LEVEL and not self.ml
+        fanout = max(FANOUT, 1 << max(0, N - 1).bit_length()) if single else FANOUT
+        self.maps = ParticleMaps(M, capacity=N, fanout=fanout, width=6 if self.ml else 5)
+        self.history: list = []  # "ml": ("scan", slice, record) and ("resample", idx) events
+        if self.ml:
+            from scipy.stats import chi2
+
+            from .association import log_p0
+
+            self.gate_d2 = float(chi2.ppf(cfg.gate_probability, 2))
+            self.existence_miss = float(cfg.existence_miss)
+            self.lp0 = log_p0(self.R, cfg.new_landmark_probability)
+            sensor = log.header["sensor"]
+            self.max_range, self.fov = float(sensor["max_range"]), float(sensor["fov"])
+        self.n_removed = 0
         self.logw = np.full(M, -math.log(M))
         self.w = np.full(M, 1.0 / M)
         self.nis_step: list[int] = []
@@ -430,8 +455,13 @@ class ParticleFilterRun:
         self.nis_step.append(k)
         self.nis_value.append(mixture_nis(self.current_weights(), vr, vb, s00, s01, s11))
 
+    def scan_ml(self, k: int, sl: slice, z: np.ndarray) -> None:  # pragma: no cover
+        raise NotImplementedError
+
     def resample(self) -> None:
         idx = self.resampler(self.w, self.resample_rng)
+        if self.ml:
+            self.history.append(("resample", idx))
         self.pose = self.pose[idx]
         self.maps.resample(idx)
         self.resample_extra(idx)
@@ -451,6 +481,7 @@ class ParticleFilterRun:
         oe = log.observe_every
         slices = log.obs_slices()
         lm_index = np.asarray(log.obs_landmark_index, dtype=np.int64)
+        has_clutter = bool(np.any(lm_index < 0))
         z_all = log.obs_z
         empty_idx = np.empty(0, dtype=np.int64)
         empty_z = np.empty((0, 2))
@@ -464,8 +495,16 @@ class ParticleFilterRun:
             is_scan = k % oe == 0
             if is_scan:
                 sl = slices.get(k)
-                if sl is None:
+                if self.ml:
+                    if sl is not None:
+                        self.scan_ml(k, sl, z_all[sl])
+                    else:
+                        self.scan_ml(k, slice(0, 0), empty_z)
+                elif sl is None:
                     self.scan(k, empty_idx, empty_z)
+                elif has_clutter and np.any(lm_index[sl] < 0):  # known association skips false returns
+                    real = lm_index[sl] >= 0
+                    self.scan(k, lm_index[sl][real], z_all[sl][real])
                 else:
                     self.scan(k, lm_index[sl], z_all[sl])
                 if not np.isfinite(self.logw.max()):
@@ -480,16 +519,23 @@ class ParticleFilterRun:
                 self.propagate(k, int(epochs[i + 1]))
         self.loop_wall_s = time.perf_counter() - t0  # the step loop alone (benchmarks/bench_map_scaling.py)
         self.loop_cpu_s = time.process_time() - c0
-        idx, lmean, lcov = self.map_estimate()
+        obs_assoc = None
+        if self.ml:
+            from .association import best_hypothesis
+
+            ids, lmean, lcov, obs_assoc = best_hypothesis(self.w, self.maps, self.history, len(log.obs_step))
+        else:
+            idx, lmean, lcov = self.map_estimate()
+            ids = np.asarray(log.landmark_ids)[idx].astype(np.int64)
         wall = time.perf_counter() - t0
         return Estimate(
             estimator=self.name,
-            config=dataclasses.asdict(cfg),
+            config=config_dict(cfg),
             log_sha256=log.sha256,
             epochs=epochs,
             pose_mean=pose_mean,
             pose_cov=pose_cov,
-            landmark_ids=np.asarray(log.landmark_ids)[idx].astype(np.int64),
+            landmark_ids=ids,
             landmark_mean=lmean,
             landmark_cov=lcov,
             ess=ess,
@@ -508,5 +554,8 @@ class ParticleFilterRun:
                 "nis": "mixture (moment-matched predictive of the weighted particles), per known landmark",
                 "motion": self.motion_path,
                 "n_weight_resets": self.n_weight_resets,
+                **({"association": "ml", "n_landmarks_removed": self.n_removed,
+                    "nis": "none (the particles' landmarks differ)"} if self.ml else {}),
             },
+            obs_assoc=obs_assoc,
         )

@@ -23,13 +23,15 @@ from the child stream ``resample`` (see :mod:`fastslam.resampling` for each sche
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from datasets import Estimate, Log
 from datasets.se2 import compose, is_equivariant
 
+from .association import apply as apply_association
+from .association import associate
 from .core import (
     NormalStream,
     ParticleFilterRun,
@@ -42,9 +44,18 @@ from .core import (
 
 @dataclass(frozen=True)
 class FastSLAM1:
+    """FastSLAM 1.0. ``association``: "known" (the log's landmark ids) or "ml" (per-particle maximum
+    likelihood with ``gate_probability``, the new-landmark threshold ``new_landmark_probability`` and
+    the existence penalty ``existence_miss``, :mod:`fastslam.association`; left out of the recorded
+    configuration when "known")."""
+
     n_particles: int = 100
     resample_threshold: float = 0.75
     resampler: str = "systematic"
+    association: str = "known"
+    gate_probability: float = field(default=0.999, metadata={"association": True})
+    new_landmark_probability: float = field(default=0.9999, metadata={"association": True})
+    existence_miss: float = field(default=1.0, metadata={"association": True})
 
     def __post_init__(self):
         check_common(self)
@@ -68,6 +79,13 @@ class _FS1Run(ParticleFilterRun):
         epochs = np.asarray(log.epochs, dtype=np.int64)
         self.starts, self.lengths = epochs[:-1], np.diff(epochs)
         self.cache = {}
+
+    def scan_ml(self, k, sl, z):
+        """Unknown association: each particle associates the scan itself (fastslam.association)."""
+        A = associate(self.pose, None, self.maps, z, self.R, self.gate_d2, self.lp0, self.max_range, self.fov)
+        ll, record = apply_association(self, self.pose, A, z, self.R)
+        self.logw += np.where(A.pick >= 0, ll, self.lp0).sum(axis=0)
+        self.history.append(("scan", sl, record))
 
     def scan(self, k, lm_idx, z):
         if lm_idx.size == 0:

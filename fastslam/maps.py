@@ -54,7 +54,8 @@ WIDTH = 5  # floats per landmark EKF: mean (x, y), packed covariance (xx, xy, yy
 class ParticleMaps:
     """Per-particle landmark maps with copy-on-write sharing (see the module docstring)."""
 
-    def __init__(self, n_particles: int, capacity: int = 1, fanout: int = 16, reserve: int | None = None):
+    def __init__(self, n_particles: int, capacity: int = 1, fanout: int = 16, reserve: int | None = None,
+                 width: int = WIDTH):
         if fanout < 2:
             raise ValueError("fanout must be at least 2")
         self.M = M = int(n_particles)
@@ -68,7 +69,8 @@ class ParticleMaps:
         n_ekf = max(16, int(reserve))
         self.child = np.zeros(n_nodes * self.F, dtype=np.int64)
         self.node_owner = np.full(n_nodes, -1, dtype=np.int64)
-        self.ekf = np.zeros((n_ekf, WIDTH))
+        self.width = int(width)  # floats per entry: 5, or more for a filter's own per-landmark extras
+        self.ekf = np.zeros((n_ekf, self.width))
         self.ekf_owner = np.full(n_ekf, -1, dtype=np.int64)
         self._free_nodes = np.arange(n_nodes - 1, 0, -1, dtype=np.int64)  # a stack: pop from the end
         self._n_free_nodes = n_nodes - 1
@@ -134,7 +136,7 @@ class ParticleMaps:
             mark_n = np.concatenate([mark_n, np.zeros(new - cap_n, dtype=bool)])
         if cap_e - alive_e < max(need_ekf, 3 * cap_e // 4):
             new = max(2 * cap_e, 4 * (alive_e + need_ekf))
-            self.ekf = np.concatenate([self.ekf, np.zeros((new - cap_e, WIDTH))])
+            self.ekf = np.concatenate([self.ekf, np.zeros((new - cap_e, self.width))])
             self.ekf_owner = np.concatenate([self.ekf_owner, np.full(new - cap_e, -1, dtype=np.int64)])
             mark_e = np.concatenate([mark_e, np.zeros(new - cap_e, dtype=bool)])
         free_n = np.flatnonzero(~mark_n)[::-1]
@@ -369,7 +371,7 @@ class ParticleMaps:
         """Give every particle the EKFs ``values`` (K, 5) under ``keys`` (K,), one shared entry each
         (particles then own none of them: the first write copies)."""
         keys = np.asarray(keys, dtype=np.int64)
-        values = np.asarray(values, dtype=float).reshape(-1, WIDTH)
+        values = np.asarray(values, dtype=float).reshape(-1, self.width)
         # build the tree in particle 0 with a stamp no particle holds, then share its root
         saved = self.stamp[0]
         self.stamp[0] = self._next_stamp

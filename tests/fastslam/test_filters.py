@@ -13,6 +13,7 @@ from datasets import (
     Log,
     Noise,
     UnicycleModel,
+    config_dict,
     load_estimate,
     observe,
     save_estimate,
@@ -163,10 +164,12 @@ def test_bad_config_refused(bad):
 
 
 def test_fastslam2_options():
-    assert dataclasses.asdict(FastSLAM2()) == {"n_particles": 100, "resample_threshold": 0.75,
-                                               "resampler": "systematic", "weighting": "marginal", "proposal": True}
-    assert dataclasses.asdict(FastSLAM1()) == {"n_particles": 100, "resample_threshold": 0.75,
-                                               "resampler": "systematic"}
+    # the recorded configuration (and so its hash and random stream) of known association is unchanged
+    assert config_dict(FastSLAM2()) == {"n_particles": 100, "resample_threshold": 0.75,
+                                        "resampler": "systematic", "weighting": "marginal", "proposal": True}
+    assert config_dict(FastSLAM1()) == {"n_particles": 100, "resample_threshold": 0.75,
+                                        "resampler": "systematic"}
+    assert dataclasses.asdict(FastSLAM1())["association"] == "known"
     with pytest.raises(ValueError, match="weighting"):
         FastSLAM2(weighting="optimal")
     with pytest.raises(ValueError, match="proposal"):

@@ -19,6 +19,7 @@ OPTION_FIELDS = {
     "resampler": "resampler",
     "resample_threshold": "resample_threshold",
     "weighting": "weighting",
+    "association": "association",
 }
 
 
@@ -45,6 +46,9 @@ def register(sub):
     p.add_argument("--weighting", choices=LazyChoices(_weightings), metavar="W",
                    help=LazyText(lambda: f"FastSLAM 2.0 importance weighting, one of {', '.join(_weightings())} "
                                          f"(default {_defaults('fastslam2').get('weighting')})"))
+    p.add_argument("--association", choices=("known", "ml", "nn", "jcbb"),
+                   help="data association: known (the log's landmark ids; default), ml (FastSLAM), nn or jcbb "
+                        "(EKF); the ids stay in the log for scoring only")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="any other config field of the estimator (value parsed as JSON, else a string)")
     p.set_defaults(func=run)

@@ -65,7 +65,8 @@ def _row_base(cfg: SweepConfig, task: Task, sweep_hash: str, code: str) -> dict:
         "motion_scale": spec.motion_scale if spec else nan, "sensor_scale": spec.sensor_scale if spec else nan,
         "inflation": spec.inflation if spec else nan, "seed_index": t.seed_index, "root_seed": cfg.root_seed,
         "robot": t.robot, "source": cfg.kind,
-        "course": cfg.courses()[t.course_index][1].get("name") if cfg.kind == "simulated" else cfg.kind,
+        "course": (spec.course or cfg.courses()[t.course_index][1].get("name")) if cfg.kind == "simulated"
+        else cfg.kind,
         "loops": cfg.loops if cfg.kind == "simulated" else None,
         "estimator": e.name, "label": e.label, "params": canonical_json(e.config),
         "n_particles": e.config.get("n_particles"), "weighting": e.config.get("weighting"),
@@ -120,8 +121,9 @@ def _log_job(cfg: SweepConfig, store: Store, log_id: str, trial) -> LogJob:
         s = cfg.source
         return LogJob(**common, start=s.get("start"), duration=s.get("duration"),
                       observation_noise=s["observation_noise"], odometry_inflation=s["odometry_inflation"])
+    own = trial.spec.course  # a regime that prescribes its (built-in) course
     spec, info = cfg.courses()[trial.course_index]
-    return LogJob(**common, course=spec, course_digest=info.get("digest"), regime=trial.spec,
+    return LogJob(**common, course=own or spec, course_digest=None if own else info.get("digest"), regime=trial.spec,
                   loops=cfg.loops, seed=log_seed(cfg.root_seed, trial.index))
 
 

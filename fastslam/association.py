@@ -1,0 +1,220 @@
+"""Per-particle maximum-likelihood data association for FastSLAM 1.0 and 2.0 (``association = "ml"``).
+
+The log's landmark ids are never read: each particle keeps its own landmark set in the shared maps
+(:class:`fastslam.maps.ParticleMaps`, keys handed out per particle by ``append``), and at every scan
+each particle associates the scan's observations with its own landmarks:
+
+* **likelihood**: for observation j and the particle's landmark k, ``l_jk = N(z_j - h(x, m_k); 0, S)``
+  with ``S = H_l P_k H_l^T + R`` at the particle's pose (FastSLAM 1.0) or
+  ``S = H_v P_v H_v^T + H_l P_k H_l^T + R`` at its predicted pose and pose covariance (FastSLAM
+  2.0); a pair is a candidate when its Mahalanobis distance is inside the chi-square gate
+  ``gate_probability`` (2 dof);
+* **mutual exclusion** (no two observations of one scan on one landmark): each particle takes its
+  candidate pairs greedily in order of decreasing likelihood, each time removing the observation and
+  the landmark from the rest (vectorised over particles: one argmax over the scan's (observation,
+  landmark) pairs per round, as many rounds as observations);
+* **new landmark** (Montemerlo's p0): an observation left unpaired starts a new landmark when the
+  likelihood of *every* existing landmark (gated or not) is below ``p0``, else it is treated as
+  clutter. ``p0`` is the likelihood of a measurement at Mahalanobis distance
+  ``chi2.ppf(new_landmark_probability, 2)`` from a landmark whose only uncertainty is the sensor's:
+  ``log p0 = -log(2 pi sqrt(det R)) - chi2.ppf(q, 2) / 2``. A new landmark or a clutter observation
+  contributes ``p0`` to the particle's weight, a paired one its likelihood;
+* **existence** (Montemerlo et al.'s FastSLAM 2.0 paper, section "unknown data association": a
+  counter per landmark): a new landmark starts at 1; every scan it is paired adds 1, every scan it
+  is predicted inside the sensor's range and field of view (its 3-sigma predicted measurement
+  inside both limits) and not paired subtracts ``existence_miss`` (1 by default: a real landmark
+  gains on average while P_D > 1/2; a sensor that misses most landmarks in view, as MRCLAM's
+  camera does, needs a small value, below P_D / (1 - P_D)); below 0 the
+  landmark is removed from that particle. The counter is the sixth float of the map entry.
+
+The candidates of a scan are the landmarks any particle holds (looked up for all particles at
+once), so the association's cost per scan grows with the map: O(n K M) for n observations and K
+landmarks held (a spatial index over the map would bound it; the benchmark in
+``benchmarks/bench_association.py`` measures it).
+
+The estimate (:func:`best_hypothesis`): the pose moments stay the weighted mixture's; the map is the
+highest-weight particle's (its landmarks with an existence counter of at least 2, i.e. seen again
+after their creation: a landmark seen once and then out of view, as most false returns are, keeps
+its counter of 1 and is not reported; means and EKF covariances, ids = its keys) and
+``obs_assoc`` is that particle's lineage's association of every observation (traced back through
+the resampling ancestry; an observation on a landmark the lineage later removed is -1).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy.stats import chi2
+
+from datasets import wrap_angle
+
+from .core import LOG2PI, ekf_init, ekf_update, gauss_loglik, innovation_cov, predict_observation
+
+ASSOC_WIDTH = 6  # map entry: EKF (mean x, y, packed covariance xx, xy, yy) and the existence counter
+MIN_REPORTED = 2.0  # existence counter a landmark needs to be in the estimate (seen at least twice)
+CLUTTER = -1
+NEW = -2
+
+
+def log_p0(R, new_landmark_probability: float) -> float:
+    """log of Montemerlo's new-landmark likelihood p0 (module docstring)."""
+    det = float(R[0, 0] * R[1, 1] - R[0, 1] ** 2)
+    return -LOG2PI - 0.5 * math.log(det) - 0.5 * float(chi2.ppf(new_landmark_probability, 2))
+
+
+class Association:
+    """One scan's per-particle association (all particles at once)."""
+
+    def __init__(self, keys, ent, vals, pick, ll, new, visible):
+        self.keys = keys  # (K,) candidate keys
+        self.ent = ent  # (K, M) entries (0 = the particle does not hold the key)
+        self.vals = vals  # (K, M, 6)
+        self.pick = pick  # (n, M) index into keys, or CLUTTER / NEW
+        self.ll = ll  # (n, M) log likelihood of the chosen pair (association stage), NaN if none
+        self.new = new  # (n, M) bool
+        self.visible = visible  # (K, M) held and predicted inside the sensor's view
+
+
+def associate(pose, Pv, maps, z, R, gate_d2: float, lp0: float, max_range: float, fov: float) -> Association:
+    """Associate the scan's observations ``z`` (n, 2) in every particle (module docstring).
+
+    ``Pv``: per-particle pose covariances (M, 3, 3) (FastSLAM 2.0's predicted pose) or None."""
+    M = pose.shape[0]
+    n = z.shape[0]
+    keys = maps.keys_held()
+    K = keys.size
+    pick = np.full((n, M), NEW, dtype=np.int64)
+    ll_pick = np.full((n, M), np.nan)
+    if K == 0:
+        return Association(keys, np.zeros((0, M), dtype=np.int64), np.zeros((0, M, maps.width)), pick, ll_pick,
+                           np.ones((n, M), dtype=bool), np.zeros((0, M), dtype=bool))
+    ent = maps.lookup(keys)  # (K, M)
+    vals = maps.ekf[ent]  # (K, M, 6)
+    held = ent != 0
+    x, y, phi = pose[:, 0], pose[:, 1], pose[:, 2]
+    mx = np.where(held, vals[..., 0], x + 1e3)  # absent: a harmless far point, masked below
+    my = np.where(held, vals[..., 1], y)
+    d, bearing, a, b, c, e = predict_observation(x, y, phi, mx, my)
+    bearing = wrap_angle(bearing)
+    s00, s01, s11 = innovation_cov(a, b, c, e, vals[..., 2], vals[..., 3], vals[..., 4], R)[:3]
+    if Pv is not None:  # + H_v P_v H_v^T, h0 = (-a, -b, 0), h1 = (-c, -e, -1)
+        p = Pv[None]  # (1, M, 3, 3)
+        u0 = -(p[..., 0] * a[..., None] + p[..., 1] * b[..., None])  # P_v h0^T (K, M, 3)
+        u1 = -(p[..., 0] * c[..., None] + p[..., 1] * e[..., None] + p[..., 2])
+        s00 = s00 - (a * u0[..., 0] + b * u0[..., 1])
+        s01 = s01 - (a * u1[..., 0] + b * u1[..., 1])
+        s11 = s11 - (c * u1[..., 0] + e * u1[..., 1] + u1[..., 2])
+    det = s00 * s11 - s01 * s01
+    LL = np.empty((n, K, M))
+    gated = np.empty((n, K, M), dtype=bool)
+    for j in range(n):
+        vr = z[j, 0] - d
+        vb = wrap_angle(z[j, 1] - bearing)
+        ll, i00, i01, i11 = gauss_loglik(vr, vb, s00, s01, s11)
+        d2 = vr * vr * i00 + 2.0 * vr * vb * i01 + vb * vb * i11
+        LL[j] = np.where(held, ll, -np.inf)
+        gated[j] = held & (d2 <= gate_d2) & (det > 0)
+    best_any = LL.max(axis=1)  # (n, M): the likeliest landmark of each observation, gated or not
+    cand = np.where(gated, LL, -np.inf).reshape(n * K, M)
+    cols = np.arange(M)
+    for _ in range(min(n, K)):
+        flat = np.argmax(cand, axis=0)  # (M,)
+        val = cand[flat, cols]
+        ok = np.isfinite(val)
+        if not ok.any():
+            break
+        j, k = np.divmod(flat, K)
+        m = cols[ok]
+        pick[j[ok], m] = k[ok]
+        ll_pick[j[ok], m] = val[ok]
+        c3 = cand.reshape(n, K, M)
+        c3[j[ok], :, m] = -np.inf
+        c3[:, k[ok], m] = -np.inf
+    unpaired = pick == NEW
+    new = unpaired & (best_any < lp0)
+    pick[unpaired & ~new] = CLUTTER
+    # expected in view: the 3-sigma predicted measurement lies inside the range and field of view (a
+    # landmark at the edge, which the sensor may or may not report, loses no existence evidence)
+    with np.errstate(invalid="ignore"):
+        visible = (held & (d + 3.0 * np.sqrt(s00) < max_range)
+                   & (np.abs(bearing) + 3.0 * np.sqrt(s11) < 0.5 * fov))
+    return Association(keys, ent, vals, pick, ll_pick, new, visible)
+
+
+def apply(run, pose, A: Association, z, R):
+    """Update the paired landmarks from ``pose`` (M, 3), count existence, remove, add the new ones.
+
+    Returns (ll (n, M) of the paired updates at ``pose``, record (n, M): the key each observation
+    went to in each particle, -1 for clutter)."""
+    maps = run.maps
+    n, M = A.pick.shape
+    K = A.keys.size
+    record = np.full((n, M), CLUTTER, dtype=np.int64)
+    ll_out = np.full((n, M), np.nan)
+    paired = A.pick >= 0
+    miss = float(getattr(run, "existence_miss", 1.0))
+    delta = -miss * A.visible  # (K, M): -miss where expected and (so far) not paired
+    jj, mm = np.nonzero(paired)
+    kk = A.pick[jj, mm]
+    if K:
+        delta[kk, mm] = 1
+        touched = (delta != 0) & (A.ent != 0)
+        tk, tm = np.nonzero(touched)
+        vals = A.vals[tk, tm].copy()  # (t, 6)
+        vals[:, 5] += delta[tk, tm]
+        # the paired ones get their EKF update
+        pos = np.full((K, M), -1, dtype=np.int64)
+        pos[tk, tm] = np.arange(tk.size)
+        u = pos[kk, mm]
+        if u.size:
+            out = np.empty((u.size, 5))
+            res = ekf_update(pose[mm, 0], pose[mm, 1], pose[mm, 2], vals[u, :5], z[jj, 0], z[jj, 1], R, out)
+            vals[u, :5] = out
+            ll_out[jj, mm] = res[0]
+            record[jj, mm] = A.keys[kk]
+            run.n_updates += int(u.size)
+        gone = vals[:, 5] < 0
+        keep = ~gone
+        if keep.any():
+            maps.set(tm[keep], A.keys[tk[keep]], vals[keep])
+        if gone.any():
+            maps.delete(tm[gone], A.keys[tk[gone]])
+            run.n_removed += int(gone.sum())
+    for j in range(n):
+        rows = np.flatnonzero(A.new[j])
+        if rows.size == 0:
+            continue
+        v = np.empty((rows.size, ASSOC_WIDTH))
+        ekf_init(pose[rows, 0], pose[rows, 1], pose[rows, 2], z[j, 0], z[j, 1], R, v[:, :5])
+        v[:, 5] = 1.0
+        record[j, rows] = maps.append(rows, v)
+        run.n_inits += int(rows.size)
+    return ll_out, record
+
+
+def best_hypothesis(w, maps, history, n_obs: int):
+    """(landmark keys (L,), means (L, 2), covariances (L, 2, 2), obs_assoc (n_obs,)) of the
+    highest-weight particle and its lineage (module docstring). ``history``: the run's events in
+    time order, ("scan", obs_slice, record (n, M)) and ("resample", idx)."""
+    p = int(np.argmax(w))
+    keys_all = maps.keys_held()
+    ent = maps.lookup(keys_all, rows=np.full(keys_all.size, p, dtype=np.int64)) if keys_all.size else \
+        np.zeros(0, dtype=np.int64)
+    held = ent != 0
+    held[held] = maps.ekf[ent[held], 5] >= MIN_REPORTED  # seen once only: provisional, not reported
+    keys = keys_all[held]
+    vals = maps.ekf[ent[held]]
+    mean = vals[:, :2].copy()
+    cov = np.empty((keys.size, 2, 2))
+    cov[:, 0, 0], cov[:, 0, 1], cov[:, 1, 0], cov[:, 1, 1] = vals[:, 2], vals[:, 3], vals[:, 3], vals[:, 4]
+    index = {int(k): i for i, k in enumerate(keys)}
+    obs_assoc = np.full(n_obs, -1, dtype=np.int64)
+    for ev in reversed(history):
+        if ev[0] == "resample":
+            p = int(ev[1][p])
+        else:
+            _, sl, record = ev
+            for o, key in zip(range(sl.start, sl.stop), record[:, p].tolist(), strict=True):
+                obs_assoc[o] = index.get(key, -1) if key >= 0 else -1
+    return keys.astype(np.int64), mean, cov, obs_assoc
