@@ -98,6 +98,7 @@ from .stats import (
     binomial,
     bootstrap,
     log_ratios,
+    paired_bootstrap,
     mcnemar,
     median_log_ratio,
     threshold_grid,
