@@ -98,9 +98,9 @@ from .stats import (
     binomial,
     bootstrap,
     log_ratios,
-    paired_bootstrap,
     mcnemar,
     median_log_ratio,
+    paired_bootstrap,
     threshold_grid,
 )
 
