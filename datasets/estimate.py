@@ -18,7 +18,8 @@ An uncompressed ``.npz`` with (K epochs, L mapped landmarks):
 ================  ==============  ==========================================================
 
 Float arrays may hold non-finite numbers: a diverged estimator still leaves a valid record, and the
-metrics count it as diverged. Shapes, dtypes and the header are checked strictly.
+metrics count it as diverged. Shapes, dtypes and the header are checked strictly; a finite heading
+must lie in [-pi, pi] (1e-9 tolerance) and integer arrays within int64 (a uint64 >= 2^63 is refused).
 """
 
 from __future__ import annotations
@@ -30,6 +31,7 @@ import numpy as np
 
 from .errors import EstimateFormatError
 from .files import parse_json_header, read_npz, write_npz_atomic
+from .limits import ids_out_of_range
 from .logfile import canonical_json
 
 ESTIMATE_SCHEMA = "fastslam-bench.estimate"
@@ -150,6 +152,9 @@ def _check_arrays(a: dict, path) -> None:
     for n in ints:
         if a[n].dtype.kind not in "iu":
             _fail(f"must be integer, got dtype {a[n].dtype}", path, n)
+        i = ids_out_of_range(a[n])
+        if i is not None:
+            _fail(f"value {int(a[n].ravel()[i])} beyond int64 (at most 2^63 - 1)", path, n, i)
     for n in floats:
         if a[n].dtype.kind != "f":
             _fail(f"must be floating point, got dtype {a[n].dtype}", path, n)
@@ -171,6 +176,10 @@ def _check_arrays(a: dict, path) -> None:
                      ("landmark_cov", (L, 2, 2))):
         if a[n].shape != shape:
             _fail(f"must have shape {shape}, got {a[n].shape}", path, n)
+    phi = a["pose_mean"][:, 2]
+    bad = np.flatnonzero(np.isfinite(phi) & (np.abs(phi) > np.pi + 1e-9))
+    if bad.size:
+        _fail(f"heading {phi[bad[0]]!r} outside [-pi, pi]", path, "pose_mean", int(bad[0]))
     if "nis_step" in names:
         if a["nis_step"].ndim != 1 or a["nis_value"].shape != a["nis_step"].shape:
             _fail(f"nis_step and nis_value must be 1-D of equal length, got {a['nis_step'].shape} and "

@@ -48,6 +48,9 @@ sigmas (noise can push an in-range landmark slightly past the limit, never that 
 :class:`Log` gives convenient views: ``has_truth`` (true poses present), ``has_map_truth``
 (landmark positions present), ``start_pose``, ``clutter``, ``detection_probability``,
 ``control_covariance`` (the per-step ``control_cov`` or the assumed (2, 2) ``Q``), ``is_clutter``.
+
+Finite but absurd values (dt, wheelbase, max_range, sigmas, |controls|, coordinates, ids beyond
+int64) are refused with the documented bounds of :mod:`datasets.limits`.
 """
 
 from __future__ import annotations
@@ -62,6 +65,16 @@ import numpy as np
 
 from .errors import LogFormatError, require_positive
 from .files import parse_json_header, read_npz, write_npz_atomic
+from .limits import (
+    DT_RANGE,
+    MAX_CONTROL,
+    MAX_COORDINATE,
+    MAX_RANGE,
+    MAX_SIGMA,
+    MAX_WHEELBASE,
+    MIN_ASSUMED_SIGMA,
+    ids_out_of_range,
+)
 from .models import MOTION_MODELS, MotionModel, motion_model_from_header
 from .world import Noise
 
@@ -270,8 +283,13 @@ def _fail(msg, path, field, record=None):
     raise LogFormatError(msg, path=path, field=field, record=record)
 
 
-def _positive(d, key, path, prefix, allow_zero=False):
-    return require_positive(d.get(key), f"{prefix}.{key}", path=path, allow_zero=allow_zero, error=LogFormatError)
+def _positive(d, key, path, prefix, allow_zero=False, lo=None, hi=None):
+    """A positive (or non-negative) finite number, within the documented bounds [lo, hi] of
+    :mod:`datasets.limits` when given."""
+    v = require_positive(d.get(key), f"{prefix}.{key}", path=path, allow_zero=allow_zero, error=LogFormatError)
+    if (lo is not None and v < lo and not (allow_zero and v == 0)) or (hi is not None and v > hi):
+        _fail(f"{v!r} outside the documented bounds [{lo or 0:g}, {hi:g}] (datasets.limits)", path, f"{prefix}.{key}")
+    return v
 
 
 def _number(v) -> bool:
@@ -297,13 +315,13 @@ def validate_header(header, path=None) -> dict:
     if veh.get("model") not in models:
         _fail(f"unknown motion model {veh.get('model')!r} (known in version {version}: {', '.join(models)})", path,
               "header.vehicle.model")
-    _positive(veh, "dt", path, "header.vehicle")
+    _positive(veh, "dt", path, "header.vehicle", lo=DT_RANGE[0], hi=DT_RANGE[1])
     if veh["model"] == "bicycle":
-        _positive(veh, "wheelbase", path, "header.vehicle")
+        _positive(veh, "wheelbase", path, "header.vehicle", hi=MAX_WHEELBASE)
     sen = header["sensor"]
     if not isinstance(sen, dict):
         _fail("must be an object", path, "header.sensor")
-    _positive(sen, "max_range", path, "header.sensor")
+    _positive(sen, "max_range", path, "header.sensor", hi=MAX_RANGE)
     fov = _positive(sen, "fov", path, "header.sensor")
     if fov > 2 * np.pi + 1e-12:
         _fail(f"must be at most 2 pi, got {fov!r}", path, "header.sensor.fov")
@@ -316,7 +334,8 @@ def validate_header(header, path=None) -> dict:
         if not isinstance(nd, dict):
             _fail("must be an object", path, f"header.{nk}")
         for key in keys:
-            _positive(nd, key, path, f"header.{nk}", allow_zero=(nk == "true_noise"))
+            _positive(nd, key, path, f"header.{nk}", allow_zero=(nk == "true_noise"),
+                      lo=None if nk == "true_noise" else MIN_ASSUMED_SIGMA, hi=MAX_SIGMA)
     if version >= 2:
         if "clutter" in header and not (_number(header["clutter"]) and header["clutter"] >= 0):
             _fail(f"must be a non-negative finite number, got {header['clutter']!r}", path, "header.clutter")
@@ -357,6 +376,12 @@ def _check_names(names, header, path) -> None:
         _fail("missing (a log without true_poses must give its start pose)", path, "header.start_pose")
 
 
+#: |value| bounds of float arrays (bound, number of leading columns it applies to): coordinates,
+#: controls and ranges (datasets.limits). Headings and bearings are checked against [-pi, pi].
+_BOUNDS = {"controls": (MAX_CONTROL, 2), "true_controls": (MAX_CONTROL, 2), "true_poses": (MAX_COORDINATE, 2),
+           "landmarks": (MAX_COORDINATE, 2), "obs_range": (MAX_RANGE, 1)}
+
+
 def _check_contents(arrays: dict, header: dict, path) -> None:
     """Check the arrays (all but ``header``) against the contract and the parsed header."""
     for name, ndim in FLOAT_ARRAYS.items():
@@ -370,12 +395,23 @@ def _check_contents(arrays: dict, header: dict, path) -> None:
         bad = ~np.isfinite(a) if ndim == 1 else ~np.all(np.isfinite(a.reshape(a.shape[0], -1)), axis=1)
         if bad.any():
             _fail("non-finite value", path, name, int(np.flatnonzero(bad)[0]))
+        bound = _BOUNDS.get(name)
+        if bound is not None and a.size:
+            cols = a if ndim == 1 else a[:, : bound[1]]
+            big = np.abs(cols) > bound[0] if ndim == 1 else np.any(np.abs(cols) > bound[0], axis=1)
+            if big.any():
+                i = int(np.flatnonzero(big)[0])
+                _fail(f"value {a[i].tolist()!r} beyond the documented bound {bound[0]:g} (datasets.limits)", path,
+                      name, i)
     for name in INT_ARRAYS:
         a = arrays[name]
         if a.dtype.kind not in "iu":
             _fail(f"must be integer, got dtype {a.dtype}", path, name)
         if a.ndim != 1:
             _fail(f"must be one-dimensional, got shape {a.shape}", path, name)
+        i = ids_out_of_range(a)
+        if i is not None:
+            _fail(f"value {int(a[i])} beyond int64 (at most 2^63 - 1)", path, name, i)
 
     version = header["version"]
     c = 3 if header["vehicle"]["model"] == "se2_increment" else 2

@@ -6,8 +6,15 @@ A dataset directory (e.g. ``MRCLAM_Dataset6``) holds ``Barcodes.dat`` (subject -
 bearing) and ``Robot{i}_Groundtruth.dat`` (time, x, y, heading: Vicon). Lines starting with ``#`` and
 blank lines are skipped, columns are separated by whitespace, times are absolute seconds. Anything
 else (a missing file, a row with the wrong number of columns or a non-numeric or non-finite value, a
-time earlier than the row before, a duplicate subject or barcode, a negative range) is refused with
-:class:`~datasets.errors.DataFormatError` naming the file and line.
+time earlier than the row before, a duplicate subject or barcode, a negative range, a value beyond the
+plausibility bounds :data:`BOUNDS`) is refused with :class:`~datasets.errors.DataFormatError` naming
+the file and line. The bounds are far beyond MRCLAM's own figures (an indoor arena of about
+15 m x 8 m; Dataset 6: speeds up to 0.09 m/s, turn rates 0.57 rad/s, ranges 8.6 m, bearings
+0.6 rad, headings wrapped to [-pi, pi]): |x|, |y| <= 1000 m (ground truth and landmarks);
+|heading| <= 2 pi; range <= 100 m; |bearing| <= 2 pi (wrapped when read); |v| <= 10 m/s;
+|omega| <= 100 rad/s; subjects and barcodes >= 0; times >= 0 and no gap between consecutive records
+longer than 1 h. A window longer than ``datasets.limits.MAX_STEPS`` control steps (``--dt`` too
+small for the record) is refused before anything is allocated unless ``max_steps=None``.
 
 :func:`load_mrclam` turns one robot's records into an ordinary :class:`~datasets.Log`:
 
@@ -86,6 +93,7 @@ import numpy as np
 
 from .angles import wrap_angle
 from .errors import ConfigError, DataFormatError, require_positive
+from .limits import DT_RANGE, MAX_STEPS
 from .logfile import LOG_SCHEMA, LOG_VERSION, Log, validate_log
 from .models import observe
 from .version import package_version
@@ -115,6 +123,20 @@ _FILES = {
     "measurement": ("Robot{robot}_Measurement.dat", 4, "time, barcode, range, bearing"),
     "groundtruth": ("Robot{robot}_Groundtruth.dat", 4, "time, x, y, heading"),
 }
+
+#: Plausibility bounds of the data files (see the module documentation): file key -> column ->
+#: (name, lowest, highest). A negative range is refused separately ("negative range").
+BOUNDS = {
+    "odometry": {0: ("time", 0.0, math.inf), 1: ("v", -10.0, 10.0), 2: ("omega", -100.0, 100.0)},
+    "measurement": {0: ("time", 0.0, math.inf), 1: ("barcode", 0.0, math.inf), 2: ("range", -math.inf, 100.0),
+                    3: ("bearing", -2 * math.pi, 2 * math.pi)},
+    "groundtruth": {0: ("time", 0.0, math.inf), 1: ("x", -1000.0, 1000.0), 2: ("y", -1000.0, 1000.0),
+                    3: ("heading", -2 * math.pi, 2 * math.pi)},
+    "barcodes": {0: ("subject", 0.0, math.inf), 1: ("barcode", 0.0, math.inf)},
+    "landmarks": {0: ("subject", 0.0, math.inf), 1: ("x", -1000.0, 1000.0), 2: ("y", -1000.0, 1000.0)},
+}
+#: Longest plausible gap (s) between consecutive records of one file.
+MAX_RECORD_GAP_S = 3600.0
 
 MAD_SCALE = 1.4826
 #: Fewer residuals than this and the log's true_noise entry is the assumed one instead.
@@ -178,7 +200,24 @@ def _check_times(table: Table) -> np.ndarray:
         j = int(bad[0]) + 1
         raise DataFormatError(f"time goes backwards: {t[j]!r} after {t[j - 1]!r} (line {table.lines[j - 1]})",
                               path=table.path, record=f"line {int(table.lines[j])}")
+    bad = np.flatnonzero(np.diff(t) > MAX_RECORD_GAP_S)
+    if bad.size:
+        j = int(bad[0]) + 1
+        raise DataFormatError(f"time jumps by {t[j] - t[j - 1]:.6g} s after line {table.lines[j - 1]} (more than "
+                              f"the plausible {MAX_RECORD_GAP_S:g} s)", path=table.path,
+                              record=f"line {int(table.lines[j])}")
     return t
+
+
+def _check_bounds(table: Table, key: str) -> None:
+    """Refuse the first value beyond the plausibility bounds :data:`BOUNDS` of its column."""
+    for j, (name, lo, hi) in BOUNDS[key].items():
+        col = table.column(j)
+        bad = np.flatnonzero((col < lo) | (col > hi))
+        if bad.size:
+            i = int(bad[0])
+            raise DataFormatError(f"{name} {col[i]!r} outside the plausible range [{lo:g}, {hi:g}] (see "
+                                  "datasets.mrclam.BOUNDS)", path=table.path, record=f"line {int(table.lines[i])}")
 
 
 def _integers(table: Table, j: int, name: str) -> np.ndarray:
@@ -201,6 +240,7 @@ def _unique(table: Table, values: np.ndarray, name: str) -> None:
 def read_barcodes(data_dir) -> dict[int, int]:
     """``Barcodes.dat`` as {barcode: subject}."""
     t = read_table(Path(data_dir) / "Barcodes.dat", 2, "subject, barcode")
+    _check_bounds(t, "barcodes")
     subj, code = _integers(t, 0, "subject"), _integers(t, 1, "barcode")
     _unique(t, subj, "subject")
     _unique(t, code, "barcode")
@@ -210,6 +250,7 @@ def read_barcodes(data_dir) -> dict[int, int]:
 def read_landmarks(data_dir) -> tuple[np.ndarray, np.ndarray]:
     """``Landmark_Groundtruth.dat`` as (ids (N,), positions (N, 2)), sorted by id."""
     t = read_table(Path(data_dir) / "Landmark_Groundtruth.dat", 5, "subject, x, y, x sd, y sd")
+    _check_bounds(t, "landmarks")
     ids = _integers(t, 0, "subject")
     _unique(t, ids, "subject")
     order = np.argsort(ids, kind="stable")
@@ -266,6 +307,7 @@ def read_robot(data_dir, robot: int) -> dict[str, Table]:
     out = {}
     for key, (pattern, ncols, what) in _FILES.items():
         table = read_table(Path(data_dir) / pattern.format(robot=robot), ncols, what)
+        _check_bounds(table, key)
         _check_times(table)
         out[key] = table
     m = out["measurement"]
@@ -376,17 +418,23 @@ def load_mrclam(
     sigma_r: float | None = None,
     sigma_b: float | None = None,
     inflation: float = 1.0,
+    max_steps: int | None = MAX_STEPS,
 ) -> Log:
     """One MRCLAM robot's records as a :class:`~datasets.Log` (see the module documentation).
 
     ``start`` and ``duration`` are seconds (``start`` from the robot's first instant with odometry
     and ground truth; ``duration`` None = to the end of the record). The noise told to the
     estimators is ``assumed_noise`` (default :data:`DATASET6_NOISE`), with any of ``sigma_*``
-    replacing single sigmas, then every sigma multiplied by ``inflation``.
+    replacing single sigmas, then every sigma multiplied by ``inflation``. A window of more than
+    ``max_steps`` control steps is refused (ConfigError on ``dt``) before anything is allocated;
+    ``max_steps=None`` lifts the limit.
     """
     data_dir = resolve_data_dir(data_dir)
     robot = _robot_number(robot, data_dir)
     dt = require_positive(dt, "dt")
+    if not DT_RANGE[0] <= dt <= DT_RANGE[1]:
+        raise ConfigError(f"{dt!r} s outside the documented bounds [{DT_RANGE[0]:g}, {DT_RANGE[1]:g}] s "
+                          "(datasets.limits)", field="dt")
     if isinstance(observe_every, bool) or not isinstance(observe_every, int | np.integer) or observe_every < 1:
         raise ConfigError(f"must be a positive integer, got {observe_every!r}", field="observe_every")
     observe_every = int(observe_every)
@@ -430,6 +478,10 @@ def load_mrclam(
         raise ConfigError(f"window of {span:.3g} s is shorter than one scan interval ({scan_dt:g} s)",
                           field="duration")
     T = n_scans * observe_every
+    if max_steps is not None and T > max_steps:
+        raise ConfigError(f"a window of {span:.6g} s at dt {dt:g} s is {T} control steps, above the limit of "
+                          f"{max_steps} (datasets.limits.MAX_STEPS; choose a larger dt, a shorter duration, or lift "
+                          "the limit)", field="dt")
     t_begin = t0 + start
     # all times below are relative to t_begin
     odo_sig = _HeldSignal(t_odo - t_begin, odo.rows[:, 1:3])

@@ -12,6 +12,7 @@ from dataclasses import asdict, dataclass, field, replace
 import numpy as np
 
 from .errors import ConfigError, require_positive
+from .limits import SCALE_RANGE
 from .models import BicycleModel
 
 
@@ -135,9 +136,13 @@ def make_regime(
     name: str | None = None,
     base: Noise = NOMINAL,
 ) -> Regime:
-    """A regime from scale factors of the nominal noise; ``inflation`` scales the assumed sigmas."""
+    """A regime from scale factors of the nominal noise; ``inflation`` scales the assumed sigmas.
+    Each factor must lie in ``datasets.limits.SCALE_RANGE`` (1e-6..1e3)."""
     for key, val in (("motion_scale", motion_scale), ("sensor_scale", sensor_scale), ("inflation", inflation)):
         require_positive(val, key)
+        if not SCALE_RANGE[0] <= val <= SCALE_RANGE[1]:
+            raise ConfigError(f"{val!r} outside the documented bounds [{SCALE_RANGE[0]:g}, {SCALE_RANGE[1]:g}] "
+                              "(datasets.limits)", field=key)
     true = base.scaled(motion_scale, sensor_scale)
     assumed = true.scaled(inflation, inflation)
     if name is None:
