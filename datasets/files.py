@@ -190,13 +190,17 @@ def parse_json_header(arr, path, error_cls):
 
 #: The first line of a TUM trajectory this suite writes (validation.export).
 TUM_HEADER = "# timestamp tx ty tz qx qy qz qw"
+#: The first bytes of the report pages this suite writes (validation.report: summary.md, index.html).
+REPORT_HEADERS = ("# fastslam-bench report:",
+                  "<!DOCTYPE html><html><head><meta charset='utf-8'><title>fastslam-bench report:")
 SCHEMA_PREFIX = "fastslam-bench."
 
 
 def is_suite_file(path) -> bool:
     """Whether ``path`` is a file this suite wrote, judged by its schema: a ``.npz`` whose header is
     a JSON object with ``schema`` "fastslam-bench.*" (a log, an estimate), a JSON file with such a
-    ``schema``, or a TUM trajectory starting with :data:`TUM_HEADER`. Never raises."""
+    ``schema``, a TUM trajectory starting with :data:`TUM_HEADER` or a report page starting with one
+    of :data:`REPORT_HEADERS`. Never raises."""
     path = Path(path)
     try:
         with open(path, "rb") as f:
@@ -208,7 +212,7 @@ def is_suite_file(path) -> bool:
                     return False
                 arr = _read_member(zf, info, path, ValueError, "header")
             schema = parse_json(str(arr[()])).get("schema")
-        elif head.startswith(TUM_HEADER.encode()):
+        elif head.startswith(TUM_HEADER.encode()) or any(head.startswith(h.encode()[:64]) for h in REPORT_HEADERS):
             return True
         else:
             if path.stat().st_size > 1 << 26:

@@ -8,12 +8,15 @@ from __future__ import annotations
 
 import time
 
+from . import _limits
+
 
 def register(sub):
     p = sub.add_parser("demo", help="run the small demo sweep (default course) and write its report")
     p.add_argument("-o", "--output", default="out/demo", metavar="DIR",
                    help="sweep directory (default: out/demo); the report goes to DIR/report")
-    p.add_argument("--workers", type=int, help="local worker processes (default: the CPU count)")
+    p.add_argument("--workers", type=_limits.workers,
+                   help="local worker processes (default: the CPU count)")
     p.add_argument("--profile", default="demo", help="sweep profile to run (default: demo)")
     p.add_argument("--no-progress", action="store_true", help="no progress output")
     p.set_defaults(func=run)

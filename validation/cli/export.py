@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 from datasets import load_estimate, load_log
+from datasets.files import check_output, check_output_dir
 
 from ..judge.metrics import check_pair
 from ..present.export import FORMATS, export_tum
+from . import _limits
 
 
 def register(sub):
@@ -14,10 +16,14 @@ def register(sub):
     p.add_argument("estimate", help="estimate file (.npz) made from that log")
     p.add_argument("-o", "--output", required=True, help="directory to write true.tum and estimate.tum into")
     p.add_argument("--format", choices=FORMATS, default="tum", help="output format (default tum)")
+    _limits.add_force(p)
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
+    out = check_output_dir(args.output)
+    for name in ("true.tum", "estimate.tum"):
+        check_output(out / name, inputs=[args.log, args.estimate], force=args.force)
     log = load_log(args.log)
     est = load_estimate(args.estimate)
     check_pair(log, est)

@@ -1,5 +1,9 @@
 """``fastslam-bench metrics LOG EST [--reference REF_EST] [--json]``: the metrics of one estimate against
-its log's truth, or (``--reference``) against a reference estimate made from the same log."""
+its log's truth, or (``--reference``) against a reference estimate made from the same log.
+
+An undefined value (NaN) prints ``n/a`` and is ``null`` in JSON; an infinite one (the mean pose NEES
+of an estimator claiming certainty while wrong) prints ``inf`` and is the string ``"inf"`` in JSON.
+"""
 
 from __future__ import annotations
 
@@ -8,6 +12,7 @@ import json
 from datasets import load_estimate, load_log
 
 from ..judge.metrics import CLI_KEYS, DEFAULT_DIVERGENCE_THRESHOLD, REFERENCE_KEYS, cli_metrics, reference_metrics
+from . import _limits
 
 
 def register(sub):
@@ -17,8 +22,10 @@ def register(sub):
     p.add_argument("--reference", metavar="REF_EST", default=None,
                    help="a reference estimate from the same log (e.g. the smoother's) in place of the truth "
                         "(for logs without ground truth); adds NIS consistency")
-    p.add_argument("--json", action="store_true", help="print a JSON object (NaN as null)")
-    p.add_argument("--divergence-threshold", type=float, default=DEFAULT_DIVERGENCE_THRESHOLD, metavar="M",
+    p.add_argument("--json", action="store_true",
+                   help='print a JSON object (undefined, NaN: null; infinite, e.g. the mean NEES of an '
+                        'overconfident estimator: the string "inf")')
+    p.add_argument("--divergence-threshold", type=_limits.positive, default=DEFAULT_DIVERGENCE_THRESHOLD, metavar="M",
                    help="position error (m) above which a run counts as diverged (default %(default)s)")
     p.set_defaults(func=run)
 
@@ -50,6 +57,7 @@ def run(args) -> int:
         print(f"against the reference estimate {args.reference} (not the truth)")
     for k in keys:
         v = m[k]
-        text = "n/a" if v is None else (str(v).lower() if isinstance(v, bool) else f"{v:.6g}")
+        text = ("n/a" if v is None else str(v).lower() if isinstance(v, bool) else v if isinstance(v, str)
+                else f"{v:.6g}")  # str: "inf" / "-inf"
         print(f"{k:22s} {text} {UNITS.get(k, '') if v is not None else ''}".rstrip())
     return 0

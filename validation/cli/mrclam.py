@@ -2,8 +2,14 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 from datasets import save_log
-from datasets.mrclam import DEFAULT_DT, DEFAULT_OBSERVE_EVERY, load_mrclam
+from datasets.files import check_output
+from datasets.limits import DT_RANGE, MAX_STEPS
+from datasets.mrclam import _FILES, DEFAULT_DT, DEFAULT_OBSERVE_EVERY, ROBOT_SUBJECTS, load_mrclam
+
+from . import _limits
 
 
 def register(sub):
@@ -13,32 +19,41 @@ def register(sub):
                                    "The noise the estimators are told defaults to the figures estimated from "
                                    "Dataset 6 against ground truth (see datasets/mrclam.py).")
     p.add_argument("data", metavar="DIR", help="dataset directory, e.g. ../shared/data/mrclam/MRCLAM_Dataset6")
-    p.add_argument("--robot", type=int, required=True, help="robot number 1..5")
+    p.add_argument("--robot", type=_limits.int_range(1, len(ROBOT_SUBJECTS)), required=True, help="robot number 1..5")
     p.add_argument("-o", "--output", required=True, help="log file to write (.npz)")
-    p.add_argument("--start", type=float, default=0.0,
+    p.add_argument("--start", type=_limits.non_negative, default=0.0,
                    help="seconds after the robot's first instant with odometry and ground truth (default 0)")
-    p.add_argument("--duration", type=float, default=None, help="seconds to keep (default: to the end)")
-    p.add_argument("--dt", type=float, default=DEFAULT_DT, help=f"control step, s (default {DEFAULT_DT})")
-    p.add_argument("--observe-every", type=int, default=DEFAULT_OBSERVE_EVERY,
+    p.add_argument("--duration", type=_limits.positive, default=None, help="seconds to keep (default: to the end)")
+    p.add_argument("--dt", type=_limits.float_range(*DT_RANGE), default=DEFAULT_DT,
+                   help=f"control step, s (default {DEFAULT_DT}; the window may have at most {MAX_STEPS} steps "
+                        "unless --allow-large)")
+    p.add_argument("--observe-every", type=_limits.int_range(1, 10_000), default=DEFAULT_OBSERVE_EVERY,
                    help=f"control steps per scan; measurements go to the nearest scan (default "
                         f"{DEFAULT_OBSERVE_EVERY})")
     p.add_argument("--compensate", action="store_true",
                    help="move each measurement to its scan time with the odometry's motion (default off)")
     g = p.add_argument_group("noise told to the estimators (default: Dataset 6 estimates)")
-    g.add_argument("--sigma-v", type=float, help="forward speed sigma per control step, m/s")
-    g.add_argument("--sigma-g", "--sigma-omega", dest="sigma_g", type=float,
+    g.add_argument("--sigma-v", type=_limits.sigma, help="forward speed sigma per control step, m/s")
+    g.add_argument("--sigma-g", "--sigma-omega", dest="sigma_g", type=_limits.sigma,
                    help="turn rate sigma per control step, rad/s")
-    g.add_argument("--sigma-r", type=float, help="range sigma, m")
-    g.add_argument("--sigma-b", type=float, help="bearing sigma, rad")
-    g.add_argument("--inflation", type=float, default=1.0, help="factor on every assumed sigma (default 1)")
+    g.add_argument("--sigma-r", type=_limits.sigma, help="range sigma, m")
+    g.add_argument("--sigma-b", type=_limits.sigma, help="bearing sigma, rad")
+    g.add_argument("--inflation", type=_limits.scale, default=1.0, help="factor on every assumed sigma (default 1)")
+    _limits.add_force(p)
+    _limits.add_allow_large(p, "the number of control steps (--dt)")
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
+    data = Path(args.data)
+    inputs = [data / "Barcodes.dat", data / "Landmark_Groundtruth.dat",
+              *(data / pattern.format(robot=args.robot) for pattern, _, _ in _FILES.values())]
+    check_output(args.output, inputs=inputs, force=args.force)
     log = load_mrclam(
         args.data, args.robot, start=args.start, duration=args.duration, dt=args.dt,
         observe_every=args.observe_every, compensate=args.compensate, sigma_v=args.sigma_v, sigma_g=args.sigma_g,
         sigma_r=args.sigma_r, sigma_b=args.sigma_b, inflation=args.inflation,
+        max_steps=None if args.allow_large else MAX_STEPS,
     )
     save_log(log, args.output)
     m = log.header["mrclam"]

@@ -2,21 +2,33 @@
 
 from __future__ import annotations
 
+from . import _limits
+
 
 def register(sub):
     p = sub.add_parser("report", help="write the HTML/Markdown report (figures, claims table) of a sweep")
     p.add_argument("sweep_dir", metavar="DIR", help="sweep directory (runs.parquet, series.parquet, estimates/)")
     p.add_argument("-o", "--output", metavar="REPORT_DIR", help="report directory (default: DIR/report)")
-    p.add_argument("--seed", type=int, default=None, help="seed of the bootstrap intervals (default: fixed)")
+    p.add_argument("--seed", type=_limits.seed, default=None, help="seed of the bootstrap intervals (default: fixed)")
+    _limits.add_force(p)
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
     from pathlib import Path
 
+    from datasets.files import check_output, check_output_dir, is_suite_file
+
     from ..present.report import DEFAULT_SEED, build_report
 
     out = args.output or str(Path(args.sweep_dir) / "report")
+    d = check_output_dir(out)
+
+    def ours(p):  # claims.json is ours when the index.html beside it is
+        return is_suite_file(p) or is_suite_file(p.parent / "index.html")
+
+    for name in ("index.html", "summary.md", "claims.json"):
+        check_output(d / name, force=args.force, ours=ours)
     index = build_report(args.sweep_dir, out, seed=DEFAULT_SEED if args.seed is None else args.seed)
     print(f"report: {index}")
     return 0

@@ -8,9 +8,11 @@ import numpy as np
 
 from datasets import load_log, save_estimate
 from datasets.errors import ConfigError
+from datasets.files import check_output
 
 from ..registry import ESTIMATORS, estimator_class
 from ..runner import final_position_error, run_estimator
+from . import _limits
 
 # command-line option -> estimator config field
 OPTION_FIELDS = {
@@ -27,17 +29,21 @@ def register(sub):
                    help=f"one of: {', '.join(ESTIMATORS)}")
     p.add_argument("log", help="log file (.npz)")
     p.add_argument("-o", "--output", required=True, help="estimate file to write (.npz)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the estimator's random stream (default 0)")
+    p.add_argument("--seed", type=_limits.seed, default=0, help="seed of the estimator's random stream (default 0)")
     fs1, fs2 = _defaults("fastslam1"), _defaults("fastslam2")
-    p.add_argument("--particles", type=int, help=f"FastSLAM: number of particles (default {fs1.get('n_particles')})")
+    p.add_argument("--particles", type=_limits.int_range(1),
+                   help=f"FastSLAM: number of particles (default {fs1.get('n_particles')}; at most "
+                        f"{_limits.MAX_PARTICLES} unless --allow-large)")
     p.add_argument("--resampler", choices=_resamplers(),
                    help=f"FastSLAM: resampling scheme (default {fs1.get('resampler')})")
-    p.add_argument("--resample-threshold", type=float,
+    p.add_argument("--resample-threshold", type=_limits.share,
                    help=f"FastSLAM: resample when Neff < F x particles (default {fs1.get('resample_threshold')})")
     p.add_argument("--weighting", choices=_weightings(),
                    help=f"FastSLAM 2.0 importance weighting (default {fs2.get('weighting')})")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="any other config field of the estimator (value parsed as JSON, else a string)")
+    _limits.add_force(p)
+    _limits.add_allow_large(p, "--particles")
     p.set_defaults(func=run)
 
 
@@ -82,6 +88,11 @@ def run(args) -> int:
         value = getattr(args, opt)
         if value is not None:
             params[field] = value
+    n = params.get("n_particles")
+    if isinstance(n, int) and not isinstance(n, bool) and n > _limits.MAX_PARTICLES and not args.allow_large:
+        raise ConfigError(f"{n} particles is above the limit of {_limits.MAX_PARTICLES} (give --allow-large to lift "
+                          "it)", field="--particles")
+    check_output(args.output, inputs=[args.log], force=args.force)
     log = load_log(args.log)
     est = run_estimator(args.estimator, params, log, np.random.default_rng(args.seed), seed=args.seed)
     save_estimate(est, args.output)

@@ -4,7 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from datasets import get_regime, load_course, save_log, simulate
+from datasets import Vehicle, get_regime, load_course, save_log, simulate
+from datasets.files import check_output
+from datasets.limits import MAX_STEPS
+
+from . import _limits
 
 
 def register(sub):
@@ -12,11 +16,15 @@ def register(sub):
     p.add_argument("--course", default="default", help="built-in course name (default) or a .json/.mat file")
     p.add_argument("--regime", default="nominal",
                    help="nominal, high_motion, very_high_motion or precise_sensor (default: nominal)")
-    p.add_argument("--inflation", type=float, default=1.0,
+    p.add_argument("--inflation", type=_limits.scale, default=1.0,
                    help="factor on the noise sigmas the estimators are told (default 1: the true noise)")
-    p.add_argument("--loops", type=int, default=1, help="loops around the course (default 1)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the noise (default 0)")
+    p.add_argument("--loops", type=_limits.int_range(1), default=1,
+                   help=f"loops around the course (default 1; at most about {MAX_STEPS} control steps in all "
+                        "unless --allow-large)")
+    p.add_argument("--seed", type=_limits.seed, default=0, help="seed of the noise (default 0)")
     p.add_argument("-o", "--output", required=True, help="log file to write (.npz)")
+    _limits.add_force(p)
+    _limits.add_allow_large(p, "--loops")
     p.set_defaults(func=run)
 
 
@@ -26,6 +34,14 @@ def run(args) -> int:
     if args.loops < 1:
         raise ConfigError(f"must be >= 1, got {args.loops}", field="--loops")
     course = load_course(args.course)
+    check_output(args.output, inputs=[args.course], force=args.force)
+    vehicle = Vehicle()
+    per_loop = course.loop_length() / (vehicle.speed * vehicle.dt)
+    if per_loop * args.loops > MAX_STEPS and not args.allow_large:
+        raise ConfigError(f"{args.loops} loops of course {course.name!r} (about {per_loop:.0f} control steps "
+                          f"each) would be about {per_loop * args.loops:.3g} steps, above the limit of {MAX_STEPS} "
+                          f"(at most {max(1, int(MAX_STEPS // per_loop))} loops; give --allow-large to lift it)",
+                          field="--loops")
     regime = get_regime(args.regime, inflation=args.inflation)
     log = simulate(course, regime, loops=args.loops, rng=np.random.default_rng(args.seed), seed=args.seed)
     save_log(log, args.output)

@@ -6,13 +6,16 @@ import sys
 
 from datasets.errors import ConfigError
 
+from . import _limits
+
 
 def register(sub):
     p = sub.add_parser("sweep", help="run (or resume) a Monte Carlo sweep into a result directory")
     p.add_argument("config", nargs="?", help="sweep file (.toml)")
     p.add_argument("--profile", help="a named built-in profile instead of a file (e.g. smoke, ci, nightly)")
     p.add_argument("-o", "--output", required=True, help="sweep directory (created, or resumed if it exists)")
-    p.add_argument("--workers", type=int, help="local worker processes (default: the CPU count; 1 = in-process)")
+    p.add_argument("--workers", type=_limits.workers,
+                   help="local worker processes (default: the CPU count; 1 = in-process)")
     p.add_argument("--scheduler", metavar="ADDR", help="dask.distributed scheduler address, e.g. tcp://host:8786 "
                    "(default: $DASK_SCHEDULER_ADDRESS if set and --workers is not given)")
     p.add_argument("--scheduler-file", metavar="FILE", help="dask scheduler file (dask-scheduler --scheduler-file)")

@@ -277,13 +277,12 @@ def _compute(log: Log, est: Estimate, divergence_threshold: float, alpha: float)
 
 
 def cli_metrics(log: Log, est: Estimate, divergence_threshold: float = DEFAULT_DIVERGENCE_THRESHOLD) -> dict:
-    """The issue's metric set for ``fastslam-bench metrics`` (NaN -> None, for JSON)."""
+    """The issue's metric set for ``fastslam-bench metrics``, JSON-ready
+    (:func:`validation.encoding.json_number`: NaN -> None, infinity -> "inf")."""
+    from ..encoding import json_number
+
     s = compute_metrics(log, est, divergence_threshold).scalars
-    out = {}
-    for k in CLI_KEYS:
-        v = s[k]
-        out[k] = None if isinstance(v, float) and not np.isfinite(v) else v
-    return out
+    return {k: json_number(v) if isinstance(v, float | np.floating) else v for k, v in ((k, s[k]) for k in CLI_KEYS)}
 
 
 # ------------------------------------------------------------------------------- without truth
@@ -329,13 +328,13 @@ def reference_view(log: Log, est: Estimate, ref: Estimate) -> tuple[Log, Estimat
 
 def reference_metrics(log: Log, est: Estimate, ref: Estimate,
                       divergence_threshold: float = DEFAULT_DIVERGENCE_THRESHOLD, alpha: float = 0.05) -> dict:
-    """:data:`CLI_KEYS` with ``ref`` in place of the truth, plus :data:`REFERENCE_KEYS` (NaN -> None)."""
+    """:data:`CLI_KEYS` with ``ref`` in place of the truth, plus :data:`REFERENCE_KEYS` (NaN -> None,
+    infinity -> "inf", as :func:`cli_metrics`)."""
+    from ..encoding import json_number
+
     view, est_c = reference_view(log, est, ref)
     s = compute_metrics(view, est_c, divergence_threshold, alpha, check=False).scalars
     s.update(nis_consistency(est, alpha))
     s["n_landmarks_compared"] = int(len(est_c.landmark_ids))
-    out = {}
-    for k in (*CLI_KEYS, *REFERENCE_KEYS):
-        v = s[k]
-        out[k] = None if isinstance(v, float) and not np.isfinite(v) else v
-    return out
+    return {k: json_number(s[k]) if isinstance(s[k], float | np.floating) else s[k]
+            for k in (*CLI_KEYS, *REFERENCE_KEYS)}
