@@ -79,6 +79,16 @@ _ARCHIVE_ERRORS = (zipfile.BadZipFile, zipfile.LargeZipFile, EOFError, OSError, 
                    RecursionError, MemoryError)
 
 
+def _local_header(zf: zipfile.ZipFile, info):
+    """(compression method, flags) of a member's local file header, or None if there is none."""
+    zf.fp.seek(info.header_offset)
+    raw = zf.fp.read(30)
+    if len(raw) != 30 or raw[:4] != b"PK\x03\x04":
+        return None
+    flags, method = struct.unpack("<HH", raw[6:10])
+    return method, flags
+
+
 def _npz_members(zf: zipfile.ZipFile, size: int, path, error_cls) -> list:
     """The members of an archive, checked before any is read: ``.npy`` names, no duplicates, not
     encrypted, stored (the format is uncompressed: a deflated member is refused before inflating),
@@ -98,6 +108,10 @@ def _npz_members(zf: zipfile.ZipFile, size: int, path, error_cls) -> list:
         if info.compress_type != zipfile.ZIP_STORED:
             raise error_cls(f"compressed archive member (zip method {info.compress_type}); the format is an "
                             "uncompressed .npz", path=path, field=field)
+        local = _local_header(zf, info)
+        if local is None or local[0] != info.compress_type or local[1] & 0x1:
+            raise error_cls("archive member's local header is missing or disagrees with the central directory",
+                            path=path, field=field)
         if info.file_size != info.compress_size or info.file_size > size:
             raise error_cls(f"archive member claims {info.file_size} bytes ({info.compress_size} stored) in a "
                             f"file of {size} bytes", path=path, field=field)

@@ -16,6 +16,7 @@ bound                       value        applies to
 ``MIN_ASSUMED_SIGMA``       1e-9         assumed (told) sigmas: below it a covariance is singular
 ``DT_RANGE``                1e-6..1e3 s  the control step ``dt``
 ``MAX_WHEELBASE``           1e3 m        the bicycle model's wheelbase
+``MAX_OBSERVE_EVERY``       1e6          control steps between scans (``observe_every``)
 ``SCALE_RANGE``             1e-6..1e3    regime ``motion_scale``, ``sensor_scale``, ``inflation``
 ``MAX_ID``                  2^63 - 1     landmark ids (int64; a uint64 id above it is refused)
 ``MAX_SEED``                2^63 - 1     seeds (non-negative)
@@ -34,6 +35,7 @@ MAX_SIGMA = 1e4
 MIN_ASSUMED_SIGMA = 1e-9
 DT_RANGE = (1e-6, 1e3)
 MAX_WHEELBASE = 1e3
+MAX_OBSERVE_EVERY = 1_000_000
 SCALE_RANGE = (1e-6, 1e3)
 MAX_ID = 2**63 - 1
 MAX_SEED = 2**63 - 1

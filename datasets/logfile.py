@@ -69,6 +69,7 @@ from .limits import (
     DT_RANGE,
     MAX_CONTROL,
     MAX_COORDINATE,
+    MAX_OBSERVE_EVERY,
     MAX_RANGE,
     MAX_SIGMA,
     MAX_WHEELBASE,
@@ -328,6 +329,9 @@ def validate_header(header, path=None) -> dict:
     oe = sen.get("observe_every")
     if not isinstance(oe, int) or isinstance(oe, bool) or oe < 1:
         _fail(f"must be a positive integer, got {oe!r}", path, "header.sensor.observe_every")
+    if oe > MAX_OBSERVE_EVERY:
+        _fail(f"{oe} beyond the documented bound {MAX_OBSERVE_EVERY} (datasets.limits)", path,
+              "header.sensor.observe_every")
     keys = SENSOR_NOISE_KEYS if veh["model"] == "se2_increment" else NOISE_KEYS
     for nk in ("true_noise", "assumed_noise"):
         nd = header[nk]

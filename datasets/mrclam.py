@@ -12,7 +12,7 @@ the file and line. The bounds are far beyond MRCLAM's own figures (an indoor are
 15 m x 8 m; Dataset 6: speeds up to 0.09 m/s, turn rates 0.57 rad/s, ranges 8.6 m, bearings
 0.6 rad, headings wrapped to [-pi, pi]): |x|, |y| <= 1000 m (ground truth and landmarks);
 |heading| <= 2 pi; range <= 100 m; |bearing| <= 2 pi (wrapped when read); |v| <= 10 m/s;
-|omega| <= 100 rad/s; subjects and barcodes >= 0; times >= 0 and no gap between consecutive records
+|omega| <= 100 rad/s; subjects and barcodes in 0..1e9; times >= 0 and no gap between consecutive records
 longer than 1 h. A window longer than ``datasets.limits.MAX_STEPS`` control steps (``--dt`` too
 small for the record) is refused before anything is allocated unless ``max_steps=None``.
 
@@ -128,12 +128,12 @@ _FILES = {
 #: (name, lowest, highest). A negative range is refused separately ("negative range").
 BOUNDS = {
     "odometry": {0: ("time", 0.0, math.inf), 1: ("v", -10.0, 10.0), 2: ("omega", -100.0, 100.0)},
-    "measurement": {0: ("time", 0.0, math.inf), 1: ("barcode", 0.0, math.inf), 2: ("range", -math.inf, 100.0),
+    "measurement": {0: ("time", 0.0, math.inf), 1: ("barcode", 0.0, 1e9), 2: ("range", -math.inf, 100.0),
                     3: ("bearing", -2 * math.pi, 2 * math.pi)},
     "groundtruth": {0: ("time", 0.0, math.inf), 1: ("x", -1000.0, 1000.0), 2: ("y", -1000.0, 1000.0),
                     3: ("heading", -2 * math.pi, 2 * math.pi)},
-    "barcodes": {0: ("subject", 0.0, math.inf), 1: ("barcode", 0.0, math.inf)},
-    "landmarks": {0: ("subject", 0.0, math.inf), 1: ("x", -1000.0, 1000.0), 2: ("y", -1000.0, 1000.0)},
+    "barcodes": {0: ("subject", 0.0, 1e9), 1: ("barcode", 0.0, 1e9)},
+    "landmarks": {0: ("subject", 0.0, 1e9), 1: ("x", -1000.0, 1000.0), 2: ("y", -1000.0, 1000.0)},
 }
 #: Longest plausible gap (s) between consecutive records of one file.
 MAX_RECORD_GAP_S = 3600.0
