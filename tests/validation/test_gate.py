@@ -105,15 +105,23 @@ def test_small_noise_and_improvements_do_not_fail(reference, tables):
     assert res.passed and any(r.status == "improved" and r.label == LABEL for r in res.rows)
 
 
-def test_missing_and_new_entries_are_reported_not_failures(tmp_path, reference, tables, capsys):
+def test_missing_entries_fail_new_entries_are_reported(tmp_path, reference, tables, capsys):
+    """Issue 14: a gate that compares fewer entries than the reference holds is vacuous in part and
+    fails (exit 1) naming how many are missing; entries only in the sweep are reported as new."""
     runs, series = tables
     fewer = runs[runs.label != "ekf"].copy()
     extra = runs[runs.label == "smoother"].copy()
     extra["label"] = "smoother-new"
     sweep = _write(tmp_path / "fewer", pd.concat([fewer, extra]), series)
-    assert main(["gate", str(sweep), "--reference", str(reference[1])]) == 0
+    assert main(["gate", str(sweep), "--reference", str(reference[1])]) == 1
     out = capsys.readouterr().out
     assert "missing" in out and "| ekf |" in out and "smoother-new" in out and "new" in out
+    assert "gate: FAIL: only" in out and "missing from this sweep" in out
+    only_new = _write(tmp_path / "new", extra, series)
+    assert main(["gate", str(only_new), "--reference", str(reference[1])]) == 1
+    assert "nothing compared" in capsys.readouterr().out
+    with_new = _write(tmp_path / "all", pd.concat([runs, extra]), series)
+    assert main(["gate", str(with_new), "--reference", str(reference[1])]) == 0
 
 
 def test_gate_input_errors_exit_2(tmp_path, reference, capsys):

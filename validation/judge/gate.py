@@ -25,7 +25,11 @@ A change is a **regression** (gate fails, exit 1) only when the intervals make i
   ``new.lo > ref.hi * (1 + rel_tol) + abs_tol``.
 
 The mirror-image conditions are reported as **improved** (the gate passes; ``--update`` adopts them).
-Entries present in only one of the two are reported as ``missing`` / ``new``, never a failure. The gate
+Entries present in only one of the two are reported as ``missing`` / ``new``. A gate that compares
+too little fails too (exit 1): no entry compared (e.g. a sweep with no readable results), or fewer
+entries compared than the reference holds. A reference with no entries, or an entry whose interval has
+a null bound, is refused as bad input (exit 2); ``--update`` refuses to write a reference from a
+sweep with no results or only failed ones. The gate
 prints a Markdown table of what moved and by how much, and writes ``gate.md`` (every entry) and
 ``gate.json`` into DIR. ``--update`` rewrites the reference from the sweep.
 """
@@ -121,10 +125,41 @@ def load_reference(path) -> dict:
         raise ConfigError(f"unsupported version {doc.get('version')!r}", path=path, field="version")
     if not isinstance(doc.get("entries"), list):
         raise ConfigError("must be a list", path=path, field="entries")
+    if not doc["entries"]:
+        raise ConfigError("the reference has no entries: a gate against it would compare nothing (rewrite it "
+                          "with --update from a sweep with results)", path=path, field="entries")
     for i, e in enumerate(doc["entries"]):
         if not isinstance(e, dict) or not isinstance(e.get("regime"), str) or not isinstance(e.get("label"), str):
             raise ConfigError("each entry needs string regime and label", path=path, field=f"entries[{i}]")
+        _check_entry(e, path, f"entries[{i}]")
     return doc
+
+
+def _number(x) -> bool:
+    """A JSON number of the reference (a float, or the strings "inf"/"-inf"; never null)."""
+    if isinstance(x, str):
+        return x in ("inf", "-inf")
+    return isinstance(x, int | float) and not isinstance(x, bool) and not np.isnan(x)
+
+
+def _check_entry(e: dict, path, where: str) -> None:
+    """Every gated metric of an entry must be comparable: a median and a two-number interval (a null
+    bound would make every comparison false, so a regression could never be seen); the divergence
+    counts 0 <= k <= n, n >= 1."""
+    for name in METRICS:
+        if name not in e:
+            continue
+        d = e[name]
+        ci = d.get("ci") if isinstance(d, dict) else None
+        if not (isinstance(ci, list) and len(ci) == 2 and all(_number(x) for x in ci) and _number(d.get("median"))):
+            raise ConfigError("needs a numeric median and ci [lo, hi] (no nulls)", path=path, field=f"{where}.{name}")
+    d = e.get("divergence")
+    if d is not None:
+        k, n = (d.get("k"), d.get("n")) if isinstance(d, dict) else (None, None)
+        if not all(isinstance(x, int) and not isinstance(x, bool) for x in (k, n)) or not 0 <= k <= n or n < 1:
+            raise ConfigError("needs integer counts 0 <= k <= n, n >= 1", path=path, field=f"{where}.divergence")
+    if not any(name in e for name in METRICS) and d is None:
+        raise ConfigError("holds no gated metric", path=path, field=where)
 
 
 @dataclass
@@ -148,9 +183,13 @@ class GateResult:
     def regressions(self) -> list:
         return [r for r in self.rows if r.status == REGRESSED]
 
+    #: why the gate compared too little to pass (set by :func:`compare`): no entries compared, or
+    #: reference entries missing from the sweep
+    vacuous: list = field(default_factory=list)
+
     @property
     def passed(self) -> bool:
-        return not self.regressions
+        return not self.regressions and not self.vacuous
 
     def moved(self) -> list:
         return [r for r in self.rows if r.status != UNCHANGED]
@@ -218,6 +257,13 @@ def compare(reference: dict, current: dict, settings: dict | None = None) -> Gat
             res.rows.append(Row(r["regime"], r["label"], "divergence", status, f"{rd['k']}/{rd['n']}",
                                 f"{cd['k']}/{cd['n']}", f"{100 * (cr - rr):+.0f} pts",
                                 f"Fisher one-sided p = {min(p_up, p_down):.3g} (alpha {alpha:g})"))
+    compared = len(set(ref) & set(current))
+    if compared == 0:
+        res.vacuous.append("nothing compared: no entry of the reference is in this sweep"
+                           + ("" if current else " (the sweep has no readable results)"))
+    elif compared < len(ref):
+        res.vacuous.append(f"only {compared} of the reference's {len(ref)} entries compared "
+                           f"({len(ref) - compared} missing from this sweep)")
     return res
 
 
@@ -238,12 +284,17 @@ def markdown(res: GateResult, rows=None, title: str = "") -> str:
 
 
 def summary_line(res: GateResult) -> str:
-    n_entries = len({(r.regime, r.label) for r in res.rows})
+    n_entries = len({(r.regime, r.label) for r in res.rows if r.status not in (MISSING, NEW) or r.metric != "all"})
     reg = res.regressions
     who = sorted({f"{r.regime}/{r.label} ({r.metric})" for r in reg})
     counts = {s: sum(r.status == s for r in res.rows) for s in (IMPROVED, MISSING, NEW)}
     extra = ", ".join(f"{v} {k}" for k, v in counts.items() if v)
-    head = "gate: PASS" if res.passed else f"gate: FAIL: {len(reg)} regression(s): {', '.join(who)}"
+    if reg:
+        head = f"gate: FAIL: {len(reg)} regression(s): {', '.join(who)}"
+    elif res.vacuous:
+        head = f"gate: FAIL: {'; '.join(res.vacuous)}"
+    else:
+        head = "gate: PASS"
     return f"{head} ({n_entries} entries compared{', ' + extra if extra else ''})"
 
 
@@ -262,6 +313,11 @@ def run_gate(sweep_dir, reference_path, update: bool = False, stream=None) -> in
             except ConfigError:
                 old = None
         doc = make_reference(data, (old or {}).get("settings"))
+        n_ok = int((data.runs["status"] == "ok").sum()) if len(data.runs) and "status" in data.runs else 0
+        if not doc["entries"] or n_ok == 0:
+            what = "no" if not len(data.runs) else "only failed"
+            raise ConfigError(f"refusing to write a reference from a sweep with {what} results (a gate against it "
+                              "would compare nothing)", path=root, field="--update")
         if old is not None:
             res = compare(old, {f"{e['regime']}|{e['label']}": e for e in doc["entries"]})
             print(markdown(res, res.moved(), "Changes adopted into the reference"), file=stream)
