@@ -227,10 +227,15 @@ def test_half_written_and_temporary_files_are_never_read(reference, tmp_path):
     finished = store.finished(cfg.sweep_hash)
     assert victim not in finished and tasks[4].task_id not in finished and "orphan" not in finished
     assert len(finished) == 6
-    runs, _ = store.collect(cfg.sweep_hash)
-    assert len(runs) == 6 and (runs["ate_raw"] >= 0).all()
+    # issue 14: collect names the unreadable files and builds no table from an untrustworthy store
+    from datasets.errors import ConfigError
+
+    with pytest.raises(ConfigError, match=f"2 unreadable result file.*{victim}|2 unreadable result file.*"
+                                          f"{tasks[4].task_id}"):
+        store.collect(cfg.sweep_hash)
     s = run_sweep(cfg, work, workers=1, progress=False)
     assert (s.done, s.skipped) == (2, 6)
+    assert sorted(p.stem for p, _ in s.unreadable) == sorted([victim, tasks[4].task_id])
     assert_same_metrics(metric_frame(root), metric_frame(work))
 
 

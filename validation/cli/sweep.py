@@ -63,6 +63,15 @@ def run(args) -> int:
         print(res.line())
         return 0
     summary = run_sweep(cfg, args.output, **kw)
+    for path, why in summary.unreadable[:5]:
+        print(f"unreadable result file (recomputed): {path}: {why}", file=sys.stderr)
+    if len(summary.unreadable) > 5:
+        print(f"... and {len(summary.unreadable) - 5} more unreadable result files", file=sys.stderr)
+    for task_id, err in summary.stored_failures[:5]:
+        print(f"failed earlier (kept): {task_id}: {err.splitlines()[0] if err else '?'}", file=sys.stderr)
+    if len(summary.stored_failures) > 5:
+        print(f"... and {len(summary.stored_failures) - 5} more stored failures (--retry-failed runs them again)",
+              file=sys.stderr)
     for task_id, err in summary.failures[:5]:
         print(f"failed: {task_id}: {err.splitlines()[0] if err else '?'}", file=sys.stderr)
     if len(summary.failures) > 5:

@@ -4,6 +4,7 @@ different sweep (config hash) is refused; a second concurrent run on one directo
 
 from __future__ import annotations
 
+import contextlib
 import json
 import sys
 import time
@@ -40,6 +41,11 @@ class Summary:
     workers: int = 1
     executor: str = ""
     failures: list = field(default_factory=list)
+    #: failed results kept from earlier runs (not run again without retry_failed): (task_id, error)
+    stored_failures: list = field(default_factory=list)
+    #: result files found unreadable on resume (moved aside and recomputed): (path, why)
+    unreadable: list = field(default_factory=list)
+    logs_remade: int = 0
 
     @property
     def overhead(self) -> float:
@@ -51,8 +57,13 @@ class Summary:
         ov = "" if not self.done else f", estimators {self.est_time_s:.1f} s of {self.wall_s:.1f} s x " \
                                        f"{self.workers} workers (overhead {100 * self.overhead:.1f} %)"
         logs = f", {self.logs_made} logs made in {self.log_time_s:.1f} s" if self.logs_made else ""
+        if self.logs_remade:
+            logs += f" ({self.logs_remade} made again: digest mismatch)"
+        stored = (f" (+{len(self.stored_failures)} failed in earlier runs, kept; --retry-failed runs them again)"
+                  if self.stored_failures else "")
+        bad = f", {len(self.unreadable)} unreadable result files recomputed" if self.unreadable else ""
         return (f"sweep {self.name}: {self.total} tasks: {self.done} done, {self.skipped} skipped, "
-                f"{self.failed} failed in {self.wall_s:.1f} s{ov}{logs} -> {self.root}")
+                f"{self.failed} failed{stored}{bad} in {self.wall_s:.1f} s{ov}{logs} -> {self.root}")
 
 
 def _row_base(cfg: SweepConfig, task: Task, sweep_hash: str, code: str) -> dict:
@@ -137,13 +148,20 @@ def _run_sweep(cfg: SweepConfig, store: Store, opts: RunOptions) -> Summary:
     code = code_version()
     store.open(sweep_hash, cfg.resolved(), _manifest(cfg, trials, tasks, code), cfg.text)
 
-    finished = store.finished(sweep_hash)
+    finished, unreadable = store.scan(sweep_hash)
+    for path, _ in unreadable:  # named, moved aside (dot names are ignored) and recomputed
+        with contextlib.suppress(OSError):
+            path.rename(path.with_name(f".unreadable.{path.name}"))
     if opts.retry_failed:
         finished = {k: v for k, v in finished.items() if v.get("status") == "ok"}
     if opts.seed_limit is not None:
         tasks = [k for k in tasks if k.trial.seed_index < opts.seed_limit]
     todo = [k for k in tasks if k.task_id not in finished]
     summary = Summary(cfg.name, str(store.root), total=len(tasks), skipped=len(tasks) - len(todo))
+    summary.unreadable = unreadable
+    planned = {k.task_id for k in tasks}
+    summary.stored_failures = [(t, str(row.get("error") or "?")) for t, row in sorted(finished.items())
+                               if t in planned and row.get("status") != "ok"]
 
     executor = make_executor(opts.workers, opts.scheduler, opts.scheduler_file, opts.client)
     summary.workers, summary.executor = executor.workers, executor.describe()
@@ -156,7 +174,7 @@ def _run_sweep(cfg: SweepConfig, store: Store, opts: RunOptions) -> Summary:
     try:
         # phase 1: the logs the remaining tasks need
         need = {k.trial.log_id: k.trial for k in todo}
-        jobs = [_log_job(cfg, store, log_id, t) for log_id, t in need.items() if not store.log_path(log_id).exists()]
+        jobs = [_log_job(cfg, store, log_id, t) for log_id, t in need.items()]  # an existing log is checked
         bad_logs = {}
         if jobs:
             prog = Progress(len(jobs), f"{cfg.name} logs", stream, enabled=opts.progress)
@@ -166,6 +184,7 @@ def _run_sweep(cfg: SweepConfig, store: Store, opts: RunOptions) -> Summary:
                 else:
                     summary.log_time_s += res["time_s"]
                     summary.logs_made += not res["skipped"]
+                    summary.logs_remade += bool(res.get("remade"))
                 prog.update(exc is not None)
             prog.close()
         # phase 2: the estimator tasks
@@ -202,8 +221,10 @@ def _run_sweep(cfg: SweepConfig, store: Store, opts: RunOptions) -> Summary:
         executor.close()
     store.collect(sweep_hash)
     summary.wall_s = time.perf_counter() - t_start
-    record = {k: v for k, v in summary.__dict__.items() if k != "failures"}
+    record = {k: v for k, v in summary.__dict__.items() if k not in ("failures", "stored_failures", "unreadable")}
     record.update(overhead=summary.overhead, failures=[t for t, _ in summary.failures],
+                  stored_failures=[t for t, _ in summary.stored_failures],
+                  unreadable=[f"{p}: {why}" for p, why in summary.unreadable],
                   finished=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), code_version=code)
     write_text_atomic(store.root / "last_run.json", json.dumps(record, indent=1) + "\n")
     return summary

@@ -18,13 +18,23 @@ names start with a dot and are ignored), it parses, it says ``"complete": true``
 sweep hash match; anything else is treated as missing (the task is run again and the file replaced).
 Result files are JSON as written by Python's ``json`` module, with ``NaN``/``Infinity`` tokens for
 non-finite floats (they round-trip exactly, as do all floats).
+
+Trust (issue 14): every result file carries ``digest``, the SHA-256 of its canonical JSON (sorted keys,
+no spaces) without the digest; the row holds ``log_sha256``, the digest of the log it was computed
+from. A file whose digest does not match (edited values), or that does not parse, or whose row or
+series are malformed (wrong types, bad base64, shapes) is *unreadable*: :meth:`Store.scan` names it,
+a resume moves it aside (``results/.unreadable.<name>``) and recomputes its task, and ``collect``
+refuses to build tables while any remains. Each log has ``logs/<log_id>.sha256`` (its content digest,
+written with it); a log whose digest does not match is made again before its tasks run.
 """
 
 from __future__ import annotations
 
 import base64
+import binascii
 import contextlib
 import fcntl
+import hashlib
 import json
 import math
 import subprocess
@@ -38,7 +48,7 @@ import pandas as pd
 import pyarrow as pa
 
 from datasets.errors import ConfigError
-from datasets.files import atomic_path, write_text_atomic
+from datasets.files import atomic_path, parse_json, write_text_atomic
 from validation.encoding import plain
 from validation.schema import RUN_COLUMNS, SERIES_COLUMNS
 
@@ -127,11 +137,17 @@ class Store:
     # manifest
     def read_manifest(self) -> dict | None:
         try:
-            return json.loads(self.manifest_path.read_text())
+            doc = parse_json(self.manifest_path.read_text())
         except FileNotFoundError:
             return None
-        except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        except (ValueError, UnicodeDecodeError, OSError) as e:
             raise ConfigError(f"not a sweep manifest ({e})", path=self.manifest_path) from None
+        if not isinstance(doc, dict) or doc.get("schema") != MANIFEST_SCHEMA:
+            raise ConfigError("not a fastslam-bench sweep manifest (a JSON object with schema "
+                              f"{MANIFEST_SCHEMA!r})", path=self.manifest_path)
+        if not isinstance(doc.get("sweep_hash"), str):
+            raise ConfigError("must be a string", path=self.manifest_path, field="sweep_hash")
+        return doc
 
     def open(self, sweep_hash: str, resolved: dict, manifest: dict, source_text: str | None = None) -> bool:
         """Create the store, or check that an existing one holds the same sweep. True if it existed."""
@@ -161,11 +177,26 @@ class Store:
         enc = {k: encode_array(v) for k, v in (series or {}).items()}
         doc = {"schema": RESULT_SCHEMA, "version": STORE_VERSION, "task_id": task_id, "sweep_hash": sweep_hash,
                "row": plain(row), "series": enc, "complete": True}
+        doc["digest"] = result_digest(doc)
         write_text_atomic(self.result_path(task_id), json.dumps(doc, separators=(",", ":")))
 
     def read_result(self, task_id: str, sweep_hash: str | None = None) -> dict | None:
         """The finished result of ``task_id`` or None (missing, half-written, foreign or malformed)."""
         return read_result_file(self.result_path(task_id), task_id, sweep_hash)
+
+    def log_digest_path(self, log_id: str) -> Path:
+        return self.root / "logs" / f"{log_id}.sha256"
+
+    def scan(self, sweep_hash: str | None = None) -> tuple[dict[str, dict], list[tuple[Path, str]]]:
+        """(task_id -> row of every readable result, [(path, why) of every unreadable result file])."""
+        out, bad = {}, []
+        for p in self.result_files():
+            doc, why = check_result_file(p, p.stem, sweep_hash)
+            if doc is None:
+                bad.append((p, why))
+            else:
+                out[doc["task_id"]] = doc["row"]
+        return out, bad
 
     def result_files(self) -> list[Path]:
         if not self.results_dir.is_dir():
@@ -196,13 +227,14 @@ class Store:
             if m is None:
                 raise ConfigError("not a sweep directory (no manifest.json)", path=self.root)
             sweep_hash = m.get("sweep_hash")
-        rows, pending, n_series = [], [], 0
+        rows, pending, n_series, bad = [], [], 0, []
         with atomic_path(self.root / "series.parquet") as tmp:
             writer = pq.ParquetWriter(tmp, SERIES_SCHEMA, store_schema=False)
             try:
                 for p in self.result_files():
-                    doc = read_result_file(p, p.stem, sweep_hash)
+                    doc, why = check_result_file(p, p.stem, sweep_hash)
                     if doc is None:
+                        bad.append((p, why))
                         continue
                     rows.append(doc["row"])
                     if doc["series"].get("epoch"):
@@ -214,26 +246,99 @@ class Store:
                     n_series += _write_series(writer, pending)
             finally:
                 writer.close()
+            if bad:  # no table is written while a result cannot be trusted
+                raise ConfigError(f"{len(bad)} unreadable result file(s), first {bad[0][0]}: {bad[0][1]} (run the "
+                                  "sweep again to recompute them)", path=self.root)
         runs = runs_frame(rows)
         with atomic_path(self.root / "runs.parquet") as tmp:
             runs.to_parquet(tmp, index=False, engine="pyarrow")
         return runs, n_series
 
 
-def read_result_file(path: Path, task_id: str | None = None, sweep_hash: str | None = None) -> dict | None:
+def result_digest(doc: dict) -> str:
+    """SHA-256 of a result document's canonical JSON without its ``digest``."""
+    body = {k: v for k, v in doc.items() if k != "digest"}
+    return hashlib.sha256(json.dumps(body, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
+
+
+_INT_COLUMNS = [c for c, t in RUN_COLUMNS.items() if t == "int64"]
+
+
+def _row_problem(row: dict) -> str | None:
+    """Why a result row cannot go into runs.parquet (wrong types, missing keys), or None."""
+    for col in ("task_id", "status", *_INT_COLUMNS):
+        if col not in row:
+            return f"row lacks {col!r}"
+    if row["status"] not in ("ok", "failed"):
+        return f"row status {row['status']!r}"
+    for col, dtype in RUN_COLUMNS.items():
+        if col not in row:
+            continue
+        v = row[col]
+        if dtype == "int64":
+            ok = isinstance(v, int) and not isinstance(v, bool) and -2**63 <= v < 2**63
+        elif dtype == "Int64":
+            ok = v is None or isinstance(v, int) and not isinstance(v, bool) and -2**63 <= v < 2**63
+        elif dtype == "float64":
+            ok = v is None or isinstance(v, int | float) and not isinstance(v, bool)
+        elif dtype == "bool":
+            ok = v is None or isinstance(v, bool)
+        else:
+            ok = v is None or isinstance(v, str)
+        if not ok:
+            return f"row {col!r} has the wrong type ({type(v).__name__})"
+    return None
+
+
+def _series_problem(series: dict) -> str | None:
+    if not series:
+        return None
+    if set(series) - set(SERIES_COLUMNS) or "epoch" not in series:
+        return "series keys " + ", ".join(sorted(map(str, series)))
+    n = None
+    for k, v in series.items():
+        try:
+            a = decode_array(v)
+        except (KeyError, TypeError, ValueError, AttributeError, binascii.Error) as e:
+            return f"series {k!r} cannot be decoded ({type(e).__name__})"
+        if a.ndim != 1 or a.dtype.kind not in "iuf" or (n is not None and len(a) != n):
+            return f"series {k!r} has shape {a.shape} of {a.dtype}"
+        n = len(a)
+    return None
+
+
+def check_result_file(path: Path, task_id: str | None = None, sweep_hash: str | None = None):
+    """(document, None) for a trustworthy result file, else (None, why)."""
     try:
-        doc = json.loads(Path(path).read_text())
-    except (OSError, ValueError, UnicodeDecodeError):
-        return None
-    if not isinstance(doc, dict) or doc.get("complete") is not True or doc.get("schema") != RESULT_SCHEMA:
-        return None
+        text = Path(path).read_text()
+    except (OSError, UnicodeDecodeError) as e:
+        return None, f"cannot be read ({type(e).__name__})"
+    if not text:
+        return None, "empty"
+    try:
+        doc = parse_json(text)
+    except ValueError as e:
+        return None, str(e)
+    if not isinstance(doc, dict) or doc.get("schema") != RESULT_SCHEMA:
+        return None, "not a result file"
+    if doc.get("complete") is not True:
+        return None, "not complete"
     if task_id is not None and doc.get("task_id") != task_id:
-        return None
+        return None, f"holds task {str(doc.get('task_id'))[:40]!r}, not {task_id!r}"
     if sweep_hash is not None and doc.get("sweep_hash") != sweep_hash:
-        return None
+        return None, "belongs to another sweep (sweep hash)"
+    if doc.get("digest") != result_digest(doc):
+        return None, "content does not match its digest (edited or damaged)"
     if not isinstance(doc.get("row"), dict) or not isinstance(doc.get("series"), dict):
-        return None
-    return doc
+        return None, "row or series is not an object"
+    why = _row_problem(doc["row"]) or _series_problem(doc["series"])
+    if why:
+        return None, why
+    return doc, None
+
+
+def read_result_file(path: Path, task_id: str | None = None, sweep_hash: str | None = None) -> dict | None:
+    return check_result_file(path, task_id, sweep_hash)[0]
 
 
 def runs_frame(rows: list[dict]) -> pd.DataFrame:
@@ -293,5 +398,5 @@ def encode_array(a) -> dict:
 def decode_array(d) -> np.ndarray:
     if isinstance(d, list):  # plain list (hand-written files)
         return np.asarray(d)
-    return np.frombuffer(base64.b64decode(d["b64"]), dtype=np.dtype(d["dtype"])).reshape(d["shape"])
+    return np.frombuffer(base64.b64decode(d["b64"], validate=True), dtype=np.dtype(d["dtype"])).reshape(d["shape"])
 

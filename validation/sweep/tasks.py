@@ -18,6 +18,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from datasets import load_course, load_estimate, load_log, save_estimate, save_log
+from datasets.files import write_text_atomic
 from validation.judge.metrics import compute_metrics, reference_view
 from validation.schema import failed_row
 
@@ -84,8 +85,15 @@ def make_log_task(job: LogJob) -> dict:
     """Simulate (or load, for real data) one trial's log and write it atomically."""
     t0 = time.perf_counter()
     path = Path(job.log_path)
-    if path.exists():
-        return {"log_id": job.log_id, "time_s": 0.0, "skipped": True}
+    digest_path = path.with_suffix(".sha256")
+    remade = False
+    if path.exists():  # kept only if its content matches the digest written with it
+        try:
+            if load_log(path).sha256 == digest_path.read_text().strip():
+                return {"log_id": job.log_id, "time_s": 0.0, "skipped": True}
+        except (OSError, ValueError):  # LogFormatError is a ValueError
+            pass
+        remade = True
     if job.kind == "mrclam":
         from datasets.mrclam import load_mrclam
 
@@ -104,7 +112,8 @@ def make_log_task(job: LogJob) -> dict:
         log = simulate(course, job.regime.regime(), loops=job.loops, rng=rng_from(job.seed), seed=job.seed,
                        trajectory=trajectory)
     save_log(log, path)
-    return {"log_id": job.log_id, "time_s": time.perf_counter() - t0, "skipped": False}
+    write_text_atomic(digest_path, log.sha256 + "\n")
+    return {"log_id": job.log_id, "time_s": time.perf_counter() - t0, "skipped": False, "remade": remade}
 
 
 def reference_path(log_path) -> Path:
