@@ -42,6 +42,12 @@ MAX_SEED = 2**63 - 1
 #: Control steps a loader or the simulator may produce unless told otherwise (about 28 h at 0.05 s;
 #: MRCLAM Dataset 6 at the default 0.02 s step is 44 000 steps). About 0.2 KB per step in memory.
 MAX_STEPS = 2_000_000
+#: Particles of one FastSLAM run (``--particles``, a sweep's ``n_particles``) unless told otherwise.
+MAX_PARTICLES = 100_000
+#: Seeds of one sweep, and tasks (seeds x regimes x estimator configurations) of one sweep, unless
+#: told otherwise (``sweep --allow-large``): planning holds every task in memory.
+MAX_SWEEP_SEEDS = 10_000
+MAX_SWEEP_TASKS = 200_000
 
 
 def ids_out_of_range(a):

@@ -67,12 +67,44 @@ class Fixtures:
         with np.load(self.est) as z:
             self.est_arrays = {k: z[k] for k in z.files}
 
+    @property
+    def sweep(self) -> Path:
+        """A finished tiny sweep directory (2 seeds x 2 regimes x dead reckoning), made on first use."""
+        d = self.root / "sweep"
+        if not (d / "runs.parquet").exists():
+            from validation.cli import main
+
+            self.sweep_toml.write_text(SWEEP_TOML.format(course=self.course))
+            with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
+                assert main(["sweep", str(self.sweep_toml), "--workers", "1", "--no-progress", "-o", str(d)]) == 0
+        return d
+
+    @property
+    def sweep_toml(self) -> Path:
+        return self.root / "tiny_sweep.toml"
+
     def log_header(self) -> dict:
         return json.loads(str(self.log_arrays["header"][()]))
 
     def est_header(self) -> dict:
         return json.loads(str(self.est_arrays["header"][()]))
 
+
+SWEEP_TOML = """name = "tiny"
+course = "{course}"
+seeds = 2
+keep_estimates = "none"
+
+[[regimes]]
+name = "nominal"
+
+[[regimes]]
+name = "shaky"
+motion_scale = 2.0
+
+[[estimators]]
+name = "deadreckoning"
+"""
 
 MRCLAM_T0 = 1248444000.0
 MRCLAM_LANDMARKS = {6: (2.0, 1.0), 7: (3.0, -1.0), 8: (4.0, 0.5)}
@@ -796,6 +828,152 @@ def _clobber_cases():
 _clobber_cases()
 
 
+# --- sweep files (up-front limits), sweep directories (collect), gate references
+
+def _sweep_file_cases():
+    def variant(fn):
+        def make(d, fx):
+            p = d / "s.toml"
+            p.write_text(fn(SWEEP_TOML.format(course=fx.course)))
+            return ["sweep", str(p), "--workers", "1", "--no-progress", "-o", str(d / "sw")]
+        return make
+
+    variants = {
+        "seeds = 1000000000": lambda t: t.replace("seeds = 2", "seeds = 1000000000"),
+        "seeds = 9000 x 30 configurations (270 000 tasks)": lambda t: t.replace("seeds = 2", "seeds = 9000") +
+            '\n[[estimators]]\nname = "fastslam1"\nn_particles = [' + ", ".join(str(i) for i in range(10, 39)) + "]\n",
+        "loops = 1000000000": lambda t: t.replace("seeds = 2", "seeds = 2\nloops = 1000000000"),
+        "inflation = 1e300": lambda t: t.replace('name = "nominal"', 'name = "nominal"\ninflation = 1e300'),
+        "motion_scale = 1e300": lambda t: t.replace("motion_scale = 2.0", "motion_scale = 1e300"),
+        "sensor_scale = 1e-300": lambda t: t.replace("motion_scale = 2.0", "motion_scale = 2.0\nsensor_scale = 1e-300"),
+        "n_particles = 1000000000": lambda t: t + '\n[[estimators]]\nname = "fastslam1"\nn_particles = 1000000000\n',
+        "root_seed = -1": lambda t: t.replace("seeds = 2", "seeds = 2\nroot_seed = -1"),
+        "not TOML": lambda t: t + "\n[[[",
+        "seeds a string": lambda t: t.replace("seeds = 2", 'seeds = "many"'),
+    }
+    for name, fn in variants.items():
+        CASES.append(Case("sweep file", name, variant(fn), resource="1000000000" in name or "9000" in name))
+
+
+_sweep_file_cases()
+
+
+def _sweep_dir_cases():
+    def variant(fn, verb="collect"):
+        def make(d, fx):
+            sw = d / "sw"
+            shutil.copytree(fx.sweep, sw)
+            fn(sw)
+            return ["collect", str(sw)]
+        return make
+
+    def result(sw) -> Path:
+        return sorted((sw / "results").glob("*.json"))[0]
+
+    def edit_doc(fn):
+        def apply(sw):
+            p = result(sw)
+            doc = json.loads(p.read_text())
+            fn(doc)
+            p.write_text(json.dumps(doc))
+        return apply
+
+    def redigest(fn):
+        """An edit that also fixes the digest (a hand-made file that is well-formed JSON)."""
+        def apply(sw):
+            p = result(sw)
+            doc = json.loads(p.read_text())
+            fn(doc)
+            try:
+                from validation.sweep.store import result_digest
+            except ImportError:  # the code before issue 14 had no digests
+                pass
+            else:
+                doc["digest"] = result_digest(doc)
+            p.write_text(json.dumps(doc))
+        return apply
+
+    def first_series(doc):
+        return next(iter(doc["series"].values()))
+
+    variants = {
+        "a result value edited": edit_doc(lambda d: d["row"].__setitem__("ate_raw", 0.001)),
+        "a result truncated": lambda sw: result(sw).write_text(result(sw).read_text()[:200]),
+        "an empty result file": lambda sw: result(sw).write_text(""),
+        "a result nested 100 000 deep": lambda sw: result(sw).write_text(_deep()),
+        "bad base64 (digest fixed)": redigest(lambda d: first_series(d).__setitem__("b64", "@@@not base64@@@")),
+        "bad shape (digest fixed)": redigest(lambda d: first_series(d).__setitem__("shape", [10**6, 10**6])),
+        "object dtype in a series (digest fixed)": redigest(lambda d: first_series(d).__setitem__("dtype", "|O")),
+        "trial a string (digest fixed)": redigest(lambda d: d["row"].__setitem__("trial", "first")),
+        "row without task_id (digest fixed)": redigest(lambda d: d["row"].pop("task_id")),
+        "row a list (digest fixed)": redigest(lambda d: d.__setitem__("row", [1, 2])),
+        "status unknown (digest fixed)": redigest(lambda d: d["row"].__setitem__("status", "great")),
+        "series of unequal lengths (digest fixed)": redigest(
+            lambda d: d["series"].__setitem__("epoch", {"dtype": "<i8", "shape": [1], "b64": "AAAAAAAAAAA="})),
+        "manifest a list": lambda sw: (sw / "manifest.json").write_text("[1, 2, 3]"),
+        "manifest nested 100 000 deep": lambda sw: (sw / "manifest.json").write_text(_deep()),
+        "manifest without sweep_hash": lambda sw: (sw / "manifest.json").write_text(
+            json.dumps({k: v for k, v in json.loads((sw / "manifest.json").read_text()).items() if k != "sweep_hash"})),
+    }
+    for name, fn in variants.items():
+        CASES.append(Case("sweep directory (collect)", name, variant(fn)))
+
+
+_sweep_dir_cases()
+
+
+def _gate_cases():
+    def variant(fn):
+        def make(d, fx):
+            sw = d / "sw"
+            shutil.copytree(fx.sweep, sw)
+            ref = d / "ref.json"
+            with contextlib.redirect_stdout(io.StringIO()):
+                from validation.cli import main
+
+                assert main(["gate", str(sw), "--reference", str(ref), "--update"]) == 0
+            doc = json.loads(ref.read_text())
+            fn(doc)
+            ref.write_text(json.dumps(doc))
+            return ["gate", str(sw), "--reference", str(ref)]
+        return make
+
+    def set_first(key, value):
+        def fn(doc):
+            doc["entries"][0][key] = value
+        return fn
+
+    variants = {
+        "entries []": lambda doc: doc.__setitem__("entries", []),
+        "ci [null, null]": lambda doc: doc["entries"][0]["ate"].__setitem__("ci", [None, None]),
+        "median null": lambda doc: doc["entries"][0]["ate"].__setitem__("median", None),
+        "divergence k > n": set_first("divergence", {"k": 5, "n": 2, "rate": 2.5, "ci": [0, 1]}),
+        "divergence n = 0": set_first("divergence", {"k": 0, "n": 0, "rate": 0, "ci": [0, 1]}),
+        "an entry without metrics": lambda doc: doc["entries"].__setitem__(0, {"regime": "nominal",
+                                                                              "label": "deadreckoning"}),
+        "an entry a string": lambda doc: doc["entries"].__setitem__(0, "nominal"),
+        "entries an object": lambda doc: doc.__setitem__("entries", {"a": 1}),
+        "ate a number": set_first("ate", 3.0),
+    }
+    for name, fn in variants.items():
+        CASES.append(Case("gate reference", name, variant(fn)))
+
+    def update_empty(d, fx):
+        sw = d / "sw"
+        shutil.copytree(fx.sweep, sw)
+        for p in (sw / "results").glob("*.json"):
+            p.unlink()
+        with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
+            from validation.cli import main
+
+            main(["collect", str(sw)])
+        return ["gate", str(sw), "--reference", str(d / "ref.json"), "--update"]
+    CASES.append(Case("gate reference", "--update from a sweep with no results", update_empty))
+
+
+_gate_cases()
+
+
 # ------------------------------------------------------------------------------------- judging
 
 
@@ -963,11 +1141,14 @@ def main(argv=None) -> int:
     ap.add_argument("--no-resource", action="store_true")
     ap.add_argument("--skip-destructive", action="store_true")
     ap.add_argument("--verbose", "-v", action="store_true")
+    ap.add_argument("--category", action="append", help="only these categories (substring match)")
     args = ap.parse_args(argv)
     with tempfile.TemporaryDirectory() as tmp:
         fx = Fixtures(Path(tmp) / "fixtures")
         results = {}
         for c in CASES:
+            if args.category and not any(k in c.category for k in args.category):
+                continue
             if args.skip_destructive and c.destructive_before:
                 results[c] = "not run (destructive)"
                 continue

@@ -21,6 +21,15 @@ option                      limit                           override
 ``--workers``               1 .. 1024                       none
 ``--resample-threshold``    0 .. 1                          none
 ``--divergence-threshold``  positive, finite                none
+sweep file ``seeds``        at most 10 000; seeds x         ``sweep --allow-large``
+                            regimes x configurations at
+                            most 200 000 tasks
+sweep file ``loops``        at most ``MAX_STEPS`` estimated ``sweep --allow-large``
+                            control steps per trial
+sweep ``n_particles``       at most 100 000                 ``sweep --allow-large``
+sweep ``inflation``,        1e-6 .. 1e3                     none
+``motion_scale``,
+``sensor_scale``
 ==========================  ==============================  =============================================
 
 Output files: see :func:`datasets.files.check_output` (an input is never overwritten, nothing but a
@@ -32,9 +41,9 @@ from __future__ import annotations
 import argparse
 import math
 
-from datasets.limits import MAX_SEED, MAX_SIGMA, SCALE_RANGE
+from datasets.limits import MAX_PARTICLES, MAX_SEED, MAX_SIGMA, SCALE_RANGE
 
-MAX_PARTICLES = 100_000
+__all__ = ["MAX_PARTICLES"]
 MAX_WORKERS = 1024
 
 

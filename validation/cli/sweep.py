@@ -29,6 +29,7 @@ def register(sub):
     p.add_argument("--batch", type=int, help="with --until-decided: seeds added per look (default the sweep's seeds)")
     p.add_argument("--claims", help="with --until-decided: comma-separated claim ids to decide (default every "
                    "tested claim; '' for the map cells only)")
+    _limits.add_allow_large(p, "a sweep file (seeds, tasks, loops, particles; see validation/cli/_limits.py)")
     p.set_defaults(func=run)
 
 
@@ -41,7 +42,7 @@ def run(args) -> int:
     if args.scheduler and args.scheduler_file:
         raise ConfigError("give --scheduler or --scheduler-file, not both", field="--scheduler")
     if args.config is not None:
-        cfg = load_sweep(args.config, course=args.course, data=args.data)
+        cfg = load_sweep(args.config, course=args.course, data=args.data, allow_large=args.allow_large)
     else:
         cfg = load_profile(args.profile, course=args.course, data=args.data)
     if not args.until_decided and (args.max_seeds is not None or args.batch is not None or args.claims is not None):

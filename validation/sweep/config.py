@@ -17,6 +17,7 @@ from pathlib import Path
 
 from datasets import BUILTIN_COURSES, REGIMES, get_regime, load_course, make_regime
 from datasets.errors import BenchError, ConfigError, require_positive
+from datasets.limits import MAX_PARTICLES, MAX_SEED, MAX_STEPS, MAX_SWEEP_SEEDS, MAX_SWEEP_TASKS, SCALE_RANGE
 from datasets.logfile import canonical_json
 from validation.judge.metrics import DEFAULT_DIVERGENCE_THRESHOLD, DEFAULT_RELATIVE_DIVERGENCE
 from validation.registry import ESTIMATORS, config_hash, estimator_config, make_estimator
@@ -156,6 +157,49 @@ def _pos_float(d, key, path, prefix="", default=None):
     return require_positive(d.get(key, default), prefix + key, path=path)
 
 
+def _scale(d, key, path, prefix="", default=None):
+    """A regime factor within the documented bounds ``datasets.limits.SCALE_RANGE``."""
+    v = _pos_float(d, key, path, prefix, default)
+    if not SCALE_RANGE[0] <= v <= SCALE_RANGE[1]:
+        raise _err(f"{v!r} outside the documented bounds [{SCALE_RANGE[0]:g}, {SCALE_RANGE[1]:g}] (datasets.limits)",
+                   path, prefix + key)
+    return v
+
+
+def _check_size(cfg, path, allow_large: bool) -> None:
+    """Up-front limits of a sweep (issue 14), checked before any planning: seeds, tasks, steps per
+    trial, particles; ``allow_large`` lifts them."""
+    if allow_large:
+        return
+    hint = "(give sweep --allow-large to lift the limit)"
+    if cfg.seeds > MAX_SWEEP_SEEDS:
+        raise _err(f"{cfg.seeds} seeds is above the limit of {MAX_SWEEP_SEEDS} {hint}", path, "seeds")
+    if cfg.kind == "mrclam":
+        n_trials = len(cfg.source["robots"])
+    elif cfg.kind == "simulated":
+        n_trials = cfg.seeds * max(1, len(cfg.regimes)) * len(cfg.courses)
+    else:
+        n_trials = cfg.seeds
+    n_tasks = n_trials * len(cfg.estimators)
+    if n_tasks > MAX_SWEEP_TASKS:
+        raise _err(f"{n_tasks} tasks (trials x estimator configurations) is above the limit of {MAX_SWEEP_TASKS} "
+                   f"{hint}", path, "seeds")
+    if cfg.kind == "simulated":
+        from datasets import Vehicle
+
+        v = Vehicle()
+        per_loop = max(load_course(spec).loop_length() for spec, _ in cfg.courses) / (v.speed * v.dt)
+        if per_loop * cfg.loops > MAX_STEPS:
+            raise _err(f"{cfg.loops} loops (about {per_loop:.0f} control steps each) would be about "
+                       f"{per_loop * cfg.loops:.3g} steps per trial, above the limit of {MAX_STEPS} {hint}", path,
+                       "loops")
+    for e in cfg.estimators:
+        n = e.params.get("n_particles")
+        if isinstance(n, int) and n > MAX_PARTICLES:
+            raise _err(f"{n} particles is above the limit of {MAX_PARTICLES} {hint}", path,
+                       f"estimators ({e.label}).n_particles")
+
+
 def _str(d, key, path, prefix="", default=None):
     v = d.get(key, default)
     if not isinstance(v, str) or not v:
@@ -206,7 +250,7 @@ def _parse_regimes(doc, path) -> tuple[RegimeSpec, ...]:
         if name in seen:
             raise _err(f"duplicate regime {name!r}", path, pre + "name")
         seen.add(name)
-        inflation = _pos_float(r, "inflation", path, pre, 1.0)
+        inflation = _scale(r, "inflation", path, pre, 1.0)
         inline = "motion_scale" in r or "sensor_scale" in r
         if not inline:
             if name not in REGIMES:
@@ -217,8 +261,8 @@ def _parse_regimes(doc, path) -> tuple[RegimeSpec, ...]:
             if name in REGIMES:
                 raise _err(f"{name!r} is a built-in regime name; give the inline regime another name", path,
                            pre + "name")
-            m = _pos_float(r, "motion_scale", path, pre, 1.0)
-            s = _pos_float(r, "sensor_scale", path, pre, 1.0)
+            m = _scale(r, "motion_scale", path, pre, 1.0)
+            s = _scale(r, "sensor_scale", path, pre, 1.0)
         out.append(RegimeSpec(name, float(m), float(s), inflation))
     return tuple(out)
 
@@ -282,8 +326,9 @@ def _plain_cfg(cfg: dict) -> dict:
 
 
 def parse_sweep(doc: dict, path=None, text: str | None = None, course: str | None = None,
-                data: str | None = None) -> SweepConfig:
-    """Validate a parsed sweep document and resolve it (CLI overrides ``course`` and ``data``)."""
+                data: str | None = None, allow_large: bool = False) -> SweepConfig:
+    """Validate a parsed sweep document and resolve it (CLI overrides ``course`` and ``data``).
+    The size limits of :func:`_check_size` apply unless ``allow_large``."""
     if not isinstance(doc, dict):
         raise _err("top level must be a table", path, None)
     _check_keys(doc, TOP_KEYS, path)
@@ -297,6 +342,8 @@ def parse_sweep(doc: dict, path=None, text: str | None = None, course: str | Non
     loops = _int(doc, "loops", path, default=1, minimum=1)
     seeds = _int(doc, "seeds", path, default=1, minimum=1)
     root_seed = _int(doc, "root_seed", path, default=0, minimum=0)
+    if root_seed > MAX_SEED:
+        raise _err(f"must be at most 2^63 - 1, got {root_seed}", path, "root_seed")
     thr = _pos_float(doc, "divergence_threshold", path, default=DEFAULT_DIVERGENCE_THRESHOLD)
     rel_k = _pos_float(doc, "relative_divergence", path, default=DEFAULT_RELATIVE_DIVERGENCE)
     keep = doc.get("keep_estimates", "first")
@@ -382,16 +429,21 @@ def parse_sweep(doc: dict, path=None, text: str | None = None, course: str | Non
             raise _err(f"two courses share a name ({', '.join(names)})", path, "courses")
         regimes = _parse_regimes(doc, path)
         regime_names = [r.name for r in regimes]
+    if not allow_large and seeds > MAX_SWEEP_SEEDS:  # before the estimator grid is expanded
+        raise _err(f"{seeds} seeds is above the limit of {MAX_SWEEP_SEEDS} (give sweep --allow-large to lift the "
+                   "limit)", path, "seeds")
     estimators = _parse_estimators(doc, path, regime_names)
-    return SweepConfig(name, course_spec, loops, seeds, root_seed, thr, keep, source, regimes, estimators,
-                       description, None if path is None else str(path), text, course_info, rel_k, extra_courses)
+    cfg = SweepConfig(name, course_spec, loops, seeds, root_seed, thr, keep, source, regimes, estimators,
+                      description, None if path is None else str(path), text, course_info, rel_k, extra_courses)
+    _check_size(cfg, path, allow_large)
+    return cfg
 
 
 def _is_builtin(spec: str) -> bool:
     return spec in BUILTIN_COURSES
 
 
-def load_sweep(path, course: str | None = None, data: str | None = None) -> SweepConfig:
+def load_sweep(path, course: str | None = None, data: str | None = None, allow_large: bool = False) -> SweepConfig:
     """Read and validate a sweep TOML file (ConfigError names the file and the key)."""
     path = Path(path)
     try:
@@ -402,4 +454,4 @@ def load_sweep(path, course: str | None = None, data: str | None = None) -> Swee
         doc = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
         raise _err(f"not valid TOML: {e}", path, None) from None
-    return parse_sweep(doc, path, text, course, data)
+    return parse_sweep(doc, path, text, course, data, allow_large)
