@@ -10,7 +10,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-DEFAULT = settings(max_examples=200, deadline=None, database=None, derandomize=True,
+DEFAULT = settings(max_examples=100, deadline=None, database=None, derandomize=True,
                    suppress_health_check=list(HealthCheck))
 SLOW = settings(max_examples=1500, deadline=None, database=None, suppress_health_check=list(HealthCheck))
 

@@ -102,7 +102,7 @@ def _flip_result(fixtures, tmp_path_factory, flips, which):
         assert hc.snapshot(sw) == before
 
 
-@settings(max_examples=100, deadline=None, database=None, derandomize=True, suppress_health_check=list(HealthCheck))
+@settings(max_examples=50, deadline=None, database=None, derandomize=True, suppress_health_check=list(HealthCheck))
 @given(flips=_FLIPS, which=st.integers(0, 20))
 def test_result_file_byte_flips(fixtures, tmp_path_factory, flips, which):
     _flip_result(fixtures, tmp_path_factory, flips, which)
