@@ -451,7 +451,7 @@ def _json_header_cases():
         "an integer of 5000 digits": lambda h: '{"schema": ' + "7" * 5000 + "}",
         "not JSON": lambda h: "{schema: log",
         "a JSON list": lambda h: "[1, 2]",
-        "NaN version": lambda h: json.dumps(h).replace('"version": 1', '"version": NaN'),
+        "NaN version": lambda h: json.dumps({**h, "version": float("nan")}),
         "schema not a string": lambda h: json.dumps({**h, "schema": {"a": 1}}),
         "deep nesting inside a known key": lambda h: json.dumps(h)[:-1] + ', "extra": ' + _deep(50_000) + "}",
     }
