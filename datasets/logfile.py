@@ -396,7 +396,7 @@ def _check_contents(arrays: dict, header: dict, path) -> None:
             _fail(f"must be floating point, got dtype {a.dtype}", path, name)
         if a.ndim != ndim:
             _fail(f"must have {ndim} dimension(s), got shape {a.shape}", path, name)
-        bad = ~np.isfinite(a) if ndim == 1 else ~np.all(np.isfinite(a.reshape(a.shape[0], -1)), axis=1)
+        bad = ~np.isfinite(a) if ndim == 1 else ~np.all(np.isfinite(a), axis=tuple(range(1, a.ndim)))
         if bad.any():
             _fail("non-finite value", path, name, int(np.flatnonzero(bad)[0]))
         bound = _BOUNDS.get(name)

@@ -177,7 +177,7 @@ def _check_size(cfg, path, allow_large: bool) -> None:
     if cfg.kind == "mrclam":
         n_trials = len(cfg.source["robots"])
     elif cfg.kind == "simulated":
-        n_trials = cfg.seeds * max(1, len(cfg.regimes)) * len(cfg.courses)
+        n_trials = cfg.seeds * max(1, len(cfg.regimes)) * len(cfg.courses())
     else:
         n_trials = cfg.seeds
     n_tasks = n_trials * len(cfg.estimators)
@@ -188,7 +188,7 @@ def _check_size(cfg, path, allow_large: bool) -> None:
         from datasets import Vehicle
 
         v = Vehicle()
-        per_loop = max(load_course(spec).loop_length() for spec, _ in cfg.courses) / (v.speed * v.dt)
+        per_loop = max(load_course(spec).loop_length() for spec, _ in cfg.courses()) / (v.speed * v.dt)
         if per_loop * cfg.loops > MAX_STEPS:
             raise _err(f"{cfg.loops} loops (about {per_loop:.0f} control steps each) would be about "
                        f"{per_loop * cfg.loops:.3g} steps per trial, above the limit of {MAX_STEPS} {hint}", path,
