@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import time
 
-from . import add_verb
+from . import _limits, add_verb
 
 EXAMPLES = """examples:
   fastslam-bench demo                     # out/demo, report in out/demo/report/index.html
@@ -20,7 +20,8 @@ def register(sub):
     p = add_verb(sub, "demo", "run the small demo sweep (default course) and write its report", EXAMPLES)
     p.add_argument("-o", "--output", default="out/demo", metavar="DIR",
                    help="sweep directory (default: out/demo); the report goes to DIR/report")
-    p.add_argument("--workers", type=int, help="local worker processes (default: the CPU count)")
+    p.add_argument("--workers", type=_limits.workers,
+                   help="local worker processes (default: the CPU count)")
     p.add_argument("--profile", default="demo", help="sweep profile to run (default: demo)")
     p.add_argument("--no-progress", action="store_true", help="no progress output")
     p.set_defaults(func=run)

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from . import _limits
+
 FORMATS = ("tum", "kitti", "g2o")  # validation.present.export.FORMATS (not imported here: numpy); a test checks
 
 EXAMPLES = """examples:
@@ -25,16 +27,23 @@ def register(sub):
     p.add_argument("estimate", nargs="?", help="estimate file (.npz) made from that log (optional for g2o)")
     p.add_argument("-o", "--output", required=True, help="directory to write the files into")
     p.add_argument("--format", choices=FORMATS, default="tum", help="output format (default tum)")
+    _limits.add_force(p)
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
     from datasets import load_estimate, load_log
     from datasets.errors import ConfigError
+    from datasets.files import check_output, check_output_dir
 
     from ..judge.metrics import check_pair
     from ..present.export import export_g2o, export_kitti, export_tum
 
+    out = check_output_dir(args.output)
+    names = {"tum": ("true.tum", "estimate.tum"), "kitti": ("true.kitti", "estimate.kitti", "times.txt"),
+             "g2o": ("graph.g2o",)}[args.format]
+    for name in names:
+        check_output(out / name, inputs=[args.log] + ([args.estimate] if args.estimate else []), force=args.force)
     log = load_log(args.log)
     est = None
     if args.estimate:

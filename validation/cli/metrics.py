@@ -1,5 +1,10 @@
-"""``fastslam-bench metrics LOG EST [--json]``: the metrics of one estimate against its log;
-``fastslam-bench metrics LOG --tum FILE | --kitti FILE``: a trajectory written by another tool."""
+"""``fastslam-bench metrics LOG EST [--reference REF_EST] [--json]``: the metrics of one estimate against
+its log's truth, or (``--reference``) against a reference estimate made from the same log;
+``fastslam-bench metrics LOG --tum FILE | --kitti FILE``: a trajectory written by another tool.
+
+An undefined value (NaN) prints ``n/a`` and is ``null`` in JSON; an infinite one (the mean pose NEES
+of an estimator claiming certainty while wrong) prints ``inf`` and is the string ``"inf"`` in JSON.
+"""
 
 from __future__ import annotations
 
@@ -9,6 +14,8 @@ import math
 
 # validation.judge.metrics.DEFAULT_DIVERGENCE_THRESHOLD; not imported here (it pulls in scipy), checked by a test
 DEFAULT_DIVERGENCE_THRESHOLD_HELP = 10.0
+
+from . import _limits  # noqa: E402
 
 EXAMPLES = """examples:
   fastslam-bench metrics log.npz est.npz --json
@@ -38,13 +45,15 @@ def register(sub):
                    "step of the log, or every scan epoch, whichever count matches)")
     p.add_argument("--max-diff", type=float, default=0.01, metavar="S",
                    help="time association: largest time difference, s (default %(default)s, as evo)")
-    p.add_argument("--json", action="store_true", help="print a JSON object (NaN as null)")
+    p.add_argument("--json", action="store_true",
+                   help='print a JSON object (undefined, NaN: null; infinite, e.g. the mean NEES of an '
+                        'overconfident estimator: the string "inf")')
     p.add_argument("--stats", action="store_true", help="with EST: also the ATE and RPE statistics")
     p.add_argument("--rpe-delta", type=float, default=1, metavar="D", help="RPE pair distance (default 1)")
     p.add_argument("--rpe-unit", choices=("frames", "m"), default="frames",
                    help="unit of --rpe-delta: poses or metres of travelled path (default frames)")
     p.add_argument("--all-pairs", action="store_true", help="RPE over all pairs, not consecutive ones (as evo)")
-    p.add_argument("--divergence-threshold", type=float, default=None, metavar="M",
+    p.add_argument("--divergence-threshold", type=_limits.positive, default=None, metavar="M",
                    help="position error (m) above which a run counts as diverged (default "
                         f"{DEFAULT_DIVERGENCE_THRESHOLD_HELP:g})")
     p.set_defaults(func=run)
@@ -56,15 +65,20 @@ STAT_UNITS = {"ate_raw": "m", "ate_aligned": "m", "rpe_trans": "m", "rpe_rot": "
 
 
 def _clean(v):
+    """For JSON: undefined (NaN) -> null, infinite -> the string "inf" / "-inf" (validation.encoding)."""
     if isinstance(v, dict):
         return {k: _clean(x) for k, x in v.items()}
     if isinstance(v, float) and not math.isfinite(v):
-        return None
+        return None if math.isnan(v) else ("inf" if v > 0 else "-inf")
     return v
 
 
 def _text(v) -> str:
-    return "n/a" if v is None else (str(v).lower() if isinstance(v, bool) else f"{v:.6g}")
+    if v is None:
+        return "n/a"
+    if isinstance(v, bool):
+        return str(v).lower()
+    return v if isinstance(v, str) else f"{v:.6g}"  # str: "inf" / "-inf"
 
 
 def _print(m: dict) -> None:

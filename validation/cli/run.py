@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 
 from ..registry import ESTIMATORS, estimator_class
-from . import LazyChoices, LazyText, add_verb
+from . import LazyChoices, LazyText, _limits, add_verb
 
 EXAMPLES = """examples:
   fastslam-bench run fastslam2 log.npz -o est.npz --particles 100 --seed 1
@@ -29,18 +29,19 @@ def register(sub):
                    help=f"one of: {', '.join(ESTIMATORS)}")
     p.add_argument("log", help="log file (.npz)")
     p.add_argument("-o", "--output", required=True, help="estimate file to write (.npz)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the estimator's random stream (default 0)")
+    p.add_argument("--seed", type=_limits.seed, default=0, help="seed of the estimator's random stream (default 0)")
     # defaults and choices are read from the estimators when the help is shown or the option is parsed
     # (LazyText, LazyChoices): building the parser must not import fastslam or baselines (gtsam)
     def fs1(key):
         return lambda: _defaults("fastslam1").get(key)
 
-    p.add_argument("--particles", type=int,
-                   help=LazyText(lambda: f"FastSLAM: number of particles (default {fs1('n_particles')()})"))
+    p.add_argument("--particles", type=_limits.int_range(1),
+                   help=LazyText(lambda: f"FastSLAM: number of particles (default {fs1('n_particles')()}; at most "
+                                         f"{_limits.MAX_PARTICLES} unless --allow-large)"))
     p.add_argument("--resampler", choices=LazyChoices(_resamplers), metavar="SCHEME",  # metavar: not formatted now
                    help=LazyText(lambda: f"FastSLAM: resampling scheme, one of {', '.join(_resamplers())} "
                                          f"(default {fs1('resampler')()})"))
-    p.add_argument("--resample-threshold", type=float,
+    p.add_argument("--resample-threshold", type=_limits.share,
                    help=LazyText(lambda: "FastSLAM: resample when Neff < F x particles (default "
                                          f"{fs1('resample_threshold')()})"))
     p.add_argument("--weighting", choices=LazyChoices(_weightings), metavar="W",
@@ -51,6 +52,8 @@ def register(sub):
                         "(EKF); the ids stay in the log for scoring only")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="any other config field of the estimator (value parsed as JSON, else a string)")
+    _limits.add_force(p)
+    _limits.add_allow_large(p, "--particles")
     p.set_defaults(func=run)
 
 
@@ -97,6 +100,8 @@ def run(args) -> int:
     import numpy as np
 
     from datasets import load_log, save_estimate
+    from datasets.errors import ConfigError
+    from datasets.files import check_output
 
     from ..runner import final_position_error, run_estimator
 
@@ -105,6 +110,11 @@ def run(args) -> int:
         value = getattr(args, opt)
         if value is not None:
             params[field] = value
+    n = params.get("n_particles")
+    if isinstance(n, int) and not isinstance(n, bool) and n > _limits.MAX_PARTICLES and not args.allow_large:
+        raise ConfigError(f"{n} particles is above the limit of {_limits.MAX_PARTICLES} (give --allow-large to lift "
+                          "it)", field="--particles")
+    check_output(args.output, inputs=[args.log], force=args.force)
     log = load_log(args.log)
     est = run_estimator(args.estimator, params, log, np.random.default_rng(args.seed), seed=args.seed)
     save_estimate(est, args.output)

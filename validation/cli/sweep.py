@@ -7,6 +7,7 @@ import sys
 import textwrap
 
 from ..profiles import describe_profiles
+from . import _limits
 
 EXAMPLES = """examples:
   fastslam-bench sweep --profile ci -o out/ci
@@ -33,7 +34,8 @@ def register(sub):
     p.add_argument("config", nargs="?", help="sweep file (.toml)")
     p.add_argument("--profile", metavar="NAME", help="a named built-in profile instead of a file (listed below)")
     p.add_argument("-o", "--output", required=True, help="sweep directory (created, or resumed if it exists)")
-    p.add_argument("--workers", type=int, help="local worker processes (default: the CPU count; 1 = in-process)")
+    p.add_argument("--workers", type=_limits.workers,
+                   help="local worker processes (default: the CPU count; 1 = in-process)")
     p.add_argument("--scheduler", metavar="ADDR", help="dask.distributed scheduler address, e.g. tcp://host:8786 "
                    "(default: $DASK_SCHEDULER_ADDRESS if set and --workers is not given)")
     p.add_argument("--scheduler-file", metavar="FILE", help="dask scheduler file (dask-scheduler --scheduler-file)")
@@ -49,6 +51,7 @@ def register(sub):
     p.add_argument("--batch", type=int, help="with --until-decided: seeds added per look (default the sweep's seeds)")
     p.add_argument("--claims", help="with --until-decided: comma-separated claim ids to decide (default every "
                    "tested claim; '' for the map cells only)")
+    _limits.add_allow_large(p, "a sweep file (seeds, tasks, loops, particles; see validation/cli/_limits.py)")
     p.set_defaults(func=run)
 
 
@@ -63,7 +66,7 @@ def run(args) -> int:
     if args.scheduler and args.scheduler_file:
         raise ConfigError("give --scheduler or --scheduler-file, not both", field="--scheduler")
     if args.config is not None:
-        cfg = load_sweep(args.config, course=args.course, data=args.data)
+        cfg = load_sweep(args.config, course=args.course, data=args.data, allow_large=args.allow_large)
     else:
         cfg = load_profile(args.profile, course=args.course, data=args.data)
     if not args.until_decided and (args.max_seeds is not None or args.batch is not None or args.claims is not None):
@@ -85,6 +88,15 @@ def run(args) -> int:
         print(res.line())
         return 0
     summary = run_sweep(cfg, args.output, **kw)
+    for path, why in summary.unreadable[:5]:
+        print(f"unreadable result file (recomputed): {path}: {why}", file=sys.stderr)
+    if len(summary.unreadable) > 5:
+        print(f"... and {len(summary.unreadable) - 5} more unreadable result files", file=sys.stderr)
+    for task_id, err in summary.stored_failures[:5]:
+        print(f"failed earlier (kept): {task_id}: {err.splitlines()[0] if err else '?'}", file=sys.stderr)
+    if len(summary.stored_failures) > 5:
+        print(f"... and {len(summary.stored_failures) - 5} more stored failures (--retry-failed runs them again)",
+              file=sys.stderr)
     for task_id, err in summary.failures[:5]:
         print(f"failed: {task_id}: {err.splitlines()[0] if err else '?'}", file=sys.stderr)
     if len(summary.failures) > 5:
