@@ -73,10 +73,13 @@ def test_stored_failures_are_reported_on_every_resume(capsys, fixtures, sweep_co
     doc["row"].update(status="failed", error="OSError: [Errno 28] No space left on device")
     doc["digest"] = result_digest(doc)
     p.write_text(json.dumps(doc))
-    for _ in range(2):
+    for _ in range(2):  # a stored failure is a failure of the sweep (exit 1, issue 16) and named every time
         status, out, err = _resume(capsys, fixtures, sweep_copy)
-        assert status == 0 and "+1 failed in earlier runs" in out
+        assert status == 1 and "+1 failed in earlier runs" in out
         assert "failed earlier (kept)" in err and "No space left" in err
+    status, out, _ = _cli(capsys, "sweep", fixtures.sweep_toml, "--workers", 1, "--no-progress", "--allow-failures",
+                          "-o", sweep_copy)
+    assert status == 0 and "+1 failed in earlier runs" in out
     status, out, _ = _cli(capsys, "sweep", fixtures.sweep_toml, "--workers", 1, "--no-progress", "--retry-failed",
                           "-o", sweep_copy)
     assert status == 0 and "1 done" in out and "earlier" not in out
