@@ -96,7 +96,8 @@ BITWISE_COLUMNS = (*(k for k, m in METRICS.items() if m.bitwise), "n_resamples")
 
 #: series.parquet: identification of the run, then one row per epoch.
 SERIES_ID_COLUMNS = ("task_id", "trial", "regime", "seed_index", "estimator", "label", "config_hash")
-SERIES_COLUMNS = ("epoch", "time_s", "pose_nees", "position_error", "heading_error")
+#: position_sigma: sqrt(trace) of the estimate's 2x2 position covariance (its RMS radial error if consistent)
+SERIES_COLUMNS = ("epoch", "time_s", "pose_nees", "position_error", "heading_error", "position_sigma")
 
 
 def failed_metrics() -> dict:

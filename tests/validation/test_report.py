@@ -204,3 +204,26 @@ def test_report_polish(synthetic_report):
     assert per_seed.astype(str).apply(lambda c: c.str.contains(r"\(div\)")).to_numpy().any()
     img = imread(out / "ladder.png")
     assert img.shape[1] >= 11 * 150 * 0.95  # 11 in wide at 150 dpi
+
+
+def test_position_error_against_time_draws_the_smoothers_band(tmp_path):
+    """The figure of median position error against time shades 3 x the smoother's position sigma (a
+    series column: sqrt of the trace of the position covariance), and is left out without series."""
+    from validation.present import figures
+
+    runs, series = synthetic_tables(np.random.default_rng(8), n_seeds=3, n_epochs=8, regimes=["nominal"])
+    series["position_sigma"] = 0.5 * series["position_error"]
+    paths = figures.position_error_vs_time(tmp_path, runs, series)
+    assert [p.name for p in paths] == ["position_error_vs_time.png"] and paths[0].stat().st_size > 1000
+    assert figures.position_error_vs_time(tmp_path, runs, series.iloc[0:0]) == []
+
+
+def test_position_sigma_is_the_rms_radial_sigma(log_small):
+    from validation.judge.metrics import compute_metrics
+    from validation.runner import run_estimator
+
+    log = log_small.head(400)
+    est = run_estimator("deadreckoning", {}, log, np.random.default_rng(0))
+    s = compute_metrics(log, est).series["position_sigma"]
+    np.testing.assert_allclose(s, np.sqrt(est.pose_cov[:, 0, 0] + est.pose_cov[:, 1, 1]))
+    assert s[0] == 0.0 and np.all(np.diff(s) >= -1e-12)  # dead reckoning: grows from the known start

@@ -99,7 +99,7 @@ def test_sweep_store_layout_and_rows(reference):
     series = pd.read_parquet(root / "series.parquet")
     assert len(series) == runs["n_epochs"].sum()
     assert set(series.columns) >= {"trial", "regime", "seed_index", "estimator", "label", "config_hash", "epoch",
-                                   "time_s", "pose_nees", "position_error", "heading_error"}
+                                   "time_s", "pose_nees", "position_error", "heading_error", "position_sigma"}
     # the larger assumed noise (q_scale 4) is more cautious: smaller NEES on the same logs
     g = runs.groupby("label")["mean_pose_nees"].mean()
     assert g["deadreckoning-q_scale4"] < g["deadreckoning-q_scale1"]

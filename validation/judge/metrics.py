@@ -422,6 +422,9 @@ def _compute(log: Log, est: Estimate, divergence_threshold: float, alpha: float,
         "pose_nees": p_nees,
         "position_error": pos_err,
         "heading_error": e[:, 2].copy(),
+        # sqrt(trace) of the position covariance: a consistent estimator's RMS radial error
+        "position_sigma": np.sqrt(np.abs(np.asarray(est.pose_cov, dtype=float)[:, 0, 0]
+                                         + np.asarray(est.pose_cov, dtype=float)[:, 1, 1])),
     }
     return RunMetrics(scalars, series)
 

@@ -477,3 +477,48 @@ def claim_map(out: Path, cells) -> list[Path]:
                 wspace=0.35)
         paths.append(_save(fig, out / f"map_{slug(course)}.png"))
     return paths
+
+
+# ------------------------------------------------------------------------------ error against time
+
+
+def position_error_vs_time(out: Path, runs, series) -> list[Path]:
+    """Median position error across runs against time, one panel per regime and a line per label,
+    with the smoother's 3-sigma band (3 x its median ``position_sigma``, sqrt of the trace of its
+    position covariance: the smoother's own statement of what the data allow) shaded."""
+    if series is None or series.empty or "position_error" not in series:
+        return []
+    regimes = sorted(set(series.regime))
+    nrows, ncols = _grid(len(regimes), 2)
+    fig = Figure(figsize=(6.5 * ncols, 3.6 * nrows))
+    axes = fig.subplots(nrows, ncols, squeeze=False)
+    drawn = False
+    for ax, reg in zip(axes.flat, regimes, strict=False):
+        s = series[series.regime == reg]
+        order = label_order(runs[runs.regime == reg], reg) if (runs.regime == reg).any() else sorted(set(s.label))
+        for lab in order:
+            g = s[s.label == lab]
+            if g.empty:
+                continue
+            est = str(g.estimator.iloc[0])
+            med = g.groupby("time_s")["position_error"].median()
+            if est == "smoother" and "position_sigma" in g and g["position_sigma"].notna().any():
+                band = 3.0 * g.groupby("time_s")["position_sigma"].median()
+                ax.fill_between(band.index, 0.0, band.to_numpy(), color=_color(est), alpha=0.15,
+                                label="smoother 3-sigma")
+            ax.plot(med.index, np.clip(med.to_numpy(), 1e-3, CAP), color=_color(est), lw=0.8, label=lab)
+            drawn = True
+        ax.set_yscale("log")
+        _quiet_log(ax)
+        ax.set_title(f"{reg}: position error (median over runs)", fontsize=9)
+        ax.set_xlabel("time [s]", fontsize=8)
+        ax.set_ylabel("position error [m]", fontsize=8)
+        ax.tick_params(labelsize=7)
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=6, ncol=2)
+    for ax in list(axes.flat)[len(regimes):]:
+        ax.axis("off")
+    if not drawn:
+        return []
+    _layout(fig, top=1 - 0.3 / (3.6 * nrows), bottom=0.5 / (3.6 * nrows), hspace=0.5, wspace=0.2)
+    return [_save(fig, out / "position_error_vs_time.png")]

@@ -309,6 +309,8 @@ def build_report(sweep_dir, out_dir, seed: int = DEFAULT_SEED) -> Path:
     for f in ([] if no_truth else _draw("ANEES against time", figures.anees_vs_time, notes, out, runs, series)):
         f.title = f"ANEES against time, {f.path.stem.removeprefix('anees_')}"
         figs.append(f)
+    figs += _draw("Position error against time, with the smoother's 3-sigma band", figures.position_error_vs_time,
+                  notes, out, runs, series)
     figs += _draw("Distributions of ATE and map RMSE", figures.distributions, notes, out, runs)
     figs += _draw("Divergence rates", figures.divergence, notes, out, runs)
     for f in _draw("Divergence rate against the threshold", figures.threshold_curves, notes, out,

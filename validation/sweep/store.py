@@ -364,7 +364,7 @@ SERIES_SCHEMA = pa.schema([
     ("task_id", pa.string()), ("trial", pa.int64()), ("regime", pa.string()), ("seed_index", pa.int64()),
     ("estimator", pa.string()), ("label", pa.string()), ("config_hash", pa.string()), ("epoch", pa.int64()),
     ("time_s", pa.float64()), ("pose_nees", pa.float64()), ("position_error", pa.float64()),
-    ("heading_error", pa.float64()),
+    ("heading_error", pa.float64()), ("position_sigma", pa.float64()),
 ])
 
 
@@ -376,7 +376,9 @@ def _write_series(writer, pending) -> int:
     for name in SERIES_SCHEMA.names:
         if name in SERIES_COLUMNS:
             dtype = np.int64 if name == "epoch" else np.float64
-            cols.append(pa.array(np.concatenate([np.asarray(s[name], dtype=dtype) for _, s in pending])))
+            cols.append(pa.array(np.concatenate([  # a series written before a column existed: NaN
+                np.asarray(s[name], dtype=dtype) if name in s else np.full(len(s["epoch"]), np.nan)
+                for _, s in pending])))
         elif SERIES_SCHEMA.field(name).type == pa.int64():
             cols.append(pa.array(np.array([row.get(name) for row, _ in pending], dtype=np.int64)[run_idx]))
         else:
