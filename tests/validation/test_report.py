@@ -227,3 +227,38 @@ def test_position_sigma_is_the_rms_radial_sigma(log_small):
     s = compute_metrics(log, est).series["position_sigma"]
     np.testing.assert_allclose(s, np.sqrt(est.pose_cov[:, 0, 0] + est.pose_cov[:, 1, 1]))
     assert s[0] == 0.0 and np.all(np.diff(s) >= -1e-12)  # dead reckoning: grows from the known start
+
+
+def test_worst_and_diverged_seeds_on_a_table():
+    import pandas as pd
+
+    from validation.present.report import worst_and_diverged_seeds
+
+    runs = pd.DataFrame({"regime": "r", "seed_index": [0, 0, 1, 1, 2, 2], "label": list("abababab")[:6],
+                         "ate_raw": [1.0, 2.0, 5.0, 6.0, 3.0, 40.0],
+                         "diverged": [False, False, False, False, False, True]})
+    assert worst_and_diverged_seeds(runs, "r") == (2, 2)  # medians 1.5, 5.5, 21.5
+    assert worst_and_diverged_seeds(runs, "r", skip=(2,)) == (1, None)
+
+
+def test_a_run_made_again_for_the_report_equals_the_kept_one(tmp_path):
+    """trial_items makes a run without a kept estimate again from the stored log with the task's own
+    configuration and random stream: the same estimate, bit for bit (FastSLAM, so the stream matters)."""
+    from datasets import load_estimate
+    from validation.present.report import trial_items
+    from validation.results import load_sweep_dir
+    from validation.sweep import load_sweep, run_sweep
+
+    toml = tmp_path / "t.toml"
+    toml.write_text('name = "t"\ncourse = "default"\nseeds = 1\nroot_seed = 5\nkeep_estimates = "first"\n'
+                    '[[regimes]]\nname = "nominal"\n[[estimators]]\nname = "fastslam1"\nn_particles = 5\n')
+    run_sweep(load_sweep(toml), tmp_path / "sw", workers=1, progress=False)
+    data = load_sweep_dir(tmp_path / "sw")
+    kept = sorted((tmp_path / "sw" / "estimates").glob("*.npz"))
+    assert len(kept) == 1
+    ref = load_estimate(kept[0])
+    kept[0].unlink()
+    (item,) = trial_items(data, data.runs, "nominal", 0)
+    assert item[0] == "fastslam1-M5"
+    np.testing.assert_array_equal(item[3].pose_mean, ref.pose_mean)
+    np.testing.assert_array_equal(item[3].landmark_mean, ref.landmark_mean)

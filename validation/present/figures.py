@@ -84,7 +84,7 @@ def ellipse_lines(means: np.ndarray, covs: np.ndarray, k: float = 2.0, n: int = 
 # ------------------------------------------------------------------------------------ trajectories
 
 
-def trajectories(out: Path, regime: str, items: list, title: str = "") -> list[Path]:
+def trajectories(out: Path, regime: str, items: list, title: str = "", tag: str = "") -> list[Path]:
     """One panel per estimator: true path and landmarks against the estimated path and the landmark
     estimates with 2-sigma ellipses. ``items``: list of (label, estimator, log, estimate)."""
     if not items:
@@ -121,7 +121,7 @@ def trajectories(out: Path, regime: str, items: list, title: str = "") -> list[P
     axes.flat[0].legend(fontsize=6, loc="best")
     fig.suptitle(title or f"Trajectories and maps, regime {regime} (representative seed)", fontsize=10)
     _layout(fig, top=1 - 0.5 / (3.8 * nrows), bottom=0.25 / nrows, hspace=0.25, wspace=0.2)
-    return [_save(fig, out / f"trajectories_{slug(regime)}.png")]
+    return [_save(fig, out / f"trajectories_{slug(regime)}{'_' + slug(tag) if tag else ''}.png")]
 
 
 # ------------------------------------------------------------------------------------ particle counts

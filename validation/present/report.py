@@ -229,6 +229,63 @@ def representative_items(data: SweepData, runs: pd.DataFrame, regime: str, max_p
     return [], None
 
 
+def trial_items(data: SweepData, runs: pd.DataFrame, regime: str, seed_index: int, labels=None,
+                budget_s: float = 20.0, max_panels: int = 12):
+    """(label, estimator, log, estimate) of one trial: the kept estimate where there is one, else the
+    run made again from the stored log with the task's own configuration and random stream (so it is
+    the same estimate, bit for bit), within ``budget_s`` seconds of estimator time; [] without the log."""
+    import json as _json
+
+    from validation.runner import run_estimator
+    from validation.sweep.plan import rng_from
+
+    sel = runs[(runs.regime == regime) & (runs.seed_index == seed_index)]
+    if "status" in sel:
+        sel = sel[sel.status.astype(str) == "ok"]
+    if sel.empty:
+        return []
+    log_ids = {t.get("trial_id"): t.get("log_id") for t in data.manifest.get("trials", []) if isinstance(t, dict)}
+    trial_id = sel.trial_id.iloc[0]
+    lp = data.root / "logs" / f"{log_ids.get(trial_id) or trial_id}.npz"
+    if not lp.exists():
+        return []
+    log = load_log(lp)
+    items, spent = [], 0.0
+    for lab in label_order(sel, regime):
+        if labels is not None and lab not in labels:
+            continue
+        row = sel[sel.label == lab].iloc[0]
+        p = data.root / "estimates" / f"{row.get('task_id') or f'{trial_id}--{lab}'}.npz"
+        if p.exists():
+            est = load_estimate(p)
+        else:
+            if spent > budget_s:
+                continue
+            try:
+                seed = _json.loads(row["estimator_seed"])
+                t0 = time.perf_counter()
+                est = run_estimator(row.estimator, _json.loads(row["params"]), log, rng_from(seed), seed=seed)
+                spent += time.perf_counter() - t0
+            except Exception:  # noqa: BLE001 - a run that cannot be made again is left out of the figure
+                continue
+        items.append((lab, row.estimator, log, est))
+        if len(items) >= max_panels:
+            break
+    return items
+
+
+def worst_and_diverged_seeds(runs: pd.DataFrame, regime: str, skip=()) -> tuple[int | None, int | None]:
+    """The seed index whose median ATE over the configurations is the largest (the worst trial), and
+    the lowest seed index with a diverged run (None when none diverged), leaving out ``skip``."""
+    r = runs[(runs.regime == regime) & ~runs.seed_index.isin(list(skip))]
+    if r.empty:
+        return None, None
+    per = r.groupby("seed_index")[ACCURACY].median()
+    worst = int(per.idxmax()) if per.notna().any() else None
+    div = sorted(set(r.loc[r.diverged.astype(bool), "seed_index"])) if "diverged" in r else []
+    return worst, (int(div[0]) if div else None)
+
+
 @dataclass
 class Figure:
     title: str
@@ -301,6 +358,16 @@ def build_report(sweep_dir, out_dir, seed: int = DEFAULT_SEED) -> Path:
         if items:
             title = f"Trajectories and maps, {reg}, seed index {seed_index}"
             figs += _draw(title, figures.trajectories, notes, out, reg, items, title)
+        worst, diverged = worst_and_diverged_seeds(runs, reg, skip=() if seed_index is None else (seed_index,))
+        for tag, s in (("worst", worst), ("diverged", diverged)):
+            if s is None or (tag == "diverged" and s == worst):
+                continue
+            labels = None if tag == "worst" else set(runs.loc[(runs.regime == reg) & (runs.seed_index == s)
+                                                             & runs.diverged.astype(bool), "label"])
+            it = trial_items(data, runs, reg, s, labels)
+            if it:
+                title = f"Trajectories and maps, {reg}, {'the worst' if tag == 'worst' else 'a diverged'} seed ({s})"
+                figs += _draw(title, figures.trajectories, notes, out, reg, it, title, tag)
     if not any(f.title.startswith("Trajectories") for f in figs):
         notes.append(Figure("Trajectories and maps", None, "not drawn: no estimate files kept in the sweep"))
     figs += _draw("Error against particle count", figures.versus_particles, notes, out, runs, rng_fig)

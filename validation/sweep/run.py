@@ -214,7 +214,8 @@ def _run_sweep(cfg: SweepConfig, store: Store, opts: RunOptions) -> Summary:
                 root=str(store.root), task_id=k.task_id, log_id=k.trial.log_id, sweep_hash=sweep_hash,
                 params=k.estimator.params, seed=estimator_seed(cfg.root_seed, k.trial.index, k.estimator),
                 divergence_threshold=cfg.divergence_threshold,
-                keep_estimate=keep == "all" or (keep == "first" and k.trial.seed_index == 0), row=base))
+                keep_estimate=keep == "all" or (keep == "first" and k.trial.seed_index == 0), row=base,
+                keep_diverged=keep != "none"))
         prog = Progress(len(ejobs), f"{cfg.name}", stream, enabled=opts.progress)
         for job, res, exc in executor.run(estimator_task, ejobs):
             summary.done += 1

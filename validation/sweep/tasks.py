@@ -63,6 +63,7 @@ class EstimatorJob:
     divergence_threshold: float
     keep_estimate: bool
     row: dict  # the task's identification columns (see validation.sweep.run)
+    keep_diverged: bool = False  # also keep the estimate of a run that diverged (keep_estimates != "none")
 
 
 _DRIVES: dict = {}  # per process: the noise-free drive of the course last simulated (same for every trial)
@@ -147,7 +148,7 @@ def estimator_task(job: EstimatorJob) -> dict:
         row.update(m.scalars)
         row.update(status="ok", error=None, wall_time_s=float(est.wall_time_s), n_resamples=int(est.n_resamples))
         series = m.series
-        if job.keep_estimate:
+        if job.keep_estimate or (job.keep_diverged and m.scalars["diverged"]):  # the report draws diverged runs
             save_estimate(est, store.estimate_path(job.task_id))
     except Exception as e:  # noqa: BLE001 - a failing estimator is recorded, the sweep goes on
         if t1 is not None:  # the estimator itself raised: its time is still estimator time
