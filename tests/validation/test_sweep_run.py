@@ -88,9 +88,10 @@ def test_sweep_store_layout_and_rows(reference):
     manifest = json.loads((root / "manifest.json").read_text())
     assert manifest["sweep_hash"] == cfg.sweep_hash and manifest["n_tasks"] == 8
     assert sorted(p.stem for p in (root / "logs").glob("*.npz")) == sorted(t.log_id for t in trials)
-    assert sorted(p.stem for p in (root / "estimates").glob("*.npz")) == sorted(
-        k.task_id for k in tasks if k.trial.seed_index == 0)
     runs = metric_frame(root)
+    diverged = set(runs.loc[runs["diverged"].astype(bool), "task_id"])  # keep_estimates "first" + diverged runs
+    assert sorted(p.stem for p in (root / "estimates").glob("*.npz")) == sorted(
+        {k.task_id for k in tasks if k.trial.seed_index == 0} | diverged)
     assert len(runs) == 8 and runs["task_id"].is_unique
     assert set(runs["regime"]) == {"nominal", "shaky"} and set(runs["status"]) == {"ok"}
     assert runs.loc[runs.regime == "shaky", "motion_scale"].eq(3.0).all()
