@@ -313,13 +313,20 @@ class EKFSLAM:
                 predict(e, k, int(epochs[e + 1]))
 
         ids = np.array(sorted(ekf.slot), dtype=np.int64)
-        slots = np.array([ekf.slot[i] for i in ids], dtype=np.int64)
+        return self._estimate(log, ekf, ids, epochs, pose_mean, pose_cov, nis_step, nis_value, t0,
+                              {"prediction": "step-by-step" if relative is None else "composed segments"})
+
+    def _estimate(self, log, ekf, ids, epochs, pose_mean, pose_cov, nis_step, nis_value, t0, info,
+                  obs_assoc=None) -> Estimate:
+        """The estimate of a finished run: the map of landmarks ``ids`` read from the state, the info."""
         lm_mean = np.empty((len(ids), 2))
         lm_cov = np.empty((len(ids), 2, 2))
-        for j, s in enumerate(slots):
+        for j, i in enumerate(ids):
+            s = ekf.slot[int(i)]
             lm_mean[j] = ekf.x[s:s + 2]
             lm_cov[j] = ekf.P[s:s + 2, s:s + 2]
-        wall = time.perf_counter() - t0
+        info = {"n_updates": len(nis_step), "n_landmarks": len(ids), "state_dim": int(ekf.dim_x),
+                "motion_model": log.motion_model.name, **info}
         return Estimate(
             estimator="ekf",
             config=config_dict(self),
@@ -330,14 +337,13 @@ class EKFSLAM:
             landmark_ids=ids,
             landmark_mean=lm_mean,
             landmark_cov=lm_cov,
-            ess=np.ones(K),
-            wall_time_s=wall,
+            ess=np.ones(len(epochs)),
+            wall_time_s=time.perf_counter() - t0,
             n_resamples=0,
             nis_step=np.asarray(nis_step, dtype=np.int64),
             nis_value=np.asarray(nis_value, dtype=float),
-            info={"n_updates": len(nis_step), "n_landmarks": len(ids), "state_dim": int(ekf.dim_x),
-                  "motion_model": log.motion_model.name,
-                  "prediction": "step-by-step" if relative is None else "composed segments"},
+            obs_assoc=obs_assoc,
+            info=info,
         )
 
     # ------------------------------------------------------------------ unknown association
@@ -411,35 +417,10 @@ class EKFSLAM:
         ids = np.array(sorted(confirmed), dtype=np.int64)
         index = {int(i): j for j, i in enumerate(ids)}
         obs_assoc = np.array([index.get(int(i), -1) for i in obs_lm], dtype=np.int64)
-        lm_mean = np.empty((len(ids), 2))
-        lm_cov = np.empty((len(ids), 2, 2))
-        for j, i in enumerate(ids):
-            s = ekf.slot[int(i)]
-            lm_mean[j] = ekf.x[s:s + 2]
-            lm_cov[j] = ekf.P[s:s + 2, s:s + 2]
-        info = {"n_updates": len(nis_step), "n_landmarks": len(ids), "state_dim": int(ekf.dim_x),
-                "motion_model": log.motion_model.name,
-                "prediction": "step-by-step" if relative is None else "composed segments",
+        info = {"prediction": "step-by-step" if relative is None else "composed segments",
                 "association": self.association, "n_clutter": int((obs_assoc < 0).sum()),
                 "n_gated_unpaired": n_clutter, "n_provisional_removed": n_removed,
                 "n_provisional_left": len(born)}
         if self.association == "jcbb":
             info.update(jcbb_nodes=jcbb_nodes, jcbb_scans_cut=jcbb_cut)
-        return Estimate(
-            estimator="ekf",
-            config=config_dict(self),
-            log_sha256=log.sha256,
-            epochs=np.asarray(epochs, dtype=np.int64).copy(),
-            pose_mean=pose_mean,
-            pose_cov=pose_cov,
-            landmark_ids=ids,
-            landmark_mean=lm_mean,
-            landmark_cov=lm_cov,
-            ess=np.ones(K),
-            wall_time_s=time.perf_counter() - t0,
-            n_resamples=0,
-            nis_step=np.asarray(nis_step, dtype=np.int64),
-            nis_value=np.asarray(nis_value, dtype=float),
-            obs_assoc=obs_assoc,
-            info=info,
-        )
+        return self._estimate(log, ekf, ids, epochs, pose_mean, pose_cov, nis_step, nis_value, t0, info, obs_assoc)
