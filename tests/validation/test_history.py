@@ -115,7 +115,10 @@ def test_trend_report_of_a_history(tmp_path, capsys):
     page = (out / "index.html").read_text()
     pngs = sorted(out.glob("trend_*.png"))
     assert [p.name for p in pngs] == ["trend_ci_nominal.png"]
-    assert page.count("data:image/png;base64,") == len(pngs) and "<script" not in page  # self-contained, static
+    # interactive (plotly installed): one figure per regime, plotly.js inlined once, nothing fetched
+    assert page.count("Plotly.newPlot(") == len(pngs) == 1
+    assert page.count("plotly.js v") == 1 and "<script src=" not in page and "src=\"http" not in page
+    assert "<img" not in page and "trend_ci_nominal.png" in page
     md = (out / "trends.md").read_text()
     rows = [ln for ln in md.splitlines() if ln.startswith("| 2026-12-")]
     assert len(rows) == 6 and sum("FAIL" in r for r in rows) == 1 and sum("pass" in r for r in rows) == 5
@@ -123,10 +126,45 @@ def test_trend_report_of_a_history(tmp_path, capsys):
 
     img = imread(pngs[0])
     assert img.shape[0] > 800 and img.std() > 0.05  # 150 dpi, five panels, not blank
+    # without plotly: the PNGs inline, no script at all
+    from validation.present.trends import build_trends
+
+    static = build_trends(db, tmp_path / "static", interactive=False).read_text()
+    assert static.count("data:image/png;base64,") == 1 and "<script" not in static
     # one profile only, and an empty history
     assert main(["history", "report", "--db", str(db), "-o", str(tmp_path / "t2"), "--profile", "nope"]) == 0
     assert "0 sweep(s)" in (tmp_path / "t2" / "index.html").read_text()
     assert main(["history", "report", "--db", str(tmp_path / "missing.duckdb"), "-o", str(tmp_path / "t3")]) == 2
+
+
+def test_interactive_trend_figure_has_what_the_static_one_draws(tmp_path):
+    """The plotly figure: a panel per metric, a line and a band per label, hover text with the values,
+    a vertical line at each code-version and config-hash change, a red cross at the failed gate."""
+    from validation.present.trends import PANELS, trend_plotly
+
+    db = tmp_path / "h.duckdb"
+    for i in range(5):
+        d = synthetic_sweep(tmp_path / f"s{i}", i, code="v0" if i < 2 else "v1",
+                            sweep_hash="hash-a" if i < 4 else "hash-b", gate_passed=(i != 3))
+        add(db, d)
+    sweeps, entries = load(db)
+    sweeps = sweeps.sort_values(["created", "added"])
+    fig = trend_plotly(sweeps, entries, "ci", "nominal")
+    metrics = [p for p in PANELS if (entries["metric"] == p[0]).any()]
+    lines = [t for t in fig.data if t.mode == "lines+markers"]
+    bands = [t for t in fig.data if t.fill == "toself"]
+    assert len(lines) == len(metrics) * len(LABELS) and len(bands) <= len(lines)
+    assert {t.name for t in lines} == set(LABELS)
+    ate = entries[(entries["metric"] == "ate") & (entries["label"] == LABELS[0])]
+    first = next(t for t in lines if t.name == LABELS[0] and t.yaxis == "y")  # the first panel is ATE
+    assert np.allclose(sorted(first.y), sorted(ate["median"]))
+    assert all(t.startswith(LABELS[0]) and "config hash-" in t and ("<br>v0" in t or "<br>v1" in t)
+               for t in first.text)
+    xs = sorted(round(s.x0, 2) for s in fig.layout.shapes)
+    # code v0 -> v1 before sweep 2, hash a -> b before sweep 4: a vertical line in every panel
+    assert sorted(set(xs)) == [1.5, 3.5] and len(xs) == 2 * len(metrics)
+    crosses = [t for t in fig.data if t.name == "gate failed"]
+    assert crosses and all(list(t.x) == [3] for t in crosses)
 
 
 def test_gate_on_the_pooled_history(tmp_path, capsys):

@@ -9,8 +9,11 @@ mark the sweeps where the code version changed (dotted grey) or the sweep's conf
 inline (base64 PNG: one self-contained file, works offline) and the table of sweeps; ``trends.md`` the
 same table in Markdown.
 
-No interactive plotting library that works offline (plotly, bokeh) is a dependency of the suite, so the
-page is static images rather than hover/zoom plots.
+The page is interactive where plotly is installed (a dependency of the suite): each regime is a plotly
+figure with hover (sweep, code version, config hash, median and interval of every point) and zoom/pan,
+plotly.js inlined once in the page (no network: the file works offline and can be archived as one
+artifact), the static PNG one click below it. Without plotly (``interactive=False``, or the import fails)
+the page inlines the PNGs instead, as before.
 """
 
 from __future__ import annotations
@@ -105,6 +108,80 @@ def trend_figure(sweeps, entries, profile: str, regime: str) -> Figure:
     return fig
 
 
+def _sweep_labels(sw) -> list[str]:
+    return [f"{str(c)[:16].replace('T', ' ')}<br>{str(v)[:12]}"
+            for c, v in zip(sw["created"], sw["code_version"], strict=True)]
+
+
+def trend_plotly(sweeps, entries, profile: str, regime: str):
+    """The interactive twin of :func:`trend_figure`: the same panels, lines, bands and markers as a
+    plotly figure (hover shows each point's sweep, code version, config hash, median and interval)."""
+    from plotly.colors import qualitative
+    from plotly.subplots import make_subplots
+
+    sw = sweeps.reset_index(drop=True)
+    pos = {sid: i for i, sid in enumerate(sw["sweep_id"])}
+    ent = entries[(entries["regime"] == regime) & entries["sweep_id"].isin(pos)]
+    panels = [p for p in PANELS if (ent["metric"] == p[0]).any()]
+    n = max(len(panels), 1)
+    fig = make_subplots(rows=n, cols=1, shared_xaxes=True, vertical_spacing=0.04,
+                        subplot_titles=[p[1] for p in panels] or [""])
+    labels = sorted(ent["label"].unique())
+    palette = qualitative.D3
+    colors = {lab: palette[i % len(palette)] for i, lab in enumerate(labels)}
+    ticks = _sweep_labels(sw)
+    code_change = [i for i in range(1, len(sw)) if sw["code_version"].iloc[i] != sw["code_version"].iloc[i - 1]]
+    hash_change = [i for i in range(1, len(sw)) if sw["sweep_hash"].iloc[i] != sw["sweep_hash"].iloc[i - 1]]
+    failed_gate = [i for i, g in enumerate(sw["gate_passed"]) if _gate(g) is False]
+    for row, (metric, title, log) in enumerate(panels, start=1):
+        rows = ent[ent["metric"] == metric]
+        for lab in labels:
+            r = rows[rows["label"] == lab].assign(x=lambda d: d["sweep_id"].map(pos)).sort_values("x")
+            if r.empty:
+                continue
+            x = r["x"].to_numpy()
+            y = r["median"].to_numpy(dtype=float)
+            lo, hi = r["lo"].to_numpy(dtype=float), r["hi"].to_numpy(dtype=float)
+            ok = np.isfinite(lo) & np.isfinite(hi)
+            if ok.any():
+                fig.add_scatter(x=np.r_[x[ok], x[ok][::-1]], y=np.r_[hi[ok], lo[ok][::-1]], fill="toself",
+                                fillcolor=colors[lab], opacity=0.15, line={"width": 0}, hoverinfo="skip",
+                                showlegend=False, legendgroup=lab, row=row, col=1)
+            text = [f"{lab}<br>{ticks[int(i)]}<br>config {str(sw['sweep_hash'].iloc[int(i)])[:12]}<br>"
+                    f"{title}: {fmt(m)} [{fmt(a)}, {fmt(b)}]" for i, m, a, b in zip(x, y, lo, hi, strict=True)]
+            fig.add_scatter(x=x, y=y, mode="lines+markers", name=lab, legendgroup=lab, showlegend=row == 1,
+                            line={"color": colors[lab], "width": 1.5}, marker={"size": 5},
+                            text=text, hovertemplate="%{text}<extra></extra>", row=row, col=1)
+        med = rows["median"].dropna()
+        if log and len(med) and (med > 0).all() and med.max() / med.min() > 20:
+            fig.update_yaxes(type="log", row=row, col=1)
+        if failed_gate:
+            y_mark = float(med.min()) if len(med) else 0.0  # at the panel's lowest median
+            fig.add_scatter(x=failed_gate, y=[y_mark] * len(failed_gate), mode="markers", name="gate failed",
+                            legendgroup="gate", showlegend=row == 1,
+                            marker={"symbol": "x", "color": "red", "size": 10},
+                            text=[f"gate failed<br>{ticks[i]}" for i in failed_gate],
+                            hovertemplate="%{text}<extra></extra>", row=row, col=1)
+    shapes = ([{"x": i - 0.5, "dash": "dot", "color": "grey"} for i in code_change]
+              + [{"x": i - 0.5, "dash": "dash", "color": "orange"} for i in hash_change])
+    for sh in shapes:
+        fig.add_vline(x=sh["x"], line_dash=sh["dash"], line_color=sh["color"], line_width=1)
+    fig.update_xaxes(tickmode="array", tickvals=list(range(len(sw))), ticktext=ticks, row=n, col=1)
+    fig.update_xaxes(range=[-0.5, max(len(sw) - 0.5, 0.5)])
+    fig.update_layout(title=f"{profile}: {regime} (dotted: code version changed; dashed: config hash changed)",
+                      height=230 * n + 160, width=1050, template="plotly_white", hovermode="closest",
+                      margin={"l": 60, "r": 20, "t": 80, "b": 60})
+    return fig
+
+
+def _plotly_available() -> bool:
+    try:
+        import plotly  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
 def _sweep_table(sw) -> tuple[list[str], list[list[str]]]:
     head = ["created", "profile", "code version", "config hash", "host", "runs", "failed", "calibration [s]", "gate"]
     rows = []
@@ -115,10 +192,13 @@ def _sweep_table(sw) -> tuple[list[str], list[list[str]]]:
     return head, rows
 
 
-def build_trends(db, out_dir, profile: str | None = None) -> Path:
-    """Write the trend report of ``db`` into ``out_dir``; returns the path of index.html."""
+def build_trends(db, out_dir, profile: str | None = None, interactive: bool | None = None) -> Path:
+    """Write the trend report of ``db`` into ``out_dir``; returns the path of index.html. ``interactive``
+    (default: whether plotly imports) chooses plotly figures with plotly.js inlined once, or inline PNGs."""
     from validation.history import load
 
+    interactive = _plotly_available() if interactive is None else bool(interactive)
+    js_done = False
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     sweeps, entries = load(db, profile)
@@ -127,8 +207,10 @@ def build_trends(db, out_dir, profile: str | None = None) -> Path:
              "table{border-collapse:collapse;font-size:12px}td,th{border:1px solid #ccc;padding:2px 6px}</style>",
              "</head><body>", f"<h1>Trends: {html.escape(str(db))}</h1>",
              f"<p>{len(sweeps)} sweep(s). Bands: 95 % intervals. Dotted line: code version changed; dashed: "
-             "config hash changed; red cross: gate failed. Static images (no offline interactive plotting "
-             "library is installed).</p>"]
+             "config hash changed; red cross: gate failed. "
+             + ("Interactive figures (hover for values, drag to zoom, double-click to reset; works offline), "
+                "the PNG of each below it." if interactive else "Static images (plotly is not installed).")
+             + "</p>"]
     md = [f"# Trends: {db}", "", f"{len(sweeps)} sweep(s).", ""]
     if sweeps.empty:
         parts.append("<p>The history is empty.</p>")
@@ -147,8 +229,16 @@ def build_trends(db, out_dir, profile: str | None = None) -> Path:
             png = _fig_png(fig)
             name = f"trend_{_slug(str(prof))}_{_slug(str(regime))}.png"
             write_bytes_atomic(out / name, png)
-            parts.append(f"<h3>{html.escape(str(regime))}</h3><img alt='{html.escape(name)}' "
-                         f"src='data:image/png;base64,{base64.b64encode(png).decode()}'>")
+            parts.append(f"<h3>{html.escape(str(regime))}</h3>")
+            if interactive:
+                pfig = trend_plotly(sw, ent, str(prof), str(regime))
+                parts.append(pfig.to_html(full_html=False, include_plotlyjs=not js_done,
+                                          config={"displaylogo": False}))
+                js_done = True
+                parts.append(f"<p><a href='{html.escape(name)}'>{html.escape(name)}</a> (static)</p>")
+            else:
+                parts.append(f"<img alt='{html.escape(name)}' "
+                             f"src='data:image/png;base64,{base64.b64encode(png).decode()}'>")
             md.append(f"![{prof} {regime}]({name})")
         md.append("")
     parts.append("</body></html>")
