@@ -52,6 +52,29 @@ def _fig_png(fig: Figure) -> bytes:
     return buf.getvalue()
 
 
+def _marks(sw) -> tuple[list[int], list[int], list[int]]:
+    """Sweep positions where the code version changed, where the config hash changed, whose gate failed."""
+    code = [i for i in range(1, len(sw)) if sw["code_version"].iloc[i] != sw["code_version"].iloc[i - 1]]
+    cfg = [i for i in range(1, len(sw)) if sw["sweep_hash"].iloc[i] != sw["sweep_hash"].iloc[i - 1]]
+    return code, cfg, [i for i, g in enumerate(sw["gate_passed"]) if _gate(g) is False]
+
+
+def _line(rows, label, pos):
+    """One label's points of one metric in sweep order: (x, median, lo, hi, finite-interval mask) or None."""
+    r = rows[rows["label"] == label].assign(x=lambda d: d["sweep_id"].map(pos)).sort_values("x")
+    if r.empty:
+        return None
+    lo, hi = r["lo"].to_numpy(dtype=float), r["hi"].to_numpy(dtype=float)
+    return r["x"].to_numpy(), r["median"].to_numpy(dtype=float), lo, hi, np.isfinite(lo) & np.isfinite(hi)
+
+
+def _panel_lines(ent, panels, labels, pos):
+    """Per panel: (title, log scale allowed, its rows, [(label, _line(...)) for the labels it has])."""
+    for metric, title, log in panels:
+        rows = ent[ent["metric"] == metric]
+        yield title, log, rows, [(lab, line) for lab in labels if (line := _line(rows, lab, pos)) is not None]
+
+
 def trend_figure(sweeps, entries, profile: str, regime: str) -> Figure:
     """One regime of one profile: a panel per metric, a line per label (see the module docstring)."""
     sw = sweeps.reset_index(drop=True)
@@ -63,20 +86,10 @@ def trend_figure(sweeps, entries, profile: str, regime: str) -> Figure:
     labels = sorted(ent["label"].unique())
     colors = {lab: f"C{i % 10}" for i, lab in enumerate(labels)}
     x_all = np.arange(len(sw))
-    code_change = [i for i in range(1, len(sw)) if sw["code_version"].iloc[i] != sw["code_version"].iloc[i - 1]]
-    hash_change = [i for i in range(1, len(sw)) if sw["sweep_hash"].iloc[i] != sw["sweep_hash"].iloc[i - 1]]
-    failed_gate = [i for i, g in enumerate(sw["gate_passed"]) if _gate(g) is False]
-    for ax, (metric, title, log) in zip(axes, panels, strict=False):
-        rows = ent[ent["metric"] == metric]
-        for lab in labels:
-            r = rows[rows["label"] == lab].assign(x=lambda d: d["sweep_id"].map(pos)).sort_values("x")
-            if r.empty:
-                continue
-            x = r["x"].to_numpy()
-            y = r["median"].to_numpy(dtype=float)
+    code_change, hash_change, failed_gate = _marks(sw)
+    for ax, (title, log, rows, lines) in zip(axes, _panel_lines(ent, panels, labels, pos), strict=False):
+        for lab, (x, y, lo, hi, ok) in lines:
             ax.plot(x, y, "o-", ms=3, lw=1.2, color=colors[lab], label=lab)
-            lo, hi = r["lo"].to_numpy(dtype=float), r["hi"].to_numpy(dtype=float)
-            ok = np.isfinite(lo) & np.isfinite(hi)
             if ok.any():
                 ax.fill_between(x[ok], lo[ok], hi[ok], color=colors[lab], alpha=0.15, lw=0)
         for i in code_change:
@@ -130,19 +143,9 @@ def trend_plotly(sweeps, entries, profile: str, regime: str):
     palette = qualitative.D3
     colors = {lab: palette[i % len(palette)] for i, lab in enumerate(labels)}
     ticks = _sweep_labels(sw)
-    code_change = [i for i in range(1, len(sw)) if sw["code_version"].iloc[i] != sw["code_version"].iloc[i - 1]]
-    hash_change = [i for i in range(1, len(sw)) if sw["sweep_hash"].iloc[i] != sw["sweep_hash"].iloc[i - 1]]
-    failed_gate = [i for i, g in enumerate(sw["gate_passed"]) if _gate(g) is False]
-    for row, (metric, title, log) in enumerate(panels, start=1):
-        rows = ent[ent["metric"] == metric]
-        for lab in labels:
-            r = rows[rows["label"] == lab].assign(x=lambda d: d["sweep_id"].map(pos)).sort_values("x")
-            if r.empty:
-                continue
-            x = r["x"].to_numpy()
-            y = r["median"].to_numpy(dtype=float)
-            lo, hi = r["lo"].to_numpy(dtype=float), r["hi"].to_numpy(dtype=float)
-            ok = np.isfinite(lo) & np.isfinite(hi)
+    code_change, hash_change, failed_gate = _marks(sw)
+    for row, (title, log, rows, lines) in enumerate(_panel_lines(ent, panels, labels, pos), start=1):
+        for lab, (x, y, lo, hi, ok) in lines:
             if ok.any():
                 fig.add_scatter(x=np.r_[x[ok], x[ok][::-1]], y=np.r_[hi[ok], lo[ok][::-1]], fill="toself",
                                 fillcolor=colors[lab], opacity=0.15, line={"width": 0}, hoverinfo="skip",
