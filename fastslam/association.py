@@ -27,10 +27,23 @@ each particle associates the scan's observations with its own landmarks:
   camera does, needs a small value, below P_D / (1 - P_D)); below 0 the
   landmark is removed from that particle. The counter is the sixth float of the map entry.
 
-The candidates of a scan are the landmarks any particle holds (looked up for all particles at
-once), so the association's cost per scan grows with the map: O(n K M) for n observations and K
-landmarks held (a spatial index over the map would bound it; the benchmark in
-``benchmarks/bench_association.py`` measures it).
+Candidates (:class:`LandmarkIndex`, the run's pre-filter): a filter run keeps, per key, a box that
+holds the mean of every particle's landmark under that key and the largest trace of their
+covariances (widened at every write, made exact again when the key is a candidate at every 8th scan). A scan evaluates,
+for all particles at once, only the keys whose box comes within ``r_k`` of the box of the particles'
+positions, ``r_k = max(max_range, z_max + sqrt(T s_k))`` with ``z_max`` the scan's largest measured
+range, ``T = max(gate_d2, chi2.ppf(new_landmark_probability, 2))`` and
+``s_k = tr P_k + max tr P_v[xy] + R_rr``, a bound on the range variance S_rr. A key left out is
+exactly one that could not have mattered: since ``v^T S^-1 v >= v_r^2 / S_rr`` and ``det S >= det R``,
+each of its (observation, particle) pairs is outside the gate and below p0, and it lies beyond the
+sensor's range, so it is not expected in view (no existence change). The associations, weights
+and maps are therefore those of evaluating every key held, bit for bit (the same element-wise
+arithmetic on a subset, keys kept in ascending order, so even ties resolve alike;
+``tests/fastslam/test_association.py`` checks it on seeded cluttered and ambiguous runs). The
+per-scan cost is O(n K_near M) for the K_near keys near the vehicle, plus a few vectorised
+comparisons over the index's K keys (a few microseconds per thousand keys), instead of
+O(n K M) plus a walk of every particle's tree; ``benchmarks/bench_association.py`` measures it.
+Without an index (``associate(..., index=None)``, the hand-made tests) every key held is a candidate.
 
 The estimate (:func:`best_hypothesis`): the pose moments stay the weighted mixture's; the map is the
 highest-weight particle's (its landmarks with an existence counter of at least 2, i.e. seen again
@@ -63,10 +76,81 @@ def log_p0(R, new_landmark_probability: float) -> float:
     return -LOG2PI - 0.5 * math.log(det) - 0.5 * float(chi2.ppf(new_landmark_probability, 2))
 
 
+class LandmarkIndex:
+    """The candidate pre-filter of a filter run (module docstring): per key a box ``lo``, ``hi``
+    (K, 2) over the means of every particle's landmark under that key, ``tr`` (K,) the largest trace
+    of their covariances, ``live`` (K,) whether some particle may hold the key. Conservative: every
+    write widens the box (:meth:`include`), :meth:`refresh` (every ``refresh_every`` scans) makes the
+    candidates' boxes exact again."""
+
+    def __init__(self, capacity: int = 64, refresh_every: int = 8):
+        cap = max(1, int(capacity))
+        self.scans = 0
+        self.refresh_every = max(1, int(refresh_every))  # exact boxes for the candidates every this many scans
+        self.lo = np.full((cap, 2), np.inf)
+        self.hi = np.full((cap, 2), -np.inf)
+        self.tr = np.zeros(cap)
+        self.live = np.zeros(cap, dtype=bool)
+
+    def _reserve(self, top: int) -> None:
+        cap = self.live.size
+        if top < cap:
+            return
+        new = max(2 * cap, top + 1)
+        self.lo = np.concatenate([self.lo, np.full((new - cap, 2), np.inf)])
+        self.hi = np.concatenate([self.hi, np.full((new - cap, 2), -np.inf)])
+        self.tr = np.concatenate([self.tr, np.zeros(new - cap)])
+        self.live = np.concatenate([self.live, np.zeros(new - cap, dtype=bool)])
+
+    def include(self, keys, vals) -> None:
+        """Widen the boxes of ``keys`` (t,) (repeats allowed) by the landmark EKFs ``vals`` (t, >= 5)."""
+        keys = np.asarray(keys, dtype=np.int64)
+        if keys.size == 0:
+            return
+        self._reserve(int(keys.max()))
+        np.minimum.at(self.lo, keys, vals[:, :2])
+        np.maximum.at(self.hi, keys, vals[:, :2])
+        np.maximum.at(self.tr, keys, vals[:, 2] + vals[:, 4])
+        self.live[keys] = True
+
+    def refresh(self, keys, held, vals) -> None:
+        """Exact boxes of the candidate ``keys`` (K,) from every particle's entries, ``held`` (K, M)
+        and ``vals`` (K, M, >= 5); a key no particle holds leaves the index (until written again)."""
+        any_held = held.any(axis=1)
+        h = held[..., None]
+        self.lo[keys] = np.where(h, vals[..., :2], np.inf).min(axis=1)
+        self.hi[keys] = np.where(h, vals[..., :2], -np.inf).max(axis=1)
+        self.tr[keys] = np.where(held, vals[..., 2] + vals[..., 4], 0.0).max(axis=1)
+        self.live[keys] = any_held
+
+    def candidates(self, pose, Pv, z, R, gate_d2: float, lp0: float, max_range: float) -> np.ndarray:
+        """Sorted keys that may pair with, start a new landmark against, or be expected in view of
+        the scan ``z`` from the particle poses ``pose`` (module docstring); the rest cannot."""
+        live = np.flatnonzero(self.live)
+        if live.size == 0:
+            return live
+        det = float(R[0, 0] * R[1, 1] - R[0, 1] ** 2)
+        t_new = -2.0 * (lp0 + LOG2PI) - math.log(det)  # chi2.ppf(new_landmark_probability, 2)
+        T = 1.01 * max(gate_d2, t_new)  # 1 % and 1 mm of slack against rounding
+        s_pose = 0.0 if Pv is None else float(np.max(Pv[:, 0, 0] + Pv[:, 1, 1]))
+        x, y = pose[:, 0], pose[:, 1]
+        lo, hi = self.lo[live], self.hi[live]
+        gx = np.maximum(np.maximum(lo[:, 0] - x.max(), x.min() - hi[:, 0]), 0.0)
+        gy = np.maximum(np.maximum(lo[:, 1] - y.max(), y.min() - hi[:, 1]), 0.0)
+        gap2 = gx * gx + gy * gy  # squared distance between the key's box and the poses' box
+        r = np.full(live.size, float(max_range))
+        if z.shape[0]:
+            reach = float(z[:, 0].max()) + np.sqrt(T * (self.tr[live] + s_pose + float(R[0, 0])))
+            np.maximum(r, reach, out=r)
+        r += 1e-3
+        return live[gap2 <= r * r]
+
+
 class Association:
     """One scan's per-particle association (all particles at once)."""
 
-    def __init__(self, keys, ent, vals, pick, ll, new, visible):
+    def __init__(self, keys, ent, vals, pick, ll, new, visible, index=None):
+        self.index = index  # the run's LandmarkIndex (apply widens it by the writes), or None
         self.keys = keys  # (K,) candidate keys
         self.ent = ent  # (K, M) entries (0 = the particle does not hold the key)
         self.vals = vals  # (K, M, 6)
@@ -76,22 +160,29 @@ class Association:
         self.visible = visible  # (K, M) held and predicted inside the sensor's view
 
 
-def associate(pose, Pv, maps, z, R, gate_d2: float, lp0: float, max_range: float, fov: float) -> Association:
+def associate(pose, Pv, maps, z, R, gate_d2: float, lp0: float, max_range: float, fov: float,
+              index: LandmarkIndex | None = None) -> Association:
     """Associate the scan's observations ``z`` (n, 2) in every particle (module docstring).
 
-    ``Pv``: per-particle pose covariances (M, 3, 3) (FastSLAM 2.0's predicted pose) or None."""
+    ``Pv``: per-particle pose covariances (M, 3, 3) (FastSLAM 2.0's predicted pose) or None.
+    ``index``: the run's candidate pre-filter (every write to ``maps`` must have gone through
+    :func:`apply` with it), or None to evaluate every key any particle holds."""
     M = pose.shape[0]
     n = z.shape[0]
-    keys = maps.keys_held()
+    keys = maps.keys_held() if index is None else index.candidates(pose, Pv, z, R, gate_d2, lp0, max_range)
     K = keys.size
     pick = np.full((n, M), NEW, dtype=np.int64)
     ll_pick = np.full((n, M), np.nan)
     if K == 0:
         return Association(keys, np.zeros((0, M), dtype=np.int64), np.zeros((0, M, maps.width)), pick, ll_pick,
-                           np.ones((n, M), dtype=bool), np.zeros((0, M), dtype=bool))
+                           np.ones((n, M), dtype=bool), np.zeros((0, M), dtype=bool), index)
     ent = maps.lookup(keys)  # (K, M)
     vals = maps.ekf[ent]  # (K, M, 6)
     held = ent != 0
+    if index is not None:
+        index.scans += 1
+        if index.scans % index.refresh_every == 0:
+            index.refresh(keys, held, vals)
     x, y, phi = pose[:, 0], pose[:, 1], pose[:, 2]
     mx = np.where(held, vals[..., 0], x + 1e3)  # absent: a harmless far point, masked below
     my = np.where(held, vals[..., 1], y)
@@ -139,7 +230,7 @@ def associate(pose, Pv, maps, z, R, gate_d2: float, lp0: float, max_range: float
     with np.errstate(invalid="ignore"):
         visible = (held & (d + 3.0 * np.sqrt(s00) < max_range)
                    & (np.abs(bearing) + 3.0 * np.sqrt(s11) < 0.5 * fov))
-    return Association(keys, ent, vals, pick, ll_pick, new, visible)
+    return Association(keys, ent, vals, pick, ll_pick, new, visible, index)
 
 
 def apply(run, pose, A: Association, z, R):
@@ -154,6 +245,7 @@ def apply(run, pose, A: Association, z, R):
     ll_out = np.full((n, M), np.nan)
     paired = A.pick >= 0
     miss = float(getattr(run, "existence_miss", 1.0))
+    written = []  # (keys, EKFs) written, to widen the index's boxes
     delta = -miss * A.visible  # (K, M): -miss where expected and (so far) not paired
     jj, mm = np.nonzero(paired)
     kk = A.pick[jj, mm]
@@ -178,6 +270,7 @@ def apply(run, pose, A: Association, z, R):
         keep = ~gone
         if keep.any():
             maps.set(tm[keep], A.keys[tk[keep]], vals[keep])
+            written.append((A.keys[tk[keep]], vals[keep]))
         if gone.any():
             maps.delete(tm[gone], A.keys[tk[gone]])
             run.n_removed += int(gone.sum())
@@ -189,7 +282,10 @@ def apply(run, pose, A: Association, z, R):
         ekf_init(pose[rows, 0], pose[rows, 1], pose[rows, 2], z[j, 0], z[j, 1], R, v[:, :5])
         v[:, 5] = 1.0
         record[j, rows] = maps.append(rows, v)
+        written.append((record[j, rows], v))
         run.n_inits += int(rows.size)
+    if A.index is not None and written:
+        A.index.include(np.concatenate([w[0] for w in written]), np.concatenate([w[1] for w in written]))
     return ll_out, record
 
 

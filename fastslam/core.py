@@ -383,8 +383,9 @@ class ParticleFilterRun:
         if self.ml:
             from scipy.stats import chi2
 
-            from .association import log_p0
+            from .association import LandmarkIndex, log_p0
 
+            self.lm_index = LandmarkIndex()  # the association's candidate pre-filter
             self.gate_d2 = float(chi2.ppf(cfg.gate_probability, 2))
             self.existence_miss = float(cfg.existence_miss)
             self.lp0 = log_p0(self.R, cfg.new_landmark_probability)

@@ -82,7 +82,8 @@ class _FS1Run(ParticleFilterRun):
 
     def scan_ml(self, k, sl, z):
         """Unknown association: each particle associates the scan itself (fastslam.association)."""
-        A = associate(self.pose, None, self.maps, z, self.R, self.gate_d2, self.lp0, self.max_range, self.fov)
+        A = associate(self.pose, None, self.maps, z, self.R, self.gate_d2, self.lp0, self.max_range, self.fov,
+                      self.lm_index)
         ll, record = apply_association(self, self.pose, A, z, self.R)
         self.logw += np.where(A.pick >= 0, ll, self.lp0).sum(axis=0)
         self.history.append(("scan", sl, record))

@@ -268,7 +268,7 @@ class _FS2Run(ParticleFilterRun):
         Pv = self.Pv
         xv = self.pose.copy()
         A = associate(xv, None if self.pv_zero else Pv, self.maps, z, R, self.gate_d2, self.lp0, self.max_range,
-                      self.fov)
+                      self.fov, self.lm_index)
         M = self.M
         cols = np.arange(M)
         for j in range(z.shape[0]):
