@@ -7,8 +7,10 @@ import json
 
 import numpy as np
 import pandas as pd
+import pytest
 from bench_synthetic import synthetic_tables
 
+from datasets.errors import ConfigError
 from validation.judge.claim_map import A_BETTER, B_BETTER, MAP_KEYS, NO_DIFFERENCE, cells
 from validation.present.report import build_report
 from validation.results import prepare_runs
@@ -100,6 +102,59 @@ def test_a_courses_axis_keeps_the_first_course_trials_and_seeds(tmp_path):
     rest = [t for t in t2 if t.course_index == 1]
     assert len(rest) == len(t1) and all(t.index >= COURSE_STRIDE and t.regime.endswith("@tiny") for t in rest)
     assert len({t.index for t in t2}) == len(t2)
+
+
+def test_an_appended_regime_block_keeps_every_trial_and_seed():
+    """Regimes appended with ``block = 1`` (issue 13's nightly) leave the existing trials' indices,
+    ids, log seeds and estimator seeds unchanged; a sweep without blocks keeps its hash."""
+    from validation.sweep import parse_sweep, plan
+    from validation.sweep.plan import REGIME_BLOCK_STRIDE, estimator_seed, log_seed
+
+    doc = {"name": "c", "seeds": 3, "root_seed": 7, "course": "default",
+           "regimes": [{"name": "nominal"}, {"name": "m2", "motion_scale": 2.0}],
+           "estimators": [{"name": "deadreckoning"}, {"name": "ekf", "regimes": ["nominal", "m2"]}]}
+    one = parse_sweep(doc)
+    explicit = parse_sweep({**doc, "regimes": [{**r, "block": 0} for r in doc["regimes"]]})
+    assert explicit.sweep_hash == one.sweep_hash  # block 0 is the default: not hashed
+    more = parse_sweep({**doc, "regimes": [*doc["regimes"], {"name": "cluttered", "block": 1},
+                                           {"name": "c3", "clutter": 3.0, "block": 1},
+                                           {"name": "m4", "motion_scale": 4.0, "block": 2}]})
+    t1, k1 = plan(one)
+    t2, k2 = plan(more)
+    key = [(t.index, t.trial_id, t.regime, log_seed(7, t.index)["spawn_key"]) for t in t1]
+    assert [(t.index, t.trial_id, t.regime, log_seed(7, t.index)["spawn_key"]) for t in t2[:len(t1)]] == key
+    old = {k.task_id: estimator_seed(7, k.trial.index, k.estimator) for k in k1}
+    assert {k.task_id: estimator_seed(7, k.trial.index, k.estimator) for k in k2 if k.task_id in old} == old
+    assert set(old) <= {k.task_id for k in k2}
+    blk1 = [t for t in t2 if t.spec.block == 1]
+    assert [t.index for t in blk1] == [REGIME_BLOCK_STRIDE + i for i in range(6)]
+    assert [t.regime for t in blk1[:2]] == ["cluttered", "c3"]
+    assert [t.index for t in t2 if t.spec.block == 2] == [2 * REGIME_BLOCK_STRIDE + i for i in range(3)]
+    assert len({t.index for t in t2}) == len(t2)
+    # appending a further regime to block 1 moves nothing in blocks 0 and 2
+    more2 = parse_sweep({**doc, "regimes": [*doc["regimes"], {"name": "cluttered", "block": 1},
+                                            {"name": "c3", "clutter": 3.0, "block": 1},
+                                            {"name": "m4", "motion_scale": 4.0, "block": 2},
+                                            {"name": "m8", "motion_scale": 8.0, "block": 2}]})
+    t3, _ = plan(more2)
+    assert [t.index for t in t3 if t.regime in ("nominal", "m2")] == [t.index for t in t1]
+    assert [t.index for t in t3 if t.regime == "m4"] == [2 * REGIME_BLOCK_STRIDE + 2 * s for s in range(3)]
+
+
+def test_regime_blocks_are_checked():
+    from validation.sweep import parse_sweep
+
+    doc = {"name": "c", "seeds": 3, "course": "default", "estimators": [{"name": "deadreckoning"}]}
+    for regs, field in (([{"name": "nominal", "block": -1}], "regimes[0].block"),
+                        ([{"name": "nominal", "block": 1.5}], "regimes[0].block"),
+                        ([{"name": "nominal", "block": 100}], "regimes[0].block"),
+                        ([{"name": "nominal", "block": 1}, {"name": "cluttered"}], "regimes[1].block")):
+        with pytest.raises(ConfigError) as e:
+            parse_sweep({**doc, "regimes": regs})
+        assert field in str(e.value)
+    with pytest.raises(ConfigError, match="regime block"):
+        parse_sweep({**doc, "seeds": 6000, "regimes": [{"name": "nominal"}, {"name": "cluttered", "block": 1},
+                                                       {"name": "ambiguous", "block": 1}]})
 
 
 def _course(tmp_path):

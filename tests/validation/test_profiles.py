@@ -45,7 +45,8 @@ def test_nightly_profile():
                 assert (reg, est, m, w) in cells, (reg, est, m)
         for est in ("ekf", "smoother", "isam2"):
             assert (reg, est, None, None) in cells
-    ladder = {s for s, (m, sens) in scales.items() if sens == 1.0}
+    block0 = {r.name for r in cfg.regimes if r.block == 0}  # block 1: the association regimes (below)
+    ladder = {s for s, (m, sens) in scales.items() if sens == 1.0 and s in block0}
     assert {scales[r][0] for r in ladder} >= {1.0, 2.0, 4.0, 8.0}
     for reg in ladder:
         assert (reg, "fastslam1", 100, None) in cells
@@ -90,10 +91,14 @@ def test_committed_reference_matches_its_profile(name):
     if not ref.exists():
         pytest.fail(f"validation/reference/{name}.json is missing (fastslam-bench gate DIR --reference ... --update)")
     doc = json.loads(ref.read_text())
-    _, _, tasks, _, _ = grid(name)
+    cfg, _, tasks, _, _ = grid(name)
     expected = {(t.trial.regime, t.estimator.label) for t in tasks}
-    assert {(e["regime"], e["label"]) for e in doc["entries"]} == expected
-    assert all(e["n"] == load_profile(name).seeds for e in doc["entries"])
+    held = {(e["regime"], e["label"]) for e in doc["entries"]}
+    # a regime block appended after the reference was written (nightly's block 1, issue 13) moves no
+    # trial of the others: its rows are "new" to the gate until the reference adopts them (--update)
+    appended = {r.name for r in cfg.regimes if r.block > 0}
+    assert held <= expected and {reg for reg, _ in expected - held} <= appended
+    assert all(e["n"] == cfg.seeds for e in doc["entries"])
 
 
 def test_association_profile_has_what_claim6_needs():
@@ -103,3 +108,16 @@ def test_association_profile_has_what_claim6_needs():
     assoc = {e.label: e.config.get("association", "known") for e in cfg.estimators}
     assert assoc == {"fastslam1-ml-M10": "ml", "fastslam1-ml-M100": "ml", "fastslam2-ml-M10": "ml",
                      "fastslam2-ml-M100": "ml", "ekf-nn": "nn", "ekf-jcbb": "jcbb", "smoother": "known"}
+
+
+def test_nightly_has_the_association_block():
+    """Issue 13 item 7: cluttered and ambiguous with FS1/FS2-ml at 10 and 100 particles, the EKF with
+    nn and jcbb and the smoother (the true association), in a regime block of their own."""
+    cfg, trials, tasks, _, _ = grid("nightly")
+    new = {"cluttered", "ambiguous"}
+    assert {r.name for r in cfg.regimes if r.block == 1} == new
+    labels = {t.estimator.label for t in tasks if t.trial.regime in new}
+    assert labels == {"fastslam1-ml-M10", "fastslam1-ml-M100", "fastslam2-ml-M10", "fastslam2-ml-M100",
+                      "ekf-nn", "ekf-jcbb", "smoother"}
+    assert all(t.index >= 10_000 for t in trials if t.regime in new)
+    assert all(t.index < 16 * 7 for t in trials if t.regime not in new)

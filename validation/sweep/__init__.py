@@ -40,7 +40,9 @@ axis (the value for strings, ``<key><value>`` otherwise), joined by "-": ``fasts
 Labels must be unique in a sweep (give ``label`` to tell apart entries that would collide).
 
 Trials and seeds (docs/architecture.md, "Seeds"). Trial index ``i = seed_index * n_regimes + r`` (r = the
-regime's position), so adding seeds keeps every existing trial. Its log is simulated from
+regime's position), so adding seeds keeps every existing trial; regimes given ``block = b > 0`` get
+``i = b * REGIME_BLOCK_STRIDE + seed_index * n_b + r_b`` (their own index space, :mod:`.plan`), so
+appending a block of regimes keeps every existing trial too. Its log is simulated from
 ``np.random.default_rng(SeedSequence(root_seed, spawn_key=(i,)))``. An estimator config with
 ``h = config_hash(name, full config)`` draws from ``SeedSequence(root_seed, spawn_key=(i, h1, h2))``
 where h1, h2 are the first two 32-bit words of h. Neither depends on what else the sweep holds.

@@ -28,9 +28,11 @@ TOP_KEYS = ("name", "description", "course", "courses", "loops", "seeds", "root_
             "keep_estimates", "source", "regimes", "estimators")
 SOURCE_KEYS = {"simulated": ("kind",), "mrclam": ("kind", "data", "robots", "start", "duration"),
                "victoria": ("kind", "start", "duration", "observation_noise", "odometry_inflation")}
-REGIME_KEYS = ("name", "motion_scale", "sensor_scale", "inflation", "clutter", "detection_probability")
+REGIME_KEYS = ("name", "motion_scale", "sensor_scale", "inflation", "clutter", "detection_probability", "block")
 ENTRY_KEYS = ("name", "regimes", "label")
 KEEP = ("first", "all", "none")
+MAX_REGIME_BLOCKS = 100  # regime blocks per course (validation.sweep.plan.REGIME_BLOCK_STRIDE)
+REGIME_BLOCK_TRIALS = 1_000_000 // MAX_REGIME_BLOCKS  # trials per block: plan.COURSE_STRIDE // MAX_REGIME_BLOCKS
 _SAFE = re.compile(r"^[A-Za-z0-9_.+=-]+$")
 MRCLAM_ROBOTS = (1, 2, 3, 4, 5)
 
@@ -46,6 +48,7 @@ class RegimeSpec:
     clutter: float = 0.0
     detection_probability: float = 1.0
     course: str | None = None  # a built-in course the regime prescribes (the named ``ambiguous``)
+    block: int = 0  # the regime block of the trial index space (validation.sweep.plan, REGIME_BLOCK_STRIDE)
 
     def regime(self):
         if self.name in REGIMES and (self.motion_scale, self.sensor_scale) == REGIMES[self.name]:
@@ -54,9 +57,10 @@ class RegimeSpec:
                            clutter=self.clutter, detection_probability=self.detection_probability)
 
     def as_dict(self) -> dict:
-        """For the sweep's hash: the association fields only when set (older sweeps keep their hash)."""
+        """For the sweep's hash: the association fields and the block only when set (older sweeps keep
+        their hash)."""
         d = dict(self.__dict__)
-        for k, default in (("clutter", 0.0), ("detection_probability", 1.0), ("course", None)):
+        for k, default in (("clutter", 0.0), ("detection_probability", 1.0), ("course", None), ("block", 0)):
             if d[k] == default:
                 del d[k]
         return d
@@ -285,7 +289,13 @@ def _parse_regimes(doc, path) -> tuple[RegimeSpec, ...]:
             except ConfigError as e:
                 raise _err(e.detail, path, pre + e.field) from None
             world = {k: float(v) for k, v in world.items()}
-        out.append(RegimeSpec(name, float(m), float(s), inflation, **world))
+        block = _int(r, "block", path, pre, 0, minimum=0)
+        if block >= MAX_REGIME_BLOCKS:
+            raise _err(f"must be < {MAX_REGIME_BLOCKS}, got {block}", path, pre + "block")
+        if out and block < out[-1].block:
+            raise _err(f"blocks must not decrease down the list (the previous regime's is {out[-1].block})",
+                       path, pre + "block")
+        out.append(RegimeSpec(name, float(m), float(s), inflation, **world, block=block))
     return tuple(out)
 
 
@@ -451,6 +461,10 @@ def parse_sweep(doc: dict, path=None, text: str | None = None, course: str | Non
             raise _err(f"two courses share a name ({', '.join(names)})", path, "courses")
         regimes = _parse_regimes(doc, path)
         regime_names = [r.name for r in regimes]
+        sizes = [sum(r.block == b for r in regimes) for b in sorted({r.block for r in regimes})]
+        if len(sizes) > 1 and seeds * max(sizes) > REGIME_BLOCK_TRIALS:
+            raise _err(f"{seeds} seeds x {max(sizes)} regimes is above the {REGIME_BLOCK_TRIALS} trials a regime "
+                       f"block holds", path, "seeds")
     if not allow_large and seeds > MAX_SWEEP_SEEDS:  # before the estimator grid is expanded
         raise _err(f"{seeds} seeds is above the limit of {MAX_SWEEP_SEEDS} (give sweep --allow-large to lift the "
                    "limit)", path, "seeds")
