@@ -9,7 +9,7 @@ import math
 import numpy as np
 import pytest
 
-from datasets import ConfigError, get_regime, make_regime, observe, simulate
+from datasets import ConfigError, get_regime, load_course, make_regime, observe, simulate
 from fastslam import FastSLAM1, FastSLAM2
 from fastslam.association import ASSOC_WIDTH, CLUTTER, NEW, apply, associate, log_p0
 from fastslam.maps import ParticleMaps
@@ -163,3 +163,33 @@ def test_bad_association_config():
             cls(association="ml", gate_probability=1.0)
     with pytest.raises(ConfigError, match="marginal"):
         FastSLAM2(association="ml", weighting="ratio")
+
+
+@pytest.mark.parametrize(("cls", "regime"), [
+    (FastSLAM1, "cluttered"), (FastSLAM2, "ambiguous"),
+    pytest.param(FastSLAM2, "cluttered", marks=pytest.mark.slow),
+    pytest.param(FastSLAM1, "ambiguous", marks=pytest.mark.slow)])
+def test_candidate_prefilter_changes_nothing(cls, regime, monkeypatch):
+    """The run's candidate pre-filter (LandmarkIndex) leaves out only keys that cannot matter: the
+    estimate (poses, covariances, ESS, map, association) is bit for bit that of evaluating every key
+    any particle holds at every scan, and the filter did leave keys out."""
+    import fastslam.association as fa
+
+    reg = get_regime(regime)
+    course = load_course(reg.course or "default")
+    log = simulate(course, reg, loops=1, rng=np.random.default_rng(3), seed=3).head(1200)
+    fast = cls(n_particles=10, association="ml").run(log, np.random.default_rng(5))
+    seen = []
+    orig = fa.LandmarkIndex.candidates
+
+    def every_key(self, *a, **k):  # the filter's choice, recorded; then every key held instead
+        seen.append((orig(self, *a, **k).size, int(self.live.sum())))
+        return np.flatnonzero(self.live)
+
+    monkeypatch.setattr(fa.LandmarkIndex, "candidates", every_key)
+    full = cls(n_particles=10, association="ml").run(log, np.random.default_rng(5))
+    assert sum(c for c, _ in seen) < 0.7 * sum(n for _, n in seen)  # it prunes
+    for name in ("pose_mean", "pose_cov", "ess", "landmark_ids", "landmark_mean", "landmark_cov", "obs_assoc"):
+        np.testing.assert_array_equal(getattr(fast, name), getattr(full, name), err_msg=name)
+    assert fast.info["n_landmark_updates"] == full.info["n_landmark_updates"]
+    assert fast.info["n_landmarks_removed"] == full.info["n_landmarks_removed"]
