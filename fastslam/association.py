@@ -62,7 +62,7 @@ from scipy.stats import chi2
 
 from datasets import wrap_angle
 
-from .core import LOG2PI, ekf_init, ekf_update, gauss_loglik, innovation_cov, predict_observation
+from .core import LOG2PI, ekf_init, ekf_update, innovation_cov, predict_observation
 
 ASSOC_WIDTH = 6  # map entry: EKF (mean x, y, packed covariance xx, xy, yy) and the existence counter
 MIN_REPORTED = 2.0  # existence counter a landmark needs to be in the estimate (seen at least twice)
@@ -197,15 +197,21 @@ def associate(pose, Pv, maps, z, R, gate_d2: float, lp0: float, max_range: float
         s01 = s01 - (a * u1[..., 0] + b * u1[..., 1])
         s11 = s11 - (c * u1[..., 0] + e * u1[..., 1] + u1[..., 2])
     det = s00 * s11 - s01 * s01
+    # gauss_loglik's arithmetic, with S^-1 and log det S taken once for all observations
+    i00 = s11 / det
+    i01 = -s01 / det
+    i11 = s00 / det
+    with np.errstate(invalid="ignore", divide="ignore"):
+        logdet = np.log(det)
+    ok = held & (det > 0)
     LL = np.empty((n, K, M))
     gated = np.empty((n, K, M), dtype=bool)
     for j in range(n):
         vr = z[j, 0] - d
         vb = wrap_angle(z[j, 1] - bearing)
-        ll, i00, i01, i11 = gauss_loglik(vr, vb, s00, s01, s11)
         d2 = vr * vr * i00 + 2.0 * vr * vb * i01 + vb * vb * i11
-        LL[j] = np.where(held, ll, -np.inf)
-        gated[j] = held & (d2 <= gate_d2) & (det > 0)
+        LL[j] = np.where(held, -0.5 * (d2 + logdet) - LOG2PI, -np.inf)
+        gated[j] = ok & (d2 <= gate_d2)
     best_any = LL.max(axis=1)  # (n, M): the likeliest landmark of each observation, gated or not
     cand = np.where(gated, LL, -np.inf).reshape(n * K, M)
     cols = np.arange(M)
@@ -245,7 +251,7 @@ def apply(run, pose, A: Association, z, R):
     ll_out = np.full((n, M), np.nan)
     paired = A.pick >= 0
     miss = float(getattr(run, "existence_miss", 1.0))
-    written = []  # (keys, EKFs) written, to widen the index's boxes
+    rows_w, keys_w, vals_w = [], [], []  # the writes (particle, key, EKF), made at once
     delta = -miss * A.visible  # (K, M): -miss where expected and (so far) not paired
     jj, mm = np.nonzero(paired)
     kk = A.pick[jj, mm]
@@ -269,23 +275,31 @@ def apply(run, pose, A: Association, z, R):
         gone = vals[:, 5] < 0
         keep = ~gone
         if keep.any():
-            maps.set(tm[keep], A.keys[tk[keep]], vals[keep])
-            written.append((A.keys[tk[keep]], vals[keep]))
-        if gone.any():
-            maps.delete(tm[gone], A.keys[tk[gone]])
-            run.n_removed += int(gone.sum())
-    for j in range(n):
-        rows = np.flatnonzero(A.new[j])
-        if rows.size == 0:
-            continue
-        v = np.empty((rows.size, ASSOC_WIDTH))
-        ekf_init(pose[rows, 0], pose[rows, 1], pose[rows, 2], z[j, 0], z[j, 1], R, v[:, :5])
+            rows_w.append(tm[keep])
+            keys_w.append(A.keys[tk[keep]])
+            vals_w.append(vals[keep])
+    # new landmarks: each particle's under its next free keys, in observation order (as one append per
+    # observation would hand them out), written with the updates in one call
+    jn, mn = np.nonzero(A.new)
+    if jn.size:
+        v = np.empty((jn.size, ASSOC_WIDTH))
+        ekf_init(pose[mn, 0], pose[mn, 1], pose[mn, 2], z[jn, 0], z[jn, 1], R, v[:, :5])
         v[:, 5] = 1.0
-        record[j, rows] = maps.append(rows, v)
-        written.append((record[j, rows], v))
-        run.n_inits += int(rows.size)
-    if A.index is not None and written:
-        A.index.include(np.concatenate([w[0] for w in written]), np.concatenate([w[1] for w in written]))
+        rank = (np.cumsum(A.new, axis=0) - 1)[jn, mn]
+        new_keys = maps.next_key[mn] + rank
+        record[jn, mn] = new_keys
+        rows_w.append(mn)
+        keys_w.append(new_keys)
+        vals_w.append(v)
+        run.n_inits += int(jn.size)
+    if rows_w:
+        keys_all, vals_all = np.concatenate(keys_w), np.concatenate(vals_w)
+        maps.set(np.concatenate(rows_w), keys_all, vals_all)
+        if A.index is not None:
+            A.index.include(keys_all, vals_all)
+    if K and gone.any():
+        maps.delete(tm[gone], A.keys[tk[gone]])
+        run.n_removed += int(gone.sum())
     return ll_out, record
 
 
