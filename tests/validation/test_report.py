@@ -262,3 +262,66 @@ def test_a_run_made_again_for_the_report_equals_the_kept_one(tmp_path):
     assert item[0] == "fastslam1-M5"
     np.testing.assert_array_equal(item[3].pose_mean, ref.pose_mean)
     np.testing.assert_array_equal(item[3].landmark_mean, ref.landmark_mean)
+
+
+def _with_association(rng, n_seeds=4):
+    """Synthetic tables plus cluttered and ambiguous regimes holding FS1/FS2-ml, EKF nn/jcbb (with
+    association error rates and OSPA) and the smoother (true association: OSPA only)."""
+    import pandas as pd
+
+    runs, series = synthetic_tables(rng, n_seeds=n_seeds, n_epochs=8, regimes=["nominal"])
+    runs["association_error_rate"] = np.nan
+    runs["map_ospa"] = np.nan
+    rows = []
+    for r_i, reg in enumerate(("cluttered", "ambiguous")):
+        for s in range(n_seeds):
+            trial = 10_000 + s * 2 + r_i
+            for est, label, params, m, err in (
+                    ("fastslam1", "fastslam1-ml-M100", {"association": "ml", "n_particles": 100}, 100, 0.2),
+                    ("fastslam2", "fastslam2-ml-M100", {"association": "ml", "n_particles": 100}, 100, 0.05),
+                    ("ekf", "ekf-nn", {"association": "nn"}, None, 0.3),
+                    ("ekf", "ekf-jcbb", {"association": "jcbb"}, None, 0.25),
+                    ("smoother", "smoother", {}, None, np.nan)):
+                base = runs.iloc[0].to_dict()
+                base.update({"trial": trial, "trial_id": f"t{trial}-{reg}-s{s:04d}", "regime": reg, "seed_index": s,
+                             "estimator": est, "label": label, "params": json.dumps(params), "n_particles": m,
+                             "weighting": None, "config_hash": f"h-{label}",
+                             "association_error_rate": err * (1 + 0.3 * rng.random()) if np.isfinite(err) else err,
+                             "map_ospa": 1.0 + 4.0 * (0.1 if est == "smoother" else err) * rng.random(),
+                             "ate_raw": 1.0 + rng.random()})
+                rows.append(base)
+    runs = pd.concat([runs, pd.DataFrame(rows)], ignore_index=True)
+    runs["n_particles"] = runs["n_particles"].astype("Int64")
+    return runs, series
+
+
+def test_association_figure_per_regime(tmp_path):
+    """Association error and OSPA: one row of panels per regime with estimators that associate
+    themselves; nothing without them."""
+    from validation.present import figures
+
+    runs, _ = _with_association(np.random.default_rng(2))
+    assert figures.association_regimes(runs) == ["ambiguous", "cluttered"]
+    paths = figures.association(tmp_path, runs, np.random.default_rng(0))
+    assert [p.name for p in paths] == ["association.png"]
+    w, h = png_size(paths[0])
+    assert w >= 11 * 150 * 0.95 and h > 2 * 150  # 11 in wide, two rows of panels
+    known = runs[runs.regime == "nominal"]
+    assert figures.association(tmp_path / "none", known, np.random.default_rng(0)) == []
+    assert figures.association_regimes(known.drop(columns=["association_error_rate"])) == []
+
+
+def test_report_draws_association_only_when_the_sweep_has_it(tmp_path, synthetic_report):
+    runs, series = _with_association(np.random.default_rng(3))
+    sweep = tmp_path / "sweep"
+    sweep.mkdir()
+    runs.to_parquet(sweep / "runs.parquet", index=False)
+    series.to_parquet(sweep / "series.parquet", index=False)
+    (sweep / "manifest.json").write_text(json.dumps({"synthetic": True, "name": "synthetic"}))
+    (sweep / "config.json").write_text(json.dumps({"name": "synthetic", "divergence_threshold": 10.0}))
+    index = build_report(sweep, tmp_path / "report")
+    html = index.read_text()
+    assert "association.png" in html and (index.parent / "association.png").is_file()
+    assert "Association error and map OSPA" in (index.parent / "summary.md").read_text()
+    _, plain = synthetic_report  # a sweep with known association only: no figure, no note
+    assert "association.png" not in plain.read_text() and "OSPA per regime" not in plain.read_text()

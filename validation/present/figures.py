@@ -359,6 +359,70 @@ def divergence(out: Path, runs) -> list[Path]:
     return [_save(fig, out / "divergence.png")]
 
 
+# ------------------------------------------------------------------------------ unknown association
+
+
+def association_regimes(runs) -> list[str]:
+    """The regimes with an estimator that associated itself (a finite association error rate)."""
+    if "association_error_rate" not in runs:
+        return []
+    has = np.isfinite(runs["association_error_rate"].to_numpy(dtype=float))
+    return sorted(set(runs.loc[has, "regime"]))
+
+
+def association(out: Path, runs, rng) -> list[Path]:
+    """Association error rate and map OSPA per regime with unknown data association (issue 13): one
+    row per regime, the estimators that associate themselves side by side (median over seeds with its
+    95 % bootstrap interval, one point per seed behind it); the OSPA panel adds the estimators given
+    the true association (the smoother: what the data allow when the association is right) as
+    reference lines at their median."""
+    regimes = association_regimes(runs)
+    if not regimes or "map_ospa" not in runs:
+        return []
+    panels = [("association_error_rate", "association error rate"), ("map_ospa", "map OSPA [m]")]
+    height = 0.9 + 0.32 * max(len(label_order(runs, reg)) for reg in regimes)
+    fig = Figure(figsize=(11, height * len(regimes)))
+    axes = fig.subplots(len(regimes), 2, squeeze=False)
+    for i, reg in enumerate(regimes):
+        r = runs[runs.regime == reg]
+        err = r["association_error_rate"].to_numpy(dtype=float)
+        own = set(r.loc[np.isfinite(err), "label"])
+        labels = [lab for lab in label_order(runs, reg) if lab in own]
+        for j, (col, name) in enumerate(panels):
+            ax = axes[i, j]
+            for y, lab in enumerate(labels):
+                sel = r[r.label == lab]
+                v = np.minimum(sel[col].to_numpy(dtype=float), CAP)
+                v = v[~np.isnan(v)]
+                color = _color(sel.estimator.iloc[0], sel.weighting.iloc[0])
+                if v.size:
+                    ci = bootstrap(v, rng)
+                    ax.plot(v, np.full(v.size, y) + 0.18, "|", color=color, alpha=0.5, ms=6)
+                    ax.errorbar([ci.estimate], [y], xerr=[[ci.estimate - ci.lo], [ci.hi - ci.estimate]], fmt="o",
+                                color=color, capsize=3)
+            if col == "map_ospa":
+                for est in ("smoother", "isam2"):
+                    lab = pick_label(runs, est, regime=reg)
+                    if lab is not None and lab not in own:
+                        v = r.loc[r.label == lab, col].to_numpy(dtype=float)
+                        v = v[np.isfinite(v)]
+                        if v.size:
+                            ax.axvline(float(np.median(v)), color=_color(est), ls="--", lw=1,
+                                       label=f"{lab}, true association (median)")
+                if ax.get_legend_handles_labels()[0]:
+                    ax.legend(fontsize=7, loc="best", framealpha=0.6)
+            else:
+                ax.set_xlim(0, 1)
+            ax.set_yticks(range(len(labels)), labels, fontsize=7)
+            ax.set_ylim(len(labels) - 0.5, -0.5)
+            ax.set_xlabel(name)
+            ax.set_title(f"{reg}: {name.split(' [')[0]} (median, 95% CI; ticks: seeds)", fontsize=9)
+            ax.grid(True, axis="x", alpha=0.3)
+    total = height * len(regimes)
+    _layout(fig, top=1 - 0.35 / total, bottom=0.5 / total, left=0.15, hspace=0.9 / height + 0.2, wspace=0.45)
+    return [_save(fig, out / "association.png")]
+
+
 # ------------------------------------------------------------------------------------ threshold curves
 
 

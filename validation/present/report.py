@@ -380,6 +380,9 @@ def build_report(sweep_dir, out_dir, seed: int = DEFAULT_SEED) -> Path:
                   notes, out, runs, series)
     figs += _draw("Distributions of ATE and map RMSE", figures.distributions, notes, out, runs)
     figs += _draw("Divergence rates", figures.divergence, notes, out, runs)
+    if figures.association_regimes(runs):  # only sweeps with estimators that associate themselves
+        figs += _draw("Association error and map OSPA per regime (unknown data association)", figures.association,
+                      notes, out, runs, rng_fig)
     for f in _draw("Divergence rate against the threshold", figures.threshold_curves, notes, out,
                    with_max_error(runs, data.divergence_threshold), data.divergence_threshold,
                    data.relative_divergence):
