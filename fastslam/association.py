@@ -25,11 +25,15 @@ each particle associates the scan's observations with its own landmarks:
   inside both limits) and not paired subtracts ``existence_miss`` (1 by default: a real landmark
   gains on average while P_D > 1/2; a sensor that misses most landmarks in view, as MRCLAM's
   camera does, needs a small value, below P_D / (1 - P_D)); below 0 the
-  landmark is removed from that particle. The counter is the sixth float of the map entry.
+  landmark is removed from that particle. The counter is the sixth float of the map entry. A scan's
+  writes (paired updates, existence changes, new landmarks under each particle's next free keys,
+  ``maps.next_key``, in observation order as ``maps.append`` would hand them out) go to the maps in
+  one ``maps.set``, then the removals in one ``maps.delete``.
 
 Candidates (:class:`LandmarkIndex`, the run's pre-filter): a filter run keeps, per key, a box that
 holds the mean of every particle's landmark under that key and the largest trace of their
-covariances (widened at every write, made exact again when the key is a candidate at every 8th scan). A scan evaluates,
+covariances (widened at every write, made exact again when the key is a candidate at every 8th
+scan). A scan evaluates,
 for all particles at once, only the keys whose box comes within ``r_k`` of the box of the particles'
 positions, ``r_k = max(max_range, z_max + sqrt(T s_k))`` with ``z_max`` the scan's largest measured
 range, ``T = max(gate_d2, chi2.ppf(new_landmark_probability, 2))`` and
