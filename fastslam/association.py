@@ -151,14 +151,15 @@ class LandmarkIndex:
 
 
 class Association:
-    """One scan's per-particle association (all particles at once)."""
+    """One scan's per-particle association (all particles at once), in slots: slot s of particle m
+    is its s-th candidate landmark in ascending key order (``keys[s, m]``, -1 for an empty slot)."""
 
     def __init__(self, keys, ent, vals, pick, ll, new, visible, index=None):
         self.index = index  # the run's LandmarkIndex (apply widens it by the writes), or None
-        self.keys = keys  # (K,) candidate keys
-        self.ent = ent  # (K, M) entries (0 = the particle does not hold the key)
+        self.keys = keys  # (K, M) the key in each particle's slot, -1 where empty
+        self.ent = ent  # (K, M) entries (0 = empty slot)
         self.vals = vals  # (K, M, 6)
-        self.pick = pick  # (n, M) index into keys, or CLUTTER / NEW
+        self.pick = pick  # (n, M) the slot chosen, or CLUTTER / NEW
         self.ll = ll  # (n, M) log likelihood of the chosen pair (association stage), NaN if none
         self.new = new  # (n, M) bool
         self.visible = visible  # (K, M) held and predicted inside the sensor's view
@@ -178,15 +179,28 @@ def associate(pose, Pv, maps, z, R, gate_d2: float, lp0: float, max_range: float
     pick = np.full((n, M), NEW, dtype=np.int64)
     ll_pick = np.full((n, M), np.nan)
     if K == 0:
-        return Association(keys, np.zeros((0, M), dtype=np.int64), np.zeros((0, M, maps.width)), pick, ll_pick,
-                           np.ones((n, M), dtype=bool), np.zeros((0, M), dtype=bool), index)
-    ent = maps.lookup(keys)  # (K, M)
-    vals = maps.ekf[ent]  # (K, M, 6)
-    held = ent != 0
+        return Association(np.zeros((0, M), dtype=np.int64), np.zeros((0, M), dtype=np.int64),
+                           np.zeros((0, M, maps.width)), pick, ll_pick, np.ones((n, M), dtype=bool),
+                           np.zeros((0, M), dtype=bool), index)
+    ent_k = maps.lookup(keys)  # (K, M)
+    held_k = ent_k != 0
     if index is not None:
         index.scans += 1
         if index.scans % index.refresh_every == 0:
-            index.refresh(keys, held, vals)
+            index.refresh(keys, held_k, maps.ekf[ent_k])
+    # each particle's held candidates packed into slots 0..C-1 in ascending key order (empty slots:
+    # entry 0, not held), so the arithmetic below runs on (C, M) for C = the most any particle holds
+    # rather than (K, M); ascending order keeps the greedy argmax's tie order that of the keys
+    kk, mk = np.nonzero(held_k)
+    rank = (np.cumsum(held_k, axis=0) - 1)[kk, mk]
+    K = int(rank.max()) + 1 if rank.size else 1
+    slot_key = np.full((K, M), -1, dtype=np.int64)
+    slot_key[rank, mk] = keys[kk]
+    ent = np.zeros((K, M), dtype=np.int64)
+    ent[rank, mk] = ent_k[kk, mk]
+    keys = slot_key
+    vals = maps.ekf[ent]  # (K, M, 6)
+    held = ent != 0
     x, y, phi = pose[:, 0], pose[:, 1], pose[:, 2]
     mx = np.where(held, vals[..., 0], x + 1e3)  # absent: a harmless far point, masked below
     my = np.where(held, vals[..., 1], y)
@@ -250,7 +264,7 @@ def apply(run, pose, A: Association, z, R):
     went to in each particle, -1 for clutter)."""
     maps = run.maps
     n, M = A.pick.shape
-    K = A.keys.size
+    K = A.ent.shape[0]
     record = np.full((n, M), CLUTTER, dtype=np.int64)
     ll_out = np.full((n, M), np.nan)
     paired = A.pick >= 0
@@ -274,13 +288,13 @@ def apply(run, pose, A: Association, z, R):
             res = ekf_update(pose[mm, 0], pose[mm, 1], pose[mm, 2], vals[u, :5], z[jj, 0], z[jj, 1], R, out)
             vals[u, :5] = out
             ll_out[jj, mm] = res[0]
-            record[jj, mm] = A.keys[kk]
+            record[jj, mm] = A.keys[kk, mm]
             run.n_updates += int(u.size)
         gone = vals[:, 5] < 0
         keep = ~gone
         if keep.any():
             rows_w.append(tm[keep])
-            keys_w.append(A.keys[tk[keep]])
+            keys_w.append(A.keys[tk[keep], tm[keep]])
             vals_w.append(vals[keep])
     # new landmarks: each particle's under its next free keys, in observation order (as one append per
     # observation would hand them out), written with the updates in one call
@@ -302,7 +316,7 @@ def apply(run, pose, A: Association, z, R):
         if A.index is not None:
             A.index.include(keys_all, vals_all)
     if K and gone.any():
-        maps.delete(tm[gone], A.keys[tk[gone]])
+        maps.delete(tm[gone], A.keys[tk[gone], tm[gone]])
         run.n_removed += int(gone.sum())
     return ll_out, record
 

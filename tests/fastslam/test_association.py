@@ -51,7 +51,7 @@ def test_each_particle_associates_with_its_own_likeliest_landmark():
     pose = np.array([[0.0, 0.0, 0.0], [0.0, -2.0, 0.0]])
     z = _scan(pose[0], [A_POS])
     a = associate(pose, None, maps, z, R, GATE, LP0, 30.0, math.pi)
-    assert a.keys.tolist() == [0, 1]
+    assert a.keys.T.tolist() == [[0, 1], [0, 1]]  # each particle's slots: its keys in ascending order
     assert a.pick[0].tolist() == [0, 1]
     assert not a.new.any()
 
