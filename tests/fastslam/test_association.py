@@ -193,3 +193,65 @@ def test_candidate_prefilter_changes_nothing(cls, regime, monkeypatch):
         np.testing.assert_array_equal(getattr(fast, name), getattr(full, name), err_msg=name)
     assert fast.info["n_landmark_updates"] == full.info["n_landmark_updates"]
     assert fast.info["n_landmarks_removed"] == full.info["n_landmarks_removed"]
+
+
+def _reference_association(pose, maps, z, keys_held):
+    """Per particle, written plainly: every held landmark's likelihood, the greedy gated pairing in
+    order of decreasing likelihood (ties: first observation, then lowest key), p0 for the rest."""
+    n, M = z.shape[0], pose.shape[0]
+    picks = np.full((n, M), NEW, dtype=np.int64)
+    lls = np.full((n, M), np.nan)
+    for m in range(M):
+        vals, held = maps.get(keys_held, rows=np.full(keys_held.size, m))
+        ks = keys_held[held]
+        L = vals[held]
+        LL = np.full((n, ks.size), -np.inf)
+        gated = np.zeros((n, ks.size), dtype=bool)
+        for j in range(n):
+            for i in range(ks.size):
+                dx, dy = L[i, 0] - pose[m, 0], L[i, 1] - pose[m, 1]
+                q = dx * dx + dy * dy
+                H = np.array([[dx, dy], [-dy / math.sqrt(q), dx / math.sqrt(q)]]) / math.sqrt(q)
+                P = np.array([[L[i, 2], L[i, 3]], [L[i, 3], L[i, 4]]])
+                S = H @ P @ H.T + R
+                v = np.array([z[j, 0] - math.sqrt(q),
+                              (z[j, 1] - math.atan2(dy, dx) + pose[m, 2] + math.pi) % (2 * math.pi) - math.pi])
+                d2 = float(v @ np.linalg.solve(S, v))
+                LL[j, i] = -0.5 * (d2 + math.log(np.linalg.det(S))) - math.log(2 * math.pi)
+                gated[j, i] = d2 <= GATE
+        cand = np.where(gated, LL, -np.inf)
+        while np.isfinite(cand).any():
+            j, i = np.unravel_index(np.argmax(cand), cand.shape)
+            picks[j, m], lls[j, m] = ks[i], cand[j, i]
+            cand[j, :] = -np.inf
+            cand[:, i] = -np.inf
+        for j in range(n):
+            if picks[j, m] == NEW and ks.size and LL[j].max() >= LP0:
+                picks[j, m] = CLUTTER
+    return picks, lls
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_association_matches_a_plain_per_particle_reference(seed):
+    """Particles holding different subsets of the keys, at different poses, with close landmarks:
+    the vectorised, slot-packed association equals the plain per-particle one."""
+    rng = np.random.default_rng(seed)
+    M, N = 6, 9
+    centre = rng.uniform(-8, 8, (N, 2)) + [12.0, 0.0]
+    maps = ParticleMaps(M, capacity=N, width=ASSOC_WIDTH)
+    for m in range(M):
+        ks = np.flatnonzero(rng.random(N) < 0.7)
+        v = np.zeros((ks.size, ASSOC_WIDTH))
+        v[:, :2] = centre[ks] + 0.3 * rng.standard_normal((ks.size, 2))
+        var = rng.uniform(0.01, 0.3, ks.size)
+        v[:, 2], v[:, 3], v[:, 4], v[:, 5] = var, 0.3 * var * rng.uniform(-1, 1, ks.size), var, 3.0
+        maps.set(np.full(ks.size, m), ks, v)
+    pose = np.zeros((M, 3)) + 0.2 * rng.standard_normal((M, 3)) * [1.0, 1.0, 0.1]
+    seen = centre[rng.choice(N, 5, replace=False)] + 0.2 * rng.standard_normal((5, 2))
+    z = np.vstack([_scan(np.zeros(3), seen), [[15.0, 0.3]]])  # and one far from everything
+    a = associate(pose, None, maps, z, R, GATE, LP0, 30.0, 2 * math.pi)
+    picks, lls = _reference_association(pose, maps, z, maps.keys_held())
+    got = np.where(a.pick >= 0, np.take_along_axis(a.keys, np.maximum(a.pick, 0), axis=0), a.pick)
+    np.testing.assert_array_equal(got, picks)
+    np.testing.assert_allclose(a.ll, lls, rtol=0, atol=1e-9)
+    assert (a.pick >= 0).any() and (a.pick == NEW).any()
