@@ -33,20 +33,22 @@ each particle associates the scan's observations with its own landmarks:
 Candidates (:class:`LandmarkIndex`, the run's pre-filter): a filter run keeps, per key, a box that
 holds the mean of every particle's landmark under that key and the largest trace of their
 covariances (widened at every write, made exact again when the key is a candidate at every 8th
-scan). A scan evaluates,
-for all particles at once, only the keys whose box comes within ``r_k`` of the box of the particles'
-positions, ``r_k = max(max_range, z_max + sqrt(T s_k))`` with ``z_max`` the scan's largest measured
-range, ``T = max(gate_d2, chi2.ppf(new_landmark_probability, 2))`` and
+scan). A scan evaluates, for all particles at once, only the keys whose box comes within ``r_k`` of
+the box of the particles' positions, ``r_k = max(max_range, z_max + sqrt(T s_k))`` with ``z_max``
+the scan's largest measured range, ``T = max(gate_d2, chi2.ppf(new_landmark_probability, 2))`` and
 ``s_k = tr P_k + max tr P_v[xy] + R_rr``, a bound on the range variance S_rr. A key left out is
 exactly one that could not have mattered: since ``v^T S^-1 v >= v_r^2 / S_rr`` and ``det S >= det R``,
 each of its (observation, particle) pairs is outside the gate and below p0, and it lies beyond the
 sensor's range, so it is not expected in view (no existence change). The associations, weights
 and maps are therefore those of evaluating every key held, bit for bit (the same element-wise
 arithmetic on a subset, keys kept in ascending order, so even ties resolve alike;
-``tests/fastslam/test_association.py`` checks it on seeded cluttered and ambiguous runs). The
-per-scan cost is O(n K_near M) for the K_near keys near the vehicle, plus a few vectorised
-comparisons over the index's K keys (a few microseconds per thousand keys), instead of
-O(n K M) plus a walk of every particle's tree; ``benchmarks/bench_association.py`` measures it.
+``tests/fastslam/test_association.py`` checks it on seeded cluttered and ambiguous runs). Each
+particle's held candidates are then packed into slots in ascending key order (:class:`Association`),
+so the arithmetic runs on (n, C, M) arrays, C the most candidates any one particle holds, rather
+than on the union of the particles' keys (at M = 1000 on the cluttered regime C is about 28 against
+72 keys). The per-scan cost is O(n C M) plus a walk of the candidates' paths and a few vectorised
+comparisons over the index's K keys (a few microseconds per thousand keys), instead of O(n K M)
+plus a walk of every particle's tree; ``benchmarks/bench_association.py`` measures it.
 Without an index (``associate(..., index=None)``, the hand-made tests) every key held is a candidate.
 
 The estimate (:func:`best_hypothesis`): the pose moments stay the weighted mixture's; the map is the
