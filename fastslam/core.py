@@ -51,13 +51,12 @@ from datasets import Estimate, Log, config_dict, wrap_angle
 from datasets.errors import ConfigError
 from datasets.se2 import integrate_segments
 
-from .maps import ParticleMaps
+from .maps import DENSE_MAX, AdaptiveMaps
 from .resampling import RESAMPLERS, get_resampler
 
 LOG2PI = math.log(2.0 * math.pi)
 ASSOCIATION_MODES = ("known", "ml")
 FANOUT = 16  # children per node of the particle maps' tree (chosen by benchmarks/bench_map_scaling.py)
-SINGLE_LEVEL = 64  # maps of up to this many landmarks use one level (fanout = N rounded up to 2^k)
 
 
 def check_common(cfg) -> None:
@@ -374,11 +373,9 @@ class ParticleFilterRun:
         self.resampler = get_resampler(cfg.resampler)
         self.pose = np.tile(np.asarray(log.start_pose, dtype=float), (M, 1))
         self.ml = getattr(cfg, "association", "known") == "ml"
-        # one level (the root holds the EKF pointers) for maps of up to SINGLE_LEVEL landmarks; with "ml" a
-        # particle's map can outgrow the log's landmark count, so the multi-level tree
-        single = N <= SINGLE_LEVEL and not self.ml
-        fanout = max(FANOUT, 1 << max(0, N - 1).bit_length()) if single else FANOUT
-        self.maps = ParticleMaps(M, capacity=N, fanout=fanout, width=6 if self.ml else 5)
+        # dense rows for maps of up to DENSE_MAX landmarks, the tree beyond (with "ml" a particle's map
+        # can outgrow the log's landmark count: AdaptiveMaps moves to the tree when it does)
+        self.maps = AdaptiveMaps(M, capacity=N, width=6 if self.ml else 5, fanout=FANOUT, dense_max=DENSE_MAX)
         self.history: list = []  # "ml": ("scan", slice, record) and ("resample", idx) events
         if self.ml:
             from scipy.stats import chi2
@@ -429,8 +426,16 @@ class ParticleFilterRun:
         known = ent[:, 0] != 0
         x, y, phi = pose[:, 0], pose[:, 1], pose[:, 2]
         new = np.empty(ent.shape + (5,))
-        zr, zb = z[:, 0:1], z[:, 1:2]
         res = (None,) * 6
+        if known.size == 1:  # one observation (most scans of small maps): (M,) arrays, scalar z
+            zr, zb = z[0, 0], z[0, 1]
+            if known[0]:
+                res = tuple(r[None] for r in ekf_update(x, y, phi, maps.ekf[ent[0]], zr, zb, R, new[0]))
+            else:
+                ekf_init(x, y, phi, zr, zb, R, new[0])
+            maps.store(slot, ent, new)
+            return known, res
+        zr, zb = z[:, 0:1], z[:, 1:2]
         if known.all():
             res = ekf_update(x, y, phi, maps.ekf[ent], zr, zb, R, new)
         elif not known.any():

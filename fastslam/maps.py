@@ -152,6 +152,7 @@ class ParticleMaps:
         alive_e = int(mark_e.sum()) - 1
         self.peak_alive_ekf = max(self.peak_alive_ekf, alive_e)
         return {
+            "backend": "tree",
             "ekf_alive": alive_e,
             "nodes_alive": int(mark_n.sum()) - 1,
             "ekf_capacity": int(self.ekf_owner.size),
@@ -416,3 +417,250 @@ class ParticleMaps:
                 nodes, first = np.unique(nodes, return_index=True)
                 prefix = prefix[first]
         return np.unique(prefix)
+
+
+# ------------------------------------------------------------------------------ dense backend
+
+
+class DenseMaps:
+    """Per-particle landmark maps as dense rows: the backend for small maps (same API as
+    :class:`ParticleMaps`).
+
+    Every particle's map is a row of ``C`` slots (keys 0..C-1) in one array ``vals`` (M, C, width),
+    with a presence mask ``held`` (M, C), so a particle may hold keys another does not. ``ekf`` is
+    ``vals`` flattened behind one zero row (the "absent" sentinel): the entry ids of :meth:`lookup`
+    are 0 for an absent key and 1 + p * C + key otherwise, and index ``ekf`` as the tree's entry ids
+    do, so callers read both backends alike. Nothing is shared: writes go in place, resampling
+    gathers rows (O(M C) floats, into a second buffer, no allocation). A write of a key beyond the
+    capacity doubles it, up to ``limit`` keys if given: a write of a key at or beyond the limit
+    raises :class:`MapsOutgrown` before anything is written (:class:`AdaptiveMaps` then moves to
+    the tree)."""
+
+    def __init__(self, n_particles: int, capacity: int = 1, width: int = WIDTH, limit: int | None = None):
+        self.M = int(n_particles)
+        self.width = int(width)
+        self.limit = limit
+        self.C = 0
+        self.count = np.zeros(self.M, dtype=np.int64)  # landmarks held by each particle
+        self.next_key = np.zeros(self.M, dtype=np.int64)  # append() hands out keys from here
+        self._shared_next = 0  # a lower bound of next_key (shared keys below it need no update)
+        self.n_collections = 0
+        self.peak_alive_ekf = 0
+        self._resize(max(1, int(capacity)))
+
+    def _resize(self, C: int) -> None:
+        M, W, old = self.M, self.width, self.C
+        buf = np.zeros((1 + M * C, W))
+        held = np.zeros((M, C), dtype=bool)
+        vals = buf[1:].reshape(M, C, W)
+        if old:
+            vals[:, :old] = self.vals
+            held[:, :old] = self.held
+        self.C = C
+        self.ekf, self.vals, self.held = buf, vals, held
+        self._spare = np.zeros_like(buf)  # resample() gathers into it, then the two swap
+        self._base = 1 + np.arange(M, dtype=np.int64) * C  # entry id of key 0 in each particle
+
+    def _room(self, top: int) -> None:
+        if top >= self.C:
+            if self.limit is not None and top >= self.limit:
+                raise MapsOutgrown(top)
+            C = max(2 * self.C, top + 1)
+            self._resize(C if self.limit is None else min(C, self.limit))
+
+    def stats(self) -> dict:
+        alive = int(self.count.sum())
+        self.peak_alive_ekf = max(self.peak_alive_ekf, alive)
+        return {"backend": "dense", "ekf_alive": alive, "nodes_alive": 0, "ekf_capacity": self.M * self.C,
+                "node_capacity": 0, "depth": 0, "fanout": 0, "landmarks_held": alive, "collections": 0,
+                "peak_ekf_alive": self.peak_alive_ekf}
+
+    def nbytes(self) -> int:
+        return int(self.ekf.nbytes + self._spare.nbytes + self.held.nbytes)
+
+    # ------------------------------------------------------------------------------- reading
+    def lookup(self, keys, rows=None) -> np.ndarray:
+        """Entry ids (0 = absent) shaped as :meth:`ParticleMaps.lookup` shapes them."""
+        keys = np.asarray(keys, dtype=np.int64)
+        outside = keys >= self.C
+        k = np.where(outside, 0, keys) if outside.any() else keys
+        if rows is None:
+            held = self.held[:, k].T  # (K, M)
+            if outside.any():
+                held &= ~outside[:, None]
+            return np.where(held, k[:, None] + self._base, 0)
+        rows = np.asarray(rows, dtype=np.int64)
+        held = self.held[rows, k] & ~outside
+        return np.where(held, self._base[rows] + k, 0)
+
+    def get(self, keys, rows=None):
+        ent = self.lookup(keys, rows)
+        return self.ekf[ent], ent != 0
+
+    def keys_held(self) -> np.ndarray:
+        """Sorted keys held by at least one particle."""
+        return np.flatnonzero(self.held.any(axis=0))
+
+    # ------------------------------------------------------------------------------- writing
+    def prepare(self, keys, rows=None):
+        """(slot, ent) as :meth:`ParticleMaps.prepare` returns them: here ``slot`` is each pair's entry
+        id whether held or not, ``ent`` the same where held and 0 where absent."""
+        keys = np.asarray(keys, dtype=np.int64)
+        if keys.size:
+            top = int(keys[0]) if keys.size == 1 else int(keys.max())
+            if top >= self.C:
+                self._room(top)
+            if rows is None:
+                if top >= self._shared_next:
+                    np.maximum(self.next_key, top + 1, out=self.next_key)
+                    self._shared_next = top + 1
+            else:
+                np.maximum.at(self.next_key, np.asarray(rows, dtype=np.int64), keys + 1)
+        if rows is None:
+            slot = keys[:, None] + self._base  # (K, M)
+            return slot, np.where(self.held[:, keys].T, slot, 0)
+        rows = np.asarray(rows, dtype=np.int64)
+        slot = self._base[rows] + keys
+        return slot, np.where(self.held[rows, keys], slot, 0)
+
+    def store(self, slot, ent, values, rows=None) -> None:
+        """Write ``values`` at prepared positions (in place), marking absent keys held."""
+        self.ekf[slot] = values
+        absent = ent == 0
+        if absent.any():
+            self.held.reshape(-1)[slot[absent] - 1] = True
+            if rows is None:
+                self.count += absent.sum(axis=0)
+            else:
+                np.add.at(self.count, np.asarray(rows, dtype=np.int64)[absent], 1)
+
+    def set(self, rows, keys, values) -> None:
+        slot, ent = self.prepare(keys, rows=rows)
+        self.store(slot, ent, values, rows=rows)
+
+    def append(self, rows, values) -> np.ndarray:
+        rows = np.asarray(rows, dtype=np.int64)
+        keys = self.next_key[rows].copy()
+        self.set(rows, keys, values)
+        return keys
+
+    def delete(self, rows, keys) -> None:
+        rows = np.asarray(rows, dtype=np.int64)
+        keys = np.asarray(keys, dtype=np.int64)
+        inside = keys < self.C
+        rows, keys = rows[inside], keys[inside]
+        present = self.held[rows, keys]
+        rows, keys = rows[present], keys[present]
+        if rows.size == 0:
+            return
+        self.held[rows, keys] = False
+        np.subtract.at(self.count, rows, 1)
+
+    def assign_shared(self, keys, values) -> None:
+        """Every particle gets particle 0's map plus ``values`` (K, width) under ``keys`` (as the tree's)."""
+        keys = np.asarray(keys, dtype=np.int64)
+        values = np.asarray(values, dtype=float).reshape(-1, self.width)
+        if keys.size:
+            self._room(int(keys.max()))
+        self.vals[1:] = self.vals[0]
+        self.held[1:] = self.held[0]
+        self.vals[:, keys] = values
+        self.held[:, keys] = True
+        self.count[:] = int(self.held[0].sum())
+        self.next_key[:] = max(int(self.next_key[0]), int(keys.max()) + 1 if keys.size else 0)
+
+    # ------------------------------------------------------------------------------ resampling
+    def resample(self, idx) -> None:
+        """Particle i becomes a copy of particle idx[i] (rows gathered)."""
+        idx = np.asarray(idx, dtype=np.int64)
+        spare = self._spare
+        np.take(self.vals, idx, axis=0, out=spare[1:].reshape(self.vals.shape), mode="clip")
+        self._spare, self.ekf = self.ekf, spare
+        self.vals = spare[1:].reshape(self.vals.shape)
+        self.held = self.held[idx]
+        self.count = self.count[idx]
+        self.next_key = self.next_key[idx]
+
+
+# ----------------------------------------------------------------------------- the two together
+
+DENSE_MAX = 64  # keys a dense map may hold before AdaptiveMaps moves it to the tree (measured: README)
+
+
+class MapsOutgrown(Exception):
+    """A :class:`DenseMaps` with a ``limit`` was asked to hold a key at or beyond it (nothing was written)."""
+
+    def __init__(self, top: int):
+        super().__init__(top)
+        self.top = top
+
+
+class AdaptiveMaps:
+    """Dense rows (:class:`DenseMaps`) while every key is below ``dense_max``, the copy-on-write tree
+    (:class:`ParticleMaps`, ``fanout``) from the first write of a larger key on (or from the start
+    when ``capacity`` exceeds ``dense_max``). The move copies every held landmark into the tree once
+    (one EKF per particle and landmark; resampling shares them again from then on). Same API as
+    both; ``backend`` is the one in use and ``dense`` says which. The backend's methods are bound
+    to this object directly (no per-call indirection); only the writes that may outgrow the dense
+    rows pass through here while dense."""
+
+    _WRITES = ("prepare", "set", "append", "assign_shared")
+    _READS = ("lookup", "get", "store", "delete", "resample", "keys_held", "stats", "nbytes")
+
+    def __init__(self, n_particles: int, capacity: int = 1, width: int = WIDTH, fanout: int = 16,
+                 dense_max: int = DENSE_MAX):
+        self.fanout = int(fanout)
+        self.dense_max = int(dense_max)
+        capacity = max(1, int(capacity))
+        if capacity <= self.dense_max:
+            self._use(DenseMaps(n_particles, capacity=capacity, width=width, limit=self.dense_max))
+        else:
+            self._use(ParticleMaps(n_particles, capacity=capacity, fanout=self.fanout, width=width))
+
+    def _use(self, backend) -> None:
+        self.backend = backend
+        self.dense = isinstance(backend, DenseMaps)
+        for name in self._READS:
+            setattr(self, name, getattr(backend, name))
+        for name in self._WRITES:
+            setattr(self, name, getattr(self, "_" + name) if self.dense else getattr(backend, name))
+
+    # the backend's state (``ekf`` moves: the dense rows swap buffers at resampling, the tree's pool grows)
+    ekf = property(lambda self: self.backend.ekf)
+    count = property(lambda self: self.backend.count)
+    next_key = property(lambda self: self.backend.next_key)
+    width = property(lambda self: self.backend.width)
+    M = property(lambda self: self.backend.M)
+
+    def _to_tree(self, top: int) -> None:
+        """Copy the dense rows into a tree with room for ``top``."""
+        d = self.backend
+        t = ParticleMaps(d.M, capacity=top + 1, fanout=self.fanout, width=d.width)
+        rows, keys = np.nonzero(d.held)
+        if rows.size:
+            t.set(rows, keys, d.vals[rows, keys])
+        t.next_key[:] = d.next_key
+        t._shared_next = d._shared_next
+        self._use(t)
+
+    def _write(self, name, *args):
+        try:
+            return getattr(self.backend, name)(*args)
+        except MapsOutgrown as e:
+            self._to_tree(e.top)
+            return getattr(self.backend, name)(*args)
+
+    def _prepare(self, keys, rows=None):
+        return self._write("prepare", keys, rows)
+
+    def _set(self, rows, keys, values) -> None:
+        self._write("set", rows, keys, values)
+
+    def _append(self, rows, values) -> np.ndarray:
+        return self._write("append", rows, values)
+
+    def _assign_shared(self, keys, values) -> None:
+        self._write("assign_shared", keys, values)
+
+    def __getattr__(self, name):  # anything else of the backend's (C, held, vals, root, ...)
+        return getattr(self.__dict__["backend"], name)

@@ -194,7 +194,7 @@ def test_filters_equal_the_dense_implementation_with_a_deep_tree(ci_log, cfg, mo
     copying through several levels is exercised by the filters too."""
     import fastslam.core
 
-    monkeypatch.setattr(fastslam.core, "SINGLE_LEVEL", 0)
+    monkeypatch.setattr(fastslam.core, "DENSE_MAX", 0)
     monkeypatch.setattr(fastslam.core, "FANOUT", 4)
     run_cls = dense_reference.DenseFS2Run if isinstance(cfg, FastSLAM2) else dense_reference.DenseFS1Run
     ref = run_cls(cfg, ci_log, np.random.default_rng(3)).execute()
