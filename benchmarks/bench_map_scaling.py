@@ -1,7 +1,8 @@
 """Per-step cost and memory of FastSLAM 1.0 / 2.0 as the map grows, at a fixed local landmark density.
 
     python benchmarks/bench_map_scaling.py [--steps 2000] [--particles 100 1000]
-        [--courses lawnmower:4:600 lawnmower:12:2400 lawnmower:40:8500] [--fanout F] [--json out.json]
+        [--courses lawnmower:4:600 lawnmower:12:2400 lawnmower:40:8500] [--fanout F] [--dense-max N]
+        [--json out.json]
 
 Courses: the built-in lawnmower courses (:func:`datasets.courses.lawnmower_course`), whose landmark
 field has the same local density whatever its size (about 5 landmarks in view at every scan), with
@@ -94,6 +95,8 @@ def main(argv=None) -> int:
     ap.add_argument("--algorithms", nargs="+", default=list(ALGOS), choices=list(ALGOS))
     ap.add_argument("--repeat", type=int, default=2)
     ap.add_argument("--fanout", type=int, help="children per node of the map tree (default: fastslam.core.FANOUT)")
+    ap.add_argument("--dense-max", type=int, help="largest map kept in dense rows instead of the tree "
+                    "(default: fastslam.core.DENSE_MAX; 0: always the tree)")
     ap.add_argument("--json", help="also write the rows to this JSON file")
     args = ap.parse_args(argv)
     if args.fanout:
@@ -103,11 +106,14 @@ def main(argv=None) -> int:
     rows = []
     import fastslam.core
 
+    if args.dense_max is not None:
+        fastslam.core.DENSE_MAX = args.dense_max
     print(f"first {args.steps} control steps of each course, map pre-seeded with all N landmarks, "
-          f"tree fanout {getattr(fastslam.core, 'FANOUT', '-')}\n")
-    print("| course | N | algorithm | M | us/step | x (smallest N) | peak MB | dense M N 5 floats MB "
+          f"tree fanout {getattr(fastslam.core, 'FANOUT', '-')}, dense rows up to "
+          f"{getattr(fastslam.core, 'DENSE_MAX', '-')} landmarks\n")
+    print("| course | N | algorithm | M | maps | us/step | x (smallest N) | peak MB | dense M N 5 floats MB "
           "| EKFs alive (end) | EKFs alive (max) |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     logs = {spec: make_log(spec, args.steps) for spec in args.courses}
     first = {}
     for algo in args.algorithms:
@@ -122,7 +128,8 @@ def main(argv=None) -> int:
                        "observations": int(log.obs_step.size), "us_per_step": us, "ratio_to_smallest": ratio,
                        "peak_mb": peak / 2**20, "dense_mb": dense, **{f"maps_{k}": v for k, v in stats.items()}}
                 rows.append(row)
-                print(f"| {spec} | {N} | {algo} | {M} | {us:.0f} | {ratio:.2f} | {peak / 2**20:.1f} | {dense:.0f} "
+                print(f"| {spec} | {N} | {algo} | {M} | {stats.get('backend', '-')} | {us:.0f} | {ratio:.2f} "
+                      f"| {peak / 2**20:.1f} | {dense:.0f} "
                       f"| {stats.get('ekf_alive', '-')} | {stats.get('peak_ekf_alive', '-')} |", flush=True)
     if args.json:
         Path(args.json).write_text(json.dumps(rows, indent=1))

@@ -1,5 +1,7 @@
-"""The copy-on-write particle maps (fastslam/maps.py) against a dense reference, and the filters
-built on them against the dense implementation they replaced (tests/fastslam/dense_reference.py)."""
+"""The particle maps (fastslam/maps.py: the copy-on-write tree, the dense rows for small maps and the
+adaptive pair of them) against a dense reference and against each other, and the filters built on
+them against the dense implementation the tree replaced (tests/fastslam/dense_reference.py) and
+against each other (dense rows vs tree: bit-identical estimates)."""
 
 from __future__ import annotations
 
@@ -14,7 +16,9 @@ from hypothesis import strategies as st
 
 from datasets import default_course, get_regime, simulate
 from fastslam import FastSLAM1, FastSLAM2
-from fastslam.maps import ParticleMaps
+from fastslam.fastslam1 import _FS1Run
+from fastslam.fastslam2 import _FS2Run
+from fastslam.maps import AdaptiveMaps, DenseMaps, ParticleMaps
 
 _spec = importlib.util.spec_from_file_location("dense_reference", Path(__file__).with_name("dense_reference.py"))
 dense_reference = importlib.util.module_from_spec(_spec)
@@ -24,7 +28,7 @@ M = 6
 KEYS = 40  # keys drawn from 0..KEYS-1 (beyond the initial capacity: the tree grows)
 
 
-class DenseMaps:
+class Reference:
     """The reference: each particle's map a dense (KEYS, 5) array and a held mask."""
 
     def __init__(self):
@@ -43,7 +47,7 @@ def _pairs(data):
     return np.array([p[0] for p in pairs]), np.array([p[1] for p in pairs])
 
 
-def _check(pm: ParticleMaps, ref: DenseMaps):
+def _check(pm, ref: Reference):
     keys = np.arange(KEYS + 8)
     vals, held = pm.get(keys)  # (K, M, 5), (K, M)
     np.testing.assert_array_equal(held.T, ref.held)
@@ -57,14 +61,27 @@ def _check(pm: ParticleMaps, ref: DenseMaps):
     assert s["ekf_alive"] >= len(distinct)
 
 
-@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(data=st.data(), fanout=st.sampled_from([2, 3, 4, 16]))
-def test_maps_match_dense_reference_on_random_operations(data, fanout):
+def _backend(name):
+    """tree-F: the tree with fanout F and tiny pools; dense: dense rows from 4 keys (they grow);
+    adaptive: dense rows up to 12 keys, then the tree (the move happens within most sequences)."""
+    if name.startswith("tree-"):
+        return ParticleMaps(M, capacity=4, fanout=int(name[5:]), reserve=2)
+    if name == "dense":
+        return DenseMaps(M, capacity=4)
+    return AdaptiveMaps(M, capacity=4, fanout=4, dense_max=12)
+
+
+BACKENDS = ["tree-2", "tree-3", "tree-4", "tree-16", "dense", "adaptive"]
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(data=st.data(), backend=st.sampled_from(BACKENDS))
+def test_maps_match_dense_reference_on_random_operations(data, backend):
     """Shared-key updates, per-particle writes, appends, deletions and resamplings, in random order,
     with tiny initial pools (collections and growth happen): every particle's map equals the dense
     reference after every operation, so writing one particle's landmark never changes another's."""
-    pm = ParticleMaps(M, capacity=4, fanout=fanout, reserve=2)
-    ref = DenseMaps()
+    pm = _backend(backend)
+    ref = Reference()
     rng = np.random.default_rng(data.draw(st.integers(0, 2**32 - 1)))
     ops = data.draw(st.lists(st.sampled_from(["shared", "pairs", "append", "delete", "resample"]),
                              min_size=1, max_size=25))
@@ -103,6 +120,93 @@ def test_maps_match_dense_reference_on_random_operations(data, fanout):
             pm.resample(idx)
             ref.resample(idx)
         _check(pm, ref)
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(data=st.data())
+def test_dense_rows_and_tree_agree_on_random_operations(data):
+    """The tree, the dense rows and the adaptive pair driven by the same random sequence (shared-key
+    writes as with known association, per-particle writes and appends as with "ml", so particles
+    hold landmark sets of different sizes, deletions, resamplings with repeats): after every
+    operation all three hold the same values under the same keys, with the same counts and next
+    keys, and append hands out the same keys. A write never changes any pair it does not write: a
+    particle's landmark is its own even where resampling copied it from another."""
+    maps = [ParticleMaps(M, capacity=4, fanout=4, reserve=2), DenseMaps(M, capacity=2),
+            AdaptiveMaps(M, capacity=4, fanout=4, dense_max=10)]
+    rng = np.random.default_rng(data.draw(st.integers(0, 2**32 - 1)))
+    keys_all = np.arange(KEYS + 8)
+    ops = data.draw(st.lists(st.sampled_from(["shared", "pairs", "append", "delete", "resample"]),
+                             min_size=1, max_size=30))
+    for op in ops:
+        before = maps[0].get(keys_all)
+        written = np.zeros((KEYS + 8, M), dtype=bool)
+        if op == "shared":
+            keys = rng.permutation(np.array(sorted(set(data.draw(st.lists(st.integers(0, KEYS - 1), min_size=1,
+                                                                          max_size=6))))))
+            new = rng.normal(size=(keys.size, M, 5))
+            for pm in maps:
+                slot, ent = pm.prepare(keys)
+                pm.store(slot, ent, new)
+            written[keys] = True
+        elif op == "pairs":
+            rows, keys = _pairs(data)
+            new = rng.normal(size=(rows.size, 5))
+            for pm in maps:
+                pm.set(rows, keys, new)
+            written[keys, rows] = True
+        elif op == "append":
+            rows = np.array(sorted(set(data.draw(st.lists(st.integers(0, M - 1), min_size=1, max_size=M)))))
+            new = rng.normal(size=(rows.size, 5))
+            got = [pm.append(rows, new) for pm in maps]
+            for g in got[1:]:
+                np.testing.assert_array_equal(g, got[0])
+            if got[0].max() >= KEYS + 8:
+                return  # past the range this test reads back
+            written[got[0], rows] = True
+        elif op == "delete":
+            rows, keys = _pairs(data)
+            for pm in maps:
+                pm.delete(rows, keys)
+            written[keys, rows] = True
+        else:
+            idx = rng.integers(0, M, size=M)
+            for pm in maps:
+                pm.resample(idx)
+            before = (before[0][:, idx], before[1][:, idx])
+        vals, held = maps[0].get(keys_all)
+        for pm in maps[1:]:
+            v, h = pm.get(keys_all)
+            np.testing.assert_array_equal(h, held)
+            np.testing.assert_array_equal(v[h], vals[held])
+            np.testing.assert_array_equal(pm.count, maps[0].count)
+            np.testing.assert_array_equal(pm.next_key, maps[0].next_key)
+            np.testing.assert_array_equal(pm.keys_held(), maps[0].keys_held())
+            assert pm.stats()["landmarks_held"] == int(held.sum())
+        keep = ~written  # every pair not written this operation is unchanged
+        np.testing.assert_array_equal(held[keep], before[1][keep])
+        np.testing.assert_array_equal(vals[keep & held], before[0][keep & held])
+
+
+def test_adaptive_maps_move_to_the_tree_when_a_key_outgrows_the_rows():
+    """Dense rows while keys stay below dense_max, the tree from the first larger key on (the move
+    keeps every particle's own landmarks); a capacity beyond dense_max starts with the tree."""
+    pm = AdaptiveMaps(3, capacity=2, dense_max=8)
+    assert pm.dense and pm.stats()["backend"] == "dense"
+    for t in range(8):  # particle 2 skips every other append: sets of different sizes
+        rows = np.array([0, 1, 2]) if t % 2 == 0 else np.array([0, 1])
+        pm.append(rows, np.full((rows.size, 5), float(t)) + rows[:, None])
+    assert pm.dense and pm.count.tolist() == [8, 8, 4] and pm.next_key.tolist() == [8, 8, 4]
+    pm.resample(np.array([0, 2, 2]))
+    pm.set(np.array([1]), np.array([1]), np.full((1, 5), -1.0))
+    before = pm.get(np.arange(8))
+    pm.append(np.array([0]), np.full((1, 5), 99.0))  # key 8 = dense_max: the move
+    assert not pm.dense and pm.stats()["backend"] == "tree"
+    after = pm.get(np.arange(9))
+    np.testing.assert_array_equal(after[1][:8], before[1])
+    np.testing.assert_array_equal(after[0][:8][before[1]], before[0][before[1]])
+    assert after[1][8].tolist() == [True, False, False] and after[0][8, 0, 0] == 99.0
+    assert pm.count.tolist() == [9, 4, 4] and pm.next_key.tolist() == [9, 4, 4]
+    assert not AdaptiveMaps(3, capacity=9, dense_max=8).dense
 
 
 def test_resampling_shares_and_writes_copy():
@@ -203,3 +307,50 @@ def test_filters_equal_the_dense_implementation_with_a_deep_tree(ci_log, cfg, mo
     for f in ("pose_mean", "pose_cov", "ess", "nis_value"):
         np.testing.assert_array_equal(getattr(est, f), getattr(ref, f), err_msg=f)
     np.testing.assert_allclose(est.landmark_mean, ref.landmark_mean, rtol=1e-12, atol=1e-12)
+
+
+def _run(cls, cfg, log, seed, monkeypatch, dense_max=None):
+    import fastslam.core
+
+    if dense_max is not None:
+        monkeypatch.setattr(fastslam.core, "DENSE_MAX", dense_max)
+    run = cls(cfg, log, np.random.default_rng(seed))
+    return run, run.execute()
+
+
+def _assert_same_estimate(a, b):
+    for f in ("pose_mean", "pose_cov", "ess", "nis_value", "nis_step", "landmark_ids", "landmark_mean",
+              "landmark_cov"):
+        np.testing.assert_array_equal(getattr(a, f), getattr(b, f), err_msg=f)
+    assert a.n_resamples == b.n_resamples
+    if a.obs_assoc is not None or b.obs_assoc is not None:
+        np.testing.assert_array_equal(a.obs_assoc, b.obs_assoc)
+
+
+@pytest.mark.parametrize("cfg", [FastSLAM1(n_particles=100), FastSLAM2(n_particles=100),
+                                 FastSLAM2(n_particles=30, weighting="ratio")],
+                         ids=["FastSLAM1", "FastSLAM2", "FastSLAM2-ratio"])
+def test_dense_rows_and_tree_give_the_same_estimates(ci_log, cfg, monkeypatch):
+    """Known association on the ci logs (35 landmarks): the dense rows (the default for this map)
+    and the tree (DENSE_MAX = 0) give bit-identical estimates (the maps only store and copy EKFs)."""
+    cls = _FS2Run if isinstance(cfg, FastSLAM2) else _FS1Run
+    run_d, dense = _run(cls, cfg, ci_log, 3, monkeypatch)
+    run_t, tree = _run(cls, cfg, ci_log, 3, monkeypatch, dense_max=0)
+    assert run_d.maps.dense and not run_t.maps.dense and dense.n_resamples > 0
+    _assert_same_estimate(dense, tree)
+
+
+@pytest.mark.parametrize("cls", [FastSLAM1, FastSLAM2])
+def test_ml_on_dense_rows_moves_to_the_tree_and_equals_the_tree(cls, monkeypatch):
+    """association = "ml" on a cluttered log: the particles' own landmark sets (false returns
+    included) outgrow the dense rows during the run; the estimate, the association of every
+    observation included, is bit-identical to the tree's from the start."""
+    from tests.conftest import small_course
+
+    log = simulate(small_course(), get_regime("cluttered"), loops=1, rng=np.random.default_rng(11), seed=11).head(700)
+    run_cls = _FS2Run if cls is FastSLAM2 else _FS1Run
+    cfg = cls(n_particles=20, association="ml")
+    run_d, dense = _run(run_cls, cfg, log, 1, monkeypatch, dense_max=32)
+    assert not run_d.maps.dense and run_d.maps.next_key.max() > 32  # it started dense (12 landmarks) and moved
+    run_t, tree = _run(run_cls, cfg, log, 1, monkeypatch, dense_max=0)
+    _assert_same_estimate(dense, tree)
