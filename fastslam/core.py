@@ -3,15 +3,19 @@
 Particle state (M particles), all particles at once:
 
 * ``pose`` (M, 3) float: (x, y, phi) of each particle;
-* ``maps`` (:class:`fastslam.maps.ParticleMaps`): every particle's landmark EKFs, 5 floats each
+* ``maps`` (:class:`fastslam.maps.AdaptiveMaps`): every particle's landmark EKFs, 5 floats each
   (mean x, y and the symmetric 2x2 covariance packed as xx, xy, yy), keyed by the landmark's index
   in the log (known data association);
 * ``logw`` (M,) float: log weights, normalised with logsumexp after every scan.
 
-The map representation. Each particle's map is a radix tree (``FANOUT`` = 16 children per node,
-``ceil(log16 N)`` levels, 4 for 25,000 landmarks; one level of up to 64 children for maps of up
-to 64 landmarks such as Bailey's 35-landmark webmap) whose leaves
-point into one pool of landmark EKFs; the nodes live in a second pool. Particles descending from
+The map representation. Maps of up to ``DENSE_MAX`` (64) landmarks, such as Bailey's 35-landmark
+webmap and the default course, are dense rows (:class:`fastslam.maps.DenseMaps`): every particle's
+EKFs in one (M, C, 5) array with a presence mask (M, C), written in place, resampled by gathering
+rows. On such maps a scan touches one or two landmarks and the per-scan bookkeeping of a tree costs
+more than copying the rows at a resampling (measured: README, "Performance"). Larger maps use a
+radix tree (:class:`fastslam.maps.ParticleMaps`; ``FANOUT`` = 16 children per node,
+``ceil(log16 N)`` levels, 4 for 25,000 landmarks) whose leaves point into one pool of landmark
+EKFs; the nodes live in a second pool. Particles descending from
 one ancestor share every node and EKF neither has written since: resampling copies the M root
 references, not maps (O(M), not O(M N)); a write copies only the path from the root to the EKF that
 the particle does not own yet (path copying, Montemerlo et al.'s binary tree with wider nodes), so
@@ -19,10 +23,13 @@ writing one particle's landmark never changes another's. Ownership is a per-part
 nodes and EKFs it created since it was last duplicated by resampling, which lets a particle update
 its own EKFs in place. Unreachable nodes and EKFs are reclaimed by mark-and-sweep when a pool
 fills, so memory follows the number of distinct EKFs alive (about N plus the recently observed
-landmarks' per-lineage copies), not M x N x 5 floats; a particle may hold landmarks another does
-not (``ParticleMaps.append``, ``ParticleMaps.delete``), so nothing assumes one "seen" mask. With
+landmarks' per-lineage copies), not M x N x 5 floats. With "ml" association a particle's keys can
+outgrow the log's landmark count: :class:`fastslam.maps.AdaptiveMaps` moves the dense rows into the
+tree when the first key at or beyond ``DENSE_MAX`` is written. In both representations a particle
+may hold landmarks another does not (``append``, ``delete``), so nothing assumes one "seen" mask;
+both give bit-identical estimates. With
 known association every particle initialises a landmark at the same scan, and the filters read
-whether a landmark is known off particle 0. Per observation the cost is O(M log N) with a small
+whether a landmark is known off particle 0. Per observation the tree's cost is O(M log N) with a small
 log (a handful of gathers per tree level); see ``fastslam/maps.py`` and
 ``benchmarks/bench_map_scaling.py``.
 
@@ -57,6 +64,7 @@ from .resampling import RESAMPLERS, get_resampler
 LOG2PI = math.log(2.0 * math.pi)
 ASSOCIATION_MODES = ("known", "ml")
 FANOUT = 16  # children per node of the particle maps' tree (chosen by benchmarks/bench_map_scaling.py)
+# DENSE_MAX (from fastslam.maps): maps of up to this many landmarks are dense rows (README, "Performance")
 
 
 def check_common(cfg) -> None:

@@ -1,7 +1,15 @@
-"""Particle maps shared between particles: a copy-on-write radix tree of landmark EKFs.
+"""Particle maps: a copy-on-write radix tree of landmark EKFs shared between particles, dense rows
+for small maps, and the pair of them that the filters use.
 
-Every particle holds a map from non-negative integer keys (its landmark slots) to landmark EKFs,
-5 floats each (mean x, y and the packed covariance xx, xy, yy). All maps live in two pools:
+Three classes with one API (below): :class:`ParticleMaps`, the tree (this docstring);
+:class:`DenseMaps`, every particle's EKFs in dense rows (M, C, width) with a presence mask (M, C),
+written in place and resampled by gathering rows (O(M C) per resampling, the cheapest on small maps);
+:class:`AdaptiveMaps`, dense rows while every key is below ``DENSE_MAX`` and the tree from the first
+larger key on (moved at run time: with unknown association the number of landmarks is not known in
+advance). All three store and copy EKFs only, so a filter's results do not depend on which is used.
+
+The tree. Every particle holds a map from non-negative integer keys (its landmark slots) to
+landmark EKFs, 5 floats each (mean x, y and the packed covariance xx, xy, yy). All maps live in two pools:
 
 * ``ekf`` (E, 5) float: the landmark EKFs; entry 0 is the "absent" sentinel;
 * ``child`` (C * F,) int: the tree's nodes, F children each (node n's children at
