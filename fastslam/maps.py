@@ -592,7 +592,7 @@ class DenseMaps:
 
 # ----------------------------------------------------------------------------- the two together
 
-DENSE_MAX = 64  # keys a dense map may hold before AdaptiveMaps moves it to the tree (measured: README)
+DENSE_MAX = 256  # keys a dense map may hold before AdaptiveMaps moves it to the tree (measured: README)
 
 
 class MapsOutgrown(Exception):
@@ -651,24 +651,34 @@ class AdaptiveMaps:
         t._shared_next = d._shared_next
         self._use(t)
 
-    def _write(self, name, *args):
+    # the writes that may outgrow the dense rows (bound as prepare, set, append, assign_shared while dense)
+    def _prepare(self, keys, rows=None):
         try:
-            return getattr(self.backend, name)(*args)
+            return self.backend.prepare(keys, rows)
         except MapsOutgrown as e:
             self._to_tree(e.top)
-            return getattr(self.backend, name)(*args)
-
-    def _prepare(self, keys, rows=None):
-        return self._write("prepare", keys, rows)
+            return self.backend.prepare(keys, rows)
 
     def _set(self, rows, keys, values) -> None:
-        self._write("set", rows, keys, values)
+        try:
+            self.backend.set(rows, keys, values)
+        except MapsOutgrown as e:
+            self._to_tree(e.top)
+            self.backend.set(rows, keys, values)
 
     def _append(self, rows, values) -> np.ndarray:
-        return self._write("append", rows, values)
+        try:
+            return self.backend.append(rows, values)
+        except MapsOutgrown as e:
+            self._to_tree(e.top)
+            return self.backend.append(rows, values)
 
     def _assign_shared(self, keys, values) -> None:
-        self._write("assign_shared", keys, values)
+        try:
+            self.backend.assign_shared(keys, values)
+        except MapsOutgrown as e:
+            self._to_tree(e.top)
+            self.backend.assign_shared(keys, values)
 
     def __getattr__(self, name):  # anything else of the backend's (C, held, vals, root, ...)
         return getattr(self.__dict__["backend"], name)
