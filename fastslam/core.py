@@ -190,7 +190,8 @@ def gauss_loglik(vr, vb, s00, s01, s11):
 
 def ekf_update(x, y, phi, L, zr, zb, R, out):
     """EKF update (Joseph form) of landmark EKFs ``L`` (..., 5) from poses (x, y, phi), broadcast
-    against L[..., 0], by the measurements (zr, zb); the new EKFs are written to ``out`` (..., 5).
+    against L[..., 0], by the measurements (zr, zb); the new EKFs are written to ``out`` (..., 5),
+    which may be ``L`` itself (every entry of L is read before it is first written).
 
     Returns (loglik, vr, vb, s00, s01, s11): log N(innovation; 0, S) with S = H_l P H_l^T + R at the
     particle's pose, and the innovation and S themselves."""
@@ -430,15 +431,27 @@ class ParticleFilterRun:
         Ku known landmarks in order (see :func:`ekf_update`). With known data association every
         particle holds the same landmarks, so ``known`` is read off particle 0."""
         R, maps = self.R, self.maps
+        x, y, phi = pose[:, 0], pose[:, 1], pose[:, 2]
+        if keys.size == 1 and prepared is None and maps.dense:
+            col = maps.column(int(keys[0]))
+            if col is not None:  # dense rows, one landmark: its column of every particle, in place
+                L, held = col
+                known = held[:1].copy()
+                res = (None,) * 6
+                if known[0]:
+                    res = tuple([r[None] for r in ekf_update(x, y, phi, L, z[0, 0], z[0, 1], R, L)])
+                else:
+                    ekf_init(x, y, phi, z[0, 0], z[0, 1], R, L)
+                    maps.hold(int(keys[0]))
+                return known, res
         slot, ent = maps.prepare(keys) if prepared is None else prepared  # (K, M)
         known = ent[:, 0] != 0
-        x, y, phi = pose[:, 0], pose[:, 1], pose[:, 2]
         new = np.empty(ent.shape + (5,))
         res = (None,) * 6
         if known.size == 1:  # one observation (most scans of small maps): (M,) arrays, scalar z
             zr, zb = z[0, 0], z[0, 1]
             if known[0]:
-                res = tuple(r[None] for r in ekf_update(x, y, phi, maps.ekf[ent[0]], zr, zb, R, new[0]))
+                res = tuple([r[None] for r in ekf_update(x, y, phi, maps.ekf[ent[0]], zr, zb, R, new[0])])
             else:
                 ekf_init(x, y, phi, zr, zb, R, new[0])
             maps.store(slot, ent, new)

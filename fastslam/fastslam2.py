@@ -323,15 +323,21 @@ class _FS2Run(ParticleFilterRun):
         runs = distinct_runs(lm_idx)
         # the proposal reads the landmarks as they were before the scan; with no repeated landmark
         # in the scan the same paths serve the updates (prepared now, nothing written in between)
-        prepared = maps.prepare(lm_idx) if lm_idx.size and len(runs) == 1 else None
-        if prepared is not None:
-            ent = prepared[1]  # (K, M)
-        elif lm_idx.size:
-            ent = maps.lookup(lm_idx)
+        # (dense rows: the updates write each landmark's column in place, nothing to prepare)
+        prepared = maps.prepare(lm_idx) if lm_idx.size and len(runs) == 1 and not maps.dense else None
+        col = maps.column(int(lm_idx[0])) if lm_idx.size == 1 and maps.dense else None
+        if col is not None:  # one landmark in dense rows: its column (read before it is updated)
+            lm0 = col[0][None]
+            known = [bool(col[1][0])]
         else:
-            ent = np.empty((0, self.M), dtype=np.int64)
-        lm0 = maps.ekf[ent]
-        known = (ent[:, 0] != 0).tolist()
+            if prepared is not None:
+                ent = prepared[1]  # (K, M)
+            elif lm_idx.size:
+                ent = maps.lookup(lm_idx)
+            else:
+                ent = np.empty((0, self.M), dtype=np.int64)
+            lm0 = maps.ekf[ent]
+            known = (ent[:, 0] != 0).tolist()
         Pv = self.Pv  # symmetric: propagate() keeps it so
         xv = self.pose.copy()
         ratio = cfg.weighting == "ratio" or not cfg.proposal

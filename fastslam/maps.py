@@ -509,6 +509,23 @@ class DenseMaps:
         """Sorted keys held by at least one particle."""
         return np.flatnonzero(self.held.any(axis=0))
 
+    def column(self, key: int):
+        """Every particle's entry under ``key`` as writable views (values (M, width), held (M,)), for
+        updating one landmark of all particles in place; None when ``key`` is beyond the rows. After
+        writing an entry that was not held, :meth:`hold` marks it."""
+        if key >= self.C:
+            return None
+        return self.vals[:, key], self.held[:, key]
+
+    def hold(self, key: int) -> None:
+        """Mark ``key`` (below the capacity) held by every particle, as a shared write of it would."""
+        col = self.held[:, key]
+        self.count += ~col
+        col[:] = True
+        if key >= self._shared_next:
+            np.maximum(self.next_key, key + 1, out=self.next_key)
+            self._shared_next = key + 1
+
     # ------------------------------------------------------------------------------- writing
     def prepare(self, keys, rows=None):
         """(slot, ent) as :meth:`ParticleMaps.prepare` returns them: here ``slot`` is each pair's entry
@@ -632,6 +649,11 @@ class AdaptiveMaps:
             setattr(self, name, getattr(backend, name))
         for name in self._WRITES:
             setattr(self, name, getattr(self, "_" + name) if self.dense else getattr(backend, name))
+        for name in ("column", "hold"):  # dense rows only (callers check ``dense``)
+            if self.dense:
+                setattr(self, name, getattr(backend, name))
+            else:
+                self.__dict__.pop(name, None)
 
     # the backend's state (``ekf`` moves: the dense rows swap buffers at resampling, the tree's pool grows)
     ekf = property(lambda self: self.backend.ekf)
