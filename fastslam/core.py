@@ -8,9 +8,10 @@ Particle state (M particles), all particles at once:
   in the log (known data association);
 * ``logw`` (M,) float: log weights, normalised with logsumexp after every scan.
 
-The map representation. Maps of up to ``DENSE_MAX`` (64) landmarks, such as Bailey's 35-landmark
-webmap and the default course, are dense rows (:class:`fastslam.maps.DenseMaps`): every particle's
-EKFs in one (M, C, 5) array with a presence mask (M, C), written in place, resampled by gathering
+The map representation. Maps of up to ``DENSE_MAX`` (140) landmarks, such as Bailey's 35-landmark
+webmap, the default course (35) and Bailey's densemap (135), are dense rows
+(:class:`fastslam.maps.DenseMaps`): every particle's EKFs in one (M, C, 5) array with a presence
+mask (M, C), written in place, resampled by gathering
 rows. On such maps a scan touches one or two landmarks and the per-scan bookkeeping of a tree costs
 more than copying the rows at a resampling (measured: README, "Performance"). Larger maps use a
 radix tree (:class:`fastslam.maps.ParticleMaps`; ``FANOUT`` = 16 children per node,

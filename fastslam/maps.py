@@ -609,7 +609,7 @@ class DenseMaps:
 
 # ----------------------------------------------------------------------------- the two together
 
-DENSE_MAX = 256  # keys a dense map may hold before AdaptiveMaps moves it to the tree (measured: README)
+DENSE_MAX = 140  # keys a dense map may hold before AdaptiveMaps moves it to the tree (measured: README)
 
 
 class MapsOutgrown(Exception):
