@@ -20,7 +20,10 @@ the final map moments, O(M N) once per run, are left out; process CPU time, sinc
 shared), the best of ``--repeat`` runs; the peak
 traced memory of one more run under :mod:`tracemalloc` (pre-seeding included); the distinct landmark
 EKFs alive at the end of that run and the most seen at any collection of the map pools; and the
-dense representation's M x N x 5 floats for comparison. Printed as a Markdown table.
+dense representation's M x N x 5 floats for comparison. Printed as a Markdown table, with the
+representation each run used (``maps``: the filters keep maps of up to ``fastslam.core.DENSE_MAX``
+landmarks in dense rows, larger ones in the tree; ``--dense-max 0`` forces the tree, a large value
+the dense rows, which is how that threshold was measured: README, "Performance").
 
 If the run object has the dense arrays of the implementation before the map tree (``lm_mean``,
 ``lm_cov``, ``seen``), the script pre-seeds those instead, so the same script measures an older
