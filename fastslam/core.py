@@ -3,15 +3,20 @@
 Particle state (M particles), all particles at once:
 
 * ``pose`` (M, 3) float: (x, y, phi) of each particle;
-* ``maps`` (:class:`fastslam.maps.ParticleMaps`): every particle's landmark EKFs, 5 floats each
+* ``maps`` (:class:`fastslam.maps.AdaptiveMaps`): every particle's landmark EKFs, 5 floats each
   (mean x, y and the symmetric 2x2 covariance packed as xx, xy, yy), keyed by the landmark's index
   in the log (known data association);
 * ``logw`` (M,) float: log weights, normalised with logsumexp after every scan.
 
-The map representation. Each particle's map is a radix tree (``FANOUT`` = 16 children per node,
-``ceil(log16 N)`` levels, 4 for 25,000 landmarks; one level of up to 64 children for maps of up
-to 64 landmarks such as Bailey's 35-landmark webmap) whose leaves
-point into one pool of landmark EKFs; the nodes live in a second pool. Particles descending from
+The map representation. Maps of up to ``DENSE_MAX`` (140) landmarks, such as Bailey's 35-landmark
+webmap, the default course (35) and Bailey's densemap (135), are dense rows
+(:class:`fastslam.maps.DenseMaps`): every particle's EKFs in one (M, C, 5) array with a presence
+mask (M, C), written in place, resampled by gathering
+rows. On such maps a scan touches one or two landmarks and the per-scan bookkeeping of a tree costs
+more than copying the rows at a resampling (measured: README, "Performance"). Larger maps use a
+radix tree (:class:`fastslam.maps.ParticleMaps`; ``FANOUT`` = 16 children per node,
+``ceil(log16 N)`` levels, 4 for 25,000 landmarks) whose leaves point into one pool of landmark
+EKFs; the nodes live in a second pool. Particles descending from
 one ancestor share every node and EKF neither has written since: resampling copies the M root
 references, not maps (O(M), not O(M N)); a write copies only the path from the root to the EKF that
 the particle does not own yet (path copying, Montemerlo et al.'s binary tree with wider nodes), so
@@ -19,10 +24,13 @@ writing one particle's landmark never changes another's. Ownership is a per-part
 nodes and EKFs it created since it was last duplicated by resampling, which lets a particle update
 its own EKFs in place. Unreachable nodes and EKFs are reclaimed by mark-and-sweep when a pool
 fills, so memory follows the number of distinct EKFs alive (about N plus the recently observed
-landmarks' per-lineage copies), not M x N x 5 floats; a particle may hold landmarks another does
-not (``ParticleMaps.append``, ``ParticleMaps.delete``), so nothing assumes one "seen" mask. With
+landmarks' per-lineage copies), not M x N x 5 floats. With "ml" association a particle's keys can
+outgrow the log's landmark count: :class:`fastslam.maps.AdaptiveMaps` moves the dense rows into the
+tree when the first key at or beyond ``DENSE_MAX`` is written. In both representations a particle
+may hold landmarks another does not (``append``, ``delete``), so nothing assumes one "seen" mask;
+both give bit-identical estimates. With
 known association every particle initialises a landmark at the same scan, and the filters read
-whether a landmark is known off particle 0. Per observation the cost is O(M log N) with a small
+whether a landmark is known off particle 0. Per observation the tree's cost is O(M log N) with a small
 log (a handful of gathers per tree level); see ``fastslam/maps.py`` and
 ``benchmarks/bench_map_scaling.py``.
 
@@ -51,13 +59,13 @@ from datasets import Estimate, Log, config_dict, wrap_angle
 from datasets.errors import ConfigError
 from datasets.se2 import integrate_segments
 
-from .maps import ParticleMaps
+from .maps import DENSE_MAX, AdaptiveMaps
 from .resampling import RESAMPLERS, get_resampler
 
 LOG2PI = math.log(2.0 * math.pi)
 ASSOCIATION_MODES = ("known", "ml")
 FANOUT = 16  # children per node of the particle maps' tree (chosen by benchmarks/bench_map_scaling.py)
-SINGLE_LEVEL = 64  # maps of up to this many landmarks use one level (fanout = N rounded up to 2^k)
+# DENSE_MAX (from fastslam.maps): maps of up to this many landmarks are dense rows (README, "Performance")
 
 
 def check_common(cfg) -> None:
@@ -183,7 +191,8 @@ def gauss_loglik(vr, vb, s00, s01, s11):
 
 def ekf_update(x, y, phi, L, zr, zb, R, out):
     """EKF update (Joseph form) of landmark EKFs ``L`` (..., 5) from poses (x, y, phi), broadcast
-    against L[..., 0], by the measurements (zr, zb); the new EKFs are written to ``out`` (..., 5).
+    against L[..., 0], by the measurements (zr, zb); the new EKFs are written to ``out`` (..., 5),
+    which may be ``L`` itself (every entry of L is read before it is first written).
 
     Returns (loglik, vr, vb, s00, s01, s11): log N(innovation; 0, S) with S = H_l P H_l^T + R at the
     particle's pose, and the innovation and S themselves."""
@@ -374,11 +383,9 @@ class ParticleFilterRun:
         self.resampler = get_resampler(cfg.resampler)
         self.pose = np.tile(np.asarray(log.start_pose, dtype=float), (M, 1))
         self.ml = getattr(cfg, "association", "known") == "ml"
-        # one level (the root holds the EKF pointers) for maps of up to SINGLE_LEVEL landmarks; with "ml" a
-        # particle's map can outgrow the log's landmark count, so the multi-level tree
-        single = N <= SINGLE_LEVEL and not self.ml
-        fanout = max(FANOUT, 1 << max(0, N - 1).bit_length()) if single else FANOUT
-        self.maps = ParticleMaps(M, capacity=N, fanout=fanout, width=6 if self.ml else 5)
+        # dense rows for maps of up to DENSE_MAX landmarks, the tree beyond (with "ml" a particle's map
+        # can outgrow the log's landmark count: AdaptiveMaps moves to the tree when it does)
+        self.maps = AdaptiveMaps(M, capacity=N, width=6 if self.ml else 5, fanout=FANOUT, dense_max=DENSE_MAX)
         self.history: list = []  # "ml": ("scan", slice, record) and ("resample", idx) events
         if self.ml:
             from scipy.stats import chi2
@@ -425,12 +432,32 @@ class ParticleFilterRun:
         Ku known landmarks in order (see :func:`ekf_update`). With known data association every
         particle holds the same landmarks, so ``known`` is read off particle 0."""
         R, maps = self.R, self.maps
+        x, y, phi = pose[:, 0], pose[:, 1], pose[:, 2]
+        if keys.size == 1 and prepared is None and maps.dense:
+            col = maps.column(int(keys[0]))
+            if col is not None:  # dense rows, one landmark: its column of every particle, in place
+                L, held = col
+                known = held[:1].copy()
+                res = (None,) * 6
+                if known[0]:
+                    res = tuple([r[None] for r in ekf_update(x, y, phi, L, z[0, 0], z[0, 1], R, L)])
+                else:
+                    ekf_init(x, y, phi, z[0, 0], z[0, 1], R, L)
+                    maps.hold(int(keys[0]))
+                return known, res
         slot, ent = maps.prepare(keys) if prepared is None else prepared  # (K, M)
         known = ent[:, 0] != 0
-        x, y, phi = pose[:, 0], pose[:, 1], pose[:, 2]
         new = np.empty(ent.shape + (5,))
-        zr, zb = z[:, 0:1], z[:, 1:2]
         res = (None,) * 6
+        if known.size == 1:  # one observation (most scans of small maps): (M,) arrays, scalar z
+            zr, zb = z[0, 0], z[0, 1]
+            if known[0]:
+                res = tuple([r[None] for r in ekf_update(x, y, phi, maps.ekf[ent[0]], zr, zb, R, new[0])])
+            else:
+                ekf_init(x, y, phi, zr, zb, R, new[0])
+            maps.store(slot, ent, new)
+            return known, res
+        zr, zb = z[:, 0:1], z[:, 1:2]
         if known.all():
             res = ekf_update(x, y, phi, maps.ekf[ent], zr, zb, R, new)
         elif not known.any():
