@@ -537,7 +537,7 @@ def claim_map(out: Path, cells) -> list[Path]:
                 ax.set_title(f"M = {m}: {title}", fontsize=8)
                 fig.colorbar(im, ax=ax, shrink=0.8)
         fig.suptitle(f"Claim map, course {course}: where FS2 beats FS1 (blue, 'FS2': interval below 0)", fontsize=9)
-        _layout(fig, top=1 - 0.45 / (2.9 * len(ms_all)), bottom=0.5 / (2.9 * len(ms_all)), left=0.07, hspace=0.6,
+        _layout(fig, top=1 - 0.8 / (2.9 * len(ms_all)), bottom=0.5 / (2.9 * len(ms_all)), left=0.07, hspace=0.6,
                 wspace=0.35)
         paths.append(_save(fig, out / f"map_{slug(course)}.png"))
     return paths
