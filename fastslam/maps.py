@@ -59,7 +59,37 @@ import numpy as np
 WIDTH = 5  # floats per landmark EKF: mean (x, y), packed covariance (xx, xy, yy)
 
 
-class ParticleMaps:
+class _Writes:
+    """The writes both representations build from their own ``prepare``/``store``, ``_key_limit``,
+    ``_present`` and ``_remove`` (one home for set, append and delete)."""
+
+    def set(self, rows, keys, values) -> None:
+        """Write EKFs for pairs (rows (n,), keys (n,), distinct pairs), adding absent keys."""
+        slot, ent = self.prepare(keys, rows=rows)
+        self.store(slot, ent, values, rows=rows)
+
+    def append(self, rows, values) -> np.ndarray:
+        """Each particle in ``rows`` (distinct) adds one landmark under its next free key; returns the keys."""
+        rows = np.asarray(rows, dtype=np.int64)
+        keys = self.next_key[rows].copy()
+        self.set(rows, keys, values)
+        return keys
+
+    def delete(self, rows, keys) -> None:
+        """Remove keys from particles (distinct pairs; absent keys are ignored)."""
+        rows = np.asarray(rows, dtype=np.int64)
+        keys = np.asarray(keys, dtype=np.int64)
+        inside = keys < self._key_limit()
+        rows, keys = rows[inside], keys[inside]
+        present = self._present(rows, keys)
+        rows, keys = rows[present], keys[present]
+        if rows.size == 0:
+            return
+        self._remove(rows, keys)
+        np.subtract.at(self.count, rows, 1)
+
+
+class ParticleMaps(_Writes):
     """Per-particle landmark maps with copy-on-write sharing (see the module docstring)."""
 
     def __init__(self, n_particles: int, capacity: int = 1, fanout: int = 16, reserve: int | None = None,
@@ -350,31 +380,15 @@ class ParticleMaps:
         self.ekf_owner[new] = np.broadcast_to(stamp, slot.shape)[fresh]
         self.child[sl] = new
 
-    def set(self, rows, keys, values) -> None:
-        """Write EKFs for pairs (rows (n,), keys (n,), distinct pairs), adding absent keys."""
-        slot, ent = self.prepare(keys, rows=rows)
-        self.store(slot, ent, values, rows=rows)
+    def _key_limit(self) -> int:
+        return self.F ** self.depth
 
-    def append(self, rows, values) -> np.ndarray:
-        """Each particle in ``rows`` (distinct) adds one landmark under its next free key; returns the keys."""
-        rows = np.asarray(rows, dtype=np.int64)
-        keys = self.next_key[rows].copy()
-        self.set(rows, keys, values)
-        return keys
+    def _present(self, rows, keys) -> np.ndarray:
+        return self.lookup(keys, rows) != 0
 
-    def delete(self, rows, keys) -> None:
-        """Remove keys from particles (distinct pairs; absent keys are ignored)."""
-        rows = np.asarray(rows, dtype=np.int64)
-        keys = np.asarray(keys, dtype=np.int64)
-        inside = keys < self.F ** self.depth
-        rows, keys = rows[inside], keys[inside]
-        present = self.lookup(keys, rows) != 0
-        rows, keys = rows[present], keys[present]
-        if rows.size == 0:
-            return
+    def _remove(self, rows, keys) -> None:
         slot, _ = self.prepare(keys, rows=rows)
         self.child[slot] = 0
-        np.subtract.at(self.count, rows, 1)
 
     def assign_shared(self, keys, values) -> None:
         """Give every particle the EKFs ``values`` (K, 5) under ``keys`` (K,), one shared entry each
@@ -430,7 +444,7 @@ class ParticleMaps:
 # ------------------------------------------------------------------------------ dense backend
 
 
-class DenseMaps:
+class DenseMaps(_Writes):
     """Per-particle landmark maps as dense rows: the backend for small maps (same API as
     :class:`ParticleMaps`).
 
@@ -559,27 +573,14 @@ class DenseMaps:
             else:
                 np.add.at(self.count, np.asarray(rows, dtype=np.int64)[absent], 1)
 
-    def set(self, rows, keys, values) -> None:
-        slot, ent = self.prepare(keys, rows=rows)
-        self.store(slot, ent, values, rows=rows)
+    def _key_limit(self) -> int:
+        return self.C
 
-    def append(self, rows, values) -> np.ndarray:
-        rows = np.asarray(rows, dtype=np.int64)
-        keys = self.next_key[rows].copy()
-        self.set(rows, keys, values)
-        return keys
+    def _present(self, rows, keys) -> np.ndarray:
+        return self.held[rows, keys]
 
-    def delete(self, rows, keys) -> None:
-        rows = np.asarray(rows, dtype=np.int64)
-        keys = np.asarray(keys, dtype=np.int64)
-        inside = keys < self.C
-        rows, keys = rows[inside], keys[inside]
-        present = self.held[rows, keys]
-        rows, keys = rows[present], keys[present]
-        if rows.size == 0:
-            return
+    def _remove(self, rows, keys) -> None:
         self.held[rows, keys] = False
-        np.subtract.at(self.count, rows, 1)
 
     def assign_shared(self, keys, values) -> None:
         """Every particle gets particle 0's map plus ``values`` (K, width) under ``keys`` (as the tree's)."""
