@@ -133,6 +133,38 @@ def gauss3_logpdf_chol(d, L):
     return -0.5 * (y0 * y0 + y1 * y1 + y2 * y2) - np.log(l00 * l11 * l22) - 1.5 * LOG2PI
 
 
+def _pose_innovation(xv, Pv, Lj, zj, R):
+    """One observation ``zj`` (2,) of landmark EKFs ``Lj`` (M, >=5) from poses ``xv`` (M, 3) with pose
+    covariances ``Pv`` (M, 3, 3): innovation (vr, vb), the observation Jacobian's entries h = (a, b, c, e),
+    the landmark part of the innovation covariance f = (f00, f01, f11), u0 = P_v h0^T, u1 = P_v h1^T
+    (h0 = (-a, -b, 0), h1 = (-c, -e, -1)) and the full innovation covariance (s00, s01, s11)."""
+    d, bearing, a, b, c, e = predict_observation(xv[:, 0], xv[:, 1], xv[:, 2], Lj[:, 0], Lj[:, 1])
+    vr = zj[0] - d
+    vb = wrap_angle(zj[1] - bearing)
+    f00, f01, f11 = innovation_cov(a, b, c, e, Lj[:, 2], Lj[:, 3], Lj[:, 4], R)[:3]
+    u0 = -(Pv[:, :, 0] * a[:, None] + Pv[:, :, 1] * b[:, None])
+    u1 = -(Pv[:, :, 0] * c[:, None] + Pv[:, :, 1] * e[:, None] + Pv[:, :, 2])
+    s00 = f00 - (a * u0[:, 0] + b * u0[:, 1])
+    s01 = f01 - (a * u1[:, 0] + b * u1[:, 1])
+    s11 = f11 - (c * u1[:, 0] + e * u1[:, 1] + u1[:, 2])
+    return vr, vb, (a, b, c, e), (f00, f01, f11), u0, u1, (s00, s01, s11)
+
+
+def _joseph(Pv, kr, kb, u0, u1, h, f):
+    """The proposal's pose covariance after one observation, Joseph form A P A^T + K S_f K^T with
+    A = I - K H_v, evaluated with outer products (not yet symmetrised):
+    A P = P - K (H_v P) = P - kr u0^T - kb u1^T; (A P) A^T = A P - (A P H_v^T) K^T;
+    K S_f K^T = (K S_f)[:, 0] kr^T + (K S_f)[:, 1] kb^T."""
+    a, b, c, e = h
+    f00, f01, f11 = f
+    AP = Pv - kr[:, :, None] * u0[:, None, :] - kb[:, :, None] * u1[:, None, :]
+    v0 = -(AP[:, :, 0] * a[:, None] + AP[:, :, 1] * b[:, None])  # (A P) h0^T
+    v1 = -(AP[:, :, 0] * c[:, None] + AP[:, :, 1] * e[:, None] + AP[:, :, 2])  # (A P) h1^T
+    ksf0 = kr * f00[:, None] + kb * f01[:, None]  # (K S_f)[:, :, 0]
+    ksf1 = kr * f01[:, None] + kb * f11[:, None]
+    return AP + (ksf0 - v0)[:, :, None] * kr[:, None, :] + (ksf1 - v1)[:, :, None] * kb[:, None, :]
+
+
 def _heading_shear(F) -> bool:
     """True when F (..., 3, 3) has the form I + f e_phi^T (only the heading column off the identity),
     as for planar models whose position increment depends on the heading alone (bicycle, unicycle)."""
@@ -258,6 +290,20 @@ class _FS2Run(ParticleFilterRun):
         self.Pv = self.Pv[idx]
 
     # ---------------------------------------------------------------------------------- scan
+    def _sample_pose(self, xv, Pv):
+        """Draw every particle's pose from its proposal N(xv, Pv) (one row of the normal stream) and keep it;
+        returns (poses, the Cholesky factor's entries, the standard normals drawn)."""
+        L = chol3(Pv)
+        l00, l10, l11, l20, l21, l22 = L
+        eps = self.normals.take(1)[0]  # (M, 3)
+        e0, e1, e2 = eps[:, 0], eps[:, 1], eps[:, 2]
+        xs = np.empty_like(xv)
+        xs[:, 0] = xv[:, 0] + l00 * e0
+        xs[:, 1] = xv[:, 1] + l10 * e0 + l11 * e1
+        xs[:, 2] = wrap_angle(xv[:, 2] + l20 * e0 + l21 * e1 + l22 * e2)
+        self.pose = xs
+        return xs, L, eps
+
     def scan_ml(self, k, sl, z):
         """Unknown association (fastslam.association): each particle associates the scan at its
         predicted pose with S = H_v P_v H_v^T + H_l P_l H_l^T + R; the proposal is then refined, in
@@ -280,16 +326,7 @@ class _FS2Run(ParticleFilterRun):
             Lj[~mask, 0] = xv[~mask, 0] + 1e3  # particles without a pair: a harmless placeholder, masked
             Lj[~mask, 1] = xv[~mask, 1]
             Lj[~mask, 2:5] = (1.0, 0.0, 1.0)
-            x, y, phi = xv[:, 0], xv[:, 1], xv[:, 2]
-            d, bearing, a, b, c, e = predict_observation(x, y, phi, Lj[:, 0], Lj[:, 1])
-            vr = z[j, 0] - d
-            vb = wrap_angle(z[j, 1] - bearing)
-            f00, f01, f11 = innovation_cov(a, b, c, e, Lj[:, 2], Lj[:, 3], Lj[:, 4], R)[:3]
-            u0 = -(Pv[:, :, 0] * a[:, None] + Pv[:, :, 1] * b[:, None])
-            u1 = -(Pv[:, :, 0] * c[:, None] + Pv[:, :, 1] * e[:, None] + Pv[:, :, 2])
-            s00 = f00 - (a * u0[:, 0] + b * u0[:, 1])
-            s01 = f01 - (a * u1[:, 0] + b * u1[:, 1])
-            s11 = f11 - (c * u1[:, 0] + e * u1[:, 1] + u1[:, 2])
+            vr, vb, h, f, u0, u1, (s00, s01, s11) = _pose_innovation(xv, Pv, Lj, z[j], R)
             ll, i00, i01, i11 = gauss_loglik(vr, vb, s00, s01, s11)
             self.logw += np.where(mask, ll, self.lp0)
             m = mask[:, None]
@@ -297,22 +334,9 @@ class _FS2Run(ParticleFilterRun):
             kb = np.where(m, u0 * i01[:, None] + u1 * i11[:, None], 0.0)
             xv += kr * vr[:, None] + kb * vb[:, None]
             xv[:, 2] = wrap_angle(xv[:, 2])
-            AP = Pv - kr[:, :, None] * u0[:, None, :] - kb[:, :, None] * u1[:, None, :]
-            v0 = -(AP[:, :, 0] * a[:, None] + AP[:, :, 1] * b[:, None])
-            v1 = -(AP[:, :, 0] * c[:, None] + AP[:, :, 1] * e[:, None] + AP[:, :, 2])
-            ksf0 = kr * f00[:, None] + kb * f01[:, None]
-            ksf1 = kr * f01[:, None] + kb * f11[:, None]
-            Pn = AP + (ksf0 - v0)[:, :, None] * kr[:, None, :] + (ksf1 - v1)[:, :, None] * kb[:, None, :]
+            Pn = _joseph(Pv, kr, kb, u0, u1, h, f)
             Pv = np.where(mask[:, None, None], 0.5 * (Pn + Pn.swapaxes(1, 2)), Pv)
-        L = chol3(Pv)
-        l00, l10, l11, l20, l21, l22 = L
-        eps = self.normals.take(1)[0]
-        e0, e1, e2 = eps[:, 0], eps[:, 1], eps[:, 2]
-        xs = np.empty_like(xv)
-        xs[:, 0] = xv[:, 0] + l00 * e0
-        xs[:, 1] = xv[:, 1] + l10 * e0 + l11 * e1
-        xs[:, 2] = wrap_angle(xv[:, 2] + l20 * e0 + l21 * e1 + l22 * e2)
-        self.pose = xs
+        xs = self._sample_pose(xv, Pv)[0]
         _, record = apply_association(self, xs, A, z, R)
         self.history.append(("scan", sl, record))
         self.Pv = np.zeros_like(Pv)
@@ -347,18 +371,7 @@ class _FS2Run(ParticleFilterRun):
         for col, (zj, kn) in enumerate(zip(z, known, strict=True)):
             if not kn:
                 continue
-            x, y, phi = xv[:, 0], xv[:, 1], xv[:, 2]
-            Lj = lm0[col]
-            d, bearing, a, b, c, e = predict_observation(x, y, phi, Lj[:, 0], Lj[:, 1])
-            vr = zj[0] - d
-            vb = wrap_angle(zj[1] - bearing)
-            f00, f01, f11 = innovation_cov(a, b, c, e, Lj[:, 2], Lj[:, 3], Lj[:, 4], R)[:3]
-            # u0 = P_v h0^T, u1 = P_v h1^T with h0 = (-a, -b, 0), h1 = (-c, -e, -1)
-            u0 = -(Pv[:, :, 0] * a[:, None] + Pv[:, :, 1] * b[:, None])
-            u1 = -(Pv[:, :, 0] * c[:, None] + Pv[:, :, 1] * e[:, None] + Pv[:, :, 2])
-            s00 = f00 - (a * u0[:, 0] + b * u0[:, 1])
-            s01 = f01 - (a * u1[:, 0] + b * u1[:, 1])
-            s11 = f11 - (c * u1[:, 0] + e * u1[:, 1] + u1[:, 2])
+            vr, vb, h, f, u0, u1, (s00, s01, s11) = _pose_innovation(xv, Pv, lm0[col], zj, R)
             self.record_nis(k, vr, vb, s00, s01, s11)
             ll, i00, i01, i11 = gauss_loglik(vr, vb, s00, s01, s11)
             if not ratio:
@@ -369,26 +382,10 @@ class _FS2Run(ParticleFilterRun):
             kb = u0 * i01[:, None] + u1 * i11[:, None]  # K[:, :, 1]
             xv += kr * vr[:, None] + kb * vb[:, None]
             xv[:, 2] = wrap_angle(xv[:, 2])
-            # Joseph form A P A^T + K S_f K^T, A = I - K H_v, evaluated with outer products:
-            # A P = P - K (H_v P) = P - kr u0^T - kb u1^T; (A P) A^T = A P - (A P H_v^T) K^T;
-            # K S_f K^T = (K S_f)[:, 0] kr^T + (K S_f)[:, 1] kb^T.
-            AP = Pv - kr[:, :, None] * u0[:, None, :] - kb[:, :, None] * u1[:, None, :]
-            v0 = -(AP[:, :, 0] * a[:, None] + AP[:, :, 1] * b[:, None])  # (A P) h0^T
-            v1 = -(AP[:, :, 0] * c[:, None] + AP[:, :, 1] * e[:, None] + AP[:, :, 2])  # (A P) h1^T
-            ksf0 = kr * f00[:, None] + kb * f01[:, None]  # (K S_f)[:, :, 0]
-            ksf1 = kr * f01[:, None] + kb * f11[:, None]
-            Pv = AP + (ksf0 - v0)[:, :, None] * kr[:, None, :] + (ksf1 - v1)[:, :, None] * kb[:, None, :]
+            Pv = _joseph(Pv, kr, kb, u0, u1, h, f)
             Pv = 0.5 * (Pv + Pv.swapaxes(1, 2))
-        # sample the pose from the proposal
-        L = chol3(Pv)
-        l00, l10, l11, l20, l21, l22 = L
-        eps = self.normals.take(1)[0]  # (M, 3)
+        xs, (l00, _, l11, _, _, l22), eps = self._sample_pose(xv, Pv)  # the pose from the proposal
         e0, e1, e2 = eps[:, 0], eps[:, 1], eps[:, 2]
-        xs = np.empty_like(xv)
-        xs[:, 0] = xv[:, 0] + l00 * e0
-        xs[:, 1] = xv[:, 1] + l10 * e0 + l11 * e1
-        xs[:, 2] = wrap_angle(xv[:, 2] + l20 * e0 + l21 * e1 + l22 * e2)
-        self.pose = xs
         like = np.zeros(self.M) if ratio else None
         for a, b in runs:
             if a == b:
