@@ -64,6 +64,27 @@ class MotionModel(Protocol):
     def header(self) -> dict: ...
 
 
+def _advance(pose, u, dist, course, heading):
+    """The pose after moving ``dist`` along the world angle ``course`` and turning to ``heading``."""
+    out = np.empty(np.broadcast_shapes(pose.shape, u.shape[:-1] + (3,)))
+    out[..., 0] = pose[..., 0] + dist * np.cos(course)
+    out[..., 1] = pose[..., 1] + dist * np.sin(course)
+    out[..., 2] = wrap_angle(heading)
+    return out
+
+
+def _pose_jacobian(pose, u, dist, c, s):
+    """(batch shape, d step / d pose) of a model that moves ``dist`` along a course whose cos/sin are c, s."""
+    shape = np.broadcast_shapes(pose.shape[:-1], u.shape[:-1])
+    F = np.zeros(shape + (3, 3))
+    F[..., 0, 0] = 1.0
+    F[..., 1, 1] = 1.0
+    F[..., 2, 2] = 1.0
+    F[..., 0, 2] = -dist * s
+    F[..., 1, 2] = dist * c
+    return shape, F
+
+
 @dataclass(frozen=True)
 class BicycleModel:
     """Bailey's car-like vehicle: speed V along the front wheel, steering angle G, wheelbase B."""
@@ -78,12 +99,7 @@ class BicycleModel:
         u = np.asarray(u, dtype=float)
         v, g = u[..., 0], u[..., 1]
         phi = pose[..., 2]
-        a = phi + g
-        out = np.empty(np.broadcast_shapes(pose.shape, u.shape[:-1] + (3,)))
-        out[..., 0] = pose[..., 0] + v * self.dt * np.cos(a)
-        out[..., 1] = pose[..., 1] + v * self.dt * np.sin(a)
-        out[..., 2] = wrap_angle(phi + v * self.dt * np.sin(g) / self.wheelbase)
-        return out
+        return _advance(pose, u, v * self.dt, phi + g, phi + v * self.dt * np.sin(g) / self.wheelbase)
 
     def jacobians(self, pose, u):
         """Return (F, G_u): d step / d pose (..., 3, 3) and d step / d control (..., 3, 2)."""
@@ -93,13 +109,7 @@ class BicycleModel:
         a = pose[..., 2] + g
         dt, b = self.dt, self.wheelbase
         c, s = np.cos(a), np.sin(a)
-        shape = np.broadcast_shapes(pose.shape[:-1], u.shape[:-1])
-        F = np.zeros(shape + (3, 3))
-        F[..., 0, 0] = 1.0
-        F[..., 1, 1] = 1.0
-        F[..., 2, 2] = 1.0
-        F[..., 0, 2] = -v * dt * s
-        F[..., 1, 2] = v * dt * c
+        shape, F = _pose_jacobian(pose, u, v * dt, c, s)
         Gu = np.empty(shape + (3, 2))
         Gu[..., 0, 0] = dt * c
         Gu[..., 0, 1] = -v * dt * s
@@ -125,12 +135,7 @@ class UnicycleModel:
         pose = np.asarray(pose, dtype=float)
         u = np.asarray(u, dtype=float)
         v, w = u[..., 0], u[..., 1]
-        a = pose[..., 2] + 0.5 * w * self.dt
-        out = np.empty(np.broadcast_shapes(pose.shape, u.shape[:-1] + (3,)))
-        out[..., 0] = pose[..., 0] + v * self.dt * np.cos(a)
-        out[..., 1] = pose[..., 1] + v * self.dt * np.sin(a)
-        out[..., 2] = wrap_angle(pose[..., 2] + w * self.dt)
-        return out
+        return _advance(pose, u, v * self.dt, pose[..., 2] + 0.5 * w * self.dt, pose[..., 2] + w * self.dt)
 
     def jacobians(self, pose, u):
         """Return (F, G_u): d step / d pose (..., 3, 3) and d step / d control (..., 3, 2)."""
@@ -140,13 +145,7 @@ class UnicycleModel:
         dt = self.dt
         a = pose[..., 2] + 0.5 * w * dt
         c, s = np.cos(a), np.sin(a)
-        shape = np.broadcast_shapes(pose.shape[:-1], u.shape[:-1])
-        F = np.zeros(shape + (3, 3))
-        F[..., 0, 0] = 1.0
-        F[..., 1, 1] = 1.0
-        F[..., 2, 2] = 1.0
-        F[..., 0, 2] = -v * dt * s
-        F[..., 1, 2] = v * dt * c
+        shape, F = _pose_jacobian(pose, u, v * dt, c, s)
         Gu = np.zeros(shape + (3, 2))
         Gu[..., 0, 0] = dt * c
         Gu[..., 0, 1] = -0.5 * v * dt * dt * s
