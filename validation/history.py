@@ -124,8 +124,8 @@ def summarize(sweep_dir) -> tuple[dict, list[dict]]:
     import numpy as np
 
     from validation.judge.gate import distributions
-    from validation.results import load_sweep_dir
-    from validation.sweep.calibration import calibration_seconds, read_calibration
+    from validation.rundir.calibration import calibration_seconds, read_calibration
+    from validation.rundir.results import load_sweep_dir
 
     data = load_sweep_dir(sweep_dir)
     runs, m = data.runs, data.manifest

@@ -885,7 +885,7 @@ def _sweep_dir_cases():
             doc = json.loads(p.read_text())
             fn(doc)
             try:
-                from validation.sweep.store import result_digest
+                from validation.rundir.store import result_digest
             except ImportError:  # the code before issue 14 had no digests
                 pass
             else:

@@ -13,7 +13,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from validation.cli import main
-from validation.sweep.store import Store, check_result_file, result_digest
+from validation.rundir.store import Store, check_result_file, result_digest
 
 
 def _cli(capsys, *argv):

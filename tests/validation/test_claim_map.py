@@ -13,7 +13,7 @@ from bench_synthetic import synthetic_tables
 from datasets.errors import ConfigError
 from validation.judge.claim_map import A_BETTER, B_BETTER, MAP_KEYS, NO_DIFFERENCE, cells
 from validation.present.report import build_report
-from validation.results import prepare_runs
+from validation.rundir.results import prepare_runs
 
 
 def _two_courses(rng, regimes=("nominal", "precise_sensor")):

@@ -16,7 +16,7 @@ from bench_synthetic import synthetic_tables
 from validation.cli import main
 from validation.history import add, load, reference_from_history
 from validation.judge.gate import REGRESSED, run_gate
-from validation.sweep.calibration import CALIBRATION_SCHEMA
+from validation.rundir.calibration import CALIBRATION_SCHEMA
 
 ROOT = Path(__file__).resolve().parents[2]
 REGIMES = ("nominal",)

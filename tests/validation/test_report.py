@@ -246,7 +246,7 @@ def test_a_run_made_again_for_the_report_equals_the_kept_one(tmp_path):
     configuration and random stream: the same estimate, bit for bit (FastSLAM, so the stream matters)."""
     from datasets import load_estimate
     from validation.present.report import trial_items
-    from validation.results import load_sweep_dir
+    from validation.rundir.results import load_sweep_dir
     from validation.sweep import load_sweep, run_sweep
 
     toml = tmp_path / "t.toml"

@@ -10,8 +10,8 @@ import pandas as pd
 from validation import schema
 from validation.judge import claims as C
 from validation.judge.metrics import compute_metrics
+from validation.rundir.store import runs_frame
 from validation.runner import run_estimator
-from validation.sweep.store import runs_frame
 
 
 def test_compute_metrics_returns_the_schema_in_order(log_small):

@@ -18,10 +18,10 @@ import pytest
 from datasets import load_estimate, load_log
 from datasets.errors import ConfigError
 from validation.judge.metrics import compute_metrics
+from validation.rundir.store import Store
 from validation.runner import run_estimator
 from validation.schema import BITWISE_COLUMNS as METRIC_COLUMNS
 from validation.sweep import estimator_seed, load_sweep, log_seed, plan, rng_from, run_sweep
-from validation.sweep.store import Store
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -297,7 +297,7 @@ def test_sweep_exit_status_zero_without_failures(tmp_path, tools, capsys):
 
 
 def test_calibration_is_timed_on_every_worker(tmp_path, tools, monkeypatch):
-    from validation.sweep.calibration import calibration_seconds, read_calibration
+    from validation.rundir.calibration import calibration_seconds, read_calibration
 
     monkeypatch.setenv("FASTSLAM_BENCH_CALIBRATION_REPEAT", "1")
     path = make_sweep(tmp_path, tools, seeds=1)

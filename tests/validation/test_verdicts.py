@@ -18,7 +18,7 @@ from validation.judge.stats import (
     median_log_ratio,
     threshold_grid,
 )
-from validation.results import excess_error, prepare_runs, relative_diverged, trial_table, with_max_error
+from validation.rundir.results import excess_error, prepare_runs, relative_diverged, trial_table, with_max_error
 
 
 def test_median_log_ratio_by_hand():

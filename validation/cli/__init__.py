@@ -49,7 +49,7 @@ class _Version(argparse.Action):
 
     def __call__(self, parser, namespace, values, option_string=None):
         from datasets.version import package_version
-        from validation.sweep.store import code_version
+        from validation.rundir.store import code_version
 
         code = code_version()
         print(f"fastslam-bench {package_version()}" + (f" (code {code})" if code != "unknown" else ""))

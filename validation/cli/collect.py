@@ -25,7 +25,7 @@ def run(args) -> int:
 
     from datasets.files import write_text_atomic
 
-    from ..sweep.store import Store
+    from ..rundir.store import Store
 
     store = Store(args.directory)
     manifest = store.read_manifest()

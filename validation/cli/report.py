@@ -25,7 +25,7 @@ def run(args) -> int:
     from datasets.files import check_output, check_output_dir, is_suite_file
 
     from ..present.report import DEFAULT_SEED, build_report
-    from ..results import load_sweep_dir
+    from ..rundir.results import load_sweep_dir
 
     out = args.output or str(Path(args.sweep_dir) / "report")
     d = check_output_dir(out)

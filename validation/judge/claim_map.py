@@ -26,7 +26,7 @@ import numpy as np
 import pandas as pd
 
 from validation.encoding import json_number
-from validation.results import DEFAULT_WEIGHTING, paired, pick_label
+from validation.rundir.results import DEFAULT_WEIGHTING, paired, pick_label
 
 from .stats import DEFAULT_BOOT, DEFAULT_LEVEL, DEFAULT_SEED, median_log_ratio
 

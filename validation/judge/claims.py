@@ -73,7 +73,7 @@ import pandas as pd
 
 from validation.encoding import json_number
 from validation.judge.metrics import DEFAULT_DIVERGENCE_THRESHOLD
-from validation.results import (
+from validation.rundir.results import (
     CAP,
     DEFAULT_RELATIVE_DIVERGENCE,
     DEFAULT_WEIGHTING,

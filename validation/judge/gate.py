@@ -24,7 +24,7 @@ A change is a **regression** (gate fails, exit 1) only when the intervals make i
 - NEES share in band: ``new.hi < ref.lo * (1 - rel_tol) - abs_tol``; share above the band:
   ``new.lo > ref.hi * (1 + rel_tol) + abs_tol``.
 
-- wall time (when both sides have a calibration, :mod:`validation.sweep.calibration`): per entry the
+- wall time (when both sides have a calibration, :mod:`validation.rundir.calibration`): per entry the
   estimator wall time of each run divided by the sweep's calibration time (the median time of a fixed
   workload on the sweep's workers), median and bootstrap interval as above; a regression when
   ``new.lo > ref.hi * (1 + wall_rel_tol)`` (default 0.5: a 2x slower estimator fails, timing noise does
@@ -60,7 +60,7 @@ import numpy as np
 from datasets.errors import ConfigError
 from datasets.files import write_text_atomic
 from validation.encoding import fmt, from_json_number, json_number
-from validation.results import CAP, load_sweep_dir, prepare_runs
+from validation.rundir.results import CAP, load_sweep_dir, prepare_runs
 from validation.schema import METRICS as SCHEMA
 
 from .stats import DEFAULT_SEED, binomial, bootstrap, fisher_greater
@@ -127,7 +127,7 @@ def distributions(runs, settings: dict | None = None, calibration_s: float | Non
 
 
 def _calibration(data) -> float | None:
-    from validation.sweep.calibration import calibration_seconds
+    from validation.rundir.calibration import calibration_seconds
 
     c = calibration_seconds(data.root)
     return c if np.isfinite(c) else None

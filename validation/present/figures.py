@@ -17,7 +17,7 @@ from matplotlib.ticker import NullFormatter
 
 from validation.judge.consistency import consistency, epoch_shares
 from validation.judge.stats import binomial, bootstrap, exceedance
-from validation.results import (
+from validation.rundir.results import (
     ACCURACY,
     CAP,
     DEFAULT_WEIGHTING,
@@ -431,7 +431,7 @@ def threshold_curves(out: Path, runs, threshold: float, k: float) -> list[Path]:
     estimator's maximum position error (top), and, where the smoother ran, of the maximum error
     relative to the smoother's on the same log (bottom; the relative divergence's k). The configured
     threshold / k is the dashed line; the shaded span [0.5x, 2x] is where a verdict must hold.
-    ``runs`` needs the ``max_error`` column of ``validation.results.with_max_error``."""
+    ``runs`` needs the ``max_error`` column of ``validation.rundir.results.with_max_error``."""
     if "max_error" not in runs or not np.isfinite(runs["max_error"]).any():
         return []
     paths = []

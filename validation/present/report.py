@@ -44,7 +44,7 @@ from validation.judge.claims import (
 )
 from validation.judge.consistency import consistency, epoch_shares
 from validation.judge.stats import DEFAULT_SEED, binomial, bootstrap
-from validation.results import (
+from validation.rundir.results import (
     ACCURACY,
     CAP,
     SweepData,
@@ -413,7 +413,7 @@ def _failed_banner(info: dict) -> str | None:
 
 def _provenance(data: SweepData) -> dict:
     """Host (where the calibration ran), library versions and the gate's result, when the sweep has them."""
-    from validation.sweep.calibration import calibration_seconds, read_calibration
+    from validation.rundir.calibration import calibration_seconds, read_calibration
 
     out = {}
     cal = read_calibration(data.root)

@@ -53,13 +53,13 @@ relative to the GTSAM smoother's estimate on it (validation.judge.metrics.refere
 smoother's own row is then zero error by construction).
 
 A task = one estimator config on one trial. The sweep first makes the missing logs, then runs the
-missing estimator tasks; each writes its result file atomically (see validation/store.py). Re-running
-on the same directory resumes; a directory holding a different sweep (config hash) is refused.
+missing estimator tasks; each writes its result file atomically (:mod:`validation.rundir.store`).
+Re-running on the same directory resumes; a directory holding a different sweep (config hash) is refused.
 
 The package, in the order the data flows: :mod:`.config` (the file's schema and parsing),
 :mod:`.plan` (trials, seeds, labels), :mod:`.tasks` (what a worker runs: frozen job dataclasses),
-:mod:`.executors` (where they run), :mod:`.store` (the directory and its tables), :mod:`.progress`
-and :mod:`.run` (orchestration).
+:mod:`.executors` (where they run), :mod:`.calibration` (the workload timed on every worker),
+:mod:`.progress` and :mod:`.run` (orchestration); the directory they write is :mod:`validation.rundir`.
 """
 
 from .config import EstimatorSpec, RegimeSpec, SweepConfig, load_sweep, parse_sweep

@@ -4,37 +4,27 @@ Wall times measured on different machines (or under different loads) are not com
 the time of one fixed workload on the same workers is. Each sweep run that has tasks to do first submits
 one calibration job per worker (``workers`` jobs to the executor: a process pool gives each idle process
 one, dask spreads them over its workers; the pid and host of each job are recorded so a reader can see
-where they ran) and records the results in ``DIR/calibration.json``::
+where they ran) and appends the results to ``DIR/calibration.json`` (the file and its reader:
+:mod:`validation.rundir.calibration`).
 
-    {"schema": "fastslam-bench.calibration", "version": 1, "workload": {...},
-     "runs": [{"started": ISO time, "executor": "...", "workers": N,
-               "jobs": [{"time_s": t, "host": h, "pid": p}, ...]}, ...]}
-
-A resumed sweep appends a run. :func:`calibration_seconds` is the median over every job of every run:
-the unit of the gate's normalised wall time (``wall_time_s / calibration_seconds``).
-
-The workload (default size ``DEFAULT_REPEAT``, one to two seconds on one core of the reference
-2-core machine): batched small linear algebra (4000 3 x 3 solves and eigenvalue problems), a vectorised
-elementwise pass over 2e5 numbers, a small interpreted loop (the estimators' Python overhead), and a
-GTSAM Levenberg-Marquardt solve of a 150-pose planar pose graph with loop closures: the same kinds of
-work the estimators do. Its inputs are fixed (seeded), so only the machine changes its time.
+The workload (default size ``DEFAULT_REPEAT``; its time on the reference machine is in
+docs/measurements.md): batched small linear algebra (4000 3 x 3 solves and eigenvalue problems), a
+vectorised elementwise pass over 2e5 numbers, a small interpreted loop (the estimators' Python
+overhead), and a GTSAM Levenberg-Marquardt solve of a 150-pose planar pose graph with loop closures:
+the same kinds of work the estimators do. Its inputs are fixed (seeded), so only the machine changes
+its time.
 """
 
 from __future__ import annotations
 
-import json
 import math
 import os
 import socket
-import statistics
 import time
 from dataclasses import dataclass
-from pathlib import Path
 
-CALIBRATION_SCHEMA = "fastslam-bench.calibration"
-CALIBRATION_VERSION = 1
-CALIBRATION_FILE = "calibration.json"
-DEFAULT_REPEAT = 4
+from validation.rundir.calibration import DEFAULT_REPEAT
+
 #: FASTSLAM_BENCH_CALIBRATION_REPEAT overrides the size (0 switches the calibration off), e.g. in tests
 ENV_REPEAT = "FASTSLAM_BENCH_CALIBRATION_REPEAT"
 
@@ -123,32 +113,3 @@ def calibrate(executor, repeat: int | None = None) -> dict | None:
             failed += 1
     return {"started": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), "executor": executor.describe(),
             "workers": executor.workers, "repeat": repeat, "jobs": jobs, "failed": failed}
-
-
-def read_calibration(root) -> dict | None:
-    path = Path(root) / CALIBRATION_FILE
-    if not path.exists():
-        return None
-    try:
-        doc = json.loads(path.read_text())
-    except (OSError, ValueError):
-        return None
-    return doc if isinstance(doc, dict) and doc.get("schema") == CALIBRATION_SCHEMA else None
-
-
-def append_calibration(root, run: dict) -> None:
-    from datasets.files import write_text_atomic
-
-    doc = read_calibration(root) or {"schema": CALIBRATION_SCHEMA, "version": CALIBRATION_VERSION, "runs": []}
-    doc["runs"].append(run)
-    write_text_atomic(Path(root) / CALIBRATION_FILE, json.dumps(doc, indent=1) + "\n")
-
-
-def calibration_seconds(root_or_doc, repeat: int = DEFAULT_REPEAT) -> float:
-    """Median workload time over every recorded job, scaled to ``repeat`` repetitions (NaN if none)."""
-    doc = root_or_doc if isinstance(root_or_doc, dict) or root_or_doc is None else read_calibration(root_or_doc)
-    if not doc:
-        return float("nan")
-    times = [j["time_s"] * repeat / max(int(r.get("repeat", repeat)), 1) for r in doc.get("runs", [])
-             for j in r.get("jobs", []) if isinstance(j.get("time_s"), int | float) and j["time_s"] > 0]
-    return float(statistics.median(times)) if times else float("nan")

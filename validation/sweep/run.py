@@ -16,13 +16,14 @@ from datasets.errors import ConfigError
 from datasets.files import write_text_atomic
 from datasets.logfile import canonical_json
 from datasets.version import package_version
+from validation.rundir.calibration import append_calibration
+from validation.rundir.store import Store, code_version, library_versions
 from validation.schema import failed_row
 
-from .calibration import append_calibration, calibrate
+from .calibration import calibrate
 from .config import SweepConfig
 from .plan import Task, estimator_seed, log_seed, plan
 from .progress import Progress
-from .store import Store, code_version, library_versions
 from .tasks import EstimatorJob, LogJob, estimator_task, make_log_task
 
 
@@ -313,7 +314,7 @@ def judge_state(root, claims=None, level: float = 0.95, seed: int | None = None)
     from validation.judge import claim_map
     from validation.judge.claims import FAILS, HOLDS, NOT_TESTED, evaluate
     from validation.judge.stats import DEFAULT_SEED
-    from validation.results import load_sweep_dir, prepare_runs
+    from validation.rundir.results import load_sweep_dir, prepare_runs
 
     data = load_sweep_dir(root)
     seed = DEFAULT_SEED if seed is None else seed

@@ -20,11 +20,11 @@ from pathlib import Path
 from datasets import load_course, load_estimate, load_log, save_estimate, save_log
 from datasets.files import write_text_atomic
 from validation.judge.metrics import compute_metrics, reference_view
+from validation.rundir.store import Store
 from validation.schema import failed_row
 
 from .config import RegimeSpec
 from .plan import rng_from
-from .store import Store
 
 
 @dataclass(frozen=True)

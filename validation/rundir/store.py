@@ -1,6 +1,7 @@
 """The sweep store: one directory per sweep, every finished task in its own atomically written file.
 
-Layout (the contract with the report and the gate; the table columns are :mod:`validation.schema`)::
+Layout (the contract between the sweep that writes it and the judge and the report that read it; the
+table columns are :mod:`validation.schema`)::
 
     DIR/sweep.toml              the sweep file as given (for the record)
     DIR/config.json             the resolved sweep configuration
@@ -19,7 +20,7 @@ sweep hash match; anything else is treated as missing (the task is run again and
 Result files are JSON as written by Python's ``json`` module, with ``NaN``/``Infinity`` tokens for
 non-finite floats (they round-trip exactly, as do all floats).
 
-Trust (issue 14): every result file carries ``digest``, the SHA-256 of its canonical JSON (sorted keys,
+Trust: every result file carries ``digest``, the SHA-256 of its canonical JSON (sorted keys,
 no spaces) without the digest; the row holds ``log_sha256``, the digest of the log it was computed
 from. A file whose digest does not match (edited values), or that does not parse, or whose row or
 series are malformed (wrong types, bad base64, shapes) is *unreadable*: :meth:`Store.scan` names it,
@@ -62,7 +63,7 @@ STORE_VERSION = 1
 @lru_cache(maxsize=1)
 def code_version() -> str:
     """``git describe --always --dirty`` of the source tree this package runs from, else "unknown"."""
-    root = Path(__file__).resolve().parents[2]  # validation/sweep/store.py -> the source tree
+    root = Path(__file__).resolve().parents[2]  # validation/rundir/store.py -> the source tree
     if not (root / ".git").exists():
         return "unknown"
     try:

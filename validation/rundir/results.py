@@ -1,4 +1,4 @@
-"""The results layer: a sweep directory's tables and settings, and the selection of runs from them.
+"""A sweep directory's tables and settings, and the selection of runs from them.
 
 Every consumer of a finished sweep (the claims, the gate, the report, its figures) reads through here:
 :func:`load_sweep_dir` (the tables, built from the result files if they are missing),
@@ -22,6 +22,8 @@ from datasets.errors import ConfigError
 from validation.judge.metrics import DEFAULT_DIVERGENCE_THRESHOLD, DEFAULT_RELATIVE_DIVERGENCE
 from validation.judge.stats import as_finite_or_inf
 from validation.schema import ERROR_METRICS
+
+from .store import Store
 
 #: the accuracy metric of the claims and the report: raw ATE (the start pose is known)
 ACCURACY = "ate_raw"
@@ -81,8 +83,6 @@ def load_sweep_dir(root) -> SweepData:
         raise ConfigError("not a directory", path=root)
     runs_p, series_p = root / "runs.parquet", root / "series.parquet"
     if not runs_p.exists() and (root / "results").is_dir():
-        from validation.sweep.store import Store
-
         Store(root).collect()
     if not runs_p.exists():
         raise ConfigError("no runs.parquet (and no results/ to build it from): not a sweep directory", path=root)
