@@ -12,12 +12,16 @@ from .registry import estimator_config, make_estimator
 
 
 def run_estimator(name: str, params: dict | None, log: Log, rng: np.random.Generator, seed=None) -> Estimate:
-    """Instantiate ``name`` with ``params``, run it on ``log`` and return its validated estimate.
+    """Instantiate ``name`` with ``params`` and :func:`run_configured` it."""
+    return run_configured(name, make_estimator(name, params), log, rng, seed)
+
+
+def run_configured(name: str, est, log: Log, rng: np.random.Generator, seed=None) -> Estimate:
+    """Run the configured estimator ``est`` (registered as ``name``) on ``log``; its validated estimate.
 
     The estimate's ``seed`` is set to ``seed`` (how ``rng`` was made), its ``wall_time_s`` to the
     measured wall time if the estimator did not measure its own.
     """
-    est = make_estimator(name, params)
     t0 = time.perf_counter()
     out = est.run(log, rng)
     wall = time.perf_counter() - t0

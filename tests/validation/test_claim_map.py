@@ -80,8 +80,9 @@ def test_report_writes_map_json_and_heat_maps(tmp_path):
 
 def test_a_courses_axis_keeps_the_first_course_trials_and_seeds(tmp_path):
     from validation.profiles import load_profile
+    from validation.sources import COURSE_STRIDE
     from validation.sweep import parse_sweep, plan
-    from validation.sweep.plan import COURSE_STRIDE, estimator_seed, log_seed
+    from validation.sweep.plan import estimator_seed, log_seed
 
     ci = load_profile("ci")
     assert ci.sweep_hash == "ce30be22ece79bfda2a88639d951b6ce321e79f42b540812a95bc9c87d923c6a"  # ci.json's sweep
@@ -107,8 +108,9 @@ def test_a_courses_axis_keeps_the_first_course_trials_and_seeds(tmp_path):
 def test_an_appended_regime_block_keeps_every_trial_and_seed():
     """Regimes appended with ``block = 1`` (issue 13's nightly) leave the existing trials' indices,
     ids, log seeds and estimator seeds unchanged; a sweep without blocks keeps its hash."""
+    from validation.sources import REGIME_BLOCK_STRIDE
     from validation.sweep import parse_sweep, plan
-    from validation.sweep.plan import REGIME_BLOCK_STRIDE, estimator_seed, log_seed
+    from validation.sweep.plan import estimator_seed, log_seed
 
     doc = {"name": "c", "seeds": 3, "root_seed": 7, "course": "default",
            "regimes": [{"name": "nominal"}, {"name": "m2", "motion_scale": 2.0}],

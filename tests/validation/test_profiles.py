@@ -19,7 +19,7 @@ def grid(name):
     trials, tasks = plan(cfg)
     cells = {(t.trial.regime, t.estimator.name, t.estimator.config.get("n_particles"),
               t.estimator.config.get("weighting") if t.estimator.name == "fastslam2" else None) for t in tasks}
-    scales = {r.name: (r.motion_scale, r.sensor_scale) for r in cfg.regimes}
+    scales = {r.name: (r.regime.motion_scale, r.regime.sensor_scale) for r in cfg.regimes}
     return cfg, trials, tasks, cells, scales
 
 
@@ -104,7 +104,7 @@ def test_committed_reference_matches_its_profile(name):
 def test_association_profile_has_what_claim6_needs():
     cfg = load_profile("association")
     assert [r.name for r in cfg.regimes] == ["cluttered", "ambiguous"]
-    assert cfg.regimes[0].regime().clutter == 2.0 and cfg.regimes[1].course == "ambiguous"
+    assert cfg.regimes[0].regime.clutter == 2.0 and cfg.regimes[1].regime.course == "ambiguous"
     assoc = {e.label: e.config.get("association", "known") for e in cfg.estimators}
     assert assoc == {"fastslam1-ml-M10": "ml", "fastslam1-ml-M100": "ml", "fastslam2-ml-M10": "ml",
                      "fastslam2-ml-M100": "ml", "ekf-nn": "nn", "ekf-jcbb": "jcbb", "smoother": "known"}

@@ -60,9 +60,8 @@ def test_parse_resolves_grid_labels_and_defaults(sweep_file):
     assert cfg.divergence_threshold == 10.0 and cfg.keep_estimates == "first" and cfg.kind == "simulated"
     assert [e.label for e in cfg.estimators] == ["deadreckoning-q_scale1", "deadreckoning-q_scale2", "dr_nom"]
     assert cfg.estimators[1].config == {"q_scale": 2.0}
-    r = cfg.regimes[1]
-    assert (r.name, r.motion_scale, r.sensor_scale, r.inflation) == ("motion_x2", 2.0, 1.0, 1.5)
-    reg = r.regime()
+    reg = cfg.regimes[1].regime
+    assert (reg.name, reg.motion_scale, reg.sensor_scale, reg.inflation) == ("motion_x2", 2.0, 1.0, 1.5)
     assert reg.name == "motion_x2" and reg.assumed.sigma_v == pytest.approx(1.5 * reg.true.sigma_v)
     trials, tasks = plan(cfg)
     assert len(trials) == 6 and len(tasks) == 6 * 2 + 3  # dr_nom only on the nominal trials
@@ -148,6 +147,58 @@ def test_mrclam_source_schema(tmp_path):
     assert parse_sweep({**doc, "source": {"kind": "mrclam"}}, data=str(tmp_path)).source["data"] == str(tmp_path)
 
 
+
+MRCLAM_BIG = """
+seeds = 10000
+[source]
+kind = "mrclam"
+data = "{data}"
+[[estimators]]
+name = "deadreckoning"
+q_scale = [1.0, 2.0, 3.0, 4.0, 5.0]
+"""
+
+
+def test_mrclam_size_limit_counts_seeds_times_robots(tmp_path, capsys):
+    """10,000 seeds x 5 robots x 5 configurations = 250,000 tasks: refused before any work (exit 2,
+    nothing written), allowed with --allow-large."""
+    (tmp_path / "data").mkdir()
+    p = write(tmp_path, MRCLAM_BIG.format(data=tmp_path / "data"))
+    out = tmp_path / "out"
+    assert main(["sweep", str(p), "-o", str(out), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert "250000 tasks" in err and "--allow-large" in err and len(err.strip().splitlines()) == 1
+    assert not out.exists()
+    cfg = load_sweep(p, allow_large=True)
+    assert cfg.source_kind.n_trials(cfg) * len(cfg.estimators) == 250_000
+
+
+@pytest.mark.parametrize("source", [{"kind": "simulated"}, {"kind": "mrclam", "data": "x", "robots": [2, 4, 5]},
+                                    {"kind": "victoria"}])
+def test_trial_count_is_the_number_of_planned_trials(source):
+    """The size limit counts what the plan makes, for every source kind."""
+    doc = {"source": source, "seeds": 3, "estimators": [{"name": "deadreckoning"}]}
+    if source["kind"] == "simulated":
+        doc["regimes"] = [{"name": "nominal"}, {"name": "high_motion"}]
+        doc["courses"] = ["default", "ambiguous"]
+    cfg = parse_sweep(doc)
+    trials, tasks = plan(cfg)
+    assert cfg.source_kind.n_trials(cfg) == len(trials) == len(tasks) >= 3
+
+
+def test_workers_get_the_parsed_objects(sweep_file):
+    """The log job carries the regime and the estimator job the estimator instance that were hashed."""
+    from validation.rundir.store import Store
+    from validation.sweep.run import _log_job
+
+    cfg = load_sweep(sweep_file)
+    trials, tasks = plan(cfg)
+    job = _log_job(cfg, Store("unused"), trials[1].log_id, trials[1])
+    assert job.source.regime is cfg.regimes[1].regime
+    spec = cfg.estimators[1]
+    assert spec.estimator.q_scale == 2.0 and spec.config == {"q_scale": 2.0}
+
+
 BAD = [
     ("name = \"x\"\n[[regimes]\n", "not valid TOML"),
     ("colour = 3\n", "'colour'"),
@@ -209,10 +260,10 @@ def test_association_regimes_and_estimators(tmp_path):
     p = tmp_path / "a.toml"
     p.write_text(ASSOC)
     cfg = load_sweep(p)
-    cl, amb, nom = cfg.regimes
+    cl, amb, nom = (r.regime for r in cfg.regimes)
     assert (cl.clutter, cl.detection_probability, cl.course) == (1.5, 0.95, None)
-    assert cl.regime().clutter == 1.5 and amb.regime().course == "ambiguous" and amb.course == "ambiguous"
-    assert nom.as_dict() == {"name": "nominal", "motion_scale": 1.0, "sensor_scale": 1.0, "inflation": 1.0}
+    assert amb.course == "ambiguous"
+    assert cfg.regimes[2].hashed() == {"name": "nominal", "motion_scale": 1.0, "sensor_scale": 1.0, "inflation": 1.0}
     assert [e.label for e in cfg.estimators] == ["ekf-known", "ekf-nn", "ekf-jcbb"]
     known = cfg.estimators[0]
     assert "association" not in known.config  # a known configuration keeps the hash it had

@@ -114,7 +114,7 @@ def test_rows_equal_a_direct_run_with_the_same_seed(reference):
     log = load_log(Store(root).log_path(k.trial.log_id))
     from datasets import load_course, simulate
 
-    again = simulate(load_course(cfg.course), k.trial.spec.regime(), cfg.loops,
+    again = simulate(load_course(cfg.course), k.trial.spec.regime, cfg.loops,
                      rng_from(log_seed(cfg.root_seed, k.trial.index)), seed=log_seed(cfg.root_seed, k.trial.index))
     assert again.sha256 == log.sha256 == runs.loc[k.task_id, "log_sha256"]
     seed = estimator_seed(cfg.root_seed, k.trial.index, k.estimator)

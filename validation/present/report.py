@@ -54,6 +54,7 @@ from validation.rundir.results import (
     prepare_runs,
     with_max_error,
 )
+from validation.sources import has_truth
 
 # ------------------------------------------------------------------------------------------ tables
 
@@ -347,7 +348,7 @@ def build_report(sweep_dir, out_dir, seed: int = DEFAULT_SEED) -> Path:
 
     figs: list[Figure] = []
     notes: list[Figure] = []
-    no_truth = "source" in runs and bool((runs["source"] == "victoria").any())
+    no_truth = "source" in runs and not runs["source"].map(has_truth).all()
     if no_truth:
         notes.append(Figure("Without ground truth", None,
                             "the data have no ground truth: every error is relative to the GTSAM smoother's "

@@ -39,18 +39,23 @@ Labels: the prefix, then ``M<n>`` for ``n_particles`` (grid or fixed), then one 
 axis (the value for strings, ``<key><value>`` otherwise), joined by "-": ``fastslam2-M100-marginal``.
 Labels must be unique in a sweep (give ``label`` to tell apart entries that would collide).
 
-Trials and seeds (docs/architecture.md, "Seeds"). Trial index ``i = seed_index * n_regimes + r`` (r = the
-regime's position), so adding seeds keeps every existing trial; regimes given ``block = b > 0`` get
-``i = b * REGIME_BLOCK_STRIDE + seed_index * n_b + r_b`` (their own index space, :mod:`.plan`), so
-appending a block of regimes keeps every existing trial too. Its log is simulated from
-``np.random.default_rng(SeedSequence(root_seed, spawn_key=(i,)))``. An estimator config with
-``h = config_hash(name, full config)`` draws from ``SeedSequence(root_seed, spawn_key=(i, h1, h2))``
+Trials and seeds (docs/architecture.md, "Seeds"). The trials are the source kind's
+(:mod:`validation.sources`, which gives the index rule); for a simulated source trial index
+``i = seed_index * n_regimes + r`` (r = the regime's position), so adding seeds keeps every existing
+trial; regimes given ``block = b > 0`` get ``i = b * REGIME_BLOCK_STRIDE + seed_index * n_b + r_b``
+(their own index space), so appending a block of regimes keeps every existing trial too. Its log is
+simulated from ``np.random.default_rng(SeedSequence(root_seed, spawn_key=(i,)))``. An estimator config
+with ``h = config_hash(name, full config)`` draws from ``SeedSequence(root_seed, spawn_key=(i, h1, h2))``
 where h1, h2 are the first two 32-bit words of h. Neither depends on what else the sweep holds.
 For ``kind = "mrclam"`` the "regimes" are the robots (regime = "robot<N>"), every seed index of a
 robot uses that robot's one log, and seeds vary only the estimators' streams. For ``kind =
 "victoria"`` there is one log (regime "victoria"); it has no ground truth, so every metric is
 relative to the GTSAM smoother's estimate on it (validation.judge.metrics.reference_view; the
 smoother's own row is then zero error by construction).
+
+Regimes and estimators are resolved once, when the file is parsed: each regime is a
+:class:`datasets.world.Regime` and each estimator configuration an instance of its class; the sweep's
+hash is computed from them and the workers receive them as they are.
 
 A task = one estimator config on one trial. The sweep first makes the missing logs, then runs the
 missing estimator tasks; each writes its result file atomically (:mod:`validation.rundir.store`).
@@ -62,12 +67,12 @@ The package, in the order the data flows: :mod:`.config` (the file's schema and 
 :mod:`.progress` and :mod:`.run` (orchestration); the directory they write is :mod:`validation.rundir`.
 """
 
-from .config import EstimatorSpec, RegimeSpec, SweepConfig, load_sweep, parse_sweep
+from .config import EstimatorSpec, SweepConfig, load_sweep, parse_sweep
 from .plan import Task, Trial, estimator_seed, log_seed, plan, rng_from
 from .progress import Progress
 from .run import Summary, load_config_for, run_sweep
 from .tasks import EstimatorJob, LogJob, estimator_task, make_log_task
 
-__all__ = ["EstimatorJob", "EstimatorSpec", "LogJob", "Progress", "RegimeSpec", "Summary", "SweepConfig", "Task",
+__all__ = ["EstimatorJob", "EstimatorSpec", "LogJob", "Progress", "Summary", "SweepConfig", "Task",
            "Trial", "estimator_seed", "estimator_task", "load_config_for", "load_sweep", "log_seed", "make_log_task",
            "parse_sweep", "plan", "rng_from", "run_sweep"]

@@ -9,71 +9,46 @@ from __future__ import annotations
 import hashlib
 import itertools
 import json
-import math
-import re
 import tomllib
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 
-from datasets import REGIMES, get_regime, is_builtin_course, load_course, make_regime
-from datasets.errors import BenchError, ConfigError, require_positive
-from datasets.limits import MAX_PARTICLES, MAX_SEED, MAX_STEPS, MAX_SWEEP_SEEDS, MAX_SWEEP_TASKS, SCALE_RANGE
+from datasets import REGIMES, is_builtin_course, load_course, make_regime
+from datasets.errors import BenchError, ConfigError
+from datasets.limits import MAX_PARTICLES, MAX_SEED, MAX_SWEEP_SEEDS, MAX_SWEEP_TASKS, SCALE_RANGE
 from datasets.logfile import canonical_json
 from datasets.world import REGIME_WORLD, check_clutter
 from validation.judge.metrics import DEFAULT_DIVERGENCE_THRESHOLD, DEFAULT_RELATIVE_DIVERGENCE
 from validation.registry import ESTIMATORS, config_hash, estimator_config, make_estimator
+from validation.sources import MAX_REGIME_BLOCKS, REGIME_BLOCK_STRIDE, SOURCES, Source, SweepRegime
+from validation.tomlfields import SAFE_NAME as _SAFE
+from validation.tomlfields import check_keys as _check_keys
+from validation.tomlfields import err as _err
+from validation.tomlfields import find_path as _find_path
+from validation.tomlfields import integer as _int
+from validation.tomlfields import positive as _pos_float
+from validation.tomlfields import string as _str
 
 TOP_KEYS = ("name", "description", "course", "courses", "loops", "seeds", "root_seed", "divergence_threshold",
             "relative_divergence",
             "keep_estimates", "source", "regimes", "estimators")
-SOURCE_KEYS = {"simulated": ("kind",), "mrclam": ("kind", "data", "robots", "start", "duration"),
-               "victoria": ("kind", "start", "duration", "observation_noise", "odometry_inflation")}
 REGIME_KEYS = ("name", "motion_scale", "sensor_scale", "inflation", "clutter", "detection_probability", "block")
 ENTRY_KEYS = ("name", "regimes", "label")
 KEEP = ("first", "all", "none")
-MAX_REGIME_BLOCKS = 100  # regime blocks per course (validation.sweep.plan.REGIME_BLOCK_STRIDE)
-REGIME_BLOCK_TRIALS = 1_000_000 // MAX_REGIME_BLOCKS  # trials per block: plan.COURSE_STRIDE // MAX_REGIME_BLOCKS
-_SAFE = re.compile(r"^[A-Za-z0-9_.+=-]+$")
-MRCLAM_ROBOTS = (1, 2, 3, 4, 5)
-
-
-
-
-@dataclass(frozen=True)
-class RegimeSpec:
-    name: str
-    motion_scale: float
-    sensor_scale: float
-    inflation: float
-    clutter: float = 0.0
-    detection_probability: float = 1.0
-    course: str | None = None  # a built-in course the regime prescribes (the named ``ambiguous``)
-    block: int = 0  # the regime block of the trial index space (validation.sweep.plan, REGIME_BLOCK_STRIDE)
-
-    def regime(self):
-        if self.name in REGIMES and (self.motion_scale, self.sensor_scale) == REGIMES[self.name]:
-            return replace(get_regime(self.name, self.inflation), name=self.name)
-        return make_regime(self.motion_scale, self.sensor_scale, self.inflation, name=self.name,
-                           clutter=self.clutter, detection_probability=self.detection_probability)
-
-    def as_dict(self) -> dict:
-        """For the sweep's hash: the association fields and the block only when set (older sweeps keep
-        their hash)."""
-        d = dict(self.__dict__)
-        for k, default in (("clutter", 0.0), ("detection_probability", 1.0), ("course", None), ("block", 0)):
-            if d[k] == default:
-                del d[k]
-        return d
 
 
 @dataclass(frozen=True)
 class EstimatorSpec:
+    """One estimator configuration of the sweep, resolved when the file is parsed: ``estimator`` is the
+    configured instance whose ``config`` was hashed, and it is what the worker runs."""
+
     name: str
     label: str
     params: dict  # as given in the sweep file
     config: dict  # the full configuration (defaults filled in)
     config_hash: str
     regimes: tuple | None  # restriction, or None for all
+    estimator: object = field(default=None, compare=False)
 
     def seed_words(self) -> tuple[int, int]:
         return int(self.config_hash[:8], 16), int(self.config_hash[8:16], 16)
@@ -89,7 +64,7 @@ class SweepConfig:
     divergence_threshold: float
     keep_estimates: str
     source: dict
-    regimes: tuple[RegimeSpec, ...]
+    regimes: tuple[SweepRegime, ...]
     estimators: tuple[EstimatorSpec, ...]
     description: str = ""
     path: str | None = None
@@ -108,12 +83,13 @@ class SweepConfig:
     def kind(self) -> str:
         return self.source["kind"]
 
+    @property
+    def source_kind(self) -> Source:
+        """The registered entry of this sweep's source kind (:mod:`validation.sources`)."""
+        return SOURCES[self.kind]
+
     def regime_names(self) -> list[str]:
-        if self.kind == "mrclam":
-            return [f"robot{r}" for r in self.source["robots"]]
-        if self.kind == "victoria":
-            return ["victoria"]
-        return [r.name for r in self.regimes]
+        return self.source_kind.regime_names(self.source, self.regimes)
 
     def resolved(self) -> dict:
         """The resolved configuration (JSON-able). ``hashed()`` is the part that identifies the sweep."""
@@ -121,12 +97,7 @@ class SweepConfig:
         d["description"] = self.description
         d["path"] = self.path
         d["relative_divergence"] = self.relative_divergence
-        if self.kind == "simulated":
-            d["course_path"] = self.course
-            if self.extra_courses:
-                d["extra_course_paths"] = [spec for spec, _ in self.extra_courses]
-        else:
-            d["source"] = {**d["source"], "data": self.source.get("data")}
+        d.update(self.source_kind.resolved(self))
         return d
 
     def hashed(self) -> dict:
@@ -139,39 +110,12 @@ class SweepConfig:
                             "regimes": list(e.regimes) if e.regimes is not None else None}
                            for e in self.estimators],
         }
-        if self.kind == "simulated":
-            d["course"] = self.course_info
-            d["regimes"] = [r.as_dict() for r in self.regimes]
-            if self.extra_courses:  # absent for one course: the existing sweeps keep their hash
-                d["extra_courses"] = [info for _, info in self.extra_courses]
+        d.update(self.source_kind.hashed(self))
         return d
 
     @property
     def sweep_hash(self) -> str:
         return hashlib.sha256(canonical_json(self.hashed()).encode()).hexdigest()
-
-
-def _err(msg, path, fld):
-    return ConfigError(msg, path=path, field=fld)
-
-
-def _check_keys(d: dict, allowed, path, prefix=""):
-    for key in d:
-        if key not in allowed:
-            raise _err(f"unknown key {key!r} (known: {', '.join(allowed)})", path, f"{prefix}{key}")
-
-
-def _int(d, key, path, prefix="", default=None, minimum=None):
-    v = d.get(key, default)
-    if isinstance(v, bool) or not isinstance(v, int):
-        raise _err(f"must be an integer, got {v!r}", path, prefix + key)
-    if minimum is not None and v < minimum:
-        raise _err(f"must be >= {minimum}, got {v}", path, prefix + key)
-    return v
-
-
-def _pos_float(d, key, path, prefix="", default=None):
-    return require_positive(d.get(key, default), prefix + key, path=path)
 
 
 def _scale(d, key, path, prefix="", default=None):
@@ -184,53 +128,27 @@ def _scale(d, key, path, prefix="", default=None):
 
 
 def _check_size(cfg, path, allow_large: bool) -> None:
-    """Up-front limits of a sweep (issue 14), checked before any planning: seeds, tasks, steps per
-    trial, particles; ``allow_large`` lifts them."""
+    """Up-front limits of a sweep, checked before anything is planned: seeds, tasks (the source's trial
+    count x estimator configurations), the source's own (steps per trial), particles; ``allow_large``
+    lifts them."""
     if allow_large:
         return
     hint = "(give sweep --allow-large to lift the limit)"
-    if cfg.seeds > MAX_SWEEP_SEEDS:
-        raise _err(f"{cfg.seeds} seeds is above the limit of {MAX_SWEEP_SEEDS} {hint}", path, "seeds")
-    if cfg.kind == "mrclam":
-        n_trials = len(cfg.source["robots"])
-    elif cfg.kind == "simulated":
-        n_trials = cfg.seeds * max(1, len(cfg.regimes)) * len(cfg.courses())
-    else:
-        n_trials = cfg.seeds
-    n_tasks = n_trials * len(cfg.estimators)
-    if n_tasks > MAX_SWEEP_TASKS:
-        raise _err(f"{n_tasks} tasks (trials x estimator configurations) is above the limit of {MAX_SWEEP_TASKS} "
-                   f"{hint}", path, "seeds")
-    if cfg.kind == "simulated":
-        from datasets import Vehicle
 
-        v = Vehicle()
-        per_loop = max(load_course(spec).loop_length() for spec, _ in cfg.courses()) / (v.speed * v.dt)
-        if per_loop * cfg.loops > MAX_STEPS:
-            raise _err(f"{cfg.loops} loops (about {per_loop:.0f} control steps each) would be about "
-                       f"{per_loop * cfg.loops:.3g} steps per trial, above the limit of {MAX_STEPS} {hint}", path,
-                       "loops")
+    def fail(msg, fld):
+        raise _err(f"{msg} {hint}", path, fld)
+
+    if cfg.seeds > MAX_SWEEP_SEEDS:
+        fail(f"{cfg.seeds} seeds is above the limit of {MAX_SWEEP_SEEDS}", "seeds")
+    n_tasks = cfg.source_kind.n_trials(cfg) * len(cfg.estimators)
+    if n_tasks > MAX_SWEEP_TASKS:
+        fail(f"{n_tasks} tasks (trials x estimator configurations) is above the limit of {MAX_SWEEP_TASKS}", "seeds")
+    cfg.source_kind.check_size(cfg, fail)
     for e in cfg.estimators:
         n = e.params.get("n_particles")
         if isinstance(n, int) and n > MAX_PARTICLES:
             raise _err(f"{n} particles is above the limit of {MAX_PARTICLES} {hint}", path,
                        f"estimators ({e.label}).n_particles")
-
-
-def _str(d, key, path, prefix="", default=None):
-    v = d.get(key, default)
-    if not isinstance(v, str) or not v:
-        raise _err(f"must be a non-empty string, got {v!r}", path, prefix + key)
-    return v
-
-
-def _find_path(spec: str, base: Path | None) -> str:
-    """A file path: as given if it exists (relative to the working directory), else beside the sweep file."""
-    p = Path(spec).expanduser()
-    if p.exists() or p.is_absolute() or base is None:
-        return str(p.resolve()) if p.exists() else str(p)
-    q = base / p
-    return str(q.resolve()) if q.exists() else str(p)
 
 
 def _course_info(spec: str, path) -> dict:
@@ -251,7 +169,7 @@ def _label_token(key, value) -> str:
     return f"{key}{value}"
 
 
-def _parse_regimes(doc, path) -> tuple[RegimeSpec, ...]:
+def _parse_regimes(doc, path) -> tuple[SweepRegime, ...]:
     regs = doc.get("regimes")
     if not isinstance(regs, list) or not regs:
         raise _err("needs at least one [[regimes]] entry", path, "regimes")
@@ -269,7 +187,6 @@ def _parse_regimes(doc, path) -> tuple[RegimeSpec, ...]:
         seen.add(name)
         inflation = _scale(r, "inflation", path, pre, 1.0)
         inline = any(k in r for k in ("motion_scale", "sensor_scale", "clutter", "detection_probability"))
-        world = {}
         if not inline:
             if name not in REGIMES:
                 raise _err(f"unknown regime {name!r} (built-in: {', '.join(REGIMES)}; or give motion_scale / "
@@ -295,7 +212,7 @@ def _parse_regimes(doc, path) -> tuple[RegimeSpec, ...]:
         if out and block < out[-1].block:
             raise _err(f"blocks must not decrease down the list (the previous regime's is {out[-1].block})",
                        path, pre + "block")
-        out.append(RegimeSpec(name, float(m), float(s), inflation, **world, block=block))
+        out.append(SweepRegime(make_regime(m, s, inflation, name=name, **world), block))
     return tuple(out)
 
 
@@ -349,7 +266,8 @@ def _parse_estimators(doc, path, regime_names) -> tuple[EstimatorSpec, ...]:
                 raise _err(f"label {label!r} is already used by estimators[{labels[label]}]; give a distinct label",
                            path, pre + "label")
             labels[label] = i
-            out.append(EstimatorSpec(name, label, p, _plain_cfg(cfg), config_hash(name, _plain_cfg(cfg)), only))
+            plain = _plain_cfg(cfg)
+            out.append(EstimatorSpec(name, label, p, plain, config_hash(name, plain), only, est))
     return tuple(out)
 
 
@@ -386,10 +304,10 @@ def parse_sweep(doc: dict, path=None, text: str | None = None, course: str | Non
     if not isinstance(src, dict):
         raise _err("must be a table", path, "source")
     kind = src.get("kind", "simulated")
-    if kind not in SOURCE_KEYS:
-        raise _err(f"unknown source kind {kind!r} (known: {', '.join(SOURCE_KEYS)})", path, "source.kind")
-    _check_keys(src, SOURCE_KEYS[kind], path, "source.")
-    source = {"kind": kind}
+    if kind not in SOURCES:
+        raise _err(f"unknown source kind {kind!r} (known: {', '.join(SOURCES)})", path, "source.kind")
+    entry = SOURCES[kind]
+    _check_keys(src, entry.keys, path, "source.")
     specs = doc.get("courses")
     if specs is not None:
         if "course" in doc:
@@ -409,48 +327,11 @@ def parse_sweep(doc: dict, path=None, text: str | None = None, course: str | Non
     extra_specs = [c if _is_builtin(c) else _find_path(c, base) for c in specs[1:]]
     extra_courses = ()
     course_info = {}
-    if kind == "mrclam":
-        if "regimes" in doc:
-            raise _err("not used with source.kind = \"mrclam\" (the robots are the trials)", path, "regimes")
-        if data is None:
-            data = src.get("data")
-        if data is None:
-            raise _err("the MRCLAM data directory is needed (source.data or --data)", path, "source.data")
-        if not isinstance(data, str):
-            raise _err(f"must be a directory path, got {data!r}", path, "source.data")
-        source["data"] = _find_path(data, base)
-        robots = src.get("robots", list(MRCLAM_ROBOTS))
-        if (not isinstance(robots, list) or not robots or len(set(robots)) != len(robots)
-                or not all(isinstance(r, int) and not isinstance(r, bool) and r in MRCLAM_ROBOTS for r in robots)):
-            raise _err(f"must be a list of distinct robot numbers 1..5, got {robots!r}", path, "source.robots")
-        source["robots"] = list(robots)
-        start = src.get("start", 0.0)
-        if isinstance(start, bool) or not isinstance(start, int | float) or not math.isfinite(start) or start < 0:
-            raise _err(f"must be a finite number >= 0, got {start!r}", path, "source.start")
-        source["start"] = float(start)
-        source["duration"] = None if src.get("duration") is None else _pos_float(src, "duration", path, "source.")
-        regimes = ()
-        regime_names = [f"robot{r}" for r in robots]
-    elif kind == "victoria":  # gtsam's Victoria Park file: no truth, judged against the smoother
-        from datasets.victoria import OBSERVATION_NOISE
-
-        if "regimes" in doc:
-            raise _err("not used with source.kind = \"victoria\" (the data set is the trial)", path, "regimes")
-        for key in ("start", "duration"):
-            v = src.get(key)
-            if v is not None and (isinstance(v, bool) or not isinstance(v, int) or v < (0 if key == "start" else 1)):
-                raise _err(f"must be an integer number of steps ({'>= 0' if key == 'start' else '>= 1'}), got "
-                           f"{v!r}", path, f"source.{key}")
-            source[key] = v
-        obs = src.get("observation_noise", "gtsam")
-        if obs not in OBSERVATION_NOISE:
-            raise _err(f"must be one of {', '.join(OBSERVATION_NOISE)}, got {obs!r}", path, "source.observation_noise")
-        source["observation_noise"] = obs
-        source["odometry_inflation"] = (1.0 if src.get("odometry_inflation") is None
-                                        else _pos_float(src, "odometry_inflation", path, "source."))
-        regimes = ()
-        regime_names = ["victoria"]
-    else:
+    regimes = ()
+    if entry.no_regimes is not None and "regimes" in doc:
+        raise _err(entry.no_regimes, path, "regimes")
+    source = entry.parse(src, path, base, data)
+    if entry.no_regimes is None:  # the source simulates its regimes on the sweep's courses
         try:
             course_info = _course_info(course_spec, path)
             extra_courses = tuple((c, _course_info(c, path)) for c in extra_specs)
@@ -460,11 +341,11 @@ def parse_sweep(doc: dict, path=None, text: str | None = None, course: str | Non
         if len(set(names)) != len(names):
             raise _err(f"two courses share a name ({', '.join(names)})", path, "courses")
         regimes = _parse_regimes(doc, path)
-        regime_names = [r.name for r in regimes]
         sizes = [sum(r.block == b for r in regimes) for b in sorted({r.block for r in regimes})]
-        if len(sizes) > 1 and seeds * max(sizes) > REGIME_BLOCK_TRIALS:
-            raise _err(f"{seeds} seeds x {max(sizes)} regimes is above the {REGIME_BLOCK_TRIALS} trials a regime "
+        if len(sizes) > 1 and seeds * max(sizes) > REGIME_BLOCK_STRIDE:
+            raise _err(f"{seeds} seeds x {max(sizes)} regimes is above the {REGIME_BLOCK_STRIDE} trials a regime "
                        f"block holds", path, "seeds")
+    regime_names = entry.regime_names(source, regimes)
     if not allow_large and seeds > MAX_SWEEP_SEEDS:  # before the estimator grid is expanded
         raise _err(f"{seeds} seeds is above the limit of {MAX_SWEEP_SEEDS} (give sweep --allow-large to lift the "
                    "limit)", path, "seeds")

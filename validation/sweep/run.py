@@ -22,7 +22,7 @@ from validation.schema import failed_row
 
 from .calibration import calibrate
 from .config import SweepConfig
-from .plan import Task, estimator_seed, log_seed, plan
+from .plan import Task, estimator_seed, plan
 from .progress import Progress
 from .tasks import EstimatorJob, LogJob, estimator_task, make_log_task
 
@@ -70,16 +70,12 @@ class Summary:
 
 def _row_base(cfg: SweepConfig, task: Task, sweep_hash: str, code: str) -> dict:
     t, e = task.trial, task.estimator
-    spec = t.spec
-    nan = float("nan")
+    src = cfg.source_kind.row(cfg, t)
     return {
         "task_id": task.task_id, "trial": t.index, "trial_id": t.trial_id, "regime": t.regime,
-        "motion_scale": spec.motion_scale if spec else nan, "sensor_scale": spec.sensor_scale if spec else nan,
-        "inflation": spec.inflation if spec else nan, "seed_index": t.seed_index, "root_seed": cfg.root_seed,
-        "robot": t.robot, "source": cfg.kind,
-        "course": (spec.course or cfg.courses()[t.course_index][1].get("name")) if cfg.kind == "simulated"
-        else cfg.kind,
-        "loops": cfg.loops if cfg.kind == "simulated" else None,
+        "motion_scale": src["motion_scale"], "sensor_scale": src["sensor_scale"], "inflation": src["inflation"],
+        "seed_index": t.seed_index, "root_seed": cfg.root_seed, "robot": src["robot"], "source": cfg.kind,
+        "course": src["course"], "loops": src["loops"],
         "estimator": e.name, "label": e.label, "params": canonical_json(e.config),
         "n_particles": e.config.get("n_particles"), "weighting": e.config.get("weighting"),
         "divergence_threshold": cfg.divergence_threshold,
@@ -125,18 +121,7 @@ def run_sweep(cfg: SweepConfig, out_dir, *, workers: int | None = None, schedule
 
 
 def _log_job(cfg: SweepConfig, store: Store, log_id: str, trial) -> LogJob:
-    common = {"log_id": log_id, "log_path": str(store.log_path(log_id)), "kind": cfg.kind}
-    if cfg.kind == "mrclam":
-        return LogJob(**common, data=cfg.source["data"], robot=trial.robot, start=cfg.source["start"],
-                      duration=cfg.source["duration"])
-    if cfg.kind == "victoria":
-        s = cfg.source
-        return LogJob(**common, start=s.get("start"), duration=s.get("duration"),
-                      observation_noise=s["observation_noise"], odometry_inflation=s["odometry_inflation"])
-    own = trial.spec.course  # a regime that prescribes its (built-in) course
-    spec, info = cfg.courses()[trial.course_index]
-    return LogJob(**common, course=own or spec, course_digest=None if own else info.get("digest"), regime=trial.spec,
-                  loops=cfg.loops, seed=log_seed(cfg.root_seed, trial.index))
+    return LogJob(log_id, str(store.log_path(log_id)), cfg.source_kind.log_job(cfg, trial))
 
 
 def _manifest(cfg: SweepConfig, trials, tasks, code: str) -> dict:
@@ -213,7 +198,7 @@ def _run_sweep(cfg: SweepConfig, store: Store, opts: RunOptions) -> Summary:
                 continue
             ejobs.append(EstimatorJob(
                 root=str(store.root), task_id=k.task_id, log_id=k.trial.log_id, sweep_hash=sweep_hash,
-                params=k.estimator.params, seed=estimator_seed(cfg.root_seed, k.trial.index, k.estimator),
+                estimator=k.estimator.estimator, seed=estimator_seed(cfg.root_seed, k.trial.index, k.estimator),
                 divergence_threshold=cfg.divergence_threshold,
                 keep_estimate=keep == "all" or (keep == "first" and k.trial.seed_index == 0), row=base,
                 keep_diverged=keep != "none"))

@@ -1,13 +1,16 @@
 """What a worker runs: making one trial's log, and one estimator config on one trial's log.
 
-A log without ground truth (``source.kind = "victoria"``) is judged against a reference: making the
-log also runs the GTSAM smoother (default config) on it and writes its estimate beside the log
-(``<log>.reference.npz``); every estimator's metrics are then :func:`validation.judge.metrics
-.reference_view`'s (the same keys, relative to the smoother; see that module).
+A log without ground truth (a source kind whose ``has_truth`` is false, :mod:`validation.sources`) is
+judged against a reference: making the log also runs the GTSAM smoother (default config) on it and
+writes its estimate beside the log (:func:`validation.sources.reference_path`); every estimator's
+metrics are then :func:`validation.judge.metrics.reference_view`'s (the same keys, relative to the
+smoother; see that module).
 
-Jobs are frozen dataclasses of plain values, so they pickle for process pools and dask; the task
-functions are top-level and write their own files into the sweep directory (atomically), returning a
-small summary to the orchestrator.
+Jobs are frozen dataclasses of plain values and the configured objects the sweep file resolved to (the
+regime in the source's log job, the estimator instance whose configuration was hashed), so they pickle
+for process pools and dask and the worker looks nothing up again; the task functions are top-level and
+write their own files into the sweep directory (atomically), returning a small summary to the
+orchestrator.
 """
 
 from __future__ import annotations
@@ -17,37 +20,22 @@ import traceback
 from dataclasses import dataclass
 from pathlib import Path
 
-from datasets import load_course, load_estimate, load_log, save_estimate, save_log
+from datasets import load_estimate, load_log, save_estimate, save_log
 from datasets.files import write_text_atomic
 from validation.judge.metrics import compute_metrics, reference_view
 from validation.rundir.store import Store
 from validation.schema import failed_row
-
-from .config import RegimeSpec
-from .plan import rng_from
+from validation.sources import reference_path, rng_from
 
 
 @dataclass(frozen=True)
 class LogJob:
-    """Make (simulate, or load from real data) the log of one trial and write it to ``log_path``."""
+    """Make one trial's log (``source``: the source kind's log job, ``make(path) -> Log``) and write it
+    to ``log_path`` with its digest."""
 
     log_id: str
     log_path: str
-    kind: str  # "simulated" | "mrclam" | "victoria"
-    # simulated
-    seed: dict | None = None
-    course: str | None = None
-    course_digest: str | None = None
-    regime: RegimeSpec | None = None
-    loops: int = 1
-    # mrclam
-    data: str | None = None
-    robot: int | None = None
-    start: float | None = 0.0
-    duration: float | None = None
-    # victoria (start and duration in steps)
-    observation_noise: str = "gtsam"
-    odometry_inflation: float = 1.0
+    source: object
 
 
 @dataclass(frozen=True)
@@ -58,7 +46,7 @@ class EstimatorJob:
     task_id: str
     log_id: str
     sweep_hash: str
-    params: dict
+    estimator: object  # the configured instance (validation.sweep.config.EstimatorSpec.estimator)
     seed: dict
     divergence_threshold: float
     keep_estimate: bool
@@ -66,24 +54,8 @@ class EstimatorJob:
     keep_diverged: bool = False  # also keep the estimate of a run that diverged (keep_estimates != "none")
 
 
-_DRIVES: dict = {}  # per process: the noise-free drive of the course last simulated (same for every trial)
-
-
-def _course_and_drive(spec: str, digest: str | None, loops: int):
-    from datasets import Vehicle
-    from datasets.simulator import drive
-
-    key = (spec, digest, loops)
-    if key not in _DRIVES:
-        _DRIVES.clear()
-        course = load_course(spec)
-        _DRIVES[key] = (course, drive(course, loops, Vehicle()))
-    course, (tc, tp) = _DRIVES[key]
-    return course, (tc.copy(), tp.copy())
-
-
 def make_log_task(job: LogJob) -> dict:
-    """Simulate (or load, for real data) one trial's log and write it atomically."""
+    """Make one trial's log (simulate it, or load it from real data) and write it atomically."""
     t0 = time.perf_counter()
     path = Path(job.log_path)
     digest_path = path.with_suffix(".sha256")
@@ -95,37 +67,15 @@ def make_log_task(job: LogJob) -> dict:
         except (OSError, ValueError):  # LogFormatError is a ValueError
             pass
         remade = True
-    if job.kind == "mrclam":
-        from datasets.mrclam import load_mrclam
-
-        log = load_mrclam(job.data, job.robot, start=job.start, duration=job.duration)
-    elif job.kind == "victoria":
-        from baselines import Smoother
-        from datasets.victoria import load_victoria
-
-        log = load_victoria(start=job.start, duration=job.duration, observation_noise=job.observation_noise,
-                            odometry_inflation=job.odometry_inflation)
-        save_estimate(Smoother().run(log), reference_path(path))
-    else:
-        from datasets import simulate
-
-        course, trajectory = _course_and_drive(job.course, job.course_digest, job.loops)
-        log = simulate(course, job.regime.regime(), loops=job.loops, rng=rng_from(job.seed), seed=job.seed,
-                       trajectory=trajectory)
+    log = job.source.make(path)
     save_log(log, path)
     write_text_atomic(digest_path, log.sha256 + "\n")
     return {"log_id": job.log_id, "time_s": time.perf_counter() - t0, "skipped": False, "remade": remade}
 
 
-def reference_path(log_path) -> Path:
-    """Where the reference estimate of a log without truth is kept."""
-    p = Path(log_path)
-    return p.with_name(p.stem + ".reference.npz")
-
-
 def estimator_task(job: EstimatorJob) -> dict:
     """Run one estimator config on one trial's log; write its result file (and estimate) atomically."""
-    from validation.runner import run_estimator
+    from validation.runner import run_configured
 
     t0 = time.perf_counter()
     store = Store(job.root)
@@ -137,7 +87,7 @@ def estimator_task(job: EstimatorJob) -> dict:
         log = load_log(store.log_path(job.log_id))
         row["log_sha256"] = log.sha256
         t1 = time.perf_counter()
-        est = run_estimator(row["estimator"], job.params, log, rng_from(job.seed), seed=job.seed)
+        est = run_configured(row["estimator"], job.estimator, log, rng_from(job.seed), seed=job.seed)
         est_time = time.perf_counter() - t1
         t1 = None
         if log.has_truth:
