@@ -10,6 +10,7 @@ import math
 
 import numpy as np
 import pytest
+from sweeps import write_course
 
 from datasets import load_log
 from validation.cli import main
@@ -17,11 +18,7 @@ from validation.cli import main
 
 @pytest.fixture(scope="module")
 def small_course_json(tools, tmp_path_factory):
-    c = tools.small_course()
-    p = tmp_path_factory.mktemp("course") / "small.json"
-    p.write_text(json.dumps({"name": c.name, "landmarks": c.landmarks.tolist(), "waypoints": c.waypoints.tolist(),
-                             "landmark_ids": c.landmark_ids.tolist()}))
-    return p
+    return write_course(tmp_path_factory.mktemp("course") / "small.json", tools.small_course())
 
 
 def run_cli(capsys, *argv):

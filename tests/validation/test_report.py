@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from bench_synthetic import synthetic_tables, write_synthetic_sweep
+from sweeps import swap_fs
 
 from validation.cli import main
 from validation.judge.claims import FAILS, HOLDS, NOT_TESTED, evaluate
@@ -96,21 +97,9 @@ def test_report_tables_and_claims_json(synthetic_report):
             assert c["verdict"] in text
 
 
-def _swap_fs(runs, series):
-    """FS1's results given to FS2 (every weighting) and FS2's (marginal) to FS1, trial by trial."""
-    metrics = ["ate_raw", "ate_aligned", "map_rmse_raw", "map_rmse_aligned", "final_position_error", "diverged",
-               "nees_share_in_band", "nees_share_above", "nees_share_below", "mean_pose_nees"]
-    r = runs.copy()
-    key = ["trial", "n_particles"]
-    fs1 = runs[runs.estimator == "fastslam1"].set_index(key)[metrics]
-    fs2 = runs[(runs.estimator == "fastslam2") & (runs.weighting == "marginal")].set_index(key)[metrics]
-    for i, row in r.iterrows():
-        k = (row.trial, row.n_particles)
-        if row.estimator == "fastslam1" and k in fs2.index:
-            r.loc[i, metrics] = fs2.loc[k].to_numpy()
-        elif row.estimator == "fastslam2" and k in fs1.index:
-            r.loc[i, metrics] = fs1.loc[k].to_numpy()
-    return r, series
+#: the metrics the FS1/FS2 swap exchanges (every one the claims read)
+SWAPPED = ["ate_raw", "ate_aligned", "map_rmse_raw", "map_rmse_aligned", "final_position_error", "diverged",
+           "nees_share_in_band", "nees_share_above", "nees_share_below", "mean_pose_nees"]
 
 
 def test_swapping_fs1_and_fs2_flips_claims_1_and_2():
@@ -118,8 +107,7 @@ def test_swapping_fs1_and_fs2_flips_claims_1_and_2():
                                     regimes=["nominal", "very_high_motion", "motion_x2"])
     before = {c.id: c.verdict for c in evaluate(runs, series, seed=3)}
     assert before["1"] == HOLDS and before["2"] == HOLDS
-    runs_s, series_s = _swap_fs(runs, series)
-    after = {c.id: c.verdict for c in evaluate(runs_s, series_s, seed=3)}
+    after = {c.id: c.verdict for c in evaluate(swap_fs(runs, SWAPPED), series, seed=3)}
     assert after["1"] == FAILS, after
     assert after["2"] == FAILS, after
 

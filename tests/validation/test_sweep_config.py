@@ -2,10 +2,9 @@
 
 from __future__ import annotations
 
-import json
-
 import numpy as np
 import pytest
+from sweeps import write_course
 
 from datasets.errors import ConfigError
 from validation.cli import main
@@ -15,11 +14,7 @@ from validation.sweep import estimator_seed, load_sweep, log_seed, parse_sweep, 
 
 
 def course_file(tmp_path, tools):
-    c = tools.small_course()
-    p = tmp_path / "small.json"
-    p.write_text(json.dumps({"name": c.name, "landmarks": c.landmarks.tolist(), "waypoints": c.waypoints.tolist(),
-                             "landmark_ids": c.landmark_ids.tolist()}))
-    return p
+    return write_course(tmp_path / "small.json", tools.small_course())
 
 
 BASE = """

@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from sweeps import sweep_toml, write_course
 
 from datasets import load_estimate, load_log
 from datasets.errors import ConfigError
@@ -25,31 +26,15 @@ from validation.sweep import estimator_seed, load_sweep, log_seed, plan, rng_fro
 
 ROOT = Path(__file__).resolve().parents[2]
 
-SWEEP = """
-name = "run_test"
-course = "{course}"
-loops = {loops}
-seeds = {seeds}
-root_seed = 99
-keep_estimates = "first"
-[[regimes]]
-name = "nominal"
-[[regimes]]
-name = "shaky"
-motion_scale = 3.0
-[[estimators]]
-name = "deadreckoning"
-q_scale = [1.0, 4.0]
-"""
+def sweep_text(course, loops=1, seeds=2) -> str:
+    return sweep_toml("run_test", course=course, loops=loops, seeds=seeds, root_seed=99, keep_estimates="first",
+                      estimators=[{"name": "deadreckoning", "q_scale": [1.0, 4.0]}])
 
 
 def make_sweep(tmp_path, tools, loops=1, seeds=2, name="sweep.toml", extra=""):
-    c = tools.small_course()
-    course = tmp_path / "small.json"
-    course.write_text(json.dumps({"name": c.name, "landmarks": c.landmarks.tolist(),
-                                  "waypoints": c.waypoints.tolist(), "landmark_ids": c.landmark_ids.tolist()}))
+    course = write_course(tmp_path / "small.json", tools.small_course())
     p = tmp_path / name
-    p.write_text(SWEEP.format(course=course, loops=loops, seeds=seeds) + extra)
+    p.write_text(sweep_text(course, loops, seeds) + extra)
     return p
 
 
@@ -394,10 +379,7 @@ def test_adding_estimators_and_particle_counts_changes_no_other_number(tmp_path,
         estimator_class("fastslam1")
     except ConfigError:
         pytest.skip("fastslam1 not available in this build")
-    c = tools.small_course()
-    course = tmp_path / "small.json"
-    course.write_text(json.dumps({"name": c.name, "landmarks": c.landmarks.tolist(),
-                                  "waypoints": c.waypoints.tolist(), "landmark_ids": c.landmark_ids.tolist()}))
+    course = write_course(tmp_path / "small.json", tools.small_course())
     head = f'name = "s"\ncourse = "{course}"\nseeds = 2\nroot_seed = 5\n[[regimes]]\nname = "high_motion"\n'
     small = head + '[[estimators]]\nname = "fastslam1"\nn_particles = [5]\n'
     big = head + ('[[estimators]]\nname = "deadreckoning"\n'

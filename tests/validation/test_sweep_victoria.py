@@ -4,32 +4,24 @@ from __future__ import annotations
 
 import pandas as pd
 import pytest
+from sweeps import sweep_toml
 
 from datasets.errors import ConfigError
 from validation.sweep import load_sweep, plan, run_sweep
 
-SWEEP = """
-name = "vp_test"
-seeds = 2
-[source]
-kind = "victoria"
-duration = 120
-odometry_inflation = 2.0
-[[estimators]]
-name = "ekf"
-[[estimators]]
-name = "fastslam2"
-n_particles = 5
-[[estimators]]
-name = "smoother"
-"""
+SOURCE = {"kind": "victoria", "duration": 120, "odometry_inflation": 2.0}
+
+
+def sweep_text(source=SOURCE) -> str:
+    return sweep_toml("vp_test", seeds=2, source=source, regimes=(),
+                      estimators=[{"name": "ekf"}, {"name": "fastslam2", "n_particles": 5}, {"name": "smoother"}])
 
 
 @pytest.mark.needs_data
 def test_victoria_sweep_is_judged_against_the_smoother(tmp_path):
     pytest.importorskip("gtsam")
     p = tmp_path / "vp.toml"
-    p.write_text(SWEEP)
+    p.write_text(sweep_text())
     cfg = load_sweep(p)
     trials, tasks = plan(cfg)
     assert cfg.regime_names() == ["victoria"] and len(trials) == 2 and len(tasks) == 6
@@ -52,14 +44,13 @@ def test_victoria_sweep_is_judged_against_the_smoother(tmp_path):
     assert "no ground truth" in md and (tmp_path / "rep" / "trajectories_victoria.png").is_file()
 
 
-@pytest.mark.parametrize("src,key", [('duration = 1.5', "source.duration"), ('start = -1', "source.start"),
-                                     ('observation_noise = "x"', "source.observation_noise"),
-                                     ('odometry_inflation = 0', "source.odometry_inflation"),
-                                     ('robots = [1]', "source.robots")])
+@pytest.mark.parametrize("src,key", [({"duration": 1.5}, "source.duration"), ({"start": -1}, "source.start"),
+                                     ({"observation_noise": "x"}, "source.observation_noise"),
+                                     ({"odometry_inflation": 0}, "source.odometry_inflation"),
+                                     ({"robots": [1]}, "source.robots")])
 def test_bad_victoria_source(tmp_path, src, key):
     p = tmp_path / "vp.toml"
-    text = SWEEP.replace("duration = 120\nodometry_inflation = 2.0", src)
-    p.write_text(text)
+    p.write_text(sweep_text({"kind": "victoria", **src}))
     with pytest.raises(ConfigError) as e:
         load_sweep(p)
     assert key in str(e.value)

@@ -8,42 +8,20 @@ import json
 
 import numpy as np
 import pandas as pd
+from sweeps import write_course, write_sweep
 
 from validation.judge.stats import look_level, median_log_ratio
 from validation.schema import BITWISE_COLUMNS
 from validation.sweep import load_sweep, run_sweep
 from validation.sweep.run import look_sizes, run_until_decided
 
-SWEEP = """
-name = "until_test"
-course = "{course}"
-loops = 1
-seeds = {seeds}
-root_seed = 99
-keep_estimates = "none"
-[[regimes]]
-name = "nominal"
-[[regimes]]
-name = "shaky"
-motion_scale = 3.0
-[[estimators]]
-name = "fastslam1"
-n_particles = [1]
-[[estimators]]
-name = "fastslam2"
-n_particles = [1]
-"""
-
 
 def _sweep(tmp_path, tools, seeds=2):
     tmp_path.mkdir(parents=True, exist_ok=True)
-    c = tools.small_course()
-    course = tmp_path / "small.json"
-    course.write_text(json.dumps({"name": c.name, "landmarks": c.landmarks.tolist(),
-                                  "waypoints": c.waypoints.tolist(), "landmark_ids": c.landmark_ids.tolist()}))
-    p = tmp_path / "sweep.toml"
-    p.write_text(SWEEP.format(course=course, seeds=seeds))
-    return p
+    course = write_course(tmp_path / "small.json", tools.small_course())
+    return write_sweep(tmp_path / "sweep.toml", "until_test", course=course, loops=1, seeds=seeds, root_seed=99,
+                       keep_estimates="none", estimators=[{"name": "fastslam1", "n_particles": [1]},
+                                                          {"name": "fastslam2", "n_particles": [1]}])
 
 
 def metric_frame(root) -> pd.DataFrame:

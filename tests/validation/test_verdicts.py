@@ -8,6 +8,7 @@ import pandas as pd
 import pytest
 from bench_synthetic import synthetic_tables
 from scipy import stats
+from sweeps import swap_fs
 
 from validation.judge.claims import FAILS, HOLDS, THRESHOLD_DEPENDENT, evaluate, robust_verdict
 from validation.judge.consistency import epoch_shares
@@ -137,27 +138,13 @@ def test_epoch_shares_survive_collapse():
     assert s.share_above == pytest.approx(2 / 8)
 
 
-def _swap(runs):
-    metrics = ["ate_raw", "max_position_error", "diverged"]
-    r = runs.copy()
-    key = ["trial", "n_particles"]
-    fs1 = runs[runs.estimator == "fastslam1"].set_index(key)[metrics]
-    fs2 = runs[(runs.estimator == "fastslam2") & (runs.weighting == "marginal")].set_index(key)[metrics]
-    for i, row in r.iterrows():
-        k = (row.trial, row.n_particles)
-        if row.estimator == "fastslam1" and k in fs2.index:
-            r.loc[i, metrics] = fs2.loc[k].to_numpy()
-        elif row.estimator == "fastslam2" and row.weighting == "marginal" and k in fs1.index:
-            r.loc[i, metrics] = fs1.loc[k].to_numpy()
-    return r
-
-
 def test_swapped_labels_flip_the_paired_verdicts():
     runs, series = synthetic_tables(np.random.default_rng(7), n_seeds=12, n_epochs=12,
                                     regimes=["nominal", "very_high_motion", "motion_x2"])
     runs = runs[(runs.estimator != "fastslam2") | (runs.weighting == "marginal")]
     before = {c.id: c for c in evaluate(runs, series, seed=3)}
-    after = {c.id: c for c in evaluate(_swap(runs), series, seed=3)}
+    swapped = swap_fs(runs, ["ate_raw", "max_position_error", "diverged"], ("marginal",))
+    after = {c.id: c for c in evaluate(swapped, series, seed=3)}
     assert before["1"].verdict == HOLDS and after["1"].verdict == FAILS
     assert before["2"].verdict == HOLDS and after["2"].verdict == FAILS
     # claim 2's statistic is a slope of paired log ratios FS1/FS2: swapping negates it exactly

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-import argparse
+from . import add_verb
 
 EXAMPLES = """examples:
   fastslam-bench collect out/ci           # runs.parquet, series.parquet
@@ -11,10 +11,11 @@ EXAMPLES = """examples:
 
 
 def register(sub):
-    p = sub.add_parser("collect", help="build runs.parquet and series.parquet (and runs.csv) of a sweep directory",
-                       description="Rebuild the tables of a sweep directory from its per-task result files "
-                                   "(also of a sweep that is still running or was killed).",
-                       epilog=EXAMPLES, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = add_verb(sub, "collect",
+                 "build runs.parquet and series.parquet (and runs.csv) of a sweep directory",
+                 EXAMPLES,
+                 description="Rebuild the tables of a sweep directory from its per-task result files "
+                             "(also of a sweep that is still running or was killed).")
     p.add_argument("directory", help="sweep directory")
     p.add_argument("--csv", action="store_true", help="also write runs.csv (the runs table as CSV)")
     p.set_defaults(func=run)

@@ -2,8 +2,9 @@
 
 from __future__ import annotations
 
-import argparse
 import json
+
+from . import add_verb
 
 EXAMPLES = """examples:
   fastslam-bench data list
@@ -13,12 +14,12 @@ EXAMPLES = """examples:
 
 
 def register(sub):
-    p = sub.add_parser("data", epilog=EXAMPLES, formatter_class=argparse.RawDescriptionHelpFormatter,
-                       help="list, fetch and locate the external datasets (Bailey's maps, MRCLAM, "
-                                    "Victoria Park)",
-                       description="The catalogue of external datasets (datasets/catalog.py): what each is, its "
-                                   "source and citation, whether it is present on this machine and where. "
-                                   "fetch downloads into the user's cache directory and checks sha256 hashes.")
+    p = add_verb(sub, "data",
+                 "list, fetch and locate the external datasets (Bailey's maps, MRCLAM, Victoria Park)",
+                 EXAMPLES,
+                 description="The catalogue of external datasets (datasets/catalog.py): what each is, its "
+                             "source and citation, whether it is present on this machine and where. "
+                             "fetch downloads into the user's cache directory and checks sha256 hashes.")
     s = p.add_subparsers(dest="action", metavar="ACTION")
     s.required = True
     ls = s.add_parser("list", help="every known dataset and whether it is present")

@@ -2,9 +2,7 @@
 
 from __future__ import annotations
 
-import argparse
-
-from . import _limits
+from . import _limits, add_verb
 
 FORMATS = ("tum", "kitti", "g2o")  # validation.present.export.FORMATS (not imported here: numpy); a test checks
 
@@ -17,12 +15,13 @@ EXAMPLES = """examples:
 
 
 def register(sub):
-    p = sub.add_parser("export", help="write trajectories (TUM, KITTI: for evo) or the log's factor graph (g2o)",
-                       description="Write the true and estimated trajectories at the estimate's epochs (TUM or "
-                                   "KITTI, for evo and other trajectory tools), or the log's factor graph as "
-                                   "the GTSAM smoother builds it (g2o, readable by gtsam.readG2o; initial values "
-                                   "from EST if given, else dead reckoning).",
-                       epilog=EXAMPLES, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = add_verb(sub, "export",
+                 "write trajectories (TUM, KITTI: for evo) or the log's factor graph (g2o)",
+                 EXAMPLES,
+                 description="Write the true and estimated trajectories at the estimate's epochs (TUM or "
+                             "KITTI, for evo and other trajectory tools), or the log's factor graph as "
+                             "the GTSAM smoother builds it (g2o, readable by gtsam.readG2o; initial values "
+                             "from EST if given, else dead reckoning).")
     p.add_argument("log", help="log file (.npz)")
     p.add_argument("estimate", nargs="?", help="estimate file (.npz) made from that log (optional for g2o)")
     p.add_argument("-o", "--output", required=True, help="directory to write the files into")

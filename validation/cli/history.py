@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from . import _Parser
+from . import _Parser, add_verb
 
 EXAMPLES = """examples:
   fastslam-bench history add out/nightly --db history.duckdb        # idempotent: a second add is a no-op
@@ -15,12 +15,13 @@ EXAMPLES = """examples:
 
 
 def register(sub):
-    p = sub.add_parser("history", help="keep sweep summaries in a DuckDB history and draw their trends",
-                       description="A history database (DuckDB) of sweep summaries: per regime, label and "
-                                   "metric the median, interval, n, divergence counts, NEES-band shares and "
-                                   "wall time, with date, code version, config hash, profile, host and library "
-                                   "versions (validation/history.py).",
-                       epilog=EXAMPLES, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = add_verb(sub, "history",
+                 "keep sweep summaries in a DuckDB history and draw their trends",
+                 EXAMPLES,
+                 description="A history database (DuckDB) of sweep summaries: per regime, label and "
+                             "metric the median, interval, n, divergence counts, NEES-band shares and "
+                             "wall time, with date, code version, config hash, profile, host and library "
+                             "versions (validation/history.py).")
     hs = p.add_subparsers(dest="history_verb", metavar="ACTION", parser_class=_Parser)
     hs.required = True
     a = hs.add_parser("add", help="append a sweep directory's summary (a no-op if it is already there)",

@@ -8,14 +8,13 @@ of an estimator claiming certainty while wrong) prints ``inf`` and is the string
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 
 # validation.judge.metrics.DEFAULT_DIVERGENCE_THRESHOLD; not imported here (it pulls in scipy), checked by a test
 DEFAULT_DIVERGENCE_THRESHOLD_HELP = 10.0
 
-from . import _limits  # noqa: E402
+from . import _limits, add_verb  # noqa: E402
 
 EXAMPLES = """examples:
   fastslam-bench metrics log.npz est.npz --json
@@ -26,13 +25,14 @@ EXAMPLES = """examples:
 
 
 def register(sub):
-    p = sub.add_parser("metrics", help="ATE, RPE, map RMSE, NEES, NIS and divergence of an estimate",
-                       description="Score an estimate (.npz) against the log it was made from, or a trajectory "
-                                   "written by another tool (TUM or KITTI) against the log's true poses. A TUM "
-                                   "trajectory is associated with the log's steps by timestamp (nearest time "
-                                   "within --max-diff, as evo does). ATE and RPE come with evo's statistics "
-                                   "(rmse, mean, median, std, max, min).",
-                       epilog=EXAMPLES, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = add_verb(sub, "metrics",
+                 "ATE, RPE, map RMSE, NEES, NIS and divergence of an estimate",
+                 EXAMPLES,
+                 description="Score an estimate (.npz) against the log it was made from, or a trajectory "
+                             "written by another tool (TUM or KITTI) against the log's true poses. A TUM "
+                             "trajectory is associated with the log's steps by timestamp (nearest time "
+                             "within --max-diff, as evo does). ATE and RPE come with evo's statistics "
+                             "(rmse, mean, median, std, max, min).")
     p.add_argument("log", help="log file (.npz)")
     p.add_argument("estimate", nargs="?", help="estimate file (.npz) made from that log")
     p.add_argument("--reference", metavar="REF_EST", default=None,

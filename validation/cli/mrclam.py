@@ -2,10 +2,9 @@
 
 from __future__ import annotations
 
-import argparse
 from pathlib import Path
 
-from . import _limits
+from . import _limits, add_verb
 
 # datasets.mrclam.DEFAULT_DT and DEFAULT_OBSERVE_EVERY, not imported here (numpy); a test checks they agree
 DEFAULT_DT = 0.02
@@ -18,12 +17,13 @@ EXAMPLES = """examples:
 
 
 def register(sub):
-    p = sub.add_parser("mrclam", help="convert one robot of a UTIAS MRCLAM dataset directory into a log file",
-                       epilog=EXAMPLES, formatter_class=argparse.RawDescriptionHelpFormatter,
-                       description="Read one robot of a UTIAS MRCLAM dataset directory (odometry, range-bearing "
-                                   "measurements, Vicon ground truth) and write it as an ordinary log file. "
-                                   "The noise the estimators are told defaults to the figures estimated from "
-                                   "Dataset 6 against ground truth (see datasets/mrclam.py).")
+    p = add_verb(sub, "mrclam",
+                 "convert one robot of a UTIAS MRCLAM dataset directory into a log file",
+                 EXAMPLES,
+                 description="Read one robot of a UTIAS MRCLAM dataset directory (odometry, range-bearing "
+                             "measurements, Vicon ground truth) and write it as an ordinary log file. "
+                             "The noise the estimators are told defaults to the figures estimated from "
+                             "Dataset 6 against ground truth (see datasets/mrclam.py).")
     p.add_argument("data", metavar="DIR", help="dataset directory, e.g. ../shared/data/mrclam/MRCLAM_Dataset6")
     p.add_argument("--robot", type=_limits.int_range(1), required=True, help="robot number (1..5 in MRCLAM)")
     p.add_argument("-o", "--output", required=True, help="log file to write (.npz)")

@@ -2,12 +2,11 @@
 
 from __future__ import annotations
 
-import argparse
 import sys
 import textwrap
 
 from ..profiles import describe_profiles
-from . import _limits
+from . import _limits, add_verb
 
 EXAMPLES = """examples:
   fastslam-bench sweep --profile ci -o out/ci
@@ -26,11 +25,12 @@ def _profiles_text() -> str:
 
 
 def register(sub):
-    p = sub.add_parser("sweep", help="run (or resume) a Monte Carlo sweep into a result directory",
-                       description="Run (or resume) a Monte Carlo sweep: a sweep file or a named profile gives "
-                                   "regimes, course, estimators and seeds; every finished task is stored at once, "
-                                   "so a killed sweep resumes where it stopped.",
-                       epilog=_profiles_text() + EXAMPLES, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = add_verb(sub, "sweep",
+                 "run (or resume) a Monte Carlo sweep into a result directory",
+                 _profiles_text() + EXAMPLES,
+                 description="Run (or resume) a Monte Carlo sweep: a sweep file or a named profile gives "
+                             "regimes, course, estimators and seeds; every finished task is stored at once, "
+                             "so a killed sweep resumes where it stopped.")
     p.add_argument("config", nargs="?", help="sweep file (.toml)")
     p.add_argument("--profile", metavar="NAME", help="a named built-in profile instead of a file (listed below)")
     p.add_argument("-o", "--output", required=True, help="sweep directory (created, or resumed if it exists)")

@@ -2,9 +2,7 @@
 
 from __future__ import annotations
 
-import argparse
-
-from . import LazyChoices, LazyText
+from . import LazyChoices, LazyText, add_verb
 
 EXAMPLES = """examples:
   fastslam-bench victoria -o victoria.npz
@@ -19,13 +17,14 @@ def _noise_choices():
 
 
 def register(sub):
-    p = sub.add_parser("victoria", help="convert the Victoria Park run shipped with gtsam into a log file",
-                       epilog=EXAMPLES, formatter_class=argparse.RawDescriptionHelpFormatter,
-                       description="Read gtsam's victoria_park.txt (relative odometry with covariances, "
-                                   "body-frame landmark sightings, known association, no ground truth) and "
-                                   "write it as an ordinary log (se2_increment controls, range-bearing "
-                                   "observations; how they were converted is in the header; see "
-                                   "datasets/victoria.py).")
+    p = add_verb(sub, "victoria",
+                 "convert the Victoria Park run shipped with gtsam into a log file",
+                 EXAMPLES,
+                 description="Read gtsam's victoria_park.txt (relative odometry with covariances, "
+                             "body-frame landmark sightings, known association, no ground truth) and "
+                             "write it as an ordinary log (se2_increment controls, range-bearing "
+                             "observations; how they were converted is in the header; see "
+                             "datasets/victoria.py).")
     p.add_argument("-o", "--output", required=True, help="log file to write (.npz)")
     p.add_argument("--file", default=None, help="the data file (default: the gtsam wheel's victoria_park.txt)")
     p.add_argument("--start", type=int, default=None, help="first step (pose index along the chain, default 0)")
