@@ -8,8 +8,8 @@ by listing the package, so a new verb is one new module.
 Registration is cheap: building the parser imports every verb module, so a verb module imports only
 the standard library (and light modules of ours: ``validation.registry``, ``validation.profiles``) at
 its top, and numpy, pandas, scipy, gtsam, matplotlib, duckdb inside its ``run``. ``fastslam-bench
---help`` then starts in a fraction of a second (``benchmarks/bench_cli_startup.py``; a test checks
-that it imports none of those libraries). Every verb's ``--help`` ends with examples (``EXAMPLES``).
+--help`` then loads none of them (a test checks; ``benchmarks/bench_cli_startup.py`` measures the
+start-up time, docs/measurements.md has the numbers). Every verb's ``--help`` ends with examples (``EXAMPLES``).
 
 Shell completion (argcomplete): ``eval "$(register-python-argcomplete fastslam-bench)"`` in bash/zsh,
 or ``activate-global-python-argcomplete`` once.

@@ -1,4 +1,4 @@
-"""Up-front limits of the command line (issue 14): every size a user controls is checked before work
+"""Up-front limits of the command line: every size a user controls is checked before work
 starts; a refusal is one line on stderr and exit 2 naming the option and the limit.
 
 ==========================  ==============================  =============================================

@@ -237,7 +237,7 @@ def load_config_for(store_dir) -> dict:
 
 
 # ---------------------------------------------------------------------------------------------------
-# Seeds until decided (issue 11, item 5)
+# Seeds until decided
 
 
 @dataclass
