@@ -14,42 +14,27 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from sweeps import sweep_toml, write_course
 
 from datasets import load_estimate, load_log
 from datasets.errors import ConfigError
 from validation.judge.metrics import compute_metrics
+from validation.rundir.store import Store
 from validation.runner import run_estimator
 from validation.schema import BITWISE_COLUMNS as METRIC_COLUMNS
 from validation.sweep import estimator_seed, load_sweep, log_seed, plan, rng_from, run_sweep
-from validation.sweep.store import Store
 
 ROOT = Path(__file__).resolve().parents[2]
 
-SWEEP = """
-name = "run_test"
-course = "{course}"
-loops = {loops}
-seeds = {seeds}
-root_seed = 99
-keep_estimates = "first"
-[[regimes]]
-name = "nominal"
-[[regimes]]
-name = "shaky"
-motion_scale = 3.0
-[[estimators]]
-name = "deadreckoning"
-q_scale = [1.0, 4.0]
-"""
+def sweep_text(course, loops=1, seeds=2) -> str:
+    return sweep_toml("run_test", course=course, loops=loops, seeds=seeds, root_seed=99, keep_estimates="first",
+                      estimators=[{"name": "deadreckoning", "q_scale": [1.0, 4.0]}])
 
 
 def make_sweep(tmp_path, tools, loops=1, seeds=2, name="sweep.toml", extra=""):
-    c = tools.small_course()
-    course = tmp_path / "small.json"
-    course.write_text(json.dumps({"name": c.name, "landmarks": c.landmarks.tolist(),
-                                  "waypoints": c.waypoints.tolist(), "landmark_ids": c.landmark_ids.tolist()}))
+    course = write_course(tmp_path / "small.json", tools.small_course())
     p = tmp_path / name
-    p.write_text(SWEEP.format(course=course, loops=loops, seeds=seeds) + extra)
+    p.write_text(sweep_text(course, loops, seeds) + extra)
     return p
 
 
@@ -114,7 +99,7 @@ def test_rows_equal_a_direct_run_with_the_same_seed(reference):
     log = load_log(Store(root).log_path(k.trial.log_id))
     from datasets import load_course, simulate
 
-    again = simulate(load_course(cfg.course), k.trial.spec.regime(), cfg.loops,
+    again = simulate(load_course(cfg.course), k.trial.spec.regime, cfg.loops,
                      rng_from(log_seed(cfg.root_seed, k.trial.index)), seed=log_seed(cfg.root_seed, k.trial.index))
     assert again.sha256 == log.sha256 == runs.loc[k.task_id, "log_sha256"]
     seed = estimator_seed(cfg.root_seed, k.trial.index, k.estimator)
@@ -297,7 +282,7 @@ def test_sweep_exit_status_zero_without_failures(tmp_path, tools, capsys):
 
 
 def test_calibration_is_timed_on_every_worker(tmp_path, tools, monkeypatch):
-    from validation.sweep.calibration import calibration_seconds, read_calibration
+    from validation.rundir.calibration import calibration_seconds, read_calibration
 
     monkeypatch.setenv("FASTSLAM_BENCH_CALIBRATION_REPEAT", "1")
     path = make_sweep(tmp_path, tools, seeds=1)
@@ -394,10 +379,7 @@ def test_adding_estimators_and_particle_counts_changes_no_other_number(tmp_path,
         estimator_class("fastslam1")
     except ConfigError:
         pytest.skip("fastslam1 not available in this build")
-    c = tools.small_course()
-    course = tmp_path / "small.json"
-    course.write_text(json.dumps({"name": c.name, "landmarks": c.landmarks.tolist(),
-                                  "waypoints": c.waypoints.tolist(), "landmark_ids": c.landmark_ids.tolist()}))
+    course = write_course(tmp_path / "small.json", tools.small_course())
     head = f'name = "s"\ncourse = "{course}"\nseeds = 2\nroot_seed = 5\n[[regimes]]\nname = "high_motion"\n'
     small = head + '[[estimators]]\nname = "fastslam1"\nn_particles = [5]\n'
     big = head + ('[[estimators]]\nname = "deadreckoning"\n'

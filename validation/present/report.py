@@ -44,7 +44,7 @@ from validation.judge.claims import (
 )
 from validation.judge.consistency import consistency, epoch_shares
 from validation.judge.stats import DEFAULT_SEED, binomial, bootstrap
-from validation.results import (
+from validation.rundir.results import (
     ACCURACY,
     CAP,
     SweepData,
@@ -54,6 +54,7 @@ from validation.results import (
     prepare_runs,
     with_max_error,
 )
+from validation.sources import has_truth
 
 # ------------------------------------------------------------------------------------------ tables
 
@@ -347,7 +348,7 @@ def build_report(sweep_dir, out_dir, seed: int = DEFAULT_SEED) -> Path:
 
     figs: list[Figure] = []
     notes: list[Figure] = []
-    no_truth = "source" in runs and bool((runs["source"] == "victoria").any())
+    no_truth = "source" in runs and not runs["source"].map(has_truth).all()
     if no_truth:
         notes.append(Figure("Without ground truth", None,
                             "the data have no ground truth: every error is relative to the GTSAM smoother's "
@@ -413,7 +414,7 @@ def _failed_banner(info: dict) -> str | None:
 
 def _provenance(data: SweepData) -> dict:
     """Host (where the calibration ran), library versions and the gate's result, when the sweep has them."""
-    from validation.sweep.calibration import calibration_seconds, read_calibration
+    from validation.rundir.calibration import calibration_seconds, read_calibration
 
     out = {}
     cal = read_calibration(data.root)
