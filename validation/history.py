@@ -119,11 +119,11 @@ def sweep_id(manifest: dict, runs) -> str:
     return hashlib.sha256(text.encode()).hexdigest()[:20]
 
 
-def summarize(sweep_dir) -> tuple[dict, list[dict]]:
-    """(the sweeps row, the entries rows) of a sweep directory."""
+def summarize(sweep_dir, entries_of) -> tuple[dict, list[dict]]:
+    """(the sweeps row, the entries rows) of a sweep directory; ``entries_of(runs, calibration_s)`` gives
+    the per (regime, label) entries to keep (the gate's, :func:`validation.judge.gate.distributions`)."""
     import numpy as np
 
-    from validation.judge.gate import distributions
     from validation.results import load_sweep_dir
     from validation.sweep.calibration import calibration_seconds, read_calibration
 
@@ -148,7 +148,7 @@ def summarize(sweep_dir) -> tuple[dict, list[dict]]:
            "n_runs": int(len(runs)), "n_failed": int((runs["status"] != "ok").sum()) if len(runs) else 0,
            "calibration_s": _finite(cal), "gate_passed": gate.get("passed"), "gate_summary": gate.get("summary")}
     entries = []
-    dist = distributions(runs, calibration_s=cal if math.isfinite(cal) else None)
+    dist = entries_of(runs, cal if math.isfinite(cal) else None)
     for e in dist.values():
         base = {"sweep_id": sid, "regime": e["regime"], "label": e["label"], "estimator": e["estimator"],
                 "config_hash": e.get("config_hash")}
@@ -175,9 +175,10 @@ def summarize(sweep_dir) -> tuple[dict, list[dict]]:
     return row, entries
 
 
-def add(db, sweep_dir) -> tuple[bool, dict]:
-    """Append the sweep in ``sweep_dir`` to the history ``db``; (added?, its sweeps row). Idempotent."""
-    row, entries = summarize(sweep_dir)
+def add(db, sweep_dir, entries_of) -> tuple[bool, dict]:
+    """Append the sweep in ``sweep_dir`` to the history ``db``; (added?, its sweeps row). Idempotent.
+    ``entries_of``: as for :func:`summarize`."""
+    row, entries = summarize(sweep_dir, entries_of)
     with connect(db, write=True) as con:
         if con.execute("SELECT 1 FROM sweeps WHERE sweep_id = ?", [row["sweep_id"]]).fetchone():
             return False, row
@@ -211,15 +212,9 @@ def load(db, profile: str | None = None):
 # ---------------------------------------------------------------------------------- gate on history
 
 
-def reference_from_history(db, profile: str, window: int, exclude: str | None = None) -> dict:
-    """A gate reference (the schema of :func:`validation.judge.gate.make_reference`) pooling the last
-    ``window`` sweeps of ``profile`` in the history (``exclude``: a sweep id left out, e.g. the one gated)."""
-    import numpy as np
-
-    from validation.encoding import json_number
-    from validation.judge.gate import DEFAULT_SETTINGS, REFERENCE_SCHEMA, REFERENCE_VERSION, _entry_rng
-    from validation.judge.stats import binomial, bootstrap
-
+def last_sweeps(db, profile: str, window: int, exclude: str | None = None):
+    """(sweeps, entries) of the last ``window`` sweeps of ``profile`` in the history (``exclude``: a sweep
+    id left out, e.g. the one gated), for :func:`validation.judge.gate.reference_from_pool`."""
     if window < 1:
         raise ConfigError(f"must be >= 1, got {window}", field="--window")
     sweeps, entries = load(db, profile)
@@ -228,36 +223,4 @@ def reference_from_history(db, profile: str, window: int, exclude: str | None = 
     if sweeps.empty:
         raise ConfigError(f"the history holds no sweep of profile {profile!r}", path=db, field="--db")
     last = sweeps.tail(window)
-    ids = set(last["sweep_id"])
-    entries = entries[entries["sweep_id"].isin(ids)]
-    s = dict(DEFAULT_SETTINGS)
-    out = []
-    for (reg, lab), g in entries.groupby(["regime", "label"], sort=True):
-        e = {"regime": reg, "label": lab, "estimator": str(g["estimator"].iloc[0]),
-             "config_hash": str(g.sort_values("sweep_id")["config_hash"].iloc[-1]),
-             "config_hashes": sorted({str(h) for h in g["config_hash"]}), "n_sweeps": int(g["sweep_id"].nunique())}
-        for name in ("ate", "map_rmse", "nees_in_band", "wall_time"):
-            rows = g[g["metric"] == name]
-            if rows.empty:
-                continue
-            v = np.concatenate([np.asarray(x, dtype=float) for x in rows["vals"] if x is not None])
-            v = v[~np.isnan(v)]
-            if v.size == 0:
-                continue
-            ci = bootstrap(v, _entry_rng(reg, lab, name), n_boot=int(s["n_boot"]), level=float(s["level"]))
-            e[name] = {"median": json_number(ci.estimate), "ci": [json_number(ci.lo), json_number(ci.hi)],
-                       "values": [json_number(x) for x in v]}
-        d = g[g["metric"] == "divergence"]
-        if not d.empty:
-            k, n = int(d["k"].sum()), int(d["n"].sum())
-            b = binomial(k, n, "wilson", float(s["level"]))
-            e["divergence"] = {"k": k, "n": n, "rate": json_number(b.estimate),
-                               "ci": [json_number(b.lo), json_number(b.hi)]}
-        out.append(e)
-    cal = last["calibration_s"].dropna()
-    return {"schema": REFERENCE_SCHEMA, "version": REFERENCE_VERSION, "sweep": profile,
-            "sweep_hash": str(last["sweep_hash"].iloc[-1]), "sweep_hashes": sorted(set(last["sweep_hash"])),
-            "code_version": str(last["code_version"].iloc[-1]),
-            "created": str(last["created"].iloc[-1]), "settings": s, "entries": out,
-            "calibration_s": float(np.median(cal)) if len(cal) else None,
-            "source": f"history {db}: last {len(last)} sweep(s) of profile {profile!r}"}
+    return last, entries[entries["sweep_id"].isin(set(last["sweep_id"]))]

@@ -20,8 +20,8 @@ import pandas as pd
 
 from datasets.errors import ConfigError
 from validation.judge.metrics import DEFAULT_DIVERGENCE_THRESHOLD, DEFAULT_RELATIVE_DIVERGENCE
-from validation.judge.stats import as_finite_or_inf
 from validation.schema import ERROR_METRICS
+from validation.stats import as_finite_or_inf
 
 #: the accuracy metric of the claims and the report: raw ATE (the start pose is known)
 ACCURACY = "ate_raw"

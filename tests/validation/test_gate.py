@@ -11,7 +11,8 @@ import pytest
 from bench_synthetic import synthetic_tables
 
 from validation.cli import main
-from validation.judge.gate import REGRESSED, compare, distributions, load_reference, make_reference, run_gate
+from validation.cli.gate import run_gate
+from validation.judge.gate import REGRESSED, compare, distributions, load_reference, make_reference
 from validation.present.report import load_sweep_dir
 
 LABEL = "fastslam2-M100-marginal"

@@ -14,8 +14,10 @@ import pytest
 from bench_synthetic import synthetic_tables
 
 from validation.cli import main
-from validation.history import add, load, reference_from_history
-from validation.judge.gate import REGRESSED, run_gate
+from validation.cli.gate import reference_from_history, run_gate
+from validation.cli.history import add_sweep as add
+from validation.history import load
+from validation.judge.gate import REGRESSED
 from validation.sweep.calibration import CALIBRATION_SCHEMA
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -89,7 +91,7 @@ def test_concurrent_adds_do_not_corrupt_the_file(tmp_path):
     the file once with all its entries."""
     db = tmp_path / "h.duckdb"
     dirs = [synthetic_sweep(tmp_path / f"s{i}", i) for i in range(3)]
-    code = "import sys\nfrom validation.history import add\nadd(sys.argv[1], sys.argv[2])\n"
+    code = "import sys\nfrom validation.cli.history import add_sweep\nadd_sweep(sys.argv[1], sys.argv[2])\n"
     env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
     procs = [subprocess.Popen([sys.executable, "-c", code, str(db), str(d)], env=env, stderr=subprocess.PIPE,
                               text=True) for d in dirs + [dirs[0]]]

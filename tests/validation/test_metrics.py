@@ -12,9 +12,9 @@ from datasets import Estimate, wrap_angle
 from datasets.errors import EstimateFormatError
 from datasets.se2 import rotation
 from validation.judge import metrics as M
-from validation.judge.stats import chi2_band
 from validation.present.export import export_tum
 from validation.runner import run_estimator
+from validation.stats import chi2_band
 
 
 def make_estimate(log, pose_mean, pose_cov=None, ids=None, lm_mean=None, lm_cov=None, nis=None):

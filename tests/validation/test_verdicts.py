@@ -11,14 +11,14 @@ from scipy import stats
 
 from validation.judge.claims import FAILS, HOLDS, THRESHOLD_DEPENDENT, evaluate, robust_verdict
 from validation.judge.consistency import epoch_shares
-from validation.judge.stats import (
+from validation.results import excess_error, prepare_runs, relative_diverged, trial_table, with_max_error
+from validation.stats import (
     exceedance,
     log_ratios,
     mcnemar,
     median_log_ratio,
     threshold_grid,
 )
-from validation.results import excess_error, prepare_runs, relative_diverged, trial_table, with_max_error
 
 
 def test_median_log_ratio_by_hand():

@@ -31,6 +31,137 @@ def register(sub):
 
 
 def run(args) -> int:
-    from ..judge.gate import run_gate
-
     return run_gate(args.sweep_dir, args.reference, update=args.update, db=args.db, window=args.window)
+
+
+def _calibration(root) -> float | None:
+    import math
+
+    from validation.sweep.calibration import calibration_seconds
+
+    c = calibration_seconds(root)
+    return c if math.isfinite(c) else None
+
+
+def _failed_runs(data) -> tuple[int, int]:
+    runs = data.runs
+    return (int((runs["status"] != "ok").sum()) if "status" in runs and len(runs) else 0), int(len(runs))
+
+
+def reference_from_history(db, profile: str, window: int, exclude: str | None = None) -> dict:
+    """The gate reference pooling the last ``window`` sweeps of ``profile`` in the history ``db``."""
+    from validation.history import last_sweeps
+    from validation.judge.gate import reference_from_pool
+
+    last, entries = last_sweeps(db, profile, window, exclude)
+    return reference_from_pool(last, entries, profile,
+                               f"history {db}: last {len(last)} sweep(s) of profile {profile!r}")
+
+
+def run_gate(sweep_dir, reference_path=None, update: bool = False, stream=None, db=None, window: int = 5) -> int:
+    """Compare with a reference file and/or the history (or with ``update``, rewrite the reference);
+    returns the exit status (0 pass, 1 fail). Writes gate.md and gate.json into the sweep directory and
+    appends the Markdown to ``$GITHUB_STEP_SUMMARY`` when set."""
+    import json
+    import os
+    import sys
+    from pathlib import Path
+
+    from datasets.errors import ConfigError
+    from datasets.files import write_text_atomic
+    from validation.judge.gate import (
+        DEFAULT_SETTINGS,
+        calibration_note,
+        compare,
+        distributions,
+        load_reference,
+        make_reference,
+        markdown,
+        preamble,
+        summary_line,
+    )
+    from validation.results import load_sweep_dir
+
+    stream = stream or sys.stdout
+    data = load_sweep_dir(sweep_dir)
+    root = Path(sweep_dir)
+    n_failed, n_runs = _failed_runs(data)
+    if n_failed:  # first: a sweep with failed tasks is not what it claims to be
+        print(f"gate: {n_failed} of {n_runs} runs of this sweep FAILED (counted as diverged; see runs.parquet, "
+              f"column error)", file=stream)
+    cal = _calibration(data.root)
+    if update:
+        if reference_path is None:
+            raise ConfigError("--update needs --reference FILE", field="--update")
+        old = None
+        if Path(reference_path).exists():
+            try:
+                old = load_reference(reference_path)
+            except ConfigError:
+                old = None
+        doc = make_reference(data, (old or {}).get("settings"), cal)
+        n_ok = int((data.runs["status"] == "ok").sum()) if len(data.runs) and "status" in data.runs else 0
+        if not doc["entries"] or n_ok == 0:
+            what = "no" if not len(data.runs) else "only failed"
+            raise ConfigError(f"refusing to write a reference from a sweep with {what} results (a gate against it "
+                              "would compare nothing)", path=root, field="--update")
+        if old is not None:
+            res = compare(old, {f"{e['regime']}|{e['label']}": e for e in doc["entries"]})
+            print(markdown(res, res.moved(), "Changes adopted into the reference"), file=stream)
+        write_text_atomic(reference_path, json.dumps(doc, indent=1) + "\n")
+        print(f"gate: reference {reference_path} written from {root} ({len(doc['entries'])} entries)", file=stream)
+        return 0
+    refs = []
+    if reference_path is not None:
+        refs.append((str(reference_path), load_reference(reference_path)))
+    if db is not None:
+        from validation.history import sweep_id
+
+        ref = reference_from_history(db, data.name, window, exclude=sweep_id(data.manifest, data.runs))
+        refs.append((ref["source"], ref))
+    if not refs:
+        raise ConfigError("give --reference FILE and/or --db FILE", field="--reference")
+    results, sections, lines = [], [], []
+    for what, ref in refs:
+        for w in preamble(data, ref, f"the reference ({what})"):
+            print(w, file=stream)
+            lines.append(w)
+        cur = distributions(data.runs, ref.get("settings"), cal if ref.get("calibration_s") else None)
+        res = compare(ref, cur)
+        note = calibration_note(ref, cal, {**DEFAULT_SETTINGS, **(ref.get("settings") or {})})
+        if note:
+            res.notes.insert(0, note)
+        results.append((what, res))
+    for what, res in results:
+        moved = res.moved()
+        line = summary_line(res) + (f" against {what}" if len(results) > 1 else "")
+        text = markdown(res, moved, "What moved") if moved else "_nothing moved_\n" + "".join(
+            f"- note: {n}\n" for n in res.notes)
+        print(text, file=stream)
+        print(line, file=stream)
+        lines.append(line)
+        sections.append((what, res, line))
+    passed = all(res.passed for _, res in results)
+    head = (f"**{n_failed} of {n_runs} runs failed** (counted as diverged)\n\n" if n_failed else "")
+    warnings = "".join(f"- {w}\n" for w in lines if w.startswith("warning"))
+    full = f"# Regression gate: {data.name}\n\n{head}" + warnings + "\n"
+    for what, res, line in sections:
+        full += f"## Against {what}\n\n{line}\n\n" + markdown(res, res.moved(), "What moved") + "\n" \
+            + markdown(res, res.rows, "Every entry") + "\n"
+    write_text_atomic(root / "gate.md", full)
+    write_text_atomic(root / "gate.json", json.dumps({
+        "passed": passed, "summary": " | ".join(line for _, _, line in sections), "n_failed_runs": n_failed,
+        "warnings": [w for w in lines if w.startswith("warning")],
+        "comparisons": [{"reference": what, "passed": res.passed, "summary": line,
+                         "rows": [r.__dict__ for r in res.rows], "notes": res.notes}
+                        for what, res, line in sections],
+        "reference": sections[0][0], "rows": [r.__dict__ for r in sections[0][1].rows],
+        "notes": sections[0][1].notes}, indent=1) + "\n")
+    summary_file = os.environ.get("GITHUB_STEP_SUMMARY")
+    if summary_file:
+        step = f"# Regression gate: {data.name}\n\n{head}" + warnings + "\n"
+        for what, res, line in sections:
+            step += f"{line}\n\n" + markdown(res, res.moved(), f"What moved against {what}") + "\n"
+        with open(summary_file, "a") as f:
+            f.write(step)
+    return 0 if passed else 1

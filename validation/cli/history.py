@@ -36,10 +36,16 @@ def register(sub):
     r.set_defaults(func=run_report)
 
 
-def run_add(args) -> int:
+def add_sweep(db, sweep_dir) -> tuple[bool, dict]:
+    """Append a sweep directory to the history, its entries the gate's (per regime, label and metric)."""
     from ..history import add
+    from ..judge.gate import distributions
 
-    added, row = add(args.db, args.sweep_dir)
+    return add(db, sweep_dir, lambda runs, calibration_s: distributions(runs, calibration_s=calibration_s))
+
+
+def run_add(args) -> int:
+    added, row = add_sweep(args.db, args.sweep_dir)
     what = "added" if added else "already in the history (nothing added)"
     print(f"history: {args.sweep_dir}: profile {row['profile']}, code {row['code_version']}, "
           f"{row['n_runs']} runs ({row['n_failed']} failed): {what} -> {args.db}")

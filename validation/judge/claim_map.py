@@ -4,7 +4,7 @@ For every cell of a sweep's grid (course x motion scale x sensor scale x particl
 FS1 and FS2 (marginal weighting, else the FS2 configuration present) at the same M on the same logs,
 the paired statistic of the claims: the median over trials of ``ln(ATE_a / ATE_b)`` with a = FS2,
 b = FS1 and the exact 95 % sign-test interval of the median of the paired log ratios
-(:func:`validation.judge.stats.median_log_ratio`; it needs no resampling, and at least 6 trials to
+(:func:`validation.stats.median_log_ratio`; it needs no resampling, and at least 6 trials to
 exclude 0 at 95 %).
 Verdict: "a better" if the interval lies below 0, "b better" if above, else "no difference shown".
 
@@ -27,8 +27,7 @@ import pandas as pd
 
 from validation.encoding import json_number
 from validation.results import DEFAULT_WEIGHTING, paired, pick_label
-
-from .stats import DEFAULT_BOOT, DEFAULT_LEVEL, DEFAULT_SEED, median_log_ratio
+from validation.stats import DEFAULT_BOOT, DEFAULT_LEVEL, DEFAULT_SEED, median_log_ratio
 
 A_BETTER, B_BETTER, NO_DIFFERENCE = "a better", "b better", "no difference shown"
 MAP_KEYS = ("course", "motion_scale", "sensor_scale", "n_particles", "a", "b", "statistic", "ci_low", "ci_high",

@@ -10,7 +10,7 @@ nothing is hard-coded. A claim is
 
 Intervals (issue 11): a comparison of two estimators is paired by log (trial): the median over trials
 of ``ln(ATE_a / ATE_b)`` with the exact sign-test interval of the median of the paired log ratios
-(:func:`validation.judge.stats.median_log_ratio`), and for divergence McNemar's discordant counts (logs
+(:func:`validation.stats.median_log_ratio`), and for divergence McNemar's discordant counts (logs
 on which only one of the two diverged) with the exact binomial test. Other statistics (slopes, single
 medians) use the percentile bootstrap over trials, ``N_BOOT`` resamples at level ``LEVEL`` from
 ``numpy.random.default_rng(seed)``, resampling paired estimators with the same trial indices.
@@ -90,9 +90,7 @@ from validation.results import (
     values,
     with_max_error,
 )
-
-from .consistency import consistency, epoch_shares
-from .stats import (
+from validation.stats import (
     DEFAULT_LEVEL,
     Interval,
     binomial,
@@ -103,6 +101,8 @@ from .stats import (
     paired_bootstrap,
     threshold_grid,
 )
+
+from .consistency import consistency, epoch_shares
 
 HOLDS, FAILS, INCONCLUSIVE, NOT_TESTED = "holds", "does not hold", "inconclusive", "not tested"
 #: a divergence verdict that holds over part of [0.5x, 2x] of its threshold only

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .stats import chi2_band
+from validation.stats import chi2_band
 
 
 @dataclass(frozen=True)

@@ -1,6 +1,8 @@
-"""The regression gate: compare a sweep with a committed reference of metric distributions.
-
-``fastslam-bench gate DIR --reference FILE [--update]``
+"""The regression gate's reference: build it from a sweep (:func:`distributions`,
+:func:`make_reference`) or from pooled history rows (:func:`reference_from_pool`), read it
+(:func:`load_reference`), compare a sweep with it (:func:`compare`) and write the comparison as
+Markdown. The verb ``fastslam-bench gate`` (:mod:`validation.cli.gate`) does the files, the history
+database and ``$GITHUB_STEP_SUMMARY``.
 
 The reference holds, per (regime, label) of a sweep (label = one estimator configuration):
 
@@ -12,9 +14,7 @@ The reference holds, per (regime, label) of a sweep (label = one estimator confi
   the 95 % chi-square(3) band, with its bootstrap interval;
 - ``nees_above``: the same for the share of epochs *above* the band (over-confidence). Shares are
   robust to a particle filter's collapse epochs (NEES 1e8 or inf count as one epoch above, where they
-  would dominate a mean). Added by issue 11 beside ``nees_in_band``, which keeps its meaning: a
-  reference without it (validation/reference/ci.json, nightly.json) reports the entry as ``new``,
-  never as a failure, until ``--update`` adopts it.
+  would dominate a mean).
 
 A change is a **regression** (gate fails, exit 1) only when the intervals make it meaningful:
 
@@ -36,11 +36,11 @@ Entries present in only one of the two are reported as ``missing`` / ``new``. A 
 too little fails too (exit 1): no entry compared (e.g. a sweep with no readable results), or fewer
 entries compared than the reference holds. A reference with no entries, or an entry whose interval has
 a null bound, is refused as bad input (exit 2); ``--update`` refuses to write a reference from a
-sweep with no results or only failed ones. The gate
+sweep with no results or only failed ones. The verb
 prints a Markdown table of what moved and by how much, and writes ``gate.md`` (every entry) and
 ``gate.json`` into DIR. ``--update`` rewrites the reference from the sweep.
 
-Before the table it prints, first, how many runs of the sweep failed (they count as diverged), and a
+Before the table the verb prints, first, how many runs of the sweep failed (they count as diverged), and a
 warning when the sweep's profile (name) or config hash differs from the reference's: the comparison is
 then across different sweeps. ``--db FILE [--window K]`` compares with the pooled last K sweeps of the
 same profile in the history (:mod:`validation.history`), instead of or besides ``--reference``; the gate
@@ -58,12 +58,10 @@ from pathlib import Path
 import numpy as np
 
 from datasets.errors import ConfigError
-from datasets.files import write_text_atomic
 from validation.encoding import fmt, from_json_number, json_number
-from validation.results import CAP, load_sweep_dir, prepare_runs
+from validation.results import CAP, prepare_runs
 from validation.schema import METRICS as SCHEMA
-
-from .stats import DEFAULT_SEED, binomial, bootstrap, fisher_greater
+from validation.stats import DEFAULT_SEED, binomial, bootstrap, fisher_greater
 
 REFERENCE_SCHEMA = "fastslam-bench.gate-reference"
 REFERENCE_VERSION = 1
@@ -87,6 +85,19 @@ def _entry_rng(regime: str, label: str, what: str) -> np.random.Generator:
     return np.random.default_rng([zlib.crc32(f"{regime}\x00{label}\x00{what}".encode()), DEFAULT_SEED])
 
 
+def _median_entry(v, regime: str, label: str, name: str, s: dict) -> dict:
+    """The reference entry of one metric: median of the per-seed values ``v`` with its bootstrap interval
+    (seeded per entry) and the values."""
+    ci = bootstrap(v, _entry_rng(regime, label, name), n_boot=int(s["n_boot"]), level=float(s["level"]))
+    return {"median": json_number(ci.estimate), "ci": [json_number(ci.lo), json_number(ci.hi)],
+            "values": [json_number(x) for x in v]}
+
+
+def _rate_entry(k: int, n: int, s: dict) -> dict:
+    b = binomial(k, n, "wilson", float(s["level"]))
+    return {"k": k, "n": n, "rate": json_number(b.estimate), "ci": [json_number(b.lo), json_number(b.hi)]}
+
+
 def distributions(runs, settings: dict | None = None, calibration_s: float | None = None) -> dict:
     """(regime|label) -> the entry's distributions (see the module docstring); with ``calibration_s``
     also the normalised wall time."""
@@ -108,34 +119,54 @@ def distributions(runs, settings: dict | None = None, calibration_s: float | Non
                 v = np.minimum(v, CAP)
                 if np.all(np.isnan(v)):
                     continue
-            ci = bootstrap(v, _entry_rng(reg, lab, name), n_boot=int(s["n_boot"]), level=float(s["level"]))
-            e[name] = {"median": json_number(ci.estimate), "ci": [json_number(ci.lo), json_number(ci.hi)],
-                       "values": [json_number(x) for x in v]}
+            e[name] = _median_entry(v, reg, lab, name, s)
         if calibration_s and "wall_time_s" in g:
             w = g.sort_values("trial")["wall_time_s"].to_numpy(dtype=float) / float(calibration_s)
             w = w[np.isfinite(w) & (w > 0)]  # failed runs have no wall time
             if w.size:
-                ci = bootstrap(w, _entry_rng(reg, lab, "wall_time"), n_boot=int(s["n_boot"]), level=float(s["level"]))
-                e["wall_time"] = {"median": json_number(ci.estimate), "ci": [json_number(ci.lo), json_number(ci.hi)],
-                                  "values": [json_number(x) for x in w]}
-        k = int(g["diverged"].sum())
-        b = binomial(k, len(g), "wilson", float(s["level"]))
-        e["divergence"] = {"k": k, "n": int(len(g)), "rate": json_number(b.estimate),
-                           "ci": [json_number(b.lo), json_number(b.hi)]}
+                e["wall_time"] = _median_entry(w, reg, lab, "wall_time", s)
+        e["divergence"] = _rate_entry(int(g["diverged"].sum()), int(len(g)), s)
         out[f"{reg}|{lab}"] = e
     return out
 
 
-def _calibration(data) -> float | None:
-    from validation.sweep.calibration import calibration_seconds
+def reference_from_pool(sweeps, entries, profile: str, source: str) -> dict:
+    """A reference (the schema of :func:`make_reference`) pooling history rows: ``sweeps`` the pooled
+    sweeps' rows (oldest first), ``entries`` their entry rows (:mod:`validation.history`'s tables). Per
+    (regime, label) and metric the per-seed values of every pooled sweep are concatenated and the
+    interval drawn from them as for one sweep; divergence counts are summed."""
+    s = dict(DEFAULT_SETTINGS)
+    out = []
+    for (reg, lab), g in entries.groupby(["regime", "label"], sort=True):
+        e = {"regime": reg, "label": lab, "estimator": str(g["estimator"].iloc[0]),
+             "config_hash": str(g.sort_values("sweep_id")["config_hash"].iloc[-1]),
+             "config_hashes": sorted({str(h) for h in g["config_hash"]}), "n_sweeps": int(g["sweep_id"].nunique())}
+        for name in ("ate", "map_rmse", "nees_in_band", "wall_time"):
+            rows = g[g["metric"] == name]
+            if rows.empty:
+                continue
+            v = np.concatenate([np.asarray(x, dtype=float) for x in rows["vals"] if x is not None])
+            v = v[~np.isnan(v)]
+            if v.size == 0:
+                continue
+            e[name] = _median_entry(v, reg, lab, name, s)
+        d = g[g["metric"] == "divergence"]
+        if not d.empty:
+            e["divergence"] = _rate_entry(int(d["k"].sum()), int(d["n"].sum()), s)
+        out.append(e)
+    cal = sweeps["calibration_s"].dropna()
+    return {"schema": REFERENCE_SCHEMA, "version": REFERENCE_VERSION, "sweep": profile,
+            "sweep_hash": str(sweeps["sweep_hash"].iloc[-1]), "sweep_hashes": sorted(set(sweeps["sweep_hash"])),
+            "code_version": str(sweeps["code_version"].iloc[-1]),
+            "created": str(sweeps["created"].iloc[-1]), "settings": s, "entries": out,
+            "calibration_s": float(np.median(cal)) if len(cal) else None, "source": source}
 
-    c = calibration_seconds(data.root)
-    return c if np.isfinite(c) else None
 
-
-def make_reference(data, settings: dict | None = None) -> dict:
+def make_reference(data, settings: dict | None = None, calibration_s: float | None = None) -> dict:
+    """The reference document of a sweep (``data``: :func:`validation.results.load_sweep_dir`'s) with the
+    sweep's calibration time ``calibration_s`` (None: none, wall time not gated)."""
     s = {**DEFAULT_SETTINGS, **(settings or {})}
-    cal = _calibration(data)
+    cal = calibration_s
     doc = {"schema": REFERENCE_SCHEMA, "version": REFERENCE_VERSION, "sweep": data.name,
            "sweep_hash": data.manifest.get("sweep_hash"), "code_version": data.manifest.get("code_version"),
            "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), "settings": s,
@@ -369,100 +400,3 @@ def calibration_note(ref: dict, cal: float | None, settings: dict) -> str | None
         return (f"the calibration workload took {cal:.3g} s here and {float(rc):.3g} s for the reference "
                 f"(x{ratio:.2f}): a different machine or load; wall times are compared divided by it")
     return None
-
-
-def _failed_runs(data) -> tuple[int, int]:
-    runs = data.runs
-    return (int((runs["status"] != "ok").sum()) if "status" in runs and len(runs) else 0), int(len(runs))
-
-
-def run_gate(sweep_dir, reference_path=None, update: bool = False, stream=None, db=None, window: int = 5) -> int:
-    """Compare with a reference file and/or the history (or with ``update``, rewrite the reference);
-    returns the exit status (0 pass, 1 fail)."""
-    import os
-    import sys
-
-    stream = stream or sys.stdout
-    data = load_sweep_dir(sweep_dir)
-    root = Path(sweep_dir)
-    n_failed, n_runs = _failed_runs(data)
-    if n_failed:  # first: a sweep with failed tasks is not what it claims to be
-        print(f"gate: {n_failed} of {n_runs} runs of this sweep FAILED (counted as diverged; see runs.parquet, "
-              f"column error)", file=stream)
-    if update:
-        if reference_path is None:
-            raise ConfigError("--update needs --reference FILE", field="--update")
-        old = None
-        if Path(reference_path).exists():
-            try:
-                old = load_reference(reference_path)
-            except ConfigError:
-                old = None
-        doc = make_reference(data, (old or {}).get("settings"))
-        n_ok = int((data.runs["status"] == "ok").sum()) if len(data.runs) and "status" in data.runs else 0
-        if not doc["entries"] or n_ok == 0:
-            what = "no" if not len(data.runs) else "only failed"
-            raise ConfigError(f"refusing to write a reference from a sweep with {what} results (a gate against it "
-                              "would compare nothing)", path=root, field="--update")
-        if old is not None:
-            res = compare(old, {f"{e['regime']}|{e['label']}": e for e in doc["entries"]})
-            print(markdown(res, res.moved(), "Changes adopted into the reference"), file=stream)
-        write_text_atomic(reference_path, json.dumps(doc, indent=1) + "\n")
-        print(f"gate: reference {reference_path} written from {root} ({len(doc['entries'])} entries)", file=stream)
-        return 0
-    refs = []
-    if reference_path is not None:
-        refs.append((str(reference_path), load_reference(reference_path)))
-    if db is not None:
-        from validation.history import reference_from_history, sweep_id
-
-        ref = reference_from_history(db, data.name, window, exclude=sweep_id(data.manifest, data.runs))
-        refs.append((ref["source"], ref))
-    if not refs:
-        raise ConfigError("give --reference FILE and/or --db FILE", field="--reference")
-    cal = _calibration(data)
-    results, sections, lines = [], [], []
-    for what, ref in refs:
-        for w in preamble(data, ref, f"the reference ({what})"):
-            print(w, file=stream)
-            lines.append(w)
-        cur = distributions(data.runs, ref.get("settings"), cal if ref.get("calibration_s") else None)
-        res = compare(ref, cur)
-        note = calibration_note(ref, cal, {**DEFAULT_SETTINGS, **(ref.get("settings") or {})})
-        if note:
-            res.notes.insert(0, note)
-        results.append((what, res))
-    for what, res in results:
-        moved = res.moved()
-        line = summary_line(res) + (f" against {what}" if len(results) > 1 else "")
-        text = markdown(res, moved, "What moved") if moved else "_nothing moved_\n" + "".join(
-            f"- note: {n}\n" for n in res.notes)
-        print(text, file=stream)
-        print(line, file=stream)
-        lines.append(line)
-        sections.append((what, res, line))
-    passed = all(res.passed for _, res in results)
-    head = (f"**{n_failed} of {n_runs} runs failed** (counted as diverged)\n\n" if n_failed else "")
-    full = f"# Regression gate: {data.name}\n\n{head}" + "".join(
-        f"- {w}\n" for w in lines if w.startswith("warning")) + "\n"
-    for what, res, line in sections:
-        full += f"## Against {what}\n\n{line}\n\n" + markdown(res, res.moved(), "What moved") + "\n" \
-            + markdown(res, res.rows, "Every entry") + "\n"
-    write_text_atomic(root / "gate.md", full)
-    write_text_atomic(root / "gate.json", json.dumps({
-        "passed": passed, "summary": " | ".join(line for _, _, line in sections), "n_failed_runs": n_failed,
-        "warnings": [w for w in lines if w.startswith("warning")],
-        "comparisons": [{"reference": what, "passed": res.passed, "summary": line,
-                         "rows": [r.__dict__ for r in res.rows], "notes": res.notes}
-                        for what, res, line in sections],
-        "reference": sections[0][0], "rows": [r.__dict__ for r in sections[0][1].rows],
-        "notes": sections[0][1].notes}, indent=1) + "\n")
-    summary_file = os.environ.get("GITHUB_STEP_SUMMARY")
-    if summary_file:
-        step = f"# Regression gate: {data.name}\n\n{head}" + "".join(f"- {w}\n" for w in lines
-                                                                    if w.startswith("warning")) + "\n"
-        for what, res, line in sections:
-            step += f"{line}\n\n" + markdown(res, res.moved(), f"What moved against {what}") + "\n"
-        with open(summary_file, "a") as f:
-            f.write(step)
-    return 0 if passed else 1

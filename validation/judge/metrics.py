@@ -93,8 +93,7 @@ from datasets import Estimate, Log, wrap_angle
 from datasets.errors import EstimateFormatError
 from datasets.se2 import align_se2, apply_se2, between
 from validation.schema import CLI_METRICS, METRICS
-
-from .stats import chi2_band
+from validation.stats import chi2_band
 
 DEFAULT_DIVERGENCE_THRESHOLD = 10.0  # metres of position error
 #: k of the relative divergence (issue 11): a run's maximum position error above k times the GTSAM

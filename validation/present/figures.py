@@ -2,7 +2,7 @@
 never changes the caller's matplotlib backend, e.g. a notebook's). Each function draws from the store's tables or
 the kept estimate files and returns the paths it wrote ([] when the sweep lacks the data it needs).
 
-Intervals are percentile bootstraps across seeds (``validation.judge.stats``) from a seeded Generator.
+Intervals are percentile bootstraps across seeds (``validation.stats``) from a seeded Generator.
 """
 
 from __future__ import annotations
@@ -16,7 +16,6 @@ from matplotlib.figure import Figure
 from matplotlib.ticker import NullFormatter
 
 from validation.judge.consistency import consistency, epoch_shares
-from validation.judge.stats import binomial, bootstrap, exceedance
 from validation.results import (
     ACCURACY,
     CAP,
@@ -27,6 +26,7 @@ from validation.results import (
     pick_label,
     values,
 )
+from validation.stats import binomial, bootstrap, exceedance
 
 DPI = 150  # issue 16: figures users read (was 80)
 COLORS = {"fastslam1": "tab:red", "fastslam2": "tab:blue", "ekf": "tab:green", "smoother": "tab:purple",

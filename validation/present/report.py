@@ -43,7 +43,6 @@ from validation.judge.claims import (
     evaluate,
 )
 from validation.judge.consistency import consistency, epoch_shares
-from validation.judge.stats import DEFAULT_SEED, binomial, bootstrap
 from validation.results import (
     ACCURACY,
     CAP,
@@ -54,6 +53,7 @@ from validation.results import (
     prepare_runs,
     with_max_error,
 )
+from validation.stats import DEFAULT_SEED, binomial, bootstrap
 
 # ------------------------------------------------------------------------------------------ tables
 

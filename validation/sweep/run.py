@@ -312,8 +312,8 @@ def judge_state(root, claims=None, level: float = 0.95, seed: int | None = None)
     map cell when one side is better. A named claim that is not tested stays undecided."""
     from validation.judge import claim_map
     from validation.judge.claims import FAILS, HOLDS, NOT_TESTED, evaluate
-    from validation.judge.stats import DEFAULT_SEED
     from validation.results import load_sweep_dir, prepare_runs
+    from validation.stats import DEFAULT_SEED
 
     data = load_sweep_dir(root)
     seed = DEFAULT_SEED if seed is None else seed
@@ -343,10 +343,10 @@ def run_until_decided(cfg: SweepConfig, out_dir, *, max_seeds: int | None = None
     a seed's logs and estimator seeds depend only on its trial index, so the rows equal those of the
     fixed-seed sweep of the size it stopped at, bit for bit. The intervals it stops on keep their
     coverage under the repeated looks by the Bonferroni split: each of the L planned looks uses level
-    ``1 - (1 - level) / L`` (:func:`validation.judge.stats.look_level`)."""
+    ``1 - (1 - level) / L`` (:func:`validation.stats.look_level`)."""
     import dataclasses
 
-    from validation.judge.stats import look_level
+    from validation.stats import look_level
 
     max_seeds = int(max_seeds or 4 * cfg.seeds)
     batch = int(batch or cfg.seeds)
