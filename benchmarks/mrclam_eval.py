@@ -6,7 +6,7 @@
 
 Each robot's log comes from ``datasets.mrclam.load_mrclam`` with its defaults (0.02 s control step,
 a scan every 5 steps, noise assumed = the Dataset 6 estimates); each estimator runs through
-``validation.runner.run_estimator``; the metrics are ``validation.judge.metrics`` (ATE = RMSE of the
+``validation.runner.run_estimator``; the metrics are ``validation.metrics`` (ATE = RMSE of the
 position error over the estimate's epochs, raw, in the Vicon frame; map RMSE over the estimated
 landmarks, raw). The stochastic estimators (FastSLAM) run ``--seeds`` times; the table shows the
 mean (and the standard deviation over seeds). A failed run is shown as its error.
@@ -31,7 +31,7 @@ STOCHASTIC = ("fastslam1", "fastslam2")
 
 def _one(job):
     from datasets.mrclam import load_mrclam
-    from validation.judge.metrics import compute_metrics
+    from validation.metrics import compute_metrics
     from validation.runner import run_estimator
 
     data, robot, duration, name, params, seed, load = job

@@ -2,7 +2,7 @@
 
 ``fastslam-bench history add DIR --db FILE`` appends one sweep; ``fastslam-bench history report --db FILE
 -o DIR`` draws the trends; ``fastslam-bench gate DIR --db FILE --window K`` compares a sweep with the
-pooled last K sweeps of the same profile (:func:`reference_from_history`).
+pooled last K sweeps of the same profile (:func:`last_sweeps` selects them; the verb builds the reference).
 
 Tables::
 
@@ -13,12 +13,14 @@ Tables::
     entries  sweep_id, regime, label, estimator, config_hash, metric, median, lo, hi, n, k, vals
              (key: sweep_id, regime, label, metric)
 
-``entries`` holds, per (regime, label) and metric, what the gate's reference holds
-(:func:`validation.judge.gate.distributions`): ``ate``, ``map_rmse``, ``nees_in_band`` (median over
-seeds, 95 % bootstrap interval, the per-seed values), ``divergence`` (k of n, Wilson interval),
-``wall_time`` (the estimator wall time divided by the sweep's calibration time, when the sweep has
-one) and, as plain medians, ``nees_below``/``nees_above`` (shares of epochs under / over the
-chi-square band) and ``wall_time_s`` (seconds, not normalised).
+``entries`` holds, per (regime, label), every gated metric of the registry
+(:data:`validation.metrics.GATED`) as the gate's reference holds it (the entries are built by the
+caller, :func:`validation.judge.gate.distributions`): ``ate``, ``map_rmse``, ``nees_in_band``,
+``nees_above`` (median over seeds, 95 % bootstrap interval, the per-seed values), ``divergence`` (k of
+n, Wilson interval), ``wall_time`` (the estimator wall time divided by the sweep's calibration time,
+when the sweep has one); and, as plain medians, the registry's history-only metrics
+(:data:`validation.metrics.PLAIN`: ``nees_below``, the share of epochs under the chi-square band, and
+``wall_time_s``, seconds, not normalised).
 
 **Idempotent**: ``sweep_id`` is a digest of the sweep's config hash, its creation time and the
 (task id, status) list of its runs, so adding the same sweep directory twice is a no-op, and adding
@@ -42,9 +44,8 @@ import time
 from pathlib import Path
 
 from datasets.errors import ConfigError
+from validation.metrics import GATED, PLAIN
 
-HISTORY_METRICS = ("ate", "map_rmse", "nees_in_band", "divergence", "wall_time")
-PLAIN_METRICS = {"nees_below": "nees_share_below", "nees_above": "nees_share_above", "wall_time_s": "wall_time_s"}
 LOCK_TIMEOUT_S = 120.0
 
 _SCHEMA = """
@@ -152,17 +153,19 @@ def summarize(sweep_dir, entries_of) -> tuple[dict, list[dict]]:
     for e in dist.values():
         base = {"sweep_id": sid, "regime": e["regime"], "label": e["label"], "estimator": e["estimator"],
                 "config_hash": e.get("config_hash")}
-        for name in ("ate", "map_rmse", "nees_in_band", "wall_time"):
-            if name in e:
-                d = e[name]
-                vals = [float("nan") if v is None else float(v) for v in d["values"]]
-                entries.append({**base, "metric": name, "median": d["median"], "lo": d["ci"][0], "hi": d["ci"][1],
-                                "n": len(vals), "k": None, "vals": vals})
-        dv = e["divergence"]
-        entries.append({**base, "metric": "divergence", "median": dv["rate"], "lo": dv["ci"][0], "hi": dv["ci"][1],
-                        "n": dv["n"], "k": dv["k"], "vals": None})
+        for name, metric in GATED.items():
+            if name not in e:
+                continue
+            d = e[name]
+            if metric.gate.kind == "rate":
+                entries.append({**base, "metric": name, "median": d["rate"], "lo": d["ci"][0], "hi": d["ci"][1],
+                                "n": d["n"], "k": d["k"], "vals": None})
+                continue
+            vals = [float("nan") if v is None else float(v) for v in d["values"]]
+            entries.append({**base, "metric": name, "median": d["median"], "lo": d["ci"][0], "hi": d["ci"][1],
+                            "n": len(vals), "k": None, "vals": vals})
         g = runs[(runs["regime"] == e["regime"]) & (runs["label"] == e["label"])]
-        for name, col in PLAIN_METRICS.items():
+        for name, col in PLAIN.items():
             if col in g:
                 v = g[col].to_numpy(dtype=float)
                 v = v[np.isfinite(v)]

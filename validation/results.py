@@ -19,8 +19,7 @@ import numpy as np
 import pandas as pd
 
 from datasets.errors import ConfigError
-from validation.judge.metrics import DEFAULT_DIVERGENCE_THRESHOLD, DEFAULT_RELATIVE_DIVERGENCE
-from validation.schema import ERROR_METRICS
+from validation.metrics import DEFAULT_DIVERGENCE_THRESHOLD, DEFAULT_RELATIVE_DIVERGENCE, ERROR_METRICS
 from validation.stats import as_finite_or_inf
 
 #: the accuracy metric of the claims and the report: raw ATE (the start pose is known)

@@ -15,7 +15,7 @@ from fastslam.association import ASSOC_WIDTH, CLUTTER, NEW, apply, associate, lo
 from fastslam.maps import ParticleMaps
 from fastslam.resampling import get_resampler
 from tests.conftest import small_course
-from validation.judge.metrics import compute_metrics
+from validation.metrics import compute_metrics
 
 R = np.diag([0.1**2, math.radians(1) ** 2])
 GATE = 13.8  # chi2(2) at 0.999

@@ -1,7 +1,7 @@
 """Synthetic sweep results with the store's schema, for testing the report and the gate.
 
 ``synthetic_tables(rng)`` builds ``runs`` and ``series`` DataFrames with the columns of
-:mod:`validation.schema` from seeded random numbers, following a simple model in which FastSLAM 2.0
+:mod:`validation.metrics` from seeded random numbers, following a simple model in which FastSLAM 2.0
 beats 1.0 (its error grows slowly with the motion noise, and it hardly diverges), the smoother is the
 most accurate and consistent, and the filters' NEES grows with time. ``write_synthetic_sweep`` writes
 them as a sweep directory, optionally with a real log and hand-made estimates for the representative

@@ -65,7 +65,7 @@ def test_constants_repeated_in_the_cli_agree():
     from validation.cli import export as cli_export
     from validation.cli import metrics as cli_metrics
     from validation.cli import mrclam as cli_mrclam
-    from validation.judge.metrics import DEFAULT_DIVERGENCE_THRESHOLD
+    from validation.metrics import DEFAULT_DIVERGENCE_THRESHOLD
     from validation.present.export import FORMATS
 
     assert cli_export.FORMATS == FORMATS

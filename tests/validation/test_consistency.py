@@ -7,7 +7,7 @@ import pytest
 from scipy import stats
 
 from datasets import Estimate, wrap_angle
-from validation.judge import metrics as M
+from validation import metrics as M
 from validation.judge.consistency import chi2_band, consistency
 
 

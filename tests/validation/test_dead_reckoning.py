@@ -7,7 +7,7 @@ import pytest
 
 from datasets import get_regime, simulate
 from validation.judge.consistency import consistency
-from validation.judge.metrics import compute_metrics, pose_nees
+from validation.metrics import compute_metrics, pose_nees
 from validation.runner import run_estimator
 
 

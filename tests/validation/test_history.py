@@ -10,6 +10,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 import pytest
 from bench_synthetic import synthetic_tables
 
@@ -68,8 +69,8 @@ def test_history_add_is_idempotent(tmp_path, capsys):
     sweeps, entries = load(db)
     n_entries = len(entries)
     assert len(sweeps) == 1 and n_entries > 0
-    assert set(entries["metric"]) >= {"ate", "map_rmse", "nees_in_band", "divergence", "wall_time", "nees_below",
-                                      "nees_above", "wall_time_s"}
+    assert set(entries["metric"]) == {"ate", "map_rmse", "nees_in_band", "nees_above", "divergence", "wall_time",
+                                      "nees_below", "wall_time_s"}
     assert sweeps["calibration_s"].iloc[0] == pytest.approx(1.0)
     assert main(["history", "add", str(d), "--db", str(db)]) == 0
     assert "already in the history" in capsys.readouterr().out
@@ -191,6 +192,40 @@ def test_gate_on_the_pooled_history(tmp_path, capsys):
     assert capsys.readouterr().out.startswith("warning: this sweep's config hash")
     with pytest.raises(Exception, match="no sweep of profile"):
         reference_from_history(db, "nightly", 5)
+
+
+def test_gate_on_the_history_gates_every_gated_metric_incl_nees_above(tmp_path, capsys):
+    """The history keeps every gated metric of the registry with its interval and values, so ``gate --db``
+    compares each of them (none is "new" against a history of the same sweeps); an over-confident
+    filter (share of epochs above the NEES band up) fails it, named."""
+    from validation.metrics import GATED
+
+    db = tmp_path / "h.duckdb"
+    for i in range(4):
+        add(db, synthetic_sweep(tmp_path / f"s{i}", i))
+    _, entries = load(db)
+    for name in GATED:
+        rows = entries[entries["metric"] == name]
+        assert len(rows) and rows["lo"].notna().all() and rows["hi"].notna().all(), name
+        if GATED[name].gate.kind != "rate":
+            assert all(v is not None and len(v) == 8 for v in rows["vals"]), name
+    good = synthetic_sweep(tmp_path / "good", 7, seed=99)
+    assert main(["gate", str(good), "--db", str(db)]) == 0
+    doc = json.loads((good / "gate.json").read_text())
+    metrics = {r["metric"] for r in doc["rows"]}
+    assert metrics == set(GATED) and "nees_above" in metrics
+    assert not [r for r in doc["rows"] if r["status"] in ("new", "missing")]
+    label = "fastslam1-M100"
+    bad = synthetic_sweep(tmp_path / "bad", 7, seed=99)
+    runs = pd.read_parquet(bad / "runs.parquet")
+    sel = runs["label"] == label
+    runs.loc[sel, "nees_share_above"] = 0.9
+    runs.to_parquet(bad / "runs.parquet", index=False)
+    capsys.readouterr()
+    assert main(["gate", str(bad), "--db", str(db)]) == 1
+    doc = json.loads((bad / "gate.json").read_text())
+    assert {(r["label"], r["metric"]) for r in doc["rows"] if r["status"] == REGRESSED} == {(label, "nees_above")}
+    assert f"nominal/{label} (nees_above)" in capsys.readouterr().out
 
 
 def test_speed_gate_normalised_by_the_calibration(tmp_path, capsys):

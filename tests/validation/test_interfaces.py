@@ -12,8 +12,8 @@ from hypothesis import strategies as st
 
 from datasets import save_estimate, save_log
 from datasets.errors import TrajectoryFormatError
+from validation import metrics as M
 from validation.cli import main
-from validation.judge import metrics as M
 from validation.present.export import export_g2o, export_kitti, export_tum, read_kitti, read_tum, tum_lines, write_tum
 from validation.runner import run_estimator
 

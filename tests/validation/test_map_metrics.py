@@ -13,8 +13,8 @@ from hypothesis import strategies as st
 
 from baselines import EKFSLAM
 from datasets.errors import EstimateFormatError
-from validation.judge import metrics as M
-from validation.schema import CLI_METRICS, METRICS
+from validation import metrics as M
+from validation.metrics import CLI_METRICS, COMPUTED
 
 
 def test_ospa_by_hand():
@@ -83,7 +83,7 @@ def test_internal_ids_with_obs_assoc_are_scored_like_the_known_ids(log_small, kn
         M.check_pair(log_small, internal.replace(obs_assoc=None))
     a = M.compute_metrics(log_small, est).scalars
     b = M.compute_metrics(log_small, internal).scalars
-    assert list(a) == list(METRICS) == list(b)
+    assert list(a) == list(COMPUTED) == list(b)
     assert a["association_error_rate"] != a["association_error_rate"]  # NaN: known association
     assert b["association_error_rate"] == 0.0
     for k in ("map_rmse_raw", "map_rmse_aligned", "mean_landmark_nees", "map_ospa", "map_rmse_assigned",

@@ -10,8 +10,8 @@ import pytest
 
 from datasets import Estimate, wrap_angle
 from datasets.errors import EstimateFormatError
-from datasets.se2 import rotation
-from validation.judge import metrics as M
+from datasets.se2 import align_se2, apply_se2, rotation
+from validation import metrics as M
 from validation.present.export import export_tum
 from validation.runner import run_estimator
 from validation.stats import chi2_band
@@ -141,10 +141,10 @@ def test_hand_worked_alignment_rotation(tiny):
     """Estimate = truth rotated by 30 deg about the origin and shifted: alignment finds -30 deg, ATE 0."""
     q = truth(tiny)[:, :2]
     th = math.radians(30.0)
-    p = M.apply_se2(th, np.array([1.0, -2.0]), q)
-    theta, t = M.align_se2(p, q)
+    p = apply_se2(th, np.array([1.0, -2.0]), q)
+    theta, t = align_se2(p, q)
     assert theta == pytest.approx(-th, abs=1e-12)
-    np.testing.assert_allclose(M.apply_se2(theta, t, p), q, atol=1e-9)
+    np.testing.assert_allclose(apply_se2(theta, t, p), q, atol=1e-9)
     pm = truth(tiny)
     pm[:, :2] = p
     s = M.compute_metrics(tiny, make_estimate(tiny, pm)).scalars
@@ -198,12 +198,12 @@ def random_se2_estimate(est, rng):
     t = rng.normal(0, 50, 2)
     R = rotation(th)
     pm = est.pose_mean.copy()
-    pm[:, :2] = M.apply_se2(th, t, pm[:, :2])
+    pm[:, :2] = apply_se2(th, t, pm[:, :2])
     pm[:, 2] = wrap_angle(pm[:, 2] + th)
     J = np.eye(3)
     J[:2, :2] = R
     return est.replace(pose_mean=pm, pose_cov=J @ est.pose_cov @ J.T,
-                       landmark_mean=M.apply_se2(th, t, est.landmark_mean),
+                       landmark_mean=apply_se2(th, t, est.landmark_mean),
                        landmark_cov=R @ est.landmark_cov @ R.T)
 
 

@@ -14,7 +14,7 @@ import pytest
 from datasets import Estimate, validate_estimate
 from datasets.errors import ConfigError
 from datasets.mrclam import DATASET6_NOISE, load_mrclam, noise_statistics
-from validation.judge.metrics import ate
+from validation.metrics import ate
 from validation.runner import run_estimator
 
 DURATION = 300.0

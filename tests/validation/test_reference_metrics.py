@@ -11,7 +11,7 @@ from baselines.ekf_slam import EKFSLAM
 from datasets import Estimate, save_estimate, save_log
 from datasets.errors import EstimateFormatError
 from validation.cli import main
-from validation.judge.metrics import CLI_KEYS, cli_metrics, nis_consistency, reference_metrics
+from validation.metrics import CLI_KEYS, cli_metrics, nis_consistency, reference_metrics
 
 
 def truth_as_estimate(log, est) -> Estimate:

@@ -219,7 +219,7 @@ def test_position_error_against_time_draws_the_smoothers_band(tmp_path):
 
 
 def test_position_sigma_is_the_rms_radial_sigma(log_small):
-    from validation.judge.metrics import compute_metrics
+    from validation.metrics import compute_metrics
     from validation.runner import run_estimator
 
     log = log_small.head(400)

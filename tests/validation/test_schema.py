@@ -7,9 +7,9 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from validation import schema
+from validation import metrics as schema
 from validation.judge import claims as C
-from validation.judge.metrics import compute_metrics
+from validation.metrics import compute_metrics
 from validation.runner import run_estimator
 from validation.sweep.store import runs_frame
 
@@ -17,7 +17,7 @@ from validation.sweep.store import runs_frame
 def test_compute_metrics_returns_the_schema_in_order(log_small):
     est = run_estimator("deadreckoning", {}, log_small.head(200), np.random.default_rng(0))
     scalars = compute_metrics(log_small.head(200), est).scalars
-    assert list(scalars) == list(schema.METRICS)
+    assert list(scalars) == list(schema.COMPUTED)
 
 
 def test_failed_row_and_table_columns():

@@ -17,9 +17,9 @@ import pytest
 
 from datasets import load_estimate, load_log
 from datasets.errors import ConfigError
-from validation.judge.metrics import compute_metrics
+from validation.metrics import BITWISE_COLUMNS as METRIC_COLUMNS
+from validation.metrics import compute_metrics
 from validation.runner import run_estimator
-from validation.schema import BITWISE_COLUMNS as METRIC_COLUMNS
 from validation.sweep import estimator_seed, load_sweep, log_seed, plan, rng_from, run_sweep
 from validation.sweep.store import Store
 

@@ -9,7 +9,7 @@ import json
 import numpy as np
 import pandas as pd
 
-from validation.schema import BITWISE_COLUMNS
+from validation.metrics import BITWISE_COLUMNS
 from validation.stats import look_level, median_log_ratio
 from validation.sweep import load_sweep, run_sweep
 from validation.sweep.run import look_sizes, run_until_decided

@@ -36,7 +36,7 @@ def run(args) -> int:
     from datasets.errors import ConfigError
     from datasets.files import check_output, check_output_dir
 
-    from ..judge.metrics import check_pair
+    from ..metrics import check_pair
     from ..present.export import export_g2o, export_kitti, export_tum
 
     out = check_output_dir(args.output)

@@ -12,7 +12,7 @@ import argparse
 import json
 import math
 
-# validation.judge.metrics.DEFAULT_DIVERGENCE_THRESHOLD; not imported here (it pulls in scipy), checked by a test
+# validation.metrics.DEFAULT_DIVERGENCE_THRESHOLD; not imported here (it pulls in scipy), checked by a test
 DEFAULT_DIVERGENCE_THRESHOLD_HELP = 10.0
 
 from . import _limits  # noqa: E402
@@ -94,7 +94,7 @@ def _print(m: dict) -> None:
         every = ", all pairs" if r["all_pairs"] else ""
         print(f"{'rpe pairs':22s} {r['pairs']} (delta {r['delta']:g} {r['unit']}{every})")
     if "stats" in m:
-        from ..judge.metrics import STAT_KEYS
+        from ..metrics import STAT_KEYS
 
         print(f"{'':12s}" + "".join(f" {s:>11s}" for s in STAT_KEYS))
         for name, st in m["stats"].items():
@@ -106,7 +106,7 @@ def _external(args, log) -> dict:
 
     from datasets.errors import ConfigError, TrajectoryFormatError
 
-    from ..judge.metrics import associate_stamps
+    from ..metrics import associate_stamps
     from ..present.export import read_kitti, read_times, read_tum
 
     if args.tum:
@@ -143,7 +143,7 @@ def run(args) -> int:
     from datasets import load_estimate, load_log
     from datasets.errors import ConfigError
 
-    from ..judge.metrics import (
+    from ..metrics import (
         CLI_KEYS,
         DEFAULT_DIVERGENCE_THRESHOLD,
         REFERENCE_KEYS,

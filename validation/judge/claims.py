@@ -1,6 +1,6 @@
 """The seed paper's claims, each judged from a sweep's results with a seeded bootstrap interval.
 
-Every verdict is computed from ``runs`` / ``series`` (the store's tables, :mod:`validation.schema`);
+Every verdict is computed from ``runs`` / ``series`` (the store's tables, :mod:`validation.metrics`);
 nothing is hard-coded. A claim is
 
 - "holds" when the interval of its statistic lies on the claimed side of the criterion,
@@ -72,7 +72,7 @@ import numpy as np
 import pandas as pd
 
 from validation.encoding import json_number
-from validation.judge.metrics import DEFAULT_DIVERGENCE_THRESHOLD
+from validation.metrics import DEFAULT_DIVERGENCE_THRESHOLD
 from validation.results import (
     CAP,
     DEFAULT_RELATIVE_DIVERGENCE,

@@ -59,8 +59,8 @@ import numpy as np
 
 from datasets.errors import ConfigError
 from validation.encoding import fmt, from_json_number, json_number
+from validation.metrics import GATED
 from validation.results import CAP, prepare_runs
-from validation.schema import METRICS as SCHEMA
 from validation.stats import DEFAULT_SEED, binomial, bootstrap, fisher_greater
 
 REFERENCE_SCHEMA = "fastslam-bench.gate-reference"
@@ -69,15 +69,16 @@ DEFAULT_SETTINGS = {
     "level": 0.95,
     "n_boot": 2000,
     "rel_tol": 0.10,
-    "abs_tol": {"ate": 0.02, "map_rmse": 0.02, "nees_in_band": 0.05, "nees_above": 0.05},
+    "abs_tol": {k: m.gate.abs_tol for k, m in GATED.items() if m.gate.kind == "median"},
     "alpha": 0.01,
     "wall_rel_tol": 0.5,
     "calibration_warn": 1.5,
 }
-#: gated metric (the reference file's key) -> (runs column, direction in which it gets worse: the schema's)
-METRICS = {name: (col, SCHEMA[col].worse) for name, col in (
-    ("ate", "ate_raw"), ("map_rmse", "map_rmse_raw"), ("nees_in_band", "nees_share_in_band"),
-    ("nees_above", "nees_share_above"))}
+#: the gated metrics summarised by a median with an interval (reference key -> registry entry); the
+#: registry's "rate" metric is divergence, its "per_calibration" one the wall time
+METRICS = {k: m for k, m in GATED.items() if m.gate.kind == "median"}
+_RATE = next(k for k, m in GATED.items() if m.gate.kind == "rate")
+_WALL = next(k for k, m in GATED.items() if m.gate.kind == "per_calibration")
 REGRESSED, IMPROVED, UNCHANGED, MISSING, NEW = "REGRESSED", "improved", "unchanged", "missing", "new"
 
 
@@ -107,25 +108,30 @@ def distributions(runs, settings: dict | None = None, calibration_s: float | Non
     for (reg, lab), g in runs.groupby(["regime", "label"], sort=True):
         e = {"regime": reg, "label": lab, "estimator": str(g["estimator"].iloc[0]),
              "config_hash": str(g["config_hash"].iloc[0]) if "config_hash" in g else None, "n": int(len(g))}
-        for name, (col, _) in METRICS.items():
+        for name, m in GATED.items():
+            col, kind = m.name, m.gate.kind
+            if kind == "rate":
+                e[name] = _rate_entry(int(g[col].sum()), int(len(g)), s)
+                continue
             if col not in g:
                 continue
             v = g.sort_values("trial")[col].to_numpy(dtype=float)
-            if name in ("nees_in_band", "nees_above"):
-                v = v[~np.isnan(v)]
-                if v.size == 0:
+            if kind == "per_calibration":
+                if not calibration_s:
                     continue
-            else:
+                v = v / float(calibration_s)
+                v = v[np.isfinite(v) & (v > 0)]  # failed runs have no wall time
+                if not v.size:
+                    continue
+            elif m.error:  # an undefined error counts as +inf (capped)
                 v = np.minimum(v, CAP)
                 if np.all(np.isnan(v)):
                     continue
+            else:  # a share: the runs where it is defined
+                v = v[~np.isnan(v)]
+                if v.size == 0:
+                    continue
             e[name] = _median_entry(v, reg, lab, name, s)
-        if calibration_s and "wall_time_s" in g:
-            w = g.sort_values("trial")["wall_time_s"].to_numpy(dtype=float) / float(calibration_s)
-            w = w[np.isfinite(w) & (w > 0)]  # failed runs have no wall time
-            if w.size:
-                e["wall_time"] = _median_entry(w, reg, lab, "wall_time", s)
-        e["divergence"] = _rate_entry(int(g["diverged"].sum()), int(len(g)), s)
         out[f"{reg}|{lab}"] = e
     return out
 
@@ -141,18 +147,18 @@ def reference_from_pool(sweeps, entries, profile: str, source: str) -> dict:
         e = {"regime": reg, "label": lab, "estimator": str(g["estimator"].iloc[0]),
              "config_hash": str(g.sort_values("sweep_id")["config_hash"].iloc[-1]),
              "config_hashes": sorted({str(h) for h in g["config_hash"]}), "n_sweeps": int(g["sweep_id"].nunique())}
-        for name in ("ate", "map_rmse", "nees_in_band", "wall_time"):
+        for name, m in GATED.items():
             rows = g[g["metric"] == name]
             if rows.empty:
+                continue
+            if m.gate.kind == "rate":
+                e[name] = _rate_entry(int(rows["k"].sum()), int(rows["n"].sum()), s)
                 continue
             v = np.concatenate([np.asarray(x, dtype=float) for x in rows["vals"] if x is not None])
             v = v[~np.isnan(v)]
             if v.size == 0:
                 continue
             e[name] = _median_entry(v, reg, lab, name, s)
-        d = g[g["metric"] == "divergence"]
-        if not d.empty:
-            e["divergence"] = _rate_entry(int(d["k"].sum()), int(d["n"].sum()), s)
         out.append(e)
     cal = sweeps["calibration_s"].dropna()
     return {"schema": REFERENCE_SCHEMA, "version": REFERENCE_VERSION, "sweep": profile,
@@ -292,7 +298,8 @@ def compare(reference: dict, current: dict, settings: dict | None = None) -> Gat
         r, c = ref[key], current[key]
         if r.get("config_hash") and c.get("config_hash") and r["config_hash"] != c["config_hash"]:
             res.notes.append(f"{key}: configuration hash differs from the reference's")
-        for name, (_, worse) in METRICS.items():
+        for name, m in METRICS.items():
+            worse = m.worse
             if name not in r or name not in c:
                 if name in r or name in c:
                     res.rows.append(Row(r["regime"], r["label"], name, MISSING if name in r else NEW,
@@ -312,16 +319,16 @@ def compare(reference: dict, current: dict, settings: dict | None = None) -> Gat
             status = REGRESSED if regressed else IMPROVED if improved else UNCHANGED
             res.rows.append(Row(r["regime"], r["label"], name, status, _ci_text(r[name]), _ci_text(c[name]),
                                 _rel_change(c[name]["median"], r[name]["median"]), crit))
-        if "wall_time" in r and "wall_time" in c:
+        if _WALL in r and _WALL in c:
             wt = float(s.get("wall_rel_tol", DEFAULT_SETTINGS["wall_rel_tol"]))
-            rlo, rhi = from_json_number(r["wall_time"]["ci"][0]), from_json_number(r["wall_time"]["ci"][1])
-            nlo, nhi = from_json_number(c["wall_time"]["ci"][0]), from_json_number(c["wall_time"]["ci"][1])
+            rw, cw = r[_WALL], c[_WALL]
+            rlo, rhi = from_json_number(rw["ci"][0]), from_json_number(rw["ci"][1])
+            nlo, nhi = from_json_number(cw["ci"][0]), from_json_number(cw["ci"][1])
             status = REGRESSED if nlo > rhi * (1 + wt) else IMPROVED if nhi < rlo / (1 + wt) else UNCHANGED
-            rw, cw = r["wall_time"], c["wall_time"]
-            res.rows.append(Row(r["regime"], r["label"], "wall_time", status, _ci_text(rw), _ci_text(cw),
+            res.rows.append(Row(r["regime"], r["label"], _WALL, status, _ci_text(rw), _ci_text(cw),
                                 _rel_change(cw["median"], rw["median"]),
                                 f"x calibration; regression if new lower bound > {fmt(rhi * (1 + wt))}"))
-        rd, cd = r.get("divergence"), c.get("divergence")
+        rd, cd = r.get(_RATE), c.get(_RATE)
         if rd and cd:
             p_up = fisher_greater(cd["k"], cd["n"], rd["k"], rd["n"])
             p_down = fisher_greater(rd["k"], rd["n"], cd["k"], cd["n"])

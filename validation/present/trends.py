@@ -1,8 +1,9 @@
 """The trend report of a history database: how each metric moved from sweep to sweep.
 
 ``fastslam-bench history report --db FILE -o DIR [--profile NAME]`` writes, per profile and regime, one
-PNG (150 dpi) with a panel per metric (median raw ATE, map RMSE, share of epochs in the NEES band,
-divergence rate, wall time / calibration), a line per label with its 95 % interval as a band; the
+PNG (150 dpi) with a panel per gated metric of the registry that has one
+(:data:`validation.metrics.TREND_PANELS`: median raw ATE, map RMSE, shares of epochs in and above the
+NEES band, divergence rate, wall time / calibration), a line per label with its 95 % interval as a band; the
 x axis is the sequence of sweeps (oldest left, labelled with date and code version). Vertical lines
 mark the sweeps where the code version changed (dotted grey) or the sweep's config hash changed
 (dashed orange); a red cross under a sweep marks a failed gate. ``index.html`` holds every figure
@@ -13,7 +14,7 @@ The page is interactive where plotly is installed (a dependency of the suite): e
 figure with hover (sweep, code version, config hash, median and interval of every point) and zoom/pan,
 plotly.js inlined once in the page (no network: the file works offline and can be archived as one
 artifact), the static PNG one click below it. Without plotly (``interactive=False``, or the import fails)
-the page inlines the PNGs instead, as before.
+the page inlines the PNGs instead.
 """
 
 from __future__ import annotations
@@ -28,10 +29,10 @@ from matplotlib.figure import Figure
 
 from datasets.files import write_bytes_atomic, write_text_atomic
 from validation.encoding import fmt
+from validation.metrics import TREND_PANELS
 
-PANELS = (("ate", "median raw ATE [m]", True), ("map_rmse", "median map RMSE [m]", True),
-          ("nees_in_band", "NEES share in band", False), ("divergence", "divergence rate", False),
-          ("wall_time", "wall time / calibration", True))
+#: (history metric, title, log scale allowed): the registry's gated metrics that have a trend panel
+PANELS = TREND_PANELS
 DPI = 150
 
 

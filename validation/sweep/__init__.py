@@ -49,7 +49,7 @@ where h1, h2 are the first two 32-bit words of h. Neither depends on what else t
 For ``kind = "mrclam"`` the "regimes" are the robots (regime = "robot<N>"), every seed index of a
 robot uses that robot's one log, and seeds vary only the estimators' streams. For ``kind =
 "victoria"`` there is one log (regime "victoria"); it has no ground truth, so every metric is
-relative to the GTSAM smoother's estimate on it (validation.judge.metrics.reference_view; the
+relative to the GTSAM smoother's estimate on it (validation.metrics.reference_view; the
 smoother's own row is then zero error by construction).
 
 A task = one estimator config on one trial. The sweep first makes the missing logs, then runs the

@@ -20,7 +20,7 @@ from datasets.errors import BenchError, ConfigError, require_positive
 from datasets.limits import MAX_PARTICLES, MAX_SEED, MAX_STEPS, MAX_SWEEP_SEEDS, MAX_SWEEP_TASKS, SCALE_RANGE
 from datasets.logfile import canonical_json
 from datasets.world import REGIME_WORLD, check_clutter
-from validation.judge.metrics import DEFAULT_DIVERGENCE_THRESHOLD, DEFAULT_RELATIVE_DIVERGENCE
+from validation.metrics import DEFAULT_DIVERGENCE_THRESHOLD, DEFAULT_RELATIVE_DIVERGENCE
 from validation.registry import ESTIMATORS, config_hash, estimator_config, make_estimator
 
 TOP_KEYS = ("name", "description", "course", "courses", "loops", "seeds", "root_seed", "divergence_threshold",

@@ -16,7 +16,7 @@ from datasets.errors import ConfigError
 from datasets.files import write_text_atomic
 from datasets.logfile import canonical_json
 from datasets.version import package_version
-from validation.schema import failed_row
+from validation.metrics import failed_row
 
 from .calibration import append_calibration, calibrate
 from .config import SweepConfig

@@ -1,6 +1,6 @@
 """The sweep store: one directory per sweep, every finished task in its own atomically written file.
 
-Layout (the contract with the report and the gate; the table columns are :mod:`validation.schema`)::
+Layout (the contract with the report and the gate; the table columns are :mod:`validation.metrics`)::
 
     DIR/sweep.toml              the sweep file as given (for the record)
     DIR/config.json             the resolved sweep configuration
@@ -50,7 +50,7 @@ import pyarrow as pa
 from datasets.errors import ConfigError
 from datasets.files import atomic_path, parse_json, write_text_atomic
 from validation.encoding import plain
-from validation.schema import RUN_COLUMNS, SERIES_COLUMNS
+from validation.metrics import RUN_COLUMNS, SERIES_COLUMNS
 
 RESULT_SCHEMA = "fastslam-bench.result"
 MANIFEST_SCHEMA = "fastslam-bench.sweep"

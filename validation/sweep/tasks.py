@@ -2,7 +2,7 @@
 
 A log without ground truth (``source.kind = "victoria"``) is judged against a reference: making the
 log also runs the GTSAM smoother (default config) on it and writes its estimate beside the log
-(``<log>.reference.npz``); every estimator's metrics are then :func:`validation.judge.metrics
+(``<log>.reference.npz``); every estimator's metrics are then :func:`validation.metrics
 .reference_view`'s (the same keys, relative to the smoother; see that module).
 
 Jobs are frozen dataclasses of plain values, so they pickle for process pools and dask; the task
@@ -19,8 +19,7 @@ from pathlib import Path
 
 from datasets import load_course, load_estimate, load_log, save_estimate, save_log
 from datasets.files import write_text_atomic
-from validation.judge.metrics import compute_metrics, reference_view
-from validation.schema import failed_row
+from validation.metrics import compute_metrics, failed_row, reference_view
 
 from .config import RegimeSpec
 from .plan import rng_from
