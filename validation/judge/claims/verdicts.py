@@ -1,0 +1,264 @@
+"""The verdict tools of the claims: the verdicts and their result record, deciding from an interval,
+combining verdicts, robustness over a threshold range, the bootstrap helpers for shares of epochs,
+the conditions a verdict holds under, and the registry of claims (:class:`Claim`, :func:`register`)
+with the context a judge receives (:class:`ClaimContext`, which carries the confidence level)."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+import pandas as pd
+
+from validation.encoding import json_number
+from validation.results import (
+    DEFAULT_RELATIVE_DIVERGENCE,
+    pick_label,
+)
+from validation.stats import (
+    DEFAULT_LEVEL,
+    Interval,
+    threshold_grid,
+)
+
+from ..consistency import consistency
+
+HOLDS, FAILS, INCONCLUSIVE, NOT_TESTED = "holds", "does not hold", "inconclusive", "not tested"
+HOLDS, FAILS, INCONCLUSIVE, NOT_TESTED = "holds", "does not hold", "inconclusive", "not tested"
+#: a divergence verdict that holds over part of [0.5x, 2x] of its threshold only
+THRESHOLD_DEPENDENT = "threshold-dependent"
+VERDICTS = (HOLDS, FAILS, INCONCLUSIVE, THRESHOLD_DEPENDENT, NOT_TESTED)
+N_BOOT = 2000
+MARGIN = 0.10
+MAX_DIVERGENCE_SINGLE = 0.25
+MIN_SHARE_IN_BAND = 0.8
+NEES_ALPHA = 0.05
+FILTERS = ("fastslam1", "fastslam2", "ekf")
+SMOOTHERS = ("smoother", "isam2")
+
+
+@dataclass
+class ClaimResult:
+    id: str
+    claim: str
+    verdict: str
+    statistic: str = ""
+    estimate: float = float("nan")
+    ci: tuple = (float("nan"), float("nan"))
+    criterion: str = ""
+    reason: str = ""
+    details: list = field(default_factory=list)
+    decided_by: str = ""  # which criterion decided the verdict (claims 2 and 3: relative or absolute)
+    criteria: dict = field(default_factory=dict)  # verdict per criterion ("absolute", "relative")
+    conditions: dict = field(default_factory=dict)  # course, scales, M, seeds, thresholds (conditions)
+
+    def as_dict(self) -> dict:
+        d = asdict(self)
+        d["estimate"] = json_number(self.estimate)
+        d["ci"] = [json_number(x) for x in self.ci]
+        return d
+
+
+def not_tested(cid, text, reason):
+    return ClaimResult(cid, text, NOT_TESTED, reason=reason)
+
+
+def decide(ci: Interval, threshold: float, claimed: str = ">") -> str:
+    """Verdict of "statistic <claimed> threshold" from its interval."""
+    lo, hi = ci.lo, ci.hi
+    if np.isnan(lo) or np.isnan(hi):
+        return INCONCLUSIVE
+    if claimed == ">":
+        return HOLDS if lo > threshold else FAILS if hi <= threshold else INCONCLUSIVE
+    if claimed == "<=":
+        return HOLDS if hi <= threshold else FAILS if lo > threshold else INCONCLUSIVE
+    if claimed == ">=":
+        return HOLDS if lo >= threshold else FAILS if hi < threshold else INCONCLUSIVE
+    raise ValueError(claimed)
+
+
+def combine(verdicts) -> str:
+    verdicts = list(verdicts)
+    if any(v == FAILS for v in verdicts):
+        return FAILS
+    if verdicts and all(v == HOLDS for v in verdicts):
+        return HOLDS
+    return INCONCLUSIVE
+
+
+def anees(nees: np.ndarray, dof: int = 3, alpha: float = NEES_ALPHA):
+    """ANEES per epoch over the runs (rows) of ``nees`` and the band, per validation.judge.consistency
+    (runs with an undefined NEES at an epoch are left out there).
+
+    Returns (anees, lower, upper) over the epochs where some run is defined.
+    """
+    c = consistency(nees, dof, alpha)
+    has = c.n_runs > 0
+    return c.anees[has], c.lower[has], c.upper[has]
+
+
+def block_means(indicator: np.ndarray, rng: np.random.Generator, n_boot: int = N_BOOT, block: int | None = None):
+    """Moving-block bootstrap of the mean of a per-epoch series (row 0: the series' own mean).
+
+    Used for shares of epochs in/above the ANEES band: the ANEES is kept over all N runs (resampling
+    runs would change its variance and so bias the shares), and the epochs, which are autocorrelated,
+    are resampled in blocks of ``block`` (default: a tenth of the series) consecutive epochs.
+    """
+    x = np.asarray(indicator, dtype=float)
+    k = x.size
+    b = max(1, int(np.ceil(k / 10))) if block is None else max(1, min(int(block), k))
+    n_blocks = int(np.ceil(k / b))
+    starts = rng.integers(0, k - b + 1, size=(n_boot, n_blocks))
+    idx = (starts[:, :, None] + np.arange(b)).reshape(n_boot, -1)[:, :k]
+    return np.concatenate([[x.mean()], x[idx].mean(axis=1)])
+
+
+def interval(boot_with_point: np.ndarray, level: float, n=0) -> Interval:
+    """Percentile interval at ``level`` of a bootstrap distribution whose row 0 is the point estimate."""
+    b = np.asarray(boot_with_point, dtype=float)
+    rest = b[1:][~np.isnan(b[1:])]
+    if rest.size == 0:
+        return Interval(float(b[0]), np.nan, np.nan, n)
+    lo, hi = np.percentile(rest, [100 * (1 - level) / 2, 100 * (1 + level) / 2], method="nearest")
+    return Interval(float(b[0]), float(lo), float(hi), n)
+
+
+def _fmt_range(r) -> str:
+    return "nowhere" if r is None else f"[{r[0]:.3g}, {r[1]:.3g}]"
+
+
+@dataclass(frozen=True)
+class Robust:
+    """A threshold-based verdict judged over the grid of :func:`threshold_grid` around ``t0``."""
+
+    verdict: str  # the verdict at every threshold of the grid, or THRESHOLD_DEPENDENT
+    t0: float
+    at: tuple  # ((threshold, verdict), ...)
+    holds: tuple | None  # (lowest, highest) threshold of the grid at which it holds
+
+    def text(self, what: str, unit: str = "") -> str:
+        lo, hi = self.at[0][0], self.at[-1][0]
+        if self.verdict != THRESHOLD_DEPENDENT:
+            return f"{self.verdict} at every {what} in [{lo:.3g}, {hi:.3g}]{unit}"
+        fails = [t for t, v in self.at if v == FAILS]
+        nf = f"; does not hold at {fails[0]:.3g}-{fails[-1]:.3g}{unit}" if fails else ""
+        where = f"holds for {what} in {_fmt_range(self.holds)}{unit}" if self.holds else \
+            f"holds at no {what} in [{lo:.3g}, {hi:.3g}]{unit}"
+        return f"threshold-dependent: {where}{nf} (at {self.t0:g}{unit}: {dict(self.at).get(self.t0, '?')})"
+
+
+def robust_verdict(judge: Callable[[float], str], t0: float) -> Robust:
+    """``judge(t)`` over thresholds from 0.5 t0 to 2 t0: the common verdict if it is the same at all of
+    them, else "threshold-dependent" with the range where it holds."""
+    ts = threshold_grid(t0) if np.isfinite(t0) else np.array([t0])
+    at = tuple((float(t), judge(float(t))) for t in ts)
+    vs = {v for _, v in at}
+    held = [t for t, v in at if v == HOLDS]
+    holds = (held[0], held[-1]) if held else None
+    return Robust(vs.pop() if len(vs) == 1 else THRESHOLD_DEPENDENT, float(t0), at, holds)
+
+
+def conditions(runs, regimes, labels, seeds: int, **thresholds) -> dict:
+    """The conditions a verdict holds under: course, landmarks seen per epoch,
+    sensor and motion scales, particle counts, seeds, thresholds."""
+    r = runs[runs.regime.isin(list(regimes)) & runs.label.isin(list(labels))]
+    out = {"course": sorted({str(c) for c in r["course"].dropna()}) if "course" in r else [],
+           "regimes": list(regimes),
+           "sensor_scale": sorted({float(x) for x in r["sensor_scale"].dropna()}) if "sensor_scale" in r else [],
+           "motion_scale": sorted({float(x) for x in r["motion_scale"].dropna()}) if "motion_scale" in r else [],
+           "n_particles": sorted({int(x) for x in r["n_particles"].dropna()}),
+           "labels": list(dict.fromkeys(labels)), "seeds": int(seeds)}
+    if "n_nis" in r and "n_epochs" in r:
+        ep = pd.to_numeric(r["n_epochs"], errors="coerce").replace(0, np.nan)
+        e = pd.to_numeric(r["n_nis"], errors="coerce") / ep
+        e = e[np.isfinite(e.to_numpy(dtype=float))]
+        if len(e):
+            out["landmarks_reobserved_per_epoch"] = round(float(np.median(e)), 3)
+    out.update({k: json_number(v) for k, v in thresholds.items()})
+    return out
+
+
+def conditions_text(c: dict) -> str:
+    if not c:
+        return ""
+    parts = []
+    if c.get("course"):
+        parts.append("course " + ", ".join(c["course"]))
+    if "landmarks_reobserved_per_epoch" in c:
+        parts.append(f"{c['landmarks_reobserved_per_epoch']:g} landmarks re-observed per epoch")
+    for k, name in (("sensor_scale", "sensor scale"), ("motion_scale", "motion scale"), ("n_particles", "M")):
+        if c.get(k):
+            parts.append(f"{name} {', '.join(f'{x:g}' for x in c[k])}")
+    parts.append(f"{c.get('seeds', 0)} seeds")
+    for k, name in (("divergence_threshold", "divergence threshold {} m"),
+                    ("relative_divergence", "relative divergence k = {}"), ("margin", "margin {}")):
+        if c.get(k) is not None:
+            parts.append(name.format(f"{c[k]:g}"))
+    return "; ".join(parts)
+
+
+def smoother_label(runs, regime):
+    return pick_label(runs, "smoother", regime=regime)
+
+
+def final(abs_v: str, rel_v: str | None) -> tuple[str, str]:
+    """(verdict, which criterion decided): the smoother-relative criterion decides when it could be
+    judged (the smoother's error is what the data allow), else the absolute threshold."""
+    if rel_v is None:
+        return abs_v, "absolute threshold (no smoother on these logs)"
+    if rel_v == abs_v:
+        return rel_v, "relative to the smoother and absolute threshold agree"
+    return rel_v, f"relative to the smoother (the absolute threshold says: {abs_v})"
+
+
+def runs_share(mat_flags: np.ndarray, defined: np.ndarray, rng, cols=None):
+    """Share of the defined (run, epoch) cells flagged, with the bootstrap over runs (rows): row 0 the
+    share itself. ``cols``: restrict to these epochs."""
+    f = mat_flags if cols is None else mat_flags[:, cols]
+    d = defined if cols is None else defined[:, cols]
+    num, den = f.sum(axis=1).astype(float), d.sum(axis=1).astype(float)
+    n = num.size
+    idx = np.vstack([np.arange(n), rng.integers(0, n, size=(N_BOOT, n))])
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return num[idx].sum(axis=1) / den[idx].sum(axis=1)
+
+
+@dataclass(frozen=True)
+class ClaimContext:
+    """What a claim is judged on: the prepared runs, the per-epoch series, the sweep's settings and the
+    confidence level of the intervals."""
+
+    runs: pd.DataFrame
+    series: pd.DataFrame | None
+    seed: int
+    divergence_threshold: float
+    relative_divergence: float = DEFAULT_RELATIVE_DIVERGENCE
+    #: the confidence level of every interval (95 %; ``sweep --until-decided`` judges at its per-look level)
+    level: float = DEFAULT_LEVEL
+
+
+@dataclass(frozen=True)
+class Claim:
+    """One claim of the paper: its id and text, the data it needs (said when it is not tested) and its
+    judge, ``judge(ctx, rng) -> [ClaimResult, ...]`` (one result, or one per variant, e.g. per FS2
+    weighting)."""
+
+    id: str
+    text: str
+    needs: str
+    judge: Callable
+
+
+#: The registry, in report order (the order the claim modules are imported in by the package). Adding a
+#: claim is one module with its registration (the report, claims.json and the gate pick it up). Each
+#: claim draws from its own stream: child i of ``SeedSequence(seed)`` for the i-th entry, so appending a
+#: claim changes no existing claim's numbers.
+CLAIMS: dict[str, Claim] = {}
+
+
+def register(claim: Claim) -> Claim:
+    if claim.id in CLAIMS:
+        raise ValueError(f"claim {claim.id!r} is registered twice")
+    CLAIMS[claim.id] = claim
+    return claim
