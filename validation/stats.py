@@ -167,7 +167,7 @@ def median_log_ratio(a, b, rng: np.random.Generator | None = None, n_boot: int =
     paired log ratios (:func:`median_interval`; coverage >= level at any number of trials, which the
     repeated looks of ``sweep --until-decided`` need); "bootstrap", the percentile interval of the
     paired bootstrap over trials (each resample draws trials keeping each trial's pair; it under-covers
-    at small n: 11 % misses over five looks at 99 % each for n = 6..30 where 5 % was promised)."""
+    at small n, docs/measurements.md)."""
     a = np.asarray(a, dtype=float)
     b = np.asarray(b, dtype=float)
     if a.shape != b.shape:
