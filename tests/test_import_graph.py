@@ -35,12 +35,6 @@ PACKAGES = ("datasets", "fastslam", "baselines", "validation")
 ALLOWED: dict[tuple[str, str], str] = {
     # the landmark EKF maths move out of core into their own module (fast)
     ("fastslam.association", "fastslam.core"): "fast",
-    # judge/stats.py -> validation/stats.py, judge/metrics.py + schema.py -> validation/metrics/ (judge)
-    ("validation.rundir.results", "validation.judge.metrics"): "judge",
-    ("validation.rundir.results", "validation.judge.stats"): "judge",
-    # the gate <-> history circle: the reference in one judge module, the orchestration in the CLI (judge)
-    ("validation.history", "validation.judge.gate"): "judge",
-    ("validation.history", "validation.judge.stats"): "judge",
 }
 
 #: the layer of each part of ``validation`` (a module takes the layer of its longest listed prefix)
@@ -48,7 +42,7 @@ VALIDATION_LAYERS: dict[str, int] = {
     "validation": 0,  # the package's __init__ (a docstring)
     "validation.encoding": 0, "validation.stats": 0, "validation.registry": 0, "validation.runner": 0,
     "validation.sources": 0, "validation.tomlfields": 0,
-    "validation.metrics": 1, "validation.schema": 1,  # schema.py joins validation.metrics (judge)
+    "validation.metrics": 1,
     "validation.rundir": 2, "validation.history": 2,
     "validation.judge": 3,
     "validation.sweep": 4,

@@ -10,8 +10,8 @@ import numpy as np
 import pandas as pd
 from sweeps import write_course, write_sweep
 
-from validation.judge.stats import look_level, median_log_ratio
-from validation.schema import BITWISE_COLUMNS
+from validation.metrics import BITWISE_COLUMNS
+from validation.stats import look_level, median_log_ratio
 from validation.sweep import load_sweep, run_sweep
 from validation.sweep.run import look_sizes, run_until_decided
 

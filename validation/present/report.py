@@ -43,7 +43,6 @@ from validation.judge.claims import (
     evaluate,
 )
 from validation.judge.consistency import consistency, epoch_shares
-from validation.judge.stats import DEFAULT_SEED, binomial, bootstrap
 from validation.rundir.results import (
     ACCURACY,
     CAP,
@@ -55,6 +54,7 @@ from validation.rundir.results import (
     with_max_error,
 )
 from validation.sources import has_truth
+from validation.stats import DEFAULT_SEED, binomial, bootstrap
 
 # ------------------------------------------------------------------------------------------ tables
 

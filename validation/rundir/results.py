@@ -19,9 +19,8 @@ import numpy as np
 import pandas as pd
 
 from datasets.errors import ConfigError
-from validation.judge.metrics import DEFAULT_DIVERGENCE_THRESHOLD, DEFAULT_RELATIVE_DIVERGENCE
-from validation.judge.stats import as_finite_or_inf
-from validation.schema import ERROR_METRICS
+from validation.metrics import DEFAULT_DIVERGENCE_THRESHOLD, DEFAULT_RELATIVE_DIVERGENCE, ERROR_METRICS
+from validation.stats import as_finite_or_inf
 
 from .store import Store
 

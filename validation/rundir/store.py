@@ -1,7 +1,7 @@
 """The sweep store: one directory per sweep, every finished task in its own atomically written file.
 
 Layout (the contract between the sweep that writes it and the judge and the report that read it; the
-table columns are :mod:`validation.schema`)::
+table columns are :mod:`validation.metrics`)::
 
     DIR/sweep.toml              the sweep file as given (for the record)
     DIR/config.json             the resolved sweep configuration
@@ -51,7 +51,7 @@ import pyarrow as pa
 from datasets.errors import ConfigError
 from datasets.files import atomic_path, parse_json, write_text_atomic
 from validation.encoding import plain
-from validation.schema import RUN_COLUMNS, SERIES_COLUMNS
+from validation.metrics import RUN_COLUMNS, SERIES_COLUMNS
 
 RESULT_SCHEMA = "fastslam-bench.result"
 MANIFEST_SCHEMA = "fastslam-bench.sweep"

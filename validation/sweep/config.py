@@ -18,7 +18,7 @@ from datasets.errors import BenchError, ConfigError
 from datasets.limits import MAX_PARTICLES, MAX_SEED, MAX_SWEEP_SEEDS, MAX_SWEEP_TASKS, SCALE_RANGE
 from datasets.logfile import canonical_json
 from datasets.world import REGIME_WORLD, check_clutter
-from validation.judge.metrics import DEFAULT_DIVERGENCE_THRESHOLD, DEFAULT_RELATIVE_DIVERGENCE
+from validation.metrics import DEFAULT_DIVERGENCE_THRESHOLD, DEFAULT_RELATIVE_DIVERGENCE
 from validation.registry import ESTIMATORS, config_hash, estimator_config, make_estimator
 from validation.sources import MAX_REGIME_BLOCKS, REGIME_BLOCK_STRIDE, SOURCES, Source, SweepRegime
 from validation.tomlfields import SAFE_NAME as _SAFE

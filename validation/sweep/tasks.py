@@ -3,7 +3,7 @@
 A log without ground truth (a source kind whose ``has_truth`` is false, :mod:`validation.sources`) is
 judged against a reference: making the log also runs the GTSAM smoother (default config) on it and
 writes its estimate beside the log (:func:`validation.sources.reference_path`); every estimator's
-metrics are then :func:`validation.judge.metrics.reference_view`'s (the same keys, relative to the
+metrics are then :func:`validation.metrics.reference_view`'s (the same keys, relative to the
 smoother; see that module).
 
 Jobs are frozen dataclasses of plain values and the configured objects the sweep file resolved to (the
@@ -22,9 +22,8 @@ from pathlib import Path
 
 from datasets import load_estimate, load_log, save_estimate, save_log
 from datasets.files import write_text_atomic
-from validation.judge.metrics import compute_metrics, reference_view
+from validation.metrics import compute_metrics, failed_row, reference_view
 from validation.rundir.store import Store
-from validation.schema import failed_row
 from validation.sources import reference_path, rng_from
 
 
