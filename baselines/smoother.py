@@ -26,7 +26,8 @@ trapped solution lies far above. Rule: if ``chi2_per_dof > restart_chi2`` (defau
 is run again over the same graph from a second start, and the solution with the lower final graph
 error is kept (the MAP estimate is the lowest-error one; a trapped solution is a higher local
 minimum). The rule only catches gross traps (a statistically plausible local minimum passes it);
-``restart_chi2 = 0`` always makes the second start (about twice the cost). The info records ``start``
+``restart_chi2 = 0`` always makes the second start (a second LM run; its cost: docs/measurements.md).
+The info records ``start``
 (which won), ``dead_reckoning_final_error`` and ``restart_final_error``. Second starts (``restart``):
 ``"ekf"`` (default), EKF-SLAM's filtered poses and final landmark means
 (:class:`baselines.ekf_slam.EKFSLAM` over the same log); ``"incremental"``, the graph grown
@@ -429,7 +430,7 @@ class ISAM2Smoother:
     min_sightings: int = 2
     floor_sigma: float = 1e-9
     odometry_max_condition: float = 1e3
-    relinearize_threshold: float = 0.1  # GTSAM's defaults; 0.01 / 1 gives the same poses here, 4x slower
+    relinearize_threshold: float = 0.1  # GTSAM's defaults (the alternative measured: docs/measurements.md)
     relinearize_skip: int = 10
     extra_updates: int = 0  # additional iSAM2 iterations after each epoch's update
     robust: str = "none"  # M-estimator on the bearing-range factors: "none" | "huber" | "cauchy"

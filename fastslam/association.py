@@ -45,9 +45,9 @@ arithmetic on a subset, keys kept in ascending order, so even ties resolve alike
 ``tests/fastslam/test_association.py`` checks it on seeded cluttered and ambiguous runs). Each
 particle's held candidates are then packed into slots in ascending key order (:class:`Association`),
 so the arithmetic runs on (n, C, M) arrays, C the most candidates any one particle holds, rather
-than on the union of the particles' keys (at M = 1000 on the cluttered regime C is about 28 against
-72 keys). The per-scan cost is O(n C M) plus a walk of the candidates' paths and a few vectorised
-comparisons over the index's K keys (a few microseconds per thousand keys), instead of O(n K M)
+than on the union of the particles' keys (C against K is measured in docs/measurements.md,
+"FastSLAM"). The per-scan cost is O(n C M) plus a walk of the candidates' paths and a few vectorised
+comparisons over the index's K keys, instead of O(n K M)
 plus a walk of every particle's tree; ``benchmarks/bench_association.py`` measures it.
 Without an index (``associate(..., index=None)``, the hand-made tests) every key held is a candidate.
 
@@ -68,7 +68,7 @@ from scipy.stats import chi2
 
 from datasets import wrap_angle
 
-from .core import LOG2PI, ekf_init, ekf_update, innovation_cov, predict_observation
+from .landmark import LOG2PI, ekf_init, ekf_update, innovation_cov, predict_observation
 
 ASSOC_WIDTH = 6  # map entry: EKF (mean x, y, packed covariance xx, xy, yy) and the existence counter
 MIN_REPORTED = 2.0  # existence counter a landmark needs to be in the estimate (seen at least twice)

@@ -1,4 +1,5 @@
-"""Shared machinery of FastSLAM 1.0 and 2.0: particle arrays, the landmark EKF, moments, draws.
+"""Shared machinery of FastSLAM 1.0 and 2.0: particle arrays, the run loop, moments, draws (the
+landmark EKF is :mod:`fastslam.landmark`).
 
 Particle state (M particles), all particles at once:
 
@@ -13,7 +14,7 @@ webmap, the default course (35) and Bailey's densemap (135), are dense rows
 (:class:`fastslam.maps.DenseMaps`): every particle's EKFs in one (M, C, 5) array with a presence
 mask (M, C), written in place, resampled by gathering
 rows. On such maps a scan touches one or two landmarks and the per-scan bookkeeping of a tree costs
-more than copying the rows at a resampling (measured: README, "Performance"). Larger maps use a
+more than copying the rows at a resampling (measured: docs/measurements.md, "FastSLAM"). Larger maps use a
 radix tree (:class:`fastslam.maps.ParticleMaps`; ``FANOUT`` = 16 children per node,
 ``ceil(log16 N)`` levels, 4 for 25,000 landmarks) whose leaves point into one pool of landmark
 EKFs; the nodes live in a second pool. Particles descending from
@@ -36,8 +37,8 @@ log (a handful of gathers per tree level); see ``fastslam/maps.py`` and
 
 A scan's observations of distinct landmarks are processed at once: one walk of the tree for all of
 them, the EKF arithmetic written out on (K, M) arrays (range-bearing prediction and Jacobian,
-innovation covariance, gain, Joseph-form covariance update; faster than stacks of 2x2 matrix
-products), then the weights and NIS accumulated observation by observation in log order, so the
+innovation covariance, gain, Joseph-form covariance update, entry by entry rather than as stacks
+of 2x2 matrix products), then the weights and NIS accumulated observation by observation in log order, so the
 results are those of updating landmark by landmark. A landmark observed twice in one scan splits
 the scan into runs of distinct landmarks, processed in order.
 
@@ -54,18 +55,20 @@ import math
 import time
 
 import numpy as np
+from scipy.stats import chi2
 
 from datasets import Estimate, Log, config_dict, wrap_angle
 from datasets.errors import ConfigError
 from datasets.se2 import integrate_segments
 
+from .association import LandmarkIndex, best_hypothesis, log_p0
+from .landmark import ekf_init, ekf_update
 from .maps import DENSE_MAX, AdaptiveMaps
 from .resampling import RESAMPLERS, get_resampler
 
-LOG2PI = math.log(2.0 * math.pi)
 ASSOCIATION_MODES = ("known", "ml")
 FANOUT = 16  # children per node of the particle maps' tree (chosen by benchmarks/bench_map_scaling.py)
-# DENSE_MAX (from fastslam.maps): maps of up to this many landmarks are dense rows (README, "Performance")
+# DENSE_MAX (from fastslam.maps): maps of up to this many landmarks are dense rows (docs/measurements.md)
 
 
 def check_common(cfg) -> None:
@@ -152,104 +155,6 @@ def relative_segments(model, controls, starts, n, Q):
 
 
 # ------------------------------------------------------------------------------ landmark filters
-
-
-def predict_observation(x, y, phi, mx, my):
-    """Range-bearing prediction pieces on (M,) arrays: (range, bearing, a, b, c, e) where the
-    landmark Jacobian is H_l = [[a, b], [c, e]] (and the pose Jacobian H_v = [[-a, -b, 0], [-c, -e, -1]])."""
-    dx = mx - x
-    dy = my - y
-    q = dx * dx + dy * dy
-    d = np.sqrt(q)
-    bearing = np.arctan2(dy, dx) - phi
-    return d, bearing, dx / d, dy / d, -dy / q, dx / q
-
-
-def innovation_cov(a, b, c, e, p00, p01, p11, R):
-    """S = H P H^T + R for H = [[a, b], [c, e]], P = [[p00, p01], [p01, p11]]; also P H^T.
-
-    Returns (s00, s01, s11, t00, t01, t10, t11) with t = P H^T."""
-    t00 = p00 * a + p01 * b
-    t01 = p00 * c + p01 * e
-    t10 = p01 * a + p11 * b
-    t11 = p01 * c + p11 * e
-    s00 = a * t00 + b * t10 + R[0, 0]
-    s01 = a * t01 + b * t11 + R[0, 1]
-    s11 = c * t01 + e * t11 + R[1, 1]
-    return s00, s01, s11, t00, t01, t10, t11
-
-
-def gauss_loglik(vr, vb, s00, s01, s11):
-    """log N(v; 0, S) for 2-vectors v = (vr, vb) and packed S; also S^-1 packed."""
-    det = s00 * s11 - s01 * s01
-    i00 = s11 / det
-    i01 = -s01 / det
-    i11 = s00 / det
-    quad = vr * vr * i00 + 2.0 * vr * vb * i01 + vb * vb * i11
-    return -0.5 * (quad + np.log(det)) - LOG2PI, i00, i01, i11
-
-
-def ekf_update(x, y, phi, L, zr, zb, R, out):
-    """EKF update (Joseph form) of landmark EKFs ``L`` (..., 5) from poses (x, y, phi), broadcast
-    against L[..., 0], by the measurements (zr, zb); the new EKFs are written to ``out`` (..., 5),
-    which may be ``L`` itself (every entry of L is read before it is first written).
-
-    Returns (loglik, vr, vb, s00, s01, s11): log N(innovation; 0, S) with S = H_l P H_l^T + R at the
-    particle's pose, and the innovation and S themselves."""
-    mx, my = L[..., 0], L[..., 1]
-    p00, p01, p11 = L[..., 2], L[..., 3], L[..., 4]
-    d, bearing, a, b, c, e = predict_observation(x, y, phi, mx, my)
-    vr = zr - d
-    vb = wrap_angle(zb - bearing)
-    s00, s01, s11, t00, t01, t10, t11 = innovation_cov(a, b, c, e, p00, p01, p11, R)
-    ll, i00, i01, i11 = gauss_loglik(vr, vb, s00, s01, s11)
-    # gain K = P H^T S^-1
-    k00 = t00 * i00 + t01 * i01
-    k01 = t00 * i01 + t01 * i11
-    k10 = t10 * i00 + t11 * i01
-    k11 = t10 * i01 + t11 * i11
-    out[..., 0] = mx + k00 * vr + k01 * vb
-    out[..., 1] = my + k10 * vr + k11 * vb
-    # Joseph form: A P A^T + K R K^T with A = I - K H
-    a00 = 1.0 - (k00 * a + k01 * c)
-    a01 = -(k00 * b + k01 * e)
-    a10 = -(k10 * a + k11 * c)
-    a11 = 1.0 - (k10 * b + k11 * e)
-    ap00 = a00 * p00 + a01 * p01
-    ap01 = a00 * p01 + a01 * p11
-    ap10 = a10 * p00 + a11 * p01
-    ap11 = a10 * p01 + a11 * p11
-    r00, r01, r11 = R[0, 0], R[0, 1], R[1, 1]
-    kr00 = k00 * r00 + k01 * r01
-    kr01 = k00 * r01 + k01 * r11
-    kr10 = k10 * r00 + k11 * r01
-    kr11 = k10 * r01 + k11 * r11
-    out[..., 2] = ap00 * a00 + ap01 * a01 + kr00 * k00 + kr01 * k01
-    out[..., 3] = ap00 * a10 + ap01 * a11 + kr00 * k10 + kr01 * k11
-    out[..., 4] = ap10 * a10 + ap11 * a11 + kr10 * k10 + kr11 * k11
-    return ll, vr, vb, s00, s01, s11
-
-
-def ekf_init(x, y, phi, zr, zb, R, out) -> None:
-    """New landmark EKFs from poses and measurements, written to ``out`` (..., 5):
-    m = inverse_observe(pose, z), P = G_z R G_z^T."""
-    r = zr
-    ang = phi + zb
-    c = np.cos(ang)
-    s = np.sin(ang)
-    out[..., 0] = x + r * c
-    out[..., 1] = y + r * s
-    # G_z = [[c, -r s], [s, r c]]
-    r00, r01, r11 = R[0, 0], R[0, 1], R[1, 1]
-    rs = r * s
-    rc = r * c
-    g00 = c * r00 - rs * r01
-    g01 = c * r01 - rs * r11
-    g10 = s * r00 + rc * r01
-    g11 = s * r01 + rc * r11
-    out[..., 2] = g00 * c - g01 * rs
-    out[..., 3] = g00 * s + g01 * rc
-    out[..., 4] = g10 * s + g11 * rc
 
 
 def distinct_runs(keys) -> list[tuple[int, int]]:
@@ -388,10 +293,6 @@ class ParticleFilterRun:
         self.maps = AdaptiveMaps(M, capacity=N, width=6 if self.ml else 5, fanout=FANOUT, dense_max=DENSE_MAX)
         self.history: list = []  # "ml": ("scan", slice, record) and ("resample", idx) events
         if self.ml:
-            from scipy.stats import chi2
-
-            from .association import LandmarkIndex, log_p0
-
             self.lm_index = LandmarkIndex()  # the association's candidate pre-filter
             self.gate_d2 = float(chi2.ppf(cfg.gate_probability, 2))
             self.existence_miss = float(cfg.existence_miss)
@@ -549,8 +450,6 @@ class ParticleFilterRun:
         self.loop_cpu_s = time.process_time() - c0
         obs_assoc = None
         if self.ml:
-            from .association import best_hypothesis
-
             ids, lmean, lcov, obs_assoc = best_hypothesis(self.w, self.maps, self.history, len(log.obs_step))
         else:
             idx, lmean, lcov = self.map_estimate()

@@ -54,17 +54,14 @@ from datasets.se2 import body_to_world, compose, is_equivariant, world_to_body
 from .association import apply as apply_association
 from .association import associate
 from .core import (
-    LOG2PI,
     NormalStream,
     ParticleFilterRun,
     block_rows,
     check_common,
     distinct_runs,
-    gauss_loglik,
-    innovation_cov,
-    predict_observation,
     relative_segments,
 )
+from .landmark import LOG2PI, gauss_loglik, innovation_cov, predict_observation
 
 WEIGHTINGS = ("marginal", "ratio")
 

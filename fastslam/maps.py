@@ -610,7 +610,7 @@ class DenseMaps(_Writes):
 
 # ----------------------------------------------------------------------------- the two together
 
-DENSE_MAX = 140  # keys a dense map may hold before AdaptiveMaps moves it to the tree (measured: README)
+DENSE_MAX = 140  # keys a dense map may hold before AdaptiveMaps moves it to the tree (docs/measurements.md, "FastSLAM")
 
 
 class MapsOutgrown(Exception):

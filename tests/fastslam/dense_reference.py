@@ -15,9 +15,9 @@ import math
 import numpy as np
 
 from datasets import wrap_angle
-from fastslam.core import gauss_loglik, innovation_cov, predict_observation
 from fastslam.fastslam1 import _FS1Run
 from fastslam.fastslam2 import LOG2PI, _FS2Run, chol3, gauss3_logpdf_chol
+from fastslam.landmark import gauss_loglik, innovation_cov, predict_observation
 
 
 def landmark_update(pose, lm_mean, lm_cov, j, z, R):

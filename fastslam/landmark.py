@@ -1,0 +1,116 @@
+"""The landmark EKF of FastSLAM: range-bearing prediction and Jacobians, innovation covariance,
+Gaussian log likelihood, the Joseph-form update and the inverse-sensor initialisation.
+
+Element-wise arithmetic on arrays of any (broadcastable) shape, written out entry by entry (the
+2x2 matrices as their entries, symmetric ones packed as xx, xy, yy). Both the run loop
+(:mod:`fastslam.core`, :mod:`fastslam.fastslam2`) and the data association
+(:mod:`fastslam.association`) use it.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from datasets import wrap_angle
+
+LOG2PI = math.log(2.0 * math.pi)
+
+
+def predict_observation(x, y, phi, mx, my):
+    """Range-bearing prediction pieces on (M,) arrays: (range, bearing, a, b, c, e) where the
+    landmark Jacobian is H_l = [[a, b], [c, e]] (and the pose Jacobian H_v = [[-a, -b, 0], [-c, -e, -1]])."""
+    dx = mx - x
+    dy = my - y
+    q = dx * dx + dy * dy
+    d = np.sqrt(q)
+    bearing = np.arctan2(dy, dx) - phi
+    return d, bearing, dx / d, dy / d, -dy / q, dx / q
+
+
+def innovation_cov(a, b, c, e, p00, p01, p11, R):
+    """S = H P H^T + R for H = [[a, b], [c, e]], P = [[p00, p01], [p01, p11]]; also P H^T.
+
+    Returns (s00, s01, s11, t00, t01, t10, t11) with t = P H^T."""
+    t00 = p00 * a + p01 * b
+    t01 = p00 * c + p01 * e
+    t10 = p01 * a + p11 * b
+    t11 = p01 * c + p11 * e
+    s00 = a * t00 + b * t10 + R[0, 0]
+    s01 = a * t01 + b * t11 + R[0, 1]
+    s11 = c * t01 + e * t11 + R[1, 1]
+    return s00, s01, s11, t00, t01, t10, t11
+
+
+def gauss_loglik(vr, vb, s00, s01, s11):
+    """log N(v; 0, S) for 2-vectors v = (vr, vb) and packed S; also S^-1 packed."""
+    det = s00 * s11 - s01 * s01
+    i00 = s11 / det
+    i01 = -s01 / det
+    i11 = s00 / det
+    quad = vr * vr * i00 + 2.0 * vr * vb * i01 + vb * vb * i11
+    return -0.5 * (quad + np.log(det)) - LOG2PI, i00, i01, i11
+
+
+def ekf_update(x, y, phi, L, zr, zb, R, out):
+    """EKF update (Joseph form) of landmark EKFs ``L`` (..., 5) from poses (x, y, phi), broadcast
+    against L[..., 0], by the measurements (zr, zb); the new EKFs are written to ``out`` (..., 5),
+    which may be ``L`` itself (every entry of L is read before it is first written).
+
+    Returns (loglik, vr, vb, s00, s01, s11): log N(innovation; 0, S) with S = H_l P H_l^T + R at the
+    particle's pose, and the innovation and S themselves."""
+    mx, my = L[..., 0], L[..., 1]
+    p00, p01, p11 = L[..., 2], L[..., 3], L[..., 4]
+    d, bearing, a, b, c, e = predict_observation(x, y, phi, mx, my)
+    vr = zr - d
+    vb = wrap_angle(zb - bearing)
+    s00, s01, s11, t00, t01, t10, t11 = innovation_cov(a, b, c, e, p00, p01, p11, R)
+    ll, i00, i01, i11 = gauss_loglik(vr, vb, s00, s01, s11)
+    # gain K = P H^T S^-1
+    k00 = t00 * i00 + t01 * i01
+    k01 = t00 * i01 + t01 * i11
+    k10 = t10 * i00 + t11 * i01
+    k11 = t10 * i01 + t11 * i11
+    out[..., 0] = mx + k00 * vr + k01 * vb
+    out[..., 1] = my + k10 * vr + k11 * vb
+    # Joseph form: A P A^T + K R K^T with A = I - K H
+    a00 = 1.0 - (k00 * a + k01 * c)
+    a01 = -(k00 * b + k01 * e)
+    a10 = -(k10 * a + k11 * c)
+    a11 = 1.0 - (k10 * b + k11 * e)
+    ap00 = a00 * p00 + a01 * p01
+    ap01 = a00 * p01 + a01 * p11
+    ap10 = a10 * p00 + a11 * p01
+    ap11 = a10 * p01 + a11 * p11
+    r00, r01, r11 = R[0, 0], R[0, 1], R[1, 1]
+    kr00 = k00 * r00 + k01 * r01
+    kr01 = k00 * r01 + k01 * r11
+    kr10 = k10 * r00 + k11 * r01
+    kr11 = k10 * r01 + k11 * r11
+    out[..., 2] = ap00 * a00 + ap01 * a01 + kr00 * k00 + kr01 * k01
+    out[..., 3] = ap00 * a10 + ap01 * a11 + kr00 * k10 + kr01 * k11
+    out[..., 4] = ap10 * a10 + ap11 * a11 + kr10 * k10 + kr11 * k11
+    return ll, vr, vb, s00, s01, s11
+
+
+def ekf_init(x, y, phi, zr, zb, R, out) -> None:
+    """New landmark EKFs from poses and measurements, written to ``out`` (..., 5):
+    m = inverse_observe(pose, z), P = G_z R G_z^T."""
+    r = zr
+    ang = phi + zb
+    c = np.cos(ang)
+    s = np.sin(ang)
+    out[..., 0] = x + r * c
+    out[..., 1] = y + r * s
+    # G_z = [[c, -r s], [s, r c]]
+    r00, r01, r11 = R[0, 0], R[0, 1], R[1, 1]
+    rs = r * s
+    rc = r * c
+    g00 = c * r00 - rs * r01
+    g01 = c * r01 - rs * r11
+    g10 = s * r00 + rc * r01
+    g11 = s * r01 + rc * r11
+    out[..., 2] = g00 * c - g01 * rs
+    out[..., 3] = g00 * s + g01 * rc
+    out[..., 4] = g10 * s + g11 * rc
