@@ -100,9 +100,13 @@ class Estimate:
 def config_dict(cfg) -> dict:
     """An estimator configuration (a dataclass) as a dict, without what only unknown association uses
     when ``association`` is "known": the ``association`` field itself and the fields whose metadata
-    says ``association``. So a configuration written before association existed keeps its hash (and
+    says ``association``; and without the fields whose metadata says ``recorded=False`` (how the
+    estimator runs, not what it estimates). So a configuration written before association existed keeps its hash (and
     its estimator's random stream) and a known-association estimate its header."""
     out = asdict(cfg)
+    for f in fields(cfg):
+        if f.metadata.get("recorded") is False:  # how it runs, not what it estimates (e.g. FastSLAM's backend)
+            out.pop(f.name, None)
     if out.get("association") == "known":
         del out["association"]
         for f in fields(cfg):

@@ -53,6 +53,7 @@ from __future__ import annotations
 
 import math
 import time
+import warnings
 
 import numpy as np
 from scipy.stats import chi2
@@ -67,6 +68,7 @@ from .maps import DENSE_MAX, AdaptiveMaps
 from .resampling import RESAMPLERS, get_resampler
 
 ASSOCIATION_MODES = ("known", "ml")
+BACKENDS = ("numba", "numpy")
 FANOUT = 16  # children per node of the particle maps' tree (chosen by benchmarks/bench_map_scaling.py)
 # DENSE_MAX (from fastslam.maps): maps of up to this many landmarks are dense rows (docs/measurements.md)
 
@@ -89,9 +91,32 @@ def check_common(cfg) -> None:
     t = cfg.resample_threshold
     if isinstance(t, bool) or not isinstance(t, int | float) or not (0.0 <= float(t) <= 1.0):
         raise ConfigError(f"resample_threshold must be a number in [0, 1], got {t!r}", field="resample_threshold")
+    if getattr(cfg, "backend", "numpy") not in BACKENDS:
+        raise ConfigError(f"must be one of {', '.join(BACKENDS)}, got {cfg.backend!r}", field="backend")
     if cfg.resampler not in RESAMPLERS:
         raise ConfigError(f"resampler must be one of {', '.join(RESAMPLERS)}, got {cfg.resampler!r}",
                           field="resampler")
+
+
+# -------------------------------------------------------------------------------- compiled kernels
+
+_KERNELS: dict = {}  # "module": fastslam.kernels once imported and compiled, or None when unusable
+
+
+def compiled_kernels():
+    """:mod:`fastslam.kernels`, imported and compiled (or loaded from numba's disk cache) once per
+    process; None, with one warning line, when numba is missing or fails (the numpy backend runs)."""
+    if "module" not in _KERNELS:
+        try:
+            from . import kernels
+
+            kernels.warm()
+            _KERNELS["module"] = kernels
+        except Exception as e:  # noqa: BLE001 (any failure of numba: fall back to numpy)
+            _KERNELS["module"] = None
+            warnings.warn(f"fastslam: numba backend unavailable ({type(e).__name__}: {e}); using numpy",
+                          RuntimeWarning, stacklevel=3)
+    return _KERNELS["module"]
 
 
 # ------------------------------------------------------------------------------------------ draws
@@ -323,6 +348,74 @@ class ParticleFilterRun:
     def resample_extra(self, idx: np.ndarray) -> None:
         """Copy any filter-specific per-particle state by ``idx``."""
 
+    # compiled runs (fastslam.kernels) ------------------------------------------------------------
+    def compiled_supported(self) -> bool:
+        """Whether this run's case is compiled: known association on dense rows (subclasses add theirs)."""
+        return not self.ml and self.maps.dense and self.N <= DENSE_MAX
+
+    def kernels(self):
+        """fastslam.kernels when this run uses them (``backend = "numba"``, a compiled case), else None."""
+        if getattr(self.cfg, "backend", "numpy") != "numba" or not self.compiled_supported():
+            return None
+        return compiled_kernels()
+
+    def run_compiled(self, kern, epochs, threshold, pose_mean, pose_cov, ess) -> None:  # pragma: no cover
+        raise NotImplementedError
+
+    def compiled_state(self, kern, epochs):
+        """The arrays the kernels work on (a dict), from the run's current state: per-epoch observation
+        ranges, every particle's EKFs in two buffers (resampling gathers from one into the other),
+        the shared ``seen`` mask (known association: every particle holds the same landmarks), the
+        counters, NIS buffers and the resampling uniforms."""
+        log, M, N = self.log, self.M, self.N
+        oe = int(log.observe_every)
+        slices = log.obs_slices()
+        lo = np.zeros(epochs.size, dtype=np.int64)
+        hi = np.zeros(epochs.size, dtype=np.int64)
+        for i, k in enumerate(epochs.tolist()):
+            sl = slices.get(k) if k % oe == 0 else None
+            if sl is not None:
+                lo[i], hi[i] = sl.start, sl.stop
+        vals, held = self.maps.get(np.arange(N))  # (N, M, 5), (N, M)
+        L2 = np.empty((2, M, N, 5))
+        L2[0] = vals[..., :5].swapaxes(0, 1)
+        counters = np.zeros(kern.N_COUNTERS, dtype=np.int64)
+        n_obs = int(log.obs_step.size)
+        return {
+            "oe": oe, "lo": lo, "hi": hi, "lm": np.ascontiguousarray(log.obs_landmark_index, dtype=np.int64),
+            "z": np.ascontiguousarray(log.obs_z, dtype=float), "R": np.ascontiguousarray(self.R, dtype=float),
+            "L2": L2, "seen": np.ascontiguousarray(held[:, 0] if N else np.zeros(0, dtype=bool)),
+            "counters": counters, "nis_step": np.empty(n_obs, dtype=np.int64), "nis_value": np.empty(n_obs),
+            "scheme": kern.SCHEMES[self.cfg.resampler], "per_resample": kern.uniforms_needed(self.cfg.resampler, M),
+            "ubuf": np.empty(0), "pose": np.ascontiguousarray(self.pose, dtype=float),
+            "logw": self.logw, "w": self.w, "kern": kern,
+        }
+
+    def compiled_uniforms(self, st, n_scans: int) -> None:
+        """Keep at least ``n_scans`` resamplings' uniforms from the ``resample`` stream in the buffer."""
+        c = st["counters"]
+        left = st["ubuf"][c[st["kern"].UPOS]:]
+        need = n_scans * st["per_resample"] - left.size
+        st["ubuf"] = np.concatenate([left, self.resample_rng.random(need)]) if need > 0 else left.copy()
+        c[st["kern"].UPOS] = 0
+
+    def compiled_finish(self, kern, st) -> None:
+        """Write the kernels' final state back into the run (poses, weights, maps, counters, NIS)."""
+        c = st["counters"]
+        self.pose = st["pose"]
+        self.logw, self.w = st["logw"], st["w"]
+        self.n_resamples = int(c[kern.N_RESAMPLES])
+        self.n_updates = int(c[kern.N_UPDATES])
+        self.n_inits = int(c[kern.N_INITS])
+        self.n_weight_resets = int(c[kern.N_RESETS])
+        n = int(c[kern.N_NIS])
+        self.nis_step = st["nis_step"][:n].tolist()
+        self.nis_value = st["nis_value"][:n].tolist()
+        keys = np.flatnonzero(st["seen"])
+        if keys.size:
+            slot, ent = self.maps.prepare(keys)
+            self.maps.store(slot, ent, st["L2"][c[kern.CUR]][:, keys].swapaxes(0, 1))
+
     # -------------------------------------------------------------------------------------------
     def update_landmarks(self, pose, keys, z, prepared=None):
         """EKF-update (or initialise, where not held) the distinct landmarks ``keys`` (K,) in every
@@ -419,7 +512,11 @@ class ParticleFilterRun:
         pose_cov = np.empty((K, 3, 3))
         ess = np.empty(K)
         threshold = float(cfg.resample_threshold) * M
-        for i, k in enumerate(epochs):
+        kern = self.kernels()
+        self.backend = "numpy" if kern is None else "numba"
+        if kern is not None:
+            self.run_compiled(kern, epochs, threshold, pose_mean, pose_cov, ess)
+        for i, k in enumerate(epochs if kern is None else ()):
             k = int(k)
             is_scan = k % oe == 0
             if is_scan:
@@ -481,6 +578,7 @@ class ParticleFilterRun:
                 "nis": "mixture (moment-matched predictive of the weighted particles), per known landmark",
                 "motion": self.motion_path,
                 "n_weight_resets": self.n_weight_resets,
+                "backend": self.backend,
                 **({"association": "ml", "n_landmarks_removed": self.n_removed,
                     "nis": "none (the particles' landmarks differ)"} if self.ml else {}),
             },

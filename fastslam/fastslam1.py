@@ -56,6 +56,7 @@ class FastSLAM1:
     gate_probability: float = field(default=0.999, metadata={"association": True})
     new_landmark_probability: float = field(default=0.9999, metadata={"association": True})
     existence_miss: float = field(default=1.0, metadata={"association": True})
+    backend: str = field(default="numba", metadata={"recorded": False})
 
     def __post_init__(self):
         check_common(self)
@@ -123,8 +124,41 @@ class _FS1Run(ParticleFilterRun):
             pose = step(pose, u[j])
         self.pose = pose
 
+    def compiled_supported(self):
+        return super().compiled_supported() and self.equivariant
+
+    def run_compiled(self, kern, epochs, threshold, pose_mean, pose_cov, ess):
+        """The run loop in fastslam.kernels: block by block, the relative motions drawn here as
+        :meth:`_fill` draws them, the epochs of the block (scans, moments, resampling, motion) compiled."""
+        st = self.compiled_state(kern, epochs)
+        K = epochs.size
+        is_scan = epochs % st["oe"] == 0
+        i = 0
+        while True:
+            if i < K - 1:
+                starts, q = self._relative_block(int(epochs[i]))
+                i1 = i + starts.size
+            else:
+                q, i1 = np.zeros((0, self.M, 3)), K
+            self.compiled_uniforms(st, int(np.count_nonzero(is_scan[i:i1])))
+            kern.fs1_block(i, i1, epochs, st["oe"], st["lo"], st["hi"], st["lm"], st["z"], st["R"],
+                           np.ascontiguousarray(q), st["pose"], st["L2"], st["seen"], st["logw"], st["w"],
+                           threshold, st["scheme"], st["ubuf"], st["counters"], ess, pose_mean, pose_cov,
+                           st["nis_step"], st["nis_value"])
+            if i1 >= K:
+                break
+            i = i1
+        self.compiled_finish(kern, st)
+
     def _fill(self, k0):
-        """Relative motion of every particle over a block of equal-length segments from k0 on.
+        """Relative motion of every particle over a block of equal-length segments from k0 on, kept
+        for :meth:`propagate` (see :meth:`_relative_block`)."""
+        starts, q = self._relative_block(k0)
+        self.cache = {int(k): q[t] for t, k in enumerate(starts)}
+
+    def _relative_block(self, k0):
+        """(starts (b,), q (b, M, 3)): the relative motion of every particle over a block of
+        equal-length segments from the epoch k0 on.
 
         Each particle's sampled controls drive it from the identity pose; the segment's motion is
         then composed onto the particle (equivariant models only). The draws are taken in step
@@ -150,4 +184,4 @@ class _FS1Run(ParticleFilterRun):
         step = self.model.step
         for j in range(n):
             q = step(q, u[:, j])
-        self.cache = {int(k): q[t] for t, k in enumerate(starts)}
+        return starts, q

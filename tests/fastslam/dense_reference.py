@@ -106,6 +106,9 @@ def map_moments(w, lm_mean, lm_cov, seen):
 
 
 class _DenseMaps:
+    def kernels(self):  # the reference's own scan and resampling always run (never the compiled loop)
+        return None
+
     def _dense_init(self):
         self.lm_mean = np.zeros((self.M, self.N, 2))
         self.lm_cov = np.zeros((self.M, self.N, 3))

@@ -249,9 +249,12 @@ def test_memory_does_not_scale_with_particles_times_landmarks():
 
 # ----------------------------------------------------------------------- filters vs the dense code
 
-CFGS = [FastSLAM1(n_particles=1), FastSLAM1(n_particles=100), FastSLAM2(n_particles=100),
-        FastSLAM2(n_particles=30, weighting="ratio"), FastSLAM2(n_particles=10, proposal=False),
-        FastSLAM1(n_particles=20, resampler="residual", resample_threshold=0.9)]
+# the numpy backend (the reference implementation) against the dense code bit for bit; the compiled
+# backend against the numpy one: tests/fastslam/test_backends.py
+CFGS = [FastSLAM1(n_particles=1, backend="numpy"), FastSLAM1(n_particles=100, backend="numpy"),
+        FastSLAM2(n_particles=100, backend="numpy"), FastSLAM2(n_particles=30, weighting="ratio", backend="numpy"),
+        FastSLAM2(n_particles=10, proposal=False, backend="numpy"),
+        FastSLAM1(n_particles=20, resampler="residual", resample_threshold=0.9, backend="numpy")]
 
 
 @pytest.fixture(scope="module", params=["nominal", "very_high_motion"])
@@ -284,11 +287,16 @@ def test_repeated_landmark_in_one_scan_is_sequential(log_small):
                    obs_range=log.obs_range[order], obs_bearing=log.obs_bearing[order])
     for cfg in (FastSLAM1(n_particles=8), FastSLAM2(n_particles=8), FastSLAM2(n_particles=8, weighting="ratio")):
         run_cls = dense_reference.DenseFS2Run if isinstance(cfg, FastSLAM2) else dense_reference.DenseFS1Run
-        ref = run_cls(cfg, log2, np.random.default_rng(4)).execute()
-        est = cfg.run(log2, np.random.default_rng(4))
+        ref = run_cls(replace(cfg, backend="numpy"), log2, np.random.default_rng(4)).execute()
+        est = replace(cfg, backend="numpy").run(log2, np.random.default_rng(4))
         np.testing.assert_array_equal(est.pose_mean, ref.pose_mean)
         np.testing.assert_array_equal(est.nis_value, ref.nis_value)
         np.testing.assert_allclose(est.landmark_mean, ref.landmark_mean, rtol=1e-12, atol=1e-12)
+        est = replace(cfg, backend="numba").run(log2, np.random.default_rng(4))  # numpy itself where numba is missing
+        assert est.n_resamples == ref.n_resamples
+        np.testing.assert_allclose(est.pose_mean, ref.pose_mean, rtol=1e-9, atol=1e-9)
+        np.testing.assert_allclose(est.nis_value, ref.nis_value, rtol=1e-9, atol=1e-9)
+        np.testing.assert_allclose(est.landmark_mean, ref.landmark_mean, rtol=1e-9, atol=1e-9)
 
 
 @pytest.mark.parametrize("cfg", [FastSLAM1(n_particles=50), FastSLAM2(n_particles=50, weighting="ratio")],
@@ -327,8 +335,9 @@ def _assert_same_estimate(a, b):
         np.testing.assert_array_equal(a.obs_assoc, b.obs_assoc)
 
 
-@pytest.mark.parametrize("cfg", [FastSLAM1(n_particles=100), FastSLAM2(n_particles=100),
-                                 FastSLAM2(n_particles=30, weighting="ratio")],
+@pytest.mark.parametrize("cfg", [FastSLAM1(n_particles=100, backend="numpy"),
+                                 FastSLAM2(n_particles=100, backend="numpy"),
+                                 FastSLAM2(n_particles=30, weighting="ratio", backend="numpy")],
                          ids=["FastSLAM1", "FastSLAM2", "FastSLAM2-ratio"])
 def test_dense_rows_and_tree_give_the_same_estimates(ci_log, cfg, monkeypatch):
     """Known association on the ci logs (35 landmarks): the dense rows (the default for this map)

@@ -1,0 +1,708 @@
+"""Compiled FastSLAM kernels (numba, nopython, cached on disk): the ``backend = "numba"`` run loop.
+
+What is compiled: for known data association on dense rows (every particle's EKFs in (M, N, 5),
+one ``seen`` mask (N,) for all particles, which known association makes exact) and an
+SE(2)-equivariant motion model, a block of epochs of a whole run in one call: the scan (FastSLAM
+1.0: landmark updates and initialisations from the particle's pose; FastSLAM 2.0: the proposal,
+the pose draw, the updates from the drawn pose, marginal or ratio weighting), the NIS of every
+known landmark, the weight normalisation, the mixture moments and Neff of every epoch, the
+resampling (every scheme of :mod:`fastslam.resampling`, same inversion of the cumulative weights)
+and the motion to the next epoch (FastSLAM 1.0: composing each particle with its relative motion;
+FastSLAM 2.0: the segment's relative pose and covariance, J (Phi J^-1 P J^-T Phi^T + Sigma) J^T).
+Everything else (unknown association, the tree for maps of more than ``DENSE_MAX`` landmarks,
+models that are not equivariant) runs the numpy implementation, which stays the reference.
+
+Random numbers are drawn by the caller with numpy from the run's own Generator streams, in the
+numpy implementation's order, and passed in: FastSLAM 1.0's relative motions (computed in numpy
+from the ``motion`` stream, block by block, exactly as the numpy path computes them), FastSLAM
+2.0's M x 3 normals per scan, and the ``resample`` stream's uniforms (one per resampling for
+``systematic``, M for the others, of which ``residual`` uses as many as its multinomial part
+needs; a Generator's uniforms do not depend on how the draws are chunked). So both backends use
+the same numbers in the same order; they differ only in rounding (sums taken in another order),
+which changes the estimate by rounding alone unless it flips a resampling decision (Neff against
+the threshold, or a uniform against a cumulative weight).
+
+The kernels are the same element-wise arithmetic as :mod:`fastslam.landmark`, :mod:`fastslam.core`
+and :mod:`fastslam.fastslam2`, written per particle. Importing this module imports numba (the
+filters import it only when a run uses the numba backend); compilation happens at the first call
+and is cached in ``__pycache__`` (``cache=True``), so later processes load the machine code.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+TWO_PI = 2.0 * math.pi
+LOG2PI = math.log(2.0 * math.pi)
+SCHEMES = {"systematic": 0, "stratified": 1, "multinomial": 2, "residual": 3}
+# counters (int64) shared by the kernels and their caller
+N_NIS, N_RESAMPLES, N_UPDATES, N_INITS, N_RESETS, CUR, UPOS, PV_ZERO = range(8)
+N_COUNTERS = 8
+
+jit = numba.njit(cache=True, nogil=True)
+
+
+def uniforms_needed(scheme: str, m: int) -> int:
+    """Uniforms one resampling may consume (the caller keeps at least this many per scan in the buffer)."""
+    return 1 if scheme == "systematic" else m
+
+
+@jit
+def _wrap(a):
+    return (a + math.pi) % TWO_PI - math.pi
+
+
+@jit
+def _pairwise(a, lo, n):
+    """numpy's pairwise summation of a[lo:lo + n] (what ``ndarray.sum`` computes on a contiguous
+    1-D array), so the normalised weights, and the resampling decisions they drive, are numpy's."""
+    if n < 8:
+        res = 0.0
+        for i in range(lo, lo + n):
+            res += a[i]
+        return res
+    if n <= 128:
+        r0, r1, r2, r3 = a[lo], a[lo + 1], a[lo + 2], a[lo + 3]
+        r4, r5, r6, r7 = a[lo + 4], a[lo + 5], a[lo + 6], a[lo + 7]
+        i = 8
+        while i < n - (n % 8):
+            r0 += a[lo + i]
+            r1 += a[lo + i + 1]
+            r2 += a[lo + i + 2]
+            r3 += a[lo + i + 3]
+            r4 += a[lo + i + 4]
+            r5 += a[lo + i + 5]
+            r6 += a[lo + i + 6]
+            r7 += a[lo + i + 7]
+            i += 8
+        res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+        while i < n:
+            res += a[lo + i]
+            i += 1
+        return res
+    n2 = n // 2
+    n2 -= n2 % 8
+    return _pairwise(a, lo, n2) + _pairwise(a, lo + n2, n - n2)
+
+
+@jit
+def _sum(a):
+    return _pairwise(a, 0, a.size)
+
+
+@jit
+def _ess(w):
+    """1 / (w @ w), the dot product by BLAS as numpy takes it."""
+    return 1.0 / np.dot(w, w)
+
+
+# ------------------------------------------------------------------------------ landmark EKF
+
+
+@jit
+def _ekf_update(x, y, phi, L, zr, zb, R):
+    """fastslam.landmark.ekf_update for one particle's EKF L (5,), in place; (ll, vr, vb, s00, s01, s11)."""
+    mx, my, p00, p01, p11 = L[0], L[1], L[2], L[3], L[4]
+    dx = mx - x
+    dy = my - y
+    q = dx * dx + dy * dy
+    d = math.sqrt(q)
+    bearing = math.atan2(dy, dx) - phi
+    a, b, c, e = dx / d, dy / d, -dy / q, dx / q
+    vr = zr - d
+    vb = _wrap(zb - bearing)
+    t00 = p00 * a + p01 * b
+    t01 = p00 * c + p01 * e
+    t10 = p01 * a + p11 * b
+    t11 = p01 * c + p11 * e
+    s00 = a * t00 + b * t10 + R[0, 0]
+    s01 = a * t01 + b * t11 + R[0, 1]
+    s11 = c * t01 + e * t11 + R[1, 1]
+    det = s00 * s11 - s01 * s01
+    i00 = s11 / det
+    i01 = -s01 / det
+    i11 = s00 / det
+    quad = vr * vr * i00 + 2.0 * vr * vb * i01 + vb * vb * i11
+    ll = -0.5 * (quad + math.log(det)) - LOG2PI
+    k00 = t00 * i00 + t01 * i01
+    k01 = t00 * i01 + t01 * i11
+    k10 = t10 * i00 + t11 * i01
+    k11 = t10 * i01 + t11 * i11
+    L[0] = mx + k00 * vr + k01 * vb
+    L[1] = my + k10 * vr + k11 * vb
+    a00 = 1.0 - (k00 * a + k01 * c)
+    a01 = -(k00 * b + k01 * e)
+    a10 = -(k10 * a + k11 * c)
+    a11 = 1.0 - (k10 * b + k11 * e)
+    ap00 = a00 * p00 + a01 * p01
+    ap01 = a00 * p01 + a01 * p11
+    ap10 = a10 * p00 + a11 * p01
+    ap11 = a10 * p01 + a11 * p11
+    r00, r01, r11 = R[0, 0], R[0, 1], R[1, 1]
+    kr00 = k00 * r00 + k01 * r01
+    kr01 = k00 * r01 + k01 * r11
+    kr10 = k10 * r00 + k11 * r01
+    kr11 = k10 * r01 + k11 * r11
+    L[2] = ap00 * a00 + ap01 * a01 + kr00 * k00 + kr01 * k01
+    L[3] = ap00 * a10 + ap01 * a11 + kr00 * k10 + kr01 * k11
+    L[4] = ap10 * a10 + ap11 * a11 + kr10 * k10 + kr11 * k11
+    return ll, vr, vb, s00, s01, s11
+
+
+@jit
+def _ekf_init(x, y, phi, zr, zb, R, L):
+    """fastslam.landmark.ekf_init for one particle, written to L (5,)."""
+    r = zr
+    ang = phi + zb
+    c = math.cos(ang)
+    s = math.sin(ang)
+    L[0] = x + r * c
+    L[1] = y + r * s
+    r00, r01, r11 = R[0, 0], R[0, 1], R[1, 1]
+    rs = r * s
+    rc = r * c
+    g00 = c * r00 - rs * r01
+    g01 = c * r01 - rs * r11
+    g10 = s * r00 + rc * r01
+    g11 = s * r01 + rc * r11
+    L[2] = g00 * c - g01 * rs
+    L[3] = g00 * s + g01 * rc
+    L[4] = g10 * s + g11 * rc
+
+
+# ---------------------------------------------------------------------------- weights, moments
+
+
+@jit
+def _current_weights(logw, out):
+    """exp(logw - max) normalised (fastslam.core.ParticleFilterRun.current_weights)."""
+    mx = logw.max()
+    for i in range(logw.size):
+        out[i] = math.exp(logw[i] - mx)
+    s = _sum(out)
+    for i in range(logw.size):
+        out[i] /= s
+
+
+@jit
+def _mixture_nis(w, vr, vb, s00, s01, s11):
+    """fastslam.core.mixture_nis."""
+    mr = 0.0
+    mb = 0.0
+    for i in range(w.size):
+        mr += w[i] * vr[i]
+        mb += w[i] * vb[i]
+    c00 = 0.0
+    c01 = 0.0
+    c11 = 0.0
+    for i in range(w.size):
+        dr = vr[i] - mr
+        db = vb[i] - mb
+        c00 += w[i] * (s00[i] + dr * dr)
+        c01 += w[i] * (s01[i] + dr * db)
+        c11 += w[i] * (s11[i] + db * db)
+    det = c00 * c11 - c01 * c01
+    return (mr * mr * c11 - 2.0 * mr * mb * c01 + mb * mb * c00) / det
+
+
+@jit
+def _normalise(logw, w):
+    """fastslam.core.normalise_log_weights; returns True when every weight had underflowed (or NaN)."""
+    M = logw.size
+    mx = -np.inf
+    bad = False
+    for i in range(M):
+        v = logw[i]
+        if math.isnan(v):
+            bad = True
+        elif v > mx:
+            mx = v
+    if bad or not math.isfinite(mx):
+        for i in range(M):
+            logw[i] = -math.log(M)
+            w[i] = 1.0 / M
+        return True
+    for i in range(M):
+        w[i] = math.exp(logw[i] - mx)
+    s = _sum(w)
+    sub = mx + math.log(s)
+    for i in range(M):
+        logw[i] -= sub
+        w[i] /= s
+    return False
+
+
+@jit
+def _moments(w, pose, Pv, add_pv, mean, cov):
+    """fastslam.core.pose_moments into mean (3,) and cov (3, 3) (+ sum w_i Pv_i when add_pv)."""
+    M = w.size
+    mx = 0.0
+    my = 0.0
+    sn = 0.0
+    cs = 0.0
+    for i in range(M):
+        mx += w[i] * pose[i, 0]
+        my += w[i] * pose[i, 1]
+        sn += w[i] * math.sin(pose[i, 2])
+        cs += w[i] * math.cos(pose[i, 2])
+    mh = math.atan2(sn, cs)
+    c = np.zeros((3, 3))
+    for i in range(M):
+        d0 = pose[i, 0] - mx
+        d1 = pose[i, 1] - my
+        d2 = _wrap(pose[i, 2] - mh)
+        wi = w[i]
+        c[0, 0] += wi * d0 * d0
+        c[0, 1] += wi * d0 * d1
+        c[0, 2] += wi * d0 * d2
+        c[1, 1] += wi * d1 * d1
+        c[1, 2] += wi * d1 * d2
+        c[2, 2] += wi * d2 * d2
+        if add_pv:
+            for a in range(3):
+                for b in range(a, 3):
+                    c[a, b] += wi * 0.5 * (Pv[i, a, b] + Pv[i, b, a])
+    for a in range(3):
+        for b in range(a, 3):
+            cov[a, b] = c[a, b]
+            cov[b, a] = c[a, b]
+    mean[0] = mx
+    mean[1] = my
+    mean[2] = _wrap(mh)
+
+
+# -------------------------------------------------------------------------------- resampling
+
+
+@jit
+def _invert_sorted(w, total, u, idx):
+    """fastslam.resampling._invert for ascending u: indices with cumsum[i-1] <= u < cumsum[i] (last bin closed)."""
+    n = w.size
+    i = 0
+    c = w[0] / total
+    for j in range(u.size):
+        while i < n - 1 and not (u[j] < c):
+            i += 1
+            c = c + w[i] / total if i < n - 1 else 1.0
+        idx[j] = i
+
+
+@jit
+def _invert_search(w, total, u, idx):
+    """fastslam.resampling._invert for any u (binary search in the cumulative weights)."""
+    n = w.size
+    cum = np.empty(n)
+    acc = 0.0
+    for i in range(n):
+        acc += w[i] / total
+        cum[i] = acc
+    cum[n - 1] = 1.0
+    for j in range(u.size):
+        k = np.searchsorted(cum, u[j], side="right")
+        idx[j] = min(k, n - 1)
+
+
+@jit
+def _resample_idx(w, scheme, ubuf, upos, idx):
+    """Parent indices (ascending) by ``scheme`` (SCHEMES) from the uniforms ubuf[upos:]; returns the new upos."""
+    m = w.size
+    total = _sum(w)
+    if scheme == 0:  # systematic
+        u = (ubuf[upos] + np.arange(m)) / m
+        _invert_sorted(w, total, u, idx)
+        return upos + 1
+    if scheme == 1:  # stratified
+        u = (ubuf[upos:upos + m] + np.arange(m)) / m
+        _invert_sorted(w, total, u, idx)
+        return upos + m
+    if scheme == 2:  # multinomial
+        _invert_search(w, total, ubuf[upos:upos + m], idx)
+        idx.sort()
+        return upos + m
+    # residual
+    mw = np.empty(m)
+    counts = np.empty(m, dtype=np.int64)
+    csum = 0
+    for i in range(m):
+        mw[i] = m * (w[i] / total)
+        counts[i] = min(int(math.floor(mw[i] * (1.0 + 1e-12))), m)
+        csum += counts[i]
+    excess = csum - m
+    if excess > 0:
+        order = np.argsort(-counts)
+        for t in range(excess):
+            counts[order[t]] -= 1
+    k = 0
+    for i in range(m):
+        for _ in range(counts[i]):
+            idx[k] = i
+            k += 1
+    r = m - k
+    if r > 0:
+        res = np.empty(m)
+        for i in range(m):
+            res[i] = max(mw[i] - counts[i], 0.0)
+        if not _sum(res) > 0:
+            for i in range(m):
+                res[i] = w[i] / total
+        rest = np.empty(r, dtype=np.int64)
+        _invert_search(res, _sum(res), ubuf[upos:upos + r], rest)
+        idx[k:] = rest
+        idx.sort()
+        return upos + r
+    return upos
+
+
+@jit
+def _resample(w, logw, scheme, ubuf, counters, pose, L2, Pv):
+    """Resample particles (poses, the EKF rows of L2[cur] into L2[1 - cur], Pv) and reset the weights."""
+    M = w.size
+    idx = np.empty(M, dtype=np.int64)
+    counters[UPOS] = _resample_idx(w, scheme, ubuf, counters[UPOS], idx)
+    cur = counters[CUR]
+    src = L2[cur]
+    dst = L2[1 - cur]
+    for i in range(M):
+        dst[i] = src[idx[i]]
+    counters[CUR] = 1 - cur
+    old = pose.copy()
+    for i in range(M):
+        pose[i] = old[idx[i]]
+    if Pv.shape[0] == M:
+        oldp = Pv.copy()
+        for i in range(M):
+            Pv[i] = oldp[idx[i]]
+    for i in range(M):
+        logw[i] = -math.log(M)
+        w[i] = 1.0 / M
+    counters[N_RESAMPLES] += 1
+
+
+# ------------------------------------------------------------------------------ FastSLAM 1.0
+
+
+@jit
+def fs1_block(i0, i1, epochs, oe, obs_lo, obs_hi, lm_index, z, R, q, pose, L2, seen, logw, w, threshold,
+              scheme, ubuf, counters, ess, pose_mean, pose_cov, nis_step, nis_value):
+    """Epochs i0..i1-1 of a FastSLAM 1.0 run (known association, dense rows); the motion of epoch i
+    to i + 1 is the relative pose q[i - i0] (M, 3) of every particle, composed on (none after the last epoch)."""
+    M = pose.shape[0]
+    K = epochs.size
+    vr = np.empty(M)
+    vb = np.empty(M)
+    s00 = np.empty(M)
+    s01 = np.empty(M)
+    s11 = np.empty(M)
+    ll = np.empty(M)
+    cw = np.empty(M)
+    nopv = np.zeros((0, 3, 3))
+    for i in range(i0, i1):
+        k = epochs[i]
+        is_scan = k % oe == 0
+        if is_scan:
+            L = L2[counters[CUR]]
+            for o in range(obs_lo[i], obs_hi[i]):
+                j = lm_index[o]
+                if j < 0:
+                    continue  # a false return: known association skips it
+                zr, zb = z[o, 0], z[o, 1]
+                if seen[j]:
+                    for p in range(M):
+                        ll[p], vr[p], vb[p], s00[p], s01[p], s11[p] = _ekf_update(
+                            pose[p, 0], pose[p, 1], pose[p, 2], L[p, j], zr, zb, R)
+                    _current_weights(logw, cw)
+                    n = counters[N_NIS]
+                    nis_step[n] = k
+                    nis_value[n] = _mixture_nis(cw, vr, vb, s00, s01, s11)
+                    counters[N_NIS] = n + 1
+                    for p in range(M):
+                        logw[p] += ll[p]
+                    counters[N_UPDATES] += 1
+                else:
+                    for p in range(M):
+                        _ekf_init(pose[p, 0], pose[p, 1], pose[p, 2], zr, zb, R, L[p, j])
+                    seen[j] = True
+                    counters[N_INITS] += 1
+            if _normalise(logw, w):
+                counters[N_RESETS] += 1
+        ess[i] = _ess(w)
+        _moments(w, pose, nopv, False, pose_mean[i], pose_cov[i])
+        if is_scan and ess[i] < threshold:
+            _resample(w, logw, scheme, ubuf, counters, pose, L2, nopv)
+        if i + 1 < K:
+            t = i - i0
+            for p in range(M):
+                c = math.cos(pose[p, 2])
+                s = math.sin(pose[p, 2])
+                qx, qy = q[t, p, 0], q[t, p, 1]
+                pose[p, 0] = pose[p, 0] + c * qx - s * qy
+                pose[p, 1] = pose[p, 1] + s * qx + c * qy
+                pose[p, 2] = _wrap(pose[p, 2] + q[t, p, 2])
+
+
+# ------------------------------------------------------------------------------ FastSLAM 2.0
+
+
+@jit
+def _chol3(P):
+    """fastslam.fastslam2.chol3 of one 3x3 matrix: (l00, l10, l11, l20, l21, l22)."""
+    l00 = math.sqrt(max(P[0, 0], 0.0))
+    inv0 = 1.0 / l00 if l00 > 0 else 0.0
+    l10 = P[1, 0] * inv0
+    l20 = P[2, 0] * inv0
+    l11 = math.sqrt(max(P[1, 1] - l10 * l10, 0.0))
+    inv1 = 1.0 / l11 if l11 > 0 else 0.0
+    l21 = (P[2, 1] - l20 * l10) * inv1
+    l22 = math.sqrt(max(P[2, 2] - l20 * l20 - l21 * l21, 0.0))
+    return l00, l10, l11, l20, l21, l22
+
+
+@jit
+def _body_to_world(P, c, s, out):
+    """datasets.se2.body_to_world of one symmetric 3x3 P for heading cos c, sin s."""
+    p00, p01, p02 = P[0, 0], P[0, 1], P[0, 2]
+    p11, p12, p22 = P[1, 1], P[1, 2], P[2, 2]
+    cc, ss, cs = c * c, s * s, c * s
+    out[0, 0] = cc * p00 - 2.0 * cs * p01 + ss * p11
+    out[1, 1] = ss * p00 + 2.0 * cs * p01 + cc * p11
+    out[0, 1] = out[1, 0] = cs * (p00 - p11) + (cc - ss) * p01
+    out[0, 2] = out[2, 0] = c * p02 - s * p12
+    out[1, 2] = out[2, 1] = s * p02 + c * p12
+    out[2, 2] = p22
+
+
+@jit
+def _fs2_propagate(pose, Pv, delta, Phi, Sig, pv_zero):
+    """FastSLAM 2.0's segment motion (fastslam.fastslam2._FS2Run.propagate, equivariant path)."""
+    M = pose.shape[0]
+    body = np.empty((3, 3))
+    tmp = np.empty((3, 3))
+    for p in range(M):
+        phi = pose[p, 2]
+        c = math.cos(phi)
+        s = math.sin(phi)
+        if pv_zero:
+            _body_to_world(Sig, c, s, Pv[p])
+        else:
+            _body_to_world(Pv[p], c, -s, body)
+            for a in range(3):
+                for b in range(3):
+                    acc = 0.0
+                    for t in range(3):
+                        acc += Phi[a, t] * body[t, b]
+                    tmp[a, b] = acc
+            for a in range(3):
+                for b in range(3):
+                    acc = 0.0
+                    for t in range(3):
+                        acc += tmp[a, t] * Phi[b, t]
+                    body[a, b] = acc + Sig[a, b]
+            _body_to_world(body, c, s, Pv[p])
+        pose[p, 0] = pose[p, 0] + c * delta[0] - s * delta[1]
+        pose[p, 1] = pose[p, 1] + s * delta[0] + c * delta[1]
+        pose[p, 2] = _wrap(pose[p, 2] + delta[2])
+
+
+@jit
+def _fs2_scan(k, lo, hi, lm_index, z, R, eps, pose, Pv, L, seen, logw, marginal, proposal, counters,
+              nis_step, nis_value):
+    """One FastSLAM 2.0 scan (fastslam.fastslam2._FS2Run.scan) with the standard normals eps (M, 3)."""
+    M = pose.shape[0]
+    ratio = (not marginal) or (not proposal)
+    n = hi - lo
+    known = np.zeros(max(n, 1), dtype=np.bool_)
+    for o in range(lo, hi):
+        j = lm_index[o]
+        known[o - lo] = j >= 0 and seen[j]
+    x0 = pose.copy()  # the prior mean (the propagated pose)
+    xv = pose.copy()  # the proposal mean
+    P = Pv.copy()
+    vr = np.empty(M)
+    vb = np.empty(M)
+    s00 = np.empty(M)
+    s01 = np.empty(M)
+    s11 = np.empty(M)
+    cw = np.empty(M)
+    ll = np.empty(M)
+    gain = np.empty((M, 6))  # kr (3), kb (3)
+    u = np.empty((M, 6))  # u0 (3), u1 (3)
+    hf = np.empty((M, 7))  # a, b, c, e, f00, f01, f11
+    for o in range(lo, hi):
+        if not known[o - lo]:
+            continue
+        j = lm_index[o]
+        zr, zb = z[o, 0], z[o, 1]
+        for p in range(M):
+            Lj = L[p, j]
+            x, y, phi = xv[p, 0], xv[p, 1], xv[p, 2]
+            dx = Lj[0] - x
+            dy = Lj[1] - y
+            q = dx * dx + dy * dy
+            d = math.sqrt(q)
+            bearing = math.atan2(dy, dx) - phi
+            a, b, c, e = dx / d, dy / d, -dy / q, dx / q
+            vr[p] = zr - d
+            vb[p] = _wrap(zb - bearing)
+            p00, p01, p11 = Lj[2], Lj[3], Lj[4]
+            t00 = p00 * a + p01 * b
+            t01 = p00 * c + p01 * e
+            t10 = p01 * a + p11 * b
+            t11 = p01 * c + p11 * e
+            f00 = a * t00 + b * t10 + R[0, 0]
+            f01 = a * t01 + b * t11 + R[0, 1]
+            f11 = c * t01 + e * t11 + R[1, 1]
+            Pp = P[p]
+            u00 = -(Pp[0, 0] * a + Pp[0, 1] * b)
+            u01 = -(Pp[1, 0] * a + Pp[1, 1] * b)
+            u02 = -(Pp[2, 0] * a + Pp[2, 1] * b)
+            u10 = -(Pp[0, 0] * c + Pp[0, 1] * e + Pp[0, 2])
+            u11 = -(Pp[1, 0] * c + Pp[1, 1] * e + Pp[1, 2])
+            u12 = -(Pp[2, 0] * c + Pp[2, 1] * e + Pp[2, 2])
+            s00[p] = f00 - (a * u00 + b * u01)
+            s01[p] = f01 - (a * u10 + b * u11)
+            s11[p] = f11 - (c * u10 + e * u11 + u12)
+            u[p, 0], u[p, 1], u[p, 2], u[p, 3], u[p, 4], u[p, 5] = u00, u01, u02, u10, u11, u12
+            hf[p, 0], hf[p, 1], hf[p, 2], hf[p, 3], hf[p, 4], hf[p, 5], hf[p, 6] = a, b, c, e, f00, f01, f11
+        _current_weights(logw, cw)
+        nn = counters[N_NIS]
+        nis_step[nn] = k
+        nis_value[nn] = _mixture_nis(cw, vr, vb, s00, s01, s11)
+        counters[N_NIS] = nn + 1
+        for p in range(M):
+            det = s00[p] * s11[p] - s01[p] * s01[p]
+            i00 = s11[p] / det
+            i01 = -s01[p] / det
+            i11 = s00[p] / det
+            quad = vr[p] * vr[p] * i00 + 2.0 * vr[p] * vb[p] * i01 + vb[p] * vb[p] * i11
+            ll[p] = -0.5 * (quad + math.log(det)) - LOG2PI
+            if not ratio:
+                logw[p] += ll[p]
+            if not proposal:
+                continue
+            for t in range(3):
+                gain[p, t] = u[p, t] * i00 + u[p, 3 + t] * i01
+                gain[p, 3 + t] = u[p, t] * i01 + u[p, 3 + t] * i11
+            for t in range(3):
+                xv[p, t] += gain[p, t] * vr[p] + gain[p, 3 + t] * vb[p]
+            xv[p, 2] = _wrap(xv[p, 2])
+            a, b, c, e, f00, f01, f11 = hf[p, 0], hf[p, 1], hf[p, 2], hf[p, 3], hf[p, 4], hf[p, 5], hf[p, 6]
+            AP = np.empty((3, 3))
+            for r in range(3):
+                for t in range(3):
+                    AP[r, t] = P[p, r, t] - gain[p, r] * u[p, t] - gain[p, 3 + r] * u[p, 3 + t]
+            Pn = np.empty((3, 3))
+            for r in range(3):
+                v0 = -(AP[r, 0] * a + AP[r, 1] * b)
+                v1 = -(AP[r, 0] * c + AP[r, 1] * e + AP[r, 2])
+                ksf0 = gain[p, r] * f00 + gain[p, 3 + r] * f01
+                ksf1 = gain[p, r] * f01 + gain[p, 3 + r] * f11
+                for t in range(3):
+                    Pn[r, t] = AP[r, t] + (ksf0 - v0) * gain[p, t] + (ksf1 - v1) * gain[p, 3 + t]
+            for r in range(3):
+                for t in range(3):
+                    P[p, r, t] = 0.5 * (Pn[r, t] + Pn[t, r])
+    # the pose from the proposal
+    chol = np.empty((M, 6))
+    for p in range(M):
+        l00, l10, l11, l20, l21, l22 = _chol3(P[p])
+        chol[p, 0], chol[p, 1], chol[p, 2], chol[p, 3], chol[p, 4], chol[p, 5] = l00, l10, l11, l20, l21, l22
+        e0, e1, e2 = eps[p, 0], eps[p, 1], eps[p, 2]
+        pose[p, 0] = xv[p, 0] + l00 * e0
+        pose[p, 1] = xv[p, 1] + l10 * e0 + l11 * e1
+        pose[p, 2] = _wrap(xv[p, 2] + l20 * e0 + l21 * e1 + l22 * e2)
+    like = np.zeros(M)
+    for o in range(lo, hi):
+        j = lm_index[o]
+        if j < 0:
+            continue
+        zr, zb = z[o, 0], z[o, 1]
+        if seen[j]:
+            for p in range(M):
+                r = _ekf_update(pose[p, 0], pose[p, 1], pose[p, 2], L[p, j], zr, zb, R)
+                if ratio and known[o - lo]:
+                    like[p] += r[0]
+            counters[N_UPDATES] += 1
+        else:
+            for p in range(M):
+                _ekf_init(pose[p, 0], pose[p, 1], pose[p, 2], zr, zb, R, L[p, j])
+            seen[j] = True
+            counters[N_INITS] += 1
+    if ratio:
+        for p in range(M):
+            logw[p] += like[p]
+        if proposal:  # prior / proposal at the sample; 1 where the propagated covariance is exactly zero
+            for p in range(M):
+                m00, m10, m11, m20, m21, m22 = _chol3(Pv[p])
+                l00, l11, l22 = chol[p, 0], chol[p, 2], chol[p, 5]
+                if m00 > 0 and m11 > 0 and m22 > 0 and l00 > 0 and l11 > 0 and l22 > 0:
+                    y0 = (pose[p, 0] - x0[p, 0]) / m00
+                    y1 = (pose[p, 1] - x0[p, 1] - m10 * y0) / m11
+                    y2 = (_wrap(pose[p, 2] - x0[p, 2]) - m20 * y0 - m21 * y1) / m22
+                    prior = -0.5 * (y0 * y0 + y1 * y1 + y2 * y2) - math.log(m00 * m11 * m22) - 1.5 * LOG2PI
+                    e0, e1, e2 = eps[p, 0], eps[p, 1], eps[p, 2]
+                    prop = -0.5 * (e0 * e0 + e1 * e1 + e2 * e2) - math.log(l00 * l11 * l22) - 1.5 * LOG2PI
+                    logw[p] += prior - prop
+    for p in range(M):
+        for r in range(3):
+            for t in range(3):
+                Pv[p, r, t] = 0.0
+    counters[PV_ZERO] = 1
+
+
+@jit
+def fs2_block(i0, i1, epochs, oe, obs_lo, obs_hi, lm_index, z, R, seg_delta, seg_phi, seg_sig, eps, pose, Pv,
+              L2, seen, logw, w, threshold, scheme, ubuf, marginal, proposal, counters, ess, pose_mean, pose_cov,
+              nis_step, nis_value):
+    """Epochs i0..i1-1 of a FastSLAM 2.0 run (known association, dense rows, equivariant motion): the
+    scans use the rows of eps (one (M, 3) row per scan epoch, in order), the segment from epoch i
+    to i + 1 is (seg_delta[i], seg_phi[i], seg_sig[i])."""
+    K = epochs.size
+    s = 0
+    for i in range(i0, i1):
+        k = epochs[i]
+        is_scan = k % oe == 0
+        if is_scan:
+            _fs2_scan(k, obs_lo[i], obs_hi[i], lm_index, z, R, eps[s], pose, Pv, L2[counters[CUR]], seen, logw,
+                      marginal, proposal, counters, nis_step, nis_value)
+            s += 1
+            if _normalise(logw, w):
+                counters[N_RESETS] += 1
+        ess[i] = _ess(w)
+        _moments(w, pose, Pv, not is_scan, pose_mean[i], pose_cov[i])
+        if is_scan and ess[i] < threshold:
+            _resample(w, logw, scheme, ubuf, counters, pose, L2, Pv)
+        if i + 1 < K:
+            _fs2_propagate(pose, Pv, seg_delta[i], seg_phi[i], seg_sig[i], counters[PV_ZERO] == 1)
+            counters[PV_ZERO] = 0
+
+
+def warm() -> None:
+    """Compile (or load from the disk cache) both filters' kernels for the argument types the filters
+    pass, on a two-particle, two-epoch problem: done once per process, before a run touches any state."""
+    M, N, K = 2, 2, 2
+    epochs = np.array([0, 1], dtype=np.int64)
+    lo = np.zeros(K, dtype=np.int64)
+    hi = np.array([2, 0], dtype=np.int64)
+    lm = np.array([0, 0], dtype=np.int64)
+    z = np.array([[1.0, 0.1], [1.1, 0.1]])
+    R = np.diag([0.01, 0.001])
+    for fs2 in (False, True):
+        pose = np.zeros((M, 3))
+        L2 = np.zeros((2, M, N, 5))
+        seen = np.zeros(N, dtype=np.bool_)
+        logw = np.full(M, -math.log(M))
+        w = np.full(M, 1.0 / M)
+        counters = np.zeros(N_COUNTERS, dtype=np.int64)
+        counters[PV_ZERO] = 1
+        out = (np.empty(K), np.empty((K, 3)), np.empty((K, 3, 3)), np.empty(4, dtype=np.int64), np.empty(4))
+        ubuf = np.full(2 * M, 0.5)
+        if fs2:
+            seg = (np.zeros((K - 1, 3)), np.tile(np.eye(3), (K - 1, 1, 1)), np.tile(np.eye(3) * 1e-3, (K - 1, 1, 1)))
+            fs2_block(0, K, epochs, 1, lo, hi, lm, z, R, *seg, np.zeros((K, M, 3)), pose, np.zeros((M, 3, 3)), L2,
+                      seen, logw, w, 2.0, 0, ubuf, True, True, counters, *out)
+        else:
+            fs1_block(0, K, epochs, 1, lo, hi, lm, z, R, np.zeros((K - 1, M, 3)), pose, L2, seen, logw, w, 2.0, 0,
+                      ubuf, counters, *out)

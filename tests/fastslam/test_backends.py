@@ -1,0 +1,91 @@
+"""The compiled backend (fastslam.kernels, numba) against the numpy implementation, its reference.
+
+Both backends take the same random numbers in the same order and differ in rounding only (sums taken
+in another order, libm against numpy's elementary functions), so on logs where no resampling decision
+flips (checked: the same number of resamplings and the same Neff to 1e-9) the estimates agree to 1e-9.
+The kernels are compiled once per install (numba's disk cache) and loaded once per test session.
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from datasets import config_dict, default_course, get_regime, simulate
+from fastslam import FastSLAM1, FastSLAM2
+from fastslam import core as fastslam_core
+
+pytest.importorskip("numba")
+
+TOL = {"rtol": 1e-9, "atol": 1e-9}
+CFGS = [FastSLAM1(n_particles=1), FastSLAM1(n_particles=100), FastSLAM2(n_particles=100),
+        FastSLAM2(n_particles=30, weighting="ratio"), FastSLAM2(n_particles=10, proposal=False),
+        FastSLAM1(n_particles=20, resampler="residual", resample_threshold=0.9),
+        FastSLAM1(n_particles=20, resampler="stratified"), FastSLAM2(n_particles=20, resampler="multinomial")]
+
+
+@pytest.fixture(scope="module", params=["nominal", "very_high_motion", "cluttered"])
+def ci_log(request):
+    """A log like the ci profile's: one loop of the default course (its first 2000 steps); the
+    cluttered regime has false returns, which known association skips."""
+    log = simulate(default_course(), get_regime(request.param), loops=1, rng=np.random.default_rng(2), seed=2)
+    return log.head(2000)
+
+
+def _assert_close(a, b):
+    assert a.info["backend"] == "numba" and b.info["backend"] == "numpy"
+    assert a.n_resamples == b.n_resamples  # no resampling decision flipped (else the comparison is void)
+    assert a.info["n_landmark_updates"] == b.info["n_landmark_updates"]
+    assert a.info["n_landmark_inits"] == b.info["n_landmark_inits"]
+    np.testing.assert_array_equal(a.nis_step, b.nis_step)
+    np.testing.assert_array_equal(a.landmark_ids, b.landmark_ids)
+    for f in ("ess", "pose_mean", "pose_cov", "nis_value", "landmark_mean", "landmark_cov"):
+        np.testing.assert_allclose(getattr(a, f), getattr(b, f), err_msg=f, **TOL)
+
+
+@pytest.mark.parametrize("cfg", CFGS, ids=lambda c: f"{type(c).__name__}-{c.n_particles}-{c.resampler}")
+def test_numba_agrees_with_numpy(ci_log, cfg):
+    numba_est = replace(cfg, backend="numba").run(ci_log, np.random.default_rng(3))
+    numpy_est = replace(cfg, backend="numpy").run(ci_log, np.random.default_rng(3))
+    assert numpy_est.n_resamples > 0 or cfg.n_particles == 1
+    _assert_close(numba_est, numpy_est)
+
+
+def test_backend_is_not_recorded_and_validated():
+    """The backend changes how a run computes, not what it estimates: it is left out of the
+    recorded configuration (so the configuration hash, and the run's random stream, are the same)."""
+    assert config_dict(FastSLAM1(backend="numpy")) == config_dict(FastSLAM1())
+    assert "backend" not in config_dict(FastSLAM2(backend="numpy"))
+    with pytest.raises(ValueError, match="backend"):
+        FastSLAM1(backend="cuda")
+
+
+def test_uncompiled_cases_run_numpy(log_small):
+    """Unknown association and the tree run the numpy implementation (and say so)."""
+    log = log_small.head(300)
+    assert FastSLAM1(n_particles=5, association="ml").run(log, np.random.default_rng(0)).info["backend"] == "numpy"
+    assert FastSLAM2(n_particles=5).run(log, np.random.default_rng(0)).info["backend"] == "numba"
+
+
+def test_broken_numba_falls_back_with_one_warning(log_small, monkeypatch):
+    log = log_small.head(200)
+    monkeypatch.setattr(fastslam_core, "_KERNELS", {})
+
+    def broken():
+        raise ImportError("no numba here")
+
+    import fastslam.kernels
+
+    monkeypatch.setattr(fastslam.kernels, "warm", broken)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        a = FastSLAM1(n_particles=5).run(log, np.random.default_rng(0))
+        b = FastSLAM1(n_particles=5).run(log, np.random.default_rng(0))
+    assert [str(w.message) for w in caught] == ["fastslam: numba backend unavailable (ImportError: no numba here); "
+                                                "using numpy"]
+    assert a.info["backend"] == b.info["backend"] == "numpy"
+    np.testing.assert_array_equal(a.pose_mean, FastSLAM1(n_particles=5, backend="numpy").run(
+        log, np.random.default_rng(0)).pose_mean)
