@@ -80,6 +80,7 @@ class _FS1Run(ParticleFilterRun):
         epochs = np.asarray(log.epochs, dtype=np.int64)
         self.starts, self.lengths = epochs[:-1], np.diff(epochs)
         self.cache = {}
+        self.motion_kernel = None  # fastslam.kernels when the relative motions are compiled
 
     def scan_ml(self, k, sl, z):
         """Unknown association: each particle associates the scan itself (fastslam.association)."""
@@ -129,7 +130,10 @@ class _FS1Run(ParticleFilterRun):
 
     def run_compiled(self, kern, epochs, threshold, pose_mean, pose_cov, ess):
         """The run loop in fastslam.kernels: block by block, the relative motions drawn here as
-        :meth:`_fill` draws them, the epochs of the block (scans, moments, resampling, motion) compiled."""
+        :meth:`_fill` draws them (compiled too for the bicycle and unicycle models with one Q), the
+        epochs of the block (scans, moments, resampling, motion) compiled."""
+        if not self.per_step and getattr(self.model, "name", None) in kern.MOTION_KINDS:
+            self.motion_kernel = kern
         st = self.compiled_state(kern, epochs)
         K = epochs.size
         is_scan = epochs % st["oe"] == 0
@@ -173,6 +177,14 @@ class _FS1Run(ParticleFilterRun):
         e = self.normals.take(b * n).reshape(b, n, self.M, self.dim)
         steps = starts[:, None] + np.arange(n)
         ctrl = self.controls[steps]  # (b, n, c)
+        kern = self.motion_kernel
+        if kern is not None:  # the same arithmetic, compiled (fastslam.kernels.relative_motion)
+            (l00, _), (l10, l11) = self.LQt.T
+            q = np.empty((b, self.M, 3))
+            kern.relative_motion(kern.MOTION_KINDS[self.model.name], float(self.model.dt),
+                                 float(getattr(self.model, "wheelbase", 1.0)), np.ascontiguousarray(ctrl),
+                                 np.ascontiguousarray(e), float(l00), float(l10), float(l11), q)
+            return starts, q
         if self.per_step:  # u + L_k e with each step's own factor
             u = ctrl[:, :, None, :] + e @ self.LQt[steps]
         else:

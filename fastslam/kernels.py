@@ -56,41 +56,71 @@ def _wrap(a):
 
 
 @jit
-def _pairwise(a, lo, n):
-    """numpy's pairwise summation of a[lo:lo + n] (what ``ndarray.sum`` computes on a contiguous
-    1-D array), so the normalised weights, and the resampling decisions they drive, are numpy's."""
+def _pairwise_block(a, lo, n):
+    """numpy's pairwise-summation leaf (n <= 128): eight accumulators, then the rest in order."""
     if n < 8:
         res = 0.0
         for i in range(lo, lo + n):
             res += a[i]
         return res
-    if n <= 128:
-        r0, r1, r2, r3 = a[lo], a[lo + 1], a[lo + 2], a[lo + 3]
-        r4, r5, r6, r7 = a[lo + 4], a[lo + 5], a[lo + 6], a[lo + 7]
-        i = 8
-        while i < n - (n % 8):
-            r0 += a[lo + i]
-            r1 += a[lo + i + 1]
-            r2 += a[lo + i + 2]
-            r3 += a[lo + i + 3]
-            r4 += a[lo + i + 4]
-            r5 += a[lo + i + 5]
-            r6 += a[lo + i + 6]
-            r7 += a[lo + i + 7]
-            i += 8
-        res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
-        while i < n:
-            res += a[lo + i]
-            i += 1
-        return res
-    n2 = n // 2
-    n2 -= n2 % 8
-    return _pairwise(a, lo, n2) + _pairwise(a, lo + n2, n - n2)
+    r0, r1, r2, r3 = a[lo], a[lo + 1], a[lo + 2], a[lo + 3]
+    r4, r5, r6, r7 = a[lo + 4], a[lo + 5], a[lo + 6], a[lo + 7]
+    i = 8
+    while i < n - (n % 8):
+        r0 += a[lo + i]
+        r1 += a[lo + i + 1]
+        r2 += a[lo + i + 2]
+        r3 += a[lo + i + 3]
+        r4 += a[lo + i + 4]
+        r5 += a[lo + i + 5]
+        r6 += a[lo + i + 6]
+        r7 += a[lo + i + 7]
+        i += 8
+    res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+    while i < n:
+        res += a[lo + i]
+        i += 1
+    return res
 
 
 @jit
 def _sum(a):
-    return _pairwise(a, 0, a.size)
+    """numpy's pairwise summation of a contiguous 1-D array (what ``ndarray.sum`` computes: leaves of
+    at most 128 numbers, halves rounded down to a multiple of 8), so the normalised weights, and the
+    resampling decisions they drive, are numpy's. Iterative (numba's disk cache cannot hold a
+    recursive function): an explicit stack of (start, length, stage, left sum)."""
+    n = a.size
+    if n <= 128:
+        return _pairwise_block(a, 0, n)
+    los = np.empty(64, dtype=np.int64)
+    ns = np.empty(64, dtype=np.int64)
+    stage = np.zeros(64, dtype=np.int64)
+    left = np.empty(64)
+    sp = 0
+    los[0], ns[0] = 0, n
+    ret = 0.0
+    while True:
+        m = ns[sp]
+        n2 = m // 2
+        n2 -= n2 % 8
+        if m <= 128:
+            ret = _pairwise_block(a, los[sp], m)
+        elif stage[sp] == 0:
+            stage[sp] = 1
+            los[sp + 1], ns[sp + 1], stage[sp + 1] = los[sp], n2, 0
+            sp += 1
+            continue
+        elif stage[sp] == 1:
+            left[sp] = ret
+            stage[sp] = 2
+            los[sp + 1], ns[sp + 1], stage[sp + 1] = los[sp] + n2, m - n2, 0
+            sp += 1
+            continue
+        else:
+            ret = left[sp] + ret
+        sp -= 1
+        if sp < 0:
+            return ret
 
 
 @jit
@@ -382,6 +412,40 @@ def _resample(w, logw, scheme, ubuf, counters, pose, L2, Pv):
 
 
 # ------------------------------------------------------------------------------ FastSLAM 1.0
+
+MOTION_KINDS = {"bicycle": 0, "unicycle": 1}  # models whose step is compiled (datasets.models)
+
+
+@jit
+def relative_motion(kind, dt, wheelbase, ctrl, e, l00, l10, l11, q):
+    """FastSLAM 1.0's relative motions of a block of b equal-length segments (fastslam.fastslam1.
+    _FS1Run._relative_block): every particle's sampled controls u = u_k + L_Q e (L_Q lower
+    triangular, entries l00, l10, l11) drive it from the identity pose with the model's step
+    (``kind``: MOTION_KINDS; datasets.models' arithmetic). ctrl (b, n, 2), e (b, n, M, 2); q (b, M, 3) out."""
+    b, n, M = e.shape[0], e.shape[1], e.shape[2]
+    for t in range(b):
+        for p in range(M):
+            x = 0.0
+            y = 0.0
+            phi = 0.0
+            for j in range(n):
+                e0, e1 = e[t, j, p, 0], e[t, j, p, 1]
+                v = ctrl[t, j, 0] + l00 * e0
+                g = ctrl[t, j, 1] + l10 * e0 + l11 * e1
+                if kind == 0:  # bicycle: speed along the front wheel, steering angle g
+                    a = phi + g
+                    x = x + v * dt * math.cos(a)
+                    y = y + v * dt * math.sin(a)
+                    phi = _wrap(phi + v * dt * math.sin(g) / wheelbase)
+                else:  # unicycle: turn rate g, mid-step heading
+                    a = phi + 0.5 * g * dt
+                    x = x + v * dt * math.cos(a)
+                    y = y + v * dt * math.sin(a)
+                    phi = _wrap(phi + g * dt)
+            q[t, p, 0] = x
+            q[t, p, 1] = y
+            q[t, p, 2] = phi
+
 
 
 @jit
@@ -706,3 +770,5 @@ def warm() -> None:
         else:
             fs1_block(0, K, epochs, 1, lo, hi, lm, z, R, np.zeros((K - 1, M, 3)), pose, L2, seen, logw, w, 2.0, 0,
                       ubuf, counters, *out)
+            relative_motion(0, 0.1, 1.0, np.zeros((1, 2, 2)), np.zeros((1, 2, M, 2)), 1.0, 0.0, 1.0,
+                            np.empty((1, M, 3)))
