@@ -33,8 +33,6 @@ PACKAGES = ("datasets", "fastslam", "baselines", "validation")
 
 #: (importer, imported): known-outstanding edges and who removes them; empty once every part is merged
 ALLOWED: dict[tuple[str, str], str] = {
-    # the landmark EKF maths move out of core into their own module (fast)
-    ("fastslam.association", "fastslam.core"): "fast",
 }
 
 #: the layer of each part of ``validation`` (a module takes the layer of its longest listed prefix)
