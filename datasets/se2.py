@@ -288,18 +288,33 @@ def align_se2(est_xy, true_xy) -> tuple[float, np.ndarray]:
 
     Points with a non-finite coordinate are left out; with no usable point, the identity.
     """
+    theta, t, _ = _align(est_xy, true_xy, with_scale=False)
+    return theta, t
+
+
+def align_sim2(est_xy, true_xy) -> tuple[float, np.ndarray, float]:
+    """Closed-form least-squares Sim(2) alignment (Umeyama 1991 in the plane): (theta, t, s) minimising
+    sum ||s R(theta) p + t - q||^2, with s = |sum of the centred cross terms| / sum ||p - pbar||^2 and the
+    rotation of :func:`align_se2`. Points with a non-finite coordinate are left out; with no usable
+    point (or all points at one place), the identity."""
+    return _align(est_xy, true_xy, with_scale=True)
+
+
+def _align(est_xy, true_xy, with_scale: bool) -> tuple[float, np.ndarray, float]:
     p = np.asarray(est_xy, dtype=float)
     q = np.asarray(true_xy, dtype=float)
     ok = np.all(np.isfinite(p), axis=1) & np.all(np.isfinite(q), axis=1)
     p, q = p[ok], q[ok]
     if len(p) == 0:
-        return 0.0, np.zeros(2)
+        return 0.0, np.zeros(2), 1.0
     pbar, qbar = p.mean(axis=0), q.mean(axis=0)
     a, b = p - pbar, q - qbar
     cross = float(np.sum(a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]))
     dot = float(np.sum(a[:, 0] * b[:, 0] + a[:, 1] * b[:, 1]))
     theta = float(np.arctan2(cross, dot)) if (cross or dot) else 0.0
-    return theta, qbar - rotation(theta) @ pbar
+    spread = float(np.sum(a * a))
+    s = float(np.hypot(cross, dot) / spread) if with_scale and spread > 0 else 1.0
+    return theta, qbar - s * (rotation(theta) @ pbar), s
 
 
 def apply_se2(theta: float, t, xy) -> np.ndarray:

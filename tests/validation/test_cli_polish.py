@@ -69,7 +69,11 @@ def test_constants_repeated_in_the_cli_agree():
     from validation.present.export import FORMATS
 
     assert cli_export.FORMATS == FORMATS
-    assert cli_metrics.DEFAULT_DIVERGENCE_THRESHOLD_HELP == DEFAULT_DIVERGENCE_THRESHOLD
+    from validation.profiles import load_profile
+
+    # metrics' default divergence threshold is the demo's (and the default course's profiles'), so they agree
+    assert cli_metrics.DEFAULT_DIVERGENCE_THRESHOLD_HELP == load_profile("demo").divergence_threshold
+    assert DEFAULT_DIVERGENCE_THRESHOLD > 0
     assert (cli_mrclam.DEFAULT_DT, cli_mrclam.DEFAULT_OBSERVE_EVERY) == (mrclam.DEFAULT_DT,
                                                                          mrclam.DEFAULT_OBSERVE_EVERY)
 

@@ -169,19 +169,23 @@ def _read_rows(path, ncols: int, fmt: str) -> np.ndarray:
     return np.asarray(rows, dtype=float)
 
 
-def read_tum(path) -> tuple[np.ndarray, np.ndarray]:
+def read_tum(path, with_z: bool = False):
     """``(times (N,), poses (N, 3))`` of a TUM file; the heading is the yaw of the quaternion (a 3-D
-    trajectory is projected on the x-y plane)."""
+    trajectory is projected on the x-y plane). ``with_z``: also the largest |z| (m), so that a caller can
+    warn that a 3-D trajectory is scored in 2-D."""
     r = _read_rows(path, 8, "TUM")
     qx, qy, qz, qw = r[:, 4], r[:, 5], r[:, 6], r[:, 7]
     yaw = np.arctan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy**2 + qz**2))
-    return r[:, 0], np.column_stack([r[:, 1], r[:, 2], yaw])
+    poses = np.column_stack([r[:, 1], r[:, 2], yaw])
+    return (r[:, 0], poses, float(np.max(np.abs(r[:, 3])))) if with_z else (r[:, 0], poses)
 
 
-def read_kitti(path) -> np.ndarray:
-    """``poses (N, 3)`` of a KITTI pose file (x, y and the yaw of the rotation matrix)."""
+def read_kitti(path, with_z: bool = False):
+    """``poses (N, 3)`` of a KITTI pose file (x, y and the yaw of the rotation matrix); ``with_z``: also
+    the largest |z| (m)."""
     r = _read_rows(path, 12, "KITTI")
-    return np.column_stack([r[:, 3], r[:, 7], np.arctan2(r[:, 4], r[:, 0])])
+    poses = np.column_stack([r[:, 3], r[:, 7], np.arctan2(r[:, 4], r[:, 0])])
+    return (poses, float(np.max(np.abs(r[:, 11])))) if with_z else poses
 
 
 def read_times(path) -> np.ndarray:
