@@ -55,6 +55,11 @@ _BAILEY_RAW = ("https://raw.githubusercontent.com/OpenSLAM-org/openslam_bailey-s
                "2b4c1fcafac9759612d1af6a4f4807a8626b0f95/ekfslam_v2/")
 _BAILEY_CITE = ("Tim Bailey's SLAM simulators (OpenSLAM bailey-slam, 2004); see the page for the licence; "
                 "T. Bailey et al., Consistency of the FastSLAM algorithm, ICRA 2006")
+# Bailey's example_webmap.mat is not in the OpenSLAM repository; its public copy is the text form of the C++ port
+# bushuhui/fastslam (coordinates to 4 decimals), pinned to a commit; the sha256 is that file's.
+_WEBMAP_URL = ("https://raw.githubusercontent.com/bushuhui/fastslam/"
+               "3786e0d776a268866c520ef7b7b96930d6e985ac/example_webmap.mat")
+_WEBMAP_SHA256 = "a43b145c562210937d88466a1b44792c0843c62aaa462dd2c60892ca6fc68b4a"
 _MRCLAM_HOME = "http://asrl.utias.utoronto.ca/datasets/mrclam/"
 _MRCLAM_CITE = ("K. Y. K. Leung, Y. Halpern, T. D. Barfoot and H. H. T. Liu, The UTIAS Multi-Robot Cooperative "
                 "Localization and Mapping Dataset, IJRR 30(8), 2011")
@@ -78,13 +83,15 @@ class Dataset:
     notes: str = ""
 
 
-def _bailey(stem: str, title: str, mat: str | None, local_json: str, size: str) -> Dataset:
+def _bailey(stem: str, title: str, mat: str | None, local_json: str, size: str, url: str | None = None,
+            sha256: dict | None = None, notes: str | None = None) -> Dataset:
     return Dataset(
         name=f"bailey-{stem}", kind="course", title=title, source=_BAILEY_HOME, citation=_BAILEY_CITE, size=size,
-        download=mat, url=None if mat is None else _BAILEY_RAW + mat, member=mat or "",
-        local=(f"courses/{local_json}",),
-        notes="" if mat else "no download source known for this map (it is not in the OpenSLAM repository); "
-                             "use a local copy (converted JSON)")
+        download=mat, url=url or (None if mat is None else _BAILEY_RAW + mat), member=mat or "",
+        local=(f"courses/{local_json}",), sha256=sha256 or {},
+        notes=notes if notes is not None else "" if mat else
+        "no download source known for this map (it is not in the OpenSLAM repository); use a local copy "
+        "(converted JSON)")
 
 
 def _mrclam(i: int) -> Dataset:
@@ -97,8 +104,11 @@ def _mrclam(i: int) -> Dataset:
 
 
 CATALOG: dict[str, Dataset] = {d.name: d for d in [
-    _bailey("webmap", "Bailey's example_webmap.mat: 35 landmarks, 17 waypoints (the paper's course)", None,
-            "bailey_webmap.json", "3 kB (JSON)"),
+    _bailey("webmap", "Bailey's example_webmap.mat: 35 landmarks, 17 waypoints (the paper's course)",
+            "example_webmap.mat", "bailey_webmap.json", "1 kB (text map; 3 kB as JSON)", url=_WEBMAP_URL,
+            sha256={"example_webmap.mat": _WEBMAP_SHA256},
+            notes="fetched from a public text copy (bushuhui/fastslam, coordinates to 4 decimals; a local converted "
+                  "JSON keeps full precision and is used when present and nothing was fetched)"),
     _bailey("smallmap", "Bailey's example_smallmap.mat", None, "bailey_smallmap.json", "2 kB (JSON)"),
     _bailey("densemap", "Bailey's example_densemap.mat: 135 landmarks, 17 waypoints", "example_densemap.mat",
             "bailey_densemap.json", "8 kB (JSON)"),
@@ -197,7 +207,9 @@ def require(name: str) -> Path:
     if p is None:
         ds = get(name)
         how = f"fastslam-bench data fetch {name}" if ds.url else f"a local copy ({ds.source})"
-        raise DataFetchError(f"dataset not present (get it with {how})", field=name)
+        where = ", ".join(ds.local) or ds.name
+        raise DataFetchError(f"dataset not present (get it with {how}, or put a copy at {where} under a directory "
+                             f"of ${PATH_ENV}; the cache is ${CACHE_ENV}, default {cache_dir()})", field=name)
     return p
 
 
@@ -253,10 +265,11 @@ def fetch(name: str, progress: bool = False) -> Path:
             raise DataFetchError(f"download does not match its sha256 ({str(e).splitlines()[0][:160]})",
                                  field=name) from None
         except requests.exceptions.HTTPError as e:
-            raise DataFetchError(f"cannot download {url}: {e}", field=name) from None
+            raise DataFetchError(f"cannot download {url}: {e} (a mirror: ${MIRROR_ENV})", field=name) from None
         except (requests.exceptions.ConnectionError, requests.exceptions.Timeout) as e:
             kind = "connection broken" if isinstance(e, requests.exceptions.ChunkedEncodingError) else "no network?"
-            raise DataFetchError(f"cannot download {url} ({kind}: {type(e).__name__})", field=name) from None
+            raise DataFetchError(f"cannot download {url} ({kind}: {type(e).__name__}; a mirror: ${MIRROR_ENV}, a "
+                                 f"local copy: ${PATH_ENV})", field=name) from None
         except requests.exceptions.RequestException as e:
             raise DataFetchError(f"cannot download {url} ({type(e).__name__}: {e})", field=name) from None
         got = Path(got)

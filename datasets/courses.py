@@ -314,10 +314,60 @@ def load_course_json(path) -> Course:
     return _from_arrays(d.get("name", path.stem), lm, wp, ids, path, d.get("source", str(path)))
 
 
+MAP_TEXT_HEADER = "#type columns rows"
+MAX_MAP_TEXT_BYTES = 1 << 24
+
+
+def load_course_text(path) -> Course:
+    """A Bailey map in the text form of the C++ FastSLAM ports (``#type columns rows``, then a block ``lm 2 N``
+    of N rows ``x y`` and a block ``wp 2 M``), e.g. the public copy of ``example_webmap.mat`` the data
+    catalogue fetches."""
+    path = Path(path)
+    if path.stat().st_size > MAX_MAP_TEXT_BYTES:
+        raise CourseFormatError(f"larger than {MAX_MAP_TEXT_BYTES} bytes", path=path)
+    try:
+        lines = path.read_text().splitlines()
+    except UnicodeDecodeError:
+        raise CourseFormatError("not a text map (not UTF-8)", path=path) from None
+    blocks: dict[str, list] = {}
+    current = None
+    for lineno, line in enumerate(lines, start=1):
+        parts = line.split()
+        if not parts or parts[0].startswith("#"):
+            continue
+        if parts[0] in ("lm", "wp") and len(parts) == 3:
+            if parts[0] in blocks:
+                raise CourseFormatError("block given twice", path=path, field=parts[0], record=f"line {lineno}")
+            current = parts[0]
+            blocks[current] = []
+            continue
+        if current is None or len(parts) != 2:
+            raise CourseFormatError("expected 'lm 2 N' / 'wp 2 M' blocks of 'x y' rows", path=path,
+                                    record=f"line {lineno}")
+        try:
+            blocks[current].append([float(v) for v in parts])
+        except ValueError:
+            raise CourseFormatError(f"not a number in {line[:60]!r}", path=path, record=f"line {lineno}") from None
+    for key in ("lm", "wp"):
+        if not blocks.get(key):
+            raise CourseFormatError("missing block", path=path, field=key)
+    return _from_arrays(path.stem, blocks["lm"], blocks["wp"], None, path, str(path))
+
+
+def _is_map_text(path) -> bool:
+    try:
+        with open(path, "rb") as f:
+            return f.read(len(MAP_TEXT_HEADER)) == MAP_TEXT_HEADER.encode()
+    except OSError:
+        return False
+
+
 def load_course_mat(path) -> Course:
     import scipy.io
 
     path = Path(path)
+    if _is_map_text(path):  # the text form some public copies of Bailey's maps use under the .mat name
+        return load_course_text(path)
     try:
         m = scipy.io.loadmat(str(path))
     except Exception as e:  # scipy raises several types for a bad file

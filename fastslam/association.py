@@ -64,7 +64,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.stats import chi2
 
 from datasets import wrap_angle
 
@@ -79,6 +78,8 @@ NEW = -2
 def log_p0(R, new_landmark_probability: float) -> float:
     """log of Montemerlo's new-landmark likelihood p0 (module docstring)."""
     det = float(R[0, 0] * R[1, 1] - R[0, 1] ** 2)
+    from scipy.stats import chi2  # here: importing fastslam (e.g. for `run --help`'s defaults) stays light
+
     return -LOG2PI - 0.5 * math.log(det) - 0.5 * float(chi2.ppf(new_landmark_probability, 2))
 
 

@@ -198,6 +198,20 @@ def add(db, sweep_dir) -> tuple[bool, dict]:
     return True, row
 
 
+def record_gate(db, row: dict) -> bool:
+    """Give the history's row of this sweep the gate's result of ``row`` (:func:`summarize`) if the row has none
+    yet (the sweep was added before it was gated); whether it changed anything."""
+    if row.get("gate_passed") is None:
+        return False
+    with connect(db, write=True) as con:
+        held = con.execute("SELECT gate_passed FROM sweeps WHERE sweep_id = ?", [row["sweep_id"]]).fetchone()
+        if held is None or held[0] is not None:
+            return False
+        con.execute("UPDATE sweeps SET gate_passed = ?, gate_summary = ? WHERE sweep_id = ?",
+                    [row["gate_passed"], row["gate_summary"], row["sweep_id"]])
+    return True
+
+
 def load(db, profile: str | None = None):
     """(sweeps, entries) DataFrames, sweeps in order of creation (oldest first)."""
     with connect(db) as con:

@@ -199,7 +199,47 @@ def test_unknown_name_and_nothing_to_fetch(cache, capsys):
     assert main(["data", "fetch", "no-such-set"]) == 2
     assert "unknown dataset" in capsys.readouterr().err
     with pytest.raises(DataFetchError, match="nothing to fetch"):
+        catalog.fetch("bailey-smallmap")
+
+
+SYNTHETIC_MAP = (b"#type columns rows\nlm 2 3\n1.5 -2.0\n10.0 4.25\n-3.0 7.0\n\nwp 2 2\n0.0 10.0\n"
+                 b"10.0 10.0\n")  # not Bailey's data: the repository holds no third-party data
+
+
+def test_bailey_webmap_is_fetched_from_its_public_source_with_a_known_sha256(cache, server, monkeypatch, capsys):
+    """The entry names a public, commit-pinned URL and the file's sha256; the download (served here by a local
+    mirror: no network) is refused when it does not match, and a matching one loads as the course."""
+    import hashlib
+
+    from datasets.courses import load_course
+
+    ds = catalog.get("bailey-webmap")
+    assert ds.url.startswith("https://raw.githubusercontent.com/") and len(ds.url.split("/")[5]) == 40
+    assert len(ds.sha256[ds.download]) == 64
+    server.files[ds.download] = SYNTHETIC_MAP
+    monkeypatch.setenv(catalog.MIRROR_ENV, f"http://127.0.0.1:{server.port}/")
+    with pytest.raises(DataFetchError, match="sha256"):
         catalog.fetch("bailey-webmap")
+    assert leftovers(cache) == []  # nothing half-written
+    good = hashlib.sha256(SYNTHETIC_MAP).hexdigest()
+    monkeypatch.setitem(catalog.CATALOG, "bailey-webmap", Dataset(**{**ds.__dict__, "sha256": {ds.download: good}}))
+    assert main(["data", "fetch", "bailey-webmap"]) == 0
+    path = catalog.locate("bailey-webmap")
+    assert path.name == "example_webmap.mat" and str(path) in capsys.readouterr().out
+    course = load_course("bailey-webmap")
+    assert course.landmarks.shape == (3, 2) and course.waypoints.shape == (2, 2)
+    assert course.landmarks[1].tolist() == [10.0, 4.25]
+
+
+def test_missing_course_error_names_the_fetch_and_the_environment(cache, capsys):
+    from validation.profiles import load_profile
+
+    with pytest.raises(Exception, match="data fetch bailey-webmap") as e:
+        load_profile("paper")  # the paper's course is Bailey's webmap: refused without it, never the default
+    assert catalog.PATH_ENV in str(e.value) and catalog.CACHE_ENV in str(e.value)
+    assert main(["sweep", "--profile", "paper", "-o", str(cache.parent / "paper")]) == 2
+    assert "data fetch bailey-webmap" in capsys.readouterr().err
+    assert not (cache.parent / "paper").exists()
 
 
 def test_list_names_every_dataset(cache, capsys):

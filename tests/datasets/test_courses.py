@@ -230,3 +230,20 @@ def test_lawnmower_course_keeps_density_fixed_while_the_map_grows():
     for bad in ("lawnmower:0:100", "lawnmower:2", "lawnmower:2.5:100", "lawnmower:2:-1", "lawnmower:2:nan"):
         with pytest.raises(ConfigError):
             load_course(bad)
+
+
+def test_text_map_form_of_bailey_maps(tmp_path):
+    """The text form of Bailey's maps (public copies under the .mat name) loads; a bad row names its line."""
+    from datasets.courses import load_course
+    from datasets.errors import CourseFormatError
+
+    p = tmp_path / "m.mat"
+    p.write_text("#type columns rows\nlm 2 2\n1 2\n3 4\n\nwp 2 2\n0 10\n10 10\n")
+    c = load_course(p)
+    assert c.landmarks.tolist() == [[1.0, 2.0], [3.0, 4.0]] and c.waypoints.shape == (2, 2)
+    p.write_text("#type columns rows\nlm 2 2\n1 2\n3 x\n\nwp 2 1\n0 10\n")
+    with pytest.raises(CourseFormatError, match="line 4"):
+        load_course(p)
+    p.write_text("#type columns rows\nlm 2 1\n1 2\n")
+    with pytest.raises(CourseFormatError, match="wp"):
+        load_course(p)

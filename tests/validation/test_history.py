@@ -132,8 +132,9 @@ def test_trend_report_of_a_history(tmp_path, capsys):
     static = build_trends(db, tmp_path / "static", interactive=False).read_text()
     assert static.count("data:image/png;base64,") == 1 and "<script" not in static
     # one profile only, and an empty history
-    assert main(["history", "report", "--db", str(db), "-o", str(tmp_path / "t2"), "--profile", "nope"]) == 0
-    assert "0 sweep(s)" in (tmp_path / "t2" / "index.html").read_text()
+    # an unknown profile is bad input (exit 2, nothing written), not an empty page (tests/validation/test_cli_traps.py)
+    assert main(["history", "report", "--db", str(db), "-o", str(tmp_path / "t2"), "--profile", "nope"]) == 2
+    assert not (tmp_path / "t2").exists()
     assert main(["history", "report", "--db", str(tmp_path / "missing.duckdb"), "-o", str(tmp_path / "t3")]) == 2
 
 

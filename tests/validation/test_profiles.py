@@ -14,8 +14,8 @@ ROOT = Path(__file__).resolve().parents[2]
 NAMED = {"nominal", "high_motion", "very_high_motion", "precise_sensor"}
 
 
-def grid(name):
-    cfg = load_profile(name)
+def grid(name, **kw):
+    cfg = load_profile(name, **kw)
     trials, tasks = plan(cfg)
     cells = {(t.trial.regime, t.estimator.name, t.estimator.config.get("n_particles"),
               t.estimator.config.get("weighting") if t.estimator.name == "fastslam2" else None) for t in tasks}
@@ -62,8 +62,8 @@ def test_full_profile_is_the_nightly_design_at_cluster_size():
     assert len(full_tasks) > 5 * len(nightly_tasks)
 
 
-def test_paper_profile():
-    cfg, _, _, cells, _ = grid("paper")
+def test_paper_profile(webmap_path):
+    cfg, _, _, cells, _ = grid("paper", course=str(webmap_path))  # without a course it refuses (test_catalog)
     assert cfg.loops == 2
     assert {("nominal", "fastslam1", 100, None), ("nominal", "fastslam1", 1000, None),
             ("nominal", "fastslam2", 100, "marginal")} <= cells
@@ -82,7 +82,8 @@ def test_demo_profile_is_small():
 
 @pytest.mark.parametrize("name", ["ci", "nightly", "full", "paper", "demo"])
 def test_profiles_keep_representative_estimates(name):
-    assert load_profile(name).keep_estimates == "first"
+    kw = {"course": "default"} if name == "paper" else {}  # paper's own course is Bailey's webmap (external data)
+    assert load_profile(name, **kw).keep_estimates == "first"
 
 
 @pytest.mark.parametrize("name", ["ci", "nightly"])

@@ -33,6 +33,11 @@ EXAMPLES = """examples:
   fastslam-bench metrics log.npz est.npz --stats
   fastslam-bench sweep --profile ci -o out/ci && fastslam-bench gate out/ci --reference validation/reference/ci.json
   fastslam-bench VERB --help                           # each verb's options and examples
+
+environment:
+  FASTSLAM_BENCH_DATA_DIR, FASTSLAM_BENCH_DATA_PATH, FASTSLAM_BENCH_DATA_URL   where data is cached, found,
+      fetched from (data --help); DASK_SCHEDULER_ADDRESS   sweep on a dask cluster (sweep --help);
+      GITHUB_STEP_SUMMARY   gate appends its table there
 """
 
 
@@ -74,6 +79,14 @@ class LazyText:
 
     def __bool__(self) -> bool:
         return True
+
+    def __contains__(self, x) -> bool:  # argcomplete asks ``"%" in action.help``
+        return x in str(self)
+
+    def __getattr__(self, name):  # any other str method (argcomplete, formatters) on the computed text
+        if name.startswith("__"):
+            raise AttributeError(name)
+        return getattr(str(self), name)
 
 
 class LazyChoices:
@@ -127,7 +140,20 @@ def _autocomplete(parser) -> None:
         import argcomplete
     except ImportError:  # pragma: no cover - argcomplete is a dependency
         return
+    from ._complete import attach
+
+    attach(parser)  # regimes, profiles, estimators, courses, dataset names
     argcomplete.autocomplete(parser)
+
+
+def _broken_pipe() -> int:
+    """Point stdout at /dev/null (so the interpreter's final flush raises nothing) and give SIGPIPE's status."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError):  # stdout is not a file descriptor (captured): nothing to redirect
+        pass
+    return 128 + 13  # 141: killed by SIGPIPE, what `yes | head` reports
 
 
 def main(argv=None) -> int:
@@ -144,6 +170,8 @@ def main(argv=None) -> int:
     except BenchError as e:
         print(f"fastslam-bench {args.verb}: error: {e}", file=sys.stderr)
         return 2
+    except BrokenPipeError:  # the reader went away (`... --json | head`): stop quietly, as a Unix filter does
+        return _broken_pipe()
     except (OSError, KeyboardInterrupt) as e:
         msg = e.strerror if isinstance(e, OSError) and e.strerror else str(e) or type(e).__name__
         where = f"{e.filename}: " if isinstance(e, OSError) and e.filename else ""

@@ -9,6 +9,13 @@ EXAMPLES = """examples:
   fastslam-bench data list
   fastslam-bench data fetch mrclam-6 --progress
   fastslam-bench data path bailey-webmap
+
+environment:
+  FASTSLAM_BENCH_DATA_DIR   the cache directory fetch writes into (default: the user's cache, see data list)
+  FASTSLAM_BENCH_DATA_PATH  directories (':'-separated) holding local copies, e.g. courses/bailey_webmap.json,
+                            mrclam/MRCLAM_Dataset6 (the development tree's ../shared/data is always searched)
+  FASTSLAM_BENCH_DATA_URL   a mirror: fetch downloads MIRROR/<file name> instead of the dataset's source
+  FASTSLAM_BENCH_REQUIRE_DATA=1  tests that need a missing dataset fail instead of skipping
 """
 
 

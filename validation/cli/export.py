@@ -51,14 +51,22 @@ def run(args) -> int:
         check_pair(log, est)
     elif args.format != "g2o":
         raise ConfigError(f"--format {args.format} needs an estimate file EST", field="estimate")
+    no_truth = (f"; {args.log} has no ground truth, so there is no true.{args.format} (compare with a reference "
+                f"estimate exported the same way, e.g. the smoother's)")
     if args.format == "tum":
         true_path, est_path = export_tum(log, est, args.output)
-        print(f"wrote {true_path} and {est_path} ({len(est.epochs)} poses); "
-              f"e.g. evo_ape tum {true_path} {est_path} -a")
+        if true_path is None:
+            print(f"wrote {est_path} ({len(est.epochs)} poses){no_truth}")
+        else:
+            print(f"wrote {true_path} and {est_path} ({len(est.epochs)} poses); "
+                  f"e.g. evo_ape tum {true_path} {est_path} -a")
     elif args.format == "kitti":
         true_path, est_path, times = export_kitti(log, est, args.output)
-        print(f"wrote {true_path}, {est_path} and {times} ({len(est.epochs)} poses); "
-              f"e.g. evo_ape kitti {true_path} {est_path} -a")
+        if true_path is None:
+            print(f"wrote {est_path} and {times} ({len(est.epochs)} poses){no_truth}")
+        else:
+            print(f"wrote {true_path}, {est_path} and {times} ({len(est.epochs)} poses); "
+                  f"e.g. evo_ape kitti {true_path} {est_path} -a")
     else:
         path, c = export_g2o(log, est, args.output)
         print(f"wrote {path}: {c['poses']} poses, {c['landmarks']} landmarks, {c['odometry']} odometry and "

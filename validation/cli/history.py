@@ -7,6 +7,7 @@ import argparse
 from . import _Parser
 
 EXAMPLES = """examples:
+  fastslam-bench gate out/nightly --reference validation/reference/nightly.json   # first: the history keeps its result
   fastslam-bench history add out/nightly --db history.duckdb        # idempotent: a second add is a no-op
   fastslam-bench history report --db history.duckdb -o out/trends   # out/trends/index.html + PNGs
   fastslam-bench history report --db history.duckdb -o out/trends --profile nightly
@@ -37,17 +38,36 @@ def register(sub):
 
 
 def run_add(args) -> int:
-    from ..history import add
+    import sys
+    from pathlib import Path
 
+    from ..history import add, record_gate
+
+    if not (Path(args.sweep_dir) / "gate.json").is_file():
+        print(f"history add: warning: {args.sweep_dir} has not been gated (no gate.json): the history records it "
+              "without a gate result; run `fastslam-bench gate DIR ...` first, or add it again after the gate",
+              file=sys.stderr)
     added, row = add(args.db, args.sweep_dir)
-    what = "added" if added else "already in the history (nothing added)"
+    gated = not added and record_gate(args.db, row)
+    what = ("added" if added else "already in the history: recorded the gate's result" if gated
+            else "already in the history (nothing added)")
     print(f"history: {args.sweep_dir}: profile {row['profile']}, code {row['code_version']}, "
           f"{row['n_runs']} runs ({row['n_failed']} failed): {what} -> {args.db}")
     return 0
 
 
 def run_report(args) -> int:
+    from datasets.errors import ConfigError
+
+    from ..history import load
     from ..present.trends import build_trends
+
+    if args.profile is not None:
+        sweeps, _ = load(args.db)
+        known = sorted(set(sweeps["profile"].dropna().astype(str))) if len(sweeps) else []
+        if args.profile not in known:
+            raise ConfigError(f"no sweep of profile {args.profile!r} in {args.db} (it holds: "
+                              f"{', '.join(known) or 'nothing'})", field="--profile")
 
     index = build_trends(args.db, args.output, profile=args.profile)
     print(f"history report: {index}")

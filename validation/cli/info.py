@@ -86,7 +86,9 @@ def run(args) -> int:
     print(f"observations {s['observations']}")
     print(f"landmarks    {s['landmarks_seen']} seen of {s['landmarks']}")
     print(f"visible/scan mean {s['visible_per_scan_mean']:.2f}, max {s['visible_per_scan_max']}")
-    print(f"regime       {rname}, seed {s['seed']}" + ("" if s["has_truth"] else "  (no ground truth)"))
-    print(f"true noise   {_noise(s['true_noise'])}")
+    seed = f", seed {s['seed']}" if s["seed"] is not None else ""
+    print(f"regime       {rname}{seed}" + ("" if s["has_truth"] else "  (no ground truth)"))
+    if s["has_truth"]:  # real data: the noise is what the converter assumed, the truth's is unknown
+        print(f"true noise   {_noise(s['true_noise'])}")
     print(f"assumed      {_noise(s['assumed_noise'])}")
     return 0

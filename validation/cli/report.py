@@ -5,13 +5,13 @@ from __future__ import annotations
 from . import _limits, add_verb
 
 EXAMPLES = """examples:
-  fastslam-bench report out/ci                  # out/ci/report/index.html and report.md
+  fastslam-bench report out/ci                  # out/ci/report/index.html, summary.md, claims.json, map.json
   fastslam-bench report out/ci -o /tmp/ci-report --seed 7
 """
 
 
 def register(sub):
-    p = add_verb(sub, "report", "write the HTML/Markdown report (figures, claims table) of a sweep", EXAMPLES)
+    p = add_verb(sub, "report", "write the report of a sweep: index.html, summary.md (Markdown) and figures", EXAMPLES)
     p.add_argument("sweep_dir", metavar="DIR", help="sweep directory (runs.parquet, series.parquet, estimates/)")
     p.add_argument("-o", "--output", metavar="REPORT_DIR", help="report directory (default: DIR/report)")
     p.add_argument("--seed", type=_limits.seed, default=None, help="seed of the bootstrap intervals (default: fixed)")

@@ -44,12 +44,13 @@ def write_tum(path, times, poses) -> Path:
     return Path(path)
 
 
-def export_tum(log: Log, est: Estimate, out_dir) -> tuple[Path, Path]:
-    """Write ``true.tum`` (the true poses at the estimate's epochs) and ``estimate.tum`` into ``out_dir``."""
+def export_tum(log: Log, est: Estimate, out_dir) -> tuple[Path | None, Path]:
+    """Write ``true.tum`` (the true poses at the estimate's epochs) and ``estimate.tum`` into ``out_dir``; a log
+    without ground truth (real data) gives only ``estimate.tum`` and ``None`` for the truth's path."""
     out = Path(out_dir)
     epochs = np.asarray(est.epochs)
     times = epochs * log.dt
-    true_path = write_tum(out / "true.tum", times, log.true_poses[epochs])
+    true_path = write_tum(out / "true.tum", times, log.true_poses[epochs]) if log.has_truth else None
     est_path = write_tum(out / "estimate.tum", times, est.pose_mean)
     return true_path, est_path
 
@@ -65,12 +66,14 @@ def kitti_lines(poses) -> str:
     return "".join(" ".join(f"{v:.17g}" for v in r) + "\n" for r in rows)
 
 
-def export_kitti(log: Log, est: Estimate, out_dir) -> tuple[Path, Path, Path]:
-    """Write ``true.kitti``, ``estimate.kitti`` and ``times.txt`` (seconds) into ``out_dir``."""
+def export_kitti(log: Log, est: Estimate, out_dir) -> tuple[Path | None, Path, Path]:
+    """Write ``true.kitti``, ``estimate.kitti`` and ``times.txt`` (seconds) into ``out_dir``; without ground
+    truth only the last two (and ``None`` for the truth's path)."""
     out = Path(out_dir)
     epochs = np.asarray(est.epochs)
-    paths = (out / "true.kitti", out / "estimate.kitti", out / "times.txt")
-    write_text_atomic(paths[0], kitti_lines(log.true_poses[epochs]))
+    paths = (out / "true.kitti" if log.has_truth else None, out / "estimate.kitti", out / "times.txt")
+    if paths[0] is not None:
+        write_text_atomic(paths[0], kitti_lines(log.true_poses[epochs]))
     write_text_atomic(paths[1], kitti_lines(est.pose_mean))
     write_text_atomic(paths[2], "".join(f"{t:.17g}\n" for t in epochs * log.dt))
     return paths
