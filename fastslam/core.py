@@ -56,7 +56,6 @@ import time
 import warnings
 
 import numpy as np
-from scipy.stats import chi2
 
 from datasets import Estimate, Log, config_dict, wrap_angle
 from datasets.errors import ConfigError
@@ -318,6 +317,8 @@ class ParticleFilterRun:
         self.maps = AdaptiveMaps(M, capacity=N, width=6 if self.ml else 5, fanout=FANOUT, dense_max=DENSE_MAX)
         self.history: list = []  # "ml": ("scan", slice, record) and ("resample", idx) events
         if self.ml:
+            from scipy.stats import chi2  # here: importing fastslam (e.g. for `run --help`'s defaults) stays light
+
             self.lm_index = LandmarkIndex()  # the association's candidate pre-filter
             self.gate_d2 = float(chi2.ppf(cfg.gate_probability, 2))
             self.existence_miss = float(cfg.existence_miss)
