@@ -142,12 +142,15 @@ def test_absent_data_make_claims_not_tested_with_a_reason():
     claims = {c.id: c for c in evaluate(only_ekf, series[series.estimator == "ekf"], seed=0)}
     for cid in ("1", "2", "3", "4"):
         assert claims[cid].verdict == NOT_TESTED and claims[cid].reason
-    # a smoother whose runs all failed is absent, not "the worst"
+    # a smoother whose runs all crashed: claim 4 does not hold, and says why
     failed = runs.copy()
     sm = failed.estimator == "smoother"
     failed.loc[sm, "status"] = "failed"
     failed.loc[sm, "ate_raw"] = np.nan
-    assert {c.id: c for c in evaluate(failed, series, seed=0)}["4"].verdict == NOT_TESTED
+    failed.loc[sm, "error"] = "RuntimeError: planted"
+    c4 = {c.id: c for c in evaluate(failed, series, seed=0)}["4"]
+    assert c4.verdict == FAILS and "every run of smoother on nominal crashed" in c4.reason
+    assert "RuntimeError: planted" in c4.reason
 
 
 def test_report_degrades_gracefully_with_few_estimators(tmp_path):

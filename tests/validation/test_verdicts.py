@@ -112,7 +112,9 @@ def test_threshold_curve_on_a_known_table():
 
 
 def test_claim3_threshold_dependent_when_the_errors_sit_inside_the_range():
-    runs, series = synthetic_tables(np.random.default_rng(3), n_seeds=12, n_epochs=12, regimes=["nominal"])
+    # 16 logs: with none diverged the exact upper bound is 1 - 0.025^(1/16) = 0.206 <= 0.25 (at 12 logs it
+    # is 0.265, so claim 3 cannot hold on 12 logs)
+    runs, series = synthetic_tables(np.random.default_rng(3), n_seeds=16, n_epochs=12, regimes=["nominal"])
     sel = (runs.label == "fastslam2-M1-marginal")
     mx = np.where(np.arange(sel.sum()) % 2 == 0, 7.0, 1.0)  # half the logs peak at 7 m: diverged below 7 m only
     runs.loc[sel, "max_position_error"] = mx

@@ -7,7 +7,9 @@ nothing is hard-coded. A claim is
 - "holds" when the interval of its statistic lies on the claimed side of the criterion,
 - "does not hold" when it lies entirely on the other side,
 - "inconclusive" when it straddles the criterion,
-- "not tested" when the sweep lacks the estimators or regimes the claim needs (the reason is given).
+- "not tested" when the sweep lacks the estimators or regimes the claim needs (the reason is given);
+  a claim whose subject ran and crashed on every run "does not hold", with the reason (a crash is no
+  evidence for a claim).
 
 Intervals: a comparison of two estimators is paired by log (trial): the median over trials of
 ``ln(ATE_a / ATE_b)`` with the exact sign-test interval of the median of the paired log ratios
@@ -68,6 +70,9 @@ def evaluate(runs: pd.DataFrame, series: pd.DataFrame | None, seed: int = 0,
     runs = with_max_error(prepare_runs(runs), divergence_threshold)
     if runs.empty:
         return [not_tested(c.id, c.text, "the sweep has no runs") for c in CLAIMS.values()]
+    if "status" in runs and (runs["status"].astype(str) != "ok").all():
+        return [ClaimResult(c.id, c.text, FAILS, reason=f"every run of the sweep crashed ({len(runs)} of {len(runs)} "
+                            "failed)", decided_by="crashed runs") for c in CLAIMS.values()]
     ctx = ClaimContext(runs, series, seed, divergence_threshold, relative_divergence,
                        DEFAULT_LEVEL if level is None else float(level))
     streams = np.random.SeedSequence(seed).spawn(len(CLAIMS))

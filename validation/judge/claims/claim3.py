@@ -1,9 +1,11 @@
 """Claim 3: FS2 converges with a single particle (nominal).
 
-The divergence rate of FS2-1 with its binomial interval at most MAX_DIVERGENCE_SINGLE and its median
+The divergence rate of FS2-1 with its exact (Clopper-Pearson) interval at most MAX_DIVERGENCE_SINGLE and its median
 ATE below the divergence threshold, over [0.5x, 2x] the threshold; judged on the absolute threshold
 and relative to the smoother (relative divergence, excess error), the relative criterion deciding
-where the smoother ran."""
+where the smoother ran. The exact interval keeps the one-sided error of "holds" at most (1 - level) / 2
+at any number of logs, which the Wilson interval does not at small n. If every run of FS2-1 crashed
+it does not hold."""
 
 from __future__ import annotations
 
@@ -33,6 +35,8 @@ from .verdicts import (
     ClaimResult,
     combine,
     conditions,
+    crashed,
+    crashed_result,
     decide,
     final,
     not_tested,
@@ -51,6 +55,8 @@ def claim3(ctx: ClaimContext, rng) -> ClaimResult:
         return not_tested("3", text, "no nominal regime in the sweep")
     lab = pick_label(runs, "fastslam2", 1, DEFAULT_WEIGHTING, NOMINAL) or pick_label(runs, "fastslam2", 1,
                                                                                       regime=NOMINAL)
+    if lab is None and (dead := crashed(runs, "fastslam2", 1, regime=NOMINAL)):
+        return crashed_result("3", text, runs, dead, NOMINAL)
     if lab is None:
         return not_tested("3", text, "no FS2 with 1 particle on nominal with finished runs in the sweep")
     mx = values(runs, NOMINAL, lab, "max_error").to_numpy(dtype=float)
@@ -59,15 +65,15 @@ def claim3(ctx: ClaimContext, rng) -> ClaimResult:
 
     def absolute(thr):
         div = mx > thr
-        rate = binomial(int(div.sum()), div.size, method="wilson", level=level)
+        rate = binomial(int(div.sum()), div.size, method="exact", level=level)
         return combine([decide(rate, MAX_DIVERGENCE_SINGLE, "<="), decide(med, thr, "<=")])
 
     div = mx > threshold
-    rate = binomial(int(div.sum()), div.size, method="wilson", level=level)
+    rate = binomial(int(div.sum()), div.size, method="exact", level=level)
     rob_abs = robust_verdict(absolute, threshold) if np.isfinite(threshold) else None
     abs_v = rob_abs.verdict if rob_abs else decide(rate, MAX_DIVERGENCE_SINGLE, "<=")
     details = [f"{lab}: {int(div.sum())}/{div.size} diverged (max position error > {threshold:g} m), rate "
-               f"{rate.fmt()} (Wilson), bound {MAX_DIVERGENCE_SINGLE:g}",
+               f"{rate.fmt()} (Clopper-Pearson), bound {MAX_DIVERGENCE_SINGLE:g}",
                f"median ATE {med.fmt()} m, threshold {threshold:g} m",
                "absolute criterion over the threshold range: "
                + (rob_abs.text("threshold", " m") if rob_abs else abs_v)]
@@ -90,14 +96,14 @@ def claim3(ctx: ClaimContext, rng) -> ClaimResult:
             def relative(kk):
                 with np.errstate(invalid="ignore"):
                     f = np.where(np.isinf(ra) & np.isinf(rs), False, ra > kk * rs)
-                r = binomial(int(f.sum()), f.size, method="wilson", level=level)
+                r = binomial(int(f.sum()), f.size, method="exact", level=level)
                 return combine([decide(r, MAX_DIVERGENCE_SINGLE, "<="), decide(ex, float(np.log(kk)), "<=")])
 
             rob_rel = robust_verdict(relative, k)
             rel_v = rob_rel.verdict
-            rrate = binomial(int(flags.sum()), flags.size, method="wilson", level=level)
+            rrate = binomial(int(flags.sum()), flags.size, method="exact", level=level)
             details += [f"relative divergence (max position error > {k:g} x {sm}'s on the same log): "
-                        f"{int(flags.sum())}/{flags.size}, rate {rrate.fmt()} (Wilson)",
+                        f"{int(flags.sum())}/{flags.size}, rate {rrate.fmt()} (Clopper-Pearson)",
                         f"excess error, median ln(ATE {lab} / ATE {sm}): {ex.fmt()} (x{np.exp(ex.estimate):.3g}), "
                         f"bound ln {k:g} = {np.log(k):.3g}",
                         "relative criterion over the k range: " + rob_rel.text("k")]

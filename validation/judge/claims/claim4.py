@@ -2,7 +2,8 @@
 
 (a) The share of (run, epoch) pose NEES inside the single-run chi-square band at least
 MIN_SHARE_IN_BAND (bootstrap over runs); (b) the median paired ln(ATE smoother / ATE X) at most
-ln(1 + MARGIN) for every other estimator X (iSAM2 included: it reports its filtered poses)."""
+ln(1 + MARGIN) for every other estimator X (iSAM2 included: it reports its filtered poses). If every
+run of the smoother crashed it does not hold."""
 
 from __future__ import annotations
 
@@ -31,6 +32,8 @@ from .verdicts import (
     anees,
     combine,
     conditions,
+    crashed,
+    crashed_result,
     decide,
     interval,
     not_tested,
@@ -46,6 +49,8 @@ def claim4(ctx: ClaimContext, rng) -> ClaimResult:
     if NOMINAL not in set(runs["regime"]):
         return not_tested("4", text, "no nominal regime in the sweep")
     sm = pick_label(runs, "smoother", regime=NOMINAL)
+    if sm is None and (dead := crashed(runs, "smoother", regime=NOMINAL)):
+        return crashed_result("4", text, runs, dead, NOMINAL)
     if sm is None:
         return not_tested("4", text, "no smoother on nominal with finished runs in the sweep")
     details = []

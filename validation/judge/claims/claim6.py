@@ -3,10 +3,13 @@ EKF's single hypothesis.
 
 Per regime whose runs have unknown association (some run with an association error rate), the
 FastSLAM configuration with ``association = "ml"`` (FS2 before FS1, 100 particles if present) against
-the EKF with ``nn`` / ``jcbb``, paired per trial: (a) the EKF's excess ATE over the smoother on the
-same log minus FastSLAM's (without the smoother in that regime, the raw ATEs); (b) the difference of
-the association error rates, EKF minus FastSLAM. Holds if both are > 0, does not hold if either is
-not. One result per such regime."""
+every EKF variant present with ``nn`` / ``jcbb`` (all of them, not the one that looks best on these
+data), paired per trial: (a) the EKF's excess ATE over the smoother on the same log minus FastSLAM's
+(without the smoother in that regime, the raw ATEs; an unbounded error against an unbounded one is a
+tie, 0); (b) the difference of the association error rates, EKF minus FastSLAM. Each median paired
+difference gets the exact sign-test interval at the Bonferroni level over the EKF variants. Holds if
+both lower bounds are > 0 against every variant, does not hold if the claim does not hold against
+some variant. One result per such regime."""
 
 from __future__ import annotations
 
@@ -17,11 +20,15 @@ from validation.results import (
     values,
 )
 from validation.stats import (
-    paired_bootstrap,
+    as_finite_or_inf,
+    look_level,
+    median_interval,
 )
 
 from .verdicts import (
-    N_BOOT,
+    FAILS,
+    HOLDS,
+    INCONCLUSIVE,
     Claim,
     ClaimContext,
     ClaimResult,
@@ -59,9 +66,7 @@ def claim6(ctx: ClaimContext, rng) -> list[ClaimResult]:
         return [not_tested("6", text, "no regime with unknown data association (association error rates)")]
     assoc = runs["params"].map(_association)
     out = []
-    rngs = [np.random.default_rng(s) for s in np.random.SeedSequence(int(rng.integers(2**63))).spawn(
-        2 * len(regimes))]
-    for i, reg in enumerate(regimes):
+    for reg in regimes:
         r = runs[(runs["regime"] == reg)]
         a = assoc[r.index]
 
@@ -81,9 +86,28 @@ def claim6(ctx: ClaimContext, rng) -> list[ClaimResult]:
             out.append(not_tested("6", text, f"{reg}: needs FastSLAM with association ml and the EKF with nn or "
                                               "jcbb"))
             continue
-        fs_lab = fs[0]
-        ekf_lab = min(ekf, key=lambda lab: float(np.median(values(runs, reg, lab))))
-        smoother = pick_label(runs, "smoother", regime=reg)
+        out.append(_judge_regime(runs, reg, fs[0], ekf, level, text))
+    return out
+
+
+def tied_differences(a, b) -> np.ndarray:
+    """Per log ``a - b`` with an undefined value (NaN) counted as +inf and +inf against +inf a tie (0)."""
+    a, b = as_finite_or_inf(a), as_finite_or_inf(b)
+    with np.errstate(invalid="ignore"):
+        d = a - b
+    d[np.isinf(a) & np.isinf(b) & (np.sign(a) == np.sign(b))] = 0.0
+    return d
+
+
+def _judge_regime(runs, reg: str, fs_lab: str, ekf_labels: list, level: float, text: str) -> ClaimResult:
+    """FastSLAM ``fs_lab`` against every EKF variant in ``ekf_labels`` on regime ``reg``, each at the
+    Bonferroni level 1 - (1 - level) / (number of variants): holds if it holds against every variant,
+    does not hold if it does not against any."""
+    smoother = pick_label(runs, "smoother", regime=reg)
+    what = "excess ATE over the smoother" if smoother is not None else "ATE (no smoother in this regime)"
+    each = look_level(level, len(ekf_labels))
+    verdicts, details, worst = [], [], None
+    for ekf_lab in ekf_labels:
         ate_f = values(runs, reg, fs_lab)
         ate_e = values(runs, reg, ekf_lab)
         common = ate_f.index.intersection(ate_e.index)
@@ -94,25 +118,39 @@ def claim6(ctx: ClaimContext, rng) -> list[ClaimResult]:
         else:
             ref = np.zeros(len(common))
         if len(common) < 2:
-            out.append(not_tested("6", text, f"{reg}: fewer than two common trials"))
+            details.append(f"{ekf_lab}: fewer than two common trials")
+            verdicts.append(INCONCLUSIVE)
             continue
-        ex_e = ate_e.loc[common].to_numpy(dtype=float) - ref
-        ex_f = ate_f.loc[common].to_numpy(dtype=float) - ref
-        ci_a = paired_bootstrap(ex_e, ex_f, rngs[2 * i], _median_difference, N_BOOT, level)
+        with np.errstate(invalid="ignore"):  # inf - inf: both unbounded, a tie (tied_differences)
+            ex_e = as_finite_or_inf(ate_e.loc[common].to_numpy(dtype=float)) - ref
+            ex_f = as_finite_or_inf(ate_f.loc[common].to_numpy(dtype=float)) - ref
+        ex_e[np.isnan(ex_e)] = np.inf  # an unbounded estimate against an unbounded smoother: unbounded
+        ex_f[np.isnan(ex_f)] = np.inf
+        ci_a = median_interval(tied_differences(ex_e, ex_f), each)
         ae_e = values(runs, reg, ekf_lab, "association_error_rate").loc[common].to_numpy(dtype=float)
         ae_f = values(runs, reg, fs_lab, "association_error_rate").loc[common].to_numpy(dtype=float)
-        ci_b = paired_bootstrap(ae_e, ae_f, rngs[2 * i + 1], _median_difference, N_BOOT, level)
+        both = np.isfinite(ae_e) & np.isfinite(ae_f)
+        ci_b = median_interval(ae_e[both] - ae_f[both], each)
         va, vb = decide(ci_a, 0.0, ">"), decide(ci_b, 0.0, ">")
-        what = "excess ATE over the smoother" if smoother is not None else "ATE (no smoother in this regime)"
-        out.append(ClaimResult(
-            "6", text, combine([va, vb]), statistic=f"{reg}: median {what}, {ekf_lab} minus {fs_lab}",
-            estimate=ci_a.estimate, ci=(ci_a.lo, ci_a.hi), criterion="lower bounds > 0 (ATE and association error)",
-            details=[f"(a) {what}: EKF minus FastSLAM {ci_a.estimate:.3g} m [{ci_a.lo:.3g}, {ci_a.hi:.3g}]: {va}",
-                     f"(b) association error rate, EKF minus FastSLAM {ci_b.estimate:.3g} "
-                     f"[{ci_b.lo:.3g}, {ci_b.hi:.3g}]: {vb}",
-                     f"{len(common)} paired trials; EKF configuration {ekf_lab} (the better of nn/jcbb by median "
-                     f"ATE)"]))
-    return out
+        verdicts.append(combine([va, vb]))
+        details += [f"{ekf_lab}: (a) {what}, EKF minus FastSLAM, median {ci_a.estimate:.3g} m "
+                    f"[{ci_a.lo:.3g}, {ci_a.hi:.3g}] at {100 * each:.4g} %: {va}",
+                    f"{ekf_lab}: (b) association error rate, EKF minus FastSLAM, median {ci_b.estimate:.3g} "
+                    f"[{ci_b.lo:.3g}, {ci_b.hi:.3g}] ({int(both.sum())} logs): {vb}",
+                    f"{ekf_lab}: {len(common)} paired trials"]
+        if worst is None or ci_a.lo < worst[1].lo:
+            worst = (ekf_lab, ci_a)
+    if worst is None:
+        return not_tested("6", text, f"{reg}: fewer than two common trials")
+    verdict = FAILS if FAILS in verdicts else HOLDS if all(v == HOLDS for v in verdicts) else INCONCLUSIVE
+    ekf_lab, ci_a = worst
+    return ClaimResult(
+        "6", text, verdict, statistic=f"{reg}: median {what}, {ekf_lab} minus {fs_lab} (the EKF variant with the "
+                                      f"lowest lower bound of {len(ekf_labels)})",
+        estimate=ci_a.estimate, ci=(ci_a.lo, ci_a.hi),
+        criterion=f"against every EKF variant ({', '.join(ekf_labels)}), each at the Bonferroni level "
+                  f"{100 * each:.4g} %: lower bounds > 0 (ATE and association error; exact sign-test intervals)",
+        details=details, decided_by="paired exact sign-test intervals against every EKF variant (Bonferroni)")
 
 
 register(Claim("6", TEXT, "FastSLAM with association ml and the EKF with nn or jcbb (and the smoother) on a "

@@ -198,6 +198,34 @@ def conditions_text(c: dict) -> str:
     return "; ".join(parts)
 
 
+def crashed(runs, estimator: str, n_particles=None, weighting=None, regime=None) -> str | None:
+    """The label of the configuration :func:`validation.results.pick_label` would pick if it ignored the
+    runs' status, when every one of its runs (on ``regime``) failed; else None."""
+    if "status" not in runs:
+        return None
+    lab = pick_label(runs.assign(status="ok"), estimator, n_particles, weighting, regime)
+    if lab is None:
+        return None
+    sel = runs["label"] == lab
+    if regime is not None:
+        sel &= runs["regime"] == regime
+    st = runs.loc[sel, "status"].astype(str)
+    return lab if len(st) and (st != "ok").all() else None
+
+
+def crashed_result(cid: str, text: str, runs, label: str, regime: str | None) -> ClaimResult:
+    """"does not hold": the claim's subject ran and every run of it crashed (a crash is no evidence for
+    it; the reason names the label and the first error)."""
+    sel = runs["label"] == label
+    if regime is not None:
+        sel &= runs["regime"] == regime
+    r = runs[sel]
+    errors = [str(e).splitlines()[0] for e in r.get("error", pd.Series(dtype=object)).dropna() if str(e).strip()]
+    where = f" on {regime}" if regime is not None else ""
+    return ClaimResult(cid, text, FAILS, reason=f"every run of {label}{where} crashed ({len(r)} of {len(r)} failed"
+                       + (f"; first error: {errors[0]}" if errors else "") + ")", decided_by="crashed runs")
+
+
 def smoother_label(runs, regime):
     return pick_label(runs, "smoother", regime=regime)
 
