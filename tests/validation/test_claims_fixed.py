@@ -5,17 +5,13 @@ divergence condition (McNemar), and crashed runs (does not hold, with the reason
 
 from __future__ import annotations
 
-import json
-
 import numpy as np
-import pandas as pd
 import pytest
 from bench_synthetic import synthetic_tables
 from scipy import stats
 
 from validation.judge import claims as C
 from validation.judge.claims.claim5 import per_log_growth
-from validation.judge.claims.claim6 import tied_differences
 from validation.stats import binomial, median_interval
 
 HI = stats.chi2.ppf(0.975, 3)
@@ -74,56 +70,7 @@ def test_claim5_planted_growth_is_found():
     assert found >= 90
 
 
-# ---------------------------------------------------------------------------------------------- claim 6
-
-
-def test_tied_differences_inf_against_inf_is_a_tie():
-    d = tied_differences([1.0, np.inf, np.nan, np.inf, 2.0], [0.5, np.inf, np.inf, 1.0, np.nan])
-    assert list(d) == [0.5, 0.0, 0.0, np.inf, -np.inf]
-
-
-def _c6_runs(n=10, nn_excess=2.0, jcbb_excess=2.0, both_inf=()):
-    rng = np.random.default_rng(0)
-    rows = []
-    for t in range(n):
-        smooth = 1.0 + 0.1 * rng.random()
-        for est, label, params, m, ate, err in (
-                ("smoother", "smoother", {}, None, smooth, np.nan),
-                ("fastslam2", "fastslam2-ml-100", {"association": "ml"}, 100, smooth + 0.2 + 0.01 * t, 0.01),
-                ("ekf", "ekf-nn", {"association": "nn"}, None, smooth + nn_excess + 0.01 * t, 0.08),
-                ("ekf", "ekf-jcbb", {"association": "jcbb"}, None, smooth + jcbb_excess + 0.01 * t, 0.08)):
-            if t in both_inf and est in ("fastslam2", "ekf"):
-                ate = np.nan  # both diverged to an undefined error on this log
-            rows.append({"trial": t, "regime": "cluttered", "estimator": est, "label": label,
-                         "params": json.dumps(params), "n_particles": m, "ate_raw": ate,
-                         "association_error_rate": err, "status": "ok", "diverged": False,
-                         "motion_scale": 1.0, "sensor_scale": 1.0, "inflation": 1.0})
-    return pd.DataFrame(rows)
-
-
-def _claim6(runs):
-    return [r for r in C.evaluate(runs, None, seed=3) if r.id == "6"]
-
-
-def test_claim6_exact_interval_with_ties_known_answer():
-    """Ten logs, two on which both diverged (a tie, 0), eight with the EKF 1.8 m worse: the median of the
-    paired differences is 1.8 and its sign-test interval at 97.5 % (Bonferroni over two variants) is
-    [x_(2), x_(9)] = [0, 1.8]: not shown > 0, so not "holds" (the old bootstrap dropped the tied logs)."""
-    (r,) = _claim6(_c6_runs(both_inf=(0, 1)))
-    d = np.r_[0.0, 0.0, np.full(8, 1.8)]
-    ref = median_interval(d, 1 - 0.05 / 2)
-    assert (r.estimate, r.ci[0], r.ci[1]) == pytest.approx((ref.estimate, ref.lo, ref.hi))
-    assert (ref.lo, ref.hi) == pytest.approx((0.0, 1.8))
-    assert r.verdict == C.INCONCLUSIVE
-    assert "97.5 %" in r.criterion and "ekf-nn" in r.criterion and "ekf-jcbb" in r.criterion
-
-
-def test_claim6_judges_every_ekf_variant_not_the_best_looking():
-    (r,) = _claim6(_c6_runs(nn_excess=2.0, jcbb_excess=2.0))
-    assert r.verdict == C.HOLDS
-    # FastSLAM clearly better than the nn EKF, clearly worse than the jcbb one: the claim does not hold
-    (r,) = _claim6(_c6_runs(nn_excess=2.0, jcbb_excess=-0.1))
-    assert r.verdict == C.FAILS and "ekf-jcbb" in r.statistic
+# claim 6: tests/validation/test_claim6.py
 
 
 # ---------------------------------------------------------------------------------------------- claim 3

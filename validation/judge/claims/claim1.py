@@ -11,7 +11,6 @@ from __future__ import annotations
 import numpy as np
 
 from validation.results import (
-    DEFAULT_WEIGHTING,
     NOMINAL,
     paired,
     pick_label,
@@ -31,9 +30,9 @@ from .verdicts import (
     ClaimResult,
     combine,
     conditions,
-    crashed,
     crashed_result,
     decide,
+    fs2_label,
     not_tested,
     register,
 )
@@ -45,10 +44,9 @@ def claim1(ctx: ClaimContext, rng) -> ClaimResult:
     runs, level, text = ctx.runs, ctx.level, TEXT
     if NOMINAL not in set(runs["regime"]):
         return not_tested("1", text, "no nominal regime in the sweep")
-    fs2 = pick_label(runs, "fastslam2", 100, DEFAULT_WEIGHTING, NOMINAL) or pick_label(runs, "fastslam2", 100,
-                                                                                        regime=NOMINAL)
+    fs2, dead = fs2_label(runs, 100, NOMINAL)
     fs1 = pick_label(runs, "fastslam1", 1000, regime=NOMINAL)
-    if fs2 is None and (dead := crashed(runs, "fastslam2", 100, regime=NOMINAL)):
+    if dead:
         return crashed_result("1", text, runs, dead, NOMINAL)
     missing = [n for n, lab in (("FS2 with 100 particles", fs2), ("FS1 with 1000 particles", fs1)) if lab is None]
     if missing:

@@ -12,7 +12,6 @@ from __future__ import annotations
 import numpy as np
 
 from validation.results import (
-    DEFAULT_WEIGHTING,
     NOMINAL,
     excess_error,
     pick_label,
@@ -35,10 +34,10 @@ from .verdicts import (
     ClaimResult,
     combine,
     conditions,
-    crashed,
     crashed_result,
     decide,
     final,
+    fs2_label,
     not_tested,
     register,
     robust_verdict,
@@ -53,9 +52,8 @@ def claim3(ctx: ClaimContext, rng) -> ClaimResult:
     threshold, k = ctx.divergence_threshold, ctx.relative_divergence
     if NOMINAL not in set(runs["regime"]):
         return not_tested("3", text, "no nominal regime in the sweep")
-    lab = pick_label(runs, "fastslam2", 1, DEFAULT_WEIGHTING, NOMINAL) or pick_label(runs, "fastslam2", 1,
-                                                                                      regime=NOMINAL)
-    if lab is None and (dead := crashed(runs, "fastslam2", 1, regime=NOMINAL)):
+    lab, dead = fs2_label(runs, 1, NOMINAL)
+    if dead:
         return crashed_result("3", text, runs, dead, NOMINAL)
     if lab is None:
         return not_tested("3", text, "no FS2 with 1 particle on nominal with finished runs in the sweep")

@@ -14,6 +14,7 @@ import pandas as pd
 from validation.encoding import json_number
 from validation.results import (
     DEFAULT_RELATIVE_DIVERGENCE,
+    DEFAULT_WEIGHTING,
     pick_label,
 )
 from validation.stats import (
@@ -211,6 +212,14 @@ def crashed(runs, estimator: str, n_particles=None, weighting=None, regime=None)
         sel &= runs["regime"] == regime
     st = runs.loc[sel, "status"].astype(str)
     return lab if len(st) and (st != "ok").all() else None
+
+
+def fs2_label(runs, n_particles: int, regime: str) -> tuple[str | None, str | None]:
+    """FS2 with ``n_particles`` on ``regime`` (the default weighting first): (its label, None), or (None,
+    the label of the configuration every run of which crashed), or (None, None)."""
+    lab = pick_label(runs, "fastslam2", n_particles, DEFAULT_WEIGHTING, regime) or pick_label(
+        runs, "fastslam2", n_particles, regime=regime)
+    return lab, (None if lab else crashed(runs, "fastslam2", n_particles, regime=regime))
 
 
 def crashed_result(cid: str, text: str, runs, label: str, regime: str | None) -> ClaimResult:
