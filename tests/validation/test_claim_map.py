@@ -164,13 +164,14 @@ def _course(tmp_path):
     return p
 
 
-def test_the_gate_passes_an_old_reference_without_nees_above():
+def test_the_gate_fails_an_old_reference_without_nees_above_unless_allow_new():
     from validation.judge.gate import NEW, compare, distributions
 
     runs, _ = synthetic_tables(np.random.default_rng(2), n_seeds=6, n_epochs=10, regimes=["nominal"])
     cur = distributions(runs)
     old = {"entries": [{k: v for k, v in e.items() if k != "nees_above"} for e in cur.values()]}
     res = compare(old, cur)
-    assert res.passed
+    assert not res.passed and any("nees_above" in v for v in res.vacuous)
     rows = [r for r in res.rows if r.metric == "nees_above"]
     assert rows and all(r.status == NEW for r in rows)
+    assert compare(old, cur, allow_new=True).passed

@@ -181,3 +181,29 @@ def test_make_reference_round_trip(reference):
     sweep, ref = reference
     doc = make_reference(load_sweep_dir(sweep))
     assert doc["entries"] == load_reference(ref)["entries"]
+
+
+def test_a_gated_metric_missing_from_the_reference_fails_unless_allow_new(tmp_path, reference, capsys):
+    """A reference written before a gated metric existed (here: without nees_above) would leave it ungated:
+    the gate fails naming the metric (exit 1); --allow-new passes and lists it."""
+    sweep, ref = reference
+    doc = json.loads(ref.read_text())
+    for e in doc["entries"]:
+        e.pop("nees_above", None)
+    old = tmp_path / "old.json"
+    old.write_text(json.dumps(doc))
+    capsys.readouterr()
+    assert main(["gate", str(sweep), "--reference", str(old)]) == 1
+    out = capsys.readouterr().out
+    n = len(doc["entries"])
+    assert f"gate: FAIL: gated metric(s) missing from the reference: nees_above ({n} entries)" in out
+    assert main(["gate", str(sweep), "--reference", str(old), "--allow-new"]) == 0
+    out = capsys.readouterr().out
+    assert "gate: PASS" in out and "not gated (--allow-new): nees_above" in out
+    # a divergence count missing from one entry is named too
+    doc = json.loads(ref.read_text())
+    doc["entries"][0].pop("divergence")
+    old.write_text(json.dumps(doc))
+    assert main(["gate", str(sweep), "--reference", str(old)]) == 1
+    assert "missing from the reference: divergence (1 entry)" in capsys.readouterr().out
+

@@ -228,6 +228,24 @@ def test_gate_on_the_history_gates_every_gated_metric_incl_nees_above(tmp_path, 
     assert f"nominal/{label} (nees_above)" in capsys.readouterr().out
 
 
+def test_gate_on_an_older_history_without_nees_above_values(tmp_path, capsys):
+    """A history written before nees_above was gated holds it as a plain median (no interval, no values):
+    the pooled reference lacks it, so the gate fails naming it, and passes with --allow-new."""
+    import duckdb
+
+    db = tmp_path / "h.duckdb"
+    for i in range(3):
+        add(db, synthetic_sweep(tmp_path / f"s{i}", i))
+    con = duckdb.connect(str(db))
+    con.execute("UPDATE entries SET vals = NULL, lo = NULL, hi = NULL WHERE metric = 'nees_above'")
+    con.close()
+    good = synthetic_sweep(tmp_path / "good", 7, seed=99)
+    capsys.readouterr()
+    assert main(["gate", str(good), "--db", str(db)]) == 1
+    assert "gated metric(s) missing from the reference: nees_above (3 entries)" in capsys.readouterr().out
+    assert main(["gate", str(good), "--db", str(db), "--allow-new"]) == 0
+
+
 def test_speed_gate_normalised_by_the_calibration(tmp_path, capsys):
     """A 2x slower estimator fails; the same code on a 2x slower machine (calibration 2x) passes."""
     ref_dir = synthetic_sweep(tmp_path / "ref", 0)
@@ -254,8 +272,13 @@ def test_speed_gate_normalised_by_the_calibration(tmp_path, capsys):
     for e in old["entries"]:
         e.pop("wall_time", None)
     ref.write_text(json.dumps(old))
-    assert run_gate(slow_code, ref) == 0
-    assert "the reference has no calibration: wall time not gated" in capsys.readouterr().out
+    capsys.readouterr()
+    assert run_gate(slow_code, ref) == 1  # the sweep's wall time would go ungated: named, a failure
+    out = capsys.readouterr().out
+    assert "the reference has no calibration: wall time not gated" in out
+    assert "gate: FAIL: gated metric(s) missing from the reference: wall_time (3 entries)" in out
+    assert run_gate(slow_code, ref, allow_new=True) == 0
+    assert "not gated (--allow-new): wall_time" in capsys.readouterr().out
 
 
 def test_failed_runs_and_step_summary(tmp_path, capsys, monkeypatch):

@@ -9,7 +9,8 @@ EXAMPLES = """examples:
   fastslam-bench gate out/nightly --db history.duckdb --window 5          # against the last 5 nightlies
   fastslam-bench gate out/nightly --reference validation/reference/nightly.json --db history.duckdb
   fastslam-bench gate out/ci --reference validation/reference/ci.json --update   # accept this sweep
-exit status: 0 pass, 1 a regression (accuracy, divergence, consistency or normalised wall time), 2 bad input
+exit status: 0 pass, 1 a regression (accuracy, divergence, consistency or normalised wall time), too little
+compared, or a gated metric missing from the reference (unless --allow-new), 2 bad input
 """
 
 
@@ -27,11 +28,15 @@ def register(sub):
     p.add_argument("--window", type=int, default=5, metavar="K",
                    help="with --db: pool the last K sweeps of this sweep's profile (default %(default)s)")
     p.add_argument("--update", action="store_true", help="rewrite the reference from this sweep")
+    p.add_argument("--allow-new", action="store_true",
+                   help="pass although the reference lacks a gated metric this sweep has (listed, not gated); "
+                        "by default that fails the gate")
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
-    return run_gate(args.sweep_dir, args.reference, update=args.update, db=args.db, window=args.window)
+    return run_gate(args.sweep_dir, args.reference, update=args.update, db=args.db, window=args.window,
+                    allow_new=args.allow_new)
 
 
 def _calibration(root) -> float | None:
@@ -58,7 +63,8 @@ def reference_from_history(db, profile: str, window: int, exclude: str | None = 
                                f"history {db}: last {len(last)} sweep(s) of profile {profile!r}")
 
 
-def run_gate(sweep_dir, reference_path=None, update: bool = False, stream=None, db=None, window: int = 5) -> int:
+def run_gate(sweep_dir, reference_path=None, update: bool = False, stream=None, db=None, window: int = 5,
+             allow_new: bool = False) -> int:
     """Compare with a reference file and/or the history (or with ``update``, rewrite the reference);
     returns the exit status (0 pass, 1 fail). Writes gate.md and gate.json into the sweep directory and
     appends the Markdown to ``$GITHUB_STEP_SUMMARY`` when set."""
@@ -126,8 +132,8 @@ def run_gate(sweep_dir, reference_path=None, update: bool = False, stream=None, 
         for w in preamble(data, ref, f"the reference ({what})"):
             print(w, file=stream)
             lines.append(w)
-        cur = distributions(data.runs, ref.get("settings"), cal if ref.get("calibration_s") else None)
-        res = compare(ref, cur)
+        cur = distributions(data.runs, ref.get("settings"), cal)
+        res = compare(ref, cur, allow_new=allow_new)
         note = calibration_note(ref, cal, {**DEFAULT_SETTINGS, **(ref.get("settings") or {})})
         if note:
             res.notes.insert(0, note)

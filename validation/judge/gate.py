@@ -33,12 +33,14 @@ A change is a **regression** (gate fails, exit 1) only when the intervals make i
 
 The mirror-image conditions are reported as **improved** (the gate passes; ``--update`` adopts them).
 Entries present in only one of the two are reported as ``missing`` / ``new``. A gate that compares
-too little fails too (exit 1): no entry compared (e.g. a sweep with no readable results), or fewer
-entries compared than the reference holds. A reference with no entries, or an entry whose interval has
-a null bound, is refused as bad input (exit 2); ``--update`` refuses to write a reference from a
-sweep with no results or only failed ones. The verb
-prints a Markdown table of what moved and by how much, and writes ``gate.md`` (every entry) and
-``gate.json`` into DIR. ``--update`` rewrites the reference from the sweep.
+too little fails too (exit 1): no entry compared (e.g. a sweep with no readable results), fewer
+entries compared than the reference holds, or a gated metric the sweep has and a compared reference
+entry lacks (named; e.g. a reference older than the metric, or one without a calibration while the
+sweep has one: its wall time would go ungated) unless ``--allow-new``. A reference with no entries,
+or an entry whose interval has a null bound, is refused as bad input (exit 2); ``--update`` refuses
+to write a reference from a sweep with no results or only failed ones. The verb prints a Markdown
+table of what moved and by how much, and writes ``gate.md`` (every entry) and ``gate.json`` into DIR.
+``--update`` rewrites the reference from the sweep.
 
 Before the table the verb prints, first, how many runs of the sweep failed (they count as diverged), and a
 warning when the sweep's profile (name) or config hash differs from the reference's: the comparison is
@@ -154,7 +156,10 @@ def reference_from_pool(sweeps, entries, profile: str, source: str) -> dict:
             if m.gate.kind == "rate":
                 e[name] = _rate_entry(int(rows["k"].sum()), int(rows["n"].sum()), s)
                 continue
-            v = np.concatenate([np.asarray(x, dtype=float) for x in rows["vals"] if x is not None])
+            parts = [np.asarray(x, dtype=float) for x in rows["vals"] if isinstance(x, list | tuple | np.ndarray)]
+            if not parts:  # stored without its values (a plain median): not comparable
+                continue
+            v = np.concatenate(parts)
             v = v[~np.isnan(v)]
             if v.size == 0:
                 continue
@@ -172,6 +177,7 @@ def make_reference(data, settings: dict | None = None, calibration_s: float | No
     """The reference document of a sweep (``data``: :func:`validation.results.load_sweep_dir`'s) with the
     sweep's calibration time ``calibration_s`` (None: none, wall time not gated)."""
     s = {**DEFAULT_SETTINGS, **(settings or {})}
+    s["abs_tol"] = {**DEFAULT_SETTINGS["abs_tol"], **((settings or {}).get("abs_tol") or {})}  # a new metric's too
     cal = calibration_s
     doc = {"schema": REFERENCE_SCHEMA, "version": REFERENCE_VERSION, "sweep": data.name,
            "sweep_hash": data.manifest.get("sweep_hash"), "code_version": data.manifest.get("code_version"),
@@ -279,13 +285,17 @@ def _rel_change(new, ref) -> str:
     return f"{100 * (new - ref) / abs(ref):+.0f}%"
 
 
-def compare(reference: dict, current: dict, settings: dict | None = None) -> GateResult:
+def compare(reference: dict, current: dict, settings: dict | None = None, allow_new: bool = False) -> GateResult:
+    """Compare the sweep's entries ``current`` (:func:`distributions`) with ``reference``. A gated metric
+    the sweep has and a compared reference entry lacks fails the gate (named) unless ``allow_new``: a
+    reference that does not hold what is gated would pass it unseen."""
     s = {**DEFAULT_SETTINGS, **(reference.get("settings") or {}), **(settings or {})}
     rel = float(s["rel_tol"])
     abs_tol = {**DEFAULT_SETTINGS["abs_tol"], **(s.get("abs_tol") or {})}
     alpha = float(s["alpha"])
     ref = {f"{e['regime']}|{e['label']}": e for e in reference["entries"]}
     res = GateResult()
+    missing_ref: dict = {}  # gated metric -> entries of the sweep that have it and the reference lacks
     for key in sorted(set(ref) | set(current)):
         if key not in current:
             e = ref[key]
@@ -319,6 +329,11 @@ def compare(reference: dict, current: dict, settings: dict | None = None) -> Gat
             status = REGRESSED if regressed else IMPROVED if improved else UNCHANGED
             res.rows.append(Row(r["regime"], r["label"], name, status, _ci_text(r[name]), _ci_text(c[name]),
                                 _rel_change(c[name]["median"], r[name]["median"]), crit))
+        unref = [n for n in GATED if n in c and n not in r and n not in METRICS]
+        for name in unref:
+            res.rows.append(Row(r["regime"], r["label"], name, NEW, detail="not in the reference"))
+        for name in [n for n in METRICS if n in c and n not in r] + unref:
+            missing_ref.setdefault(name, []).append(key)
         if _WALL in r and _WALL in c:
             wt = float(s.get("wall_rel_tol", DEFAULT_SETTINGS["wall_rel_tol"]))
             rw, cw = r[_WALL], c[_WALL]
@@ -345,6 +360,13 @@ def compare(reference: dict, current: dict, settings: dict | None = None) -> Gat
     elif compared < len(ref):
         res.vacuous.append(f"only {compared} of the reference's {len(ref)} entries compared "
                            f"({len(ref) - compared} missing from this sweep)")
+    if missing_ref:
+        what = ", ".join(f"{n} ({len(k)} entr{'y' if len(k) == 1 else 'ies'})" for n, k in missing_ref.items())
+        if allow_new:
+            res.notes.append(f"gated metric(s) missing from the reference, not gated (--allow-new): {what}")
+        else:
+            res.vacuous.append(f"gated metric(s) missing from the reference: {what} (rewrite it with --update, or "
+                               "pass --allow-new)")
     return res
 
 
