@@ -14,6 +14,7 @@ import pandas as pd
 from validation.encoding import json_number
 from validation.rundir.results import (
     DEFAULT_RELATIVE_DIVERGENCE,
+    DEFAULT_WEIGHTING,
     pick_label,
 )
 from validation.stats import (
@@ -196,6 +197,42 @@ def conditions_text(c: dict) -> str:
         if c.get(k) is not None:
             parts.append(name.format(f"{c[k]:g}"))
     return "; ".join(parts)
+
+
+def crashed(runs, estimator: str, n_particles=None, weighting=None, regime=None) -> str | None:
+    """The label of the configuration :func:`validation.rundir.results.pick_label` would pick if it ignored the
+    runs' status, when every one of its runs (on ``regime``) failed; else None."""
+    if "status" not in runs:
+        return None
+    lab = pick_label(runs.assign(status="ok"), estimator, n_particles, weighting, regime)
+    if lab is None:
+        return None
+    sel = runs["label"] == lab
+    if regime is not None:
+        sel &= runs["regime"] == regime
+    st = runs.loc[sel, "status"].astype(str)
+    return lab if len(st) and (st != "ok").all() else None
+
+
+def fs2_label(runs, n_particles: int, regime: str) -> tuple[str | None, str | None]:
+    """FS2 with ``n_particles`` on ``regime`` (the default weighting first): (its label, None), or (None,
+    the label of the configuration every run of which crashed), or (None, None)."""
+    lab = pick_label(runs, "fastslam2", n_particles, DEFAULT_WEIGHTING, regime) or pick_label(
+        runs, "fastslam2", n_particles, regime=regime)
+    return lab, (None if lab else crashed(runs, "fastslam2", n_particles, regime=regime))
+
+
+def crashed_result(cid: str, text: str, runs, label: str, regime: str | None) -> ClaimResult:
+    """"does not hold": the claim's subject ran and every run of it crashed (a crash is no evidence for
+    it; the reason names the label and the first error)."""
+    sel = runs["label"] == label
+    if regime is not None:
+        sel &= runs["regime"] == regime
+    r = runs[sel]
+    errors = [str(e).splitlines()[0] for e in r.get("error", pd.Series(dtype=object)).dropna() if str(e).strip()]
+    where = f" on {regime}" if regime is not None else ""
+    return ClaimResult(cid, text, FAILS, reason=f"every run of {label}{where} crashed ({len(r)} of {len(r)} failed"
+                       + (f"; first error: {errors[0]}" if errors else "") + ")", decided_by="crashed runs")
 
 
 def smoother_label(runs, regime):
