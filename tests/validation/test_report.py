@@ -325,3 +325,52 @@ def test_report_draws_association_only_when_the_sweep_has_it(tmp_path, synthetic
     assert "Association error and map OSPA" in (index.parent / "summary.md").read_text()
     _, plain = synthetic_report  # a sweep with known association only: no figure, no note
     assert "association.png" not in plain.read_text() and "OSPA per regime" not in plain.read_text()
+
+
+def test_first_screen_answers(synthetic_report):
+    """The page opens with the verdicts: counts, one line per claim (verdict, statistic with interval, what would
+    decide an undecided one), the forest plot and the claim map; the sweep's metadata is collapsed at the bottom."""
+    _, index = synthetic_report
+    out = index.parent
+    page = (out / "index.html").read_text()
+    claims = json.loads((out / "claims.json").read_text())
+    top = page.index("<h2>Verdicts</h2>")
+    assert top < page.index("<h2>Claims in detail</h2>") < page.index("<details id='metadata'>")
+    assert page.index("<details id='metadata'>") > page.index("<h2>Figures</h2>")
+    assert "code version" not in page[:top]  # no metadata table above the verdicts
+    summary = page[top:page.index("<h2>Claims in detail</h2>")]
+    assert f"{len(claims)} claims:" in summary
+    for c in claims:
+        assert f"({c['id']}) " in summary and c["verdict"] in summary
+    undecided = [c for c in claims if c["verdict"] not in ("holds", "does not hold")]
+    assert summary.count("what would decide it:") == len(undecided)
+    assert "claims_forest.png" in summary
+    assert (out / "claims_forest.png").is_file()
+    md = (out / "summary.md").read_text()
+    assert md.index("## Verdicts") < md.index("## Claims in detail") < md.index("## Sweep metadata")
+
+
+def test_split_claims_and_what_decides_them():
+    from validation.judge.claims import ClaimResult
+    from validation.present.report import claim_parts, criterion_threshold, what_would_decide
+
+    assert criterion_threshold("upper bound <= ln(1 + 0.1) = 0.0953") == (0.0953, "below")
+    assert criterion_threshold("(a) lower bound >= 0.8; (b) every ...") == (0.8, "above")
+    assert criterion_threshold("lower bound > 0") == (0.0, "above")
+    assert criterion_threshold("(a) > 0 and FS2 bounded") == (0.0, "above")
+    c4 = ClaimResult("4", "the smoother ...", "inconclusive", statistic="share", estimate=0.94, ci=(0.9, 0.97),
+                     criterion="(a) lower bound >= 0.8; (b) ...",
+                     details=["(a) share ... -> holds", "(a, for reference) share of epochs ...",
+                              "(b) median paired ln(ATE smoother / ATE a): ... -> holds",
+                              "(b) median paired ln(ATE smoother / ATE b): ... -> inconclusive",
+                              "(b) median paired ln(ATE smoother / ATE c): ... -> holds"],
+                     conditions={"seeds": 6})
+    assert claim_parts(c4) == "(a) holds; (b) 2 of 3 hold, 1 inconclusive"
+    assert "undecided parts" in what_would_decide(c4) and "(b)" in what_would_decide(c4)
+    c1 = ClaimResult("1", "FS2-100 as accurate as FS1-1000", "inconclusive", statistic="ln ratio", estimate=0.05,
+                     ci=(-0.2, 0.3), criterion="upper bound <= ln(1 + 0.1) = 0.0953", conditions={"seeds": 6})
+    text = what_would_decide(c1)
+    # the upper half-width 0.25 must shrink to 0.0453: about 6 x (0.25 / 0.0453)^2 = 183 seeds
+    assert "about 183 (now 6)" in text and "--until-decided --claims 1" in text and "hold" in text
+    nt = ClaimResult("1", "FS2-100 as accurate as FS1-1000", "not tested", reason="no FS1 with 1000 particles")
+    assert "needs FS2-100 and FS1-1000" in what_would_decide(nt)

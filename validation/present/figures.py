@@ -43,6 +43,23 @@ def _color(est: str, weighting=None) -> str:
     return COLORS.get(est, "tab:gray")
 
 
+#: line style per particle count (a colour per estimator, a style per M: FS1 at M = 1 and M = 100 differ)
+M_STYLES = {1: ":", 10: "-.", 100: "-", 1000: "--", 10000: (0, (5, 1, 1, 1))}
+M_HATCHES = {1: "..", 10: "xx", 100: "", 1000: "//", 10000: "\\\\"}
+
+
+def particles_of(label: str) -> int | None:
+    """The particle count in a configuration label (``fastslam2-M100-marginal`` -> 100), None without one."""
+    m = re.search(r"(?:^|-)M(\d+)(?:-|$)", str(label))
+    return int(m.group(1)) if m else None
+
+
+def line_style(label: str):
+    """The line style of a configuration: by its particle count, solid without one."""
+    m = particles_of(label)
+    return M_STYLES.get(m, "-") if m is not None else "-"
+
+
 def _layout(fig, top: float = 0.92, bottom: float = 0.08, left: float = 0.07, hspace: float = 0.45,
             wspace: float = 0.3) -> None:
     """Fixed margins (tight_layout measures every tick label and dominated the report's run time)."""
@@ -90,7 +107,7 @@ def trajectories(out: Path, regime: str, items: list, title: str = "", tag: str 
     if not items:
         return []
     nrows, ncols = _grid(len(items))
-    fig = Figure(figsize=(4.2 * ncols, 3.8 * nrows))
+    fig = Figure(figsize=(4.2 * ncols, 3.8 * nrows + 0.5))
     axes = fig.subplots(nrows, ncols, squeeze=False)
     for ax, (label, est_name, log, est) in zip(axes.flat, items, strict=False):
         pm = np.asarray(est.pose_mean)
@@ -108,9 +125,11 @@ def trajectories(out: Path, regime: str, items: list, title: str = "", tag: str 
             ax.plot(lm[:, 0], lm[:, 1], ".", color="tab:orange", ms=4, label="landmark estimates")
             ax.add_collection(LineCollection(ellipse_lines(lm, np.asarray(est.landmark_cov)), colors="tab:orange",
                                              linewidths=0.8, label="2-sigma"))
-        ax.set_title(label, fontsize=9)
+        ax.set_title(label, fontsize=10)
         ax.set_aspect("equal", adjustable="box")
-        ax.tick_params(labelsize=7)
+        ax.tick_params(labelsize=8)
+        ax.set_xlabel("x [m]", fontsize=8)
+        ax.set_ylabel("y [m]", fontsize=8)
         lo = np.nanmin(np.vstack([tp[:, :2], true_lm]), axis=0)
         hi = np.nanmax(np.vstack([tp[:, :2], true_lm]), axis=0)
         pad = 0.15 * (hi - lo).max()
@@ -118,9 +137,12 @@ def trajectories(out: Path, regime: str, items: list, title: str = "", tag: str 
         ax.set_ylim(lo[1] - pad, hi[1] + pad)
     for ax in list(axes.flat)[len(items):]:
         ax.axis("off")
-    axes.flat[0].legend(fontsize=6, loc="best")
-    fig.suptitle(title or f"Trajectories and maps, regime {regime} (representative seed)", fontsize=10)
-    _layout(fig, top=1 - 0.5 / (3.8 * nrows), bottom=0.25 / nrows, hspace=0.25, wspace=0.2)
+    handles, names = axes.flat[0].get_legend_handles_labels()
+    fig.legend(handles, names, loc="upper center", ncol=len(names), fontsize=9, frameon=False,
+               bbox_to_anchor=(0.5, 1 - 0.42 / (3.8 * nrows + 0.5)))
+    fig.suptitle(title or f"Trajectories and maps, regime {regime} (representative seed)", fontsize=11)
+    _layout(fig, top=1 - 0.85 / (3.8 * nrows + 0.5), bottom=0.45 / (3.8 * nrows), left=0.06, hspace=0.35,
+            wspace=0.3)
     return [_save(fig, out / f"trajectories_{slug(regime)}{'_' + slug(tag) if tag else ''}.png")]
 
 
@@ -273,8 +295,8 @@ def anees_vs_time(out: Path, runs, series) -> list[Path]:
             panels.append((lab, t.reindex(epochs).to_numpy(dtype=float), c, epoch_shares(m, 3, 0.05)))
         if not panels:
             continue
-        nrows, ncols = _grid(len(panels))
-        fig = Figure(figsize=(4 * ncols, 2.8 * nrows))
+        nrows, ncols = _grid(len(panels), 2)  # two wide panels a row: readable at the page's width
+        fig = Figure(figsize=(6.2 * ncols, 3.4 * nrows))
         axes = fig.subplots(nrows, ncols, squeeze=False)
         for ax, (lab, t, c, sh) in zip(axes.flat, panels, strict=False):
             est = runs.loc[runs.label == lab, "estimator"]
@@ -289,14 +311,16 @@ def anees_vs_time(out: Path, runs, series) -> list[Path]:
             ax.axhline(3.0, color="k", lw=0.5, ls=":")
             ax.set_yscale("log")
             ax.set_title(f"{lab}: NEES below/inside/above {sh.share_below:.0%}/{sh.share_inside:.0%}/"
-                         f"{sh.share_above:.0%} (N={int(c.n_runs.max())})", fontsize=8)
-            ax.set_xlabel("time [s]", fontsize=8)
-            ax.tick_params(labelsize=7)
+                         f"{sh.share_above:.0%} (N={int(c.n_runs.max())})", fontsize=10)
+            ax.set_xlabel("time [s]", fontsize=9)
+            ax.set_ylabel("pose NEES", fontsize=9)
+            ax.tick_params(labelsize=8)
         for ax in list(axes.flat)[len(panels):]:
             ax.axis("off")
-        axes.flat[0].legend(fontsize=6)
-        fig.suptitle(f"Pose NEES (3 dof) against time: median and mean across runs, regime {reg}", fontsize=10)
-        _layout(fig, top=1 - 0.5 / (2.8 * nrows), bottom=0.4 / (2.8 * nrows), hspace=0.6, wspace=0.25)
+        axes.flat[0].legend(fontsize=8, loc="upper left")
+        fig.suptitle(f"Pose NEES (3 dof) against time: median and mean across runs, regime {reg}", fontsize=11)
+        _layout(fig, top=1 - 0.55 / (3.4 * nrows), bottom=0.5 / (3.4 * nrows), left=0.07, hspace=0.55,
+                wspace=0.18)
         paths.append(_save(fig, out / f"anees_{slug(reg)}.png"))
     return paths
 
@@ -341,7 +365,7 @@ def divergence(out: Path, runs) -> list[Path]:
     axes = fig.subplots(1, len(regimes), squeeze=False)
     for ax, reg in zip(axes.flat, regimes, strict=True):
         labels = label_order(runs, reg)
-        rates, lo, hi, colors = [], [], [], []
+        rates, lo, hi, colors, hatches = [], [], [], [], []
         for lab in labels:
             sel = runs[(runs.regime == reg) & (runs.label == lab)]
             b = binomial(int(sel.diverged.sum()), len(sel))
@@ -349,13 +373,19 @@ def divergence(out: Path, runs) -> list[Path]:
             lo.append(b.estimate - b.lo)
             hi.append(b.hi - b.estimate)
             colors.append(_color(sel.estimator.iloc[0], sel.weighting.iloc[0]))
+            m = particles_of(lab)
+            hatches.append(M_HATCHES.get(m, "") if m is not None else "")
         y = np.arange(len(labels))
-        ax.barh(y, rates, xerr=[lo, hi], color=colors, capsize=2)
+        bars = ax.barh(y, rates, xerr=[lo, hi], color=colors, capsize=2, edgecolor="k", linewidth=0.4)
+        for bar, h in zip(bars, hatches, strict=True):
+            bar.set_hatch(h)
         ax.set_yticks(y, labels, fontsize=7)
         ax.set_xlim(0, 1)
         ax.set_title(reg, fontsize=9)
-        ax.set_xlabel("divergence rate")
-    _layout(fig, top=0.93, bottom=0.12, left=1.7 / width, wspace=1.7 / 2.2)
+        ax.set_xlabel("divergence rate (Wilson 95% CI)")
+    fig.suptitle("Divergence rate per configuration\n(colour: estimator; hatching: particles, none M = 100, "
+                 "dots 1, crosses 10, slashes 1000)", fontsize=8)
+    _layout(fig, top=0.84, bottom=0.12, left=1.7 / width, wspace=1.7 / 2.2)
     return [_save(fig, out / "divergence.png")]
 
 
@@ -450,8 +480,8 @@ def threshold_curves(out: Path, runs, threshold: float, k: float) -> list[Path]:
         ax = axes[0]
         for lab in labels:
             g = r[r.label == lab]
-            ax.step(ts, exceedance(g["max_error"].to_numpy(dtype=float), ts), where="post", lw=1,
-                    color=_color(g.estimator.iloc[0], g.weighting.iloc[0]), label=lab)
+            ax.step(ts, exceedance(g["max_error"].to_numpy(dtype=float), ts), where="post", lw=1.1,
+                    color=_color(g.estimator.iloc[0], g.weighting.iloc[0]), ls=line_style(lab), label=lab)
         ax.axvline(threshold, color="k", ls="--", lw=0.8)
         ax.axvspan(0.5 * threshold, 2 * threshold, color="0.9", zorder=0)
         ax.set_xscale("log")
@@ -475,7 +505,7 @@ def threshold_curves(out: Path, runs, threshold: float, k: float) -> list[Path]:
                     ratio = g.loc[common].to_numpy(dtype=float) / ref.loc[common].to_numpy(dtype=float)
                 ratio = np.where(np.isnan(ratio), 1.0, ratio)  # both undefined: not a relative divergence
                 est = r.loc[r.label == lab]
-                ax.step(ks, exceedance(ratio, ks), where="post", lw=1,
+                ax.step(ks, exceedance(ratio, ks), where="post", lw=1.1, ls=line_style(lab),
                         color=_color(est.estimator.iloc[0], est.weighting.iloc[0]), label=lab)
             ax.axvline(k, color="k", ls="--", lw=0.8)
             ax.axvspan(0.5 * k, 2 * k, color="0.9", zorder=0)
@@ -535,7 +565,9 @@ def claim_map(out: Path, cells) -> list[Path]:
                 ax.set_xlabel("motion-noise scale", fontsize=7)
                 ax.set_ylabel("sensor-noise scale", fontsize=7)
                 ax.set_title(f"M = {m}: {title}", fontsize=8)
-                fig.colorbar(im, ax=ax, shrink=0.8)
+                cb = fig.colorbar(im, ax=ax, shrink=0.8)
+                cb.set_label("ln(ATE FS2 / ATE FS1)" if cmap == "RdBu_r" else "ln(ATE / ATE smoother)", fontsize=7)
+                cb.ax.tick_params(labelsize=6)
         fig.suptitle(f"Claim map, course {course}: where FS2 beats FS1 (blue, 'FS2': interval below 0)", fontsize=9)
         _layout(fig, top=1 - 0.8 / (2.9 * len(ms_all)), bottom=0.5 / (2.9 * len(ms_all)), left=0.07, hspace=0.6,
                 wspace=0.35)
@@ -560,6 +592,7 @@ def position_error_vs_time(out: Path, runs, series) -> list[Path]:
     for ax, reg in zip(axes.flat, regimes, strict=False):
         s = series[series.regime == reg]
         order = label_order(runs[runs.regime == reg], reg) if (runs.regime == reg).any() else sorted(set(s.label))
+        lows, band = [], None
         for lab in order:
             g = s[s.label == lab]
             if g.empty:
@@ -568,21 +601,72 @@ def position_error_vs_time(out: Path, runs, series) -> list[Path]:
             med = g.groupby("time_s")["position_error"].median()
             if est == "smoother" and "position_sigma" in g and g["position_sigma"].notna().any():
                 band = 3.0 * g.groupby("time_s")["position_sigma"].median()
-                ax.fill_between(band.index, 0.0, band.to_numpy(), color=_color(est), alpha=0.15,
-                                label="smoother 3-sigma")
-            ax.plot(med.index, np.clip(med.to_numpy(), 1e-3, CAP), color=_color(est), lw=0.8, label=lab)
+            y = np.clip(med.to_numpy(), 1e-3, CAP)
+            ax.plot(med.index, y, color=_color(est, g.weighting.iloc[0] if "weighting" in g else None),
+                    ls=line_style(lab), lw=1.0, label=lab)
+            later = y[len(y) // 10:]  # the start is known exactly: its near-zero error would set the axis
+            if np.isfinite(later).any():
+                lows.append(float(np.nanpercentile(later, 5)))
             drawn = True
+        # the axis from a little below the typical error (not down to the exact start); the band from there
+        floor = max(1e-3, 0.5 * min(lows)) if lows else 1e-3
+        if band is not None:
+            ax.fill_between(band.index, floor, np.maximum(band.to_numpy(), floor), color=_color("smoother"),
+                            alpha=0.15, label="smoother 3-sigma")
         ax.set_yscale("log")
+        ax.set_ylim(bottom=floor)
         _quiet_log(ax)
-        ax.set_title(f"{reg}: position error (median over runs)", fontsize=9)
-        ax.set_xlabel("time [s]", fontsize=8)
-        ax.set_ylabel("position error [m]", fontsize=8)
-        ax.tick_params(labelsize=7)
+        ax.set_title(f"{reg}: position error (median over runs)", fontsize=10)
+        ax.set_xlabel("time [s]", fontsize=9)
+        ax.set_ylabel("position error [m]", fontsize=9)
+        ax.tick_params(labelsize=8)
         ax.grid(True, which="both", alpha=0.3)
-        ax.legend(fontsize=6, ncol=2)
+        ax.legend(fontsize=7, ncol=2)
     for ax in list(axes.flat)[len(regimes):]:
         ax.axis("off")
     if not drawn:
         return []
     _layout(fig, top=1 - 0.3 / (3.6 * nrows), bottom=0.5 / (3.6 * nrows), hspace=0.5, wspace=0.2)
     return [_save(fig, out / "position_error_vs_time.png")]
+
+
+# ------------------------------------------------------------------------------ the claims at a glance
+
+VERDICT_COLORS = {"holds": "#2e8b3a", "does not hold": "#c0392b", "inconclusive": "#d4a017",
+                  "threshold-dependent": "#9b59b6", "not tested": "#888888"}
+
+
+def claims_forest(out: Path, rows) -> list[Path]:
+    """A forest plot of the claims: one row per claim with a statistic, its point estimate and 95% interval
+    against the claim's criterion (the dashed line; the shaded side is where the interval must lie for the
+    claim to hold), coloured by the verdict. ``rows``: (id, short text, verdict, estimate, lo, hi, threshold,
+    side "above"/"below"/None, statistic name)."""
+    rows = [r for r in rows if np.isfinite(r[3]) and np.isfinite(r[4]) and np.isfinite(r[5])]
+    if not rows:
+        return []
+    height = 0.95 * len(rows) + 0.7
+    fig = Figure(figsize=(9.0, height))
+    axes = fig.subplots(len(rows), 1, squeeze=False)[:, 0]
+    for ax, (cid, text, verdict, est, lo, hi, thr, side, stat) in zip(axes, rows, strict=True):
+        color = VERDICT_COLORS.get(verdict, "k")
+        pts = [est, lo, hi] + ([thr] if thr is not None and np.isfinite(thr) else [])
+        a, b = min(pts), max(pts)
+        pad = 0.15 * (b - a) if b > a else 0.1 * max(abs(a), 1.0)
+        ax.set_xlim(a - pad, b + pad)
+        if thr is not None and np.isfinite(thr):
+            ax.axvline(thr, color="k", ls="--", lw=0.9)
+            if side == "below":
+                ax.axvspan(a - pad, thr, color="#c8f0c8", alpha=0.6, lw=0)
+            elif side == "above":
+                ax.axvspan(thr, b + pad, color="#c8f0c8", alpha=0.6, lw=0)
+        ax.errorbar([est], [0], xerr=[[est - lo], [hi - est]], fmt="o", color=color, capsize=4, lw=2, ms=6)
+        ax.set_yticks([])
+        ax.set_ylim(-1, 1)
+        ax.tick_params(axis="x", labelsize=7, pad=1)
+        ax.text(0.0, 1.04, f"({cid}) {text}: {verdict}", transform=ax.transAxes, fontsize=8, color=color,
+                fontweight="bold", va="bottom")
+        ax.set_xlabel(stat, fontsize=6.5, color="0.35", labelpad=1)
+    fig.suptitle("The claims' statistics (95% interval) against their criteria (dashed; green: where the interval "
+                 "must lie to hold)", fontsize=9)
+    fig.subplots_adjust(top=1 - 0.5 / height, bottom=0.32 / height, left=0.03, right=0.97, hspace=2.2)
+    return [_save(fig, out / "claims_forest.png")]

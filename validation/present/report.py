@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import html
 import json
+import re
 import time
 import traceback
 from dataclasses import dataclass
@@ -34,6 +35,7 @@ from datasets.files import write_text_atomic
 from validation.encoding import fmt as _fmt
 from validation.judge import claim_map
 from validation.judge.claims import (
+    CLAIMS,
     FAILS,
     HOLDS,
     INCONCLUSIVE,
@@ -192,6 +194,116 @@ def claims_table(claims) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+# ------------------------------------------------------------------------------------ verdict summary
+
+VERDICT_ORDER = (HOLDS, FAILS, THRESHOLD_DEPENDENT, INCONCLUSIVE, NOT_TESTED)
+_VERDICT_WORDS = "|".join(re.escape(v) for v in VERDICT_ORDER)
+_NUM = r"-?\d+(?:\.\d*)?(?:e[-+]?\d+)?"
+
+
+def criterion_threshold(criterion: str) -> tuple[float | None, str | None]:
+    """(threshold, side) of a claim's criterion text: side "below" when the statistic's interval must lie below
+    the threshold ("upper bound <= t"), "above" when above ("lower bound >= t", "(a) > 0"); (None, None) when the
+    text names no threshold."""
+    m = re.search(rf"(upper|lower)?\s*bounds?\s*(<=|>=|<|>)\s*(?:ln\([^)]*\)\s*=\s*)?({_NUM})", criterion) or \
+        re.search(rf"(?:^|\s|\))(<=|>=|<|>)\s*(?:ln\([^)]*\)\s*=\s*)?({_NUM})", criterion)
+    if not m:
+        return None, None
+    op, num = m.group(m.lastindex - 1), m.group(m.lastindex)
+    return float(num), ("below" if op.startswith("<") else "above")
+
+
+def claim_parts(c) -> str:
+    """A split claim's parts and their verdicts from its details ("(a) ... -> holds"): "(a) holds; (b) 3 of 5
+    hold, 2 inconclusive"; "" for a claim of one part."""
+    parts: dict[str, list[str]] = {}
+    for d in c.details:
+        m = re.match(r"^\((\w)\)\s", str(d))
+        v = re.search(rf"(?:->|:)\s*({_VERDICT_WORDS})\s*\)?\s*$", str(d))
+        if m and v:
+            parts.setdefault(m.group(1), []).append(v.group(1))
+    if len(parts) < 2 and not any(len(v) > 1 for v in parts.values()):
+        return ""
+    out = []
+    for key, vs in parts.items():
+        if len(vs) == 1:
+            out.append(f"({key}) {vs[0]}")
+            continue
+        counts = [(v, vs.count(v)) for v in VERDICT_ORDER if v in vs]
+        out.append(f"({key}) " + ", ".join(f"{n} of {len(vs)} {'hold' if v == HOLDS else v}" if i == 0 else
+                                           f"{n} {v}" for i, (v, n) in enumerate(counts)))
+    return "; ".join(out)
+
+
+def what_would_decide(c) -> str:
+    """For an undecided claim, what would decide it: the estimators or regimes it needs, more seeds (with an
+    estimate of how many, from the interval's width), or which threshold it depends on."""
+    if c.verdict == NOT_TESTED:
+        needs = CLAIMS[c.id].needs if c.id in CLAIMS else ""
+        return f"needs {needs}" + (f" ({c.reason})" if c.reason else "") if needs else c.reason
+    if c.verdict == THRESHOLD_DEPENDENT:
+        crit = {k: v for k, v in (c.criteria or {}).items() if v}
+        which = "; ".join(f"{k} criterion: {v}" for k, v in crit.items())
+        return ("depends on the divergence threshold (see its details and the divergence-against-threshold "
+                "figure): fix the threshold your application needs" + (f"; {which}" if which else ""))
+    if c.verdict != INCONCLUSIVE:
+        return ""
+    seeds = (c.conditions or {}).get("seeds")
+    cmd = f"`fastslam-bench sweep CONFIG -o DIR --until-decided --claims {c.id}`"
+    parts = claim_parts(c)
+    first = re.match(rf"^\((\w)\) ({_VERDICT_WORDS})", parts) if parts else None
+    if first and first.group(2) == HOLDS:  # the headline statistic's part holds: the others are undecided
+        rest = "; ".join(x for x in parts.split("; ")[1:] if not re.search(rf"\) \d+ of \d+ hold$|\) {HOLDS}$", x))
+        return f"the undecided parts ({rest or 'see the details'}): more seeds ({cmd})"
+    thr, side = criterion_threshold(c.criterion or "")
+    est, lo, hi = c.estimate, c.ci[0], c.ci[1]
+    if seeds and thr is not None and all(np.isfinite([est, lo, hi])) and est != thr:
+        # the half-width on the side facing the threshold shrinks about as 1/sqrt(seeds)
+        half = (hi - est) if est < thr else (est - lo)
+        n = int(np.ceil(seeds * (half / abs(est - thr)) ** 2)) if half > 0 else seeds
+        toward = "hold" if (est < thr) == (side == "below") else "not hold"
+        if n > 50 * seeds:  # the estimate sits close to the criterion: seeds alone will not decide it soon
+            return (f"the estimate lies close to the criterion: at this spread about {n} seeds (now {seeds}) would "
+                    f"show it {toward}; {cmd} with a larger --max-seeds, or a sharper design")
+        return (f"more seeds: about {max(n, seeds + 1)} (now {seeds}) would show it {toward} if the estimate "
+                f"stays; {cmd}")
+    return f"more seeds ({cmd})"
+
+
+def verdict_counts(claims) -> str:
+    n = {v: sum(c.verdict == v for c in claims) for v in VERDICT_ORDER}
+    return f"{len(claims)} claims: " + ", ".join(f"{k} {v}" for v, k in n.items() if k)
+
+
+def verdict_rows(claims) -> list[dict]:
+    """One row per claim for the summary at the top: verdict, claim, statistic with interval, parts, and what
+    would decide an undecided claim."""
+    rows = []
+    for c in claims:
+        if c.verdict == NOT_TESTED or not np.isfinite(c.estimate):
+            stat = ""
+        else:
+            stat = f"{c.statistic}: {_fmt(c.estimate)} [{_fmt(c.ci[0])}, {_fmt(c.ci[1])}]"
+            thr, side = criterion_threshold(c.criterion or "")
+            if thr is not None:
+                stat += f" (holds if the interval lies {side} {_fmt(thr)})"
+        rows.append({"id": c.id, "verdict": c.verdict, "claim": c.claim, "statistic": stat, "parts": claim_parts(c),
+                     "decide": what_would_decide(c)})
+    return rows
+
+
+def forest_rows(claims) -> list[tuple]:
+    out = []
+    for c in claims:
+        if c.verdict == NOT_TESTED:
+            continue
+        thr, side = criterion_threshold(c.criterion or "")
+        short = c.claim if len(c.claim) <= 90 else c.claim[:87] + "..."
+        out.append((c.id, short, c.verdict, float(c.estimate), float(c.ci[0]), float(c.ci[1]), thr, side,
+                    c.statistic if len(c.statistic) <= 110 else c.statistic[:107] + "..."))
+    return out
+
+
 # ------------------------------------------------------------------------------------------ figures
 
 
@@ -319,6 +431,17 @@ td.thresholddep { background: #f0d8f5; }
 img { max-width: 100%; border: 1px solid #ddd; margin: 0.3em 0; }
 .note { color: #666; font-style: italic; }
 details { margin-bottom: 0.4em; }
+h1 { font-size: 1.35em; margin: 0.2em 0; } h2 { font-size: 1.15em; margin: 0.8em 0 0.3em 0; }
+.lede { color: #444; margin: 0.2em 0 0.6em 0; font-size: 0.9em; }
+.counts span { display: inline-block; padding: 0.1em 0.5em; margin-right: 0.3em; border-radius: 0.3em; }
+table.verdicts { font-size: 0.88em; width: 100%; margin-bottom: 0.6em; }
+table.verdicts td { padding: 0.25em 0.5em; } table.verdicts td.v { white-space: nowrap; font-weight: bold; }
+table.verdicts .decide { color: #5a4500; } table.verdicts .parts { color: #333; }
+.glance { display: flex; gap: 1em; align-items: flex-start; flex-wrap: wrap; }
+.glance figure { margin: 0; flex: 1 1 600px; } .glance img { max-width: 100%; }
+.glance figcaption { font-size: 0.8em; color: #555; }
+span.holds { background: #c8f0c8; } span.fails { background: #f4c0c0; } span.inconclusive { background: #f5e6b0; }
+span.nottested { background: #ddd; } span.thresholddep { background: #f0d8f5; }
 """
 
 
@@ -389,6 +512,7 @@ def build_report(sweep_dir, out_dir, seed: int = DEFAULT_SEED) -> Path:
         f.title = f"Divergence rate against the threshold, {f.path.stem.removeprefix('threshold_')}"
         figs.append(f)
 
+    figs += _draw("The claims against their criteria", figures.claims_forest, notes, out, forest_rows(claims))
     course_name = _course_text(data.config.get("course", "")) if data.config.get("course") else ""
     cells = claim_map.cells(runs, seed=r_claims, default_course=course_name)
     mtab = map_table(cells)
@@ -459,9 +583,15 @@ def _markdown(data, info, claims, ctab, summ, rt, figs, notes, out, ntab=None, m
     lines = [f"# fastslam-bench report: {info['sweep']}", ""]
     if _failed_banner(info):
         lines += [f"**{_failed_banner(info)}**", ""]
-    for k, v in info.items():
-        lines.append(f"- {k}: {_course_text(v) if k == 'course' else v}")
-    lines += ["", "## Claims", "", _md_table(ctab)]
+    lines += [_lede(info), "", "## Verdicts", "", verdict_counts(claims), ""]
+    for r in verdict_rows(claims):
+        line = f"- **{r['verdict']}** ({r['id']}) {r['claim']}" + (f": {r['statistic']}" if r["statistic"] else "")
+        if r["parts"]:
+            line += f"; parts: {r['parts']}"
+        if r["decide"]:
+            line += f"; what would decide it: {r['decide']}"
+        lines.append(line)
+    lines += ["", "## Claims in detail", "", _md_table(ctab)]
     for c in claims:
         if c.details:
             lines.append(f"({c.id}) {c.verdict}:")
@@ -478,7 +608,41 @@ def _markdown(data, info, claims, ctab, summ, rt, figs, notes, out, ntab=None, m
         lines.append(f"- [{f.title}]({f.path.relative_to(out).as_posix()})")
     for n in notes:
         lines.append(f"- {n.title}: {n.note}")
+    lines += ["", "## Sweep metadata", ""]
+    for k, v in info.items():
+        lines.append(f"- {k}: {_course_text(v) if k == 'course' else v}")
     return "\n".join(lines) + "\n"
+
+
+_VERDICT_CLASS = {HOLDS: "holds", FAILS: "fails", INCONCLUSIVE: "inconclusive", NOT_TESTED: "nottested",
+                  THRESHOLD_DEPENDENT: "thresholddep"}
+AT_A_GLANCE = ("The claims against their criteria", "Claim map")
+
+
+def _lede(info: dict) -> str:
+    course = _course_text(info.get("course", ""))
+    return (f"{info['runs']} runs of {info['estimator configs']} estimator configurations on course {course}, "
+            f"regimes {info['regimes']}, {info['seeds']} seeds; divergence threshold "
+            f"{info['divergence threshold [m]']:g} m; "
+            f"code {info['code version']}, created {info['created']}. Sweep metadata at the bottom.")
+
+
+def _verdict_summary_html(claims) -> str:
+    e = html.escape
+    n = {v: sum(c.verdict == v for c in claims) for v in VERDICT_ORDER}
+    counts = "".join(f"<span class='{_VERDICT_CLASS[v]}'>{k} {e(v)}</span>" for v, k in n.items() if k)
+    rows = []
+    for r in verdict_rows(claims):
+        extra = []
+        if r["parts"]:
+            extra.append(f"<div class='parts'>parts: {e(r['parts'])}</div>")
+        if r["decide"]:
+            extra.append(f"<div class='decide'>what would decide it: {e(r['decide'])}</div>")
+        rows.append(f"<tr><td class='v {_VERDICT_CLASS.get(r['verdict'], '')}'>{e(r['verdict'])}</td>"
+                    f"<td>({e(r['id'])}) {e(r['claim'])}</td><td>{e(r['statistic'])}{''.join(extra)}</td></tr>")
+    return (f"<h2>Verdicts</h2><p class='counts'>{len(claims)} claims: {counts}</p>"
+            "<table class='verdicts'><thead><tr><th>verdict</th><th>claim</th><th>statistic (95% interval); "
+            "parts; what would decide it</th></tr></thead><tbody>" + "".join(rows) + "</tbody></table>")
 
 
 def _html(data, info, claims, ctab, summ, rt, figs, notes, out, ntab=None, mtab=None) -> str:
@@ -488,10 +652,15 @@ def _html(data, info, claims, ctab, summ, rt, figs, notes, out, ntab=None, mtab=
              f"<h1>fastslam-bench report: {e(info['sweep'])}</h1>"]
     if _failed_banner(info):
         parts.append(f"<p class='fails'><strong>{e(_failed_banner(info))}</strong></p>")
-    parts.append("<table>")
-    for k, v in info.items():
-        parts.append(f"<tr><th>{e(k)}</th><td>{e(_course_text(v) if k == 'course' else str(v))}</td></tr>")
-    parts.append("</table><h2>Claims</h2>")
+    parts.append(f"<p class='lede'>{e(_lede(info))}</p>")
+    parts.append(_verdict_summary_html(claims))
+    glance = [f for f in figs if f.title.startswith(AT_A_GLANCE)]
+    if glance:
+        rels = [e(f.path.relative_to(out).as_posix()) for f in glance]
+        parts.append("<div class='glance'>" + "".join(
+            f"<figure><a href='{rel}'><img src='{rel}' alt='{e(f.title)}'></a><figcaption>{e(f.title)}"
+            "</figcaption></figure>" for f, rel in zip(glance, rels, strict=True)) + "</div>")
+    parts.append("<h2>Claims in detail</h2>")
     parts.append("<p>Each verdict is computed from this sweep's data with a seeded bootstrap interval (95%): "
                  "<em>holds</em> when the interval lies on the claimed side of the criterion, <em>does not "
                  "hold</em> when it lies on the other side, <em>inconclusive</em> when it straddles, <em>not "
@@ -530,9 +699,15 @@ def _html(data, info, claims, ctab, summ, rt, figs, notes, out, ntab=None, mtab=
             parts.append(f"<details><summary>{e(reg)}</summary>{_html_table(t)}</details>")
     parts.append("<h2>Figures</h2>")
     for f in figs:
+        if f in glance:
+            continue
         rel = f.path.relative_to(out).as_posix()
         parts.append(f"<h3>{e(f.title)}</h3><a href='{e(rel)}'><img src='{e(rel)}' alt='{e(f.title)}'></a>")
     for n in notes:
         parts.append(f"<p class='note'>{e(n.title)}: {e(n.note)}</p>")
+    parts.append("<details id='metadata'><summary>Sweep metadata</summary><table>")
+    for k, v in info.items():
+        parts.append(f"<tr><th>{e(k)}</th><td>{e(_course_text(v) if k == 'course' else str(v))}</td></tr>")
+    parts.append("</table></details>")
     parts.append("</body></html>")
     return "\n".join(parts) + "\n"
