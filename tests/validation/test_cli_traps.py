@@ -181,3 +181,14 @@ def test_json_of_the_completion_free_parser_is_unchanged():
     sub = next(a for a in p._actions if a.dest == "verb")
     assert all(getattr(a, "completer", None) is None for a in sub.choices["simulate"]._actions)
     json.dumps([a.dest for a in sub.choices["simulate"]._actions])
+
+
+def test_threshold_dependent_text_names_a_single_threshold_once():
+    """Not "does not hold at 12.5-12.5 m" nor "holds in [50, 50] m"."""
+    from validation.judge.claims import Robust
+
+    r = Robust("threshold-dependent", 25.0, ((12.5, "does not hold"), (25.0, "inconclusive"), (50.0, "holds")),
+               (50.0, 50.0))
+    text = r.text("threshold", " m")
+    assert "12.5-12.5" not in text and "[50, 50]" not in text
+    assert "does not hold at 12.5 m" in text and "threshold = 50 m" in text

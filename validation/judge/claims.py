@@ -211,7 +211,9 @@ def _interval(boot_with_point: np.ndarray, level=None, n=0) -> Interval:
 
 
 def _fmt_range(r) -> str:
-    return "nowhere" if r is None else f"[{r[0]:.3g}, {r[1]:.3g}]"
+    if r is None:
+        return "nowhere"
+    return f"= {r[0]:.3g}" if f"{r[0]:.3g}" == f"{r[1]:.3g}" else f"[{r[0]:.3g}, {r[1]:.3g}]"
 
 
 @dataclass(frozen=True)
@@ -228,8 +230,12 @@ class Robust:
         if self.verdict != THRESHOLD_DEPENDENT:
             return f"{self.verdict} at every {what} in [{lo:.3g}, {hi:.3g}]{unit}"
         fails = [t for t, v in self.at if v == FAILS]
-        nf = f"; does not hold at {fails[0]:.3g}-{fails[-1]:.3g}{unit}" if fails else ""
-        where = f"holds for {what} in {_fmt_range(self.holds)}{unit}" if self.holds else \
+        one = fails and f"{fails[0]:.3g}" == f"{fails[-1]:.3g}"  # one threshold: not "12.5-12.5 m"
+        nf = (f"; does not hold at {fails[0]:.3g}{unit}" if one else
+              f"; does not hold at {fails[0]:.3g}-{fails[-1]:.3g}{unit}" if fails else "")
+        rng = _fmt_range(self.holds) if self.holds else ""
+        where = (f"holds for {what} {rng}{unit}" if rng.startswith("=") else f"holds for {what} in {rng}{unit}") \
+            if self.holds else \
             f"holds at no {what} in [{lo:.3g}, {hi:.3g}]{unit}"
         return f"threshold-dependent: {where}{nf} (at {self.t0:g}{unit}: {dict(self.at).get(self.t0, '?')})"
 
