@@ -176,3 +176,23 @@ def test_plot_is_written_and_nonzero_z_warns(files, tmp_path, capsys):
 def test_bad_option_combinations_exit_2(argv, capsys):
     assert main(["metrics", *argv]) == 2
     assert capsys.readouterr().err.count("\n") == 1
+
+
+def test_evo_res_reads_the_result_zip(files, tmp_path, capsys):
+    """evo's own command-line reader of result zips (evo_res) prints our statistics."""
+    import os
+    import shutil
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    exe = shutil.which("evo_res", path=str(Path(sys.executable).parent)) or shutil.which("evo_res")
+    if exe is None:
+        pytest.skip("evo_res is not installed beside this interpreter")
+    z = tmp_path / "ape.zip"
+    m = _ours(capsys, "--ref-tum", str(files / "ref.tum"), "--est-tum", str(files / "est.tum"), "-a", "-s",
+              "--save-results", str(z))
+    env = dict(os.environ, HOME=str(tmp_path), MPLBACKEND="Agg")  # evo writes its settings under HOME
+    proc = subprocess.run([exe, str(z), "--no_warnings"], capture_output=True, text=True, env=env, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert "Sim(3) Umeyama" in proc.stdout and f"{m['ape']['stats']['rmse']:.6f}" in proc.stdout
