@@ -64,7 +64,16 @@ METRICS: dict[str, Metric] = {m.name: m for m in (
     _M("n_missed_landmarks", "Int64", None, cli=True, worse="up", doc="observed true landmarks left unassigned"),
     _M("n_spurious_landmarks", "Int64", None, cli=True, worse="up", doc="estimated landmarks left unassigned"),
     _M("association_error_rate", "float64", NAN, cli=True, worse="up",
-       doc="share of observations associated against the truth (NaN for known association)"),
+       doc="share of observations associated against the truth, each estimated landmark standing for the "
+           "true one most of its observations came from (NaN for known association)"),
+    _M("n_split_landmarks", "Int64", None, worse="up",
+       doc="true landmarks that are the main truth of two or more estimated ones"),
+    _M("n_merged_landmarks", "Int64", None, worse="up",
+       doc="estimated landmarks that are the main destination of two or more true ones"),
+    _M("clutter_rejected_share", "float64", NAN, worse="down", doc="share of false returns called clutter"),
+    _M("map_assignment_error_rate", "float64", NAN, worse="up",
+       doc="share of observations associated against the truth under the map assignment within the gate "
+           "(mixes association with map drift)"),
 )}
 
 CLI_METRICS = tuple(k for k, m in METRICS.items() if m.cli)
@@ -83,7 +92,8 @@ RUN_COLUMNS: dict[str, str] = {
         "final_heading_error", "max_position_error", "mean_pose_nees", "median_pose_nees", "mean_landmark_nees",
         "mean_nis", "n_nees_inf", "nees_share_in_band", "nees_share_above", "nees_share_below",
         "n_nees_undefined", "n_landmarks_est", "n_nis", "align_theta", "diverged", "map_ospa",
-        "map_rmse_assigned", "n_missed_landmarks", "n_spurious_landmarks", "association_error_rate")},
+        "map_rmse_assigned", "n_missed_landmarks", "n_spurious_landmarks", "association_error_rate",
+        "n_split_landmarks", "n_merged_landmarks", "clutter_rejected_share", "map_assignment_error_rate")},
     "divergence_threshold": "float64", "wall_time_s": "float64", "task_time_s": "float64",
     "n_resamples": "int64", "n_epochs": "int64", "log_sha256": "string", "estimator_seed": "string",
     "config_hash": "string", "sweep_name": "string", "sweep_hash": "string", "package_version": "string",

@@ -117,7 +117,8 @@ def test_missed_and_spurious_landmarks(log_small, known_and_internal):
     s = M.compute_metrics(log_small, internal.replace(landmark_mean=lm)).scalars
     assert s["n_spurious_landmarks"] == 1 and s["n_missed_landmarks"] == 1
     n0 = int(np.sum(oa == 0))
-    assert s["association_error_rate"] == pytest.approx(n0 / len(oa))
+    assert s["map_assignment_error_rate"] == pytest.approx(n0 / len(oa))  # moved out of the gate: all wrong
+    assert s["association_error_rate"] == 0.0  # drift-free: its observations still come from one landmark
     # a landmark dropped from the map: one missed, none spurious; its observations become clutter
     oa2 = np.where(oa == 0, -1, oa - 1)
     s = M.compute_metrics(log_small, internal.replace(

@@ -62,10 +62,14 @@ estimated landmark means, in the shared (raw) frame.
   out-of-gate pairs dropped). **map_rmse_assigned** is the RMSE over the pairs (NaN with none);
   **n_missed_landmarks** the true landmarks left unpaired; **n_spurious_landmarks** the estimated
   ones left unpaired. It is made from positions only, for every estimator (ids are not read).
-* **association error rate** (estimates with ``obs_assoc``; NaN for known association): the share of
-  observations whose association disagrees with the truth under that assignment: an observation of
-  true landmark t is right when it was associated with the estimated landmark paired with t; a false
-  return (``obs_landmark = -1``) is right only when it was treated as clutter (``obs_assoc = -1``).
+* **association error rate**, split and merged landmarks, clutter rejected share (estimates with
+  ``obs_assoc``; NaN for known association): drift-free, from the labels alone
+  (:mod:`validation.judge.association_metrics`): each estimated landmark stands for the true landmark
+  most of its observations came from.
+* **map-assignment error rate**: the share of observations whose association disagrees with the truth
+  under the assignment above: an observation of true landmark t is right when it was associated with
+  the estimated landmark paired with t; a false return (``obs_landmark = -1``) is right only when it was
+  treated as clutter (``obs_assoc = -1``). It mixes association with map drift.
 * An estimate with ``obs_assoc`` has internal landmark ids: its landmark errors, landmark NEES and the
   id-based map RMSE (raw and aligned) are computed over the pairs of the assignment instead of by id.
 
@@ -94,6 +98,7 @@ from datasets.errors import EstimateFormatError
 from datasets.se2 import align_se2, apply_se2, between
 from validation.schema import CLI_METRICS, METRICS
 
+from . import association_metrics
 from .stats import chi2_band
 
 DEFAULT_DIVERGENCE_THRESHOLD = 10.0  # metres of position error
@@ -273,18 +278,31 @@ def map_assignment(log: Log, est: Estimate, gate: float = DEFAULT_ASSIGNMENT_GAT
     return assign_landmarks(est.landmark_mean, observed_landmarks(log)[1], gate)
 
 
-def association_error_rate(log: Log, est: Estimate, gate: float = DEFAULT_ASSIGNMENT_GATE) -> float:
-    """Share of observations associated against the truth under the map assignment (NaN without
+def association_error_rate(log: Log, est: Estimate) -> float:
+    """Share of observations associated against the truth, drift-free: each estimated landmark stands
+    for the true landmark most of its observations came from (:mod:`.association_metrics`; NaN without
     ``obs_assoc`` or observations)."""
+    return association_scores(log, est)["association_error_rate"]
+
+
+def association_scores(log: Log, est: Estimate) -> dict:
+    """The drift-free association metrics (:data:`.association_metrics.KEYS`) of one run."""
+    if est.obs_assoc is None:
+        return association_metrics.no_scores()
+    return association_metrics.association_scores(log.obs_landmark, est.obs_assoc, len(est.landmark_ids))
+
+
+def map_assignment_error_rate(log: Log, est: Estimate, gate: float = DEFAULT_ASSIGNMENT_GATE) -> float:
+    """Share of observations associated against the truth under the map assignment: an estimated
+    landmark stands for the true one paired with it by position within ``gate`` (mixes association
+    with map drift; NaN without ``obs_assoc`` or observations)."""
     if est.obs_assoc is None or len(log.obs_step) == 0:
         return float("nan")
     ids = observed_landmarks(log)[0]
     ei, ti = map_assignment(log, est, gate)
-    truth_of = np.full(len(est.landmark_ids) + 1, -2, dtype=np.int64)  # -2: paired with no true landmark
+    truth_of = np.full(len(est.landmark_ids), association_metrics.NO_TRUTH, dtype=np.int64)
     truth_of[ei] = ids[ti]
-    truth_of[-1] = -1  # obs_assoc -1 (clutter) indexes the last entry: right only for a false return
-    a = np.asarray(est.obs_assoc, dtype=np.int64)
-    return float(np.mean(truth_of[a] != np.asarray(log.obs_landmark)))
+    return association_metrics.error_rate_given(log.obs_landmark, est.obs_assoc, truth_of)
 
 
 def rmse(d: np.ndarray) -> float:
@@ -413,7 +431,8 @@ def _compute(log: Log, est: Estimate, divergence_threshold: float, alpha: float,
         "map_rmse_assigned": rmse(np.hypot(*(est_pos[ai] - true_pos[aj]).T)) if len(ai) else float("nan"),
         "n_missed_landmarks": int(len(true_pos) - len(aj)),
         "n_spurious_landmarks": int(len(est_pos) - len(ai)),
-        "association_error_rate": association_error_rate(log, est, assignment_gate),
+        **association_scores(log, est),
+        "map_assignment_error_rate": map_assignment_error_rate(log, est, assignment_gate),
     }
     scalars = {k: scalars[k] for k in METRICS}  # the schema's order (and a KeyError if one is missing)
     series = {
