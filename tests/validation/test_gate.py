@@ -48,7 +48,10 @@ def test_sweep_passes_against_its_own_reference(reference, capsys):
     doc = json.loads((sweep / "gate.json").read_text())
     assert doc["passed"] is True and doc["rows"]
     assert (sweep / "gate.md").read_text().startswith("# Regression gate")
-    assert all(r["status"] == "unchanged" for r in doc["rows"])
+    # paired on the same trials: every gated value identical (divergence and unpaired rows unchanged)
+    assert all(r["status"] in ("unchanged", "bit-identical") for r in doc["rows"])
+    assert sum(r["status"] == "bit-identical" for r in doc["rows"]) >= 24 * 3
+    assert "gate: PASS (bit-identical)" in out
 
 
 def test_reference_holds_distributions_per_regime_and_label(reference, tables):
@@ -73,12 +76,12 @@ def test_degraded_accuracy_fails_and_is_named(tmp_path, reference, tables, capsy
     out = capsys.readouterr().out
     assert "gate: FAIL" in out and f"nominal/{LABEL} (ate)" in out
     table = [line for line in out.splitlines() if line.startswith("|") and REGRESSED in line]
-    assert table and all(LABEL in line for line in table), table
+    assert table and all(LABEL in line or "fastslam2 (pooled" in line for line in table), table
     assert any("| ate |" in line and "+" in line for line in table)  # how much it moved
     doc = json.loads((sweep / "gate.json").read_text())
     assert not doc["passed"]
-    assert {(r["label"], r["metric"]) for r in doc["rows"] if r["status"] == REGRESSED} == {(LABEL, "ate"),
-                                                                                           (LABEL, "map_rmse")}
+    assert {(r["label"], r["metric"]) for r in doc["rows"] if r["status"] == REGRESSED and r["regime"] != "(all)"} \
+        == {(LABEL, "ate"), (LABEL, "map_rmse")}
 
 
 def test_degraded_divergence_and_consistency_fail(reference, tables):
@@ -88,16 +91,20 @@ def test_degraded_divergence_and_consistency_fail(reference, tables):
     bad.loc[sel, "diverged"] = True
     bad.loc[sel, "nees_share_in_band"] = 0.05
     res = compare(load_reference(reference[1]), distributions(bad))
-    moved = {(r.label, r.metric) for r in res.regressions}
+    moved = {(r.label, r.metric) for r in res.regressions if r.regime != "(all)"}
     assert moved == {("ekf", "divergence"), ("ekf", "nees_in_band")}
 
 
 def test_small_noise_and_improvements_do_not_fail(reference, tables):
     runs, _ = tables
-    nudged = runs.copy()
-    nudged["ate_raw"] *= 1.03
+    nudged = runs.copy()  # symmetric noise on every run (what a change of the random draws does): passes
+    nudged["ate_raw"] *= np.exp(np.random.default_rng(5).normal(0.0, 0.05, len(nudged)))
     res = compare(load_reference(reference[1]), distributions(nudged))
     assert res.passed
+    shifted = runs.copy()  # a systematic x1.03 on every trial of every label: the pooled paired rows see it
+    shifted["ate_raw"] *= 1.03
+    res = compare(load_reference(reference[1]), distributions(shifted))
+    assert not res.passed and all(r.regime == "(all)" and r.metric == "ate" for r in res.regressions)
     better = runs.copy()
     sel = better.label == LABEL
     better.loc[sel, "ate_raw"] /= 4.0

@@ -50,6 +50,7 @@ fails if any comparison fails. When ``$GITHUB_STEP_SUMMARY`` is set, the Markdow
 from __future__ import annotations
 
 import json
+import math
 import time
 import zlib
 from dataclasses import dataclass, field
@@ -63,6 +64,7 @@ from validation.encoding import fmt, from_json_number, json_number
 from validation.results import CAP, load_sweep_dir, prepare_runs
 from validation.schema import METRICS as SCHEMA
 
+from .paired import BIT_IDENTICAL, DEFAULT_PAIRED_ALPHA, check_trials, paired_rows, trial_lists
 from .stats import DEFAULT_SEED, binomial, bootstrap, fisher_greater
 
 REFERENCE_SCHEMA = "fastslam-bench.gate-reference"
@@ -75,6 +77,7 @@ DEFAULT_SETTINGS = {
     "alpha": 0.01,
     "wall_rel_tol": 0.5,
     "calibration_warn": 1.5,
+    "paired_alpha": DEFAULT_PAIRED_ALPHA,
 }
 #: gated metric (the reference file's key) -> (runs column, direction in which it gets worse: the schema's)
 METRICS = {name: (col, SCHEMA[col].worse) for name, col in (
@@ -95,13 +98,15 @@ def distributions(runs, settings: dict | None = None, calibration_s: float | Non
     out = {}
     for (reg, lab), g in runs.groupby(["regime", "label"], sort=True):
         e = {"regime": reg, "label": lab, "estimator": str(g["estimator"].iloc[0]),
-             "config_hash": str(g["config_hash"].iloc[0]) if "config_hash" in g else None, "n": int(len(g))}
+             "config_hash": str(g["config_hash"].iloc[0]) if "config_hash" in g else None, "n": int(len(g)),
+             **trial_lists(g)}
         for name, (col, _) in METRICS.items():
             if col not in g:
                 continue
             v = g.sort_values("trial")[col].to_numpy(dtype=float)
+            tr = g.sort_values("trial")["trial"].to_numpy()
             if name in ("nees_in_band", "nees_above"):
-                v = v[~np.isnan(v)]
+                v, tr = v[~np.isnan(v)], tr[~np.isnan(v)]
                 if v.size == 0:
                     continue
             else:
@@ -110,7 +115,7 @@ def distributions(runs, settings: dict | None = None, calibration_s: float | Non
                     continue
             ci = bootstrap(v, _entry_rng(reg, lab, name), n_boot=int(s["n_boot"]), level=float(s["level"]))
             e[name] = {"median": json_number(ci.estimate), "ci": [json_number(ci.lo), json_number(ci.hi)],
-                       "values": [json_number(x) for x in v]}
+                       "values": [json_number(x) for x in v], "trials": [int(t) for t in tr]}
         if calibration_s and "wall_time_s" in g:
             w = g.sort_values("trial")["wall_time_s"].to_numpy(dtype=float) / float(calibration_s)
             w = w[np.isfinite(w) & (w > 0)]  # failed runs have no wall time
@@ -192,6 +197,8 @@ def _check_entry(e: dict, path, where: str) -> None:
         k, n = (d.get("k"), d.get("n")) if isinstance(d, dict) else (None, None)
         if not all(isinstance(x, int) and not isinstance(x, bool) for x in (k, n)) or not 0 <= k <= n or n < 1:
             raise ConfigError("needs integer counts 0 <= k <= n, n >= 1", path=path, field=f"{where}.divergence")
+    if (bad := check_trials(e)) is not None:
+        raise ConfigError(bad, path=path, field=where)
     if not any(name in e for name in METRICS) and d is None:
         raise ConfigError("holds no gated metric", path=path, field=where)
 
@@ -226,7 +233,7 @@ class GateResult:
         return not self.regressions and not self.vacuous
 
     def moved(self) -> list:
-        return [r for r in self.rows if r.status != UNCHANGED]
+        return [r for r in self.rows if r.status not in (UNCHANGED, BIT_IDENTICAL)]
 
 
 def _ci_text(d) -> str:
@@ -249,6 +256,10 @@ def compare(reference: dict, current: dict, settings: dict | None = None) -> Gat
     alpha = float(s["alpha"])
     ref = {f"{e['regime']}|{e['label']}": e for e in reference["entries"]}
     res = GateResult()
+    p_alpha = float(s.get("paired_alpha", DEFAULT_PAIRED_ALPHA))
+    ptol = {k: math.log1p(rel) if k in ("ate", "map_rmse") else float(abs_tol.get(k, 0.0)) for k in METRICS}
+    paired = {(p.key, p.metric): p for p in paired_rows(ref, current, {k: w for k, (_, w) in METRICS.items()},
+                                                        p_alpha, tol=ptol)}
     for key in sorted(set(ref) | set(current)):
         if key not in current:
             e = ref[key]
@@ -267,17 +278,22 @@ def compare(reference: dict, current: dict, settings: dict | None = None) -> Gat
                     res.rows.append(Row(r["regime"], r["label"], name, MISSING if name in r else NEW,
                                         detail="metric undefined on one side"))
                 continue
+            if (key, name) in paired:  # shared trials: the paired test decides
+                p = paired[(key, name)]
+                res.rows.append(Row(r["regime"], r["label"], name, p.status, _ci_text(r[name]), _ci_text(c[name]),
+                                    p.change(), p.detail(p_alpha)))
+                continue
             rlo, rhi = from_json_number(r[name]["ci"][0]), from_json_number(r[name]["ci"][1])
             nlo, nhi = from_json_number(c[name]["ci"][0]), from_json_number(c[name]["ci"][1])
             tol = float(abs_tol.get(name, 0.0))
             if worse == "up":
                 regressed = nlo > rhi * (1 + rel) + tol
                 improved = nhi < rlo * (1 - rel) - tol
-                crit = f"regression if new lower bound > {fmt(rhi * (1 + rel) + tol)}"
+                crit = f"unpaired (no shared trials): regression if new lower bound > {fmt(rhi * (1 + rel) + tol)}"
             else:
                 regressed = nhi < rlo * (1 - rel) - tol
                 improved = nlo > rhi * (1 + rel) + tol
-                crit = f"regression if new upper bound < {fmt(rlo * (1 - rel) - tol)}"
+                crit = f"unpaired (no shared trials): regression if new upper bound < {fmt(rlo * (1 - rel) - tol)}"
             status = REGRESSED if regressed else IMPROVED if improved else UNCHANGED
             res.rows.append(Row(r["regime"], r["label"], name, status, _ci_text(r[name]), _ci_text(c[name]),
                                 _rel_change(c[name]["median"], r[name]["median"]), crit))
@@ -300,6 +316,17 @@ def compare(reference: dict, current: dict, settings: dict | None = None) -> Gat
             res.rows.append(Row(r["regime"], r["label"], "divergence", status, f"{rd['k']}/{rd['n']}",
                                 f"{cd['k']}/{cd['n']}", f"{100 * (cr - rr):+.0f} pts",
                                 f"Fisher one-sided p = {min(p_up, p_down):.3g} (alpha {alpha:g})"))
+    for p in paired.values():
+        if p.pooled:
+            res.rows.append(Row(p.regime, p.label, p.metric, p.status, "", "", p.change(), p.detail(p_alpha)))
+    n_p = sum(not p.pooled for p in paired.values())
+    n_u = sum(r.detail.startswith("unpaired") for r in res.rows)
+    if n_p or n_u:
+        res.notes.append(f"{n_p} rows paired on shared trials (per entry: every shared trial worse "
+                         f"beyond the tolerance; per estimator: stratified Wilcoxon signed-rank, Holm at {p_alpha:g}), "
+                         f"{n_u} unpaired (no shared trials: interval comparison)")
+    if paired and all(p.identical for p in paired.values()) and not n_u:
+        res.notes.append("bit-identical: every shared trial's gated values equal the reference's")
     compared = len(set(ref) & set(current))
     if compared == 0:
         res.vacuous.append("nothing compared: no entry of the reference is in this sweep"
@@ -327,7 +354,8 @@ def markdown(res: GateResult, rows=None, title: str = "") -> str:
 
 
 def summary_line(res: GateResult) -> str:
-    n_entries = len({(r.regime, r.label) for r in res.rows if r.status not in (MISSING, NEW) or r.metric != "all"})
+    n_entries = len({(r.regime, r.label) for r in res.rows
+                     if (r.status not in (MISSING, NEW) or r.metric != "all") and r.regime != "(all)"})
     reg = res.regressions
     who = sorted({f"{r.regime}/{r.label} ({r.metric})" for r in reg})
     counts = {s: sum(r.status == s for r in res.rows) for s in (IMPROVED, MISSING, NEW)}
@@ -337,7 +365,7 @@ def summary_line(res: GateResult) -> str:
     elif res.vacuous:
         head = f"gate: FAIL: {'; '.join(res.vacuous)}"
     else:
-        head = "gate: PASS"
+        head = "gate: PASS" + (" (bit-identical)" if any(n.startswith("bit-identical") for n in res.notes) else "")
     return f"{head} ({n_entries} entries compared{', ' + extra if extra else ''})"
 
 
