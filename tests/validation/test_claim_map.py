@@ -11,7 +11,8 @@ import pytest
 from bench_synthetic import synthetic_tables
 
 from datasets.errors import ConfigError
-from validation.judge.claim_map import A_BETTER, B_BETTER, MAP_KEYS, NO_DIFFERENCE, cells
+from validation.judge import claim_map
+from validation.judge.claim_map import A_BETTER, B_BETTER, EQUIVALENT, MAP_KEYS, VERDICTS, cells
 from validation.present.report import build_report
 from validation.results import prepare_runs
 
@@ -42,8 +43,9 @@ def test_map_cells_on_a_synthetic_sweep():
     default = [c for c in cs if c.course == "default"]
     # the synthetic model: FS2 is far more accurate than FS1 at M = 1 and 10 on every regime
     assert all(c.verdict == A_BETTER and c.ci_high < 0 for c in default if c.n_particles <= 10)
-    # and on the second course there is no difference
-    assert all(c.verdict == NO_DIFFERENCE for c in cs if c.course == "bailey_webmap")
+    # and on the second course FS2 = FS1 x exp(0.01 noise) on every trial: equivalent within x1.1
+    assert all(c.verdict == EQUIVALENT for c in cs if c.course == "bailey_webmap")
+    assert all(0 <= c.q_value <= 0.05 for c in cs if c.verdict != "undecided")
     sens = {(c.regime, c.sensor_scale) for c in cs}
     assert ("precise_sensor", 0.2) in sens and ("nominal", 1.0) in sens
     # swapping a and b's data flips the cell: FS1 better
@@ -54,9 +56,11 @@ def test_map_cells_on_a_synthetic_sweep():
     sw = sw[~((sw.estimator == "fastslam1") & (sw.weighting == "ratio"))]
     flipped = {(c.course, c.regime, c.n_particles): c.verdict for c in cells(prepare_runs(sw), seed=1, n_boot=500)}
     assert all(flipped[(c.course, c.regime, c.n_particles)] == B_BETTER for c in default if c.n_particles <= 10)
-    # each cell's interval is its own stream: dropping a course moves no other cell
+    # each cell's interval is its own stream: dropping a course moves no other cell's interval (its
+    # q-value may move: BH judges the map as a whole)
     alone = cells(prepare_runs(runs[runs.course == "default"]), seed=1, n_boot=500)
-    assert [c.as_dict() for c in alone] == [c.as_dict() for c in default]
+    keys = ("statistic", "ci_low", "ci_high", "n_trials", "p_difference", "p_equivalence")
+    assert [[c.as_dict()[k] for k in keys] for c in alone] == [[c.as_dict()[k] for k in keys] for c in default]
 
 
 def test_report_writes_map_json_and_heat_maps(tmp_path):
@@ -66,16 +70,25 @@ def test_report_writes_map_json_and_heat_maps(tmp_path):
     sweep.mkdir()
     runs.to_parquet(sweep / "runs.parquet", index=False)
     series.to_parquet(sweep / "series.parquet", index=False)
+    # as after --until-decided: the report judges at the per-look level it used (until_decided.json)
+    (sweep / "until_decided.json").write_text(json.dumps({"look_level": 0.9875, "level": 0.95, "planned_looks": 4,
+                                                          "seeds_run": 8}))
     index = build_report(sweep, tmp_path / "report")
     doc = json.loads((index.parent / "map.json").read_text())
-    assert len(doc) == 8  # 2 courses x 1 regime x 4 particle counts
-    for cell in doc:
+    assert doc["n_cells"] == len(doc["cells"]) == 8  # 2 courses x 1 regime x 4 particle counts
+    assert doc["level"] == 0.9875 and doc["until_decided"]["planned_looks"] == 4
+    assert doc["fdr_alpha"] == pytest.approx(0.0125)
+    n_decided = sum(c["verdict"] != "undecided" for c in doc["cells"])
+    assert doc["expected_false_cells"] == pytest.approx(0.0125 * n_decided)
+    for cell in doc["cells"]:
         assert tuple(cell) == MAP_KEYS
-        assert cell["verdict"] in (A_BETTER, B_BETTER, NO_DIFFERENCE)
+        assert cell["verdict"] in VERDICTS
         assert cell["ci_low"] <= cell["statistic"] <= cell["ci_high"]
+        assert 0 <= cell["q_value"] <= 1
     for course in ("default", "bailey_webmap"):
         assert (index.parent / f"map_{course}.png").is_file()
-    assert "Claim map" in index.read_text()
+    assert "Claim map" in index.read_text() and "expected number of false cells" in index.read_text()
+    assert claim_map.until_decided_levels(tmp_path) is None  # no file: judged at 95 %
 
 
 def test_a_courses_axis_keeps_the_first_course_trials_and_seeds(tmp_path):
@@ -174,3 +187,63 @@ def test_the_gate_passes_an_old_reference_without_nees_above():
     assert res.passed
     rows = [r for r in res.rows if r.metric == "nees_above"]
     assert rows and all(r.status == NEW for r in rows)
+
+
+def test_sign_p_values_known_answers():
+    from validation.judge.claim_map import MARGIN, sign_p_values
+
+    p_diff, p_eq = sign_p_values(np.full(8, 0.5))  # 8 of 8 positive, far outside the margin
+    assert p_diff == pytest.approx(2 / 256) and p_eq == pytest.approx(1.0)
+    p_diff, p_eq = sign_p_values(np.linspace(-0.01, 0.01, 8))  # inside +-ln 1.1 on every trial
+    assert p_eq == pytest.approx(1 / 256) and p_diff == pytest.approx(1.0)
+    assert sign_p_values(np.zeros(5)) == (1.0, pytest.approx(1 / 32))  # ties: no difference, equivalent
+    assert MARGIN == pytest.approx(np.log(1.1))
+
+
+def _map_of(d_rows, alpha=0.05):
+    from validation.judge.claim_map import UNDECIDED, Cell, decide, sign_p_values
+
+    cs = []
+    for i, d in enumerate(d_rows):
+        pd_, pe = sign_p_values(d)
+        cs.append(Cell("c", f"r{i}", 1.0, 1.0, 1, "a", "b", float(np.median(d)), np.nan, np.nan, len(d), UNDECIDED,
+                       p_difference=pd_, p_equivalence=pe))
+    return decide(cs, alpha)
+
+
+def test_bh_controls_false_cells_on_a_null_map_and_a_mixed_one():
+    """A null map (108 cells, no effect, noise too large to show equivalence at 30 trials): the share of
+    maps with any false "better" cell stays within alpha (BH under the complete null controls the
+    family-wise rate), where judging each cell alone at 95 % gives nearly every map one; a map with an
+    effect in half its cells keeps the false share among the decided cells within alpha."""
+    rng = np.random.default_rng(11)
+    reps, n_cells, n = 100, 108, 30
+    any_false = any_false_alone = 0
+    for _ in range(reps):
+        d = rng.standard_normal((n_cells, n))
+        cs = _map_of(d)
+        any_false += any(c.verdict in (A_BETTER, B_BETTER) for c in cs)
+        any_false_alone += any(c.p_difference <= 0.05 for c in cs)
+    se = np.sqrt(0.05 * 0.95 / reps)
+    assert any_false / reps <= 0.05 + 3 * se
+    assert any_false_alone / reps > 0.9
+    fdp = []
+    for _ in range(reps // 3):
+        effect = np.r_[np.full(n_cells // 2, -0.8), np.zeros(n_cells - n_cells // 2)]
+        d = effect[:, None] + rng.standard_normal((n_cells, n))
+        cs = _map_of(d)
+        dec = [i for i, c in enumerate(cs) if c.verdict in (A_BETTER, B_BETTER)]
+        false = [i for i in dec if effect[i] == 0 or cs[i].verdict == B_BETTER]
+        fdp.append(len(false) / max(len(dec), 1))
+        assert len(dec) >= n_cells // 4  # the effect is found
+    assert np.mean(fdp) <= 0.05 + 3 * np.std(fdp) / np.sqrt(len(fdp)) + 1e-12
+
+
+def test_equivalent_cells_stop_until_decided_judging():
+    from validation.judge.claim_map import UNDECIDED, undecided
+
+    rng = np.random.default_rng(3)
+    cs = _map_of([0.01 * rng.standard_normal(12) for _ in range(4)])  # FS2 = FS1 within 1 %: equivalent
+    assert all(c.verdict == EQUIVALENT for c in cs) and not undecided(cs)
+    cs = _map_of([rng.standard_normal(6) for _ in range(4)])  # too few trials for anything
+    assert all(c.verdict == UNDECIDED for c in cs) and len(undecided(cs)) == 4

@@ -492,10 +492,13 @@ def threshold_curves(out: Path, runs, threshold: float, k: float) -> list[Path]:
 # ------------------------------------------------------------------------------------ the claim map
 
 
+_MAP_MARKS = {"a better": "FS2", "b better": "FS1", "equivalent within x1.1": "="}
+
+
 def claim_map(out: Path, cells) -> list[Path]:
     """Per course a figure, per particle count M a row of heat maps (rows sensor scale, columns motion
     scale): the median paired ln(ATE FS2 / ATE FS1) with each cell's verdict ("FS2" / "FS1" better,
-    "-" no difference shown), and where the smoother ran the excess error ln(ATE / ATE smoother) of
+    "=" equivalent within x1.1, "?" undecided), and where the smoother ran the excess error ln(ATE / ATE smoother) of
     FS2 and of FS1."""
     paths = []
     for course in sorted({c.course for c in cells}):
@@ -526,7 +529,7 @@ def claim_map(out: Path, cells) -> list[Path]:
                                    aspect="auto")
                 for (s, mo), c in grid.items():
                     val = get(c)
-                    mark = {"a better": "FS2", "b better": "FS1"}.get(c.verdict, "-") if cmap == "RdBu_r" else ""
+                    mark = _MAP_MARKS.get(c.verdict, "?") if cmap == "RdBu_r" else ""
                     dark = np.isfinite(val) and abs(im.norm(val) - (0.5 if cmap == "RdBu_r" else 0.0)) > 0.3
                     ax.text(motion.index(mo), sensor.index(s), f"{val:.2f}\n{mark}" if np.isfinite(val) else "n/a",
                             ha="center", va="center", fontsize=7, color="white" if dark else "black")

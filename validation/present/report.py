@@ -113,9 +113,11 @@ def runtime_table(runs: pd.DataFrame) -> pd.DataFrame:
     return t.sort_values(["estimator", "label"]).reset_index(drop=True)
 
 
-MAP_NOTE = ("Per cell the median over logs of ln(ATE FS2 / ATE FS1) with the exact 95% sign-test interval of "
+MAP_NOTE = ("Per cell the median over logs of ln(ATE FS2 / ATE FS1) with the exact sign-test interval of "
             "the median of the paired log ratios (negative: FS2 has the smaller error on the typical log); "
-            "'a better' = FS2, 'b better' = FS1 when the interval excludes 0. "
+            "'a better' = FS2, 'b better' = FS1, 'equivalent within x1.1', or 'undecided', by sign-test "
+            "p-values (difference; equivalence within +-ln 1.1) with Benjamini-Hochberg at 5 % over the map "
+            "(q-value per cell; the expected number of false cells is at most 0.05 x the decided ones). "
             "Excess error: median ln(ATE / ATE smoother) on the same logs. "
             "The cells are in map.json.")
 
@@ -124,7 +126,8 @@ def map_table(cells) -> pd.DataFrame:
     rows = [{"course": c.course, "M": c.n_particles, "sensor scale": _fmt(c.sensor_scale),
              "motion scale": _fmt(c.motion_scale), "a / b": f"{c.a} / {c.b}",
              "median ln(ATE a / ATE b) (95% CI)": f"{_fmt(c.statistic)} [{_fmt(c.ci_low)}, {_fmt(c.ci_high)}]",
-             "trials": c.n_trials, "verdict": c.verdict, "excess a": _fmt(c.excess_a), "excess b": _fmt(c.excess_b)}
+             "trials": c.n_trials, "verdict": c.verdict, "q-value": _fmt(c.q_value),
+             "excess a": _fmt(c.excess_a), "excess b": _fmt(c.excess_b)}
             for c in cells]
     return pd.DataFrame(rows)
 
@@ -334,8 +337,10 @@ def build_report(sweep_dir, out_dir, seed: int = DEFAULT_SEED) -> Path:
     series = data.series
     ss = np.random.SeedSequence(seed)
     r_claims, r_tab, r_fig = (int(s.generate_state(1)[0]) for s in ss.spawn(3))
+    looks = claim_map.until_decided_levels(data.root)  # judged at the level --until-decided used
+    level = looks["look_level"] if looks else claim_map.DEFAULT_LEVEL
     claims = evaluate(runs, series, seed=r_claims, divergence_threshold=data.divergence_threshold,
-                      relative_divergence=data.relative_divergence)
+                      relative_divergence=data.relative_divergence, level=level)
     summ = summary_table(runs, np.random.default_rng(r_tab))
     ntab = nees_table(series)
     rt = runtime_table(runs)
@@ -390,11 +395,13 @@ def build_report(sweep_dir, out_dir, seed: int = DEFAULT_SEED) -> Path:
         figs.append(f)
 
     course_name = _course_text(data.config.get("course", "")) if data.config.get("course") else ""
-    cells = claim_map.cells(runs, seed=r_claims, default_course=course_name)
+    cells = claim_map.cells(runs, seed=r_claims, default_course=course_name, level=level)
     mtab = map_table(cells)
     if cells:
         figs += _draw("Claim map", figures.claim_map, notes, out, cells)
-        write_text_atomic(out / "map.json", json.dumps([c.as_dict() for c in cells], indent=1) + "\n")
+        mdoc = claim_map.map_document(cells, level, looks)
+        notes.append(Figure("Claim map: false cells", None, claim_map.map_line(mdoc)))
+        write_text_atomic(out / "map.json", json.dumps(mdoc, indent=1) + "\n")
     elif (out / "map.json").exists():
         (out / "map.json").unlink()
     ctab = claims_table(claims)

@@ -309,7 +309,8 @@ def judge_state(root, claims=None, level: float = 0.95, seed: int | None = None)
 
     ``claims``: claim ids to decide (variants such as "2-ratio" follow their id); None: every claim
     that is tested; []: none (map cells only). A claim is decided when it holds or does not hold; a
-    map cell when one side is better. A named claim that is not tested stays undecided."""
+    map cell when one side is better or the two are equivalent within x1.1 (BH over the map at
+    ``1 - level``). A named claim that is not tested stays undecided."""
     from validation.judge import claim_map
     from validation.judge.claims import FAILS, HOLDS, NOT_TESTED, evaluate
     from validation.judge.stats import DEFAULT_SEED
@@ -329,7 +330,7 @@ def judge_state(root, claims=None, level: float = 0.95, seed: int | None = None)
             (decided if c.verdict in (HOLDS, FAILS) else undecided).append(f"claim {c.id} ({c.verdict})")
     for c in claim_map.cells(prepare_runs(data.runs), seed=r_claims, level=level):
         name = f"map {c.course or '-'}/{c.regime}/M{c.n_particles}"
-        (undecided if c.verdict == claim_map.NO_DIFFERENCE else decided).append(name)
+        (undecided if c.verdict == claim_map.UNDECIDED else decided).append(name)
     return decided, undecided
 
 
