@@ -36,6 +36,7 @@ from .functions import (
     NIS_DOF,
     POSE_DOF,
     assign_landmarks,
+    association_scores,
     check_pair,
     landmark_errors,
     nees,
@@ -130,6 +131,11 @@ class RunView:
         theta, t, _, _ = self.alignment
         truth_l = m - l_err
         return rmse(np.hypot(*l_err.T)), rmse(np.hypot(*(apply_se2(theta, t, m) - truth_l).T))
+
+    @cached_property
+    def association(self) -> dict:
+        """The drift-free association metrics (:func:`association_scores`)."""
+        return association_scores(self.log, self.est)
 
     @cached_property
     def assigned_rmse(self) -> float:

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .functions import _nanmean, _nanmedian, association_error_rate, ospa, rmse
+from .functions import _nanmean, _nanmedian, map_assignment_error_rate, ospa, rmse
 
 NAN = math.nan
 
@@ -122,9 +122,19 @@ METRICS: dict[str, Metric] = {m.name: m for m in (
        worse="up", doc="observed true landmarks left unassigned"),
     _M("n_spurious_landmarks", "Int64", None, fn=lambda v: int(len(v.est_pos) - len(v.assignment[0])), cli=True,
        worse="up", doc="estimated landmarks left unassigned"),
-    _M("association_error_rate", "float64", NAN,
-       fn=lambda v: association_error_rate(v.log, v.est, v.assignment_gate), cli=True, worse="up",
-       doc="share of observations associated against the truth (NaN for known association)"),
+    _M("association_error_rate", "float64", NAN, fn=lambda v: v.association["association_error_rate"], cli=True,
+       worse="up", doc="share of observations associated against the truth, each estimated landmark standing for "
+                       "the true one most of its observations came from (NaN for known association)"),
+    _M("n_split_landmarks", "Int64", None, fn=lambda v: v.association["n_split_landmarks"], worse="up",
+       doc="true landmarks that are the main truth of two or more estimated ones"),
+    _M("n_merged_landmarks", "Int64", None, fn=lambda v: v.association["n_merged_landmarks"], worse="up",
+       doc="estimated landmarks that are the main destination of two or more true ones"),
+    _M("clutter_rejected_share", "float64", NAN, fn=lambda v: v.association["clutter_rejected_share"],
+       worse="down", doc="share of false returns called clutter"),
+    _M("map_assignment_error_rate", "float64", NAN,
+       fn=lambda v: map_assignment_error_rate(v.log, v.est, v.assignment_gate), worse="up",
+       doc="share of observations associated against the truth under the map assignment within the gate "
+           "(mixes association with map drift)"),
     _M("wall_time_s", "float64", NAN, "s", bitwise=False, plain="wall_time_s",
        gate=Gated("wall_time", kind="per_calibration", trend="wall time / calibration", log=True),
        doc="the estimator's wall time (measured by the runner)"),
