@@ -5,8 +5,10 @@ from __future__ import annotations
 
 import contextlib
 import errno
+import hashlib
 import json
 import os
+import shutil
 import stat
 import struct
 import tempfile
@@ -17,6 +19,21 @@ from pathlib import Path
 import numpy as np
 
 from .errors import BenchError, ConfigError
+
+#: errno values that are faults of the environment (a full disk, a quota, a read-only or failing file
+#: system), never of the input or of an estimator: not stored as a result, the command stops.
+ENVIRONMENT_ERRNOS = frozenset({errno.ENOSPC, errno.EDQUOT, errno.EROFS, errno.EIO})
+
+
+def is_environment_fault(exc: BaseException) -> bool:
+    """Whether ``exc`` (or an exception it was raised from) is an OSError of :data:`ENVIRONMENT_ERRNOS`."""
+    seen = 0
+    while exc is not None and seen < 20:
+        if isinstance(exc, OSError) and exc.errno in ENVIRONMENT_ERRNOS:
+            return True
+        exc = exc.__cause__ or exc.__context__
+        seen += 1
+    return False
 
 
 def _default_mode() -> int:
@@ -41,6 +58,10 @@ def atomic_path(path, suffix=""):
     path = Path(path)
     if path.is_dir():  # fail before making a temporary file (the error then names the target)
         raise IsADirectoryError(errno.EISDIR, "is a directory", str(path))
+    with contextlib.suppress(FileNotFoundError):
+        mode = os.lstat(path).st_mode
+        if not stat.S_ISREG(mode):  # the rename would replace a link, a FIFO or a device
+            raise ConfigError(f"{path} is {_kind(mode)}; refusing to replace it", field=path.name)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix + ".tmp", dir=path.parent)
     os.close(fd)
@@ -76,7 +97,7 @@ def write_bytes_atomic(path, data: bytes) -> None:
 #: "zip file version", "compression method is not supported", "strong encryption"; a bad member).
 _ARCHIVE_ERRORS = (zipfile.BadZipFile, zipfile.LargeZipFile, EOFError, OSError, ValueError, KeyError, TypeError,
                    IndexError, OverflowError, NotImplementedError, RuntimeError, struct.error, zlib.error,
-                   RecursionError, MemoryError)
+                   RecursionError, MemoryError, SyntaxError)
 
 
 def _local_header(zf: zipfile.ZipFile, info):
@@ -201,51 +222,86 @@ def parse_json_header(arr, path, error_cls):
 
 
 # -------------------------------------------------------------------------------- output files
+#
+# One output guard for every writer of the suite (logs, estimates, reports, exports, references, history
+# pages, sweep-directory files): nothing but a regular file is ever replaced (no symlink, FIFO, device,
+# socket or directory), and an existing regular file only when this suite's own record says it wrote
+# it: the sha256 of its bytes in the per-directory record :data:`RECORD_NAME`, written by the guard
+# when it commits an output. A header or schema is no proof (anyone can write one). ``--force``
+# replaces a foreign regular file, never an input, a link or a device.
+#
+# Writers stage their files in a temporary directory beside the target (:func:`guarded_outputs`,
+# :func:`guarded_file`); only when every file was written are they checked again and moved into place,
+# so a refusal or a fault (a full disk) leaves the target directory as it was, and a rerun works.
 
-#: The first line of a TUM trajectory this suite writes (validation.export).
-TUM_HEADER = "# timestamp tx ty tz qx qy qz qw"
-#: The first bytes of the report pages this suite writes (validation.report: summary.md, index.html).
-REPORT_HEADERS = ("# fastslam-bench report:",
-                  "<!DOCTYPE html><html><head><meta charset='utf-8'><title>fastslam-bench report:")
+#: The per-directory record of the files this suite wrote there: {"schema": ..., "files": {name: [sha256, ...]}}.
+RECORD_NAME = ".fastslam-bench-outputs.json"
+RECORD_SCHEMA = "fastslam-bench.outputs/1"
+_RECORD_LIMIT = 8 << 20
 SCHEMA_PREFIX = "fastslam-bench."
 
 
-def is_suite_file(path) -> bool:
-    """Whether ``path`` is a file this suite wrote, judged by its schema: a ``.npz`` whose header is
-    a JSON object with ``schema`` "fastslam-bench.*" (a log, an estimate), a JSON file with such a
-    ``schema``, a TUM trajectory starting with :data:`TUM_HEADER` or a report page starting with one
-    of :data:`REPORT_HEADERS`. Never raises."""
-    path = Path(path)
+def file_sha256(path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def _kind(mode) -> str:
+    return ("a symbolic link" if stat.S_ISLNK(mode) else "a directory" if stat.S_ISDIR(mode) else
+            "a FIFO" if stat.S_ISFIFO(mode) else "a device" if stat.S_ISCHR(mode) or stat.S_ISBLK(mode)
+            else "a socket" if stat.S_ISSOCK(mode) else "not a regular file")
+
+
+def read_record(directory) -> dict:
+    """{name: [sha256, ...]} of the files the guard wrote into ``directory`` (empty when there is no
+    record or it is not one: then nothing there counts as this suite's). Never raises."""
+    p = Path(directory) / RECORD_NAME
     try:
-        with open(path, "rb") as f:
-            head = f.read(64)
-        if head.startswith(b"PK"):
-            with zipfile.ZipFile(path) as zf:
-                info = zf.getinfo("header.npy")
-                if info.compress_type != zipfile.ZIP_STORED or info.file_size > 1 << 24:
-                    return False
-                arr = _read_member(zf, info, path, ValueError, "header")
-            schema = parse_json(str(arr[()])).get("schema")
-        elif head.startswith(TUM_HEADER.encode()) or any(head.startswith(h.encode()[:64]) for h in REPORT_HEADERS):
-            return True
-        else:
-            if path.stat().st_size > 1 << 26:
-                return False
-            schema = parse_json(path.read_text()).get("schema")
-        return isinstance(schema, str) and schema.startswith(SCHEMA_PREFIX)
-    except Exception:  # anything unreadable is not ours
+        st = os.lstat(p)
+        if not stat.S_ISREG(st.st_mode) or st.st_size > _RECORD_LIMIT:
+            return {}
+        doc = parse_json(p.read_text(encoding="utf-8"))
+        files = doc.get("files") if isinstance(doc, dict) and doc.get("schema") == RECORD_SCHEMA else None
+        if not isinstance(files, dict):
+            return {}
+        return {k: [d for d in v if isinstance(d, str)] for k, v in files.items()
+                if isinstance(k, str) and isinstance(v, list)}
+    except (OSError, ValueError, UnicodeError):
+        return {}
+
+
+def recorded(path, record: dict | None = None) -> bool:
+    """Whether the file at ``path`` is one this suite wrote and nobody changed since: its sha256 is in
+    the record of its directory. Never raises."""
+    path = Path(path)
+    rec = read_record(path.parent) if record is None else record
+    digests = rec.get(path.name)
+    if not digests:
+        return False
+    try:
+        return file_sha256(path) in digests
+    except OSError:
         return False
 
 
-def check_output(path, *, inputs=(), force=False, field="--output", ours=is_suite_file) -> Path:
+def is_suite_file(path) -> bool:
+    """Whether ``path`` is a file this suite wrote (see :func:`recorded`)."""
+    return recorded(path)
+
+
+def check_output(path, *, inputs=(), force=False, field="--output", ours=None) -> Path:
     """Refuse to write ``path`` unless that is safe; raise ConfigError naming ``field``.
 
     * an output that is one of ``inputs`` (the same file, also through a symlink or a hard link) is
       refused, even with ``force``;
     * anything there that is not a regular file (a symlink, a FIFO, a device such as ``/dev/null``,
       a directory, a socket) is refused, even with ``force``: the writer would replace it;
-    * an existing regular file is replaced only if ``ours(path)`` says this suite wrote it (its
-      schema), or with ``force``.
+    * an existing regular file is replaced only if this suite's record says it wrote it
+      (:func:`recorded`; ``ours(path)`` may add another proof, e.g. a sweep manifest's entry), or
+      with ``force``.
     """
     path = Path(path)
     for src in inputs:
@@ -266,20 +322,83 @@ def check_output(path, *, inputs=(), force=False, field="--output", ours=is_suit
         raise ConfigError(f"{path} is a symbolic link; refusing to replace it (write to its target or another "
                           "name)", field=field)
     if not stat.S_ISREG(mode):
-        kind = ("a directory" if stat.S_ISDIR(mode) else "a FIFO" if stat.S_ISFIFO(mode) else
-                "a device" if stat.S_ISCHR(mode) or stat.S_ISBLK(mode) else "a socket" if stat.S_ISSOCK(mode)
-                else "not a regular file")
-        raise ConfigError(f"{path} is {kind}; refusing to replace it", field=field)
-    if not force and not ours(path):
-        raise ConfigError(f"{path} exists and is not a file this suite wrote; refusing to overwrite it (give "
-                          "--force to replace it)", field=field)
+        raise ConfigError(f"{path} is {_kind(mode)}; refusing to replace it", field=field)
+    if not force and not recorded(path) and not (ours is not None and ours(path)):
+        raise ConfigError(f"{path} exists and is not a file this suite wrote (no matching digest in "
+                          f"{RECORD_NAME}); refusing to overwrite it (give --force to replace it)", field=field)
     return path
 
 
 def check_output_dir(path, *, field="--output") -> Path:
     """A directory to write into: refused if something other than a directory (or a symlink to one)
-    is there."""
+    is there, or if its record of written files is not a regular file."""
     path = Path(path)
     if os.path.lexists(path) and not path.is_dir():
         raise ConfigError(f"{path} exists and is not a directory", field=field)
+    rec = path / RECORD_NAME
+    if os.path.lexists(rec) and not stat.S_ISREG(os.lstat(rec).st_mode):
+        raise ConfigError(f"{rec} is {_kind(os.lstat(rec).st_mode)}; refusing to write there", field=field)
     return path
+
+
+def _write_record(directory: Path, files: dict) -> None:
+    text = json.dumps({"schema": RECORD_SCHEMA, "files": files}, indent=1, sort_keys=True) + "\n"
+    with atomic_path(directory / RECORD_NAME) as tmp:
+        Path(tmp).write_text(text, encoding="utf-8")
+
+
+def commit_outputs(staging, root, *, inputs=(), force=False, field="--output", ours=None) -> list[Path]:
+    """Move every file of the directory ``staging`` into ``root``: each name is first checked by
+    :func:`check_output` (all of them before any is moved), then the record of ``root`` is updated
+    (the new digest, and the replaced file's while the move is under way), then the files are moved
+    (``os.replace``, the same file system). Returns the paths written."""
+    staging, root = Path(staging), Path(root)
+    names = sorted(os.listdir(staging))
+    for name in names:
+        if not stat.S_ISREG(os.lstat(staging / name).st_mode):
+            raise ConfigError(f"{staging / name}: the writer left something other than a file", field=field)
+    targets = [check_output(root / name, inputs=inputs, force=force, field=field, ours=ours) for name in names]
+    record = read_record(root)
+    for name, target in zip(names, targets, strict=True):
+        new = [file_sha256(staging / name)]
+        if recorded(target, record):
+            new.append(file_sha256(target))
+        record[name] = list(dict.fromkeys(new))
+    _write_record(root, record)
+    for name, target in zip(names, targets, strict=True):
+        os.replace(staging / name, target)
+    return targets
+
+
+@contextlib.contextmanager
+def guarded_outputs(root, *, names=(), inputs=(), force=False, field="--output", ours=None):
+    """Yield a staging directory inside ``root`` to write files into; when the block ends without an
+    exception they are committed to ``root`` by :func:`commit_outputs`. ``names`` (the files the
+    writer will make, when known) are checked before the block runs, so that a refusal costs no work.
+    On any exception the staging directory is removed and ``root`` is left as it was."""
+    root = check_output_dir(root, field=field)
+    for name in names:
+        check_output(root / name, inputs=inputs, force=force, field=field, ours=ours)
+    root.mkdir(parents=True, exist_ok=True)
+    staging = Path(tempfile.mkdtemp(prefix=".fastslam-bench-staging.", dir=root))
+    try:
+        yield staging
+        commit_outputs(staging, root, inputs=inputs, force=force, field=field, ours=ours)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+
+
+@contextlib.contextmanager
+def guarded_file(path, *, inputs=(), force=False, field="--output", ours=None):
+    """:func:`guarded_outputs` for one file: yields the staging path to write ``path``'s bytes to."""
+    path = Path(path)
+    check_output(path, inputs=inputs, force=force, field=field, ours=ours)
+    with guarded_outputs(path.parent, inputs=inputs, force=force, field=field, ours=ours) as st:
+        yield st / path.name
+
+
+def write_output_text(path, text: str, **guard) -> Path:
+    """Write ``text`` to ``path`` through the output guard (see :func:`guarded_file`)."""
+    with guarded_file(path, **guard) as tmp:
+        Path(tmp).write_text(text)
+    return Path(path)

@@ -88,18 +88,27 @@ def connect(db, write: bool = False):
     """A DuckDB connection to the history file (created with its tables when writing)."""
     import duckdb
 
+    from validation import history_input
+
     db = Path(db)
-    if not write and not db.exists():
-        raise ConfigError("no such history database (make one with: fastslam-bench history add DIR --db FILE)",
-                          path=db)
+    existed = history_input.check_db_file(db, write=write)  # before DuckDB opens (or makes) anything
     with _locked(db):
         try:
-            con = duckdb.connect(str(db))
+            con = duckdb.connect(str(db), read_only=existed and not write)
         except duckdb.Error as e:
-            raise ConfigError(f"not a DuckDB history database ({str(e).splitlines()[0]})", path=db) from None
+            raise ConfigError(history_input.describe_open_error(e), path=db, field="--db") from None
         try:
-            if write:
+            if existed:
+                history_input.check_schema(con, db)
+            else:
                 con.execute(_SCHEMA)
+        except BaseException:
+            con.close()
+            if not existed:  # never leave a table-less file behind
+                for p in (db, Path(str(db) + ".wal")):
+                    p.unlink(missing_ok=True)
+            raise
+        try:
             yield con
         finally:
             con.close()
@@ -177,7 +186,10 @@ def summarize(sweep_dir) -> tuple[dict, list[dict]]:
 
 def add(db, sweep_dir) -> tuple[bool, dict]:
     """Append the sweep in ``sweep_dir`` to the history ``db``; (added?, its sweeps row). Idempotent."""
+    from validation.history_input import check_addable
+
     row, entries = summarize(sweep_dir)
+    check_addable(row, sweep_dir)
     with connect(db, write=True) as con:
         if con.execute("SELECT 1 FROM sweeps WHERE sweep_id = ?", [row["sweep_id"]]).fetchone():
             return False, row
@@ -222,11 +234,15 @@ def reference_from_history(db, profile: str, window: int, exclude: str | None = 
 
     if window < 1:
         raise ConfigError(f"must be >= 1, got {window}", field="--window")
+    from validation.history_input import check_comparable, usable_sweeps
+
     sweeps, entries = load(db, profile)
     if exclude is not None:
         sweeps = sweeps[sweeps["sweep_id"] != exclude]
+    n_all, sweeps = len(sweeps), usable_sweeps(sweeps)  # a sweep whose runs all failed is never gated against
     if sweeps.empty:
-        raise ConfigError(f"the history holds no sweep of profile {profile!r}", path=db, field="--db")
+        left = f" ({n_all} whose runs all failed left out)" if n_all else ""
+        raise ConfigError(f"the history holds no usable sweep of profile {profile!r}{left}", path=db, field="--db")
     last = sweeps.tail(window)
     ids = set(last["sweep_id"])
     entries = entries[entries["sweep_id"].isin(ids)]
@@ -255,9 +271,11 @@ def reference_from_history(db, profile: str, window: int, exclude: str | None = 
                                "ci": [json_number(b.lo), json_number(b.hi)]}
         out.append(e)
     cal = last["calibration_s"].dropna()
-    return {"schema": REFERENCE_SCHEMA, "version": REFERENCE_VERSION, "sweep": profile,
+    ref = {"schema": REFERENCE_SCHEMA, "version": REFERENCE_VERSION, "sweep": profile,
             "sweep_hash": str(last["sweep_hash"].iloc[-1]), "sweep_hashes": sorted(set(last["sweep_hash"])),
             "code_version": str(last["code_version"].iloc[-1]),
             "created": str(last["created"].iloc[-1]), "settings": s, "entries": out,
             "calibration_s": float(np.median(cal)) if len(cal) else None,
             "source": f"history {db}: last {len(last)} sweep(s) of profile {profile!r}"}
+    check_comparable(ref, db)
+    return ref

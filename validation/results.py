@@ -79,11 +79,18 @@ def load_sweep_dir(root) -> SweepData:
     root = Path(root)
     if not root.is_dir():
         raise ConfigError("not a directory", path=root)
+    from validation.table_cache import read_record, tables_current
+
     runs_p, series_p = root / "runs.parquet", root / "series.parquet"
-    if not runs_p.exists() and (root / "results").is_dir():
+    if (root / "results").is_dir():  # the tables are a cache of the results: rebuilt unless they match them
         from validation.sweep.store import Store
 
-        Store(root).collect()
+        store = Store(root)
+        if not runs_p.exists() or not tables_current(root, store.result_files()):
+            store.collect()
+    elif runs_p.exists() and read_record(root) is not None and not tables_current(root, None):
+        raise ConfigError("the tables do not match their record tables.json (edited?) and there are no results/ "
+                          "to rebuild them from", path=runs_p)
     if not runs_p.exists():
         raise ConfigError("no runs.parquet (and no results/ to build it from): not a sweep directory", path=root)
     try:

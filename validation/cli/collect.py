@@ -23,7 +23,7 @@ def register(sub):
 def run(args) -> int:
     from pathlib import Path
 
-    from datasets.files import write_text_atomic
+    from datasets.files import write_output_text
 
     from ..sweep.store import Store
 
@@ -38,7 +38,8 @@ def run(args) -> int:
     failed = int((runs["status"] == "failed").sum()) if len(runs) else 0
     extra = ""
     if args.csv:
-        write_text_atomic(Path(args.directory) / "runs.csv", runs.to_csv(index=False))
+        write_output_text(Path(args.directory) / "runs.csv", runs.to_csv(index=False), field="DIR",
+                          ours=lambda p: (p.parent / "manifest.json").is_file())  # the sweep manifest: its record
         extra = ", runs.csv"
     print(f"{args.directory}: {len(runs)} of {n_tasks} tasks finished ({failed} failed), {n_series} series rows "
           f"-> runs.parquet, series.parquet{extra}")

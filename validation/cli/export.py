@@ -32,36 +32,43 @@ def register(sub):
 
 
 def run(args) -> int:
+    from pathlib import Path
+
     from datasets import load_estimate, load_log
     from datasets.errors import ConfigError
-    from datasets.files import check_output, check_output_dir
+    from datasets.files import guarded_outputs
 
     from ..judge.metrics import check_pair
     from ..present.export import export_g2o, export_kitti, export_tum
 
-    out = check_output_dir(args.output)
     names = {"tum": ("true.tum", "estimate.tum"), "kitti": ("true.kitti", "estimate.kitti", "times.txt"),
              "g2o": ("graph.g2o",)}[args.format]
-    for name in names:
-        check_output(out / name, inputs=[args.log] + ([args.estimate] if args.estimate else []), force=args.force)
-    log = load_log(args.log)
-    est = None
-    if args.estimate:
-        est = load_estimate(args.estimate)
-        check_pair(log, est)
-    elif args.format != "g2o":
-        raise ConfigError(f"--format {args.format} needs an estimate file EST", field="estimate")
+    inputs = [args.log] + ([args.estimate] if args.estimate else [])
+    out = Path(args.output)
+    with guarded_outputs(out, names=names, inputs=inputs, force=args.force) as st:
+        log = load_log(args.log)
+        est = None
+        if args.estimate:
+            est = load_estimate(args.estimate)
+            check_pair(log, est)
+        elif args.format != "g2o":
+            raise ConfigError(f"--format {args.format} needs an estimate file EST", field="estimate")
+        if args.format == "tum":
+            written = export_tum(log, est, st)
+        elif args.format == "kitti":
+            written = export_kitti(log, est, st)
+        else:
+            path, c = export_g2o(log, est, st)
+            written = (path,)
+    true_path, est_path, *rest = [out / Path(p).name for p in written] + [None]
     if args.format == "tum":
-        true_path, est_path = export_tum(log, est, args.output)
         print(f"wrote {true_path} and {est_path} ({len(est.epochs)} poses); "
               f"e.g. evo_ape tum {true_path} {est_path} -a")
     elif args.format == "kitti":
-        true_path, est_path, times = export_kitti(log, est, args.output)
-        print(f"wrote {true_path}, {est_path} and {times} ({len(est.epochs)} poses); "
+        print(f"wrote {true_path}, {est_path} and {rest[0]} ({len(est.epochs)} poses); "
               f"e.g. evo_ape kitti {true_path} {est_path} -a")
     else:
-        path, c = export_g2o(log, est, args.output)
-        print(f"wrote {path}: {c['poses']} poses, {c['landmarks']} landmarks, {c['odometry']} odometry and "
+        print(f"wrote {true_path}: {c['poses']} poses, {c['landmarks']} landmarks, {c['odometry']} odometry and "
               f"{c['range_bearing']} range-bearing edges (initial values: "
               f"{'the estimate' if est is not None else 'dead reckoning'}); read with gtsam.readG2o(path, False)")
     return 0

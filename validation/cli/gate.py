@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from . import add_verb
+from . import _limits, add_verb
 
 EXAMPLES = """examples:
   fastslam-bench gate out/ci --reference validation/reference/ci.json
@@ -27,10 +27,16 @@ def register(sub):
     p.add_argument("--window", type=int, default=5, metavar="K",
                    help="with --db: pool the last K sweeps of this sweep's profile (default %(default)s)")
     p.add_argument("--update", action="store_true", help="rewrite the reference from this sweep")
+    _limits.add_force(p)
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
+    from datasets.files import check_output
+
     from ..judge.gate import run_gate
+
+    if args.update and args.reference:  # before any work: the reference is an output here
+        check_output(args.reference, force=args.force, field="--reference")
 
     return run_gate(args.sweep_dir, args.reference, update=args.update, db=args.db, window=args.window)

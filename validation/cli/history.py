@@ -33,6 +33,8 @@ def register(sub):
     r.add_argument("--db", required=True, metavar="FILE", help="history database")
     r.add_argument("-o", "--output", required=True, metavar="DIR", help="report directory")
     r.add_argument("--profile", metavar="NAME", help="only this profile (default: every profile)")
+    r.add_argument("--force", action="store_true",
+                   help="replace existing files that this suite did not write (never a symlink or a device)")
     r.set_defaults(func=run_report)
 
 
@@ -47,8 +49,14 @@ def run_add(args) -> int:
 
 
 def run_report(args) -> int:
+    from pathlib import Path
+
+    from datasets.files import guarded_outputs
+
     from ..present.trends import build_trends
 
-    index = build_trends(args.db, args.output, profile=args.profile)
-    print(f"history report: {index}")
+    out = Path(args.output)
+    with guarded_outputs(out, names=("index.html", "trends.md"), inputs=[args.db], force=args.force) as st:
+        build_trends(args.db, st, profile=args.profile)
+    print(f"history report: {out / 'index.html'}")
     return 0

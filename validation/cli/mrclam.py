@@ -52,7 +52,7 @@ def register(sub):
 
 def run(args) -> int:
     from datasets import save_log
-    from datasets.files import check_output
+    from datasets.files import check_output, guarded_file
     from datasets.mrclam import _FILES, load_mrclam
 
     data = Path(args.data)
@@ -65,7 +65,8 @@ def run(args) -> int:
         sigma_r=args.sigma_r, sigma_b=args.sigma_b, inflation=args.inflation,
         max_steps=None if args.allow_large else _limits.MAX_STEPS,
     )
-    save_log(log, args.output)
+    with guarded_file(args.output, inputs=inputs, force=args.force) as tmp:
+        save_log(log, tmp)
     m = log.header["mrclam"]
     print(f"wrote {args.output}: {log.header['course']}, {log.n_steps} steps of {log.dt:g} s "
           f"({log.n_steps * log.dt:.1f} s), {len(log.obs_step)} observations of {len(set(log.obs_landmark.tolist()))} "

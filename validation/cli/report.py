@@ -22,23 +22,19 @@ def register(sub):
 def run(args) -> int:
     from pathlib import Path
 
-    from datasets.files import check_output, check_output_dir, is_suite_file
+    from datasets.files import guarded_outputs
 
     from ..present.report import DEFAULT_SEED, build_report
     from ..results import load_sweep_dir
 
-    out = args.output or str(Path(args.sweep_dir) / "report")
-    d = check_output_dir(out)
-
-    def ours(p):  # claims.json / map.json are ours when the index.html beside it is
-        return is_suite_file(p) or is_suite_file(p.parent / "index.html")
-
-    for name in ("index.html", "summary.md", "claims.json", "map.json"):
-        check_output(d / name, force=args.force, ours=ours)
+    out = Path(args.output or Path(args.sweep_dir) / "report")
     runs = load_sweep_dir(args.sweep_dir).runs
     n_failed = int((runs["status"].astype(str) != "ok").sum()) if "status" in runs and len(runs) else 0
     if n_failed:  # first: a sweep with failed tasks
         print(f"report: {n_failed} of {len(runs)} runs FAILED (counted as diverged; see runs.parquet, column error)")
-    index = build_report(args.sweep_dir, out, seed=DEFAULT_SEED if args.seed is None else args.seed)
-    print(f"report: {index}")
+    # staged: the figures' names are known once drawn; all of them pass the output guard before any
+    # replaces a file, and a fault (a full disk) leaves the directory as it was
+    with guarded_outputs(out, names=("index.html", "summary.md", "claims.json"), force=args.force) as st:
+        build_report(args.sweep_dir, st, seed=DEFAULT_SEED if args.seed is None else args.seed)
+    print(f"report: {out / 'index.html'}")
     return 0

@@ -101,7 +101,7 @@ def run(args) -> int:
 
     from datasets import load_log, save_estimate
     from datasets.errors import ConfigError
-    from datasets.files import check_output
+    from datasets.files import check_output, guarded_file
 
     from ..runner import final_position_error, run_estimator
 
@@ -117,7 +117,8 @@ def run(args) -> int:
     check_output(args.output, inputs=[args.log], force=args.force)
     log = load_log(args.log)
     est = run_estimator(args.estimator, params, log, np.random.default_rng(args.seed), seed=args.seed)
-    save_estimate(est, args.output)
+    with guarded_file(args.output, inputs=[args.log], force=args.force) as tmp:
+        save_estimate(est, tmp)
     final = (f"final position error {final_position_error(log, est):.3f} m" if log.has_truth
              else "no ground truth (judge it with metrics --reference)")
     print(f"{args.estimator}: {final}, wall time {est.wall_time_s:.2f} s, {est.n_resamples} resamplings "

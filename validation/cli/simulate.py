@@ -40,7 +40,7 @@ def run(args) -> int:
 
     from datasets import Vehicle, get_regime, load_course, save_log, simulate
     from datasets.errors import ConfigError
-    from datasets.files import check_output
+    from datasets.files import check_output, guarded_file
     from datasets.world import check_clutter
 
     max_steps = _limits.MAX_STEPS
@@ -65,7 +65,8 @@ def run(args) -> int:
                           field="--loops")
     log = simulate(course, regime, loops=args.loops, rng=np.random.default_rng(args.seed), seed=args.seed,
                    clutter=args.clutter, detection_probability=args.detection_probability)
-    save_log(log, args.output)
+    with guarded_file(args.output, inputs=[args.course] if args.course else [], force=args.force) as tmp:
+        save_log(log, tmp)
     print(f"wrote {args.output}: {log.n_steps} steps, {len(log.obs_step)} observations, "
           f"course {course.name}, regime {regime.name}, seed {args.seed}"
           + (f", {int(log.is_clutter.sum())} false returns" if log.clutter > 0 else ""))

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from . import LazyChoices, LazyText
+from . import LazyChoices, LazyText, _limits
 
 EXAMPLES = """examples:
   fastslam-bench victoria -o victoria.npz
@@ -36,16 +36,20 @@ def register(sub):
                                          "propagated at the median range"))
     p.add_argument("--odometry-inflation", type=float, default=1.0,
                    help="factor on the odometry sigmas (default 1: the file's covariances)")
+    _limits.add_force(p)
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
     from datasets import save_log
+    from datasets.files import check_output, guarded_file
     from datasets.victoria import load_victoria
 
+    check_output(args.output, inputs=[args.file] if args.file else [], force=args.force)
     log = load_victoria(args.file, start=args.start, duration=args.duration,
                         observation_noise=args.observation_noise, odometry_inflation=args.odometry_inflation)
-    save_log(log, args.output)
+    with guarded_file(args.output, inputs=[args.file] if args.file else [], force=args.force) as tmp:
+        save_log(log, tmp)
     v = log.header["victoria"]
     print(f"wrote {args.output}: victoria_park steps {v['start']}..{v['start'] + v['duration']}, "
           f"{len(log.obs_step)} observations of {len(log.landmark_ids)} landmarks, no ground truth")

@@ -58,7 +58,7 @@ from pathlib import Path
 import numpy as np
 
 from datasets.errors import ConfigError
-from datasets.files import write_text_atomic
+from datasets.files import write_output_text
 from validation.encoding import fmt, from_json_number, json_number
 from validation.results import CAP, load_sweep_dir, prepare_runs
 from validation.schema import METRICS as SCHEMA
@@ -407,7 +407,9 @@ def run_gate(sweep_dir, reference_path=None, update: bool = False, stream=None, 
         if old is not None:
             res = compare(old, {f"{e['regime']}|{e['label']}": e for e in doc["entries"]})
             print(markdown(res, res.moved(), "Changes adopted into the reference"), file=stream)
-        write_text_atomic(reference_path, json.dumps(doc, indent=1) + "\n")
+        # through the output guard (no link, FIFO or device; recorded); whether an existing file may be
+        # replaced was decided before the work (validation/cli/gate.py: the record, or --force)
+        write_output_text(reference_path, json.dumps(doc, indent=1) + "\n", field="--reference", force=True)
         print(f"gate: reference {reference_path} written from {root} ({len(doc['entries'])} entries)", file=stream)
         return 0
     refs = []
@@ -448,15 +450,18 @@ def run_gate(sweep_dir, reference_path=None, update: bool = False, stream=None, 
     for what, res, line in sections:
         full += f"## Against {what}\n\n{line}\n\n" + markdown(res, res.moved(), "What moved") + "\n" \
             + markdown(res, res.rows, "Every entry") + "\n"
-    write_text_atomic(root / "gate.md", full)
-    write_text_atomic(root / "gate.json", json.dumps({
+    def in_sweep(p):  # the gate's own files in a sweep directory (its manifest is the record)
+        return p.name in ("gate.md", "gate.json") and (p.parent / "manifest.json").is_file()
+
+    write_output_text(root / "gate.md", full, field="DIR", ours=in_sweep)
+    write_output_text(root / "gate.json", json.dumps({
         "passed": passed, "summary": " | ".join(line for _, _, line in sections), "n_failed_runs": n_failed,
         "warnings": [w for w in lines if w.startswith("warning")],
         "comparisons": [{"reference": what, "passed": res.passed, "summary": line,
                          "rows": [r.__dict__ for r in res.rows], "notes": res.notes}
                         for what, res, line in sections],
         "reference": sections[0][0], "rows": [r.__dict__ for r in sections[0][1].rows],
-        "notes": sections[0][1].notes}, indent=1) + "\n")
+        "notes": sections[0][1].notes}, indent=1) + "\n", field="DIR", ours=in_sweep)
     summary_file = os.environ.get("GITHUB_STEP_SUMMARY")
     if summary_file:
         step = f"# Regression gate: {data.name}\n\n{head}" + "".join(f"- {w}\n" for w in lines

@@ -30,7 +30,7 @@ import numpy as np
 import pandas as pd
 
 from datasets import load_estimate, load_log
-from datasets.files import write_text_atomic
+from datasets.files import is_environment_fault, write_text_atomic
 from validation.encoding import fmt as _fmt
 from validation.judge import claim_map
 from validation.judge.claims import (
@@ -296,6 +296,12 @@ class Figure:
 def _draw(title, fn, notes, *args):
     try:
         paths = fn(*args)
+    except OSError as e:
+        if is_environment_fault(e):  # a full disk is no figure's fault: the report stops (and can be rerun)
+            raise
+        notes.append(Figure(title, None, f"could not be drawn: {type(e).__name__}: {e}"))
+        traceback.print_exc()
+        return []
     except Exception as e:  # noqa: BLE001 - one figure failing must not take the report down
         notes.append(Figure(title, None, f"could not be drawn: {type(e).__name__}: {e}"))
         traceback.print_exc()
