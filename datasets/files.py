@@ -379,11 +379,18 @@ def guarded_outputs(root, *, names=(), inputs=(), force=False, field="--output",
     root = check_output_dir(root, field=field)
     for name in names:
         check_output(root / name, inputs=inputs, force=force, field=field, ours=ours)
+    made = [p for p in (root, *root.parents) if not os.path.lexists(p)]  # directories this call makes
     root.mkdir(parents=True, exist_ok=True)
     staging = Path(tempfile.mkdtemp(prefix=".fastslam-bench-staging.", dir=root))
     try:
         yield staging
         commit_outputs(staging, root, inputs=inputs, force=force, field=field, ours=ours)
+    except BaseException:
+        shutil.rmtree(staging, ignore_errors=True)
+        for p in made:  # a refusal or a fault leaves no new empty directory behind
+            with contextlib.suppress(OSError):
+                p.rmdir()
+        raise
     finally:
         shutil.rmtree(staging, ignore_errors=True)
 

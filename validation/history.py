@@ -92,6 +92,8 @@ def connect(db, write: bool = False):
 
     db = Path(db)
     existed = history_input.check_db_file(db, write=write)  # before DuckDB opens (or makes) anything
+    if existed:  # read-only, before the lock file is made: a refused file leaves nothing behind
+        history_input.check_readable(db)
     with _locked(db):
         try:
             con = duckdb.connect(str(db), read_only=existed and not write)
@@ -110,6 +112,8 @@ def connect(db, write: bool = False):
             raise
         try:
             yield con
+        except duckdb.Error as e:
+            raise ConfigError(history_input.describe_open_error(e), path=db, field="--db") from None
         finally:
             con.close()
 

@@ -98,6 +98,28 @@ def describe_open_error(e: Exception) -> str:
     return f"a damaged or truncated DuckDB file, not a readable history database (duckdb: {first})"
 
 
+def check_readable(db) -> None:
+    """Open ``db`` read-only, check its schema and read every row once (a truncated file fails here,
+    not in the middle of a command). Skipped when another process holds DuckDB's write lock on it
+    (then the schema is checked under the history's own lock)."""
+    import duckdb
+
+    try:
+        con = duckdb.connect(str(db), read_only=True)
+    except duckdb.Error as e:
+        if "lock" in str(e).lower():
+            return
+        raise ConfigError(describe_open_error(e), path=db, field="--db") from None
+    try:
+        check_schema(con, db)
+        con.execute("SELECT count(*), max(length(sweep_id)) FROM sweeps").fetchall()
+        con.execute("SELECT count(*), sum(len(vals)), max(median) FROM entries").fetchall()
+    except duckdb.Error as e:
+        raise ConfigError(describe_open_error(e), path=db, field="--db") from None
+    finally:
+        con.close()
+
+
 def check_schema(con, db) -> None:
     """The tables and columns of :data:`COLUMNS`, with their types."""
     try:

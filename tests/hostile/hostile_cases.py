@@ -80,6 +80,17 @@ class Fixtures:
         return d
 
     @property
+    def history(self) -> Path:
+        """A history database holding the fixture sweep (and its lock file), made on first use."""
+        db = self.root / "history.duckdb"
+        if not db.exists():
+            from validation.cli import main
+
+            with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
+                assert main(["history", "add", str(self.sweep), "--db", str(db)]) == 0
+        return db
+
+    @property
     def sweep_toml(self) -> Path:
         return self.root / "tiny_sweep.toml"
 
@@ -972,6 +983,229 @@ def _gate_cases():
 
 
 _gate_cases()
+
+
+# --- round 4 (issue 26): every writer through the output guard, histories as input, tables as caches
+
+
+def _main_quiet(argv) -> int:
+    from validation.cli import main
+
+    with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
+        return main([str(a) for a in argv])
+
+
+def _sweep_copy(d: Path, fx: Fixtures) -> Path:
+    sw = d / "sw"
+    shutil.copytree(fx.sweep, sw)
+    return sw
+
+
+def _history_copy(d: Path, fx: Fixtures, sql: str | None = None) -> Path:
+    """A copy of the fixtures' history (the fixture sweep added once), edited by ``sql``."""
+    db = d / "h.duckdb"
+    shutil.copy(fx.history, db)
+    shutil.copy(str(fx.history) + ".lock", str(db) + ".lock")
+    if sql:
+        import duckdb
+
+        con = duckdb.connect(str(db))
+        con.execute(sql)
+        con.close()
+    return db
+
+
+def _output_guard_cases():
+    cat = "output guard (issue 26 cases 1-4)"
+
+    def report_over(kind):
+        def make(d, fx):
+            sw = _sweep_copy(d, fx)
+            rep = d / "rep"
+            rep.mkdir()
+            if kind == "symlink":  # case 1: the figure would be written through the link
+                (d / "thesis.txt").write_text("my thesis\n")
+                (rep / "divergence.png").symlink_to("../thesis.txt")
+            elif kind == "foreign png":
+                (rep / "distributions.png").write_bytes(b"\x89PNG\r\n\x1a\nsomebody else's figure")
+            elif kind == "foreign csv":
+                (rep / "per_seed.csv").write_text("my,own,table\n")
+            elif kind == "forged record":  # a record that is not the guard's (wrong digest)
+                (rep / "per_seed.csv").write_text("my,own,table\n")
+                (rep / ".fastslam-bench-outputs.json").write_text(json.dumps(
+                    {"schema": "fastslam-bench.outputs/1", "files": {"per_seed.csv": ["0" * 64]}}))
+            elif kind == "FIFO":
+                os.mkfifo(rep / "index.html")
+            return ["report", str(sw), "-o", str(rep)]
+        return make
+
+    for k in ("symlink", "foreign png", "foreign csv", "forged record", "FIFO"):
+        CASES.append(Case(cat, f"report -o DIR over a {k}", report_over(k), resource=(k == "FIFO")))
+
+    def export_over(fmt, name, text):
+        def make(d, fx):
+            shutil.copy(fx.log, d / "log.npz")
+            shutil.copy(fx.est, d / "est.npz")
+            (d / "x").mkdir()
+            (d / "x" / name).write_text(text)
+            return ["export", str(d / "log.npz"), str(d / "est.npz"), "-o", str(d / "x"), "--format", fmt]
+        return make
+
+    CASES.append(Case(cat, "export over another tool's estimate.tum with the TUM header (case 2)",
+                      export_over("tum", "estimate.tum", "# timestamp tx ty tz qx qy qz qw\n1 0 0 0 0 0 0 1\n")))
+    CASES.append(Case(cat, "export --format kitti over a foreign times.txt",
+                      export_over("kitti", "times.txt", "0.0\n0.1\n")))
+
+    def trends_over(kind):
+        def make(d, fx):
+            db = _history_copy(d, fx)
+            out = d / "tr"
+            out.mkdir()
+            if kind == "foreign index.html":
+                (out / "index.html").write_text("<html>my page</html>\n")
+            elif kind == "foreign trends.md":
+                (out / "trends.md").write_text("# my notes\n")
+            elif kind == "symlinked index.html":
+                (d / "page.html").write_text("<html>mine</html>\n")
+                (out / "index.html").symlink_to("../page.html")
+            return ["history", "report", "--db", str(db), "-o", str(out)]
+        return make
+
+    for k in ("foreign index.html", "foreign trends.md", "symlinked index.html"):
+        CASES.append(Case(cat, f"history report -o DIR over a {k} (case 3)", trends_over(k)))
+
+    def gate_update_over(d, fx):
+        sw = _sweep_copy(d, fx)
+        (d / "notes.md").write_text("# my notes\n")
+        return ["gate", str(sw), "--reference", str(d / "notes.md"), "--update"]
+    CASES.append(Case(cat, "gate --reference notes.md --update (case 4)", gate_update_over))
+
+    def gate_update_link(d, fx):
+        sw = _sweep_copy(d, fx)
+        (d / "real.json").write_text("{}\n")
+        (d / "ref.json").symlink_to("real.json")
+        return ["gate", str(sw), "--reference", str(d / "ref.json"), "--update"]
+    CASES.append(Case(cat, "gate --update onto a symlinked reference", gate_update_link))
+
+
+_output_guard_cases()
+
+
+def _history_db_cases():
+    """Case 5 (something else as --db), the tracebacks of damaged histories, case 14 (a FIFO)."""
+    cat = "history database (cases 5, 14, tracebacks)"
+
+    def other_file(kind):
+        def make(d, fx, verb):
+            if kind == "a CSV":
+                db = d / "x.csv"
+                db.write_text("a,b\n1,2\n")
+            elif kind == "a JSON file":
+                db = d / "x.json"
+                db.write_text('{"a": 1}\n')
+            elif kind == "a Parquet file":
+                db = d / "x.parquet"
+                shutil.copy(fx.sweep / "runs.parquet", db)
+            elif kind == "an SQLite file":
+                import sqlite3
+
+                db = d / "x.sqlite"
+                con = sqlite3.connect(db)
+                con.execute("CREATE TABLE t (x)")
+                con.commit()
+                con.close()
+            elif kind == "an empty file":
+                db = d / "x.duckdb"
+                db.write_bytes(b"")
+            elif kind == "a FIFO":
+                db = d / "x.duckdb"
+                os.mkfifo(db)
+            elif kind == "a directory":
+                db = d / "x.duckdb"
+                db.mkdir()
+            elif kind == "a FIFO as the lock file":
+                db = _history_copy(d, fx)
+                os.unlink(str(db) + ".lock")
+                os.mkfifo(str(db) + ".lock")
+            return db
+        return make
+
+    def damaged(kind):
+        sql = {"with no tables": "DROP TABLE entries; DROP TABLE sweeps; CREATE TABLE other (x INTEGER)",
+               "a renamed column": "ALTER TABLE entries RENAME COLUMN vals TO values_",
+               "a dropped column": "ALTER TABLE sweeps DROP COLUMN n_failed",
+               "entries a view": "CREATE TABLE e2 AS SELECT * FROM entries; DROP TABLE entries; "
+                                 "CREATE VIEW entries AS SELECT * FROM e2",
+               "vals stored as text": "CREATE TABLE e2 AS SELECT * REPLACE (CAST(vals AS VARCHAR) AS vals) FROM "
+                                      "entries; DROP TABLE entries; ALTER TABLE e2 RENAME TO entries"}.get(kind)
+
+        def make(d, fx, verb):
+            db = _history_copy(d, fx, sql)
+            if kind == "cut in half":
+                data = db.read_bytes()
+                db.write_bytes(data[: len(data) // 2])
+            return db
+        return make
+
+    kinds = {k: other_file(k) for k in ("a CSV", "a JSON file", "a Parquet file", "an SQLite file", "an empty file",
+                                        "a FIFO", "a directory", "a FIFO as the lock file")}
+    kinds.update({k: damaged(k) for k in ("cut in half", "with no tables", "a renamed column", "a dropped column",
+                                          "entries a view", "vals stored as text")})
+
+    def wrap(fn, verb):
+        def make(d, fx):
+            db = fn(d, fx, verb)
+            if verb == "add":
+                return ["history", "add", str(_sweep_copy(d, fx)), "--db", str(db)]
+            if verb == "report":
+                return ["history", "report", "--db", str(db), "-o", str(d / "tr")]
+            return ["gate", str(_sweep_copy(d, fx)), "--db", str(db)]
+        return make
+
+    for name, fn in kinds.items():
+        for verb in ("add", "report", "gate"):
+            CASES.append(Case(cat, f"history {verb} --db {name}", wrap(fn, verb), resource="FIFO" in name))
+
+
+_history_db_cases()
+
+
+def _history_sweep_cases():
+    """Case 6: failed sweeps are never added nor gated against; a history of empty entries compares nothing."""
+    cat = "history sweeps (case 6)"
+
+    def all_failed(d, fx):
+        sw = _sweep_copy(d, fx)
+        from validation.sweep.store import result_digest
+
+        for p in (sw / "results").glob("*.json"):
+            doc = json.loads(p.read_text())
+            doc["row"].update(status="failed", error="RuntimeError: diverged")
+            doc["digest"] = result_digest(doc)
+            p.write_text(json.dumps(doc))
+        for t in ("runs.parquet", "series.parquet", "tables.json"):
+            (sw / t).unlink(missing_ok=True)
+        _main_quiet(["collect", sw])
+        db = _history_copy(d, fx)
+        return ["history", "add", str(sw), "--db", str(db)]
+    CASES.append(Case(cat, "history add of a sweep whose runs all failed", all_failed))
+
+    rename = "UPDATE sweeps SET sweep_id = 'other'; UPDATE entries SET sweep_id = 'other';"
+
+    def gate_against(sql):
+        def make(d, fx):
+            db = _history_copy(d, fx, rename + sql)
+            return ["gate", str(_sweep_copy(d, fx)), "--db", str(db)]
+        return make
+
+    CASES.append(Case(cat, "gate --db against a history whose only sweep failed",
+                      gate_against("UPDATE sweeps SET n_failed = n_runs")))
+    CASES.append(Case(cat, "gate --db against a history of empty and NaN entries",
+                      gate_against("UPDATE entries SET median = 'nan', lo = NULL, hi = NULL, vals = [], "
+                                   "n = 0, k = 0")))
+
+
+_history_sweep_cases()
 
 
 # ------------------------------------------------------------------------------------- judging
