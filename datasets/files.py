@@ -8,6 +8,7 @@ import errno
 import hashlib
 import json
 import os
+import re
 import shutil
 import stat
 import struct
@@ -34,6 +35,33 @@ def is_environment_fault(exc: BaseException) -> bool:
         exc = exc.__cause__ or exc.__context__
         seen += 1
     return False
+
+
+class EnvironmentFault(BenchError):
+    """A command stopped by a fault of its environment (a full disk): one line, exit 2; nothing of
+    it is stored as a result, so the same command resumes once the fault is gone."""
+
+
+def environment_fault(exc: BaseException, doing: str) -> EnvironmentFault:
+    """The one line for ``exc`` (see :func:`is_environment_fault`) met while ``doing``."""
+    e = exc
+    while e is not None and not (isinstance(e, OSError) and e.errno in ENVIRONMENT_ERRNOS):
+        e = e.__cause__ or e.__context__
+    e = e or exc
+    code = errno.errorcode.get(getattr(e, "errno", None) or 0, "?")
+    where = f" ({e.filename})" if getattr(e, "filename", None) else ""
+    return EnvironmentFault(f"stopped {doing}: {getattr(e, 'strerror', None) or e} [{code}]{where}; nothing of the "
+                            "interrupted work was stored: fix it and run the same command again to resume")
+
+
+#: How a stored failure row names an environment fault (``OSError: [Errno 28] ...``): not a result.
+_FAULT_ERRNOS = "|".join(str(n) for n in sorted(ENVIRONMENT_ERRNOS))
+_FAULT_TEXT = re.compile(rf"\[Errno ({_FAULT_ERRNOS})\]")
+
+
+def is_fault_text(text) -> bool:
+    """Whether an error text stored by an older version was an environment fault (recomputed on resume)."""
+    return isinstance(text, str) and _FAULT_TEXT.search(text) is not None
 
 
 def _default_mode() -> int:

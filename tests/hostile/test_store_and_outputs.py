@@ -70,13 +70,13 @@ def test_a_corrupt_log_is_made_again(capsys, fixtures, sweep_copy):
 def test_stored_failures_are_reported_on_every_resume(capsys, fixtures, sweep_copy):
     p = sorted((sweep_copy / "results").glob("*.json"))[0]
     doc = json.loads(p.read_text())
-    doc["row"].update(status="failed", error="OSError: [Errno 28] No space left on device")
+    doc["row"].update(status="failed", error="LinAlgError: Singular matrix")
     doc["digest"] = result_digest(doc)
     p.write_text(json.dumps(doc))
     for _ in range(2):  # a stored failure is a failure of the sweep (exit 1, issue 16) and named every time
         status, out, err = _resume(capsys, fixtures, sweep_copy)
         assert status == 1 and "+1 failed in earlier runs" in out
-        assert "failed earlier (kept)" in err and "No space left" in err
+        assert "failed earlier (kept)" in err and "Singular matrix" in err
     status, out, _ = _cli(capsys, "sweep", fixtures.sweep_toml, "--workers", 1, "--no-progress", "--allow-failures",
                           "-o", sweep_copy)
     assert status == 0 and "+1 failed in earlier runs" in out

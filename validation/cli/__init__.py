@@ -145,6 +145,11 @@ def main(argv=None) -> int:
         print(f"fastslam-bench {args.verb}: error: {e}", file=sys.stderr)
         return 2
     except (OSError, KeyboardInterrupt) as e:
+        from datasets.files import environment_fault, is_environment_fault
+
+        if is_environment_fault(e):  # a full disk: one line saying the command can be run again
+            print(f"fastslam-bench {args.verb}: error: {environment_fault(e, args.verb)}", file=sys.stderr)
+            return 2
         msg = e.strerror if isinstance(e, OSError) and e.strerror else str(e) or type(e).__name__
         where = f"{e.filename}: " if isinstance(e, OSError) and e.filename else ""
         print(f"fastslam-bench {args.verb}: error: {where}{msg}", file=sys.stderr)

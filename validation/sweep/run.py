@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from datasets.errors import ConfigError
-from datasets.files import write_text_atomic
+from datasets.files import environment_fault, is_environment_fault, is_fault_text, write_text_atomic
 from datasets.logfile import canonical_json
 from datasets.version import package_version
 from validation.schema import failed_row
@@ -114,13 +114,17 @@ def run_sweep(cfg: SweepConfig, out_dir, *, workers: int | None = None, schedule
     When there are tasks to run, every worker first times the calibration workload
     (:mod:`validation.sweep.calibration`, appended to ``DIR/calibration.json``)."""
     store = Store(out_dir)
-    if store.read_manifest() is None and store.root.is_dir() and any(
-            not p.name.startswith(".") for p in store.root.iterdir()):
+    if store.read_manifest() is None and store.root.is_dir() and not store.empty_or_opened():
         raise ConfigError("output directory exists, is not empty and holds no sweep manifest", path=store.root)
     opts = RunOptions(workers, scheduler, scheduler_file, client, retry_failed, progress, stream, seed_limit,
                       calibration_repeat)
-    with store.lock():
-        return _run_sweep(cfg, store, opts)
+    try:
+        with store.lock():
+            return _run_sweep(cfg, store, opts)
+    except OSError as e:
+        if is_environment_fault(e):
+            raise environment_fault(e, f"sweep {cfg.name}") from None
+        raise
 
 
 def _log_job(cfg: SweepConfig, store: Store, log_id: str, trial) -> LogJob:
@@ -158,6 +162,8 @@ def _run_sweep(cfg: SweepConfig, store: Store, opts: RunOptions) -> Summary:
     store.open(sweep_hash, cfg.resolved(), _manifest(cfg, trials, tasks, code), cfg.text)
 
     finished, unreadable = store.scan(sweep_hash)
+    # a failure an older version stored for a full disk is no result: computed again
+    finished = {k: v for k, v in finished.items() if not (v.get("status") != "ok" and is_fault_text(v.get("error")))}
     for path, _ in unreadable:  # named, moved aside (dot names are ignored) and recomputed
         with contextlib.suppress(OSError):
             path.rename(path.with_name(f".unreadable.{path.name}"))
@@ -193,6 +199,8 @@ def _run_sweep(cfg: SweepConfig, store: Store, opts: RunOptions) -> Summary:
         if jobs:
             prog = Progress(len(jobs), f"{cfg.name} logs", stream, enabled=opts.progress)
             for job, res, exc in executor.run(make_log_task, jobs):
+                if exc is not None and is_environment_fault(exc):
+                    raise environment_fault(exc, f"sweep {cfg.name} while making log {job.log_id}") from None
                 if exc is not None:
                     bad_logs[job.log_id] = f"{type(exc).__name__}: {exc}"
                 else:
@@ -219,6 +227,8 @@ def _run_sweep(cfg: SweepConfig, store: Store, opts: RunOptions) -> Summary:
         prog = Progress(len(ejobs), f"{cfg.name}", stream, enabled=opts.progress)
         for job, res, exc in executor.run(estimator_task, ejobs):
             summary.done += 1
+            if exc is not None and is_environment_fault(exc):
+                raise environment_fault(exc, f"sweep {cfg.name} at task {job.task_id}") from None
             if exc is not None:  # the worker itself died (the task function catches estimator errors)
                 record_failure(job.task_id, job.row, f"worker failed: {type(exc).__name__}: {exc}")
                 prog.update(True)

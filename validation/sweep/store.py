@@ -149,6 +149,16 @@ class Store:
             raise ConfigError("must be a string", path=self.manifest_path, field="sweep_hash")
         return doc
 
+    def empty_or_opened(self) -> bool:
+        """Whether the directory (without a manifest) holds nothing but what :meth:`open` makes before
+        the manifest (the empty subdirectories, config.json, sweep.toml, dot files): a start stopped
+        there (a full disk) is started again by the same command."""
+        def opening(p):
+            return p.name.startswith(".") or p.name in ("config.json", "sweep.toml") or (
+                p.name in ("logs", "results", "estimates") and p.is_dir() and not any(p.iterdir()))
+
+        return all(opening(p) for p in self.root.iterdir())
+
     def open(self, sweep_hash: str, resolved: dict, manifest: dict, source_text: str | None = None) -> bool:
         """Create the store, or check that an existing one holds the same sweep. True if it existed."""
         old = self.read_manifest()
@@ -160,7 +170,7 @@ class Store:
                     f"directory holds a different sweep (config hash {str(old.get('sweep_hash'))[:12]}..., this "
                     f"sweep {sweep_hash[:12]}...); use another output directory", path=self.root, field="sweep_hash")
             return True
-        if self.root.exists() and any(p for p in self.root.iterdir() if not p.name.startswith(".")):
+        if self.root.exists() and not self.empty_or_opened():
             raise ConfigError("output directory exists, is not empty and holds no sweep manifest", path=self.root)
         for sub in ("logs", "results", "estimates"):
             (self.root / sub).mkdir(parents=True, exist_ok=True)

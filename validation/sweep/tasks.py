@@ -18,7 +18,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from datasets import load_course, load_estimate, load_log, save_estimate, save_log
-from datasets.files import write_text_atomic
+from datasets.files import is_environment_fault, write_text_atomic
 from validation.judge.metrics import compute_metrics, reference_view
 from validation.schema import failed_row
 
@@ -151,6 +151,8 @@ def estimator_task(job: EstimatorJob) -> dict:
         if job.keep_estimate or (job.keep_diverged and m.scalars["diverged"]):  # the report draws diverged runs
             save_estimate(est, store.estimate_path(job.task_id))
     except Exception as e:  # noqa: BLE001 - a failing estimator is recorded, the sweep goes on
+        if is_environment_fault(e):  # a full disk is no result of the estimator: the sweep stops
+            raise
         if t1 is not None:  # the estimator itself raised: its time is still estimator time
             est_time = time.perf_counter() - t1
         tb = traceback.format_exception(type(e), e, e.__traceback__)
