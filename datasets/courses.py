@@ -290,11 +290,13 @@ def _from_arrays(name, lm, wp, ids, path, source) -> Course:
 
 
 def load_course_json(path) -> Course:
+    from .files import read_input_text
+    from .limits import MAX_TEXT_INPUT_BYTES
+
     path = Path(path)
+    text = read_input_text(path, limit=MAX_TEXT_INPUT_BYTES, error_cls=CourseFormatError, what="course file")
     try:
-        d = parse_json(path.read_text())
-    except UnicodeDecodeError as e:
-        raise CourseFormatError(f"not a UTF-8 text file ({e.reason})", path=path) from None
+        d = parse_json(text)
     except ValueError as e:  # bad JSON, nested too deeply, an integer beyond the digit limit
         raise CourseFormatError(str(e), path=path) from None
     if not isinstance(d, dict):
@@ -344,6 +346,8 @@ def load_course(name_or_path) -> Course:
     if not path.exists():
         names = ", ".join([*BUILTIN_COURSES, *(u for _, _, u in PARAMETRISED_COURSES.values())])
         raise CourseFormatError(f"no such course: not a built-in name ({names}) nor an existing file", path=path)
+    if not path.is_file():  # a FIFO, a device or a directory: never opened (a FIFO would block)
+        raise CourseFormatError("not a regular file", path=path)
     if path.suffix.lower() == ".mat":
         return load_course_mat(path)
     if path.suffix.lower() == ".json":

@@ -226,6 +226,63 @@ def read_npz(path, error_cls):
     return out
 
 
+# --------------------------------------------------------------------------------- input files
+
+
+def read_input_bytes(path, *, limit: int, error_cls, field=None, what: str = "file") -> bytes:
+    """The bytes of the input file ``path``, bounded: a regular file only (a symlink is followed; a
+    FIFO, device, socket or directory is refused without being opened for reading, so nothing
+    blocks), its size checked against ``limit`` before it is read, and read with ``O_NONBLOCK`` and
+    at most ``limit + 1`` bytes (a file that grows meanwhile is refused too). ``error_cls`` names the
+    file (and ``field``)."""
+    path = Path(path)
+    try:
+        st = os.stat(path)
+    except FileNotFoundError:
+        raise error_cls("no such file", path=path, field=field) from None
+    except OSError as e:
+        raise error_cls(f"cannot read ({e.strerror or e})", path=path, field=field) from None
+    if not stat.S_ISREG(st.st_mode):
+        raise error_cls(f"is {_kind(st.st_mode)}, not a regular {what}", path=path, field=field)
+    if st.st_size > limit:
+        raise error_cls(f"is {st.st_size} bytes, above the limit of {limit} bytes for a {what}", path=path,
+                        field=field)
+    try:
+        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK)
+    except OSError as e:
+        raise error_cls(f"cannot read ({e.strerror or e})", path=path, field=field) from None
+    try:
+        if not stat.S_ISREG(os.fstat(fd).st_mode):  # replaced between the stat and the open
+            raise error_cls(f"is not a regular {what}", path=path, field=field)
+        chunks, n = [], 0
+        while n <= limit:
+            chunk = os.read(fd, min(1 << 20, limit + 1 - n))
+            if not chunk:
+                break
+            chunks.append(chunk)
+            n += len(chunk)
+    except OSError as e:
+        if is_environment_fault(e):
+            raise
+        raise error_cls(f"cannot read ({e.strerror or e})", path=path, field=field) from None
+    finally:
+        os.close(fd)
+    if n > limit:
+        raise error_cls(f"is above the limit of {limit} bytes for a {what}", path=path, field=field)
+    return b"".join(chunks)
+
+
+def read_input_text(path, *, limit: int, error_cls, field=None, what: str = "file") -> str:
+    """:func:`read_input_bytes` decoded as UTF-8; a file that is not UTF-8 is refused with the offset
+    of its first bad byte."""
+    data = read_input_bytes(path, limit=limit, error_cls=error_cls, field=field, what=what)
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise error_cls(f"not a UTF-8 text file (byte 0x{data[e.start]:02x} at offset {e.start})", path=path,
+                        field=field) from None
+
+
 def parse_json(text: str):
     """``json.loads`` whose every failure is a ValueError with a short message: bad JSON, nesting
     too deep for the parser (RecursionError), an integer beyond Python's digit limit."""

@@ -48,6 +48,14 @@ MAX_PARTICLES = 100_000
 #: told otherwise (``sweep --allow-large``): planning holds every task in memory.
 MAX_SWEEP_SEEDS = 10_000
 MAX_SWEEP_TASKS = 200_000
+#: Trajectory files of other tools (TUM, KITTI, times): bytes and rows read (about 0.3 KB of memory a
+#: row while reading; a million rows is about 3 h of poses at 100 Hz).
+MAX_TRAJECTORY_BYTES = 128 << 20
+MAX_TRAJECTORY_ROWS = 1_000_000
+#: Text inputs: course JSON files, sweep TOML files, data-cache manifests.
+MAX_TEXT_INPUT_BYTES = 64 << 20
+#: A rotation given by another tool: |norm(q) - 1| of a quaternion, max |R^T R - I| of a matrix.
+ROTATION_TOLERANCE = 1e-3
 
 
 def ids_out_of_range(a):

@@ -1208,6 +1208,184 @@ def _history_sweep_cases():
 _history_sweep_cases()
 
 
+TRAJECTORY_TEXT: dict = {}  # the builders of valid trajectory files (for the tests' positive controls)
+
+
+def _trajectory_cases():
+    """Cases 8, 13, 14 (--tum), the non-UTF-8 files and the infinite options: trajectory files of other tools."""
+    cat = "trajectory files (cases 8, 13, 14)"
+    global TRAJECTORY_TEXT
+
+    def truth(fx):
+        h = fx.log_header()
+        dt = h["vehicle"]["dt"]
+        poses = fx.log_arrays["true_poses"]
+        return np.arange(len(poses)) * dt, poses
+
+    def tum_text(t, poses, q=None):
+        half = 0.5 * poses[:, 2]
+        rows = []
+        for k in range(len(t)):
+            qq = q if q is not None else (0.0, 0.0, math.sin(half[k]), math.cos(half[k]))
+            vals = (t[k], poses[k, 0], poses[k, 1], 0.0, *qq)
+            rows.append(" ".join(repr(float(v)) for v in vals) + "\n")
+        return "# timestamp tx ty tz qx qy qz qw\n" + "".join(rows)
+
+    def kitti_text(poses, mat=None):
+        rows = []
+        for x, y, h in poses:
+            c, s = math.cos(h), math.sin(h)
+            m = mat if mat is not None else (c, -s, 0, x, s, c, 0, y, 0, 0, 1, 0)
+            rows.append(" ".join(repr(float(v)) for v in m) + "\n")
+        return "".join(rows)
+
+    TRAJECTORY_TEXT = {"truth": truth, "tum": tum_text, "kitti": kitti_text}
+
+    def tum_case(fn):
+        def make(d, fx):
+            shutil.copy(fx.log, d / "log.npz")
+            p = d / "other.tum"
+            data = fn(fx, *truth(fx))
+            (p.write_bytes if isinstance(data, bytes) else p.write_text)(data)
+            return ["metrics", str(d / "log.npz"), "--tum", str(p)]
+        return make
+
+    def kitti_case(fn, times=None):
+        def make(d, fx):
+            shutil.copy(fx.log, d / "log.npz")
+            t, poses = truth(fx)
+            p = d / "poses.txt"
+            data = fn(fx, t, poses)
+            (p.write_bytes if isinstance(data, bytes) else p.write_text)(data)
+            argv = ["metrics", str(d / "log.npz"), "--kitti", str(p)]
+            if times is not None:
+                tp = d / "times.txt"
+                tdata = times(t)
+                (tp.write_bytes if isinstance(tdata, bytes) else tp.write_text)(tdata)
+                argv += ["--times", str(tp)]
+            return argv
+        return make
+
+    def x_at(value):
+        def fn(fx, t, poses):
+            text = tum_text(t, poses).splitlines(keepends=True)
+            parts = text[5].split()
+            parts[1] = value
+            text[5] = " ".join(parts) + "\n"
+            return "".join(text)
+        return fn
+
+    tum = {
+        "all timestamps equal (case 8)": lambda fx, t, p: tum_text(np.zeros_like(t), p),
+        "timestamps reversed": lambda fx, t, p: tum_text(t[::-1], p),
+        "all-zero quaternions (case 8)": lambda fx, t, p: tum_text(t, p, q=(0.0, 0.0, 0.0, 0.0)),
+        "quaternion of norm 2": lambda fx, t, p: tum_text(t, p, q=(0.0, 0.0, 0.0, 2.0)),
+        "x = 1e308 (case 8)": x_at("1e308"),
+        "x = 2e7 (beyond the coordinate bound)": x_at("2e7"),
+        "x = 1_0 (case 8)": x_at("1_0"),
+        "x in Arabic-Indic digits": x_at("\u0663"),
+        "not UTF-8": lambda fx, t, p: b"\xff\xfe" + tum_text(t, p).encode("utf-16-le"),
+        "200 000 shuffled lines (case 13)": lambda fx, t, p: "".join(
+            np.random.default_rng(0).permutation(
+                tum_text(np.arange(200_000) * 0.01, np.resize(p, (200_000, 3))).splitlines(keepends=True)[1:])),
+    }
+    for name, fn in tum.items():
+        CASES.append(Case(cat, f"--tum {name}", tum_case(fn), resource="200 000" in name))
+
+    def big_sparse(d, fx):  # 10 million lines' worth: refused by its size before it is read
+        shutil.copy(fx.log, d / "log.npz")
+        p = d / "huge.tum"
+        with open(p, "wb") as f:
+            f.truncate(600 << 20)
+        return ["metrics", str(d / "log.npz"), "--tum", str(p)]
+    CASES.append(Case(cat, "--tum a 600 MB file (case 13)", big_sparse, resource=True))
+
+    def many_rows(d, fx):
+        shutil.copy(fx.log, d / "log.npz")
+        shutil.copy(fx.log, d / "log.npz")
+        t, poses = truth(fx)
+        (d / "poses.txt").write_text(kitti_text(poses))
+        (d / "times.txt").write_text("".join(f"{i}\n" for i in range(1_000_001)))
+        return ["metrics", str(d / "log.npz"), "--kitti", str(d / "poses.txt"), "--times", str(d / "times.txt")]
+    CASES.append(Case(cat, "--times with 1 000 001 rows (case 13)", many_rows, resource=True))
+
+    def special(kind):
+        def make(d, fx):
+            shutil.copy(fx.log, d / "log.npz")
+            p = d / "other.tum"
+            if kind == "FIFO":
+                os.mkfifo(p)
+            else:
+                p.mkdir()
+            return ["metrics", str(d / "log.npz"), "--tum", str(p)]
+        return make
+    CASES.append(Case(cat, "--tum a FIFO (case 14)", special("FIFO"), resource=True))
+    CASES.append(Case(cat, "--tum a directory", special("dir")))
+
+    kitti = {
+        "a matrix that is not a rotation (case 8)": kitti_case(
+            lambda fx, t, p: kitti_text(p, mat=(2, 0, 0, 1, 0, 2, 0, 1, 0, 0, 2, 0))),
+        "a reflection": kitti_case(lambda fx, t, p: kitti_text(p, mat=(1, 0, 0, 1, 0, -1, 0, 1, 0, 0, 1, 0))),
+        "not UTF-8": kitti_case(lambda fx, t, p: kitti_text(p).encode() + b"\xc3\x28\n"),
+        "--times reversed (case 8)": kitti_case(lambda fx, t, p: kitti_text(p),
+                                               times=lambda t: "".join(f"{float(v)!r}\n" for v in t[::-1])),
+        "--times all equal": kitti_case(lambda fx, t, p: kitti_text(p), times=lambda t: "0.5\n" * len(t)),
+        "--times not UTF-8": kitti_case(lambda fx, t, p: kitti_text(p), times=lambda t: b"\x80\x81\n" * len(t)),
+    }
+    for name, make in kitti.items():
+        CASES.append(Case(cat, f"--kitti {name}", make))
+
+    def opt(*extra):
+        def make(d, fx):
+            shutil.copy(fx.log, d / "log.npz")
+            t, poses = truth(fx)
+            (d / "x.tum").write_text(tum_text(t, poses))
+            return ["metrics", str(d / "log.npz"), "--tum", str(d / "x.tum"), *extra]
+        return make
+    CASES.append(Case(cat, "--max-diff inf", opt("--max-diff", "inf")))
+    CASES.append(Case(cat, "--rpe-delta inf --rpe-unit m", opt("--rpe-delta", "inf", "--rpe-unit", "m")))
+
+
+_trajectory_cases()
+
+
+def _reader_cases():
+    """Case 14 beyond --db and --tum: a FIFO as --course and in courses = [...]; a TOML nested deep."""
+    cat = "bounded readers (case 14, tracebacks)"
+
+    def course_fifo(d, fx):
+        p = d / "c.json"
+        os.mkfifo(p)
+        return ["simulate", "--course", str(p), "-o", str(d / "out.npz")]
+    CASES.append(Case(cat, "simulate --course a FIFO", course_fifo, resource=True))
+
+    def courses_fifo(d, fx):
+        p = d / "c.json"
+        os.mkfifo(p)
+        t = SWEEP_TOML.format(course=fx.course).replace(f'course = "{fx.course}"', f'courses = ["{p}"]')
+        (d / "s.toml").write_text(t)
+        return ["sweep", str(d / "s.toml"), "--workers", "1", "--no-progress", "-o", str(d / "sw")]
+    CASES.append(Case(cat, "sweep courses = [a FIFO]", courses_fifo, resource=True))
+
+    def toml_fifo(d, fx):
+        os.mkfifo(d / "s.toml")
+        return ["sweep", str(d / "s.toml"), "--workers", "1", "--no-progress", "-o", str(d / "sw")]
+    CASES.append(Case(cat, "sweep FILE a FIFO", toml_fifo, resource=True))
+
+    def toml_deep(d, fx):
+        (d / "s.toml").write_text(SWEEP_TOML.format(course=fx.course) + "x = " + "[" * 100_000 + "]" * 100_000 + "\n")
+        return ["sweep", str(d / "s.toml"), "--workers", "1", "--no-progress", "-o", str(d / "sw")]
+    CASES.append(Case(cat, "a sweep TOML nested 100 000 deep", toml_deep))
+
+    def toml_utf(d, fx):
+        (d / "s.toml").write_bytes(SWEEP_TOML.format(course=fx.course).encode() + b"# \xff\n")
+        return ["sweep", str(d / "s.toml"), "--workers", "1", "--no-progress", "-o", str(d / "sw")]
+    CASES.append(Case(cat, "a sweep TOML not UTF-8", toml_utf))
+
+
+_reader_cases()
+
+
 # ------------------------------------------------------------------------------------- judging
 
 

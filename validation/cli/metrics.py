@@ -126,8 +126,6 @@ def _external(args, log) -> dict:
         else:
             raise ConfigError(f"{len(poses)} KITTI poses match neither the log's {log.n_steps + 1} steps nor its "
                               f"{len(log.epochs)} scan epochs: give --times FILE", field="--times")
-    if not args.max_diff >= 0:
-        raise ConfigError(f"must be >= 0, got {args.max_diff}", field="--max-diff")
     ref_t = np.arange(log.n_steps + 1) * log.dt
     i_ref, i_est = associate_stamps(ref_t, stamps, args.max_diff)
     if len(i_est) == 0:
@@ -157,7 +155,10 @@ def run(args) -> int:
         args.divergence_threshold = DEFAULT_DIVERGENCE_THRESHOLD
     if not args.divergence_threshold > 0:
         raise ConfigError(f"must be positive, got {args.divergence_threshold}", field="--divergence-threshold")
-    if not args.rpe_delta > 0 or (args.rpe_unit == "frames" and args.rpe_delta != int(args.rpe_delta)):
+    if not (math.isfinite(args.max_diff) and args.max_diff >= 0):
+        raise ConfigError(f"must be a finite number >= 0, got {args.max_diff}", field="--max-diff")
+    if not (math.isfinite(args.rpe_delta) and args.rpe_delta > 0) or (
+            args.rpe_unit == "frames" and args.rpe_delta != int(args.rpe_delta)):
         raise ConfigError(f"must be a positive {'integer' if args.rpe_unit == 'frames' else 'number'}, got "
                           f"{args.rpe_delta:g}", field="--rpe-delta")
     external = args.tum or args.kitti

@@ -517,28 +517,23 @@ def associate_stamps(stamps_ref, stamps_est, max_diff: float = 0.01) -> tuple[np
     b = np.asarray(stamps_est, dtype=float)
     ref_short = len(b) > len(a)  # evo: the second trajectory is the short one unless it is longer
     short, long_ = (a, b) if ref_short else (b, a)
-    i_s, i_l = [], []
-    if len(long_) and not np.all(np.diff(long_) >= 0):
-        for k, t in enumerate(short):
-            d = np.abs(long_ - t)
-            j = int(np.argmin(d))
-            if d[j] <= max_diff:
-                i_s.append(k)
-                i_l.append(j)
-    elif len(long_):
-        for k, t in enumerate(short):
-            if t < long_[0] - max_diff or t > long_[-1] + max_diff:
-                continue
-            j = min(int(np.searchsorted(long_, t, side="right")), len(long_) - 1)
-            ub = long_[j] - t
-            lb = t - long_[j - 1] if j > 0 else float("inf")
-            if ub <= max_diff and ub < lb:
-                i_s.append(k)
-                i_l.append(j)
-            elif lb <= max_diff and lb <= ub:
-                i_s.append(k)
-                i_l.append(j - 1)
-    i_s, i_l = np.asarray(i_s, dtype=np.int64), np.asarray(i_l, dtype=np.int64)
+    if not len(long_) or not len(short):
+        e = np.zeros(0, dtype=np.int64)
+        return e, e
+    # O(n log n) on any order: unsorted stamps are matched in sorted order (stable, so equal stamps
+    # keep their order) and the indices mapped back
+    order = None if np.all(np.diff(long_) >= 0) else np.argsort(long_, kind="stable")
+    srt = long_ if order is None else long_[order]
+    j = np.minimum(np.searchsorted(srt, short, side="right"), len(srt) - 1)
+    ub = srt[j] - short
+    lb = np.where(j > 0, short - srt[np.maximum(j - 1, 0)], np.inf)
+    inside = (short >= srt[0] - max_diff) & (short <= srt[-1] + max_diff)
+    up = inside & (ub <= max_diff) & (ub < lb)
+    down = inside & ~up & (lb <= max_diff) & (lb <= ub)
+    i_s = np.flatnonzero(up | down).astype(np.int64)
+    i_l = np.where(up, j, j - 1)[i_s].astype(np.int64)
+    if order is not None:
+        i_l = order[i_l].astype(np.int64)
     return (i_s, i_l) if ref_short else (i_l, i_s)
 
 

@@ -143,47 +143,99 @@ def export_g2o(log: Log, est: Estimate | None, out_dir) -> tuple[Path, dict]:
 
 
 def _read_rows(path, ncols: int, fmt: str) -> np.ndarray:
+    """The numeric rows of a trajectory text file, bounded (:func:`datasets.files.read_input_text`:
+    a regular UTF-8 file of at most MAX_TRAJECTORY_BYTES, at most MAX_TRAJECTORY_ROWS rows); plain
+    ASCII decimal numbers only (``1_0`` or non-ASCII digits, which Python's float() would take, are
+    refused), every one finite and, but for times, within MAX_COORDINATE."""
     from datasets.errors import TrajectoryFormatError
+    from datasets.files import read_input_text
+    from datasets.limits import MAX_COORDINATE, MAX_TRAJECTORY_BYTES, MAX_TRAJECTORY_ROWS
 
     path = Path(path)
-    if not path.is_file():
-        raise TrajectoryFormatError("no such file", path=path)
-    rows = []
-    for lineno, line in enumerate(path.read_text().splitlines(), start=1):
+    text = read_input_text(path, limit=MAX_TRAJECTORY_BYTES, error_cls=TrajectoryFormatError,
+                           what=f"{fmt} trajectory file")
+    lines = text.splitlines()
+    out = np.empty((min(len(lines), MAX_TRAJECTORY_ROWS + 1), ncols))
+    n = 0
+    for lineno, line in enumerate(lines, start=1):
         line = line.strip()
         if not line or line.startswith("#"):
             continue
+        if n >= MAX_TRAJECTORY_ROWS:
+            raise TrajectoryFormatError(f"more than {MAX_TRAJECTORY_ROWS} rows (the limit of a trajectory file)",
+                                        path=path, record=f"line {lineno}")
         parts = line.replace(",", " ").split()
         if len(parts) != ncols:
             raise TrajectoryFormatError(f"{fmt} rows have {ncols} numbers, this one has {len(parts)}", path=path,
                                         record=f"line {lineno}")
+        if not line.isascii() or "_" in line:
+            raise TrajectoryFormatError(f"not a plain decimal number in {line[:60]!r}", path=path,
+                                        record=f"line {lineno}")
         try:
-            vals = [float(v) for v in parts]
+            out[n] = [float(v) for v in parts]
         except ValueError:
             raise TrajectoryFormatError(f"not a number in {line[:60]!r}", path=path, record=f"line {lineno}") from None
-        if not all(np.isfinite(vals)):
+        if not np.all(np.isfinite(out[n])):
             raise TrajectoryFormatError("non-finite number", path=path, record=f"line {lineno}")
-        rows.append(vals)
-    if not rows:
+        n += 1
+    if not n:
         raise TrajectoryFormatError("no poses", path=path)
-    return np.asarray(rows, dtype=float)
+    out = out[:n]
+    big = np.abs(out[:, 1:] if fmt == "TUM" else out) > MAX_COORDINATE
+    if fmt != "times" and big.any():
+        i = int(np.flatnonzero(big.any(axis=1))[0])
+        raise TrajectoryFormatError(f"a number beyond the coordinate bound of {MAX_COORDINATE:g} m", path=path,
+                                    record=f"row {i + 1}")
+    return out
+
+
+def _check_stamps(t, path, what: str) -> None:
+    """Timestamps must increase strictly (equal or reversed stamps would be matched to the wrong poses)."""
+    from datasets.errors import TrajectoryFormatError
+
+    bad = np.flatnonzero(np.diff(t) <= 0)
+    if bad.size:
+        i = int(bad[0]) + 1
+        raise TrajectoryFormatError(f"{what} must increase strictly: {float(t[i])!r} follows {float(t[i - 1])!r}",
+                                    path=path,
+                                    record=f"row {i + 1}")
 
 
 def read_tum(path) -> tuple[np.ndarray, np.ndarray]:
     """``(times (N,), poses (N, 3))`` of a TUM file; the heading is the yaw of the quaternion (a 3-D
-    trajectory is projected on the x-y plane)."""
+    trajectory is projected on the x-y plane). Quaternions must be unit (within ROTATION_TOLERANCE),
+    timestamps strictly increasing."""
+    from datasets.errors import TrajectoryFormatError
+    from datasets.limits import ROTATION_TOLERANCE
+
     r = _read_rows(path, 8, "TUM")
+    _check_stamps(r[:, 0], path, "timestamps")
     qx, qy, qz, qw = r[:, 4], r[:, 5], r[:, 6], r[:, 7]
+    bad = np.flatnonzero(np.abs(np.sqrt(qx**2 + qy**2 + qz**2 + qw**2) - 1.0) > ROTATION_TOLERANCE)
+    if bad.size:
+        raise TrajectoryFormatError("the quaternion is not a unit quaternion (a rotation)", path=path,
+                                    record=f"row {int(bad[0]) + 1}")
     yaw = np.arctan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy**2 + qz**2))
     return r[:, 0], np.column_stack([r[:, 1], r[:, 2], yaw])
 
 
 def read_kitti(path) -> np.ndarray:
-    """``poses (N, 3)`` of a KITTI pose file (x, y and the yaw of the rotation matrix)."""
+    """``poses (N, 3)`` of a KITTI pose file (x, y and the yaw of the rotation matrix, which must be a
+    rotation: orthonormal within ROTATION_TOLERANCE, determinant +1)."""
+    from datasets.errors import TrajectoryFormatError
+    from datasets.limits import ROTATION_TOLERANCE
+
     r = _read_rows(path, 12, "KITTI")
+    rot = r.reshape(-1, 3, 4)[:, :, :3]
+    err = np.abs(np.einsum("nji,njk->nik", rot, rot) - np.eye(3)).max(axis=(1, 2))
+    bad = np.flatnonzero((err > ROTATION_TOLERANCE) | (np.linalg.det(rot) <= 0))
+    if bad.size:
+        raise TrajectoryFormatError("the 3x3 part is not a rotation matrix", path=path, record=f"row {int(bad[0]) + 1}")
     return np.column_stack([r[:, 3], r[:, 7], np.arctan2(r[:, 4], r[:, 0])])
 
 
 def read_times(path) -> np.ndarray:
-    """The timestamps of a KITTI ``times.txt`` (one number a line)."""
-    return _read_rows(path, 1, "times")[:, 0]
+    """The timestamps of a KITTI ``times.txt`` (one number a line, strictly increasing)."""
+    t = _read_rows(path, 1, "times")[:, 0]
+    _check_stamps(t, path, "times")
+    return t

@@ -481,13 +481,15 @@ def _is_builtin(spec: str) -> bool:
 
 def load_sweep(path, course: str | None = None, data: str | None = None, allow_large: bool = False) -> SweepConfig:
     """Read and validate a sweep TOML file (ConfigError names the file and the key)."""
+    from datasets.files import read_input_text
+    from datasets.limits import MAX_TEXT_INPUT_BYTES
+
     path = Path(path)
-    try:
-        text = path.read_text()
-    except UnicodeDecodeError:
-        raise _err("not a UTF-8 text file", path, None) from None
+    text = read_input_text(path, limit=MAX_TEXT_INPUT_BYTES, error_cls=ConfigError, what="sweep file")
     try:
         doc = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
         raise _err(f"not valid TOML: {e}", path, None) from None
+    except RecursionError:
+        raise _err("not valid TOML (nested too deeply)", path, None) from None
     return parse_sweep(doc, path, text, course, data, allow_large)

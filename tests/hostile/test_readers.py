@@ -1,0 +1,55 @@
+"""Positive controls of the bounded readers: the valid files the hostile cases start from are read and
+scored (so each case is refused for its own damage), a long sorted TUM file is scored, and the
+timestamp association matches nearest-time semantics on unsorted stamps."""
+
+from __future__ import annotations
+
+import json
+
+import hostile_cases as hc
+import numpy as np
+
+
+def _metrics(argv):
+    status, err, tb = hc.run_inprocess([str(a) for a in argv])
+    assert not tb and status == 0, err[-2000:]
+
+
+def test_the_valid_trajectory_files_are_scored(fixtures, tmp_path, capsys):
+    tx = hc.TRAJECTORY_TEXT
+    t, poses = tx["truth"](fixtures)
+    (tmp_path / "x.tum").write_text(tx["tum"](t, poses))
+    from validation.cli import main
+
+    assert main(["metrics", str(fixtures.log), "--tum", str(tmp_path / "x.tum"), "--json"]) == 0
+    m = json.loads(capsys.readouterr().out)
+    assert m["ate_raw"] < 1e-9 and m["association"]["matched"] == len(t)
+    (tmp_path / "p.txt").write_text(tx["kitti"](poses))
+    (tmp_path / "t.txt").write_text("".join(f"{float(v)!r}\n" for v in t))
+    assert main(["metrics", str(fixtures.log), "--kitti", str(tmp_path / "p.txt"), "--times",
+                 str(tmp_path / "t.txt"), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["ate_raw"] < 1e-9
+
+
+def test_a_long_sorted_tum_file_is_scored(fixtures, tmp_path):
+    """The 200 000 lines of case 13, sorted: read and associated (O(n log n)) under the case runner's limits."""
+    tx = hc.TRAJECTORY_TEXT
+    _, poses = tx["truth"](fixtures)
+    n = 200_000
+    (tmp_path / "x.tum").write_text(tx["tum"](np.arange(n) * 1e-4, np.resize(poses, (n, 3))))
+    status, err, tb = hc.run_limited(["metrics", str(fixtures.log), "--tum", str(tmp_path / "x.tum")])
+    assert status == 0 and not tb, err[-2000:]
+
+
+def test_association_of_unsorted_stamps_is_nearest_time():
+    from validation.judge.metrics import associate_stamps
+
+    rng = np.random.default_rng(3)
+    ref = np.arange(0.0, 50.0, 0.1)
+    est = rng.permutation(ref[::3] + rng.uniform(-0.004, 0.004, len(ref[::3])))
+    i_ref, i_est = associate_stamps(ref, est, 0.01)
+    assert len(i_ref) == len(est)
+    for a, b in zip(i_ref, i_est, strict=True):  # the brute-force nearest stamp
+        assert a == int(np.argmin(np.abs(ref - est[b])))
+    s_ref, s_est = associate_stamps(ref, np.sort(est), 0.01)
+    assert sorted(zip(ref[i_ref], est[i_est], strict=True)) == sorted(zip(ref[s_ref], np.sort(est)[s_est], strict=True))
