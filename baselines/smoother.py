@@ -80,6 +80,7 @@ from gtsam.symbol_shorthand import L, X  # pose x_i at epoch i, landmark l_j (in
 
 from datasets import ConfigError, Estimate, Log, inverse_observe
 from datasets.errors import require_positive
+from datasets.limits import MAX_EXTRA_UPDATES
 from datasets.se2 import body_to_world, integrate_segments, world_to_body
 
 from .ekf_slam import EKFSLAM
@@ -440,8 +441,9 @@ class ISAM2Smoother:
         require_positive(self.relinearize_threshold, "relinearize_threshold")
         if not (isinstance(self.relinearize_skip, int) and self.relinearize_skip >= 1):
             raise ConfigError(f"must be an integer >= 1, got {self.relinearize_skip!r}", field="relinearize_skip")
-        if not (isinstance(self.extra_updates, int) and self.extra_updates >= 0):
-            raise ConfigError(f"must be an integer >= 0, got {self.extra_updates!r}", field="extra_updates")
+        if not (isinstance(self.extra_updates, int) and 0 <= self.extra_updates <= MAX_EXTRA_UPDATES):
+            raise ConfigError(f"must be an integer in [0, {MAX_EXTRA_UPDATES}], got {self.extra_updates!r}",
+                              field="extra_updates")
 
     def run(self, log: Log, rng=None) -> Estimate:  # rng unused: deterministic
         t0 = time.perf_counter()

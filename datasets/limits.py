@@ -48,6 +48,10 @@ MAX_PARTICLES = 100_000
 #: told otherwise (``sweep --allow-large``): planning holds every task in memory.
 MAX_SWEEP_SEEDS = 10_000
 MAX_SWEEP_TASKS = 200_000
+#: False returns per scan (a regime's ``clutter``): each scan draws this many on average.
+MAX_CLUTTER = 1_000
+#: Additional iSAM2 iterations after each epoch's update (the smoother's ``extra_updates``).
+MAX_EXTRA_UPDATES = 1_000
 #: Trajectory files of other tools (TUM, KITTI, times): bytes and rows read (about 0.3 KB of memory a
 #: row while reading; a million rows is about 3 h of poses at 100 Hz).
 MAX_TRAJECTORY_BYTES = 128 << 20

@@ -149,10 +149,15 @@ REGIME_WORLD = {
 
 def check_clutter(clutter, detection_probability, prefix: str = "") -> None:
     """ConfigError naming the option for a negative/non-finite clutter rate or P outside (0, 1]."""
+    from .limits import MAX_CLUTTER
+
     if isinstance(clutter, bool) or not (isinstance(clutter, int | float) and math.isfinite(clutter)
                                          and clutter >= 0):
         raise ConfigError(f"must be a non-negative finite number of false returns per scan, got {clutter!r}",
                           field=f"{prefix}clutter")
+    if clutter > MAX_CLUTTER:
+        raise ConfigError(f"{clutter!r} false returns per scan is above the limit of {MAX_CLUTTER} "
+                          "(datasets.limits.MAX_CLUTTER)", field=f"{prefix}clutter")
     pd = detection_probability
     if isinstance(pd, bool) or not (isinstance(pd, int | float) and 0 < pd <= 1):
         raise ConfigError(f"must be a probability in (0, 1], got {pd!r}", field=f"{prefix}detection_probability")

@@ -1386,6 +1386,36 @@ def _reader_cases():
 _reader_cases()
 
 
+def _size_cap_cases():
+    """Cases 9 and 16: sizes and names checked before any work."""
+    cat = "sizes and names up front (cases 9, 16)"
+
+    def sweep_file(edit, *extra):
+        def make(d, fx):
+            (d / "s.toml").write_text(edit(SWEEP_TOML.format(course=fx.course)))
+            return ["sweep", str(d / "s.toml"), "--workers", "1", "--no-progress", "-o", str(d / "sw"), *extra]
+        return make
+
+    same = lambda t: t  # noqa: E731
+    variants = {
+        "isam2 extra_updates = 1000000000": (lambda t: t.replace('name = "deadreckoning"',
+                                                                 'name = "isam2"\nextra_updates = 1000000000'), ()),
+        "clutter = 1e9": (lambda t: t.replace("motion_scale = 2.0", "motion_scale = 2.0\nclutter = 1e9"), ()),
+        "--until-decided --max-seeds 1000000000000": (same, ("--until-decided", "--max-seeds", "1000000000000")),
+        "--until-decided --max-seeds 20000": (same, ("--until-decided", "--max-seeds", "20000")),
+        "--until-decided --claims nope (case 9)": (same, ("--until-decided", "--claims", "nope")),
+    }
+    for name, (edit, extra) in variants.items():
+        CASES.append(Case(cat, name, sweep_file(edit, *extra), resource=True))
+
+    def sim_clutter(d, fx):
+        return ["simulate", "--course", str(fx.course), "--clutter", "1e9", "-o", str(d / "out.npz")]
+    CASES.append(Case(cat, "simulate --clutter 1e9", sim_clutter, resource=True))
+
+
+_size_cap_cases()
+
+
 # ------------------------------------------------------------------------------------- judging
 
 

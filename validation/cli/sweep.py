@@ -55,6 +55,28 @@ def register(sub):
     p.set_defaults(func=run)
 
 
+def check_until_decided(cfg, max_seeds, claims, allow_large: bool) -> None:
+    """Before any work: every named claim exists, and the sweep at ``max_seeds`` seeds (what the
+    directory is planned for) is within the sweep limits."""
+    import dataclasses
+
+    from datasets.errors import ConfigError
+
+    from ..judge.claims import CLAIMS
+    from ..sweep.config import _check_size
+
+    known = set(CLAIMS) | {c.split("-")[0] for c in CLAIMS}
+    unknown = [c for c in claims or () if c not in known]
+    if unknown:
+        raise ConfigError(f"unknown claim {unknown[0]!r} (the claims are {', '.join(sorted(known))})",
+                          field="--claims")
+    if max_seeds is not None:
+        try:
+            _check_size(dataclasses.replace(cfg, seeds=int(max_seeds)), None, allow_large)
+        except ConfigError as e:
+            raise ConfigError(e.detail, field="--max-seeds") from None
+
+
 def run(args) -> int:
     from datasets.errors import ConfigError
 
@@ -81,6 +103,7 @@ def run(args) -> int:
             if v is not None and v < 1:
                 raise ConfigError(f"must be >= 1, got {v}", field=f"--{opt.replace('_', '-')}")
         claims = None if args.claims is None else [c.strip() for c in args.claims.split(",") if c.strip()]
+        check_until_decided(cfg, args.max_seeds, claims, getattr(args, "allow_large", False))
         res = run_until_decided(cfg, args.output, max_seeds=args.max_seeds, batch=args.batch, claims=claims, **kw)
         for s in res.summaries[-1:]:
             for task_id, err in s.failures[:5]:
