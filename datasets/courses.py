@@ -85,6 +85,10 @@ def _integer_ids(ids) -> np.ndarray:
     return a
 
 
+#: The simulated vehicle's waypoint switching distance (datasets.world.Vehicle.at_waypoint), m.
+_SWITCH_DISTANCE = 1.0
+
+
 def _check_course(c: Course, path) -> None:
     for fname, arr in (("landmarks", c.landmarks), ("waypoints", c.waypoints)):
         if arr.ndim != 2 or arr.shape[1] != 2:
@@ -100,6 +104,10 @@ def _check_course(c: Course, path) -> None:
                                     record=int(bad[0]))
     if len(c.waypoints) == 0:
         raise CourseFormatError("a course needs at least one waypoint", path=path, field="waypoints")
+    route = c.route()
+    if np.all(np.hypot(*(route - np.asarray(c.start[:2], dtype=float)).T) < _SWITCH_DISTANCE):
+        raise CourseFormatError(f"every waypoint is within {_SWITCH_DISTANCE:g} m of the start (the waypoint "
+                                "switching distance): the vehicle would never move", path=path, field="waypoints")
     if c.landmark_ids.shape != (len(c.landmarks),):
         raise CourseFormatError(f"needs one id per landmark, got shape {c.landmark_ids.shape}", path=path,
                                 field="landmark_ids")

@@ -59,6 +59,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import ConfigError, DataFormatError
+from .limits import MAX_CONTROL, MAX_ID, MAX_RANGE, MAX_SIGMA
 from .logfile import LOG_SCHEMA, LOG_VERSION, Log, validate_log
 from .se2 import body_to_world, compose
 from .version import package_version
@@ -108,7 +109,28 @@ def _int(text, path, line, what) -> int:
         v = int(text)
     except ValueError:
         _fail(f"{what} must be an integer, got {text!r}", path, line)
+    if not 0 <= v <= MAX_ID:
+        _fail(f"{what} must be in 0..{MAX_ID} (int64), got {text[:30]}", path, line)
     return v
+
+
+def _check_bounds(tag: str, vals: list, path, line) -> None:
+    """The documented bounds (datasets.limits) on a record's numbers, before any is used: an odometry
+    increment's |dx|, |dy| at most MAX_CONTROL and |dtheta| at most 2 pi; a landmark sighting within
+    MAX_RANGE; every covariance's sigmas (square roots of its diagonal) at most MAX_SIGMA."""
+    if tag == "ODOMETRY":
+        if max(abs(vals[0]), abs(vals[1])) > MAX_CONTROL:
+            _fail(f"odometry increment ({vals[0]:g}, {vals[1]:g}) m beyond the bound {MAX_CONTROL:g}", path, line)
+        if abs(vals[2]) > 2 * math.pi:
+            _fail(f"odometry dtheta {vals[2]:g} rad is more than a turn", path, line)
+        diag = (vals[3], vals[6], vals[8])
+    else:
+        if max(abs(vals[0]), abs(vals[1])) > MAX_RANGE:
+            _fail(f"landmark sighting ({vals[0]:g}, {vals[1]:g}) m beyond the range bound {MAX_RANGE:g}", path, line)
+        diag = (vals[2], vals[4])
+    if max(diag) > MAX_SIGMA**2:
+        _fail(f"covariance diagonal {max(diag):g} (a sigma of {math.sqrt(max(diag)):g}) beyond the bound "
+              f"sigma <= {MAX_SIGMA:g}", path, line)
 
 
 def read_victoria(path=None) -> VictoriaFile:
@@ -141,6 +163,7 @@ def read_victoria(path=None) -> VictoriaFile:
             if not math.isfinite(v):
                 _fail(f"not a finite number: {p!r}", path, n)
             vals.append(v)
+        _check_bounds(tag, vals, path, n)
         if tag == "ODOMETRY":
             if not chain:
                 chain.append(a)

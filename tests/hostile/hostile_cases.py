@@ -1416,6 +1416,61 @@ def _size_cap_cases():
 _size_cap_cases()
 
 
+def _victoria_and_start_cases():
+    """Case 10 (Victoria Park bounds), Victoria ids above int64, and tasks that cannot start refused up front."""
+    cat = "Victoria Park and tasks that cannot start (case 10)"
+
+    def victoria_file():
+        from datasets.victoria import default_path
+
+        return default_path()
+
+    def edit(tag, field, value, which=0):
+        def make(d, fx):
+            lines = victoria_file().read_text().splitlines()
+            idx = [i for i, ln in enumerate(lines) if ln.startswith(tag)][which]
+            parts = lines[idx].split()
+            parts[field] = value
+            lines[idx] = " ".join(parts)
+            (d / "v.txt").write_text("\n".join(lines) + "\n")
+            return ["victoria", "--file", str(d / "v.txt"), "-o", str(d / "out.npz")]
+        return make
+
+    variants = {
+        "odometry covariance 1e300": edit("ODOMETRY", 6, "1e300", which=5),
+        "odometry dtheta 1e6 rad": edit("ODOMETRY", 5, "1e6", which=5),
+        "odometry dx 1e300": edit("ODOMETRY", 3, "1e300", which=5),
+        "landmark covariance 1e300": edit("LANDMARK", 5, "1e300", which=3),
+        "landmark at 1e300 m": edit("LANDMARK", 3, "1e300", which=3),
+        "landmark id above int64": edit("LANDMARK", 2, str(2**64), which=3),
+        "pose id above int64": edit("ODOMETRY", 2, str(2**70), which=0),
+    }
+    for name, make in variants.items():
+        CASES.append(Case(cat, name, make))
+
+    def window_past_end(d, fx):
+        (d / "v.toml").write_text('name = "v"\nseeds = 1\nkeep_estimates = "none"\n[source]\nkind = "victoria"\n'
+                                  'start = 6000\nduration = 5000\n[[estimators]]\nname = "deadreckoning"\n')
+        return ["sweep", str(d / "v.toml"), "--workers", "1", "--no-progress", "-o", str(d / "sw")]
+    CASES.append(Case(cat, "a Victoria sweep whose window runs past the end of the file", window_past_end))
+
+    def still_course(verb):
+        def make(d, fx):
+            c = tiny_course_dict()
+            c["waypoints"] = [[0.0, 0.0]]
+            (d / "c.json").write_text(json.dumps(c))
+            if verb == "simulate":
+                return ["simulate", "--course", str(d / "c.json"), "-o", str(d / "out.npz")]
+            (d / "s.toml").write_text(SWEEP_TOML.format(course=d / "c.json"))
+            return ["sweep", str(d / "s.toml"), "--workers", "1", "--no-progress", "-o", str(d / "sw")]
+        return make
+    for verb in ("simulate", "sweep"):
+        CASES.append(Case(cat, f"{verb}: a course whose only waypoint is the start", still_course(verb)))
+
+
+_victoria_and_start_cases()
+
+
 # ------------------------------------------------------------------------------------- judging
 
 

@@ -53,3 +53,16 @@ def test_association_of_unsorted_stamps_is_nearest_time():
         assert a == int(np.argmin(np.abs(ref - est[b])))
     s_ref, s_est = associate_stamps(ref, np.sort(est), 0.01)
     assert sorted(zip(ref[i_ref], est[i_est], strict=True)) == sorted(zip(ref[s_ref], np.sort(est)[s_est], strict=True))
+
+
+def test_the_unedited_victoria_file_is_within_the_bounds():
+    from datasets.victoria import read_victoria
+
+    assert len(read_victoria().odometry) > 6000
+
+
+def test_the_course_check_uses_the_vehicles_switching_distance():
+    from datasets import courses
+    from datasets.world import Vehicle
+
+    assert courses._SWITCH_DISTANCE == Vehicle().at_waypoint

@@ -448,6 +448,13 @@ def parse_sweep(doc: dict, path=None, text: str | None = None, course: str | Non
         source["observation_noise"] = obs
         source["odometry_inflation"] = (1.0 if src.get("odometry_inflation") is None
                                         else _pos_float(src, "odometry_inflation", path, "source."))
+        if source.get("start") is not None or source.get("duration") is not None:  # a window past the end
+            from datasets.victoria import _window, read_victoria  # would fail every task: refused here
+
+            try:
+                _window(source.get("start"), source.get("duration"), len(read_victoria().odometry))
+            except ConfigError as e:
+                raise _err(e.detail, path, f"source.{e.field}") from None
         regimes = ()
         regime_names = ["victoria"]
     else:
