@@ -48,6 +48,11 @@ MANIFEST = ".fastslam-bench.json"
 CACHE_ENV = "FASTSLAM_BENCH_DATA_DIR"
 PATH_ENV = "FASTSLAM_BENCH_DATA_PATH"
 MIRROR_ENV = "FASTSLAM_BENCH_DATA_URL"
+DEADLINE_ENV = "FASTSLAM_BENCH_FETCH_DEADLINE"
+#: Every network read of a fetch is bounded: no data for READ_TIMEOUT_S, or the whole download taking
+#: longer than the deadline (FASTSLAM_BENCH_FETCH_DEADLINE seconds, default FETCH_DEADLINE_S), ends it.
+READ_TIMEOUT_S = 30.0
+FETCH_DEADLINE_S = 1800.0
 DEV_DATA = Path(__file__).resolve().parents[1] / ".." / "shared" / "data"
 
 _BAILEY_HOME = "https://openslam-org.github.io/bailey-slam.html"
@@ -146,14 +151,49 @@ def _files(root: Path) -> list[str]:
     return sorted(str(p.relative_to(root)) for p in root.rglob("*") if p.is_file() and p.name != MANIFEST)
 
 
-def verify_entry(ds: Dataset, entry: Path) -> dict:
-    """Check a cache entry's files against its manifest (and the catalogue's known hashes)."""
+_HEX = frozenset("0123456789abcdef")
+
+
+def read_manifest(ds: Dataset, entry: Path) -> dict:
+    """The manifest of a cache entry, checked: a bounded regular JSON file holding ``sha256``, an
+    object of relative paths inside the entry (no ``..``, not absolute) to 64-digit hex digests."""
+    from .files import parse_json, read_input_text
+
+    def bad(why):
+        return DataFetchError(f"cache entry's manifest {why} (remove the entry and fetch again)", path=entry / MANIFEST,
+                              field=ds.name)
+
     try:
-        manifest = json.loads((entry / MANIFEST).read_text())
-        recorded = manifest["sha256"]
-    except (OSError, ValueError, KeyError, TypeError):
-        raise DataFetchError("cache entry without a readable manifest (remove it and fetch again)",
-                             path=entry, field=ds.name) from None
+        manifest = parse_json(read_input_text(entry / MANIFEST, limit=1 << 22, error_cls=DataFetchError,
+                                              what="manifest"))
+    except DataFetchError as e:
+        raise bad(f"is unreadable: {e.detail}") from None
+    except ValueError as e:
+        raise bad(f"is {e}") from None
+    recorded = manifest.get("sha256") if isinstance(manifest, dict) else None
+    if not isinstance(recorded, dict):
+        raise bad("has no object 'sha256'")
+    for rel, digest in recorded.items():
+        parts = Path(rel).parts
+        if not rel or Path(rel).is_absolute() or ".." in parts or rel == MANIFEST:
+            raise bad(f"names {rel[:60]!r}, not a file inside the entry")
+        if not (isinstance(digest, str) and len(digest) == 64 and set(digest) <= _HEX):
+            raise bad(f"holds {str(digest)[:40]!r} for {rel[:60]!r}, not a sha256")
+    return manifest
+
+
+def verify_entry(ds: Dataset, entry: Path) -> dict:
+    """Check a cache entry's files against its manifest and the catalogue's known hashes: every file
+    of the manifest present and matching, and no file in the entry that the manifest does not name.
+    (Where the catalogue knows no hash, the manifest's were recorded at the first download: a file
+    edited together with its manifest entry cannot be told from the original; :func:`describe` says
+    so.)"""
+    manifest = read_manifest(ds, entry)
+    recorded = manifest["sha256"]
+    extra = sorted(set(_files(entry)) - set(recorded))
+    if extra:
+        raise DataFetchError(f"file {extra[0]} of the cache entry is not in its manifest (remove the entry and "
+                             "fetch again)", path=entry, field=ds.name)
     for rel, digest in recorded.items():
         p = entry / rel
         if not p.is_file():
@@ -201,6 +241,61 @@ def require(name: str) -> Path:
     return p
 
 
+def fetch_deadline() -> float:
+    raw = os.environ.get(DEADLINE_ENV)
+    try:
+        v = FETCH_DEADLINE_S if raw is None else float(raw)
+    except ValueError:
+        v = float("nan")
+    if not (v > 0 and v < float("inf")):
+        raise DataFetchError(f"must be a positive number of seconds, got {raw!r}", field=DEADLINE_ENV)
+    return v
+
+
+def _deadline_downloader(deadline: float):
+    """A pooch downloader (``downloader(url, output_file, pooch)``) whose every socket read waits at most
+    READ_TIMEOUT_S and never past the overall ``deadline`` (seconds from the start): a server that
+    trickles one byte every few seconds ends the fetch at the deadline, not never."""
+    import time
+
+    def download(url, output_file, pooch_obj=None, check_only=False):
+        import requests
+        import urllib3
+
+        t_end = time.monotonic() + deadline
+        try:
+            wait = min(READ_TIMEOUT_S, deadline)
+            with requests.get(url, stream=True, timeout=(wait, wait)) as r:
+                r.raise_for_status()
+                sock = getattr(getattr(r.raw, "connection", None), "sock", None)
+                own = isinstance(output_file, str | os.PathLike)
+                f = open(output_file, "wb") if own else output_file
+                try:
+                    while True:
+                        left = t_end - time.monotonic()
+                        if left <= 0:
+                            raise DataFetchError(f"cannot download {url}: not finished within the deadline of "
+                                                 f"{deadline:g} s ({DEADLINE_ENV})")
+                        if sock is not None:
+                            sock.settimeout(min(READ_TIMEOUT_S, left))
+                        chunk = r.raw.read1(1 << 16)
+                        if not chunk:
+                            break
+                        f.write(chunk)
+                finally:
+                    if own:
+                        f.close()
+        except (urllib3.exceptions.ReadTimeoutError, TimeoutError) as e:
+            if time.monotonic() >= t_end:
+                raise DataFetchError(f"cannot download {url}: not finished within the deadline of {deadline:g} s "
+                                     f"({DEADLINE_ENV})") from None
+            raise requests.exceptions.Timeout(str(e)) from None
+        except urllib3.exceptions.HTTPError as e:  # a connection broken mid-body, a short body
+            raise requests.exceptions.ChunkedEncodingError(str(e)) from None
+
+    return download
+
+
 def download_url(ds: Dataset) -> str:
     mirror = os.environ.get(MIRROR_ENV)
     if mirror:
@@ -218,6 +313,10 @@ def _unzip(archive: Path, dest: Path, ds: Dataset) -> None:
                                          path=archive, field=ds.name)
             z.extractall(dest)
     except (zipfile.BadZipFile, EOFError, OSError) as e:
+        from .files import is_environment_fault
+
+        if is_environment_fault(e):  # a full disk while unpacking is not a bad archive
+            raise
         raise DataFetchError(f"not a readable zip archive ({type(e).__name__}: {e})", path=archive,
                              field=ds.name) from None
 
@@ -248,7 +347,10 @@ def fetch(name: str, progress: bool = False) -> Path:
         known = ds.sha256.get(ds.download)
         try:
             got = pooch.retrieve(url, known_hash=f"sha256:{known}" if known else None, fname=ds.download,
-                                 path=tmp / ".download", progressbar=progress)
+                                 path=tmp / ".download", progressbar=progress,
+                                 downloader=_deadline_downloader(fetch_deadline()))
+        except DataFetchError:
+            raise
         except ValueError as e:  # pooch: hash mismatch
             raise DataFetchError(f"download does not match its sha256 ({str(e).splitlines()[0][:160]})",
                                  field=name) from None
@@ -294,6 +396,8 @@ def describe(name: str) -> dict:
         status = "present" if where is not None else "absent"
     except DataFetchError as e:
         where, status = None, f"bad cache entry: {e.detail}"
+    if status == "present" and (cache_dir() / ds.name).is_dir() and not ds.sha256:
+        status = "present (unverified: the catalogue knows no sha256; checked against the first download's)"
     return {"name": ds.name, "kind": ds.kind, "title": ds.title, "source": ds.source, "citation": ds.citation,
             "size": ds.size, "download": ds.url, "status": status, "path": None if where is None else str(where),
             "notes": ds.notes}
