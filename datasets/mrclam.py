@@ -198,8 +198,8 @@ def _check_times(table: Table) -> np.ndarray:
     bad = np.flatnonzero(np.diff(t) < 0)
     if bad.size:
         j = int(bad[0]) + 1
-        raise DataFormatError(f"time goes backwards: {t[j]!r} after {t[j - 1]!r} (line {table.lines[j - 1]})",
-                              path=table.path, record=f"line {int(table.lines[j])}")
+        raise DataFormatError(f"time goes backwards: {float(t[j])!r} after {float(t[j - 1])!r} (line "
+                              f"{table.lines[j - 1]})", path=table.path, record=f"line {int(table.lines[j])}")
     bad = np.flatnonzero(np.diff(t) > MAX_RECORD_GAP_S)
     if bad.size:
         j = int(bad[0]) + 1
@@ -216,7 +216,7 @@ def _check_bounds(table: Table, key: str) -> None:
         bad = np.flatnonzero((col < lo) | (col > hi))
         if bad.size:
             i = int(bad[0])
-            raise DataFormatError(f"{name} {col[i]!r} outside the plausible range [{lo:g}, {hi:g}] (see "
+            raise DataFormatError(f"{name} {float(col[i])!r} outside the plausible range [{lo:g}, {hi:g}] (see "
                                   "datasets.mrclam.BOUNDS)", path=table.path, record=f"line {int(table.lines[i])}")
 
 
@@ -224,7 +224,7 @@ def _integers(table: Table, j: int, name: str) -> np.ndarray:
     col = table.column(j)
     bad = np.flatnonzero(col != np.round(col))
     if bad.size:
-        raise DataFormatError(f"{name} must be an integer, got {col[bad[0]]!r}", path=table.path,
+        raise DataFormatError(f"{name} must be an integer, got {float(col[bad[0]])!r}", path=table.path,
                               record=f"line {int(table.lines[bad[0]])}")
     return col.astype(np.int64)
 
@@ -314,7 +314,7 @@ def read_robot(data_dir, robot: int) -> dict[str, Table]:
     _integers(m, 1, "barcode")
     bad = np.flatnonzero(m.column(2) < 0)
     if bad.size:
-        raise DataFormatError(f"negative range {m.column(2)[bad[0]]!r}", path=m.path,
+        raise DataFormatError(f"negative range {float(m.column(2)[bad[0]])!r}", path=m.path,
                               record=f"line {int(m.lines[bad[0]])}")
     return out
 
@@ -465,8 +465,8 @@ def load_mrclam(
     t0 = max(t_odo[0], t_gt[0])
     t_last = min(t_odo[-1], t_gt[-1])
     if t_last <= t0:
-        raise DataFormatError(f"odometry ({t_odo[0]!r}..{t_odo[-1]!r}) and ground truth ({t_gt[0]!r}..{t_gt[-1]!r}) "
-                              "do not overlap in time", path=odo.path)
+        raise DataFormatError(f"odometry ({float(t_odo[0])!r}..{float(t_odo[-1])!r}) and ground truth "
+                              f"({float(t_gt[0])!r}..{float(t_gt[-1])!r}) do not overlap in time", path=odo.path)
     total = t_last - t0
     if start >= total:
         raise ConfigError(f"start {start:g} s is at or past the end of robot {robot}'s record ({total:.1f} s)",

@@ -1382,6 +1382,12 @@ def _reader_cases():
         return ["sweep", str(d / "s.toml"), "--workers", "1", "--no-progress", "-o", str(d / "sw")]
     CASES.append(Case(cat, "a sweep TOML not UTF-8", toml_utf))
 
+    def sweep_lock_fifo(d, fx):
+        (d / "sw").mkdir()
+        os.mkfifo(d / "sw" / ".lock")
+        return ["sweep", str(fx.sweep_toml), "--workers", "1", "--no-progress", "-o", str(d / "sw")]
+    CASES.append(Case(cat, "sweep -o DIR whose .lock is a FIFO", sweep_lock_fifo, resource=True))
+
 
 _reader_cases()
 

@@ -66,3 +66,17 @@ def test_the_course_check_uses_the_vehicles_switching_distance():
     from datasets.world import Vehicle
 
     assert courses._SWITCH_DISTANCE == Vehicle().at_waypoint
+
+
+def test_mrclam_messages_name_plain_numbers(fixtures, tmp_path):
+    """A MRCLAM file whose time goes backwards: the message shows 1248444000.5, not np.float64(...)."""
+    import shutil
+
+    d = tmp_path / "MRCLAM_Tiny"
+    shutil.copytree(fixtures.mrclam, d)
+    p = d / "Robot1_Odometry.dat"
+    lines = p.read_text().splitlines()
+    lines[10], lines[11] = lines[11], lines[10]
+    p.write_text("\n".join(lines) + "\n")
+    status, err, tb = hc.run_inprocess(["mrclam", str(d), "--robot", "1", "-o", str(tmp_path / "o.npz")])
+    assert status == 2 and not tb and "backwards" in err and "np.float64" not in err, err

@@ -37,6 +37,8 @@ import fcntl
 import hashlib
 import json
 import math
+import os
+import stat
 import subprocess
 import time
 from functools import lru_cache
@@ -124,7 +126,10 @@ class Store:
         the same directory is refused. The lock belongs to this process only (forked pool workers do
         not inherit it) and the kernel drops it when the process dies, even by SIGKILL."""
         self.root.mkdir(parents=True, exist_ok=True)
-        f = open(self.root / ".lock", "a+")  # held for the duration of the context
+        lock = self.root / ".lock"
+        if os.path.lexists(lock) and not stat.S_ISREG(os.lstat(lock).st_mode):
+            raise ConfigError("the sweep's lock file is not a regular file (remove it)", path=lock)
+        f = open(lock, "a+")  # held for the duration of the context
         try:
             try:
                 fcntl.lockf(f.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
