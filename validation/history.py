@@ -245,8 +245,9 @@ def reference_from_history(db, profile: str, window: int, exclude: str | None = 
         sweeps = sweeps[sweeps["sweep_id"] != exclude]
     n_all, sweeps = len(sweeps), usable_sweeps(sweeps)  # a sweep whose runs all failed is never gated against
     if sweeps.empty:
-        left = f" ({n_all} whose runs all failed left out)" if n_all else ""
-        raise ConfigError(f"the history holds no usable sweep of profile {profile!r}{left}", path=db, field="--db")
+        what = f"no usable sweep of profile {profile!r} ({n_all} whose runs all failed left out)" if n_all else \
+            f"no sweep of profile {profile!r}"
+        raise ConfigError(f"the history holds {what}", path=db, field="--db")
     last = sweeps.tail(window)
     ids = set(last["sweep_id"])
     entries = entries[entries["sweep_id"].isin(ids)]
