@@ -33,7 +33,6 @@ cache entry whose files no longer match their hashes.
 from __future__ import annotations
 
 import contextlib
-import hashlib
 import json
 import os
 import shutil
@@ -43,6 +42,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from .errors import DataFetchError
+from .files import file_sha256 as sha256_file
 
 MANIFEST = ".fastslam-bench.json"
 CACHE_ENV = "FASTSLAM_BENCH_DATA_DIR"
@@ -137,14 +137,6 @@ def cache_dir() -> Path:
 def data_dirs() -> list[Path]:
     dirs = [Path(p) for p in os.environ.get(PATH_ENV, "").split(os.pathsep) if p]
     return dirs + [DEV_DATA]
-
-
-def sha256_file(path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
 
 
 def _files(root: Path) -> list[str]:

@@ -327,6 +327,7 @@ SCHEMA_PREFIX = "fastslam-bench."
 
 
 def file_sha256(path) -> str:
+    """sha256 of a file's bytes, read in 1 MiB blocks."""
     h = hashlib.sha256()
     with open(path, "rb") as f:
         for chunk in iter(lambda: f.read(1 << 20), b""):
