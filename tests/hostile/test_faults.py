@@ -98,3 +98,32 @@ def test_a_stored_full_disk_failure_is_computed_again(capsys, fixtures, tmp_path
     status, err = _run(_sweep_argv(fixtures, sw))
     assert status == 0, err
     assert json.loads(p.read_text())["row"]["status"] == "ok"
+
+
+def test_a_full_disk_during_a_fetch_is_one_line_and_leaves_nothing(small_disk, tmp_path, monkeypatch, capsys):
+    """Was "not a readable zip archive": the cache on a full disk is named as a full disk."""
+    import importlib.util
+    from pathlib import Path
+
+    from datasets import catalog
+    from validation.cli import main
+
+    spec = importlib.util.spec_from_file_location("catalog_tests", Path(__file__).parents[1] / "datasets"
+                                                  / "test_catalog.py")
+    ct = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(ct)
+    server = ct.Server()
+    try:
+        cache = small_disk / "cache"
+        cache.mkdir()
+        monkeypatch.setenv(catalog.CACHE_ENV, str(cache))
+        ct.add_entry(monkeypatch, server)
+        filler = fill(small_disk, 0)
+        assert main(["data", "fetch", "test-set"]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and "No space left on device" in err[0], err
+        assert sorted(p.name for p in cache.iterdir()) == []
+        filler.unlink()
+        assert main(["data", "fetch", "test-set"]) == 0
+    finally:
+        server.close()
