@@ -85,6 +85,10 @@ def _integer_ids(ids) -> np.ndarray:
     return a
 
 
+#: The simulated vehicle's waypoint switching distance (datasets.world.Vehicle.at_waypoint), m.
+_SWITCH_DISTANCE = 1.0
+
+
 def _check_course(c: Course, path) -> None:
     for fname, arr in (("landmarks", c.landmarks), ("waypoints", c.waypoints)):
         if arr.ndim != 2 or arr.shape[1] != 2:
@@ -100,6 +104,10 @@ def _check_course(c: Course, path) -> None:
                                     record=int(bad[0]))
     if len(c.waypoints) == 0:
         raise CourseFormatError("a course needs at least one waypoint", path=path, field="waypoints")
+    route = c.route()
+    if np.all(np.hypot(*(route - np.asarray(c.start[:2], dtype=float)).T) < _SWITCH_DISTANCE):
+        raise CourseFormatError(f"every waypoint is within {_SWITCH_DISTANCE:g} m of the start (the waypoint "
+                                "switching distance): the vehicle would never move", path=path, field="waypoints")
     if c.landmark_ids.shape != (len(c.landmarks),):
         raise CourseFormatError(f"needs one id per landmark, got shape {c.landmark_ids.shape}", path=path,
                                 field="landmark_ids")
@@ -290,11 +298,13 @@ def _from_arrays(name, lm, wp, ids, path, source) -> Course:
 
 
 def load_course_json(path) -> Course:
+    from .files import read_input_text
+    from .limits import MAX_TEXT_INPUT_BYTES
+
     path = Path(path)
+    text = read_input_text(path, limit=MAX_TEXT_INPUT_BYTES, error_cls=CourseFormatError, what="course file")
     try:
-        d = parse_json(path.read_text())
-    except UnicodeDecodeError as e:
-        raise CourseFormatError(f"not a UTF-8 text file ({e.reason})", path=path) from None
+        d = parse_json(text)
     except ValueError as e:  # bad JSON, nested too deeply, an integer beyond the digit limit
         raise CourseFormatError(str(e), path=path) from None
     if not isinstance(d, dict):
@@ -394,6 +404,8 @@ def load_course(name_or_path) -> Course:
     if not path.exists():
         names = ", ".join([*BUILTIN_COURSES, *(u for _, _, u in PARAMETRISED_COURSES.values())])
         raise CourseFormatError(f"no such course: not a built-in name ({names}) nor an existing file", path=path)
+    if not path.is_file():  # a FIFO, a device or a directory: never opened (a FIFO would block)
+        raise CourseFormatError("not a regular file", path=path)
     if path.suffix.lower() == ".mat":
         return load_course_mat(path)
     if path.suffix.lower() == ".json":

@@ -89,19 +89,32 @@ def connect(db, write: bool = False):
     """A DuckDB connection to the history file (created with its tables when writing)."""
     import duckdb
 
+    from validation import history_input
+
     db = Path(db)
-    if not write and not db.exists():
-        raise ConfigError("no such history database (make one with: fastslam-bench history add DIR --db FILE)",
-                          path=db)
+    existed = history_input.check_db_file(db, write=write)  # before DuckDB opens (or makes) anything
+    if existed:  # read-only, before the lock file is made: a refused file leaves nothing behind
+        history_input.check_readable(db)
     with _locked(db):
         try:
-            con = duckdb.connect(str(db))
+            con = duckdb.connect(str(db), read_only=existed and not write)
         except duckdb.Error as e:
-            raise ConfigError(f"not a DuckDB history database ({str(e).splitlines()[0]})", path=db) from None
+            raise ConfigError(history_input.describe_open_error(e), path=db, field="--db") from None
         try:
-            if write:
+            if existed:
+                history_input.check_schema(con, db)
+            else:
                 con.execute(_SCHEMA)
+        except BaseException:
+            con.close()
+            if not existed:  # never leave a table-less file behind
+                for p in (db, Path(str(db) + ".wal")):
+                    p.unlink(missing_ok=True)
+            raise
+        try:
             yield con
+        except duckdb.Error as e:
+            raise ConfigError(history_input.describe_open_error(e), path=db, field="--db") from None
         finally:
             con.close()
 
@@ -180,8 +193,11 @@ def summarize(sweep_dir, entries_of) -> tuple[dict, list[dict]]:
 
 def add(db, sweep_dir, entries_of) -> tuple[bool, dict]:
     """Append the sweep in ``sweep_dir`` to the history ``db``; (added?, its sweeps row). Idempotent.
-    ``entries_of``: as for :func:`summarize`."""
+    ``entries_of``: as for :func:`summarize`. A sweep whose runs all failed is refused."""
+    from validation.history_input import check_addable
+
     row, entries = summarize(sweep_dir, entries_of)
+    check_addable(row, sweep_dir)
     with connect(db, write=True) as con:
         if con.execute("SELECT 1 FROM sweeps WHERE sweep_id = ?", [row["sweep_id"]]).fetchone():
             return False, row
@@ -234,10 +250,15 @@ def last_sweeps(db, profile: str, window: int, exclude: str | None = None):
     id left out, e.g. the one gated), for :func:`validation.judge.gate.reference_from_pool`."""
     if window < 1:
         raise ConfigError(f"must be >= 1, got {window}", field="--window")
+    from validation.history_input import usable_sweeps
+
     sweeps, entries = load(db, profile)
     if exclude is not None:
         sweeps = sweeps[sweeps["sweep_id"] != exclude]
+    n_all, sweeps = len(sweeps), usable_sweeps(sweeps)  # a sweep whose runs all failed is never gated against
     if sweeps.empty:
-        raise ConfigError(f"the history holds no sweep of profile {profile!r}", path=db, field="--db")
+        what = f"no usable sweep of profile {profile!r} ({n_all} whose runs all failed left out)" if n_all else \
+            f"no sweep of profile {profile!r}"
+        raise ConfigError(f"the history holds {what}", path=db, field="--db")
     last = sweeps.tail(window)
     return last, entries[entries["sweep_id"].isin(set(last["sweep_id"]))]

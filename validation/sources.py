@@ -331,6 +331,14 @@ class Victoria(Source):
         out["observation_noise"] = obs
         out["odometry_inflation"] = (1.0 if src.get("odometry_inflation") is None
                                      else positive(src, "odometry_inflation", path, "source."))
+        if out.get("start") is not None or out.get("duration") is not None:  # a window past the end
+            from datasets.errors import ConfigError
+            from datasets.victoria import _window, read_victoria  # would fail every task: refused here
+
+            try:
+                _window(out.get("start"), out.get("duration"), len(read_victoria().odometry))
+            except ConfigError as e:
+                raise err(e.detail, path, f"source.{e.field}") from None
         return out
 
     def regime_names(self, source, regimes):

@@ -80,6 +80,17 @@ class Fixtures:
         return d
 
     @property
+    def history(self) -> Path:
+        """A history database holding the fixture sweep (and its lock file), made on first use."""
+        db = self.root / "history.duckdb"
+        if not db.exists():
+            from validation.cli import main
+
+            with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
+                assert main(["history", "add", str(self.sweep), "--db", str(db)]) == 0
+        return db
+
+    @property
     def sweep_toml(self) -> Path:
         return self.root / "tiny_sweep.toml"
 
@@ -972,6 +983,498 @@ def _gate_cases():
 
 
 _gate_cases()
+
+
+# --- round 4 (issue 26): every writer through the output guard, histories as input, tables as caches
+
+
+def _main_quiet(argv) -> int:
+    from validation.cli import main
+
+    with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
+        return main([str(a) for a in argv])
+
+
+def _sweep_copy(d: Path, fx: Fixtures) -> Path:
+    sw = d / "sw"
+    shutil.copytree(fx.sweep, sw)
+    return sw
+
+
+def _history_copy(d: Path, fx: Fixtures, sql: str | None = None) -> Path:
+    """A copy of the fixtures' history (the fixture sweep added once), edited by ``sql``."""
+    db = d / "h.duckdb"
+    shutil.copy(fx.history, db)
+    shutil.copy(str(fx.history) + ".lock", str(db) + ".lock")
+    if sql:
+        import duckdb
+
+        con = duckdb.connect(str(db))
+        con.execute(sql)
+        con.close()
+    return db
+
+
+def _output_guard_cases():
+    cat = "output guard (issue 26 cases 1-4)"
+
+    def report_over(kind):
+        def make(d, fx):
+            sw = _sweep_copy(d, fx)
+            rep = d / "rep"
+            rep.mkdir()
+            if kind == "symlink":  # case 1: the figure would be written through the link
+                (d / "thesis.txt").write_text("my thesis\n")
+                (rep / "divergence.png").symlink_to("../thesis.txt")
+            elif kind == "foreign png":
+                (rep / "distributions.png").write_bytes(b"\x89PNG\r\n\x1a\nsomebody else's figure")
+            elif kind == "foreign csv":
+                (rep / "per_seed.csv").write_text("my,own,table\n")
+            elif kind == "forged record":  # a record that is not the guard's (wrong digest)
+                (rep / "per_seed.csv").write_text("my,own,table\n")
+                (rep / ".fastslam-bench-outputs.json").write_text(json.dumps(
+                    {"schema": "fastslam-bench.outputs/1", "files": {"per_seed.csv": ["0" * 64]}}))
+            elif kind == "FIFO":
+                os.mkfifo(rep / "index.html")
+            return ["report", str(sw), "-o", str(rep)]
+        return make
+
+    for k in ("symlink", "foreign png", "foreign csv", "forged record", "FIFO"):
+        CASES.append(Case(cat, f"report -o DIR over a {k}", report_over(k), resource=(k == "FIFO")))
+
+    def export_over(fmt, name, text):
+        def make(d, fx):
+            shutil.copy(fx.log, d / "log.npz")
+            shutil.copy(fx.est, d / "est.npz")
+            (d / "x").mkdir()
+            (d / "x" / name).write_text(text)
+            return ["export", str(d / "log.npz"), str(d / "est.npz"), "-o", str(d / "x"), "--format", fmt]
+        return make
+
+    CASES.append(Case(cat, "export over another tool's estimate.tum with the TUM header (case 2)",
+                      export_over("tum", "estimate.tum", "# timestamp tx ty tz qx qy qz qw\n1 0 0 0 0 0 0 1\n")))
+    CASES.append(Case(cat, "export --format kitti over a foreign times.txt",
+                      export_over("kitti", "times.txt", "0.0\n0.1\n")))
+
+    def trends_over(kind):
+        def make(d, fx):
+            db = _history_copy(d, fx)
+            out = d / "tr"
+            out.mkdir()
+            if kind == "foreign index.html":
+                (out / "index.html").write_text("<html>my page</html>\n")
+            elif kind == "foreign trends.md":
+                (out / "trends.md").write_text("# my notes\n")
+            elif kind == "symlinked index.html":
+                (d / "page.html").write_text("<html>mine</html>\n")
+                (out / "index.html").symlink_to("../page.html")
+            return ["history", "report", "--db", str(db), "-o", str(out)]
+        return make
+
+    for k in ("foreign index.html", "foreign trends.md", "symlinked index.html"):
+        CASES.append(Case(cat, f"history report -o DIR over a {k} (case 3)", trends_over(k)))
+
+    def gate_update_over(d, fx):
+        sw = _sweep_copy(d, fx)
+        (d / "notes.md").write_text("# my notes\n")
+        return ["gate", str(sw), "--reference", str(d / "notes.md"), "--update"]
+    CASES.append(Case(cat, "gate --reference notes.md --update (case 4)", gate_update_over))
+
+    def gate_update_link(d, fx):
+        sw = _sweep_copy(d, fx)
+        (d / "real.json").write_text("{}\n")
+        (d / "ref.json").symlink_to("real.json")
+        return ["gate", str(sw), "--reference", str(d / "ref.json"), "--update"]
+    CASES.append(Case(cat, "gate --update onto a symlinked reference", gate_update_link))
+
+
+_output_guard_cases()
+
+
+def _history_db_cases():
+    """Case 5 (something else as --db), the tracebacks of damaged histories, case 14 (a FIFO)."""
+    cat = "history database (cases 5, 14, tracebacks)"
+
+    def other_file(kind):
+        def make(d, fx, verb):
+            if kind == "a CSV":
+                db = d / "x.csv"
+                db.write_text("a,b\n1,2\n")
+            elif kind == "a JSON file":
+                db = d / "x.json"
+                db.write_text('{"a": 1}\n')
+            elif kind == "a Parquet file":
+                db = d / "x.parquet"
+                shutil.copy(fx.sweep / "runs.parquet", db)
+            elif kind == "an SQLite file":
+                import sqlite3
+
+                db = d / "x.sqlite"
+                con = sqlite3.connect(db)
+                con.execute("CREATE TABLE t (x)")
+                con.commit()
+                con.close()
+            elif kind == "an empty file":
+                db = d / "x.duckdb"
+                db.write_bytes(b"")
+            elif kind == "a FIFO":
+                db = d / "x.duckdb"
+                os.mkfifo(db)
+            elif kind == "a directory":
+                db = d / "x.duckdb"
+                db.mkdir()
+            elif kind == "a FIFO as the lock file":
+                db = _history_copy(d, fx)
+                os.unlink(str(db) + ".lock")
+                os.mkfifo(str(db) + ".lock")
+            return db
+        return make
+
+    def damaged(kind):
+        sql = {"with no tables": "DROP TABLE entries; DROP TABLE sweeps; CREATE TABLE other (x INTEGER)",
+               "a renamed column": "ALTER TABLE entries RENAME COLUMN vals TO values_",
+               "a dropped column": "ALTER TABLE sweeps DROP COLUMN n_failed",
+               "entries a view": "CREATE TABLE e2 AS SELECT * FROM entries; DROP TABLE entries; "
+                                 "CREATE VIEW entries AS SELECT * FROM e2",
+               "vals stored as text": "CREATE TABLE e2 AS SELECT * REPLACE (CAST(vals AS VARCHAR) AS vals) FROM "
+                                      "entries; DROP TABLE entries; ALTER TABLE e2 RENAME TO entries"}.get(kind)
+
+        def make(d, fx, verb):
+            db = _history_copy(d, fx, sql)
+            if kind == "cut in half":
+                data = db.read_bytes()
+                db.write_bytes(data[: len(data) // 2])
+            return db
+        return make
+
+    kinds = {k: other_file(k) for k in ("a CSV", "a JSON file", "a Parquet file", "an SQLite file", "an empty file",
+                                        "a FIFO", "a directory", "a FIFO as the lock file")}
+    kinds.update({k: damaged(k) for k in ("cut in half", "with no tables", "a renamed column", "a dropped column",
+                                          "entries a view", "vals stored as text")})
+
+    def wrap(fn, verb):
+        def make(d, fx):
+            db = fn(d, fx, verb)
+            if verb == "add":
+                return ["history", "add", str(_sweep_copy(d, fx)), "--db", str(db)]
+            if verb == "report":
+                return ["history", "report", "--db", str(db), "-o", str(d / "tr")]
+            return ["gate", str(_sweep_copy(d, fx)), "--db", str(db)]
+        return make
+
+    for name, fn in kinds.items():
+        for verb in ("add", "report", "gate"):
+            CASES.append(Case(cat, f"history {verb} --db {name}", wrap(fn, verb), resource="FIFO" in name))
+
+
+_history_db_cases()
+
+
+def _history_sweep_cases():
+    """Case 6: failed sweeps are never added nor gated against; a history of empty entries compares nothing."""
+    cat = "history sweeps (case 6)"
+
+    def all_failed(d, fx):
+        sw = _sweep_copy(d, fx)
+        from validation.rundir.store import result_digest
+
+        for p in (sw / "results").glob("*.json"):
+            doc = json.loads(p.read_text())
+            doc["row"].update(status="failed", error="RuntimeError: diverged")
+            doc["digest"] = result_digest(doc)
+            p.write_text(json.dumps(doc))
+        for t in ("runs.parquet", "series.parquet", "tables.json"):
+            (sw / t).unlink(missing_ok=True)
+        _main_quiet(["collect", sw])
+        db = _history_copy(d, fx)
+        return ["history", "add", str(sw), "--db", str(db)]
+    CASES.append(Case(cat, "history add of a sweep whose runs all failed", all_failed))
+
+    rename = "UPDATE sweeps SET sweep_id = 'other'; UPDATE entries SET sweep_id = 'other';"
+
+    def gate_against(sql):
+        def make(d, fx):
+            db = _history_copy(d, fx, rename + sql)
+            return ["gate", str(_sweep_copy(d, fx)), "--db", str(db)]
+        return make
+
+    CASES.append(Case(cat, "gate --db against a history whose only sweep failed",
+                      gate_against("UPDATE sweeps SET n_failed = n_runs")))
+    CASES.append(Case(cat, "gate --db against a history of empty and NaN entries",
+                      gate_against("UPDATE entries SET median = 'nan', lo = NULL, hi = NULL, vals = [], "
+                                   "n = 0, k = 0")))
+
+
+_history_sweep_cases()
+
+
+TRAJECTORY_TEXT: dict = {}  # the builders of valid trajectory files (for the tests' positive controls)
+
+
+def _trajectory_cases():
+    """Cases 8, 13, 14 (--tum), the non-UTF-8 files and the infinite options: trajectory files of other tools."""
+    cat = "trajectory files (cases 8, 13, 14)"
+    global TRAJECTORY_TEXT
+
+    def truth(fx):
+        h = fx.log_header()
+        dt = h["vehicle"]["dt"]
+        poses = fx.log_arrays["true_poses"]
+        return np.arange(len(poses)) * dt, poses
+
+    def tum_text(t, poses, q=None):
+        half = 0.5 * poses[:, 2]
+        rows = []
+        for k in range(len(t)):
+            qq = q if q is not None else (0.0, 0.0, math.sin(half[k]), math.cos(half[k]))
+            vals = (t[k], poses[k, 0], poses[k, 1], 0.0, *qq)
+            rows.append(" ".join(repr(float(v)) for v in vals) + "\n")
+        return "# timestamp tx ty tz qx qy qz qw\n" + "".join(rows)
+
+    def kitti_text(poses, mat=None):
+        rows = []
+        for x, y, h in poses:
+            c, s = math.cos(h), math.sin(h)
+            m = mat if mat is not None else (c, -s, 0, x, s, c, 0, y, 0, 0, 1, 0)
+            rows.append(" ".join(repr(float(v)) for v in m) + "\n")
+        return "".join(rows)
+
+    TRAJECTORY_TEXT = {"truth": truth, "tum": tum_text, "kitti": kitti_text}
+
+    def tum_case(fn):
+        def make(d, fx):
+            shutil.copy(fx.log, d / "log.npz")
+            p = d / "other.tum"
+            data = fn(fx, *truth(fx))
+            (p.write_bytes if isinstance(data, bytes) else p.write_text)(data)
+            return ["metrics", str(d / "log.npz"), "--tum", str(p)]
+        return make
+
+    def kitti_case(fn, times=None):
+        def make(d, fx):
+            shutil.copy(fx.log, d / "log.npz")
+            t, poses = truth(fx)
+            p = d / "poses.txt"
+            data = fn(fx, t, poses)
+            (p.write_bytes if isinstance(data, bytes) else p.write_text)(data)
+            argv = ["metrics", str(d / "log.npz"), "--kitti", str(p)]
+            if times is not None:
+                tp = d / "times.txt"
+                tdata = times(t)
+                (tp.write_bytes if isinstance(tdata, bytes) else tp.write_text)(tdata)
+                argv += ["--times", str(tp)]
+            return argv
+        return make
+
+    def x_at(value):
+        def fn(fx, t, poses):
+            text = tum_text(t, poses).splitlines(keepends=True)
+            parts = text[5].split()
+            parts[1] = value
+            text[5] = " ".join(parts) + "\n"
+            return "".join(text)
+        return fn
+
+    tum = {
+        "all timestamps equal (case 8)": lambda fx, t, p: tum_text(np.zeros_like(t), p),
+        "timestamps reversed": lambda fx, t, p: tum_text(t[::-1], p),
+        "all-zero quaternions (case 8)": lambda fx, t, p: tum_text(t, p, q=(0.0, 0.0, 0.0, 0.0)),
+        "quaternion of norm 2": lambda fx, t, p: tum_text(t, p, q=(0.0, 0.0, 0.0, 2.0)),
+        "x = 1e308 (case 8)": x_at("1e308"),
+        "x = 2e7 (beyond the coordinate bound)": x_at("2e7"),
+        "x = 1_0 (case 8)": x_at("1_0"),
+        "x in Arabic-Indic digits": x_at("\u0663"),
+        "not UTF-8": lambda fx, t, p: b"\xff\xfe" + tum_text(t, p).encode("utf-16-le"),
+        "200 000 shuffled lines (case 13)": lambda fx, t, p: "".join(
+            np.random.default_rng(0).permutation(
+                tum_text(np.arange(200_000) * 0.01, np.resize(p, (200_000, 3))).splitlines(keepends=True)[1:])),
+    }
+    for name, fn in tum.items():
+        CASES.append(Case(cat, f"--tum {name}", tum_case(fn), resource="200 000" in name))
+
+    def big_sparse(d, fx):  # 10 million lines' worth: refused by its size before it is read
+        shutil.copy(fx.log, d / "log.npz")
+        p = d / "huge.tum"
+        with open(p, "wb") as f:
+            f.truncate(600 << 20)
+        return ["metrics", str(d / "log.npz"), "--tum", str(p)]
+    CASES.append(Case(cat, "--tum a 600 MB file (case 13)", big_sparse, resource=True))
+
+    def many_rows(d, fx):
+        shutil.copy(fx.log, d / "log.npz")
+        shutil.copy(fx.log, d / "log.npz")
+        t, poses = truth(fx)
+        (d / "poses.txt").write_text(kitti_text(poses))
+        (d / "times.txt").write_text("".join(f"{i}\n" for i in range(1_000_001)))
+        return ["metrics", str(d / "log.npz"), "--kitti", str(d / "poses.txt"), "--times", str(d / "times.txt")]
+    CASES.append(Case(cat, "--times with 1 000 001 rows (case 13)", many_rows, resource=True))
+
+    def special(kind):
+        def make(d, fx):
+            shutil.copy(fx.log, d / "log.npz")
+            p = d / "other.tum"
+            if kind == "FIFO":
+                os.mkfifo(p)
+            else:
+                p.mkdir()
+            return ["metrics", str(d / "log.npz"), "--tum", str(p)]
+        return make
+    CASES.append(Case(cat, "--tum a FIFO (case 14)", special("FIFO"), resource=True))
+    CASES.append(Case(cat, "--tum a directory", special("dir")))
+
+    kitti = {
+        "a matrix that is not a rotation (case 8)": kitti_case(
+            lambda fx, t, p: kitti_text(p, mat=(2, 0, 0, 1, 0, 2, 0, 1, 0, 0, 2, 0))),
+        "a reflection": kitti_case(lambda fx, t, p: kitti_text(p, mat=(1, 0, 0, 1, 0, -1, 0, 1, 0, 0, 1, 0))),
+        "not UTF-8": kitti_case(lambda fx, t, p: kitti_text(p).encode() + b"\xc3\x28\n"),
+        "--times reversed (case 8)": kitti_case(lambda fx, t, p: kitti_text(p),
+                                               times=lambda t: "".join(f"{float(v)!r}\n" for v in t[::-1])),
+        "--times all equal": kitti_case(lambda fx, t, p: kitti_text(p), times=lambda t: "0.5\n" * len(t)),
+        "--times not UTF-8": kitti_case(lambda fx, t, p: kitti_text(p), times=lambda t: b"\x80\x81\n" * len(t)),
+    }
+    for name, make in kitti.items():
+        CASES.append(Case(cat, f"--kitti {name}", make))
+
+    def opt(*extra):
+        def make(d, fx):
+            shutil.copy(fx.log, d / "log.npz")
+            t, poses = truth(fx)
+            (d / "x.tum").write_text(tum_text(t, poses))
+            return ["metrics", str(d / "log.npz"), "--tum", str(d / "x.tum"), *extra]
+        return make
+    CASES.append(Case(cat, "--max-diff inf", opt("--max-diff", "inf")))
+    CASES.append(Case(cat, "--rpe-delta inf --rpe-unit m", opt("--rpe-delta", "inf", "--rpe-unit", "m")))
+
+
+_trajectory_cases()
+
+
+def _reader_cases():
+    """Case 14 beyond --db and --tum: a FIFO as --course and in courses = [...]; a TOML nested deep."""
+    cat = "bounded readers (case 14, tracebacks)"
+
+    def course_fifo(d, fx):
+        p = d / "c.json"
+        os.mkfifo(p)
+        return ["simulate", "--course", str(p), "-o", str(d / "out.npz")]
+    CASES.append(Case(cat, "simulate --course a FIFO", course_fifo, resource=True))
+
+    def courses_fifo(d, fx):
+        p = d / "c.json"
+        os.mkfifo(p)
+        t = SWEEP_TOML.format(course=fx.course).replace(f'course = "{fx.course}"', f'courses = ["{p}"]')
+        (d / "s.toml").write_text(t)
+        return ["sweep", str(d / "s.toml"), "--workers", "1", "--no-progress", "-o", str(d / "sw")]
+    CASES.append(Case(cat, "sweep courses = [a FIFO]", courses_fifo, resource=True))
+
+    def toml_fifo(d, fx):
+        os.mkfifo(d / "s.toml")
+        return ["sweep", str(d / "s.toml"), "--workers", "1", "--no-progress", "-o", str(d / "sw")]
+    CASES.append(Case(cat, "sweep FILE a FIFO", toml_fifo, resource=True))
+
+    def toml_deep(d, fx):
+        (d / "s.toml").write_text(SWEEP_TOML.format(course=fx.course) + "x = " + "[" * 100_000 + "]" * 100_000 + "\n")
+        return ["sweep", str(d / "s.toml"), "--workers", "1", "--no-progress", "-o", str(d / "sw")]
+    CASES.append(Case(cat, "a sweep TOML nested 100 000 deep", toml_deep))
+
+    def toml_utf(d, fx):
+        (d / "s.toml").write_bytes(SWEEP_TOML.format(course=fx.course).encode() + b"# \xff\n")
+        return ["sweep", str(d / "s.toml"), "--workers", "1", "--no-progress", "-o", str(d / "sw")]
+    CASES.append(Case(cat, "a sweep TOML not UTF-8", toml_utf))
+
+    def sweep_lock_fifo(d, fx):
+        (d / "sw").mkdir()
+        os.mkfifo(d / "sw" / ".lock")
+        return ["sweep", str(fx.sweep_toml), "--workers", "1", "--no-progress", "-o", str(d / "sw")]
+    CASES.append(Case(cat, "sweep -o DIR whose .lock is a FIFO", sweep_lock_fifo, resource=True))
+
+
+_reader_cases()
+
+
+def _size_cap_cases():
+    """Cases 9 and 16: sizes and names checked before any work."""
+    cat = "sizes and names up front (cases 9, 16)"
+
+    def sweep_file(edit, *extra):
+        def make(d, fx):
+            (d / "s.toml").write_text(edit(SWEEP_TOML.format(course=fx.course)))
+            return ["sweep", str(d / "s.toml"), "--workers", "1", "--no-progress", "-o", str(d / "sw"), *extra]
+        return make
+
+    same = lambda t: t  # noqa: E731
+    variants = {
+        "isam2 extra_updates = 1000000000": (lambda t: t.replace('name = "deadreckoning"',
+                                                                 'name = "isam2"\nextra_updates = 1000000000'), ()),
+        "clutter = 1e9": (lambda t: t.replace("motion_scale = 2.0", "motion_scale = 2.0\nclutter = 1e9"), ()),
+        "--until-decided --max-seeds 1000000000000": (same, ("--until-decided", "--max-seeds", "1000000000000")),
+        "--until-decided --max-seeds 20000": (same, ("--until-decided", "--max-seeds", "20000")),
+        "--until-decided --claims nope (case 9)": (same, ("--until-decided", "--claims", "nope")),
+    }
+    for name, (edit, extra) in variants.items():
+        CASES.append(Case(cat, name, sweep_file(edit, *extra), resource=True))
+
+    def sim_clutter(d, fx):
+        return ["simulate", "--course", str(fx.course), "--clutter", "1e9", "-o", str(d / "out.npz")]
+    CASES.append(Case(cat, "simulate --clutter 1e9", sim_clutter, resource=True))
+
+
+_size_cap_cases()
+
+
+def _victoria_and_start_cases():
+    """Case 10 (Victoria Park bounds), Victoria ids above int64, and tasks that cannot start refused up front."""
+    cat = "Victoria Park and tasks that cannot start (case 10)"
+
+    def victoria_file():
+        from datasets.victoria import default_path
+
+        return default_path()
+
+    def edit(tag, field, value, which=0):
+        def make(d, fx):
+            lines = victoria_file().read_text().splitlines()
+            idx = [i for i, ln in enumerate(lines) if ln.startswith(tag)][which]
+            parts = lines[idx].split()
+            parts[field] = value
+            lines[idx] = " ".join(parts)
+            (d / "v.txt").write_text("\n".join(lines) + "\n")
+            return ["victoria", "--file", str(d / "v.txt"), "-o", str(d / "out.npz")]
+        return make
+
+    variants = {
+        "odometry covariance 1e300": edit("ODOMETRY", 6, "1e300", which=5),
+        "odometry dtheta 1e6 rad": edit("ODOMETRY", 5, "1e6", which=5),
+        "odometry dx 1e300": edit("ODOMETRY", 3, "1e300", which=5),
+        "landmark covariance 1e300": edit("LANDMARK", 5, "1e300", which=3),
+        "landmark at 1e300 m": edit("LANDMARK", 3, "1e300", which=3),
+        "landmark id above int64": edit("LANDMARK", 2, str(2**64), which=3),
+        "pose id above int64": edit("ODOMETRY", 2, str(2**70), which=0),
+    }
+    for name, make in variants.items():
+        CASES.append(Case(cat, name, make))
+
+    def window_past_end(d, fx):
+        (d / "v.toml").write_text('name = "v"\nseeds = 1\nkeep_estimates = "none"\n[source]\nkind = "victoria"\n'
+                                  'start = 6000\nduration = 5000\n[[estimators]]\nname = "deadreckoning"\n')
+        return ["sweep", str(d / "v.toml"), "--workers", "1", "--no-progress", "-o", str(d / "sw")]
+    CASES.append(Case(cat, "a Victoria sweep whose window runs past the end of the file", window_past_end))
+
+    def still_course(verb):
+        def make(d, fx):
+            c = tiny_course_dict()
+            c["waypoints"] = [[0.0, 0.0]]
+            (d / "c.json").write_text(json.dumps(c))
+            if verb == "simulate":
+                return ["simulate", "--course", str(d / "c.json"), "-o", str(d / "out.npz")]
+            (d / "s.toml").write_text(SWEEP_TOML.format(course=d / "c.json"))
+            return ["sweep", str(d / "s.toml"), "--workers", "1", "--no-progress", "-o", str(d / "sw")]
+        return make
+    for verb in ("simulate", "sweep"):
+        CASES.append(Case(cat, f"{verb}: a course whose only waypoint is the start", still_course(verb)))
+
+
+_victoria_and_start_cases()
 
 
 # ------------------------------------------------------------------------------------- judging

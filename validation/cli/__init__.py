@@ -173,6 +173,11 @@ def main(argv=None) -> int:
     except BrokenPipeError:  # the reader went away (`... --json | head`): stop quietly, as a Unix filter does
         return _broken_pipe()
     except (OSError, KeyboardInterrupt) as e:
+        from datasets.files import environment_fault, is_environment_fault
+
+        if is_environment_fault(e):  # a full disk: one line saying the command can be run again
+            print(f"fastslam-bench {args.verb}: error: {environment_fault(e, args.verb)}", file=sys.stderr)
+            return 2
         msg = e.strerror if isinstance(e, OSError) and e.strerror else str(e) or type(e).__name__
         where = f"{e.filename}: " if isinstance(e, OSError) and e.filename else ""
         print(f"fastslam-bench {args.verb}: error: {where}{msg}", file=sys.stderr)

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from . import add_verb
+from . import _limits, add_verb
 
 EXAMPLES = """examples:
   fastslam-bench gate out/ci --reference validation/reference/ci.json
@@ -31,10 +31,16 @@ def register(sub):
     p.add_argument("--allow-new", action="store_true",
                    help="pass although the reference lacks a gated metric this sweep has (listed, not gated); "
                         "by default that fails the gate")
+    _limits.add_force(p)
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
+    from datasets.files import check_output
+
+    if args.update and args.reference:  # before any work: the reference is an output here
+        check_output(args.reference, force=args.force, field="--reference")
+
     return run_gate(args.sweep_dir, args.reference, update=args.update, db=args.db, window=args.window,
                     allow_new=args.allow_new)
 
@@ -56,11 +62,13 @@ def _failed_runs(data) -> tuple[int, int]:
 def reference_from_history(db, profile: str, window: int, exclude: str | None = None) -> dict:
     """The gate reference pooling the last ``window`` sweeps of ``profile`` in the history ``db``."""
     from validation.history import last_sweeps
+    from validation.history_input import check_comparable
     from validation.judge.gate import reference_from_pool
 
     last, entries = last_sweeps(db, profile, window, exclude)
-    return reference_from_pool(last, entries, profile,
-                               f"history {db}: last {len(last)} sweep(s) of profile {profile!r}")
+    ref = reference_from_pool(last, entries, profile, f"history {db}: last {len(last)} sweep(s) of profile {profile!r}")
+    check_comparable(ref, db)
+    return ref
 
 
 def run_gate(sweep_dir, reference_path=None, update: bool = False, stream=None, db=None, window: int = 5,
@@ -74,7 +82,7 @@ def run_gate(sweep_dir, reference_path=None, update: bool = False, stream=None, 
     from pathlib import Path
 
     from datasets.errors import ConfigError
-    from datasets.files import write_text_atomic
+    from datasets.files import write_output_text
     from validation.judge.gate import (
         DEFAULT_SETTINGS,
         calibration_note,
@@ -114,7 +122,9 @@ def run_gate(sweep_dir, reference_path=None, update: bool = False, stream=None, 
         if old is not None:
             res = compare(old, {f"{e['regime']}|{e['label']}": e for e in doc["entries"]})
             print(markdown(res, res.moved(), "Changes adopted into the reference"), file=stream)
-        write_text_atomic(reference_path, json.dumps(doc, indent=1) + "\n")
+        # through the output guard (no link, FIFO or device; recorded); whether an existing file may be
+        # replaced was decided before the work (in run: the record, or --force)
+        write_output_text(reference_path, json.dumps(doc, indent=1) + "\n", field="--reference", force=True)
         print(f"gate: reference {reference_path} written from {root} ({len(doc['entries'])} entries)", file=stream)
         return 0
     refs = []
@@ -154,15 +164,18 @@ def run_gate(sweep_dir, reference_path=None, update: bool = False, stream=None, 
     for what, res, line in sections:
         full += f"## Against {what}\n\n{line}\n\n" + markdown(res, res.moved(), "What moved") + "\n" \
             + markdown(res, res.rows, "Every entry") + "\n"
-    write_text_atomic(root / "gate.md", full)
-    write_text_atomic(root / "gate.json", json.dumps({
+    def in_sweep(p):  # the gate's own files in a sweep directory (its manifest is the record)
+        return p.name in ("gate.md", "gate.json") and (p.parent / "manifest.json").is_file()
+
+    write_output_text(root / "gate.md", full, field="DIR", ours=in_sweep)
+    write_output_text(root / "gate.json", json.dumps({
         "passed": passed, "summary": " | ".join(line for _, _, line in sections), "n_failed_runs": n_failed,
         "warnings": [w for w in lines if w.startswith("warning")],
         "comparisons": [{"reference": what, "passed": res.passed, "summary": line,
                          "rows": [r.__dict__ for r in res.rows], "notes": res.notes}
                         for what, res, line in sections],
         "reference": sections[0][0], "rows": [r.__dict__ for r in sections[0][1].rows],
-        "notes": sections[0][1].notes}, indent=1) + "\n")
+        "notes": sections[0][1].notes}, indent=1) + "\n", field="DIR", ours=in_sweep)
     summary_file = os.environ.get("GITHUB_STEP_SUMMARY")
     if summary_file:
         step = f"# Regression gate: {data.name}\n\n{head}" + warnings + "\n"

@@ -35,6 +35,8 @@ def register(sub):
     r.add_argument("--db", required=True, metavar="FILE", help="history database")
     r.add_argument("-o", "--output", required=True, metavar="DIR", help="report directory")
     r.add_argument("--profile", metavar="NAME", help="only this profile (default: every profile)")
+    r.add_argument("--force", action="store_true",
+                   help="replace existing files that this suite did not write (never a symlink or a device)")
     r.set_defaults(func=run_report)
 
 
@@ -52,12 +54,12 @@ def run_add(args) -> int:
 
     from ..history import record_gate
 
+    added, row = add_sweep(args.db, args.sweep_dir)  # refused input: one line, before any warning
+    gated = not added and record_gate(args.db, row)
     if not (Path(args.sweep_dir) / "gate.json").is_file():
         print(f"history add: warning: {args.sweep_dir} has not been gated (no gate.json): the history records it "
               "without a gate result; run `fastslam-bench gate DIR ...` first, or add it again after the gate",
               file=sys.stderr)
-    added, row = add_sweep(args.db, args.sweep_dir)
-    gated = not added and record_gate(args.db, row)
     what = ("added" if added else "already in the history: recorded the gate's result" if gated
             else "already in the history (nothing added)")
     print(f"history: {args.sweep_dir}: profile {row['profile']}, code {row['code_version']}, "
@@ -66,7 +68,10 @@ def run_add(args) -> int:
 
 
 def run_report(args) -> int:
+    from pathlib import Path
+
     from datasets.errors import ConfigError
+    from datasets.files import guarded_outputs
 
     from ..history import load
     from ..present.trends import build_trends
@@ -78,6 +83,8 @@ def run_report(args) -> int:
             raise ConfigError(f"no sweep of profile {args.profile!r} in {args.db} (it holds: "
                               f"{', '.join(known) or 'nothing'})", field="--profile")
 
-    index = build_trends(args.db, args.output, profile=args.profile)
-    print(f"history report: {index}")
+    out = Path(args.output)
+    with guarded_outputs(out, names=("index.html", "trends.md"), inputs=[args.db], force=args.force) as st:
+        build_trends(args.db, st, profile=args.profile)
+    print(f"history report: {out / 'index.html'}")
     return 0

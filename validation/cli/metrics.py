@@ -240,12 +240,17 @@ def _is_our_png(path) -> bool:
 
 def _check(args) -> list:
     """Option checks and the outputs' guards, before any work; returns the input files."""
+    import math
+
     from datasets.errors import ConfigError
     from datasets.files import check_output
 
     from ..present.evo import is_result_zip
 
-    if not args.rpe_delta > 0 or (args.rpe_unit == "frames" and args.rpe_delta != int(args.rpe_delta)):
+    if not (math.isfinite(args.max_diff) and args.max_diff >= 0):
+        raise ConfigError(f"must be a finite number >= 0, got {args.max_diff}", field="--max-diff")
+    if not (math.isfinite(args.rpe_delta) and args.rpe_delta > 0) or (
+            args.rpe_unit == "frames" and args.rpe_delta != int(args.rpe_delta)):
         raise ConfigError(f"must be a positive {'integer' if args.rpe_unit == 'frames' else 'number'}, got "
                           f"{args.rpe_delta:g}", field="--rpe-delta")
     external = args.tum or args.kitti

@@ -22,8 +22,6 @@ from datasets.errors import ConfigError
 from validation.metrics import DEFAULT_DIVERGENCE_THRESHOLD, DEFAULT_RELATIVE_DIVERGENCE, ERROR_METRICS
 from validation.stats import as_finite_or_inf
 
-from .store import Store
-
 #: the accuracy metric of the claims and the report: raw ATE (the start pose is known)
 ACCURACY = "ate_raw"
 #: errors are capped at this many metres where a logarithm or a plot needs a finite value
@@ -80,9 +78,18 @@ def load_sweep_dir(root) -> SweepData:
     root = Path(root)
     if not root.is_dir():
         raise ConfigError("not a directory", path=root)
+    from validation.table_cache import read_record, tables_current
+
     runs_p, series_p = root / "runs.parquet", root / "series.parquet"
-    if not runs_p.exists() and (root / "results").is_dir():
-        Store(root).collect()
+    if (root / "results").is_dir():  # the tables are a cache of the results: rebuilt unless they match them
+        from validation.rundir.store import Store
+
+        store = Store(root)
+        if not runs_p.exists() or not tables_current(root, store.result_files()):
+            store.collect()
+    elif runs_p.exists() and read_record(root) is not None and not tables_current(root, None):
+        raise ConfigError("the tables do not match their record tables.json (edited?) and there are no results/ "
+                          "to rebuild them from", path=runs_p)
     if not runs_p.exists():
         raise ConfigError("no runs.parquet (and no results/ to build it from): not a sweep directory", path=root)
     try:

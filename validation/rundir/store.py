@@ -38,6 +38,8 @@ import fcntl
 import hashlib
 import json
 import math
+import os
+import stat
 import subprocess
 import time
 from functools import lru_cache
@@ -125,7 +127,10 @@ class Store:
         the same directory is refused. The lock belongs to this process only (forked pool workers do
         not inherit it) and the kernel drops it when the process dies, even by SIGKILL."""
         self.root.mkdir(parents=True, exist_ok=True)
-        f = open(self.root / ".lock", "a+")  # held for the duration of the context
+        lock = self.root / ".lock"
+        if os.path.lexists(lock) and not stat.S_ISREG(os.lstat(lock).st_mode):
+            raise ConfigError("the sweep's lock file is not a regular file (remove it)", path=lock)
+        f = open(lock, "a+")  # held for the duration of the context
         try:
             try:
                 fcntl.lockf(f.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
@@ -150,6 +155,16 @@ class Store:
             raise ConfigError("must be a string", path=self.manifest_path, field="sweep_hash")
         return doc
 
+    def empty_or_opened(self) -> bool:
+        """Whether the directory (without a manifest) holds nothing but what :meth:`open` makes before
+        the manifest (the empty subdirectories, config.json, sweep.toml, dot files): a start stopped
+        there (a full disk) is started again by the same command."""
+        def opening(p):
+            return p.name.startswith(".") or p.name in ("config.json", "sweep.toml") or (
+                p.name in ("logs", "results", "estimates") and p.is_dir() and not any(p.iterdir()))
+
+        return all(opening(p) for p in self.root.iterdir())
+
     def open(self, sweep_hash: str, resolved: dict, manifest: dict, source_text: str | None = None) -> bool:
         """Create the store, or check that an existing one holds the same sweep. True if it existed."""
         old = self.read_manifest()
@@ -161,7 +176,7 @@ class Store:
                     f"directory holds a different sweep (config hash {str(old.get('sweep_hash'))[:12]}..., this "
                     f"sweep {sweep_hash[:12]}...); use another output directory", path=self.root, field="sweep_hash")
             return True
-        if self.root.exists() and any(p for p in self.root.iterdir() if not p.name.startswith(".")):
+        if self.root.exists() and not self.empty_or_opened():
             raise ConfigError("output directory exists, is not empty and holds no sweep manifest", path=self.root)
         for sub in ("logs", "results", "estimates"):
             (self.root / sub).mkdir(parents=True, exist_ok=True)
@@ -253,6 +268,9 @@ class Store:
         runs = runs_frame(rows)
         with atomic_path(self.root / "runs.parquet") as tmp:
             runs.to_parquet(tmp, index=False, engine="pyarrow")
+        from validation.table_cache import write_record
+
+        write_record(self.root, self.result_files())  # the tables are a cache of these results
         return runs, n_series
 
 
