@@ -13,7 +13,7 @@ Layers, bottom to top (a module may import from its own layer or lower ones):
 * packages: ``datasets`` < ``fastslam``, ``baselines`` < ``validation``; ``fastslam`` and
   ``baselines`` never import each other.
 * inside ``validation`` (:data:`VALIDATION_LAYERS`): 0 encoding, stats, registry, runner, sources,
-  tomlfields;
+  tomlfields, external;
   1 metrics; 2 rundir, history; 3 judge; 4 sweep; 5 present; 6 profiles, cli.
 
 :data:`ALLOWED` lists the edges known to be outstanding, each with the helper whose change removes
@@ -47,7 +47,7 @@ ALLOWED: dict[tuple[str, str], str] = {
 VALIDATION_LAYERS: dict[str, int] = {
     "validation": 0,  # the package's __init__ (a docstring)
     "validation.encoding": 0, "validation.stats": 0, "validation.registry": 0, "validation.runner": 0,
-    "validation.sources": 0, "validation.tomlfields": 0,
+    "validation.sources": 0, "validation.tomlfields": 0, "validation.external": 0,
     "validation.metrics": 1, "validation.schema": 1,  # schema.py joins validation.metrics (judge)
     "validation.rundir": 2, "validation.history": 2,
     "validation.judge": 3,

@@ -1,16 +1,18 @@
-"""``fastslam-bench export LOG EST -o DIR --format tum|kitti|g2o``: trajectories for evo, the factor graph for g2o."""
+"""``fastslam-bench export LOG EST -o DIR --format tum|kitti|g2o|open``: trajectories for evo, the factor graph
+for g2o, the log in the open format an external estimator reads (docs/plugins.md)."""
 
 from __future__ import annotations
 
 from . import _limits, add_verb
 
-FORMATS = ("tum", "kitti", "g2o")  # validation.present.export.FORMATS (not imported here: numpy); a test checks
+FORMATS = ("tum", "kitti", "g2o", "open")  # validation.present.export.FORMATS (not imported here: numpy); a test checks
 
 EXAMPLES = """examples:
   fastslam-bench export log.npz est.npz -o out/tum              # true.tum, estimate.tum
   evo_ape tum out/tum/true.tum out/tum/estimate.tum -a
   fastslam-bench export log.npz est.npz -o out/kitti --format kitti   # true.kitti, estimate.kitti, times.txt
   fastslam-bench export log.npz -o out/graph --format g2o       # graph.g2o (gtsam.readG2o)
+  fastslam-bench export log.npz -o out/open --format open       # header.json, controls/observations/epochs.csv
 """
 
 
@@ -40,7 +42,8 @@ def run(args) -> int:
 
     out = check_output_dir(args.output)
     names = {"tum": ("true.tum", "estimate.tum"), "kitti": ("true.kitti", "estimate.kitti", "times.txt"),
-             "g2o": ("graph.g2o",)}[args.format]
+             "g2o": ("graph.g2o",),
+             "open": ("header.json", "controls.csv", "observations.csv", "epochs.csv")}[args.format]
     for name in names:
         check_output(out / name, inputs=[args.log] + ([args.estimate] if args.estimate else []), force=args.force)
     log = load_log(args.log)
@@ -48,7 +51,7 @@ def run(args) -> int:
     if args.estimate:
         est = load_estimate(args.estimate)
         check_pair(log, est)
-    elif args.format != "g2o":
+    elif args.format not in ("g2o", "open"):
         raise ConfigError(f"--format {args.format} needs an estimate file EST", field="estimate")
     if args.format == "tum":
         true_path, est_path = export_tum(log, est, args.output)
@@ -58,6 +61,12 @@ def run(args) -> int:
         true_path, est_path, times = export_kitti(log, est, args.output)
         print(f"wrote {true_path}, {est_path} and {times} ({len(est.epochs)} poses); "
               f"e.g. evo_ape kitti {true_path} {est_path} -a")
+    elif args.format == "open":
+        from ..external import write_open
+
+        write_open(log, args.output)
+        print(f"wrote {out}: header.json, controls.csv, observations.csv, epochs.csv ({log.n_steps} steps, "
+              f"{len(log.obs_step)} observations, {len(log.epochs)} epochs; no truth)")
     else:
         path, c = export_g2o(log, est, args.output)
         print(f"wrote {path}: {c['poses']} poses, {c['landmarks']} landmarks, {c['odometry']} odometry and "

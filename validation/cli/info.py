@@ -1,4 +1,4 @@
-"""``fastslam-bench info``: what a log file holds."""
+"""``fastslam-bench info``: what a log file holds, or (``--estimators``) which estimators there are."""
 
 from __future__ import annotations
 
@@ -9,6 +9,7 @@ from . import add_verb
 EXAMPLES = """examples:
   fastslam-bench info log.npz
   fastslam-bench info log.npz --json
+  fastslam-bench info --estimators          # built-ins and installed plugins, with their config fields
 """
 
 
@@ -61,15 +62,61 @@ def _noise(n: dict) -> str:
 
 
 def register(sub):
-    p = add_verb(sub, "info", "summarise a log file", EXAMPLES)
-    p.add_argument("log", help="log file (.npz)")
+    p = add_verb(sub, "info", "summarise a log file, or list the estimators", EXAMPLES)
+    p.add_argument("log", nargs="?", help="log file (.npz)")
+    p.add_argument("--estimators", action="store_true",
+                   help="list the built-in estimators and the installed plugins (entry-point group "
+                        "fastslam_bench.estimators) with their config fields and defaults")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.set_defaults(func=run)
 
 
+def estimators() -> list[dict]:
+    """Every built-in and plugin estimator: name, source ("built-in"/"plugin"), target, fields (name ->
+    default) or the one-line reason it is not available."""
+    from datasets.errors import ConfigError
+
+    from ..registry import ESTIMATORS, fields, plugins
+
+    out = []
+    for source, table in (("built-in", ESTIMATORS), ("plugin", plugins())):
+        for name, target in table.items():
+            item = {"name": name, "source": source, "target": target}
+            try:
+                item["fields"] = fields(name)
+            except ConfigError as e:
+                item["error"] = e.detail
+            out.append(item)
+    return out
+
+
+def _print_estimators(as_json: bool) -> int:
+    import json
+
+    items = estimators()
+    if as_json:
+        print(json.dumps(items, indent=2, default=repr))
+        return 0
+    for it in items:
+        head = f"{it['name']:14s} {it['source']:8s} {it['target']}"
+        if "error" in it:
+            print(f"{head}  NOT AVAILABLE: {it['error']}")
+            continue
+        print(head)
+        print("    " + (", ".join(f"{k}={v!r}" for k, v in it["fields"].items()) or "(no fields)"))
+    return 0
+
+
 def run(args) -> int:
     from datasets import load_log
+    from datasets.errors import ConfigError
 
+    if args.estimators:
+        if args.log is not None:
+            raise ConfigError("give a log or --estimators, not both", field="--estimators")
+        return _print_estimators(args.json)
+    if args.log is None:
+        raise ConfigError("give a log file (or --estimators)", field="log")
     log = load_log(args.log)
     s = summarize(log)
     if args.json:

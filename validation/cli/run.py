@@ -11,6 +11,8 @@ EXAMPLES = """examples:
   fastslam-bench run fastslam2 log.npz -o est.npz --particles 100 --seed 1
   fastslam-bench run ekf log.npz -o ekf.npz
   fastslam-bench run fastslam1 log.npz -o est.npz --set resample_threshold=0.5
+  fastslam-bench run external log.npz -o est.npz --set 'command=["./my_slam", "{log}", "{out}"]'
+  fastslam-bench run my_package.filters:MyFilter log.npz -o est.npz
 """
 
 # command-line option -> estimator config field
@@ -25,8 +27,9 @@ OPTION_FIELDS = {
 
 def register(sub):
     p = add_verb(sub, "run", "run one estimator on a log file and write its estimate", EXAMPLES)
-    p.add_argument("estimator", choices=sorted(ESTIMATORS), metavar="ESTIMATOR",
-                   help=f"one of: {', '.join(ESTIMATORS)}")
+    p.add_argument("estimator", metavar="ESTIMATOR",
+                   help=f"a built-in ({', '.join(ESTIMATORS)}), an installed plugin's name (info --estimators) or "
+                        "module:Class")
     p.add_argument("log", help="log file (.npz)")
     p.add_argument("-o", "--output", required=True, help="estimate file to write (.npz)")
     p.add_argument("--seed", type=_limits.seed, default=0, help="seed of the estimator's random stream (default 0)")
@@ -120,6 +123,8 @@ def run(args) -> int:
     save_estimate(est, args.output)
     final = (f"final position error {final_position_error(log, est):.3f} m" if log.has_truth
              else "no ground truth (judge it with metrics --reference)")
-    print(f"{args.estimator}: {final}, wall time {est.wall_time_s:.2f} s, {est.n_resamples} resamplings "
+    res = est.info["resources"]
+    print(f"{args.estimator}: {final}, wall time {est.wall_time_s:.2f} s, CPU {res['cpu_time_s']:.2f} s, peak memory "
+          f"{res['peak_rss_mb']:.0f} MB, {est.n_resamples} resamplings "
           f"-> {args.output}")
     return 0

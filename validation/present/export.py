@@ -27,7 +27,7 @@ import numpy as np
 from datasets import Estimate, Log
 from datasets.files import write_text_atomic
 
-FORMATS = ("tum", "kitti", "g2o")
+FORMATS = ("tum", "kitti", "g2o", "open")  # open: validation.external.write_open
 
 
 def tum_lines(times, poses) -> str:

@@ -109,6 +109,9 @@ def runtime_table(runs: pd.DataFrame) -> pd.DataFrame:
     g = runs.groupby("label")["wall_time_s"]
     t = pd.DataFrame({"runs": g.size(), "median [s]": g.median(), "mean [s]": g.mean(), "max [s]": g.max(),
                       "total [s]": g.sum()}).reset_index()
+    for col, head in (("cpu_time_s", "median CPU [s]"), ("peak_rss_mb", "median peak memory [MB]")):
+        if col in runs and runs[col].notna().any():
+            t[head] = runs.groupby("label")[col].median().reindex(t["label"]).to_numpy()
     est = runs.groupby("label")["estimator"].first()
     t.insert(1, "estimator", t["label"].map(est))
     return t.sort_values(["estimator", "label"]).reset_index(drop=True)

@@ -19,7 +19,7 @@ from datasets.limits import MAX_PARTICLES, MAX_SEED, MAX_SWEEP_SEEDS, MAX_SWEEP_
 from datasets.logfile import canonical_json
 from datasets.world import REGIME_WORLD, check_clutter
 from validation.judge.metrics import DEFAULT_DIVERGENCE_THRESHOLD, DEFAULT_RELATIVE_DIVERGENCE
-from validation.registry import ESTIMATORS, config_hash, estimator_config, make_estimator
+from validation.registry import config_hash, estimator_config, is_spec, known, make_estimator
 from validation.sources import MAX_REGIME_BLOCKS, REGIME_BLOCK_STRIDE, SOURCES, Source, SweepRegime
 from validation.tomlfields import SAFE_NAME as _SAFE
 from validation.tomlfields import check_keys as _check_keys
@@ -226,8 +226,10 @@ def _parse_estimators(doc, path, regime_names) -> tuple[EstimatorSpec, ...]:
         if not isinstance(e, dict):
             raise _err("must be a table", path, f"estimators[{i}]")
         name = _str(e, "name", path, pre)
-        if name not in ESTIMATORS:
-            raise _err(f"unknown estimator {name!r} (known: {', '.join(ESTIMATORS)})", path, pre + "name")
+        names = known()
+        if name not in names and not is_spec(name):
+            raise _err(f"unknown estimator {name!r} (known: {', '.join(names)}; or module:Class)", path,
+                       pre + "name")
         only = e.get("regimes")
         if only is not None:
             if not isinstance(only, list) or not only or not all(isinstance(x, str) for x in only):
@@ -237,16 +239,18 @@ def _parse_estimators(doc, path, regime_names) -> tuple[EstimatorSpec, ...]:
                     raise _err(f"unknown regime {x!r} (this sweep's: {', '.join(regime_names)})", path,
                                pre + "regimes")
             only = tuple(x for x in regime_names if x in only)
-        prefix = e.get("label", name)
+        prefix = e.get("label", name.rsplit(":", 1)[-1] if is_spec(name) else name)
         if not isinstance(prefix, str) or not prefix or not _SAFE.match(prefix):
             raise _err(f"label must be a non-empty string of letters, digits and _ . + = -, got {prefix!r}", path,
                        pre + "label")
         params = {k: v for k, v in e.items() if k not in ENTRY_KEYS}
-        axes = [(k, v) for k, v in params.items() if isinstance(v, list)]
+        sequences = _sequence_fields(name)  # a list of values for them is one value, a list of lists an axis
+        axes = [(k, v) for k, v in params.items()
+                if isinstance(v, list) and (k not in sequences or (v and all(isinstance(x, list) for x in v)))]
         for k, v in axes:
             if not v:
                 raise _err("an empty grid axis", path, pre + k)
-        fixed = {k: v for k, v in params.items() if not isinstance(v, list)}
+        fixed = {k: v for k, v in params.items() if k not in dict(axes)}
         for combo in itertools.product(*[v for _, v in axes]) if axes else [()]:
             p = {**fixed, **{k: c for (k, _), c in zip(axes, combo, strict=True)}}
             try:
@@ -269,6 +273,18 @@ def _parse_estimators(doc, path, regime_names) -> tuple[EstimatorSpec, ...]:
             plain = _plain_cfg(cfg)
             out.append(EstimatorSpec(name, label, p, plain, config_hash(name, plain), only, est))
     return tuple(out)
+
+
+def _sequence_fields(name: str) -> set:
+    """The config fields of estimator ``name`` whose values are sequences (their default is a tuple or list)."""
+    import dataclasses
+
+    from validation.registry import estimator_class
+
+    try:
+        return {f.name for f in dataclasses.fields(estimator_class(name)) if isinstance(f.default, tuple | list)}
+    except (ConfigError, TypeError):  # unavailable: make_estimator names the problem
+        return set()
 
 
 def _plain_cfg(cfg: dict) -> dict:

@@ -96,7 +96,9 @@ def estimator_task(job: EstimatorJob) -> dict:
             view, est_c = reference_view(log, est, load_estimate(reference_path(store.log_path(job.log_id))))
             m = compute_metrics(view, est_c, job.divergence_threshold, check=False)
         row.update(m.scalars)
-        row.update(status="ok", error=None, wall_time_s=float(est.wall_time_s), n_resamples=int(est.n_resamples))
+        res = est.info["resources"]
+        row.update(status="ok", error=None, wall_time_s=float(est.wall_time_s), cpu_time_s=res["cpu_time_s"],
+                   peak_rss_mb=res["peak_rss_mb"], n_resamples=int(est.n_resamples))
         series = m.series
         if job.keep_estimate or (job.keep_diverged and m.scalars["diverged"]):  # the report draws diverged runs
             save_estimate(est, store.estimate_path(job.task_id))
@@ -105,7 +107,7 @@ def estimator_task(job: EstimatorJob) -> dict:
             est_time = time.perf_counter() - t1
         tb = traceback.format_exception(type(e), e, e.__traceback__)
         row = failed_row(row, f"{type(e).__name__}: {e}\n{''.join(tb[-6:])}".strip(),
-                         log_sha256=row.get("log_sha256"))
+                         log_sha256=row.get("log_sha256"), **getattr(e, "resources", {}))
         series = None
     row["task_time_s"] = time.perf_counter() - t0
     store.write_result(job.task_id, job.sweep_hash, row, series)
