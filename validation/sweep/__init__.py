@@ -26,11 +26,14 @@ Sweep file (every key optional unless marked; unknown keys are refused, named)::
     name = "motion_x2"          # ... or inline: motion_scale, sensor_scale, inflation (default 1 each)
     motion_scale = 2.0
     [[estimators]]              # required, at least one
-    name = "fastslam2"          # a registry name
+    name = "fastslam2"          # a built-in or plugin name, or module:Class (docs/plugins.md)
     n_particles = [1, 100]      # a list is a grid axis; a scalar is fixed; keys are config fields
     weighting = ["marginal", "ratio"]
     regimes = ["nominal"]       # optional: only these regimes (default all)
-    label = "fs2"               # optional label prefix (default: the estimator name)
+    label = "fs2"               # optional label prefix (default: the estimator name, or the class of a spec)
+    [[estimators]]
+    name = "external"           # any program: command = ["./my_slam", "{log}", "{out}"], timeout_s,
+                                # memory_mb (a list of strings is the command, not a grid axis)
 
 File paths (course, data) are taken relative to the working directory if they exist there, else
 relative to the sweep file's directory.
