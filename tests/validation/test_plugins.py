@@ -249,3 +249,18 @@ def test_a_broken_plugin_affects_only_its_own_entries(tmp_path, monkeypatch, cap
     with pytest.raises(ConfigError) as e:
         load_sweep(broken)
     assert "estimators[1]" in str(e.value) and "no_such_module_xyz" in str(e.value)
+
+
+def test_run_external_on_one_log(tmp_path, small_log, c_program, capsys):
+    from datasets import load_estimate, save_log
+
+    log = save_log(small_log, tmp_path / "log.npz")
+    cmd = json.dumps(_cmd(c_program))
+    assert main(["run", "external", str(log), "-o", str(tmp_path / "e.npz"), "--set", f"command={cmd}"]) == 0
+    est = load_estimate(tmp_path / "e.npz")
+    assert est.estimator == "external" and est.info["resources"]["peak_rss_mb"] > 0
+    capsys.readouterr()
+    bad = json.dumps(_cmd(c_program, "crash"))
+    assert main(["run", "external", str(log), "-o", str(tmp_path / "f.npz"), "--set", f"command={bad}"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "exited with status 3" in err[0] and not (tmp_path / "f.npz").exists()
