@@ -281,20 +281,19 @@ class External:
                               field="command") from None
         limit = int(self.memory_mb * (1 << 20)) if self.memory_mb else None
 
-        def preexec():
-            if limit:
-                import resource
-
-                resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
-
         t0 = time.perf_counter()
         peak, timed_out = 0.0, False
         with open(err_path, "wb") as err:
             try:
                 proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=err,
-                                        start_new_session=True, preexec_fn=preexec if limit else None)
+                                        start_new_session=True)
             except OSError as e:
                 raise ExternalFailure(f"cannot start {cmd[0]!r}: {e.strerror or e}") from None
+            if limit:  # set from outside (prlimit): a preexec_fn is unsafe in a threaded worker (dask)
+                import resource
+
+                with contextlib.suppress(ProcessLookupError):
+                    resource.prlimit(proc.pid, resource.RLIMIT_AS, (limit, limit))
             while True:  # wait4: this child's own resource use (its peak RSS) as it is reaped
                 pid, status, usage = os.wait4(proc.pid, os.WNOHANG)
                 if pid:

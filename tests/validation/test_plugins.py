@@ -264,3 +264,13 @@ def test_run_external_on_one_log(tmp_path, small_log, c_program, capsys):
     assert main(["run", "external", str(log), "-o", str(tmp_path / "f.npz"), "--set", f"command={bad}"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "exited with status 3" in err[0] and not (tmp_path / "f.npz").exists()
+
+
+def test_memory_limit_stops_a_program_that_takes_too_much(tmp_path, small_log, capsys):
+    from datasets import save_log
+
+    log = save_log(small_log, tmp_path / "log.npz")
+    hog = json.dumps([sys.executable, "-S", "-c", "bytearray(2 << 30)"])
+    assert main(["run", "external", str(log), "-o", str(tmp_path / "e.npz"), "--set", f"command={hog}",
+                 "--set", "memory_mb=300"]) == 2
+    assert "MemoryError" in capsys.readouterr().err
