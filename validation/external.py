@@ -207,8 +207,18 @@ class ExternalFailure(BenchError):
         self.resources = dict(resources or {})
 
 
+def _rss_mb(pid: int) -> float:
+    """Resident memory of process ``pid`` (Linux /proc), in MB; 0 if it is gone."""
+    try:
+        with open(f"/proc/{pid}/statm") as f:
+            return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / (1 << 20)
+    except (OSError, IndexError, ValueError):
+        return 0.0
+
+
 def _tree_rss_mb(pgid: int) -> float:
-    """Summed resident memory of every process in process group ``pgid`` (Linux /proc), in MB."""
+    """Summed resident memory of every process in process group ``pgid`` (Linux /proc), in MB; the
+    program runs in its own session, so the group is its process tree (unless a descendant leaves it)."""
     total = 0
     page = os.sysconf("SC_PAGE_SIZE")
     for d in os.listdir("/proc"):
@@ -294,20 +304,21 @@ class External:
 
                 with contextlib.suppress(ProcessLookupError):
                     resource.prlimit(proc.pid, resource.RLIMIT_AS, (limit, limit))
-            while True:  # wait4: this child's own resource use (its peak RSS) as it is reaped
-                pid, status, usage = os.wait4(proc.pid, os.WNOHANG)
-                if pid:
-                    break
+            peak = _rss_mb(proc.pid)  # at once (one file): Popen returns once the program is exec'd
+            while True:
                 peak = max(peak, _tree_rss_mb(proc.pid))
-                if time.perf_counter() - t0 > self.timeout_s:
+                if os.waitid(os.P_PID, proc.pid, os.WEXITED | os.WNOHANG | os.WNOWAIT) is not None:
+                    break  # exited (not reaped yet)
+                elapsed = time.perf_counter() - t0
+                if elapsed > self.timeout_s:
                     timed_out = True
                     with contextlib.suppress(ProcessLookupError):
                         os.killpg(proc.pid, signal.SIGKILL)
-                    pid, status, usage = os.wait4(proc.pid, 0)
                     break
-                time.sleep(0.02)
-            rc = proc.returncode = os.waitstatus_to_exitcode(status)
-        peak = max(peak, usage.ru_maxrss / 1024.0)  # kB on Linux: a program too short to be sampled
+                time.sleep(0.005 if elapsed < 0.2 else 0.02)
+            rc = proc.wait()
+        # the rusage of an exec'd child counts the parent's image before the exec: only samples say it
+        peak = peak if peak > 0 else math.nan
         wall = time.perf_counter() - t0
         resources = {"wall_time_s": wall, "peak_rss_mb": peak}
         last = _last_line(err_path)

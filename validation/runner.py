@@ -8,7 +8,9 @@ Every run is measured the same way, built-in or not (the estimate's ``info["reso
 * ``peak_rss_mb``: the peak resident memory of this process during ``run`` (Linux: the high-water
   mark is reset before the run, ``/proc/self/clear_refs``; elsewhere the process's lifetime peak, an
   upper bound), or, for an estimator that reports ``info["process_tree"]["peak_rss_mb"]`` (the
-  external one), the peak summed resident memory of its program's process tree.
+  external one), the peak summed resident memory of its program's process tree (sampled: NaN for a
+  program that ends before the first sample; the rusage of an exec'd child would count the parent's
+  image before the exec).
 """
 
 from __future__ import annotations

@@ -142,8 +142,8 @@ def test_external_program_beside_the_builtins_through_sweep_report_and_gate(tmp_
     # the C program integrates the same model as the built-in dead reckoning
     assert np.allclose(ext.ate_raw, dr.ate_raw, rtol=1e-9) and np.allclose(ext.max_position_error,
                                                                            dr.max_position_error, rtol=1e-9)
-    for col in ("wall_time_s", "cpu_time_s", "peak_rss_mb"):
-        assert (runs[col] > 0).all(), col
+    for col in ("wall_time_s", "cpu_time_s", "peak_rss_mb"):  # (the C program may end before it is sampled)
+        assert ((runs[col] > 0) | ((runs.label == "c_dr") & runs[col].isna())).all(), col
     report = build_report(out, tmp_path / "report")
     md = Path(report).read_text()
     assert "c_dr" in md and "peak memory" in md
@@ -258,7 +258,7 @@ def test_run_external_on_one_log(tmp_path, small_log, c_program, capsys):
     cmd = json.dumps(_cmd(c_program))
     assert main(["run", "external", str(log), "-o", str(tmp_path / "e.npz"), "--set", f"command={cmd}"]) == 0
     est = load_estimate(tmp_path / "e.npz")
-    assert est.estimator == "external" and est.info["resources"]["peak_rss_mb"] > 0
+    assert est.estimator == "external" and est.info["resources"]["wall_time_s"] > 0
     capsys.readouterr()
     bad = json.dumps(_cmd(c_program, "crash"))
     assert main(["run", "external", str(log), "-o", str(tmp_path / "f.npz"), "--set", f"command={bad}"]) == 2
@@ -274,3 +274,24 @@ def test_memory_limit_stops_a_program_that_takes_too_much(tmp_path, small_log, c
     assert main(["run", "external", str(log), "-o", str(tmp_path / "e.npz"), "--set", f"command={hog}",
                  "--set", "memory_mb=300"]) == 2
     assert "MemoryError" in capsys.readouterr().err
+
+
+ALLOC = ("import sys, time\nb = bytearray({mb} << 20)\nb[::4096] = bytes(len(b[::4096]))\n"
+         "b[::4096] = b'x' * len(b[::4096])\ntime.sleep(0.6)\n")
+
+
+def test_peak_memory_is_that_of_the_program_tree(tmp_path, small_log):
+    """A program of 60 MB that starts a child of 60 MB: the tree's peak, not the suite's own memory."""
+    from validation.external import External
+    from validation.runner import run_configured
+
+    (tmp_path / "child.py").write_text(ALLOC.format(mb=60))
+    (tmp_path / "parent.py").write_text(
+        "import subprocess, sys\n"
+        f"c = subprocess.Popen([sys.executable, '-S', {str(tmp_path / 'child.py')!r}])\n"
+        + ALLOC.format(mb=60) + "c.wait()\nopen(sys.argv[2] + '/poses.csv', 'w').write('step,x,y,theta\\n')\n")
+    est = External((sys.executable, "-S", str(tmp_path / "parent.py"), "{log}", "{out}"))
+    with pytest.raises(Exception, match="step 0 of epochs.csv is missing") as e:
+        run_configured("external", est, small_log, np.random.default_rng(0))
+    peak = e.value.resources["peak_rss_mb"]
+    assert 120 <= peak < 400, peak
