@@ -17,7 +17,7 @@ REFERENCES = Path(__file__).resolve().parents[2] / "validation" / "reference"
 #: reference file -> what it lacks (gated metrics, "calibration_s"): nightly.json was made before
 #: nees_above was gated and before sweeps had a calibration; regenerating it needs a nightly sweep
 #: (``fastslam-bench sweep --profile nightly`` then ``gate ... --update``), then clear its line.
-EXPECTED_MISSING = {"nightly.json": {"nees_above", "wall_time", "calibration_s"}}
+EXPECTED_MISSING = {"nightly.json": {"nees_above", "wall_time", "cpu_time", "calibration_s"}}
 
 
 def _missing(doc: dict) -> set:

@@ -1,16 +1,18 @@
-"""``fastslam-bench export LOG EST -o DIR --format tum|kitti|g2o``: trajectories for evo, the factor graph for g2o."""
+"""``fastslam-bench export LOG EST -o DIR --format tum|kitti|g2o|open``: trajectories for evo, the factor graph
+for g2o, the log in the open format an external estimator reads (docs/plugins.md)."""
 
 from __future__ import annotations
 
 from . import _limits, add_verb
 
-FORMATS = ("tum", "kitti", "g2o")  # validation.present.export.FORMATS (not imported here: numpy); a test checks
+FORMATS = ("tum", "kitti", "g2o", "open")  # validation.present.export.FORMATS (not imported here: numpy); a test checks
 
 EXAMPLES = """examples:
   fastslam-bench export log.npz est.npz -o out/tum              # true.tum, estimate.tum
   evo_ape tum out/tum/true.tum out/tum/estimate.tum -a
   fastslam-bench export log.npz est.npz -o out/kitti --format kitti   # true.kitti, estimate.kitti, times.txt
   fastslam-bench export log.npz -o out/graph --format g2o       # graph.g2o (gtsam.readG2o)
+  fastslam-bench export log.npz -o out/open --format open       # header.json, controls/observations/epochs.csv
 """
 
 
@@ -41,7 +43,8 @@ def run(args) -> int:
     from ..present.export import export_g2o, export_kitti, export_tum
 
     names = {"tum": ("true.tum", "estimate.tum"), "kitti": ("true.kitti", "estimate.kitti", "times.txt"),
-             "g2o": ("graph.g2o",)}[args.format]
+             "g2o": ("graph.g2o",),
+             "open": ("header.json", "controls.csv", "observations.csv", "epochs.csv")}[args.format]
     inputs = [args.log] + ([args.estimate] if args.estimate else [])
     out = Path(args.output)
     with guarded_outputs(out, names=names, inputs=inputs, force=args.force) as st:
@@ -50,12 +53,17 @@ def run(args) -> int:
         if args.estimate:
             est = load_estimate(args.estimate)
             check_pair(log, est)
-        elif args.format != "g2o":
+        elif args.format not in ("g2o", "open"):
             raise ConfigError(f"--format {args.format} needs an estimate file EST", field="estimate")
         if args.format == "tum":
             written = export_tum(log, est, st)
         elif args.format == "kitti":
             written = export_kitti(log, est, st)
+        elif args.format == "open":
+            from ..external import write_open
+
+            write_open(log, st)
+            written = names
         else:
             path, c = export_g2o(log, est, st)
             written = (path,)
@@ -76,6 +84,9 @@ def run(args) -> int:
         else:
             print(f"wrote {true_path}, {est_path} and {times} ({len(est.epochs)} poses); "
                   f"e.g. evo_ape kitti {true_path} {est_path} -a")
+    elif args.format == "open":
+        print(f"wrote {out}: header.json, controls.csv, observations.csv, epochs.csv ({log.n_steps} steps, "
+              f"{len(log.obs_step)} observations, {len(log.epochs)} epochs; no truth)")
     else:
         print(f"wrote {final[0]}: {c['poses']} poses, {c['landmarks']} landmarks, {c['odometry']} odometry and "
               f"{c['range_bearing']} range-bearing edges (initial values: "

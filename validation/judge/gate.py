@@ -31,8 +31,8 @@ A change is a **regression** (gate fails, exit 1) only when the intervals make i
 - NEES share in band: ``new.hi < ref.lo * (1 - rel_tol) - abs_tol``; share above the band:
   ``new.lo > ref.hi * (1 + rel_tol) + abs_tol``.
 
-- wall time (when both sides have a calibration, :mod:`validation.rundir.calibration`): per entry the
-  estimator wall time of each run divided by the sweep's calibration time (the median time of a fixed
+- wall time and CPU time (when both sides have a calibration, :mod:`validation.rundir.calibration`): per entry the
+  estimator time of each run divided by the sweep's calibration time (the median time of a fixed
   workload on the sweep's workers), median and bootstrap interval as above; a regression when
   ``new.lo > ref.hi * (1 + wall_rel_tol)`` (default 0.5: a 2x slower estimator fails, timing noise does
   not). A slower machine slows the calibration as much as the estimators, so it does not fail; the gate
@@ -91,7 +91,8 @@ DEFAULT_SETTINGS = {
 #: registry's "rate" metric is divergence, its "per_calibration" one the wall time
 METRICS = {k: m for k, m in GATED.items() if m.gate.kind == "median"}
 _RATE = next(k for k, m in GATED.items() if m.gate.kind == "rate")
-_WALL = next(k for k, m in GATED.items() if m.gate.kind == "per_calibration")
+#: the times compared in units of the sweep's calibration workload (wall time, CPU time)
+_TIMED = tuple(k for k, m in GATED.items() if m.gate.kind == "per_calibration")
 REGRESSED, IMPROVED, UNCHANGED, MISSING, NEW = "REGRESSED", "improved", "unchanged", "missing", "new"
 
 
@@ -364,13 +365,15 @@ def compare(reference: dict, current: dict, settings: dict | None = None, allow_
             res.rows.append(Row(r["regime"], r["label"], name, NEW, detail="not in the reference"))
         for name in [n for n in METRICS if n in c and n not in r] + unref:
             missing_ref.setdefault(name, []).append(key)
-        if _WALL in r and _WALL in c:
+        for tname in _TIMED:
+            if tname not in r or tname not in c:
+                continue
             wt = float(s.get("wall_rel_tol", DEFAULT_SETTINGS["wall_rel_tol"]))
-            rw, cw = r[_WALL], c[_WALL]
+            rw, cw = r[tname], c[tname]
             rlo, rhi = from_json_number(rw["ci"][0]), from_json_number(rw["ci"][1])
             nlo, nhi = from_json_number(cw["ci"][0]), from_json_number(cw["ci"][1])
             status = REGRESSED if nlo > rhi * (1 + wt) else IMPROVED if nhi < rlo / (1 + wt) else UNCHANGED
-            res.rows.append(Row(r["regime"], r["label"], _WALL, status, _ci_text(rw), _ci_text(cw),
+            res.rows.append(Row(r["regime"], r["label"], tname, status, _ci_text(rw), _ci_text(cw),
                                 _rel_change(cw["median"], rw["median"]),
                                 f"x calibration; regression if new lower bound > {fmt(rhi * (1 + wt))}"))
         rd, cd = r.get(_RATE), c.get(_RATE)

@@ -138,6 +138,11 @@ METRICS: dict[str, Metric] = {m.name: m for m in (
     _M("wall_time_s", "float64", NAN, "s", bitwise=False, plain="wall_time_s",
        gate=Gated("wall_time", kind="per_calibration", trend="wall time / calibration", log=True),
        doc="the estimator's wall time (measured by the runner)"),
+    _M("cpu_time_s", "float64", NAN, "s", bitwise=False, plain="cpu_time_s",
+       gate=Gated("cpu_time", kind="per_calibration", trend="CPU time / calibration", log=True),
+       doc="CPU time of the estimator's run, its child processes included (measured by the runner)"),
+    _M("peak_rss_mb", "float64", NAN, "MB", bitwise=False, plain="peak_rss_mb",
+       doc="peak resident memory of the run (of an external program's process tree; measured by the runner)"),
 )}
 
 #: the metrics ``compute_metrics`` returns, in order
@@ -184,5 +189,6 @@ def failed_metrics() -> dict:
 def failed_row(base: dict, error: str, **extra) -> dict:
     """The table row of a task that failed (``error`` says why): the task's identification ``base``,
     every metric at its failure value, no time, no log digest (unless ``extra`` gives them)."""
-    return {**base, **failed_metrics(), "status": "failed", "error": error, "wall_time_s": NAN,
+    return {**base, **failed_metrics(), "status": "failed", "error": error, "wall_time_s": NAN, "cpu_time_s": NAN,
+            "peak_rss_mb": NAN,
             "n_resamples": 0, "task_time_s": 0.0, "log_sha256": None, **extra}
