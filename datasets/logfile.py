@@ -266,6 +266,20 @@ class Log:
         )
 
 
+def make_log(header: dict, controls, truth, observations, landmark_map) -> Log:
+    """A :class:`Log` from its parts, as the simulator and the real-data loaders assemble it.
+
+    ``truth`` = (true_controls, true_poses), ``observations`` = (obs_step, obs_landmark, obs_range,
+    obs_bearing), ``landmark_map`` = (landmark_ids, landmarks); any truth part may be None.
+    """
+    true_controls, true_poses = truth
+    obs_step, obs_landmark, obs_range, obs_bearing = observations
+    landmark_ids, landmarks = landmark_map
+    return Log(header=header, controls=controls, true_controls=true_controls, true_poses=true_poses,
+               obs_step=obs_step, obs_landmark=obs_landmark, obs_range=obs_range, obs_bearing=obs_bearing,
+               landmark_ids=landmark_ids, landmarks=landmarks)
+
+
 def arrays_sha256(arrays: dict) -> str:
     h = hashlib.sha256()
     for name in sorted(arrays):

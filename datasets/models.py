@@ -64,6 +64,13 @@ class MotionModel(Protocol):
     def header(self) -> dict: ...
 
 
+def _pose_and_control(pose, u):
+    """``pose`` and ``u`` as float arrays, with the control's two components (speed, second input)."""
+    pose = np.asarray(pose, dtype=float)
+    u = np.asarray(u, dtype=float)
+    return pose, u, u[..., 0], u[..., 1]
+
+
 def _advance(pose, u, dist, course, heading):
     """The pose after moving ``dist`` along the world angle ``course`` and turning to ``heading``."""
     out = np.empty(np.broadcast_shapes(pose.shape, u.shape[:-1] + (3,)))
@@ -95,17 +102,13 @@ class BicycleModel:
     control_dim = 2
 
     def step(self, pose, u):
-        pose = np.asarray(pose, dtype=float)
-        u = np.asarray(u, dtype=float)
-        v, g = u[..., 0], u[..., 1]
+        pose, u, v, g = _pose_and_control(pose, u)
         phi = pose[..., 2]
         return _advance(pose, u, v * self.dt, phi + g, phi + v * self.dt * np.sin(g) / self.wheelbase)
 
     def jacobians(self, pose, u):
         """Return (F, G_u): d step / d pose (..., 3, 3) and d step / d control (..., 3, 2)."""
-        pose = np.asarray(pose, dtype=float)
-        u = np.asarray(u, dtype=float)
-        v, g = u[..., 0], u[..., 1]
+        pose, u, v, g = _pose_and_control(pose, u)
         a = pose[..., 2] + g
         dt, b = self.dt, self.wheelbase
         c, s = np.cos(a), np.sin(a)
@@ -132,16 +135,12 @@ class UnicycleModel:
     control_dim = 2
 
     def step(self, pose, u):
-        pose = np.asarray(pose, dtype=float)
-        u = np.asarray(u, dtype=float)
-        v, w = u[..., 0], u[..., 1]
+        pose, u, v, w = _pose_and_control(pose, u)
         return _advance(pose, u, v * self.dt, pose[..., 2] + 0.5 * w * self.dt, pose[..., 2] + w * self.dt)
 
     def jacobians(self, pose, u):
         """Return (F, G_u): d step / d pose (..., 3, 3) and d step / d control (..., 3, 2)."""
-        pose = np.asarray(pose, dtype=float)
-        u = np.asarray(u, dtype=float)
-        v, w = u[..., 0], u[..., 1]
+        pose, u, v, w = _pose_and_control(pose, u)
         dt = self.dt
         a = pose[..., 2] + 0.5 * w * dt
         c, s = np.cos(a), np.sin(a)
@@ -160,7 +159,11 @@ class UnicycleModel:
 
 @dataclass(frozen=True)
 class SE2IncrementModel:
-    """Odometry as body-frame SE(2) increments: pose' = pose (+) (dx, dy, dphi)."""
+    """Odometry as body-frame SE(2) increments: pose' = pose (+) (dx, dy, dphi).
+
+    The control is the increment itself, so the model has no speed or steering; ``dt`` only spaces
+    the steps in time (a real log's odometry interval).
+    """
 
     dt: float = 1.0
     name: str = "se2_increment"

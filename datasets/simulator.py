@@ -18,7 +18,7 @@ import numpy as np
 from .angles import wrap_angle
 from .controller import WaypointFollower
 from .courses import Course
-from .logfile import CLUTTER, LOG_SCHEMA, LOG_VERSION, Log, validate_log
+from .logfile import CLUTTER, LOG_SCHEMA, LOG_VERSION, Log, make_log, validate_log
 from .models import observe
 from .se2 import between
 from .version import package_version
@@ -157,18 +157,10 @@ def simulate(
     }
     if truncate:
         header["truncated_steps"] = int(max_steps)
-    log = Log(
-        header=header,
-        controls=controls,
-        true_controls=true_controls,
-        true_poses=true_poses,
-        obs_step=obs_step,
-        obs_landmark=obs_landmark,
-        obs_range=np.abs(obs_range),  # a landmark within centimetres could get a negative range; reflect it
-        obs_bearing=np.asarray(obs_bearing, dtype=float),
-        landmark_ids=course.landmark_ids.copy(),
-        landmarks=course.landmarks.copy(),
-    )
+    # a landmark within centimetres could get a negative range; reflect it
+    observations = (obs_step, obs_landmark, np.abs(obs_range), np.asarray(obs_bearing, dtype=float))
+    log = make_log(header, controls, (true_controls, true_poses), observations,
+                   (course.landmark_ids.copy(), course.landmarks.copy()))
     return validate_log(log)
 
 
