@@ -142,17 +142,15 @@ def test_bad_download_hash(cache, server, monkeypatch, capsys):
     assert len(capsys.readouterr().err.strip().splitlines()) == 1
 
 
-def test_bad_file_hash_inside_the_archive(cache, server, monkeypatch):
-    add_entry(monkeypatch, server, sha256={"TestSet/readme.txt": "f" * 64})
-    with pytest.raises(DataFetchError, match="readme.txt"):
-        catalog.fetch("test-set")
-    assert leftovers(cache) == []
-
-
-def test_truncated_download_leaves_nothing(cache, server, monkeypatch):
-    add_entry(monkeypatch, server)
-    server.truncate["set.zip"] = 5
-    with pytest.raises(DataFetchError, match="cannot download"):
+@pytest.mark.parametrize("entry,truncate,match", [
+    ({"sha256": {"TestSet/readme.txt": "f" * 64}}, None, "readme.txt"),
+    ({}, 5, "cannot download"),
+], ids=["bad_file_hash_inside_the_archive", "truncated_download_leaves_nothing"])
+def test_failed_fetch_leaves_nothing(cache, server, monkeypatch, entry, truncate, match):
+    add_entry(monkeypatch, server, **entry)
+    if truncate is not None:
+        server.truncate["set.zip"] = truncate
+    with pytest.raises(DataFetchError, match=match):
         catalog.fetch("test-set")
     assert leftovers(cache) == []
 

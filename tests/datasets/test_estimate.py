@@ -7,6 +7,7 @@ import os
 
 import numpy as np
 import pytest
+import refusals
 
 from datasets import Estimate, EstimateFormatError, LogFormatError, load_estimate, load_log, save_estimate, save_log
 from datasets.files import write_text_atomic
@@ -86,12 +87,7 @@ def _header(a, **changes):
 
 
 def _refused(path, field, record=None):
-    with pytest.raises(EstimateFormatError) as e:
-        load_estimate(path)
-    assert e.value.field == field, str(e.value)
-    assert e.value.record == record, str(e.value)
-    assert str(path) in str(e.value)
-    return e.value
+    return refusals.refused(load_estimate, EstimateFormatError, path, field, record)
 
 
 def _write(path, arrays):

@@ -87,6 +87,18 @@ def test_bicycle_step_wraps_heading():
 
 # (pose, landmark) pairs: ordinary, landmark behind the vehicle (bearing near +-pi), heading near
 # +-pi, close landmark, far landmark.
+def check_pose_and_point_jacobians(f, jacobians, pose, x, angle, names):
+    """``jacobians(pose, x)`` of a 2-vector ``f(pose, x)`` (``angle``: which output is an angle) match
+    central differences in the pose (2 x 3) and in the 2-vector ``x`` (2 x 2); ``names`` name the blocks."""
+    pose, x = np.array(pose), np.array(x)
+    J_pose, J_x = jacobians(pose, x)
+    assert J_pose.shape == (2, 3) and J_x.shape == (2, 2)
+    check_blocks({
+        names[0]: (J_pose, numeric_jacobian(lambda p: f(p, x), pose, angle)),
+        names[1]: (J_x, numeric_jacobian(lambda m: f(pose, m), x, angle)),
+    })
+
+
 OBS_CASES = [
     ((1.0, 2.0, 0.4), (12.0, 7.0)),
     ((0.0, 0.0, 0.0), (-10.0, 1e-7)),  # bearing just below +pi
@@ -100,14 +112,8 @@ OBS_CASES = [
 
 @pytest.mark.parametrize("pose,lm", OBS_CASES)
 def test_observe_jacobians_match_central_differences(pose, lm):
-    pose, lm = np.array(pose), np.array(lm)
-    Hv, Hl = observe_jacobians(pose, lm)
-    assert Hv.shape == (2, 3) and Hl.shape == (2, 2)
-    angle = np.array([False, True])
-    check_blocks({
-        "H_v = d observe / d pose": (Hv, numeric_jacobian(lambda p: observe(p, lm), pose, angle)),
-        "H_l = d observe / d landmark": (Hl, numeric_jacobian(lambda m: observe(pose, m), lm, angle)),
-    })
+    check_pose_and_point_jacobians(observe, observe_jacobians, pose, lm, np.array([False, True]),
+                                   ("H_v = d observe / d pose", "H_l = d observe / d landmark"))
 
 
 INV_CASES = [
@@ -122,14 +128,8 @@ INV_CASES = [
 
 @pytest.mark.parametrize("pose,z", INV_CASES)
 def test_inverse_observe_jacobians_match_central_differences(pose, z):
-    pose, z = np.array(pose), np.array(z)
-    Gv, Gz = inverse_observe_jacobians(pose, z)
-    assert Gv.shape == (2, 3) and Gz.shape == (2, 2)
-    pos = np.array([False, False])
-    check_blocks({
-        "G_v = d inverse / d pose": (Gv, numeric_jacobian(lambda p: inverse_observe(p, z), pose, pos)),
-        "G_z = d inverse / d measurement": (Gz, numeric_jacobian(lambda m: inverse_observe(pose, m), z, pos)),
-    })
+    check_pose_and_point_jacobians(inverse_observe, inverse_observe_jacobians, pose, z, np.array([False, False]),
+                                   ("G_v = d inverse / d pose", "G_z = d inverse / d measurement"))
 
 
 @pytest.mark.parametrize("pose,z", INV_CASES)

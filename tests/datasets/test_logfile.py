@@ -10,6 +10,7 @@ import json
 
 import numpy as np
 import pytest
+import refusals
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -61,19 +62,7 @@ def write(path, arrays):
 
 def refused(path, field, record=None):
     """load_log(path) raises LogFormatError with this field (and record); return the error."""
-    with pytest.raises(LogFormatError) as e:
-        load_log(path)
-    err = e.value
-    assert err.field == field, f"expected field {field!r}, got {err.field!r}: {err}"
-    assert err.record == record, f"expected record {record!r}, got {err.record!r}: {err}"
-    msg = str(err)
-    assert str(path) in msg, msg
-    if field is not None:
-        assert repr(field) in msg, msg
-    if record is not None:
-        assert f"record {record}" in msg, msg
-    assert "\n" not in msg
-    return err
+    return refusals.refused(load_log, LogFormatError, path, field, record)
 
 
 def test_valid_log_roundtrips(tmp_path, log_small):

@@ -7,6 +7,7 @@ import json
 
 import numpy as np
 import pytest
+import refusals
 
 from datasets import LogFormatError, load_log, save_log, validate_log
 from datasets.logfile import LOG_VERSION
@@ -36,12 +37,7 @@ def with_header(arrays, **changes):
 
 
 def refused(path, field, record=None):
-    with pytest.raises(LogFormatError) as e:
-        load_log(path)
-    assert e.value.field == field, str(e.value)
-    assert e.value.record == record, str(e.value)
-    assert str(path) in str(e.value)
-    return e.value
+    return refusals.refused(load_log, LogFormatError, path, field, record)
 
 
 def test_the_suite_writes_version_2(log_small):

@@ -4,7 +4,6 @@ profile, a closed pipe, a light `run --help`, report --help naming summary.md, t
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import os
 import subprocess
@@ -13,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from sweep_dirs import synthetic_sweep
 
 from datasets import save_estimate, save_log
 from validation.cli import main
@@ -89,16 +89,13 @@ def test_completion_offers_the_suites_names(tmp_path, line, expected):
 
 
 def test_history_add_before_the_gate_warns_and_after_it_records_the_gate(tmp_path, capsys):
-    spec = importlib.util.spec_from_file_location("history_tests", ROOT / "tests" / "validation" / "test_history.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
     from validation.cli.gate import run_gate
     from validation.history import load
 
-    ref_dir = mod.synthetic_sweep(tmp_path / "ref", 0)
+    ref_dir = synthetic_sweep(tmp_path / "ref", 0)
     ref = tmp_path / "ref.json"
     assert run_gate(ref_dir, ref, update=True) == 0
-    d = mod.synthetic_sweep(tmp_path / "s1", 1)
+    d = synthetic_sweep(tmp_path / "s1", 1)
     db = tmp_path / "h.duckdb"
     assert main(["history", "add", str(d), "--db", str(db)]) == 0
     err = capsys.readouterr().err

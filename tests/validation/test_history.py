@@ -12,53 +12,16 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
-from bench_synthetic import synthetic_tables
+from sweep_dirs import SWEEP_LABELS, synthetic_sweep
 
 from validation.cli import main
 from validation.cli.gate import reference_from_history, run_gate
 from validation.cli.history import add_sweep as add
 from validation.history import load
 from validation.judge.gate import REGRESSED
-from validation.rundir.calibration import CALIBRATION_SCHEMA
 
 ROOT = Path(__file__).resolve().parents[2]
-REGIMES = ("nominal",)
-LABELS = ("fastslam1-M100", "fastslam2-M100-marginal", "smoother")
-
-
-def synthetic_sweep(root, i: int, *, name="ci", code=None, sweep_hash="hash-a", wall_scale=1.0, calibration=1.0,
-                    ate_scale=None, gate_passed=None, n_failed=0, seed=None, n_seeds=8) -> Path:
-    """A sweep directory of synthetic runs (seeded by ``seed``, default ``i``) with manifest, calibration
-    and optionally a gate result; ``wall_scale`` plants a slowdown, ``calibration`` a slower machine."""
-    root = Path(root)
-    root.mkdir(parents=True, exist_ok=True)
-    rng = np.random.default_rng(1000 + (i if seed is None else seed))
-    runs, series = synthetic_tables(rng, n_seeds=n_seeds, n_epochs=10, regimes=REGIMES)
-    runs = runs[runs["label"].isin(LABELS)].reset_index(drop=True)
-    series = series[series["label"].isin(LABELS)].reset_index(drop=True)
-    runs["task_id"] = runs["trial_id"] + "--" + runs["label"]
-    runs["wall_time_s"] = runs["wall_time_s"] * np.exp(0.05 * rng.standard_normal(len(runs))) * wall_scale
-    for label, factor in (ate_scale or {}).items():
-        runs.loc[runs["label"] == label, "ate_raw"] *= factor
-    if n_failed:
-        idx = runs.index[:n_failed]
-        runs.loc[idx, "status"] = "failed"
-        runs.loc[idx, "error"] = "RuntimeError: planted"
-        runs.loc[idx, "wall_time_s"] = np.nan
-    runs.to_parquet(root / "runs.parquet", index=False)
-    series.to_parquet(root / "series.parquet", index=False)
-    manifest = {"name": name, "sweep_hash": sweep_hash, "created": f"2026-12-{i + 1:02d}T02:00:00Z",
-                "code_version": code or f"v{i}", "package_version": "0.1.0", "n_tasks": len(runs),
-                "library_versions": {"numpy": "x"}}
-    (root / "manifest.json").write_text(json.dumps(manifest))
-    (root / "config.json").write_text(json.dumps({"name": name, "divergence_threshold": 10.0}))
-    cal = {"schema": CALIBRATION_SCHEMA, "version": 1, "runs": [{"started": manifest["created"], "workers": 2,
-           "repeat": 4, "jobs": [{"time_s": calibration * f, "host": "ci-host", "pid": p}
-                                 for p, f in ((1, 0.98), (2, 1.02))]}]}
-    (root / "calibration.json").write_text(json.dumps(cal))
-    if gate_passed is not None:
-        (root / "gate.json").write_text(json.dumps({"passed": gate_passed, "summary": "planted"}))
-    return root
+LABELS = SWEEP_LABELS
 
 
 def test_history_add_is_idempotent(tmp_path, capsys):
