@@ -38,7 +38,7 @@ import numpy as np
 from .errors import EstimateFormatError
 from .files import parse_json_header, read_npz, write_npz_atomic
 from .limits import ids_out_of_range
-from .logfile import canonical_json
+from .logfile import canonical_json, json_tree
 
 ESTIMATE_SCHEMA = "fastslam-bench.estimate"
 ESTIMATE_VERSION = 1
@@ -117,10 +117,10 @@ def config_dict(cfg) -> dict:
 
 def _jsonable(obj):
     """JSON-safe copy: numpy scalars to Python, non-finite floats to strings."""
-    if isinstance(obj, dict):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_jsonable(v) for v in obj]
+    return json_tree(obj, _json_leaf)
+
+
+def _json_leaf(obj):
     if isinstance(obj, np.generic):
         obj = obj.item()
     if isinstance(obj, float) and not np.isfinite(obj):

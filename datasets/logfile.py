@@ -108,6 +108,15 @@ def canonical_json(obj) -> str:
     return json.dumps(obj, sort_keys=True, separators=(",", ":"), allow_nan=False)
 
 
+def json_tree(obj, leaf):
+    """``obj`` as a JSON tree: dict keys as strings, lists and tuples as lists, ``leaf(value)`` for the rest."""
+    if isinstance(obj, dict):
+        return {str(k): json_tree(v, leaf) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [json_tree(v, leaf) for v in obj]
+    return leaf(obj)
+
+
 @dataclass(frozen=True, eq=False)
 class Log:
     header: dict

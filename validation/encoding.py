@@ -15,6 +15,8 @@ import math
 
 import numpy as np
 
+from datasets.logfile import json_tree
+
 
 def fmt(x, digits: int = 3) -> str:
     try:
@@ -45,10 +47,10 @@ def from_json_number(x) -> float:
 
 def plain(obj):
     """Numpy values to plain Python for JSON (floats kept exactly, NaN/inf as floats)."""
-    if isinstance(obj, dict):
-        return {str(k): plain(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [plain(v) for v in obj]
+    return json_tree(obj, _plain_leaf)
+
+
+def _plain_leaf(obj):
     if isinstance(obj, np.ndarray):
         return obj.tolist()
     if isinstance(obj, np.generic):

@@ -19,11 +19,10 @@ import numpy as np
 import pandas as pd
 from scipy import stats
 
-REGIMES = {  # name: (motion_scale, sensor_scale)
-    "nominal": (1.0, 1.0),
-    "high_motion": (3.0, 1.0),
-    "very_high_motion": (6.0, 1.0),
-    "precise_sensor": (1.0, 0.2),
+from datasets.world import REGIMES as NAMED_REGIMES
+
+REGIMES = {  # name: (motion_scale, sensor_scale): four of the named regimes, then motion-noise steps
+    **{name: NAMED_REGIMES[name] for name in ("nominal", "high_motion", "very_high_motion", "precise_sensor")},
     "motion_x2": (2.0, 1.0),
     "motion_x4": (4.0, 1.0),
     "motion_x8": (8.0, 1.0),
