@@ -212,8 +212,8 @@ class EKFSLAM:
     ``assumed_noise``): 1 for an honest filter, e.g. 0.1 to tell it the sensor is 10x more precise
     than it is (a negative control for consistency checks). ``composed_prediction``: integrate each
     inter-epoch segment once from the identity and compose (exact for motion models that commute
-    with rigid motions, checked at run time; ~2x faster); False integrates step by step from the
-    current mean.
+    with rigid motions, checked at run time; the faster one, docs/measurements.md); False integrates
+    step by step from the current mean.
 
     ``association``: "known" (the log's ids), "nn" or "jcbb" (see the module docstring, with
     ``gate_probability``, ``new_landmark_probability``, ``confirm_hits``, ``confirm_scans`` and

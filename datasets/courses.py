@@ -220,7 +220,7 @@ def ambiguous_course() -> Course:
     """The default course with every landmark doubled: a partner 1-2 m away in a random direction
     (fixed private seed), 70 landmarks. The nominal sensor's 3-sigma footprint at 20 m is about
     +-0.3 m in range by +-1 m across (3 deg), so the two of a pair fall into each other's gates: the
-    data association is ambiguous by design (issue 13's ``ambiguous`` regime)."""
+    data association is ambiguous by design (the ``ambiguous`` regime's course)."""
     base = default_course()
     rng = np.random.default_rng(20261216)
     n = len(base.landmarks)

@@ -1,4 +1,4 @@
-"""Documented bounds on what the suite accepts (one home; issue 14).
+"""Documented bounds on what the suite accepts (one home).
 
 Finite but physically absurd values are refused by validation with these bounds, so that nothing
 overflows later in an estimator (a sigma of 1e300 squares to inf; a control of 1e308 integrates to

@@ -140,7 +140,7 @@ REGIMES = {
     "cluttered": (1.0, 1.0),
     "ambiguous": (1.0, 1.0),
 }
-#: What the named regimes set beyond the noise scales (issue 13: unknown data association).
+#: What the named regimes set beyond the noise scales (for unknown data association).
 REGIME_WORLD = {
     "cluttered": {"clutter": 2.0, "detection_probability": 0.9},
     "ambiguous": {"course": "ambiguous"},

@@ -6,6 +6,10 @@ copying rows, with landmarks updated observation by observation. This module is 
 verbatim (the landmark update and initialisation, both filters' ``scan``, resampling and the map
 moments), grafted onto the current run classes, which share everything else (motion, draws,
 moments of the poses): the current filters must reproduce it on the same logs and seeds.
+
+Frozen on purpose: it is the oracle the bit-identity tests compare the filters against, so it
+repeats the filters' code rather than sharing it (sharing code with the filters would make those
+tests vacuous). The repeated-code count of the tree leaves this file out for that reason.
 """
 
 from __future__ import annotations

@@ -95,7 +95,7 @@ def test_committed_reference_matches_its_profile(name):
     cfg, _, tasks, _, _ = grid(name)
     expected = {(t.trial.regime, t.estimator.label) for t in tasks}
     held = {(e["regime"], e["label"]) for e in doc["entries"]}
-    # a regime block appended after the reference was written (nightly's block 1, issue 13) moves no
+    # a regime block appended after the reference was written (nightly's block 1) moves no
     # trial of the others: its rows are "new" to the gate until the reference adopts them (--update)
     appended = {r.name for r in cfg.regimes if r.block > 0}
     assert held <= expected and {reg for reg, _ in expected - held} <= appended
@@ -112,7 +112,7 @@ def test_association_profile_has_what_claim6_needs():
 
 
 def test_nightly_has_the_association_block():
-    """Issue 13 item 7: cluttered and ambiguous with FS1/FS2-ml at 10 and 100 particles, the EKF with
+    """The unknown-association block: cluttered and ambiguous with FS1/FS2-ml at 10 and 100 particles, the EKF with
     nn and jcbb and the smoother (the true association), in a regime block of their own."""
     cfg, trials, tasks, _, _ = grid("nightly")
     new = {"cluttered", "ambiguous"}

@@ -181,7 +181,7 @@ def test_demo_verb_runs_a_sweep_and_prints_the_report(tmp_path, capsys):
 
 
 def test_report_polish(synthetic_report):
-    """Issue 16: a per-seed table, 150 dpi figures, labelled rungs on the ladder."""
+    """A per-seed table, 150 dpi figures, labelled rungs on the ladder."""
     from matplotlib.image import imread
 
     _, index = synthetic_report

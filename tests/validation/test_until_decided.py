@@ -1,4 +1,4 @@
-"""``sweep --until-decided`` (issue 11, item 5): the Bonferroni split keeps coverage under repeated
+"""``sweep --until-decided``: the Bonferroni split keeps coverage under repeated
 looks (simulation with a known effect and with none), a planted large effect stops early, a planted null
 runs to --max-seeds, and the rows equal a fixed-seed sweep's bit for bit."""
 

@@ -1,4 +1,4 @@
-"""Issue 11, the verdicts: paired statistics by hand, the smoother-relative criteria, threshold curves,
+"""The verdicts: paired statistics by hand, the smoother-relative criteria, threshold curves,
 collapse-robust NEES shares, and the swapped-labels test for the paired versions of claims 1 and 2."""
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """``fastslam-bench demo [-o DIR]``: the small ``demo`` sweep of the default course and its report.
 
-Under three minutes on 2 cores; prints where index.html is. Re-running on the same directory resumes
+Prints where index.html is (its time: docs/measurements.md). Re-running on the same directory resumes
 (finished runs are kept), so a second call only rebuilds the report.
 """
 

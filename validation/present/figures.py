@@ -28,7 +28,7 @@ from validation.rundir.results import (
 )
 from validation.stats import binomial, bootstrap, exceedance
 
-DPI = 150  # issue 16: figures users read (was 80)
+DPI = 150  # figures users read
 COLORS = {"fastslam1": "tab:red", "fastslam2": "tab:blue", "ekf": "tab:green", "smoother": "tab:purple",
           "isam2": "tab:brown"}
 
@@ -401,7 +401,7 @@ def association_regimes(runs) -> list[str]:
 
 
 def association(out: Path, runs, rng) -> list[Path]:
-    """Association error rate and map OSPA per regime with unknown data association (issue 13): one
+    """Association error rate and map OSPA per regime with unknown data association: one
     row per regime, the estimators that associate themselves side by side (median over seeds with its
     95 % bootstrap interval, one point per seed behind it); the OSPA panel adds the estimators given
     the true association (the smoother: what the data allow when the association is right) as
