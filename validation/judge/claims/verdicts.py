@@ -294,7 +294,7 @@ class Claim:
 
 
 #: The registry, in report order (the order the claim modules are imported in by the package). Adding a
-#: claim is one module with its registration (the report, claims.json and the gate pick it up). Each
+#: claim is one module with its registration (the report, claims.json and ``sweep --until-decided`` pick it up). Each
 #: claim draws from its own stream: child i of ``SeedSequence(seed)`` for the i-th entry, so appending a
 #: claim changes no existing claim's numbers.
 CLAIMS: dict[str, Claim] = {}
