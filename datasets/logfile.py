@@ -108,6 +108,15 @@ def canonical_json(obj) -> str:
     return json.dumps(obj, sort_keys=True, separators=(",", ":"), allow_nan=False)
 
 
+def json_tree(obj, leaf):
+    """``obj`` as a JSON tree: dict keys as strings, lists and tuples as lists, ``leaf(value)`` for the rest."""
+    if isinstance(obj, dict):
+        return {str(k): json_tree(v, leaf) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [json_tree(v, leaf) for v in obj]
+    return leaf(obj)
+
+
 @dataclass(frozen=True, eq=False)
 class Log:
     header: dict
@@ -264,6 +273,20 @@ class Log:
             obs_range=self.obs_range[keep].copy(),
             obs_bearing=self.obs_bearing[keep].copy(),
         )
+
+
+def make_log(header: dict, controls, truth, observations, landmark_map) -> Log:
+    """A :class:`Log` from its parts, as the simulator and the real-data loaders assemble it.
+
+    ``truth`` = (true_controls, true_poses), ``observations`` = (obs_step, obs_landmark, obs_range,
+    obs_bearing), ``landmark_map`` = (landmark_ids, landmarks); any truth part may be None.
+    """
+    true_controls, true_poses = truth
+    obs_step, obs_landmark, obs_range, obs_bearing = observations
+    landmark_ids, landmarks = landmark_map
+    return Log(header=header, controls=controls, true_controls=true_controls, true_poses=true_poses,
+               obs_step=obs_step, obs_landmark=obs_landmark, obs_range=obs_range, obs_bearing=obs_bearing,
+               landmark_ids=landmark_ids, landmarks=landmarks)
 
 
 def arrays_sha256(arrays: dict) -> str:
