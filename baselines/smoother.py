@@ -315,10 +315,14 @@ class Smoother:
         result = opt.optimize()
         return result, int(opt.iterations())
 
-    def _ekf_start(self, log: Log, prob: _Problem) -> gtsam.Values:
+    def _ekf_start(self, log: Log, prob: _Problem, est: Estimate | None = None) -> gtsam.Values:
         """EKF-SLAM's filtered poses and final landmark means (a landmark the EKF has not mapped:
-        its first sighting from the EKF pose)."""
-        est = EKFSLAM().run(log)
+        its first sighting from the EKF pose); ``est``: EKF-SLAM's estimate of this log if the caller
+        already has it (default: run :class:`baselines.ekf_slam.EKFSLAM` here)."""
+        if est is None:
+            est = EKFSLAM().run(log)
+        elif est.log_sha256 != log.sha256 or not np.array_equal(est.epochs, prob.epochs):
+            raise ValueError("second_start: an estimate of another log (log_sha256 or epochs differ)")
         values = gtsam.Values()
         for i, p in enumerate(est.pose_mean):
             values.insert(X(i), _pose2(p))
@@ -365,7 +369,10 @@ class Smoother:
             last = stop - 1
         return values, iters
 
-    def run(self, log: Log, rng=None) -> Estimate:  # rng unused: deterministic
+    def run(self, log: Log, rng=None, second_start: Estimate | None = None) -> Estimate:  # rng unused: deterministic
+        """Smooth ``log``. ``second_start``: with ``restart = "ekf"``, EKF-SLAM's estimate of the same
+        log (default configuration) to seed the second start, when the caller has run it already (a
+        sweep runs the EKF on every log); the result is the same as without it, minus the EKF run."""
         t0 = time.perf_counter()
         prob, graph, values = self.graph(log)
         initial_error = graph.error(values)
@@ -377,7 +384,7 @@ class Smoother:
         if self.restart != "none" and 2.0 * final_error / dof > self.restart_chi2:
             t1 = time.perf_counter()
             if self.restart == "ekf":
-                start = self._ekf_start(log, prob)
+                start = self._ekf_start(log, prob, second_start)
                 result2, it2 = self._optimize(graph, start)
             else:
                 start, it_inc = self._incremental_start(prob)
@@ -444,7 +451,10 @@ class ISAM2Smoother:
         if not (isinstance(self.extra_updates, int) and self.extra_updates >= 0):
             raise ConfigError(f"must be an integer >= 0, got {self.extra_updates!r}", field="extra_updates")
 
-    def run(self, log: Log, rng=None) -> Estimate:  # rng unused: deterministic
+    def run(self, log: Log, rng=None, second_start: Estimate | None = None) -> Estimate:  # rng unused: deterministic
+        """Smooth ``log``. ``second_start``: with ``restart = "ekf"``, EKF-SLAM's estimate of the same
+        log (default configuration) to seed the second start, when the caller has run it already (a
+        sweep runs the EKF on every log); the result is the same as without it, minus the EKF run."""
         t0 = time.perf_counter()
         prob = _build(log, self.prior_sigma, self.min_sightings, self.floor_sigma, self.odometry_max_condition or None,
                       self.robust, self.robust_k)

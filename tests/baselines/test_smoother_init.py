@@ -7,7 +7,7 @@ import gtsam
 import numpy as np
 import pytest
 
-from baselines import ISAM2Smoother, Smoother
+from baselines import EKFSLAM, ISAM2Smoother, Smoother
 from baselines.smoother import L, X, _pose2, _pose_array
 from datasets import ConfigError, get_regime, inverse_observe, simulate, validate_estimate, wrap_angle
 
@@ -90,6 +90,21 @@ def test_restart_keeps_the_first_solution_when_it_is_lower(log_two_loops, refere
     assert est.info["restart_final_error"] == pytest.approx(est.info["dead_reckoning_final_error"], rel=1e-8)
     assert est.info["final_error"] == min(est.info["restart_final_error"], est.info["dead_reckoning_final_error"])
     np.testing.assert_allclose(est.pose_mean, reference.pose_mean, atol=1e-6)
+
+
+def test_second_start_passed_in_equals_running_the_ekf(log_two_loops, tools):
+    """The EKF estimate passed in (as a sweep that has run the EKF would) gives the same estimate as
+    the smoother running the EKF itself; an estimate of another log is refused."""
+    cfg = SpiralStart(restart="ekf")
+    own = cfg.run(log_two_loops)
+    given = cfg.run(log_two_loops, second_start=EKFSLAM().run(log_two_loops))
+    assert own.info["start"] == given.info["start"] == "ekf"
+    assert given.info["final_error"] == own.info["final_error"]
+    np.testing.assert_array_equal(given.pose_mean, own.pose_mean)
+    np.testing.assert_array_equal(given.pose_cov, own.pose_cov)
+    other = simulate(tools.small_course(), get_regime("nominal"), loops=1, rng=np.random.default_rng(6), seed=6)
+    with pytest.raises(ValueError, match="another log"):
+        cfg.run(log_two_loops, second_start=EKFSLAM().run(other))
 
 
 # ----------------------------------------------------------------------------------- robust loss
