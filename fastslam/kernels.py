@@ -52,7 +52,11 @@ def uniforms_needed(scheme: str, m: int) -> int:
 
 @jit
 def _wrap(a):
-    return (a + math.pi) % TWO_PI - math.pi
+    """datasets.wrap_angle: (a + pi) mod 2 pi - pi; the mod skipped where it is the identity (exact)."""
+    t = a + math.pi
+    if 0.0 <= t < TWO_PI:
+        return t - math.pi
+    return t % TWO_PI - math.pi
 
 
 @jit
