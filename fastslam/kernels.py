@@ -13,9 +13,11 @@ Everything else (unknown association, the tree for maps of more than ``DENSE_MAX
 models that are not equivariant) runs the numpy implementation, which stays the reference.
 
 Random numbers are drawn by the caller with numpy from the run's own Generator streams, in the
-numpy implementation's order, and passed in: FastSLAM 1.0's relative motions (computed in numpy
-from the ``motion`` stream, block by block, exactly as the numpy path computes them), FastSLAM
-2.0's M x 3 normals per scan, and the ``resample`` stream's uniforms (one per resampling for
+numpy implementation's order, and passed in: FastSLAM 1.0's standard normals of a block of
+segments (from the ``motion`` stream, block by block as the numpy path takes them; the relative
+motions they drive are compiled for the bicycle and unicycle models, :func:`relative_motion`, and
+computed by numpy for the others), FastSLAM 2.0's M x 3 normals per scan, and the ``resample``
+stream's uniforms (one per resampling for
 ``systematic``, M for the others, of which ``residual`` uses as many as its multinomial part
 needs; a Generator's uniforms do not depend on how the draws are chunked). So both backends use
 the same numbers in the same order; they differ only in rounding (sums taken in another order),
