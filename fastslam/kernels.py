@@ -139,11 +139,13 @@ def _ess(w):
 
 
 @jit
-def _ekf_update(x, y, phi, L, zr, zb, R):
-    """fastslam.landmark.ekf_update for one particle's EKF L (5,), in place; (ll, vr, vb, s00, s01, s11)."""
-    mx, my, p00, p01, p11 = L[0], L[1], L[2], L[3], L[4]
-    dx = mx - x
-    dy = my - y
+def _innovation(x, y, phi, L, zr, zb, R):
+    """One particle's innovation of measurement (zr, zb) against its landmark EKF L (5,) from pose
+    (x, y, phi): (vr, vb, a, b, c, e, t00, t01, t10, t11, s00, s01, s11) with H_l = [[a, b], [c, e]],
+    t = P H_l^T and S = H_l P H_l^T + R (fastslam.landmark.predict_observation, innovation_cov)."""
+    p00, p01, p11 = L[2], L[3], L[4]
+    dx = L[0] - x
+    dy = L[1] - y
     q = dx * dx + dy * dy
     d = math.sqrt(q)
     bearing = math.atan2(dy, dx) - phi
@@ -157,6 +159,14 @@ def _ekf_update(x, y, phi, L, zr, zb, R):
     s00 = a * t00 + b * t10 + R[0, 0]
     s01 = a * t01 + b * t11 + R[0, 1]
     s11 = c * t01 + e * t11 + R[1, 1]
+    return vr, vb, a, b, c, e, t00, t01, t10, t11, s00, s01, s11
+
+
+@jit
+def _ekf_update(x, y, phi, L, zr, zb, R):
+    """fastslam.landmark.ekf_update for one particle's EKF L (5,), in place; (ll, vr, vb, s00, s01, s11)."""
+    mx, my, p00, p01, p11 = L[0], L[1], L[2], L[3], L[4]
+    vr, vb, a, b, c, e, t00, t01, t10, t11, s00, s01, s11 = _innovation(x, y, phi, L, zr, zb, R)
     det = s00 * s11 - s01 * s01
     i00 = s11 / det
     i01 = -s01 / det
@@ -606,24 +616,8 @@ def _fs2_scan(k, lo, hi, lm_index, z, R, eps, pose, Pv, L, seen, logw, marginal,
         j = lm_index[o]
         zr, zb = z[o, 0], z[o, 1]
         for p in range(M):
-            Lj = L[p, j]
-            x, y, phi = xv[p, 0], xv[p, 1], xv[p, 2]
-            dx = Lj[0] - x
-            dy = Lj[1] - y
-            q = dx * dx + dy * dy
-            d = math.sqrt(q)
-            bearing = math.atan2(dy, dx) - phi
-            a, b, c, e = dx / d, dy / d, -dy / q, dx / q
-            vr[p] = zr - d
-            vb[p] = _wrap(zb - bearing)
-            p00, p01, p11 = Lj[2], Lj[3], Lj[4]
-            t00 = p00 * a + p01 * b
-            t01 = p00 * c + p01 * e
-            t10 = p01 * a + p11 * b
-            t11 = p01 * c + p11 * e
-            f00 = a * t00 + b * t10 + R[0, 0]
-            f01 = a * t01 + b * t11 + R[0, 1]
-            f11 = c * t01 + e * t11 + R[1, 1]
+            vr[p], vb[p], a, b, c, e, _, _, _, _, f00, f01, f11 = _innovation(xv[p, 0], xv[p, 1], xv[p, 2], L[p, j],
+                                                                               zr, zb, R)
             Pp = P[p]
             u00 = -(Pp[0, 0] * a + Pp[0, 1] * b)
             u01 = -(Pp[1, 0] * a + Pp[1, 1] * b)
