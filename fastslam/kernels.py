@@ -427,6 +427,12 @@ def _resample(w, logw, scheme, ubuf, counters, pose, L2, Pv):
     counters[N_RESAMPLES] += 1
 
 
+@jit
+def _scratch(M):
+    """Per-particle work arrays of a scan: innovation (vr, vb), S (s00, s01, s11), log likelihood, weights."""
+    return np.empty(M), np.empty(M), np.empty(M), np.empty(M), np.empty(M), np.empty(M), np.empty(M)
+
+
 # ------------------------------------------------------------------------------ FastSLAM 1.0
 
 MOTION_KINDS = {"bicycle": 0, "unicycle": 1}  # models whose step is compiled (datasets.models)
@@ -471,13 +477,7 @@ def fs1_block(i0, i1, epochs, oe, obs_lo, obs_hi, lm_index, z, R, q, pose, L2, s
     to i + 1 is the relative pose q[i - i0] (M, 3) of every particle, composed on (none after the last epoch)."""
     M = pose.shape[0]
     K = epochs.size
-    vr = np.empty(M)
-    vb = np.empty(M)
-    s00 = np.empty(M)
-    s01 = np.empty(M)
-    s11 = np.empty(M)
-    ll = np.empty(M)
-    cw = np.empty(M)
+    vr, vb, s00, s01, s11, ll, cw = _scratch(M)
     nopv = np.zeros((0, 3, 3))
     for i in range(i0, i1):
         k = epochs[i]
@@ -600,13 +600,7 @@ def _fs2_scan(k, lo, hi, lm_index, z, R, eps, pose, Pv, L, seen, logw, marginal,
     x0 = pose.copy()  # the prior mean (the propagated pose)
     xv = pose.copy()  # the proposal mean
     P = Pv.copy()
-    vr = np.empty(M)
-    vb = np.empty(M)
-    s00 = np.empty(M)
-    s01 = np.empty(M)
-    s11 = np.empty(M)
-    cw = np.empty(M)
-    ll = np.empty(M)
+    vr, vb, s00, s01, s11, ll, cw = _scratch(M)
     gain = np.empty((M, 6))  # kr (3), kb (3)
     u = np.empty((M, 6))  # u0 (3), u1 (3)
     hf = np.empty((M, 7))  # a, b, c, e, f00, f01, f11
