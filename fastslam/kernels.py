@@ -255,6 +255,16 @@ def _mixture_nis(w, vr, vb, s00, s01, s11):
 
 
 @jit
+def _record_nis(k, logw, cw, vr, vb, s00, s01, s11, counters, nis_step, nis_value):
+    """Append the mixture NIS of one observation at step k under the current weights (fastslam.core.record_nis)."""
+    _current_weights(logw, cw)
+    n = counters[N_NIS]
+    nis_step[n] = k
+    nis_value[n] = _mixture_nis(cw, vr, vb, s00, s01, s11)
+    counters[N_NIS] = n + 1
+
+
+@jit
 def _normalise(logw, w):
     """fastslam.core.normalise_log_weights; returns True when every weight had underflowed (or NaN)."""
     M = logw.size
@@ -493,11 +503,7 @@ def fs1_block(i0, i1, epochs, oe, obs_lo, obs_hi, lm_index, z, R, q, pose, L2, s
                     for p in range(M):
                         ll[p], vr[p], vb[p], s00[p], s01[p], s11[p] = _ekf_update(
                             pose[p, 0], pose[p, 1], pose[p, 2], L[p, j], zr, zb, R)
-                    _current_weights(logw, cw)
-                    n = counters[N_NIS]
-                    nis_step[n] = k
-                    nis_value[n] = _mixture_nis(cw, vr, vb, s00, s01, s11)
-                    counters[N_NIS] = n + 1
+                    _record_nis(k, logw, cw, vr, vb, s00, s01, s11, counters, nis_step, nis_value)
                     for p in range(M):
                         logw[p] += ll[p]
                     counters[N_UPDATES] += 1
@@ -624,11 +630,7 @@ def _fs2_scan(k, lo, hi, lm_index, z, R, eps, pose, Pv, L, seen, logw, marginal,
             s11[p] = f11 - (c * u10 + e * u11 + u12)
             u[p, 0], u[p, 1], u[p, 2], u[p, 3], u[p, 4], u[p, 5] = u00, u01, u02, u10, u11, u12
             hf[p, 0], hf[p, 1], hf[p, 2], hf[p, 3], hf[p, 4], hf[p, 5], hf[p, 6] = a, b, c, e, f00, f01, f11
-        _current_weights(logw, cw)
-        nn = counters[N_NIS]
-        nis_step[nn] = k
-        nis_value[nn] = _mixture_nis(cw, vr, vb, s00, s01, s11)
-        counters[N_NIS] = nn + 1
+        _record_nis(k, logw, cw, vr, vb, s00, s01, s11, counters, nis_step, nis_value)
         for p in range(M):
             det = s00[p] * s11[p] - s01[p] * s01[p]
             i00 = s11[p] / det
