@@ -13,9 +13,11 @@ Everything else (unknown association, the tree for maps of more than ``DENSE_MAX
 models that are not equivariant) runs the numpy implementation, which stays the reference.
 
 Random numbers are drawn by the caller with numpy from the run's own Generator streams, in the
-numpy implementation's order, and passed in: FastSLAM 1.0's relative motions (computed in numpy
-from the ``motion`` stream, block by block, exactly as the numpy path computes them), FastSLAM
-2.0's M x 3 normals per scan, and the ``resample`` stream's uniforms (one per resampling for
+numpy implementation's order, and passed in: FastSLAM 1.0's standard normals of a block of
+segments (from the ``motion`` stream, block by block as the numpy path takes them; the relative
+motions they drive are compiled for the bicycle and unicycle models, :func:`relative_motion`, and
+computed by numpy for the others), FastSLAM 2.0's M x 3 normals per scan, and the ``resample``
+stream's uniforms (one per resampling for
 ``systematic``, M for the others, of which ``residual`` uses as many as its multinomial part
 needs; a Generator's uniforms do not depend on how the draws are chunked). So both backends use
 the same numbers in the same order; they differ only in rounding (sums taken in another order),
@@ -52,7 +54,11 @@ def uniforms_needed(scheme: str, m: int) -> int:
 
 @jit
 def _wrap(a):
-    return (a + math.pi) % TWO_PI - math.pi
+    """datasets.wrap_angle: (a + pi) mod 2 pi - pi; the mod skipped where it is the identity (exact)."""
+    t = a + math.pi
+    if 0.0 <= t < TWO_PI:
+        return t - math.pi
+    return t % TWO_PI - math.pi
 
 
 @jit
@@ -133,11 +139,13 @@ def _ess(w):
 
 
 @jit
-def _ekf_update(x, y, phi, L, zr, zb, R):
-    """fastslam.landmark.ekf_update for one particle's EKF L (5,), in place; (ll, vr, vb, s00, s01, s11)."""
-    mx, my, p00, p01, p11 = L[0], L[1], L[2], L[3], L[4]
-    dx = mx - x
-    dy = my - y
+def _innovation(x, y, phi, L, zr, zb, R):
+    """One particle's innovation of measurement (zr, zb) against its landmark EKF L (5,) from pose
+    (x, y, phi): (vr, vb, a, b, c, e, t00, t01, t10, t11, s00, s01, s11) with H_l = [[a, b], [c, e]],
+    t = P H_l^T and S = H_l P H_l^T + R (fastslam.landmark.predict_observation, innovation_cov)."""
+    p00, p01, p11 = L[2], L[3], L[4]
+    dx = L[0] - x
+    dy = L[1] - y
     q = dx * dx + dy * dy
     d = math.sqrt(q)
     bearing = math.atan2(dy, dx) - phi
@@ -151,6 +159,14 @@ def _ekf_update(x, y, phi, L, zr, zb, R):
     s00 = a * t00 + b * t10 + R[0, 0]
     s01 = a * t01 + b * t11 + R[0, 1]
     s11 = c * t01 + e * t11 + R[1, 1]
+    return vr, vb, a, b, c, e, t00, t01, t10, t11, s00, s01, s11
+
+
+@jit
+def _ekf_update(x, y, phi, L, zr, zb, R):
+    """fastslam.landmark.ekf_update for one particle's EKF L (5,), in place; (ll, vr, vb, s00, s01, s11)."""
+    mx, my, p00, p01, p11 = L[0], L[1], L[2], L[3], L[4]
+    vr, vb, a, b, c, e, t00, t01, t10, t11, s00, s01, s11 = _innovation(x, y, phi, L, zr, zb, R)
     det = s00 * s11 - s01 * s01
     i00 = s11 / det
     i01 = -s01 / det
@@ -236,6 +252,16 @@ def _mixture_nis(w, vr, vb, s00, s01, s11):
         c11 += w[i] * (s11[i] + db * db)
     det = c00 * c11 - c01 * c01
     return (mr * mr * c11 - 2.0 * mr * mb * c01 + mb * mb * c00) / det
+
+
+@jit
+def _record_nis(k, logw, cw, vr, vb, s00, s01, s11, counters, nis_step, nis_value):
+    """Append the mixture NIS of one observation at step k under the current weights (fastslam.core.record_nis)."""
+    _current_weights(logw, cw)
+    n = counters[N_NIS]
+    nis_step[n] = k
+    nis_value[n] = _mixture_nis(cw, vr, vb, s00, s01, s11)
+    counters[N_NIS] = n + 1
 
 
 @jit
@@ -411,6 +437,12 @@ def _resample(w, logw, scheme, ubuf, counters, pose, L2, Pv):
     counters[N_RESAMPLES] += 1
 
 
+@jit
+def _scratch(M):
+    """Per-particle work arrays of a scan: innovation (vr, vb), S (s00, s01, s11), log likelihood, weights."""
+    return np.empty(M), np.empty(M), np.empty(M), np.empty(M), np.empty(M), np.empty(M), np.empty(M)
+
+
 # ------------------------------------------------------------------------------ FastSLAM 1.0
 
 MOTION_KINDS = {"bicycle": 0, "unicycle": 1}  # models whose step is compiled (datasets.models)
@@ -455,13 +487,7 @@ def fs1_block(i0, i1, epochs, oe, obs_lo, obs_hi, lm_index, z, R, q, pose, L2, s
     to i + 1 is the relative pose q[i - i0] (M, 3) of every particle, composed on (none after the last epoch)."""
     M = pose.shape[0]
     K = epochs.size
-    vr = np.empty(M)
-    vb = np.empty(M)
-    s00 = np.empty(M)
-    s01 = np.empty(M)
-    s11 = np.empty(M)
-    ll = np.empty(M)
-    cw = np.empty(M)
+    vr, vb, s00, s01, s11, ll, cw = _scratch(M)
     nopv = np.zeros((0, 3, 3))
     for i in range(i0, i1):
         k = epochs[i]
@@ -477,11 +503,7 @@ def fs1_block(i0, i1, epochs, oe, obs_lo, obs_hi, lm_index, z, R, q, pose, L2, s
                     for p in range(M):
                         ll[p], vr[p], vb[p], s00[p], s01[p], s11[p] = _ekf_update(
                             pose[p, 0], pose[p, 1], pose[p, 2], L[p, j], zr, zb, R)
-                    _current_weights(logw, cw)
-                    n = counters[N_NIS]
-                    nis_step[n] = k
-                    nis_value[n] = _mixture_nis(cw, vr, vb, s00, s01, s11)
-                    counters[N_NIS] = n + 1
+                    _record_nis(k, logw, cw, vr, vb, s00, s01, s11, counters, nis_step, nis_value)
                     for p in range(M):
                         logw[p] += ll[p]
                     counters[N_UPDATES] += 1
@@ -584,13 +606,7 @@ def _fs2_scan(k, lo, hi, lm_index, z, R, eps, pose, Pv, L, seen, logw, marginal,
     x0 = pose.copy()  # the prior mean (the propagated pose)
     xv = pose.copy()  # the proposal mean
     P = Pv.copy()
-    vr = np.empty(M)
-    vb = np.empty(M)
-    s00 = np.empty(M)
-    s01 = np.empty(M)
-    s11 = np.empty(M)
-    cw = np.empty(M)
-    ll = np.empty(M)
+    vr, vb, s00, s01, s11, ll, cw = _scratch(M)
     gain = np.empty((M, 6))  # kr (3), kb (3)
     u = np.empty((M, 6))  # u0 (3), u1 (3)
     hf = np.empty((M, 7))  # a, b, c, e, f00, f01, f11
@@ -600,24 +616,8 @@ def _fs2_scan(k, lo, hi, lm_index, z, R, eps, pose, Pv, L, seen, logw, marginal,
         j = lm_index[o]
         zr, zb = z[o, 0], z[o, 1]
         for p in range(M):
-            Lj = L[p, j]
-            x, y, phi = xv[p, 0], xv[p, 1], xv[p, 2]
-            dx = Lj[0] - x
-            dy = Lj[1] - y
-            q = dx * dx + dy * dy
-            d = math.sqrt(q)
-            bearing = math.atan2(dy, dx) - phi
-            a, b, c, e = dx / d, dy / d, -dy / q, dx / q
-            vr[p] = zr - d
-            vb[p] = _wrap(zb - bearing)
-            p00, p01, p11 = Lj[2], Lj[3], Lj[4]
-            t00 = p00 * a + p01 * b
-            t01 = p00 * c + p01 * e
-            t10 = p01 * a + p11 * b
-            t11 = p01 * c + p11 * e
-            f00 = a * t00 + b * t10 + R[0, 0]
-            f01 = a * t01 + b * t11 + R[0, 1]
-            f11 = c * t01 + e * t11 + R[1, 1]
+            vr[p], vb[p], a, b, c, e, _, _, _, _, f00, f01, f11 = _innovation(xv[p, 0], xv[p, 1], xv[p, 2], L[p, j],
+                                                                               zr, zb, R)
             Pp = P[p]
             u00 = -(Pp[0, 0] * a + Pp[0, 1] * b)
             u01 = -(Pp[1, 0] * a + Pp[1, 1] * b)
@@ -630,11 +630,7 @@ def _fs2_scan(k, lo, hi, lm_index, z, R, eps, pose, Pv, L, seen, logw, marginal,
             s11[p] = f11 - (c * u10 + e * u11 + u12)
             u[p, 0], u[p, 1], u[p, 2], u[p, 3], u[p, 4], u[p, 5] = u00, u01, u02, u10, u11, u12
             hf[p, 0], hf[p, 1], hf[p, 2], hf[p, 3], hf[p, 4], hf[p, 5], hf[p, 6] = a, b, c, e, f00, f01, f11
-        _current_weights(logw, cw)
-        nn = counters[N_NIS]
-        nis_step[nn] = k
-        nis_value[nn] = _mixture_nis(cw, vr, vb, s00, s01, s11)
-        counters[N_NIS] = nn + 1
+        _record_nis(k, logw, cw, vr, vb, s00, s01, s11, counters, nis_step, nis_value)
         for p in range(M):
             det = s00[p] * s11[p] - s01[p] * s01[p]
             i00 = s11[p] / det
