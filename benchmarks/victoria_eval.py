@@ -5,8 +5,9 @@
 Victoria Park has no ground truth: the reference is the GTSAM batch smoother's estimate on the same
 log (the information limit). Per estimator, run once: wall time, ATE relative to the smoother (RMSE
 of the position difference over all epochs, raw and after a closed-form SE(2) alignment), final
-position difference, mean NIS (2 dof; 2 for a consistent filter) and the share of NIS values inside
-the two-sided 95 % chi-square(2) interval. Seeds: 1 for the particle filters.
+position difference, mean NIS (2 dof; 2 for a consistent filter), the share of NIS values inside
+the two-sided 95 % chi-square(2) interval and (particle filters) the share of epochs with ESS < 2.
+Seeds: 1 for the particle filters.
 """
 
 from __future__ import annotations
@@ -23,21 +24,37 @@ from datasets.se2 import align_se2, apply_se2
 from datasets.victoria import load_victoria
 from fastslam import FastSLAM1, FastSLAM2
 
-ESTIMATORS = {"smoother": Smoother, "fs1-100": lambda: FastSLAM1(n_particles=100),
-              "fs2-100": lambda: FastSLAM2(n_particles=100), "ekf": EKFSLAM, "isam2": ISAM2Smoother}
+ESTIMATORS = {"smoother": Smoother, "ekf": EKFSLAM, "fs1-100": (FastSLAM1, {"n_particles": 100}),
+              "fs2-100": (FastSLAM2, {"n_particles": 100}), "fs2-10": (FastSLAM2, {"n_particles": 10}),
+              "fs2-1": (FastSLAM2, {"n_particles": 1}), "isam2": ISAM2Smoother}
+
+
+def _make(name, params):
+    spec = ESTIMATORS[name]
+    cls, base = spec if isinstance(spec, tuple) else (spec, {})
+    return cls(**{**base, **params.get(name, {})})
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--duration", type=int, default=None)
     ap.add_argument("--odometry-inflation", type=float, default=1.0)
+    ap.add_argument("--noise", default=None, help="file | calibrated (default: the loader's)")
+    ap.add_argument("--param", action="append", default=[], metavar="EST.FIELD=VALUE",
+                    help="an estimator parameter, e.g. fs2-100.n_particles=10 (JSON value)")
     ap.add_argument("--only", nargs="*", default=None, help="estimators to run (the smoother always runs)")
     ap.add_argument("--json", default=None)
     ap.add_argument("--save", default=None, metavar="DIR", help="write every estimate to DIR/<name>.npz")
     ap.add_argument("--reference", default=None, metavar="EST",
                     help="a saved smoother estimate of the file's own log (same steps) instead of running it")
     args = ap.parse_args(argv)
-    log = load_victoria(duration=args.duration, odometry_inflation=args.odometry_inflation)
+    params: dict = {}
+    for item in args.param:
+        key, _, value = item.partition("=")
+        name, _, fld = key.partition(".")
+        params.setdefault(name, {})[fld] = json.loads(value)
+    kw = {} if args.noise is None else {"noise": args.noise}
+    log = load_victoria(duration=args.duration, odometry_inflation=args.odometry_inflation, **kw)
     print(f"victoria_park: {log.n_steps} steps, {log.obs_step.size} observations, {log.landmark_ids.size} landmarks",
           flush=True)
     lo, hi = stats.chi2.ppf([0.025, 0.975], 2)
@@ -48,11 +65,11 @@ def main(argv=None):
         ref = load_estimate(args.reference)  # may come from the uninflated log: compared by epoch
         if not np.array_equal(ref.epochs, log.epochs):
             raise SystemExit("the reference's epochs differ from this log's")
-    for name, make in ESTIMATORS.items():
-        if ref is not None and args.only is not None and name not in args.only:
+    for name in ESTIMATORS:
+        if args.only is not None and name not in args.only and (ref is not None or name != "smoother"):
             continue
         t0 = time.perf_counter()
-        est = make().run(log, np.random.default_rng(1))
+        est = _make(name, params).run(log, np.random.default_rng(1))
         wall = time.perf_counter() - t0
         if args.save:
             from pathlib import Path
@@ -71,6 +88,7 @@ def main(argv=None):
                "final_vs_smoother": float(np.hypot(*d[-1])),
                "mean_nis": float(nis.mean()) if nis.size else None,
                "nis_in_95": float(np.mean((nis > lo) & (nis < hi))) if nis.size else None,
+               "ess_below_2": float(np.mean(est.ess < 2.0)) if name.startswith("fs") else None,
                "info": {k: est.info.get(k) for k in ("chi2_per_dof", "start", "n_resamples", "min_ess")
                         if k in est.info}}
         rows.append(row)

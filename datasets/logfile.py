@@ -37,7 +37,12 @@ Header keys: ``schema`` = "fastslam-bench.log", ``version`` = 1 or 2, ``course``
   (otherwise the start is ``true_poses[0]``, and a ``start_pose`` given as well must equal it);
 * ``clutter`` (>= 0, default 0): the mean number of false returns per scan the sensor produces;
 * ``detection_probability`` (in (0, 1], default 1): the probability that a landmark in view is
-  measured at a scan.
+  measured at a scan;
+* ``noise_calibration`` (optional; real-data loaders write it): where ``assumed_noise`` (and, for
+  ``se2_increment``, ``control_cov``) came from, an object with ``kind`` (a non-empty string: "file",
+  "calibrated", "truth-fit", "given", ...), ``method`` (a non-empty string: how it was found) and
+  ``sigmas`` (an object of name -> positive finite number: the estimate per axis); further keys are
+  kept. Logs written before this key existed (any version) have none and read as before.
 
 Extra header keys are allowed (e.g. a real-data loader's provenance, such as how it converted the
 source's measurements) and kept.
@@ -297,6 +302,22 @@ def _number(v) -> bool:
     return isinstance(v, int | float) and not isinstance(v, bool) and bool(np.isfinite(v))
 
 
+def _check_noise_calibration(nc, path) -> None:
+    field = "header.noise_calibration"
+    if not isinstance(nc, dict):
+        _fail("must be an object with kind, method and sigmas", path, field)
+    for key in ("kind", "method"):
+        v = nc.get(key)
+        if not isinstance(v, str) or not v.strip():
+            _fail(f"must be a non-empty string, got {v!r}", path, f"{field}.{key}")
+    sig = nc.get("sigmas")
+    if not isinstance(sig, dict) or not sig:
+        _fail(f"must be a non-empty object of name -> sigma, got {sig!r}", path, f"{field}.sigmas")
+    for name, v in sig.items():
+        if not (_number(v) and 0 < v <= MAX_SIGMA):
+            _fail(f"must be a positive finite number at most {MAX_SIGMA:g}, got {v!r}", path, f"{field}.sigmas.{name}")
+
+
 def validate_header(header, path=None) -> dict:
     if not isinstance(header, dict):
         _fail("must be a JSON object", path, "header")
@@ -347,6 +368,8 @@ def validate_header(header, path=None) -> dict:
             pd = header["detection_probability"]
             if not (_number(pd) and 0.0 < pd <= 1.0):
                 _fail(f"must be a number in (0, 1], got {pd!r}", path, "header.detection_probability")
+        if "noise_calibration" in header:
+            _check_noise_calibration(header["noise_calibration"], path)
         if "start_pose" in header:
             sp = header["start_pose"]
             if not (isinstance(sp, list) and len(sp) == 3 and all(_number(v) for v in sp)):

@@ -117,6 +117,13 @@ DATASET6_NOISE = Noise(sigma_v=0.05430, sigma_g=0.1111, sigma_r=0.1317, sigma_b=
 #: Default assumed noise per MRCLAM dataset number (per 0.02 s control step); a dataset without an
 #: estimate here defaults to Dataset 6's.
 DATASET_NOISE = {6: DATASET6_NOISE}
+#: ``noise=``: "table" (:data:`DATASET_NOISE`, Dataset 6's for a dataset without an entry) or
+#: "truth-fit" (:func:`estimate_noise` over the directory's robots at load time, against its Vicon
+#: truth: the direct fit, for any dataset; for Dataset 6 it reproduces the table).
+NOISE_SOURCES = ("table", "truth-fit")
+NOISE_METHOD = ("robust sigma (MAD x 1.4826) of residuals against the Vicon ground truth, pooled over the "
+                "dataset's robots: measurements vs predicted from the true pose and landmark; controls as 1 s "
+                "window means x sqrt(steps per window) (datasets.mrclam.estimate_noise)")
 
 _FILES = {
     "odometry": ("Robot{robot}_Odometry.dat", 3, "time, v, omega"),
@@ -419,6 +426,7 @@ def load_mrclam(
     sigma_b: float | None = None,
     inflation: float = 1.0,
     max_steps: int | None = MAX_STEPS,
+    noise: str = "table",
 ) -> Log:
     """One MRCLAM robot's records as a :class:`~datasets.Log` (see the module documentation).
 
@@ -427,8 +435,11 @@ def load_mrclam(
     estimators is ``assumed_noise`` (default :data:`DATASET6_NOISE`), with any of ``sigma_*``
     replacing single sigmas, then every sigma multiplied by ``inflation``. A window of more than
     ``max_steps`` control steps is refused (ConfigError on ``dt``) before anything is allocated;
-    ``max_steps=None`` lifts the limit.
+    ``max_steps=None`` lifts the limit. ``noise`` (:data:`NOISE_SOURCES`) chooses the default that
+    ``assumed_noise`` replaces: the recorded table or a fit against this directory's truth now.
     """
+    if noise not in NOISE_SOURCES:
+        raise ConfigError(f"must be one of {', '.join(NOISE_SOURCES)}, got {noise!r}", field="noise")
     data_dir = resolve_data_dir(data_dir)
     robot = _robot_number(robot, data_dir)
     dt = require_positive(dt, "dt")
@@ -448,7 +459,10 @@ def load_mrclam(
     noise_from = "given (assumed_noise)"
     if base is None:  # the defaults are per 0.02 s step: white-noise equivalent for another step
         f = math.sqrt(DEFAULT_DT / dt)
-        d, noise_from = default_noise(data_dir)
+        if noise == "truth-fit":
+            d, noise_from = truth_fit(data_dir), "fitted to this directory's Vicon truth (truth-fit)"
+        else:
+            d, noise_from = default_noise(data_dir)
         base = Noise(d.sigma_v * f, d.sigma_g * f, d.sigma_r, d.sigma_b)
     over = {k: require_positive(v, k) for k, v in
             (("sigma_v", sigma_v), ("sigma_g", sigma_g), ("sigma_r", sigma_r), ("sigma_b", sigma_b)) if v is not None}
@@ -588,6 +602,14 @@ def load_mrclam(
         "range": int(np.sum(np.abs(res[:, 0] - stats["bias_r"]) > 5 * true.sigma_r)) if len(res) else 0,
         "bearing": int(np.sum(np.abs(res[:, 1] - stats["bias_b"]) > 5 * true.sigma_b)) if len(res) else 0,
     }
+    header["detection_probability"] = detection_probability(log)
+    header["noise_calibration"] = {
+        "kind": "given" if noise_from.startswith("given") or over or inflation != 1.0 else noise,
+        "method": NOISE_METHOD, "source": noise_from,
+        "sigmas": {k: float(v) for k, v in assumed.as_dict().items()},
+        "detection_probability": ("share of (scan, landmark) pairs with the landmark inside the sensor's range and "
+                                  "field of view seen from the true pose that have a measurement of it"),
+    }
     header["mrclam"]["noise_estimate"] = ("robust sigma (MAD x 1.4826) of residuals vs ground truth: measurements vs "
                                           "predicted from the true pose at their scan step; controls as 1 s window "
                                           "means x sqrt(steps per window)")
@@ -595,6 +617,33 @@ def load_mrclam(
 
 
 # --------------------------------------------------------------------------------- noise estimation
+
+
+_FITS: dict = {}
+
+
+def truth_fit(data_dir) -> Noise:
+    """:func:`estimate_noise` of the directory (every robot, full length, default step settings),
+    per 0.02 s step; computed once per directory and process."""
+    key = str(Path(data_dir).resolve())
+    if key not in _FITS:
+        _FITS[key] = estimate_noise(data_dir, max_steps=None)[0]
+    return _FITS[key]
+
+
+def detection_probability(log: Log) -> float:
+    """The sensor's detection probability measured against the truth: over the scans, the share of
+    landmarks inside ``max_range`` and the field of view (seen from the true pose) that have at least
+    one measurement at that scan. 1 when no landmark is ever in view."""
+    scans = log.scan_steps
+    pred = observe(log.true_poses[scans][:, None, :], log.landmarks[None, :, :])  # (scans, N, 2)
+    sensor = log.header["sensor"]
+    in_view = (pred[..., 0] <= sensor["max_range"]) & (np.abs(pred[..., 1]) <= 0.5 * sensor["fov"])
+    seen = np.zeros_like(in_view)
+    real = log.obs_landmark_index >= 0
+    seen[(log.obs_step[real] // log.observe_every), log.obs_landmark_index[real]] = True
+    n = int(in_view.sum())
+    return 1.0 if n == 0 else float(max(1e-6, (seen & in_view).sum() / n))
 
 
 def robust_sigma(x) -> float:

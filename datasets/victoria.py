@@ -63,9 +63,24 @@ from .logfile import LOG_SCHEMA, LOG_VERSION, Log, validate_log
 from .se2 import body_to_world, compose
 from .version import package_version
 
-LOADER_VERSION = 1
+LOADER_VERSION = 2
 FILE_NAME = "victoria_park.txt"
 OBSERVATION_NOISE = ("gtsam", "propagated")
+#: ``noise=``: the file's own covariances, or the calibrated sigmas :data:`CALIBRATED_NOISE`.
+NOISE_SOURCES = ("file", "calibrated")
+DEFAULT_NOISE = "file"
+#: Victoria Park's noise calibrated from the data by ``baselines.calibration.calibrate`` (variance
+#: components of the smoother's residuals, iterated to a fixed point; the method is in that module and
+#: docs/realdata.md): whole run, started from the file's noise, smoother defaults. Odometry sigmas per
+#: step in the increment's tangent space (x, y m; phi rad), the same for every step, as the file's;
+#: observation sigmas (range m, bearing rad).
+CALIBRATED_NOISE = {
+    "odometry_sigmas": (0.02268, 0.1293, 0.04931),
+    "observation_sigmas": (0.1088, 0.003607),
+    "method": ("variance component estimation (Foerstner): per axis, sigma^2 <- sigma^2 x chi2 / redundancy of "
+               "the batch smoother's whitened residuals (redundancy = rows - trace of the hat matrix's block, "
+               "Hutchinson, 64 probes), iterated to a fixed point (REML); baselines.calibration.calibrate"),
+}
 _FIELDS = {"ODOMETRY": 12, "LANDMARK": 8}
 _FORMS = {"ODOMETRY": "ODOMETRY i j dx dy dtheta c11 c12 c13 c22 c23 c33",
           "LANDMARK": "LANDMARK pose landmark dx dy c11 c12 c22"}
@@ -215,18 +230,41 @@ def _window(start, duration, T):
     return start, end
 
 
+def _sigmas(v, n, name):
+    if v is None:
+        return None
+    try:
+        t = tuple(float(x) for x in v)
+    except (TypeError, ValueError):
+        raise ConfigError(f"must be {n} positive numbers, got {v!r}", field=name) from None
+    if len(t) != n or not all(math.isfinite(x) and x > 0 for x in t):
+        raise ConfigError(f"must be {n} positive finite numbers, got {v!r}", field=name)
+    return t
+
+
 def load_victoria(path=None, start: int | None = None, duration: int | None = None,
-                  observation_noise: str = "gtsam", odometry_inflation: float = 1.0) -> Log:
+                  observation_noise: str = "gtsam", odometry_inflation: float = 1.0, *,
+                  noise: str = DEFAULT_NOISE, odometry_sigmas=None, observation_sigmas=None) -> Log:
     """Victoria Park as a log: steps ``start .. start + duration`` (default: the whole run).
 
-    ``odometry_inflation`` multiplies the odometry sigmas (the covariances by its square; default 1,
-    the file's own)."""
+    ``noise``: "file" (the file's odometry covariances; the observation noise as ``observation_noise``
+    says) or "calibrated" (:data:`CALIBRATED_NOISE` for both; ``observation_noise`` unused).
+    ``odometry_sigmas`` (x, y, phi) and ``observation_sigmas`` (range, bearing) replace either part
+    (every step's odometry covariance is then ``diag(sigmas^2)`` in the tangent space, as the file's).
+    ``odometry_inflation`` multiplies the odometry sigmas (the covariances by its square; default 1)."""
     f = odometry_inflation
     if isinstance(f, bool) or not isinstance(f, int | float) or not (math.isfinite(f) and f > 0):
         raise ConfigError(f"must be a positive finite number, got {f!r}", field="odometry_inflation")
     if observation_noise not in OBSERVATION_NOISE:
         raise ConfigError(f"must be one of {', '.join(OBSERVATION_NOISE)}, got {observation_noise!r}",
                           field="observation_noise")
+    if noise not in NOISE_SOURCES:
+        raise ConfigError(f"must be one of {', '.join(NOISE_SOURCES)}, got {noise!r}", field="noise")
+    odo_s = _sigmas(odometry_sigmas, 3, "odometry_sigmas")
+    obs_s = _sigmas(observation_sigmas, 2, "observation_sigmas")
+    if noise == "calibrated":
+        odo_s = odo_s or tuple(CALIBRATED_NOISE["odometry_sigmas"])
+        obs_s = obs_s or tuple(CALIBRATED_NOISE["observation_sigmas"])
     vf = read_victoria(path)
     T_all = vf.odometry.shape[0]
     a, b = _window(start, duration, T_all)
@@ -238,7 +276,10 @@ def load_victoria(path=None, start: int | None = None, duration: int | None = No
     rng_ = np.hypot(xy[:, 0], xy[:, 1])
     bearing = np.arctan2(xy[:, 1], xy[:, 0])
     u = vf.odometry[a:b]
-    cov = body_to_world(vf.odometry_cov[a:b], u[:, 2])
+    file_cov = vf.odometry_cov[a:b]
+    if odo_s is not None:
+        file_cov = np.broadcast_to(np.diag(np.square(odo_s)), file_cov.shape)
+    cov = body_to_world(file_cov, u[:, 2])
     cov = 0.5 * (cov + cov.swapaxes(1, 2)) * float(f) ** 2
     poses = dead_reckoning(vf)
 
@@ -260,9 +301,23 @@ def load_victoria(path=None, start: int | None = None, duration: int | None = No
         sigma_b = math.sqrt(float(np.median(across))) / r_med
         how = (f"first-order propagation of the LANDMARK lines' (x, y) covariance to (range, bearing): median "
                f"variance along the ray, median variance across it / r^2 at the median range {r_med:.3f} m")
+    if obs_s is not None:
+        sigma_r, sigma_b = obs_s
+        how = f"given sigmas (range {sigma_r:.6g} m, bearing {sigma_b:.6g} rad)"
     max_b = float(np.max(np.abs(bearing))) if bearing.size else math.pi / 2
     ids = np.unique(vf.obs_landmark[order]) if order.size else np.zeros(0, np.int64)
-    noise = {"sigma_r": sigma_r, "sigma_b": sigma_b}
+    sensor_noise = {"sigma_r": sigma_r, "sigma_b": sigma_b}
+    given = odometry_sigmas is not None or observation_sigmas is not None
+    if noise == "calibrated" and not given:
+        kind, method = "calibrated", CALIBRATED_NOISE["method"]
+    elif given:
+        kind, method = "given", "sigmas given to the loader (odometry_sigmas / observation_sigmas)"
+    else:
+        kind, method = "file", "the file's own covariances (odometry per line; observations " + how + ")"
+    odo_axes = (np.sqrt(np.diag(file_cov[0])) * float(f)).tolist() if file_cov.shape[0] else [math.nan] * 3
+    calibration = {"kind": kind, "method": method,
+                   "sigmas": {"odometry_x": odo_axes[0], "odometry_y": odo_axes[1], "odometry_phi": odo_axes[2],
+                              "range": float(sigma_r), "bearing": float(sigma_b)}}
     header = {
         "schema": LOG_SCHEMA,
         "version": LOG_VERSION,
@@ -271,11 +326,12 @@ def load_victoria(path=None, start: int | None = None, duration: int | None = No
         "sensor": {"max_range": float(math.ceil(float(rng_.max()) if rng_.size else 1.0)),
                    "fov": min(2 * math.pi, 2 * math.ceil(max_b * 100) / 100), "observe_every": 1},
         "regime": {"name": "victoria_park"},
-        "true_noise": dict(noise),
-        "assumed_noise": dict(noise),
+        "true_noise": dict(sensor_noise),
+        "assumed_noise": dict(sensor_noise),
         "seed": None,
         "generator": {"package": "fastslam-bench", "version": package_version(), "victoria_loader": LOADER_VERSION},
         "start_pose": [float(v) for v in poses[a]],
+        "noise_calibration": calibration,
         "victoria": {
             "source": str(vf.path), "size": vf.path.stat().st_size, "sha256": _sha256(vf.path),
             "start": a, "duration": b - a, "pose_ids": [int(vf.pose_ids[a]), int(vf.pose_ids[b])],
@@ -285,7 +341,8 @@ def load_victoria(path=None, start: int | None = None, duration: int | None = No
             "odometry_covariance": ("the file's 3x3 covariance, in gtsam.Pose2's tangent space at the increment "
                                     "(as gtsam.load2D reads it), as additive noise on (dx, dy, dtheta): "
                                     "J(dtheta) C J(dtheta)^T, J = blockdiag(R(dtheta), 1)"),
-            "observation_noise": observation_noise,
+            "noise": kind,
+            "observation_noise": observation_noise if obs_s is None else kind,
             "odometry_inflation": float(f),
             "observation_conversion": "range = hypot(dx, dy), bearing = atan2(dy, dx); noise " + how,
             "landmark_covariances_distinct": distinct,

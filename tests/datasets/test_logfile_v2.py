@@ -161,3 +161,16 @@ def test_se2_controls_need_three_columns(tmp_path, se2_arrays):
 
 def test_se2_model_needs_version_2(tmp_path, se2_arrays):
     refused(write(tmp_path / "v.npz", with_header(se2_arrays, version=1)), "header.vehicle.model")
+
+
+def test_noise_calibration_header_is_checked(log_small):
+    """The optional header.noise_calibration: kind and method strings, positive sigmas; absent is fine."""
+    from datasets.logfile import validate_header
+
+    base = dict(log_small.header)
+    ok = {**base, "noise_calibration": {"kind": "calibrated", "method": "m", "sigmas": {"range": 0.1}}}
+    validate_header(ok)
+    for bad in ("x", {"kind": "", "method": "m", "sigmas": {"r": 1.0}}, {"kind": "k", "method": "m", "sigmas": {}},
+                {"kind": "k", "method": "m", "sigmas": {"r": -1.0}}, {"kind": "k", "sigmas": {"r": 1.0}}):
+        with pytest.raises(LogFormatError, match="noise_calibration"):
+            validate_header({**base, "noise_calibration": bad})

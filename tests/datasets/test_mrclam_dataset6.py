@@ -83,3 +83,18 @@ def test_odometry_and_truth_line_up(logs6, robot):
     assert np.median(drift) < 0.15
     phi = log.true_poses[0, 2] + np.cumsum(log.true_controls[:, 1] * log.dt)
     assert np.abs(wrap_angle(phi - log.true_poses[1:, 2])).max() < 1e-6
+
+
+def test_truth_fit_noise_and_detection_probability(data6, logs6):
+    """noise="truth-fit" fits the directory against its truth (for Dataset 6: the table, to its four
+    digits); every log records its sensor's detection probability and where its noise came from."""
+    from datasets.mrclam import load_mrclam
+
+    fit = load_mrclam(data6, 2, duration=20.0, noise="truth-fit")
+    for key in ("sigma_v", "sigma_g", "sigma_r", "sigma_b"):
+        assert getattr(fit.assumed_noise, key) == pytest.approx(getattr(DATASET6_NOISE, key), rel=1e-3)
+    assert fit.header["noise_calibration"]["kind"] == "truth-fit"
+    assert logs6[1].header["noise_calibration"]["kind"] == "table"
+    for r, log in logs6.items():
+        # the camera sees a small share of the landmarks in its field of view at a 0.1 s scan
+        assert 0.02 < log.detection_probability < 0.3, r

@@ -205,3 +205,57 @@ def _run_prefix(n):
         assert est.pose_mean.shape == ref.pose_mean.shape and np.all(np.isfinite(est.pose_mean))
         assert est.nis_value.size > 0.5 * log.obs_step.size
         assert np.isfinite(np.mean(est.nis_value))
+
+
+# ------------------------------------------------------------------------------ noise: file or calibrated
+
+def test_noise_sources_and_header(vfile, tmp_path):
+    """"file" keeps the file's covariances, "calibrated" the recorded sigmas, explicit sigmas replace
+    either; the header says which (noise_calibration), and the log round-trips."""
+    from datasets.victoria import CALIBRATED_NOISE
+
+    f = load_victoria(vfile, noise="file")
+    assert f.header["noise_calibration"]["kind"] == "file"
+    assert f.header["noise_calibration"]["sigmas"]["odometry_x"] == pytest.approx(0.01)
+    c = load_victoria(vfile, noise="calibrated")
+    sx, sy, sp = CALIBRATED_NOISE["odometry_sigmas"]
+    np.testing.assert_allclose(c.control_cov[1], body_to_world(np.diag([sx**2, sy**2, sp**2]), -0.2), rtol=1e-12)
+    assert c.assumed_noise.sigma_r == CALIBRATED_NOISE["observation_sigmas"][0]
+    assert c.assumed_noise.sigma_b == CALIBRATED_NOISE["observation_sigmas"][1]
+    nc = c.header["noise_calibration"]
+    assert nc["kind"] == "calibrated" and "variance component" in nc["method"]
+    assert nc["sigmas"]["odometry_y"] == pytest.approx(sy)
+    g = load_victoria(vfile, odometry_sigmas=(0.1, 0.2, 0.3), observation_sigmas=(0.5, 0.05))
+    assert g.header["noise_calibration"]["kind"] == "given" and g.assumed_noise.sigma_b == 0.05
+    np.testing.assert_allclose(g.control_cov[0], body_to_world(np.diag([0.01, 0.04, 0.09]), 0.1), rtol=1e-12)
+    assert load_log(save_log(c, tmp_path / "c.npz")).header["noise_calibration"] == nc
+    for bad in (dict(noise="guess"), dict(odometry_sigmas=(1.0, 2.0)), dict(observation_sigmas=(0.1, -1.0)),
+                dict(odometry_sigmas=(1.0, float("nan"), 1.0))):
+        with pytest.raises(ConfigError):
+            load_victoria(vfile, **bad)
+
+
+def test_cli_noise_option(vfile, tmp_path, capsys):
+    out = tmp_path / "cal.npz"
+    assert main(["victoria", "--file", str(vfile), "-o", str(out), "--noise", "calibrated"]) == 0
+    assert load_log(out).header["noise_calibration"]["kind"] == "calibrated"
+
+
+@pytest.mark.needs_data
+def test_calibration_reaches_its_fixed_point_on_a_window(real):
+    """On the first 400 poses the variance-component iteration settles: at its last iteration every
+    determined axis's chi-square equals its redundancy (within the trace estimate's error and 10 %),
+    and the laser's bearing sigma is far below gtsam's 0.2 rad reading of the file."""
+    from baselines.calibration import calibrate
+
+    def load(odo, obs):
+        return load_victoria(duration=400, noise="file", odometry_sigmas=odo, observation_sigmas=obs)
+
+    cal = calibrate(load, (0.01, 0.002, 0.002), (0.632, 0.2), np.random.default_rng(5), max_iterations=15,
+                    tol=0.01, probes=32)
+    last = cal.history[-1]
+    for axis in ("phi", "bearing", "range"):
+        r = last[axis]
+        assert r["determined"]
+        assert r["chi2"] / r["redundancy"] == pytest.approx(1.0, abs=0.1 + 4 * r["trace_se"] / r["redundancy"])
+    assert cal.observation_sigmas[1] < 0.05

@@ -44,6 +44,9 @@ def register(sub):
                    help="turn rate sigma per control step, rad/s")
     g.add_argument("--sigma-r", type=_limits.sigma, help="range sigma, m")
     g.add_argument("--sigma-b", type=_limits.sigma, help="bearing sigma, rad")
+    g.add_argument("--noise", choices=("table", "truth-fit"), default="table",
+                   help="default of the sigmas below: the recorded per-dataset table (default; Dataset 6's for a "
+                        "dataset without an entry) or a fit against this directory's Vicon truth now")
     g.add_argument("--inflation", type=_limits.scale, default=1.0, help="factor on every assumed sigma (default 1)")
     _limits.add_force(p)
     _limits.add_allow_large(p, "the number of control steps (--dt)")
@@ -63,7 +66,7 @@ def run(args) -> int:
         args.data, args.robot, start=args.start, duration=args.duration, dt=args.dt,
         observe_every=args.observe_every, compensate=args.compensate, sigma_v=args.sigma_v, sigma_g=args.sigma_g,
         sigma_r=args.sigma_r, sigma_b=args.sigma_b, inflation=args.inflation,
-        max_steps=None if args.allow_large else _limits.MAX_STEPS,
+        max_steps=None if args.allow_large else _limits.MAX_STEPS, noise=args.noise,
     )
     save_log(log, args.output)
     m = log.header["mrclam"]

@@ -9,6 +9,7 @@ from . import LazyChoices, LazyText
 EXAMPLES = """examples:
   fastslam-bench victoria -o victoria.npz
   fastslam-bench victoria -o vp500.npz --start 0 --duration 500 --observation-noise propagated
+  fastslam-bench victoria -o vp-cal.npz --noise calibrated
 """
 
 
@@ -34,6 +35,10 @@ def register(sub):
                    help=LazyText(lambda: f"range-bearing noise, one of {', '.join(_noise_choices())}: gtsam's own "
                                          "reading of the file (default gtsam) or the file's (x, y) covariance "
                                          "propagated at the median range"))
+    p.add_argument("--noise", choices=("file", "calibrated"), default="file",
+                   help="the noise the estimators are told: the file's own covariances (default) or the sigmas "
+                        "calibrated from the data (variance components of the smoother's residuals; "
+                        "docs/realdata.md)")
     p.add_argument("--odometry-inflation", type=float, default=1.0,
                    help="factor on the odometry sigmas (default 1: the file's covariances)")
     p.set_defaults(func=run)
@@ -44,7 +49,8 @@ def run(args) -> int:
     from datasets.victoria import load_victoria
 
     log = load_victoria(args.file, start=args.start, duration=args.duration,
-                        observation_noise=args.observation_noise, odometry_inflation=args.odometry_inflation)
+                        observation_noise=args.observation_noise, odometry_inflation=args.odometry_inflation,
+                        noise=args.noise)
     save_log(log, args.output)
     v = log.header["victoria"]
     print(f"wrote {args.output}: victoria_park steps {v['start']}..{v['start'] + v['duration']}, "

@@ -1,0 +1,168 @@
+"""Noise calibration of a log without ground truth: variance components from the smoother's residuals.
+
+Method (variance component estimation, Foerstner 1979; Helmert's estimator in its iterated form).
+The factors of the batch smoother's graph (:class:`baselines.Smoother`) are split into groups, one
+per noise axis: the odometry factors' three tangent-space axes (x, y, phi of GTSAM's between error,
+``Logmap(measured^-1 (x_i^-1 x_{i+1}))``) and the bearing-range factors' two (bearing, range). Each
+group g has one unknown variance sigma_g^2 (the log's noise model: one diagonal covariance for every
+step, one for every observation). At the smoother's solution under the current sigmas, with ``e`` the
+whitened residuals and ``J`` the whitened Jacobian, the expected sum of squares of group g is not its
+row count m_g but its *redundancy* ``r_g = m_g - tr(H_gg)``, ``H = J (J^T J)^-1 J^T`` the hat
+matrix (the fit absorbs ``tr(H_gg)`` of the group's noise). The update
+
+    sigma_g^2  <-  sigma_g^2 * (sum_{i in g} e_i^2) / r_g
+
+is iterated (the graph re-solved, warm-started, with the new sigmas) to a fixed point, where every
+group's chi-square equals its redundancy: the restricted maximum-likelihood (REML) estimate of the
+variance components. A group with almost no redundancy (below :data:`MIN_REDUNDANCY`, or below ten
+standard errors of its trace estimate) is not determined by the data and keeps its start value
+(marked ``determined: false`` in the history); on short windows of Victoria Park the lateral
+odometry axis is such a group. Without the redundancy correction (the plain residual RMS) a group whose rows
+are mostly absorbed by the fit, such as the odometry of a chain with few loop closures, would be
+estimated far too small.
+
+``tr(H_gg)`` is estimated by Hutchinson's method: ``E[v^T H v] = tr(H_gg)`` for a Rademacher vector
+``v`` supported on the rows of g; ``probes`` vectors per group (default 64), the normal matrix factored
+once per iteration (scipy's sparse LU). Its relative standard error is reported per group
+(``trace_se``); with 64 probes it is below 1 % of the redundancy on Victoria Park. The probes come
+from the ``rng`` given (a numpy Generator), so a calibration is reproducible.
+
+The smoother's prior on the start pose is its own (tight) factor and not a group. Landmarks seen
+fewer than the smoother's ``min_sightings`` are not in the graph (they carry no information).
+This module imports ``datasets`` only (and gtsam, scipy); the loaders record its result as numbers
+(``datasets.victoria.CALIBRATED_NOISE``), since ``datasets`` may not run the smoother.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import gtsam
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.linalg import splu
+
+from .smoother import Smoother
+
+#: A group whose redundancy is below this (or below 10 standard errors of its trace estimate) is not
+#: determined by the data (the fit absorbs nearly all of its noise): its sigma keeps its start value.
+MIN_REDUNDANCY = 5.0
+ODOMETRY_AXES = ("x", "y", "phi")
+OBSERVATION_AXES = ("bearing", "range")  # GTSAM's order of the bearing-range factor's error
+
+
+@dataclass
+class Calibration:
+    """The result: sigmas per axis, and how they were found."""
+
+    odometry_sigmas: tuple  # (x m, y m, phi rad) per step, GTSAM tangent space of the increment
+    observation_sigmas: tuple  # (range m, bearing rad)
+    iterations: int
+    converged: bool
+    history: list = field(default_factory=list)  # per iteration: sigmas, chi2 / redundancy per group
+    wall_s: float = 0.0
+
+    def as_dict(self) -> dict:
+        ox, oy, op = self.odometry_sigmas
+        r, b = self.observation_sigmas
+        return {"odometry_sigma_x": ox, "odometry_sigma_y": oy, "odometry_sigma_phi": op,
+                "sigma_r": r, "sigma_b": b, "iterations": self.iterations, "converged": self.converged}
+
+
+def _jacobian(graph, values):
+    """The whitened Jacobian (sparse, rows in factor order) and residuals at ``values``, with each
+    row's factor index and row-within-factor."""
+    cols, offset = {}, 0
+    for key in values.keys():
+        cols[key] = offset
+        offset += 3 if gtsam.Symbol(key).chr() == ord("x") else 2
+    rows, cidx, data, b, fac, within = [], [], [], [], [], []
+    r0 = 0
+    for f in range(graph.size()):
+        factor = graph.at(f)
+        jf = factor.linearize(values)
+        A, rhs = jf.jacobian()
+        c0 = 0
+        for key in jf.keys():
+            d = 3 if gtsam.Symbol(key).chr() == ord("x") else 2
+            block = A[:, c0:c0 + d]
+            rr, cc = np.nonzero(block)
+            rows.append(rr + r0)
+            cidx.append(cc + cols[key])
+            data.append(block[rr, cc])
+            c0 += d
+        n = A.shape[0]
+        b.append(rhs)
+        fac.append(np.full(n, f))
+        within.append(np.arange(n))
+        r0 += n
+    J = sp.csr_matrix((np.concatenate(data), (np.concatenate(rows), np.concatenate(cidx))), shape=(r0, offset))
+    return J, np.concatenate(b), np.concatenate(fac), np.concatenate(within)
+
+
+def hat_traces(J, groups: dict, rng: np.random.Generator, probes: int = 64) -> dict:
+    """Hutchinson estimates of ``tr(H_gg)`` for each group of rows (name -> row indices):
+    name -> (trace, standard error)."""
+    N = (J.T @ J).tocsc()
+    lu = splu(N)
+    out = {}
+    for name, idx in groups.items():
+        V = np.zeros((J.shape[0], probes))
+        V[idx] = rng.choice([-1.0, 1.0], size=(idx.size, probes))
+        W = J.T @ V
+        Y = lu.solve(W)
+        q = np.einsum("ij,ij->j", W, Y)  # v^T J N^-1 J^T v per probe
+        out[name] = (float(q.mean()), float(q.std(ddof=1) / math.sqrt(probes)))
+    return out
+
+
+def calibrate(load, odometry_sigmas, observation_sigmas, rng: np.random.Generator, *, smoother: Smoother | None = None,
+              max_iterations: int = 20, tol: float = 0.005, probes: int = 64, progress=None) -> Calibration:
+    """Iterate the variance components to a fixed point (see the module documentation).
+
+    ``load(odometry_sigmas, observation_sigmas)`` returns the log with that noise (every step's
+    odometry covariance ``diag(sigmas^2)`` in the increment's tangent space, range and bearing
+    sigmas); the start values are the sigmas given. Stops when no sigma changes by more than ``tol``
+    (relative) or by more than twice its standard error from the trace estimate, or after
+    ``max_iterations``."""
+    t0 = time.perf_counter()
+    sm = smoother or Smoother(restart="none")
+    odo = np.asarray(odometry_sigmas, float)
+    obs = np.asarray(observation_sigmas, float)  # (range, bearing)
+    history, values, converged, it = [], None, False, 0
+    for it in range(1, max_iterations + 1):
+        log = load(tuple(odo), tuple(obs))
+        prob, graph, start = sm.graph(log)
+        result, _ = sm._optimize(graph, start if values is None else values)
+        values = result
+        J, e, fac, within = _jacobian(graph, result)
+        n_odo = len(prob.delta)
+        is_odo = (fac >= 1) & (fac <= n_odo)  # factor 0 is the start prior
+        is_obs = fac > n_odo
+        groups = {**{a: np.flatnonzero(is_odo & (within == i)) for i, a in enumerate(ODOMETRY_AXES)},
+                  **{a: np.flatnonzero(is_obs & (within == i)) for i, a in enumerate(OBSERVATION_AXES)}}
+        traces = hat_traces(J, groups, rng, probes)
+        old = {"x": odo[0], "y": odo[1], "phi": odo[2], "bearing": obs[1], "range": obs[0]}
+        new, row = {}, {}
+        for name, idx in groups.items():
+            chi2 = float(np.sum(e[idx] ** 2))
+            red = idx.size - traces[name][0]
+            determined = red >= max(MIN_REDUNDANCY, 10.0 * traces[name][1])
+            new[name] = old[name] * math.sqrt(chi2 / red) if determined else old[name]
+            row[name] = {"sigma": old[name], "chi2": chi2, "rows": int(idx.size), "redundancy": red,
+                         "trace_se": traces[name][1], "determined": bool(determined)}
+        history.append(row)
+        if progress:
+            progress(it, row)
+        # converged when every change is below tol or below twice the sigma's own standard error from
+        # the trace estimate (relative se of sigma = se(trace) / (2 redundancy))
+        small = all(abs(new[k] / old[k] - 1.0) < max(tol, row[k]["trace_se"] / row[k]["redundancy"]) for k in new)
+        odo = np.array([new["x"], new["y"], new["phi"]])
+        obs = np.array([new["range"], new["bearing"]])
+        if small:
+            converged = True
+            break
+    return Calibration(tuple(float(v) for v in odo), tuple(float(v) for v in obs), it, converged, history,
+                       time.perf_counter() - t0)
