@@ -77,8 +77,8 @@ def check_common(cfg) -> None:
         raise ConfigError(f"must be one of {', '.join(ASSOCIATION_MODES)} for FastSLAM, got {cfg.association!r}",
                           field="association")
     em = getattr(cfg, "existence_miss", 1.0)
-    if isinstance(em, bool) or not isinstance(em, int | float) or not (0.0 <= em < math.inf):
-        raise ConfigError(f"must be a finite number >= 0, got {em!r}", field="existence_miss")
+    if em != "detection" and (isinstance(em, bool) or not isinstance(em, int | float) or not (0.0 <= em < math.inf)):
+        raise ConfigError(f"must be a finite number >= 0 or \"detection\", got {em!r}", field="existence_miss")
     for name in ("gate_probability", "new_landmark_probability"):
         q = getattr(cfg, name, 0.5)
         if isinstance(q, bool) or not isinstance(q, int | float) or not (0.0 < q < 1.0):
@@ -89,6 +89,17 @@ def check_common(cfg) -> None:
     if cfg.resampler not in RESAMPLERS:
         raise ConfigError(f"resampler must be one of {', '.join(RESAMPLERS)}, got {cfg.resampler!r}",
                           field="resampler")
+
+
+def existence_miss(value, detection_probability: float) -> float:
+    """The existence penalty of a landmark expected in view and not seen: ``value`` itself, or for
+    "detection" half the break-even penalty of the log's detection probability P_D,
+    ``min(1, P_D / (2 (1 - P_D)))``: a real landmark then gains P_D / 2 per scan in view on average,
+    a landmark that is never seen again loses that penalty per scan in view (at P_D >= 2/3 the default 1)."""
+    if value != "detection":
+        return float(value)
+    pd = float(detection_probability)
+    return 1.0 if pd >= 2.0 / 3.0 else pd / (2.0 * (1.0 - pd))
 
 
 # ------------------------------------------------------------------------------------------ draws
@@ -394,7 +405,7 @@ class ParticleFilterRun:
 
             self.lm_index = LandmarkIndex()  # the association's candidate pre-filter
             self.gate_d2 = float(chi2.ppf(cfg.gate_probability, 2))
-            self.existence_miss = float(cfg.existence_miss)
+            self.existence_miss = existence_miss(cfg.existence_miss, log.detection_probability)
             self.lp0 = log_p0(self.R, cfg.new_landmark_probability)
             sensor = log.header["sensor"]
             self.max_range, self.fov = float(sensor["max_range"]), float(sensor["fov"])

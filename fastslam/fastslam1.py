@@ -55,7 +55,7 @@ class FastSLAM1:
     association: str = "known"
     gate_probability: float = field(default=0.999, metadata={"association": True})
     new_landmark_probability: float = field(default=0.9999, metadata={"association": True})
-    existence_miss: float = field(default=1.0, metadata={"association": True})
+    existence_miss: float | str = field(default=1.0, metadata={"association": True})
 
     def __post_init__(self):
         check_common(self)
