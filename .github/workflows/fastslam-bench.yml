@@ -57,6 +57,14 @@ jobs:
           restore-keys: fastslam-bench-history-${{ github.ref_name }}-
       - name: nightly sweep
         run: .venv/bin/fastslam-bench sweep --profile nightly -o out/nightly --no-progress --allow-failures
+      - name: real-data sweeps (slow lane; docs/realdata.md)
+        run: |
+          .venv/bin/fastslam-bench sweep --profile realdata-victoria -o out/realdata-victoria --no-progress --allow-failures
+          for d in 1 2 3 4 5 6 7 8 9; do
+            if .venv/bin/fastslam-bench data fetch mrclam-$d; then
+              .venv/bin/fastslam-bench sweep --profile realdata-mrclam --data mrclam-$d -o out/realdata-mrclam-$d --no-progress --allow-failures
+            else echo "MRCLAM Dataset $d not available: not run"; fi
+          done
       - name: regression gate (reference, and the last 5 nightlies once there are any)
         id: gate
         run: |
