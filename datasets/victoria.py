@@ -67,8 +67,13 @@ LOADER_VERSION = 2
 FILE_NAME = "victoria_park.txt"
 OBSERVATION_NOISE = ("gtsam", "propagated")
 #: ``noise=``: the file's own covariances, or the calibrated sigmas :data:`CALIBRATED_NOISE`.
-NOISE_SOURCES = ("file", "calibrated")
-DEFAULT_NOISE = "file"
+NOISE_SOURCES = ("file", "floor", "calibrated")
+DEFAULT_NOISE = "floor"
+#: ``noise="floor"``: the file's odometry covariances with the sigmas multiplied by this factor (a
+#: floor for particle filters; observations as "file"). 3 is about the smallest per-axis ratio of the
+#: calibrated odometry sigmas to the file's (x: 2.3 on the whole run, 3.3 on its first 1000 steps; the
+#: lateral and heading ratios are 4.6-65); docs/realdata.md has the measurements behind it.
+ODOMETRY_FLOOR_FACTOR = 3.0
 #: Victoria Park's noise calibrated from the data by ``baselines.calibration.calibrate`` (variance
 #: components of the smoother's residuals, iterated to a fixed point; the method is in that module and
 #: docs/realdata.md): whole run, started from the file's noise, smoother defaults. Odometry sigmas per
@@ -248,7 +253,7 @@ def load_victoria(path=None, start: int | None = None, duration: int | None = No
     """Victoria Park as a log: steps ``start .. start + duration`` (default: the whole run).
 
     ``noise``: "file" (the file's odometry covariances; the observation noise as ``observation_noise``
-    says) or "calibrated" (:data:`CALIBRATED_NOISE` for both; ``observation_noise`` unused).
+    says), "floor" (the same with the odometry sigmas x :data:`ODOMETRY_FLOOR_FACTOR`) or "calibrated" (:data:`CALIBRATED_NOISE` for both; ``observation_noise`` unused).
     ``odometry_sigmas`` (x, y, phi) and ``observation_sigmas`` (range, bearing) replace either part
     (every step's odometry covariance is then ``diag(sigmas^2)`` in the tangent space, as the file's).
     ``odometry_inflation`` multiplies the odometry sigmas (the covariances by its square; default 1)."""
@@ -280,6 +285,8 @@ def load_victoria(path=None, start: int | None = None, duration: int | None = No
     if odo_s is not None:
         file_cov = np.broadcast_to(np.diag(np.square(odo_s)), file_cov.shape)
     cov = body_to_world(file_cov, u[:, 2])
+    if noise == "floor" and odo_s is None:
+        f = float(f) * ODOMETRY_FLOOR_FACTOR
     cov = 0.5 * (cov + cov.swapaxes(1, 2)) * float(f) ** 2
     poses = dead_reckoning(vf)
 
@@ -310,6 +317,9 @@ def load_victoria(path=None, start: int | None = None, duration: int | None = No
     given = odometry_sigmas is not None or observation_sigmas is not None
     if noise == "calibrated" and not given:
         kind, method = "calibrated", CALIBRATED_NOISE["method"]
+    elif noise == "floor" and odometry_sigmas is None:
+        kind, method = "floor", (f"the file's covariances, odometry sigmas x {ODOMETRY_FLOOR_FACTOR:g} (the floor a particle "
+                                 "filter needs; about the smallest calibrated/file sigma ratio); observations " + how)
     elif given:
         kind, method = "given", "sigmas given to the loader (odometry_sigmas / observation_sigmas)"
     else:
@@ -343,7 +353,7 @@ def load_victoria(path=None, start: int | None = None, duration: int | None = No
                                     "J(dtheta) C J(dtheta)^T, J = blockdiag(R(dtheta), 1)"),
             "noise": kind,
             "observation_noise": observation_noise if obs_s is None else kind,
-            "odometry_inflation": float(f),
+            "odometry_inflation": float(f),  # the total factor on the file's sigmas
             "observation_conversion": "range = hypot(dx, dy), bearing = atan2(dy, dx); noise " + how,
             "landmark_covariances_distinct": distinct,
             "time": "no time stamps in the file: one step per pose, dt = 1 nominal",

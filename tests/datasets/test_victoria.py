@@ -42,7 +42,7 @@ def vfile(tmp_path):
 
 
 def test_fixture_file_converts(vfile, tmp_path):
-    log = load_victoria(vfile)
+    log = load_victoria(vfile, noise="file")
     assert log.n_steps == 4 and log.motion_model.name == "se2_increment" and not log.has_truth
     np.testing.assert_array_equal(log.obs_step, [1, 2, 2, 2, 4])
     np.testing.assert_array_equal(log.obs_landmark, [3, 3, 5, 5, 5])
@@ -167,7 +167,7 @@ def test_real_file_factors_are_gtsams(real):
     from baselines.smoother import Smoother
 
     gtsam, path = real
-    log = load_victoria(path, duration=50)
+    log = load_victoria(path, duration=50, noise="file")
     prob = Smoother()._problem(log)
     graph, _ = gtsam.load2D(path)
     between = [graph.at(i) for i in range(graph.size()) if isinstance(graph.at(i), gtsam.BetweenFactorPose2)][:50]
@@ -216,6 +216,10 @@ def test_noise_sources_and_header(vfile, tmp_path):
 
     f = load_victoria(vfile, noise="file")
     assert f.header["noise_calibration"]["kind"] == "file"
+    d = load_victoria(vfile)  # the default: the odometry floor, the file's sigmas x 3
+    assert d.header["noise_calibration"]["kind"] == "floor"
+    np.testing.assert_allclose(d.control_cov, 9.0 * f.control_cov, rtol=1e-12)
+    assert d.assumed_noise == f.assumed_noise
     assert f.header["noise_calibration"]["sigmas"]["odometry_x"] == pytest.approx(0.01)
     c = load_victoria(vfile, noise="calibrated")
     sx, sy, sp = CALIBRATED_NOISE["odometry_sigmas"]
@@ -259,3 +263,28 @@ def test_calibration_reaches_its_fixed_point_on_a_window(real):
         assert r["determined"]
         assert r["chi2"] / r["redundancy"] == pytest.approx(1.0, abs=0.1 + 4 * r["trace_se"] / r["redundancy"])
     assert cal.observation_sigmas[1] < 0.05
+
+
+@pytest.mark.needs_data
+def test_fastslam_works_on_the_first_2000_poses_with_the_odometry_floor(real):
+    """Item 2's criteria on a window (docs/realdata.md): with noise = "floor" (the file's odometry
+    sigmas x 3) FS1-100 and FS2-100 reach an ATE relative to the smoother within 1.5x of the EKF's,
+    a mean NIS (2 dof) in [0.5, 4], and ESS < 2 at under 5 % of the epochs (seed 1; measured 3.07 and
+    3.37 m vs the EKF's 4.33 m, NIS 1.90 and 2.55, ESS < 2 never). With the file's own noise FS2-100
+    is far off on the same window (a negative control)."""
+    from baselines import EKFSLAM, Smoother
+    from fastslam import FastSLAM1, FastSLAM2
+
+    def ate(est, ref):
+        return float(np.sqrt(np.mean(np.sum((est.pose_mean[:, :2] - ref.pose_mean[:, :2]) ** 2, 1))))
+
+    log = load_victoria(duration=2000, noise="floor")
+    ref = Smoother().run(log)
+    ekf = ate(EKFSLAM().run(log), ref)
+    for cls in (FastSLAM1, FastSLAM2):
+        est = cls(n_particles=100).run(log, np.random.default_rng(1))
+        assert ate(est, ref) < 1.5 * ekf, cls.__name__
+        assert 0.5 <= float(np.mean(est.nis_value)) <= 4.0, cls.__name__
+        assert float(np.mean(est.ess < 2.0)) < 0.05, cls.__name__
+    plain = load_victoria(duration=2000, noise="file")
+    assert ate(FastSLAM2(n_particles=100).run(plain, np.random.default_rng(1)), Smoother().run(plain)) > 3 * ekf

@@ -35,10 +35,10 @@ def register(sub):
                    help=LazyText(lambda: f"range-bearing noise, one of {', '.join(_noise_choices())}: gtsam's own "
                                          "reading of the file (default gtsam) or the file's (x, y) covariance "
                                          "propagated at the median range"))
-    p.add_argument("--noise", choices=("file", "calibrated"), default="file",
-                   help="the noise the estimators are told: the file's own covariances (default) or the sigmas "
-                        "calibrated from the data (variance components of the smoother's residuals; "
-                        "docs/realdata.md)")
+    p.add_argument("--noise", choices=("file", "floor", "calibrated"), default=None,
+                   help="the noise the estimators are told: the file's own covariances, the same with the odometry "
+                        "sigmas x 3 (floor: what a particle filter needs), or the sigmas calibrated from the data "
+                        "(variance components of the smoother's residuals); default: the loader's (docs/realdata.md)")
     p.add_argument("--odometry-inflation", type=float, default=1.0,
                    help="factor on the odometry sigmas (default 1: the file's covariances)")
     p.set_defaults(func=run)
@@ -50,7 +50,7 @@ def run(args) -> int:
 
     log = load_victoria(args.file, start=args.start, duration=args.duration,
                         observation_noise=args.observation_noise, odometry_inflation=args.odometry_inflation,
-                        noise=args.noise)
+                        **({} if args.noise is None else {"noise": args.noise}))
     save_log(log, args.output)
     v = log.header["victoria"]
     print(f"wrote {args.output}: victoria_park steps {v['start']}..{v['start'] + v['duration']}, "
