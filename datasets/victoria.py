@@ -23,6 +23,10 @@ copied). Two kinds of line, fields separated by whitespace:
   :func:`datasets.se2.body_to_world`), the file's tangent-space covariance ``C_k`` as a covariance
   of additive noise on (dx, dy, dtheta) (first order). The GTSAM smoother rotates it back, so its
   between factor for a one-step epoch is exactly the file's (measurement and covariance);
+* the noise told to the estimators (``noise``, recorded in ``header["noise_calibration"]``): "floor"
+  (default) the file's odometry covariances with the sigmas x 3 (:data:`ODOMETRY_FLOOR_FACTOR`: a
+  particle filter fails on the file's own), "file" the file's own, "calibrated" the sigmas
+  :data:`CALIBRATED_NOISE` estimated from the data (docs/realdata.md);
 * one control step per pose (``observe_every = 1``, every pose an epoch); ``dt = 1`` is nominal
   (the file has no time stamps);
 * observations: range ``hypot(dx, dy)`` and bearing ``atan2(dy, dx)``, at the step of pose ``i``,
@@ -253,7 +257,8 @@ def load_victoria(path=None, start: int | None = None, duration: int | None = No
     """Victoria Park as a log: steps ``start .. start + duration`` (default: the whole run).
 
     ``noise``: "file" (the file's odometry covariances; the observation noise as ``observation_noise``
-    says), "floor" (the same with the odometry sigmas x :data:`ODOMETRY_FLOOR_FACTOR`) or "calibrated" (:data:`CALIBRATED_NOISE` for both; ``observation_noise`` unused).
+    says), "floor" (the same with the odometry sigmas x :data:`ODOMETRY_FLOOR_FACTOR`; the default) or
+    "calibrated" (:data:`CALIBRATED_NOISE` for both; ``observation_noise`` unused).
     ``odometry_sigmas`` (x, y, phi) and ``observation_sigmas`` (range, bearing) replace either part
     (every step's odometry covariance is then ``diag(sigmas^2)`` in the tangent space, as the file's).
     ``odometry_inflation`` multiplies the odometry sigmas (the covariances by its square; default 1)."""
@@ -318,8 +323,9 @@ def load_victoria(path=None, start: int | None = None, duration: int | None = No
     if noise == "calibrated" and not given:
         kind, method = "calibrated", CALIBRATED_NOISE["method"]
     elif noise == "floor" and odometry_sigmas is None:
-        kind, method = "floor", (f"the file's covariances, odometry sigmas x {ODOMETRY_FLOOR_FACTOR:g} (the floor a particle "
-                                 "filter needs; about the smallest calibrated/file sigma ratio); observations " + how)
+        kind, method = "floor", (f"the file's covariances, odometry sigmas x {ODOMETRY_FLOOR_FACTOR:g} (the floor a "
+                                 "particle filter needs; about the smallest calibrated/file sigma ratio); "
+                                 "observations " + how)
     elif given:
         kind, method = "given", "sigmas given to the loader (odometry_sigmas / observation_sigmas)"
     else:
