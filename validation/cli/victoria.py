@@ -7,6 +7,7 @@ from . import LazyChoices, LazyText, _limits, add_verb
 EXAMPLES = """examples:
   fastslam-bench victoria -o victoria.npz
   fastslam-bench victoria -o vp500.npz --start 0 --duration 500 --observation-noise propagated
+  fastslam-bench victoria -o vp-cal.npz --noise calibrated
 """
 
 
@@ -33,6 +34,10 @@ def register(sub):
                    help=LazyText(lambda: f"range-bearing noise, one of {', '.join(_noise_choices())}: gtsam's own "
                                          "reading of the file (default gtsam) or the file's (x, y) covariance "
                                          "propagated at the median range"))
+    p.add_argument("--noise", choices=("file", "floor", "calibrated"), default=None,
+                   help="the noise the estimators are told: the file's own covariances, the same with the odometry "
+                        "sigmas x 3 (floor: what a particle filter needs), or the sigmas calibrated from the data "
+                        "(variance components of the smoother's residuals); default: the loader's (docs/realdata.md)")
     p.add_argument("--odometry-inflation", type=float, default=1.0,
                    help="factor on the odometry sigmas (default 1: the file's covariances)")
     _limits.add_force(p)
@@ -46,7 +51,8 @@ def run(args) -> int:
 
     check_output(args.output, inputs=[args.file] if args.file else [], force=args.force)
     log = load_victoria(args.file, start=args.start, duration=args.duration,
-                        observation_noise=args.observation_noise, odometry_inflation=args.odometry_inflation)
+                        observation_noise=args.observation_noise, odometry_inflation=args.odometry_inflation,
+                        **({} if args.noise is None else {"noise": args.noise}))
     with guarded_file(args.output, inputs=[args.file] if args.file else [], force=args.force) as tmp:
         save_log(log, tmp)
     v = log.header["victoria"]
