@@ -56,6 +56,7 @@ class FastSLAM1:
     gate_probability: float = field(default=0.999, metadata={"association": True})
     new_landmark_probability: float = field(default=0.9999, metadata={"association": True})
     existence_miss: float = field(default=1.0, metadata={"association": True})
+    backend: str = field(default="numba", metadata={"recorded": False})
 
     def __post_init__(self):
         check_common(self)
@@ -79,6 +80,7 @@ class _FS1Run(ParticleFilterRun):
         epochs = np.asarray(log.epochs, dtype=np.int64)
         self.starts, self.lengths = epochs[:-1], np.diff(epochs)
         self.cache = {}
+        self.motion_kernel = None  # fastslam.kernels when the relative motions are compiled
 
     def scan_ml(self, k, sl, z):
         """Unknown association: each particle associates the scan itself (fastslam.association)."""
@@ -123,8 +125,44 @@ class _FS1Run(ParticleFilterRun):
             pose = step(pose, u[j])
         self.pose = pose
 
+    def compiled_supported(self):
+        return super().compiled_supported() and self.equivariant
+
+    def run_compiled(self, kern, epochs, threshold, pose_mean, pose_cov, ess):
+        """The run loop in fastslam.kernels: block by block, the relative motions drawn here as
+        :meth:`_fill` draws them (compiled too for the bicycle and unicycle models with one Q), the
+        epochs of the block (scans, moments, resampling, motion) compiled."""
+        if not self.per_step and getattr(self.model, "name", None) in kern.MOTION_KINDS:
+            self.motion_kernel = kern
+        st = self.compiled_state(kern, epochs)
+        K = epochs.size
+        is_scan = epochs % st["oe"] == 0
+        i = 0
+        while True:
+            if i < K - 1:
+                starts, q = self._relative_block(int(epochs[i]))
+                i1 = i + starts.size
+            else:
+                q, i1 = np.zeros((0, self.M, 3)), K
+            self.compiled_uniforms(st, int(np.count_nonzero(is_scan[i:i1])))
+            kern.fs1_block(i, i1, epochs, st["oe"], st["lo"], st["hi"], st["lm"], st["z"], st["R"],
+                           np.ascontiguousarray(q), st["pose"], st["L2"], st["seen"], st["logw"], st["w"],
+                           threshold, st["scheme"], st["ubuf"], st["counters"], ess, pose_mean, pose_cov,
+                           st["nis_step"], st["nis_value"])
+            if i1 >= K:
+                break
+            i = i1
+        self.compiled_finish(kern, st)
+
     def _fill(self, k0):
-        """Relative motion of every particle over a block of equal-length segments from k0 on.
+        """Relative motion of every particle over a block of equal-length segments from k0 on, kept
+        for :meth:`propagate` (see :meth:`_relative_block`)."""
+        starts, q = self._relative_block(k0)
+        self.cache = {int(k): q[t] for t, k in enumerate(starts)}
+
+    def _relative_block(self, k0):
+        """(starts (b,), q (b, M, 3)): the relative motion of every particle over a block of
+        equal-length segments from the epoch k0 on.
 
         Each particle's sampled controls drive it from the identity pose; the segment's motion is
         then composed onto the particle (equivariant models only). The draws are taken in step
@@ -139,6 +177,14 @@ class _FS1Run(ParticleFilterRun):
         e = self.normals.take(b * n).reshape(b, n, self.M, self.dim)
         steps = starts[:, None] + np.arange(n)
         ctrl = self.controls[steps]  # (b, n, c)
+        kern = self.motion_kernel
+        if kern is not None:  # the same arithmetic, compiled (fastslam.kernels.relative_motion)
+            (l00, _), (l10, l11) = self.LQt.T
+            q = np.empty((b, self.M, 3))
+            kern.relative_motion(kern.MOTION_KINDS[self.model.name], float(self.model.dt),
+                                 float(getattr(self.model, "wheelbase", 1.0)), np.ascontiguousarray(ctrl),
+                                 np.ascontiguousarray(e), float(l00), float(l10), float(l11), q)
+            return starts, q
         if self.per_step:  # u + L_k e with each step's own factor
             u = ctrl[:, :, None, :] + e @ self.LQt[steps]
         else:
@@ -150,4 +196,4 @@ class _FS1Run(ParticleFilterRun):
         step = self.model.step
         for j in range(n):
             q = step(q, u[:, j])
-        self.cache = {int(k): q[t] for t, k in enumerate(starts)}
+        return starts, q

@@ -2,7 +2,7 @@
 
 ``fastslam-bench history add DIR --db FILE`` appends one sweep; ``fastslam-bench history report --db FILE
 -o DIR`` draws the trends; ``fastslam-bench gate DIR --db FILE --window K`` compares a sweep with the
-pooled last K sweeps of the same profile (:func:`reference_from_history`).
+pooled last K sweeps of the same profile (:func:`last_sweeps` selects them; the verb builds the reference).
 
 Tables::
 
@@ -13,12 +13,14 @@ Tables::
     entries  sweep_id, regime, label, estimator, config_hash, metric, median, lo, hi, n, k, vals
              (key: sweep_id, regime, label, metric)
 
-``entries`` holds, per (regime, label) and metric, what the gate's reference holds
-(:func:`validation.judge.gate.distributions`): ``ate``, ``map_rmse``, ``nees_in_band`` (median over
-seeds, 95 % bootstrap interval, the per-seed values), ``divergence`` (k of n, Wilson interval),
-``wall_time`` (the estimator wall time divided by the sweep's calibration time, when the sweep has
-one) and, as plain medians, ``nees_below``/``nees_above`` (shares of epochs under / over the
-chi-square band) and ``wall_time_s`` (seconds, not normalised).
+``entries`` holds, per (regime, label), every gated metric of the registry
+(:data:`validation.metrics.GATED`) as the gate's reference holds it (the entries are built by the
+caller, :func:`validation.judge.gate.distributions`): ``ate``, ``map_rmse``, ``nees_in_band``,
+``nees_above`` (median over seeds, 95 % bootstrap interval, the per-seed values), ``divergence`` (k of
+n, Wilson interval), ``wall_time`` (the estimator wall time divided by the sweep's calibration time,
+when the sweep has one); and, as plain medians, the registry's history-only metrics
+(:data:`validation.metrics.PLAIN`: ``nees_below``, the share of epochs under the chi-square band, and
+``wall_time_s``, seconds, not normalised).
 
 **Idempotent**: ``sweep_id`` is a digest of the sweep's config hash, its creation time and the
 (task id, status) list of its runs, so adding the same sweep directory twice is a no-op, and adding
@@ -42,9 +44,8 @@ import time
 from pathlib import Path
 
 from datasets.errors import ConfigError
+from validation.metrics import GATED, PLAIN
 
-HISTORY_METRICS = ("ate", "map_rmse", "nees_in_band", "divergence", "wall_time")
-PLAIN_METRICS = {"nees_below": "nees_share_below", "nees_above": "nees_share_above", "wall_time_s": "wall_time_s"}
 LOCK_TIMEOUT_S = 120.0
 
 _SCHEMA = """
@@ -132,13 +133,13 @@ def sweep_id(manifest: dict, runs) -> str:
     return hashlib.sha256(text.encode()).hexdigest()[:20]
 
 
-def summarize(sweep_dir) -> tuple[dict, list[dict]]:
-    """(the sweeps row, the entries rows) of a sweep directory."""
+def summarize(sweep_dir, entries_of) -> tuple[dict, list[dict]]:
+    """(the sweeps row, the entries rows) of a sweep directory; ``entries_of(runs, calibration_s)`` gives
+    the per (regime, label) entries to keep (the gate's, :func:`validation.judge.gate.distributions`)."""
     import numpy as np
 
-    from validation.judge.gate import distributions
-    from validation.results import load_sweep_dir
-    from validation.sweep.calibration import calibration_seconds, read_calibration
+    from validation.rundir.calibration import calibration_seconds, read_calibration
+    from validation.rundir.results import load_sweep_dir
 
     data = load_sweep_dir(sweep_dir)
     runs, m = data.runs, data.manifest
@@ -161,21 +162,23 @@ def summarize(sweep_dir) -> tuple[dict, list[dict]]:
            "n_runs": int(len(runs)), "n_failed": int((runs["status"] != "ok").sum()) if len(runs) else 0,
            "calibration_s": _finite(cal), "gate_passed": gate.get("passed"), "gate_summary": gate.get("summary")}
     entries = []
-    dist = distributions(runs, calibration_s=cal if math.isfinite(cal) else None)
+    dist = entries_of(runs, cal if math.isfinite(cal) else None)
     for e in dist.values():
         base = {"sweep_id": sid, "regime": e["regime"], "label": e["label"], "estimator": e["estimator"],
                 "config_hash": e.get("config_hash")}
-        for name in ("ate", "map_rmse", "nees_in_band", "wall_time"):
-            if name in e:
-                d = e[name]
-                vals = [float("nan") if v is None else float(v) for v in d["values"]]
-                entries.append({**base, "metric": name, "median": d["median"], "lo": d["ci"][0], "hi": d["ci"][1],
-                                "n": len(vals), "k": None, "vals": vals})
-        dv = e["divergence"]
-        entries.append({**base, "metric": "divergence", "median": dv["rate"], "lo": dv["ci"][0], "hi": dv["ci"][1],
-                        "n": dv["n"], "k": dv["k"], "vals": None})
+        for name, metric in GATED.items():
+            if name not in e:
+                continue
+            d = e[name]
+            if metric.gate.kind == "rate":
+                entries.append({**base, "metric": name, "median": d["rate"], "lo": d["ci"][0], "hi": d["ci"][1],
+                                "n": d["n"], "k": d["k"], "vals": None})
+                continue
+            vals = [float("nan") if v is None else float(v) for v in d["values"]]
+            entries.append({**base, "metric": name, "median": d["median"], "lo": d["ci"][0], "hi": d["ci"][1],
+                            "n": len(vals), "k": None, "vals": vals})
         g = runs[(runs["regime"] == e["regime"]) & (runs["label"] == e["label"])]
-        for name, col in PLAIN_METRICS.items():
+        for name, col in PLAIN.items():
             if col in g:
                 v = g[col].to_numpy(dtype=float)
                 v = v[np.isfinite(v)]
@@ -188,11 +191,12 @@ def summarize(sweep_dir) -> tuple[dict, list[dict]]:
     return row, entries
 
 
-def add(db, sweep_dir) -> tuple[bool, dict]:
-    """Append the sweep in ``sweep_dir`` to the history ``db``; (added?, its sweeps row). Idempotent."""
+def add(db, sweep_dir, entries_of) -> tuple[bool, dict]:
+    """Append the sweep in ``sweep_dir`` to the history ``db``; (added?, its sweeps row). Idempotent.
+    ``entries_of``: as for :func:`summarize`. A sweep whose runs all failed is refused."""
     from validation.history_input import check_addable
 
-    row, entries = summarize(sweep_dir)
+    row, entries = summarize(sweep_dir, entries_of)
     check_addable(row, sweep_dir)
     with connect(db, write=True) as con:
         if con.execute("SELECT 1 FROM sweeps WHERE sweep_id = ?", [row["sweep_id"]]).fetchone():
@@ -214,6 +218,20 @@ def add(db, sweep_dir) -> tuple[bool, dict]:
     return True, row
 
 
+def record_gate(db, row: dict) -> bool:
+    """Give the history's row of this sweep the gate's result of ``row`` (:func:`summarize`) if the row has none
+    yet (the sweep was added before it was gated); whether it changed anything."""
+    if row.get("gate_passed") is None:
+        return False
+    with connect(db, write=True) as con:
+        held = con.execute("SELECT gate_passed FROM sweeps WHERE sweep_id = ?", [row["sweep_id"]]).fetchone()
+        if held is None or held[0] is not None:
+            return False
+        con.execute("UPDATE sweeps SET gate_passed = ?, gate_summary = ? WHERE sweep_id = ?",
+                    [row["gate_passed"], row["gate_summary"], row["sweep_id"]])
+    return True
+
+
 def load(db, profile: str | None = None):
     """(sweeps, entries) DataFrames, sweeps in order of creation (oldest first)."""
     with connect(db) as con:
@@ -227,18 +245,12 @@ def load(db, profile: str | None = None):
 # ---------------------------------------------------------------------------------- gate on history
 
 
-def reference_from_history(db, profile: str, window: int, exclude: str | None = None) -> dict:
-    """A gate reference (the schema of :func:`validation.judge.gate.make_reference`) pooling the last
-    ``window`` sweeps of ``profile`` in the history (``exclude``: a sweep id left out, e.g. the one gated)."""
-    import numpy as np
-
-    from validation.encoding import json_number
-    from validation.judge.gate import DEFAULT_SETTINGS, REFERENCE_SCHEMA, REFERENCE_VERSION, _entry_rng
-    from validation.judge.stats import binomial, bootstrap
-
+def last_sweeps(db, profile: str, window: int, exclude: str | None = None):
+    """(sweeps, entries) of the last ``window`` sweeps of ``profile`` in the history (``exclude``: a sweep
+    id left out, e.g. the one gated), for :func:`validation.judge.gate.reference_from_pool`."""
     if window < 1:
         raise ConfigError(f"must be >= 1, got {window}", field="--window")
-    from validation.history_input import check_comparable, usable_sweeps
+    from validation.history_input import usable_sweeps
 
     sweeps, entries = load(db, profile)
     if exclude is not None:
@@ -249,38 +261,4 @@ def reference_from_history(db, profile: str, window: int, exclude: str | None = 
             f"no sweep of profile {profile!r}"
         raise ConfigError(f"the history holds {what}", path=db, field="--db")
     last = sweeps.tail(window)
-    ids = set(last["sweep_id"])
-    entries = entries[entries["sweep_id"].isin(ids)]
-    s = dict(DEFAULT_SETTINGS)
-    out = []
-    for (reg, lab), g in entries.groupby(["regime", "label"], sort=True):
-        e = {"regime": reg, "label": lab, "estimator": str(g["estimator"].iloc[0]),
-             "config_hash": str(g.sort_values("sweep_id")["config_hash"].iloc[-1]),
-             "config_hashes": sorted({str(h) for h in g["config_hash"]}), "n_sweeps": int(g["sweep_id"].nunique())}
-        for name in ("ate", "map_rmse", "nees_in_band", "wall_time"):
-            rows = g[g["metric"] == name]
-            if rows.empty:
-                continue
-            v = np.concatenate([np.asarray(x, dtype=float) for x in rows["vals"] if x is not None])
-            v = v[~np.isnan(v)]
-            if v.size == 0:
-                continue
-            ci = bootstrap(v, _entry_rng(reg, lab, name), n_boot=int(s["n_boot"]), level=float(s["level"]))
-            e[name] = {"median": json_number(ci.estimate), "ci": [json_number(ci.lo), json_number(ci.hi)],
-                       "values": [json_number(x) for x in v]}
-        d = g[g["metric"] == "divergence"]
-        if not d.empty:
-            k, n = int(d["k"].sum()), int(d["n"].sum())
-            b = binomial(k, n, "wilson", float(s["level"]))
-            e["divergence"] = {"k": k, "n": n, "rate": json_number(b.estimate),
-                               "ci": [json_number(b.lo), json_number(b.hi)]}
-        out.append(e)
-    cal = last["calibration_s"].dropna()
-    ref = {"schema": REFERENCE_SCHEMA, "version": REFERENCE_VERSION, "sweep": profile,
-            "sweep_hash": str(last["sweep_hash"].iloc[-1]), "sweep_hashes": sorted(set(last["sweep_hash"])),
-            "code_version": str(last["code_version"].iloc[-1]),
-            "created": str(last["created"].iloc[-1]), "settings": s, "entries": out,
-            "calibration_s": float(np.median(cal)) if len(cal) else None,
-            "source": f"history {db}: last {len(last)} sweep(s) of profile {profile!r}"}
-    check_comparable(ref, db)
-    return ref
+    return last, entries[entries["sweep_id"].isin(set(last["sweep_id"]))]

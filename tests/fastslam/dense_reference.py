@@ -15,9 +15,9 @@ import math
 import numpy as np
 
 from datasets import wrap_angle
-from fastslam.core import gauss_loglik, innovation_cov, predict_observation
 from fastslam.fastslam1 import _FS1Run
 from fastslam.fastslam2 import LOG2PI, _FS2Run, chol3, gauss3_logpdf_chol
+from fastslam.landmark import gauss_loglik, innovation_cov, predict_observation
 
 
 def landmark_update(pose, lm_mean, lm_cov, j, z, R):
@@ -106,6 +106,9 @@ def map_moments(w, lm_mean, lm_cov, seen):
 
 
 class _DenseMaps:
+    def kernels(self):  # the reference's own scan and resampling always run (never the compiled loop)
+        return None
+
     def _dense_init(self):
         self.lm_mean = np.zeros((self.M, self.N, 2))
         self.lm_cov = np.zeros((self.M, self.N, 3))

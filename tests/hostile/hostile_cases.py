@@ -896,7 +896,7 @@ def _sweep_dir_cases():
             doc = json.loads(p.read_text())
             fn(doc)
             try:
-                from validation.sweep.store import result_digest
+                from validation.rundir.store import result_digest
             except ImportError:  # the code before issue 14 had no digests
                 pass
             else:
@@ -1176,7 +1176,7 @@ def _history_sweep_cases():
 
     def all_failed(d, fx):
         sw = _sweep_copy(d, fx)
-        from validation.sweep.store import result_digest
+        from validation.rundir.store import result_digest
 
         for p in (sw / "results").glob("*.json"):
             doc = json.loads(p.read_text())

@@ -16,7 +16,7 @@ import hostile_cases as hc
 import pandas as pd
 import pytest
 
-from validation.sweep.store import Store, result_digest
+from validation.rundir.store import Store, result_digest
 
 
 @pytest.fixture()

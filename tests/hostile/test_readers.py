@@ -42,7 +42,7 @@ def test_a_long_sorted_tum_file_is_scored(fixtures, tmp_path):
 
 
 def test_association_of_unsorted_stamps_is_nearest_time():
-    from validation.judge.metrics import associate_stamps
+    from validation.metrics.trajectory import associate_stamps
 
     rng = np.random.default_rng(3)
     ref = np.arange(0.0, 50.0, 0.1)

@@ -65,11 +65,15 @@ def test_constants_repeated_in_the_cli_agree():
     from validation.cli import export as cli_export
     from validation.cli import metrics as cli_metrics
     from validation.cli import mrclam as cli_mrclam
-    from validation.judge.metrics import DEFAULT_DIVERGENCE_THRESHOLD
+    from validation.metrics import DEFAULT_DIVERGENCE_THRESHOLD
     from validation.present.export import FORMATS
 
     assert cli_export.FORMATS == FORMATS
-    assert cli_metrics.DEFAULT_DIVERGENCE_THRESHOLD_HELP == DEFAULT_DIVERGENCE_THRESHOLD
+    from validation.profiles import load_profile
+
+    # metrics' default divergence threshold is the demo's (and the default course's profiles'), so they agree
+    assert cli_metrics.DEFAULT_DIVERGENCE_THRESHOLD_HELP == load_profile("demo").divergence_threshold
+    assert DEFAULT_DIVERGENCE_THRESHOLD > 0
     assert (cli_mrclam.DEFAULT_DT, cli_mrclam.DEFAULT_OBSERVE_EVERY) == (mrclam.DEFAULT_DT,
                                                                          mrclam.DEFAULT_OBSERVE_EVERY)
 

@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from bench_synthetic import synthetic_tables, write_synthetic_sweep
+from sweeps import swap_fs
 
 from validation.cli import main
 from validation.judge.claims import FAILS, HOLDS, NOT_TESTED, evaluate
@@ -96,21 +97,9 @@ def test_report_tables_and_claims_json(synthetic_report):
             assert c["verdict"] in text
 
 
-def _swap_fs(runs, series):
-    """FS1's results given to FS2 (every weighting) and FS2's (marginal) to FS1, trial by trial."""
-    metrics = ["ate_raw", "ate_aligned", "map_rmse_raw", "map_rmse_aligned", "final_position_error", "diverged",
-               "nees_share_in_band", "nees_share_above", "nees_share_below", "mean_pose_nees"]
-    r = runs.copy()
-    key = ["trial", "n_particles"]
-    fs1 = runs[runs.estimator == "fastslam1"].set_index(key)[metrics]
-    fs2 = runs[(runs.estimator == "fastslam2") & (runs.weighting == "marginal")].set_index(key)[metrics]
-    for i, row in r.iterrows():
-        k = (row.trial, row.n_particles)
-        if row.estimator == "fastslam1" and k in fs2.index:
-            r.loc[i, metrics] = fs2.loc[k].to_numpy()
-        elif row.estimator == "fastslam2" and k in fs1.index:
-            r.loc[i, metrics] = fs1.loc[k].to_numpy()
-    return r, series
+#: the metrics the FS1/FS2 swap exchanges (every one the claims read)
+SWAPPED = ["ate_raw", "ate_aligned", "map_rmse_raw", "map_rmse_aligned", "final_position_error", "diverged",
+           "nees_share_in_band", "nees_share_above", "nees_share_below", "mean_pose_nees"]
 
 
 def test_swapping_fs1_and_fs2_flips_claims_1_and_2():
@@ -118,8 +107,7 @@ def test_swapping_fs1_and_fs2_flips_claims_1_and_2():
                                     regimes=["nominal", "very_high_motion", "motion_x2"])
     before = {c.id: c.verdict for c in evaluate(runs, series, seed=3)}
     assert before["1"] == HOLDS and before["2"] == HOLDS
-    runs_s, series_s = _swap_fs(runs, series)
-    after = {c.id: c.verdict for c in evaluate(runs_s, series_s, seed=3)}
+    after = {c.id: c.verdict for c in evaluate(swap_fs(runs, SWAPPED), series, seed=3)}
     assert after["1"] == FAILS, after
     assert after["2"] == FAILS, after
 
@@ -142,12 +130,15 @@ def test_absent_data_make_claims_not_tested_with_a_reason():
     claims = {c.id: c for c in evaluate(only_ekf, series[series.estimator == "ekf"], seed=0)}
     for cid in ("1", "2", "3", "4"):
         assert claims[cid].verdict == NOT_TESTED and claims[cid].reason
-    # a smoother whose runs all failed is absent, not "the worst"
+    # a smoother whose runs all crashed: claim 4 does not hold, and says why
     failed = runs.copy()
     sm = failed.estimator == "smoother"
     failed.loc[sm, "status"] = "failed"
     failed.loc[sm, "ate_raw"] = np.nan
-    assert {c.id: c for c in evaluate(failed, series, seed=0)}["4"].verdict == NOT_TESTED
+    failed.loc[sm, "error"] = "RuntimeError: planted"
+    c4 = {c.id: c for c in evaluate(failed, series, seed=0)}["4"]
+    assert c4.verdict == FAILS and "every run of smoother on nominal crashed" in c4.reason
+    assert "RuntimeError: planted" in c4.reason
 
 
 def test_report_degrades_gracefully_with_few_estimators(tmp_path):
@@ -219,7 +210,7 @@ def test_position_error_against_time_draws_the_smoothers_band(tmp_path):
 
 
 def test_position_sigma_is_the_rms_radial_sigma(log_small):
-    from validation.judge.metrics import compute_metrics
+    from validation.metrics import compute_metrics
     from validation.runner import run_estimator
 
     log = log_small.head(400)
@@ -246,7 +237,7 @@ def test_a_run_made_again_for_the_report_equals_the_kept_one(tmp_path):
     configuration and random stream: the same estimate, bit for bit (FastSLAM, so the stream matters)."""
     from datasets import load_estimate
     from validation.present.report import trial_items
-    from validation.results import load_sweep_dir
+    from validation.rundir.results import load_sweep_dir
     from validation.sweep import load_sweep, run_sweep
 
     toml = tmp_path / "t.toml"
@@ -325,3 +316,52 @@ def test_report_draws_association_only_when_the_sweep_has_it(tmp_path, synthetic
     assert "Association error and map OSPA" in (index.parent / "summary.md").read_text()
     _, plain = synthetic_report  # a sweep with known association only: no figure, no note
     assert "association.png" not in plain.read_text() and "OSPA per regime" not in plain.read_text()
+
+
+def test_first_screen_answers(synthetic_report):
+    """The page opens with the verdicts: counts, one line per claim (verdict, statistic with interval, what would
+    decide an undecided one), the forest plot and the claim map; the sweep's metadata is collapsed at the bottom."""
+    _, index = synthetic_report
+    out = index.parent
+    page = (out / "index.html").read_text()
+    claims = json.loads((out / "claims.json").read_text())
+    top = page.index("<h2>Verdicts</h2>")
+    assert top < page.index("<h2>Claims in detail</h2>") < page.index("<details id='metadata'>")
+    assert page.index("<details id='metadata'>") > page.index("<h2>Figures</h2>")
+    assert "code version" not in page[:top]  # no metadata table above the verdicts
+    summary = page[top:page.index("<h2>Claims in detail</h2>")]
+    assert f"{len(claims)} claims:" in summary
+    for c in claims:
+        assert f"({c['id']}) " in summary and c["verdict"] in summary
+    undecided = [c for c in claims if c["verdict"] not in ("holds", "does not hold")]
+    assert summary.count("what would decide it:") == len(undecided)
+    assert "claims_forest.png" in summary
+    assert (out / "claims_forest.png").is_file()
+    md = (out / "summary.md").read_text()
+    assert md.index("## Verdicts") < md.index("## Claims in detail") < md.index("## Sweep metadata")
+
+
+def test_split_claims_and_what_decides_them():
+    from validation.judge.claims import ClaimResult
+    from validation.present.report import claim_parts, criterion_threshold, what_would_decide
+
+    assert criterion_threshold("upper bound <= ln(1 + 0.1) = 0.0953") == (0.0953, "below")
+    assert criterion_threshold("(a) lower bound >= 0.8; (b) every ...") == (0.8, "above")
+    assert criterion_threshold("lower bound > 0") == (0.0, "above")
+    assert criterion_threshold("(a) > 0 and FS2 bounded") == (0.0, "above")
+    c4 = ClaimResult("4", "the smoother ...", "inconclusive", statistic="share", estimate=0.94, ci=(0.9, 0.97),
+                     criterion="(a) lower bound >= 0.8; (b) ...",
+                     details=["(a) share ... -> holds", "(a, for reference) share of epochs ...",
+                              "(b) median paired ln(ATE smoother / ATE a): ... -> holds",
+                              "(b) median paired ln(ATE smoother / ATE b): ... -> inconclusive",
+                              "(b) median paired ln(ATE smoother / ATE c): ... -> holds"],
+                     conditions={"seeds": 6})
+    assert claim_parts(c4) == "(a) holds; (b) 2 of 3 hold, 1 inconclusive"
+    assert "undecided parts" in what_would_decide(c4) and "(b)" in what_would_decide(c4)
+    c1 = ClaimResult("1", "FS2-100 as accurate as FS1-1000", "inconclusive", statistic="ln ratio", estimate=0.05,
+                     ci=(-0.2, 0.3), criterion="upper bound <= ln(1 + 0.1) = 0.0953", conditions={"seeds": 6})
+    text = what_would_decide(c1)
+    # the upper half-width 0.25 must shrink to 0.0453: about 6 x (0.25 / 0.0453)^2 = 183 seeds
+    assert "about 183 (now 6)" in text and "--until-decided --claims 1" in text and "hold" in text
+    nt = ClaimResult("1", "FS2-100 as accurate as FS1-1000", "not tested", reason="no FS1 with 1000 particles")
+    assert "needs FS2-100 and FS1-1000" in what_would_decide(nt)

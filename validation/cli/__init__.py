@@ -8,8 +8,8 @@ by listing the package, so a new verb is one new module.
 Registration is cheap: building the parser imports every verb module, so a verb module imports only
 the standard library (and light modules of ours: ``validation.registry``, ``validation.profiles``) at
 its top, and numpy, pandas, scipy, gtsam, matplotlib, duckdb inside its ``run``. ``fastslam-bench
---help`` then starts in a fraction of a second (``benchmarks/bench_cli_startup.py``; a test checks
-that it imports none of those libraries). Every verb's ``--help`` ends with examples (``EXAMPLES``).
+--help`` then loads none of them (a test checks; ``benchmarks/bench_cli_startup.py`` measures the
+start-up time, docs/measurements.md has the numbers). Every verb's ``--help`` ends with examples (``EXAMPLES``).
 
 Shell completion (argcomplete): ``eval "$(register-python-argcomplete fastslam-bench)"`` in bash/zsh,
 or ``activate-global-python-argcomplete`` once.
@@ -33,6 +33,11 @@ EXAMPLES = """examples:
   fastslam-bench metrics log.npz est.npz --stats
   fastslam-bench sweep --profile ci -o out/ci && fastslam-bench gate out/ci --reference validation/reference/ci.json
   fastslam-bench VERB --help                           # each verb's options and examples
+
+environment:
+  FASTSLAM_BENCH_DATA_DIR, FASTSLAM_BENCH_DATA_PATH, FASTSLAM_BENCH_DATA_URL   where data is cached, found,
+      fetched from (data --help); DASK_SCHEDULER_ADDRESS   sweep on a dask cluster (sweep --help);
+      GITHUB_STEP_SUMMARY   gate appends its table there
 """
 
 
@@ -49,7 +54,7 @@ class _Version(argparse.Action):
 
     def __call__(self, parser, namespace, values, option_string=None):
         from datasets.version import package_version
-        from validation.sweep.store import code_version
+        from validation.rundir.store import code_version
 
         code = code_version()
         print(f"fastslam-bench {package_version()}" + (f" (code {code})" if code != "unknown" else ""))
@@ -74,6 +79,14 @@ class LazyText:
 
     def __bool__(self) -> bool:
         return True
+
+    def __contains__(self, x) -> bool:  # argcomplete asks ``"%" in action.help``
+        return x in str(self)
+
+    def __getattr__(self, name):  # any other str method (argcomplete, formatters) on the computed text
+        if name.startswith("__"):
+            raise AttributeError(name)
+        return getattr(str(self), name)
 
 
 class LazyChoices:
@@ -127,7 +140,20 @@ def _autocomplete(parser) -> None:
         import argcomplete
     except ImportError:  # pragma: no cover - argcomplete is a dependency
         return
+    from ._complete import attach
+
+    attach(parser)  # regimes, profiles, estimators, courses, dataset names
     argcomplete.autocomplete(parser)
+
+
+def _broken_pipe() -> int:
+    """Point stdout at /dev/null (so the interpreter's final flush raises nothing) and give SIGPIPE's status."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError):  # stdout is not a file descriptor (captured): nothing to redirect
+        pass
+    return 128 + 13  # 141: killed by SIGPIPE, what `yes | head` reports
 
 
 def main(argv=None) -> int:
@@ -144,6 +170,8 @@ def main(argv=None) -> int:
     except BenchError as e:
         print(f"fastslam-bench {args.verb}: error: {e}", file=sys.stderr)
         return 2
+    except BrokenPipeError:  # the reader went away (`... --json | head`): stop quietly, as a Unix filter does
+        return _broken_pipe()
     except (OSError, KeyboardInterrupt) as e:
         from datasets.files import environment_fault, is_environment_fault
 

@@ -2,23 +2,31 @@
 
 from __future__ import annotations
 
-import argparse
 import json
+
+from . import add_verb
 
 EXAMPLES = """examples:
   fastslam-bench data list
   fastslam-bench data fetch mrclam-6 --progress
   fastslam-bench data path bailey-webmap
+
+environment:
+  FASTSLAM_BENCH_DATA_DIR   the cache directory fetch writes into (default: the user's cache, see data list)
+  FASTSLAM_BENCH_DATA_PATH  directories (':'-separated) holding local copies, e.g. courses/bailey_webmap.json,
+                            mrclam/MRCLAM_Dataset6 (the development tree's ../shared/data is always searched)
+  FASTSLAM_BENCH_DATA_URL   a mirror: fetch downloads MIRROR/<file name> instead of the dataset's source
+  FASTSLAM_BENCH_REQUIRE_DATA=1  tests that need a missing dataset fail instead of skipping
 """
 
 
 def register(sub):
-    p = sub.add_parser("data", epilog=EXAMPLES, formatter_class=argparse.RawDescriptionHelpFormatter,
-                       help="list, fetch and locate the external datasets (Bailey's maps, MRCLAM, "
-                                    "Victoria Park)",
-                       description="The catalogue of external datasets (datasets/catalog.py): what each is, its "
-                                   "source and citation, whether it is present on this machine and where. "
-                                   "fetch downloads into the user's cache directory and checks sha256 hashes.")
+    p = add_verb(sub, "data",
+                 "list, fetch and locate the external datasets (Bailey's maps, MRCLAM, Victoria Park)",
+                 EXAMPLES,
+                 description="The catalogue of external datasets (datasets/catalog.py): what each is, its "
+                             "source and citation, whether it is present on this machine and where. "
+                             "fetch downloads into the user's cache directory and checks sha256 hashes.")
     s = p.add_subparsers(dest="action", metavar="ACTION")
     s.required = True
     ls = s.add_parser("list", help="every known dataset and whether it is present")

@@ -2,9 +2,7 @@
 
 from __future__ import annotations
 
-import argparse
-
-from . import _limits
+from . import _limits, add_verb
 
 FORMATS = ("tum", "kitti", "g2o")  # validation.present.export.FORMATS (not imported here: numpy); a test checks
 
@@ -17,12 +15,13 @@ EXAMPLES = """examples:
 
 
 def register(sub):
-    p = sub.add_parser("export", help="write trajectories (TUM, KITTI: for evo) or the log's factor graph (g2o)",
-                       description="Write the true and estimated trajectories at the estimate's epochs (TUM or "
-                                   "KITTI, for evo and other trajectory tools), or the log's factor graph as "
-                                   "the GTSAM smoother builds it (g2o, readable by gtsam.readG2o; initial values "
-                                   "from EST if given, else dead reckoning).",
-                       epilog=EXAMPLES, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = add_verb(sub, "export",
+                 "write trajectories (TUM, KITTI: for evo) or the log's factor graph (g2o)",
+                 EXAMPLES,
+                 description="Write the true and estimated trajectories at the estimate's epochs (TUM or "
+                             "KITTI, for evo and other trajectory tools), or the log's factor graph as "
+                             "the GTSAM smoother builds it (g2o, readable by gtsam.readG2o; initial values "
+                             "from EST if given, else dead reckoning).")
     p.add_argument("log", help="log file (.npz)")
     p.add_argument("estimate", nargs="?", help="estimate file (.npz) made from that log (optional for g2o)")
     p.add_argument("-o", "--output", required=True, help="directory to write the files into")
@@ -38,13 +37,14 @@ def run(args) -> int:
     from datasets.errors import ConfigError
     from datasets.files import guarded_outputs
 
-    from ..judge.metrics import check_pair
+    from ..metrics import check_pair
     from ..present.export import export_g2o, export_kitti, export_tum
 
     names = {"tum": ("true.tum", "estimate.tum"), "kitti": ("true.kitti", "estimate.kitti", "times.txt"),
              "g2o": ("graph.g2o",)}[args.format]
     inputs = [args.log] + ([args.estimate] if args.estimate else [])
     out = Path(args.output)
+    # staged: every file passes the output guard before any replaces one (see datasets.files)
     with guarded_outputs(out, names=names, inputs=inputs, force=args.force) as st:
         log = load_log(args.log)
         est = None
@@ -60,13 +60,21 @@ def run(args) -> int:
         else:
             path, c = export_g2o(log, est, st)
             written = (path,)
-    true_path, est_path, *rest = [out / Path(p).name for p in written] + [None]
+    true_path, est_path, *rest = [None if p is None else out / Path(p).name for p in written] + [None]
+    no_truth = (f"; {args.log} has no ground truth, so there is no true.{args.format} (compare with a reference "
+                f"estimate exported the same way, e.g. the smoother's)")
     if args.format == "tum":
-        print(f"wrote {true_path} and {est_path} ({len(est.epochs)} poses); "
-              f"e.g. evo_ape tum {true_path} {est_path} -a")
+        if true_path is None:
+            print(f"wrote {est_path} ({len(est.epochs)} poses){no_truth}")
+        else:
+            print(f"wrote {true_path} and {est_path} ({len(est.epochs)} poses); "
+                  f"e.g. evo_ape tum {true_path} {est_path} -a")
     elif args.format == "kitti":
-        print(f"wrote {true_path}, {est_path} and {rest[0]} ({len(est.epochs)} poses); "
-              f"e.g. evo_ape kitti {true_path} {est_path} -a")
+        if true_path is None:
+            print(f"wrote {est_path} and {rest[0]} ({len(est.epochs)} poses){no_truth}")
+        else:
+            print(f"wrote {true_path}, {est_path} and {rest[0]} ({len(est.epochs)} poses); "
+                  f"e.g. evo_ape kitti {true_path} {est_path} -a")
     else:
         print(f"wrote {true_path}: {c['poses']} poses, {c['landmarks']} landmarks, {c['odometry']} odometry and "
               f"{c['range_bearing']} range-bearing edges (initial values: "

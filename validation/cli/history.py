@@ -4,9 +4,10 @@ from __future__ import annotations
 
 import argparse
 
-from . import _Parser
+from . import _Parser, add_verb
 
 EXAMPLES = """examples:
+  fastslam-bench gate out/nightly --reference validation/reference/nightly.json   # first: the history keeps its result
   fastslam-bench history add out/nightly --db history.duckdb        # idempotent: a second add is a no-op
   fastslam-bench history report --db history.duckdb -o out/trends   # out/trends/index.html + PNGs
   fastslam-bench history report --db history.duckdb -o out/trends --profile nightly
@@ -15,12 +16,13 @@ EXAMPLES = """examples:
 
 
 def register(sub):
-    p = sub.add_parser("history", help="keep sweep summaries in a DuckDB history and draw their trends",
-                       description="A history database (DuckDB) of sweep summaries: per regime, label and "
-                                   "metric the median, interval, n, divergence counts, NEES-band shares and "
-                                   "wall time, with date, code version, config hash, profile, host and library "
-                                   "versions (validation/history.py).",
-                       epilog=EXAMPLES, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = add_verb(sub, "history",
+                 "keep sweep summaries in a DuckDB history and draw their trends",
+                 EXAMPLES,
+                 description="A history database (DuckDB) of sweep summaries: per regime, label and "
+                             "metric the median, interval, n, divergence counts, NEES-band shares and "
+                             "wall time, with date, code version, config hash, profile, host and library "
+                             "versions (validation/history.py).")
     hs = p.add_subparsers(dest="history_verb", metavar="ACTION", parser_class=_Parser)
     hs.required = True
     a = hs.add_parser("add", help="append a sweep directory's summary (a no-op if it is already there)",
@@ -38,11 +40,28 @@ def register(sub):
     r.set_defaults(func=run_report)
 
 
-def run_add(args) -> int:
+def add_sweep(db, sweep_dir) -> tuple[bool, dict]:
+    """Append a sweep directory to the history, its entries the gate's (per regime, label and metric)."""
     from ..history import add
+    from ..judge.gate import distributions
 
-    added, row = add(args.db, args.sweep_dir)
-    what = "added" if added else "already in the history (nothing added)"
+    return add(db, sweep_dir, lambda runs, calibration_s: distributions(runs, calibration_s=calibration_s))
+
+
+def run_add(args) -> int:
+    import sys
+    from pathlib import Path
+
+    from ..history import record_gate
+
+    added, row = add_sweep(args.db, args.sweep_dir)  # first: a refused input is one line, no warning before it
+    if not (Path(args.sweep_dir) / "gate.json").is_file():
+        print(f"history add: warning: {args.sweep_dir} has not been gated (no gate.json): the history records it "
+              "without a gate result; run `fastslam-bench gate DIR ...` first, or add it again after the gate",
+              file=sys.stderr)
+    gated = not added and record_gate(args.db, row)
+    what = ("added" if added else "already in the history: recorded the gate's result" if gated
+            else "already in the history (nothing added)")
     print(f"history: {args.sweep_dir}: profile {row['profile']}, code {row['code_version']}, "
           f"{row['n_runs']} runs ({row['n_failed']} failed): {what} -> {args.db}")
     return 0
@@ -51,9 +70,18 @@ def run_add(args) -> int:
 def run_report(args) -> int:
     from pathlib import Path
 
+    from datasets.errors import ConfigError
     from datasets.files import guarded_outputs
 
+    from ..history import load
     from ..present.trends import build_trends
+
+    if args.profile is not None:
+        sweeps, _ = load(args.db)
+        known = sorted(set(sweeps["profile"].dropna().astype(str))) if len(sweeps) else []
+        if args.profile not in known:
+            raise ConfigError(f"no sweep of profile {args.profile!r} in {args.db} (it holds: "
+                              f"{', '.join(known) or 'nothing'})", field="--profile")
 
     out = Path(args.output)
     with guarded_outputs(out, names=("index.html", "trends.md"), inputs=[args.db], force=args.force) as st:

@@ -1,6 +1,8 @@
-"""The regression gate: compare a sweep with a committed reference of metric distributions.
-
-``fastslam-bench gate DIR --reference FILE [--update]``
+"""The regression gate's reference: build it from a sweep (:func:`distributions`,
+:func:`make_reference`) or from pooled history rows (:func:`reference_from_pool`), read it
+(:func:`load_reference`), compare a sweep with it (:func:`compare`) and write the comparison as
+Markdown. The verb ``fastslam-bench gate`` (:mod:`validation.cli.gate`) does the files, the history
+database and ``$GITHUB_STEP_SUMMARY``.
 
 The reference holds, per (regime, label) of a sweep (label = one estimator configuration):
 
@@ -12,9 +14,7 @@ The reference holds, per (regime, label) of a sweep (label = one estimator confi
   the 95 % chi-square(3) band, with its bootstrap interval;
 - ``nees_above``: the same for the share of epochs *above* the band (over-confidence). Shares are
   robust to a particle filter's collapse epochs (NEES 1e8 or inf count as one epoch above, where they
-  would dominate a mean). Added by issue 11 beside ``nees_in_band``, which keeps its meaning: a
-  reference without it (validation/reference/ci.json, nightly.json) reports the entry as ``new``,
-  never as a failure, until ``--update`` adopts it.
+  would dominate a mean).
 
 A change is a **regression** (gate fails, exit 1) only when the intervals make it meaningful:
 
@@ -24,7 +24,7 @@ A change is a **regression** (gate fails, exit 1) only when the intervals make i
 - NEES share in band: ``new.hi < ref.lo * (1 - rel_tol) - abs_tol``; share above the band:
   ``new.lo > ref.hi * (1 + rel_tol) + abs_tol``.
 
-- wall time (when both sides have a calibration, :mod:`validation.sweep.calibration`): per entry the
+- wall time (when both sides have a calibration, :mod:`validation.rundir.calibration`): per entry the
   estimator wall time of each run divided by the sweep's calibration time (the median time of a fixed
   workload on the sweep's workers), median and bootstrap interval as above; a regression when
   ``new.lo > ref.hi * (1 + wall_rel_tol)`` (default 0.5: a 2x slower estimator fails, timing noise does
@@ -33,14 +33,16 @@ A change is a **regression** (gate fails, exit 1) only when the intervals make i
 
 The mirror-image conditions are reported as **improved** (the gate passes; ``--update`` adopts them).
 Entries present in only one of the two are reported as ``missing`` / ``new``. A gate that compares
-too little fails too (exit 1): no entry compared (e.g. a sweep with no readable results), or fewer
-entries compared than the reference holds. A reference with no entries, or an entry whose interval has
-a null bound, is refused as bad input (exit 2); ``--update`` refuses to write a reference from a
-sweep with no results or only failed ones. The gate
-prints a Markdown table of what moved and by how much, and writes ``gate.md`` (every entry) and
-``gate.json`` into DIR. ``--update`` rewrites the reference from the sweep.
+too little fails too (exit 1): no entry compared (e.g. a sweep with no readable results), fewer
+entries compared than the reference holds, or a gated metric the sweep has and a compared reference
+entry lacks (named; e.g. a reference older than the metric, or one without a calibration while the
+sweep has one: its wall time would go ungated) unless ``--allow-new``. A reference with no entries,
+or an entry whose interval has a null bound, is refused as bad input (exit 2); ``--update`` refuses
+to write a reference from a sweep with no results or only failed ones. The verb prints a Markdown
+table of what moved and by how much, and writes ``gate.md`` (every entry) and ``gate.json`` into DIR.
+``--update`` rewrites the reference from the sweep.
 
-Before the table it prints, first, how many runs of the sweep failed (they count as diverged), and a
+Before the table the verb prints, first, how many runs of the sweep failed (they count as diverged), and a
 warning when the sweep's profile (name) or config hash differs from the reference's: the comparison is
 then across different sweeps. ``--db FILE [--window K]`` compares with the pooled last K sweeps of the
 same profile in the history (:mod:`validation.history`), instead of or besides ``--reference``; the gate
@@ -58,12 +60,10 @@ from pathlib import Path
 import numpy as np
 
 from datasets.errors import ConfigError
-from datasets.files import write_output_text
 from validation.encoding import fmt, from_json_number, json_number
-from validation.results import CAP, load_sweep_dir, prepare_runs
-from validation.schema import METRICS as SCHEMA
-
-from .stats import DEFAULT_SEED, binomial, bootstrap, fisher_greater
+from validation.metrics import GATED
+from validation.rundir.results import CAP, prepare_runs
+from validation.stats import DEFAULT_SEED, binomial, bootstrap, fisher_greater
 
 REFERENCE_SCHEMA = "fastslam-bench.gate-reference"
 REFERENCE_VERSION = 1
@@ -71,20 +71,34 @@ DEFAULT_SETTINGS = {
     "level": 0.95,
     "n_boot": 2000,
     "rel_tol": 0.10,
-    "abs_tol": {"ate": 0.02, "map_rmse": 0.02, "nees_in_band": 0.05, "nees_above": 0.05},
+    "abs_tol": {k: m.gate.abs_tol for k, m in GATED.items() if m.gate.kind == "median"},
     "alpha": 0.01,
     "wall_rel_tol": 0.5,
     "calibration_warn": 1.5,
 }
-#: gated metric (the reference file's key) -> (runs column, direction in which it gets worse: the schema's)
-METRICS = {name: (col, SCHEMA[col].worse) for name, col in (
-    ("ate", "ate_raw"), ("map_rmse", "map_rmse_raw"), ("nees_in_band", "nees_share_in_band"),
-    ("nees_above", "nees_share_above"))}
+#: the gated metrics summarised by a median with an interval (reference key -> registry entry); the
+#: registry's "rate" metric is divergence, its "per_calibration" one the wall time
+METRICS = {k: m for k, m in GATED.items() if m.gate.kind == "median"}
+_RATE = next(k for k, m in GATED.items() if m.gate.kind == "rate")
+_WALL = next(k for k, m in GATED.items() if m.gate.kind == "per_calibration")
 REGRESSED, IMPROVED, UNCHANGED, MISSING, NEW = "REGRESSED", "improved", "unchanged", "missing", "new"
 
 
 def _entry_rng(regime: str, label: str, what: str) -> np.random.Generator:
     return np.random.default_rng([zlib.crc32(f"{regime}\x00{label}\x00{what}".encode()), DEFAULT_SEED])
+
+
+def _median_entry(v, regime: str, label: str, name: str, s: dict) -> dict:
+    """The reference entry of one metric: median of the per-seed values ``v`` with its bootstrap interval
+    (seeded per entry) and the values."""
+    ci = bootstrap(v, _entry_rng(regime, label, name), n_boot=int(s["n_boot"]), level=float(s["level"]))
+    return {"median": json_number(ci.estimate), "ci": [json_number(ci.lo), json_number(ci.hi)],
+            "values": [json_number(x) for x in v]}
+
+
+def _rate_entry(k: int, n: int, s: dict) -> dict:
+    b = binomial(k, n, "wilson", float(s["level"]))
+    return {"k": k, "n": n, "rate": json_number(b.estimate), "ci": [json_number(b.lo), json_number(b.hi)]}
 
 
 def distributions(runs, settings: dict | None = None, calibration_s: float | None = None) -> dict:
@@ -96,46 +110,75 @@ def distributions(runs, settings: dict | None = None, calibration_s: float | Non
     for (reg, lab), g in runs.groupby(["regime", "label"], sort=True):
         e = {"regime": reg, "label": lab, "estimator": str(g["estimator"].iloc[0]),
              "config_hash": str(g["config_hash"].iloc[0]) if "config_hash" in g else None, "n": int(len(g))}
-        for name, (col, _) in METRICS.items():
+        for name, m in GATED.items():
+            col, kind = m.name, m.gate.kind
+            if kind == "rate":
+                e[name] = _rate_entry(int(g[col].sum()), int(len(g)), s)
+                continue
             if col not in g:
                 continue
             v = g.sort_values("trial")[col].to_numpy(dtype=float)
-            if name in ("nees_in_band", "nees_above"):
-                v = v[~np.isnan(v)]
-                if v.size == 0:
+            if kind == "per_calibration":
+                if not calibration_s:
                     continue
-            else:
+                v = v / float(calibration_s)
+                v = v[np.isfinite(v) & (v > 0)]  # failed runs have no wall time
+                if not v.size:
+                    continue
+            elif m.error:  # an undefined error counts as +inf (capped)
                 v = np.minimum(v, CAP)
                 if np.all(np.isnan(v)):
                     continue
-            ci = bootstrap(v, _entry_rng(reg, lab, name), n_boot=int(s["n_boot"]), level=float(s["level"]))
-            e[name] = {"median": json_number(ci.estimate), "ci": [json_number(ci.lo), json_number(ci.hi)],
-                       "values": [json_number(x) for x in v]}
-        if calibration_s and "wall_time_s" in g:
-            w = g.sort_values("trial")["wall_time_s"].to_numpy(dtype=float) / float(calibration_s)
-            w = w[np.isfinite(w) & (w > 0)]  # failed runs have no wall time
-            if w.size:
-                ci = bootstrap(w, _entry_rng(reg, lab, "wall_time"), n_boot=int(s["n_boot"]), level=float(s["level"]))
-                e["wall_time"] = {"median": json_number(ci.estimate), "ci": [json_number(ci.lo), json_number(ci.hi)],
-                                  "values": [json_number(x) for x in w]}
-        k = int(g["diverged"].sum())
-        b = binomial(k, len(g), "wilson", float(s["level"]))
-        e["divergence"] = {"k": k, "n": int(len(g)), "rate": json_number(b.estimate),
-                           "ci": [json_number(b.lo), json_number(b.hi)]}
+            else:  # a share: the runs where it is defined
+                v = v[~np.isnan(v)]
+                if v.size == 0:
+                    continue
+            e[name] = _median_entry(v, reg, lab, name, s)
         out[f"{reg}|{lab}"] = e
     return out
 
 
-def _calibration(data) -> float | None:
-    from validation.sweep.calibration import calibration_seconds
+def reference_from_pool(sweeps, entries, profile: str, source: str) -> dict:
+    """A reference (the schema of :func:`make_reference`) pooling history rows: ``sweeps`` the pooled
+    sweeps' rows (oldest first), ``entries`` their entry rows (:mod:`validation.history`'s tables). Per
+    (regime, label) and metric the per-seed values of every pooled sweep are concatenated and the
+    interval drawn from them as for one sweep; divergence counts are summed."""
+    s = dict(DEFAULT_SETTINGS)
+    out = []
+    for (reg, lab), g in entries.groupby(["regime", "label"], sort=True):
+        e = {"regime": reg, "label": lab, "estimator": str(g["estimator"].iloc[0]),
+             "config_hash": str(g.sort_values("sweep_id")["config_hash"].iloc[-1]),
+             "config_hashes": sorted({str(h) for h in g["config_hash"]}), "n_sweeps": int(g["sweep_id"].nunique())}
+        for name, m in GATED.items():
+            rows = g[g["metric"] == name]
+            if rows.empty:
+                continue
+            if m.gate.kind == "rate":
+                e[name] = _rate_entry(int(rows["k"].sum()), int(rows["n"].sum()), s)
+                continue
+            parts = [np.asarray(x, dtype=float) for x in rows["vals"] if isinstance(x, list | tuple | np.ndarray)]
+            if not parts:  # stored without its values (a plain median): not comparable
+                continue
+            v = np.concatenate(parts)
+            v = v[~np.isnan(v)]
+            if v.size == 0:
+                continue
+            e[name] = _median_entry(v, reg, lab, name, s)
+        out.append(e)
+    cal = sweeps["calibration_s"].dropna()
+    return {"schema": REFERENCE_SCHEMA, "version": REFERENCE_VERSION, "sweep": profile,
+            "sweep_hash": str(sweeps["sweep_hash"].iloc[-1]), "sweep_hashes": sorted(set(sweeps["sweep_hash"])),
+            "code_version": str(sweeps["code_version"].iloc[-1]),
+            "created": str(sweeps["created"].iloc[-1]), "settings": s, "entries": out,
+            "calibration_s": float(np.median(cal)) if len(cal) else None, "source": source}
 
-    c = calibration_seconds(data.root)
-    return c if np.isfinite(c) else None
 
-
-def make_reference(data, settings: dict | None = None) -> dict:
+def make_reference(data, settings: dict | None = None, calibration_s: float | None = None) -> dict:
+    """The reference document of a sweep (``data``: :func:`validation.rundir.results.load_sweep_dir`'s) with the
+    sweep's calibration time ``calibration_s`` (None: none, wall time not gated)."""
     s = {**DEFAULT_SETTINGS, **(settings or {})}
-    cal = _calibration(data)
+    s["abs_tol"] = {**DEFAULT_SETTINGS["abs_tol"], **((settings or {}).get("abs_tol") or {})}  # a new metric's too
+    cal = calibration_s
     doc = {"schema": REFERENCE_SCHEMA, "version": REFERENCE_VERSION, "sweep": data.name,
            "sweep_hash": data.manifest.get("sweep_hash"), "code_version": data.manifest.get("code_version"),
            "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), "settings": s,
@@ -242,13 +285,17 @@ def _rel_change(new, ref) -> str:
     return f"{100 * (new - ref) / abs(ref):+.0f}%"
 
 
-def compare(reference: dict, current: dict, settings: dict | None = None) -> GateResult:
+def compare(reference: dict, current: dict, settings: dict | None = None, allow_new: bool = False) -> GateResult:
+    """Compare the sweep's entries ``current`` (:func:`distributions`) with ``reference``. A gated metric
+    the sweep has and a compared reference entry lacks fails the gate (named) unless ``allow_new``: a
+    reference that does not hold what is gated would pass it unseen."""
     s = {**DEFAULT_SETTINGS, **(reference.get("settings") or {}), **(settings or {})}
     rel = float(s["rel_tol"])
     abs_tol = {**DEFAULT_SETTINGS["abs_tol"], **(s.get("abs_tol") or {})}
     alpha = float(s["alpha"])
     ref = {f"{e['regime']}|{e['label']}": e for e in reference["entries"]}
     res = GateResult()
+    missing_ref: dict = {}  # gated metric -> entries of the sweep that have it and the reference lacks
     for key in sorted(set(ref) | set(current)):
         if key not in current:
             e = ref[key]
@@ -261,7 +308,8 @@ def compare(reference: dict, current: dict, settings: dict | None = None) -> Gat
         r, c = ref[key], current[key]
         if r.get("config_hash") and c.get("config_hash") and r["config_hash"] != c["config_hash"]:
             res.notes.append(f"{key}: configuration hash differs from the reference's")
-        for name, (_, worse) in METRICS.items():
+        for name, m in METRICS.items():
+            worse = m.worse
             if name not in r or name not in c:
                 if name in r or name in c:
                     res.rows.append(Row(r["regime"], r["label"], name, MISSING if name in r else NEW,
@@ -281,16 +329,21 @@ def compare(reference: dict, current: dict, settings: dict | None = None) -> Gat
             status = REGRESSED if regressed else IMPROVED if improved else UNCHANGED
             res.rows.append(Row(r["regime"], r["label"], name, status, _ci_text(r[name]), _ci_text(c[name]),
                                 _rel_change(c[name]["median"], r[name]["median"]), crit))
-        if "wall_time" in r and "wall_time" in c:
+        unref = [n for n in GATED if n in c and n not in r and n not in METRICS]
+        for name in unref:
+            res.rows.append(Row(r["regime"], r["label"], name, NEW, detail="not in the reference"))
+        for name in [n for n in METRICS if n in c and n not in r] + unref:
+            missing_ref.setdefault(name, []).append(key)
+        if _WALL in r and _WALL in c:
             wt = float(s.get("wall_rel_tol", DEFAULT_SETTINGS["wall_rel_tol"]))
-            rlo, rhi = from_json_number(r["wall_time"]["ci"][0]), from_json_number(r["wall_time"]["ci"][1])
-            nlo, nhi = from_json_number(c["wall_time"]["ci"][0]), from_json_number(c["wall_time"]["ci"][1])
+            rw, cw = r[_WALL], c[_WALL]
+            rlo, rhi = from_json_number(rw["ci"][0]), from_json_number(rw["ci"][1])
+            nlo, nhi = from_json_number(cw["ci"][0]), from_json_number(cw["ci"][1])
             status = REGRESSED if nlo > rhi * (1 + wt) else IMPROVED if nhi < rlo / (1 + wt) else UNCHANGED
-            rw, cw = r["wall_time"], c["wall_time"]
-            res.rows.append(Row(r["regime"], r["label"], "wall_time", status, _ci_text(rw), _ci_text(cw),
+            res.rows.append(Row(r["regime"], r["label"], _WALL, status, _ci_text(rw), _ci_text(cw),
                                 _rel_change(cw["median"], rw["median"]),
                                 f"x calibration; regression if new lower bound > {fmt(rhi * (1 + wt))}"))
-        rd, cd = r.get("divergence"), c.get("divergence")
+        rd, cd = r.get(_RATE), c.get(_RATE)
         if rd and cd:
             p_up = fisher_greater(cd["k"], cd["n"], rd["k"], rd["n"])
             p_down = fisher_greater(rd["k"], rd["n"], cd["k"], cd["n"])
@@ -307,6 +360,13 @@ def compare(reference: dict, current: dict, settings: dict | None = None) -> Gat
     elif compared < len(ref):
         res.vacuous.append(f"only {compared} of the reference's {len(ref)} entries compared "
                            f"({len(ref) - compared} missing from this sweep)")
+    if missing_ref:
+        what = ", ".join(f"{n} ({len(k)} entr{'y' if len(k) == 1 else 'ies'})" for n, k in missing_ref.items())
+        if allow_new:
+            res.notes.append(f"gated metric(s) missing from the reference, not gated (--allow-new): {what}")
+        else:
+            res.vacuous.append(f"gated metric(s) missing from the reference: {what} (rewrite it with --update, or "
+                               "pass --allow-new)")
     return res
 
 
@@ -369,105 +429,3 @@ def calibration_note(ref: dict, cal: float | None, settings: dict) -> str | None
         return (f"the calibration workload took {cal:.3g} s here and {float(rc):.3g} s for the reference "
                 f"(x{ratio:.2f}): a different machine or load; wall times are compared divided by it")
     return None
-
-
-def _failed_runs(data) -> tuple[int, int]:
-    runs = data.runs
-    return (int((runs["status"] != "ok").sum()) if "status" in runs and len(runs) else 0), int(len(runs))
-
-
-def run_gate(sweep_dir, reference_path=None, update: bool = False, stream=None, db=None, window: int = 5) -> int:
-    """Compare with a reference file and/or the history (or with ``update``, rewrite the reference);
-    returns the exit status (0 pass, 1 fail)."""
-    import os
-    import sys
-
-    stream = stream or sys.stdout
-    data = load_sweep_dir(sweep_dir)
-    root = Path(sweep_dir)
-    n_failed, n_runs = _failed_runs(data)
-    if n_failed:  # first: a sweep with failed tasks is not what it claims to be
-        print(f"gate: {n_failed} of {n_runs} runs of this sweep FAILED (counted as diverged; see runs.parquet, "
-              f"column error)", file=stream)
-    if update:
-        if reference_path is None:
-            raise ConfigError("--update needs --reference FILE", field="--update")
-        old = None
-        if Path(reference_path).exists():
-            try:
-                old = load_reference(reference_path)
-            except ConfigError:
-                old = None
-        doc = make_reference(data, (old or {}).get("settings"))
-        n_ok = int((data.runs["status"] == "ok").sum()) if len(data.runs) and "status" in data.runs else 0
-        if not doc["entries"] or n_ok == 0:
-            what = "no" if not len(data.runs) else "only failed"
-            raise ConfigError(f"refusing to write a reference from a sweep with {what} results (a gate against it "
-                              "would compare nothing)", path=root, field="--update")
-        if old is not None:
-            res = compare(old, {f"{e['regime']}|{e['label']}": e for e in doc["entries"]})
-            print(markdown(res, res.moved(), "Changes adopted into the reference"), file=stream)
-        # through the output guard (no link, FIFO or device; recorded); whether an existing file may be
-        # replaced was decided before the work (validation/cli/gate.py: the record, or --force)
-        write_output_text(reference_path, json.dumps(doc, indent=1) + "\n", field="--reference", force=True)
-        print(f"gate: reference {reference_path} written from {root} ({len(doc['entries'])} entries)", file=stream)
-        return 0
-    refs = []
-    if reference_path is not None:
-        refs.append((str(reference_path), load_reference(reference_path)))
-    if db is not None:
-        from validation.history import reference_from_history, sweep_id
-
-        ref = reference_from_history(db, data.name, window, exclude=sweep_id(data.manifest, data.runs))
-        refs.append((ref["source"], ref))
-    if not refs:
-        raise ConfigError("give --reference FILE and/or --db FILE", field="--reference")
-    cal = _calibration(data)
-    results, sections, lines = [], [], []
-    for what, ref in refs:
-        for w in preamble(data, ref, f"the reference ({what})"):
-            print(w, file=stream)
-            lines.append(w)
-        cur = distributions(data.runs, ref.get("settings"), cal if ref.get("calibration_s") else None)
-        res = compare(ref, cur)
-        note = calibration_note(ref, cal, {**DEFAULT_SETTINGS, **(ref.get("settings") or {})})
-        if note:
-            res.notes.insert(0, note)
-        results.append((what, res))
-    for what, res in results:
-        moved = res.moved()
-        line = summary_line(res) + (f" against {what}" if len(results) > 1 else "")
-        text = markdown(res, moved, "What moved") if moved else "_nothing moved_\n" + "".join(
-            f"- note: {n}\n" for n in res.notes)
-        print(text, file=stream)
-        print(line, file=stream)
-        lines.append(line)
-        sections.append((what, res, line))
-    passed = all(res.passed for _, res in results)
-    head = (f"**{n_failed} of {n_runs} runs failed** (counted as diverged)\n\n" if n_failed else "")
-    full = f"# Regression gate: {data.name}\n\n{head}" + "".join(
-        f"- {w}\n" for w in lines if w.startswith("warning")) + "\n"
-    for what, res, line in sections:
-        full += f"## Against {what}\n\n{line}\n\n" + markdown(res, res.moved(), "What moved") + "\n" \
-            + markdown(res, res.rows, "Every entry") + "\n"
-    def in_sweep(p):  # the gate's own files in a sweep directory (its manifest is the record)
-        return p.name in ("gate.md", "gate.json") and (p.parent / "manifest.json").is_file()
-
-    write_output_text(root / "gate.md", full, field="DIR", ours=in_sweep)
-    write_output_text(root / "gate.json", json.dumps({
-        "passed": passed, "summary": " | ".join(line for _, _, line in sections), "n_failed_runs": n_failed,
-        "warnings": [w for w in lines if w.startswith("warning")],
-        "comparisons": [{"reference": what, "passed": res.passed, "summary": line,
-                         "rows": [r.__dict__ for r in res.rows], "notes": res.notes}
-                        for what, res, line in sections],
-        "reference": sections[0][0], "rows": [r.__dict__ for r in sections[0][1].rows],
-        "notes": sections[0][1].notes}, indent=1) + "\n", field="DIR", ours=in_sweep)
-    summary_file = os.environ.get("GITHUB_STEP_SUMMARY")
-    if summary_file:
-        step = f"# Regression gate: {data.name}\n\n{head}" + "".join(f"- {w}\n" for w in lines
-                                                                    if w.startswith("warning")) + "\n"
-        for what, res, line in sections:
-            step += f"{line}\n\n" + markdown(res, res.moved(), f"What moved against {what}") + "\n"
-        with open(summary_file, "a") as f:
-            f.write(step)
-    return 0 if passed else 1

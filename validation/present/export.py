@@ -44,12 +44,13 @@ def write_tum(path, times, poses) -> Path:
     return Path(path)
 
 
-def export_tum(log: Log, est: Estimate, out_dir) -> tuple[Path, Path]:
-    """Write ``true.tum`` (the true poses at the estimate's epochs) and ``estimate.tum`` into ``out_dir``."""
+def export_tum(log: Log, est: Estimate, out_dir) -> tuple[Path | None, Path]:
+    """Write ``true.tum`` (the true poses at the estimate's epochs) and ``estimate.tum`` into ``out_dir``; a log
+    without ground truth (real data) gives only ``estimate.tum`` and ``None`` for the truth's path."""
     out = Path(out_dir)
     epochs = np.asarray(est.epochs)
     times = epochs * log.dt
-    true_path = write_tum(out / "true.tum", times, log.true_poses[epochs])
+    true_path = write_tum(out / "true.tum", times, log.true_poses[epochs]) if log.has_truth else None
     est_path = write_tum(out / "estimate.tum", times, est.pose_mean)
     return true_path, est_path
 
@@ -65,12 +66,14 @@ def kitti_lines(poses) -> str:
     return "".join(" ".join(f"{v:.17g}" for v in r) + "\n" for r in rows)
 
 
-def export_kitti(log: Log, est: Estimate, out_dir) -> tuple[Path, Path, Path]:
-    """Write ``true.kitti``, ``estimate.kitti`` and ``times.txt`` (seconds) into ``out_dir``."""
+def export_kitti(log: Log, est: Estimate, out_dir) -> tuple[Path | None, Path, Path]:
+    """Write ``true.kitti``, ``estimate.kitti`` and ``times.txt`` (seconds) into ``out_dir``; without ground
+    truth only the last two (and ``None`` for the truth's path)."""
     out = Path(out_dir)
     epochs = np.asarray(est.epochs)
-    paths = (out / "true.kitti", out / "estimate.kitti", out / "times.txt")
-    write_text_atomic(paths[0], kitti_lines(log.true_poses[epochs]))
+    paths = (out / "true.kitti" if log.has_truth else None, out / "estimate.kitti", out / "times.txt")
+    if paths[0] is not None:
+        write_text_atomic(paths[0], kitti_lines(log.true_poses[epochs]))
     write_text_atomic(paths[1], kitti_lines(est.pose_mean))
     write_text_atomic(paths[2], "".join(f"{t:.17g}\n" for t in epochs * log.dt))
     return paths
@@ -201,10 +204,11 @@ def _check_stamps(t, path, what: str) -> None:
                                     record=f"row {i + 1}")
 
 
-def read_tum(path) -> tuple[np.ndarray, np.ndarray]:
+def read_tum(path, with_z: bool = False):
     """``(times (N,), poses (N, 3))`` of a TUM file; the heading is the yaw of the quaternion (a 3-D
     trajectory is projected on the x-y plane). Quaternions must be unit (within ROTATION_TOLERANCE),
-    timestamps strictly increasing."""
+    timestamps strictly increasing. ``with_z``: also the largest |z| (m), so that a caller can warn
+    that a 3-D trajectory is scored in 2-D."""
     from datasets.errors import TrajectoryFormatError
     from datasets.limits import ROTATION_TOLERANCE
 
@@ -216,12 +220,13 @@ def read_tum(path) -> tuple[np.ndarray, np.ndarray]:
         raise TrajectoryFormatError("the quaternion is not a unit quaternion (a rotation)", path=path,
                                     record=f"row {int(bad[0]) + 1}")
     yaw = np.arctan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy**2 + qz**2))
-    return r[:, 0], np.column_stack([r[:, 1], r[:, 2], yaw])
+    poses = np.column_stack([r[:, 1], r[:, 2], yaw])
+    return (r[:, 0], poses, float(np.max(np.abs(r[:, 3])))) if with_z else (r[:, 0], poses)
 
 
-def read_kitti(path) -> np.ndarray:
+def read_kitti(path, with_z: bool = False):
     """``poses (N, 3)`` of a KITTI pose file (x, y and the yaw of the rotation matrix, which must be a
-    rotation: orthonormal within ROTATION_TOLERANCE, determinant +1)."""
+    rotation: orthonormal within ROTATION_TOLERANCE, determinant +1); ``with_z``: also the largest |z| (m)."""
     from datasets.errors import TrajectoryFormatError
     from datasets.limits import ROTATION_TOLERANCE
 
@@ -231,7 +236,8 @@ def read_kitti(path) -> np.ndarray:
     bad = np.flatnonzero((err > ROTATION_TOLERANCE) | (np.linalg.det(rot) <= 0))
     if bad.size:
         raise TrajectoryFormatError("the 3x3 part is not a rotation matrix", path=path, record=f"row {int(bad[0]) + 1}")
-    return np.column_stack([r[:, 3], r[:, 7], np.arctan2(r[:, 4], r[:, 0])])
+    poses = np.column_stack([r[:, 3], r[:, 7], np.arctan2(r[:, 4], r[:, 0])])
+    return (poses, float(np.max(np.abs(r[:, 11])))) if with_z else poses
 
 
 def read_times(path) -> np.ndarray:

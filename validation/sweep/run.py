@@ -16,13 +16,14 @@ from datasets.errors import ConfigError
 from datasets.files import environment_fault, is_environment_fault, is_fault_text, write_text_atomic
 from datasets.logfile import canonical_json
 from datasets.version import package_version
-from validation.schema import failed_row
+from validation.metrics import failed_row
+from validation.rundir.calibration import append_calibration
+from validation.rundir.store import Store, code_version, library_versions
 
-from .calibration import append_calibration, calibrate
+from .calibration import calibrate
 from .config import SweepConfig
-from .plan import Task, estimator_seed, log_seed, plan
+from .plan import Task, estimator_seed, plan
 from .progress import Progress
-from .store import Store, code_version, library_versions
 from .tasks import EstimatorJob, LogJob, estimator_task, make_log_task
 
 
@@ -69,16 +70,12 @@ class Summary:
 
 def _row_base(cfg: SweepConfig, task: Task, sweep_hash: str, code: str) -> dict:
     t, e = task.trial, task.estimator
-    spec = t.spec
-    nan = float("nan")
+    src = cfg.source_kind.row(cfg, t)
     return {
         "task_id": task.task_id, "trial": t.index, "trial_id": t.trial_id, "regime": t.regime,
-        "motion_scale": spec.motion_scale if spec else nan, "sensor_scale": spec.sensor_scale if spec else nan,
-        "inflation": spec.inflation if spec else nan, "seed_index": t.seed_index, "root_seed": cfg.root_seed,
-        "robot": t.robot, "source": cfg.kind,
-        "course": (spec.course or cfg.courses()[t.course_index][1].get("name")) if cfg.kind == "simulated"
-        else cfg.kind,
-        "loops": cfg.loops if cfg.kind == "simulated" else None,
+        "motion_scale": src["motion_scale"], "sensor_scale": src["sensor_scale"], "inflation": src["inflation"],
+        "seed_index": t.seed_index, "root_seed": cfg.root_seed, "robot": src["robot"], "source": cfg.kind,
+        "course": src["course"], "loops": src["loops"],
         "estimator": e.name, "label": e.label, "params": canonical_json(e.config),
         "n_particles": e.config.get("n_particles"), "weighting": e.config.get("weighting"),
         "divergence_threshold": cfg.divergence_threshold,
@@ -128,18 +125,7 @@ def run_sweep(cfg: SweepConfig, out_dir, *, workers: int | None = None, schedule
 
 
 def _log_job(cfg: SweepConfig, store: Store, log_id: str, trial) -> LogJob:
-    common = {"log_id": log_id, "log_path": str(store.log_path(log_id)), "kind": cfg.kind}
-    if cfg.kind == "mrclam":
-        return LogJob(**common, data=cfg.source["data"], robot=trial.robot, start=cfg.source["start"],
-                      duration=cfg.source["duration"])
-    if cfg.kind == "victoria":
-        s = cfg.source
-        return LogJob(**common, start=s.get("start"), duration=s.get("duration"),
-                      observation_noise=s["observation_noise"], odometry_inflation=s["odometry_inflation"])
-    own = trial.spec.course  # a regime that prescribes its (built-in) course
-    spec, info = cfg.courses()[trial.course_index]
-    return LogJob(**common, course=own or spec, course_digest=None if own else info.get("digest"), regime=trial.spec,
-                  loops=cfg.loops, seed=log_seed(cfg.root_seed, trial.index))
+    return LogJob(log_id, str(store.log_path(log_id)), cfg.source_kind.log_job(cfg, trial))
 
 
 def _manifest(cfg: SweepConfig, trials, tasks, code: str) -> dict:
@@ -220,7 +206,7 @@ def _run_sweep(cfg: SweepConfig, store: Store, opts: RunOptions) -> Summary:
                 continue
             ejobs.append(EstimatorJob(
                 root=str(store.root), task_id=k.task_id, log_id=k.trial.log_id, sweep_hash=sweep_hash,
-                params=k.estimator.params, seed=estimator_seed(cfg.root_seed, k.trial.index, k.estimator),
+                estimator=k.estimator.estimator, seed=estimator_seed(cfg.root_seed, k.trial.index, k.estimator),
                 divergence_threshold=cfg.divergence_threshold,
                 keep_estimate=keep == "all" or (keep == "first" and k.trial.seed_index == 0), row=base,
                 keep_diverged=keep != "none"))
@@ -261,7 +247,7 @@ def load_config_for(store_dir) -> dict:
 
 
 # ---------------------------------------------------------------------------------------------------
-# Seeds until decided (issue 11, item 5)
+# Seeds until decided
 
 
 @dataclass
@@ -322,8 +308,8 @@ def judge_state(root, claims=None, level: float = 0.95, seed: int | None = None)
     map cell when one side is better. A named claim that is not tested stays undecided."""
     from validation.judge import claim_map
     from validation.judge.claims import FAILS, HOLDS, NOT_TESTED, evaluate
-    from validation.judge.stats import DEFAULT_SEED
-    from validation.results import load_sweep_dir, prepare_runs
+    from validation.rundir.results import load_sweep_dir, prepare_runs
+    from validation.stats import DEFAULT_SEED
 
     data = load_sweep_dir(root)
     seed = DEFAULT_SEED if seed is None else seed
@@ -353,10 +339,10 @@ def run_until_decided(cfg: SweepConfig, out_dir, *, max_seeds: int | None = None
     a seed's logs and estimator seeds depend only on its trial index, so the rows equal those of the
     fixed-seed sweep of the size it stopped at, bit for bit. The intervals it stops on keep their
     coverage under the repeated looks by the Bonferroni split: each of the L planned looks uses level
-    ``1 - (1 - level) / L`` (:func:`validation.judge.stats.look_level`)."""
+    ``1 - (1 - level) / L`` (:func:`validation.stats.look_level`)."""
     import dataclasses
 
-    from validation.judge.stats import look_level
+    from validation.stats import look_level
 
     max_seeds = int(max_seeds or 4 * cfg.seeds)
     batch = int(batch or cfg.seeds)

@@ -1,4 +1,4 @@
-"""The results layer: a sweep directory's tables and settings, and the selection of runs from them.
+"""A sweep directory's tables and settings, and the selection of runs from them.
 
 Every consumer of a finished sweep (the claims, the gate, the report, its figures) reads through here:
 :func:`load_sweep_dir` (the tables, built from the result files if they are missing),
@@ -19,9 +19,10 @@ import numpy as np
 import pandas as pd
 
 from datasets.errors import ConfigError
-from validation.judge.metrics import DEFAULT_DIVERGENCE_THRESHOLD, DEFAULT_RELATIVE_DIVERGENCE
-from validation.judge.stats import as_finite_or_inf
-from validation.schema import ERROR_METRICS
+from validation.metrics import DEFAULT_DIVERGENCE_THRESHOLD, DEFAULT_RELATIVE_DIVERGENCE, ERROR_METRICS
+from validation.stats import as_finite_or_inf
+
+from .store import Store
 
 #: the accuracy metric of the claims and the report: raw ATE (the start pose is known)
 ACCURACY = "ate_raw"
@@ -79,12 +80,10 @@ def load_sweep_dir(root) -> SweepData:
     root = Path(root)
     if not root.is_dir():
         raise ConfigError("not a directory", path=root)
-    from validation.table_cache import read_record, tables_current
+    from .table_cache import read_record, tables_current
 
     runs_p, series_p = root / "runs.parquet", root / "series.parquet"
     if (root / "results").is_dir():  # the tables are a cache of the results: rebuilt unless they match them
-        from validation.sweep.store import Store
-
         store = Store(root)
         if not runs_p.exists() or not tables_current(root, store.result_files()):
             store.collect()
