@@ -76,10 +76,19 @@ def _collect_csv(fx, d):
     return ["collect", sw, "--csv"], sw / "runs.csv"
 
 
+def _metrics_out(opt, name):
+    def setup(fx, d):
+        t, poses = hc.TRAJECTORY_TEXT["truth"](fx)
+        (d / "x.tum").write_text(hc.TRAJECTORY_TEXT["tum"](t, poses))
+        return ["metrics", fx.log, "--tum", d / "x.tum", opt, d / name], d / name
+    return setup
+
+
 WRITERS = {"simulate": _simulate, "run": _run_est, "mrclam": _mrclam, "export tum": _export("tum", "estimate.tum"),
            "export kitti": _export("kitti", "times.txt"), "export g2o": _export("g2o", "graph.g2o"),
            "report": _report, "history report": _trends, "gate --update": _gate_update, "gate (gate.md)": _gate_md,
-           "collect --csv": _collect_csv}
+           "collect --csv": _collect_csv, "metrics --plot": _metrics_out("--plot", "ape.png"),
+           "metrics --save-results": _metrics_out("--save-results", "ape.zip")}
 
 
 #: Files a sweep directory holds by name (its manifest is their record): replaced, but never through a link.

@@ -229,21 +229,11 @@ def _evo_requested(args) -> bool:
                 or args.plot or args.save_results)
 
 
-def _is_our_png(path) -> bool:
-    try:
-        with open(path, "rb") as f:
-            head = f.read(4096)
-        return head.startswith(b"\x89PNG") and b"fastslam-bench" in head
-    except OSError:
-        return False
-
-
 def _check(args) -> list:
     """Option checks and the outputs' guards, before any work; returns the input files."""
     from datasets.errors import ConfigError
     from datasets.files import check_output
 
-    from ..present.evo import is_result_zip
 
     if not (math.isfinite(args.max_diff) and args.max_diff >= 0):
         raise ConfigError(f"must be a finite number >= 0, got {args.max_diff}", field="--max-diff")
@@ -282,9 +272,9 @@ def _check(args) -> list:
     inputs = [f for f in (args.log, args.estimate, args.reference, args.tum, args.kitti, args.ref_tum,
                           args.ref_kitti, args.times) if f]
     if args.plot:
-        check_output(args.plot, inputs=inputs, force=args.force, field="--plot", ours=_is_our_png)
+        check_output(args.plot, inputs=inputs, force=args.force, field="--plot")
     if args.save_results:
-        check_output(args.save_results, inputs=inputs, force=args.force, field="--save-results", ours=is_result_zip)
+        check_output(args.save_results, inputs=inputs, force=args.force, field="--save-results")
     return inputs
 
 
@@ -305,11 +295,15 @@ def _evo(args, m: dict, stamps, truth, poses, delta) -> None:
     m.setdefault("stats", {})
     m["stats"]["ape"] = {k: v for k, v in r.stats.items() if k != "sse"}
     m["stats"]["rpe_trans"], m["stats"]["rpe_rot"] = error_stats(tr), error_stats(rot)
-    if args.plot:
-        evo.plot(args.plot, r)
+    from datasets.files import guarded_file
+
+    if args.plot:  # through the output guard (checked before the work; recorded when written)
+        with guarded_file(args.plot, force=args.force, field="--plot") as tmp:
+            evo.plot(tmp, r)
         m["ape"]["plot"] = str(args.plot)
     if args.save_results:
-        evo.save_results(args.save_results, r)
+        with guarded_file(args.save_results, force=args.force, field="--save-results") as tmp:
+            evo.save_results(tmp, r)
         m["ape"]["results"] = str(args.save_results)
 
 

@@ -180,16 +180,6 @@ def result_zip(r: ApeResult) -> bytes:
     return buf.getvalue()
 
 
-def is_result_zip(path) -> bool:
-    """Whether ``path`` is an evo result zip this suite wrote (so that a rerun may replace it)."""
-    try:
-        with zipfile.ZipFile(path) as z:
-            info = json.loads(z.read("info.json").decode())
-        return info.get("written_by") == "fastslam-bench"
-    except Exception:  # anything unreadable is not ours
-        return False
-
-
 def save_results(path, r: ApeResult) -> Path:
     from datasets.files import write_bytes_atomic
 
