@@ -60,23 +60,25 @@ def run(args) -> int:
         else:
             path, c = export_g2o(log, est, st)
             written = (path,)
-    true_path, est_path, *rest = [None if p is None else out / Path(p).name for p in written] + [None]
+    final = [None if p is None else out / Path(p).name for p in written]  # the committed paths
     no_truth = (f"; {args.log} has no ground truth, so there is no true.{args.format} (compare with a reference "
                 f"estimate exported the same way, e.g. the smoother's)")
     if args.format == "tum":
+        true_path, est_path = final
         if true_path is None:
             print(f"wrote {est_path} ({len(est.epochs)} poses){no_truth}")
         else:
             print(f"wrote {true_path} and {est_path} ({len(est.epochs)} poses); "
                   f"e.g. evo_ape tum {true_path} {est_path} -a")
     elif args.format == "kitti":
+        true_path, est_path, times = final
         if true_path is None:
-            print(f"wrote {est_path} and {rest[0]} ({len(est.epochs)} poses){no_truth}")
+            print(f"wrote {est_path} and {times} ({len(est.epochs)} poses){no_truth}")
         else:
-            print(f"wrote {true_path}, {est_path} and {rest[0]} ({len(est.epochs)} poses); "
+            print(f"wrote {true_path}, {est_path} and {times} ({len(est.epochs)} poses); "
                   f"e.g. evo_ape kitti {true_path} {est_path} -a")
     else:
-        print(f"wrote {true_path}: {c['poses']} poses, {c['landmarks']} landmarks, {c['odometry']} odometry and "
+        print(f"wrote {final[0]}: {c['poses']} poses, {c['landmarks']} landmarks, {c['odometry']} odometry and "
               f"{c['range_bearing']} range-bearing edges (initial values: "
               f"{'the estimate' if est is not None else 'dead reckoning'}); read with gtsam.readG2o(path, False)")
     return 0

@@ -40,6 +40,7 @@ def run(args) -> int:
 
     if args.update and args.reference:  # before any work: the reference is an output here
         check_output(args.reference, force=args.force, field="--reference")
+
     return run_gate(args.sweep_dir, args.reference, update=args.update, db=args.db, window=args.window,
                     allow_new=args.allow_new)
 
@@ -65,9 +66,8 @@ def reference_from_history(db, profile: str, window: int, exclude: str | None = 
     from validation.judge.gate import reference_from_pool
 
     last, entries = last_sweeps(db, profile, window, exclude)
-    ref = reference_from_pool(last, entries, profile,
-                              f"history {db}: last {len(last)} sweep(s) of profile {profile!r}")
-    check_comparable(ref, db)  # empty or NaN entries compare nothing: refused as a reference file is
+    ref = reference_from_pool(last, entries, profile, f"history {db}: last {len(last)} sweep(s) of profile {profile!r}")
+    check_comparable(ref, db)
     return ref
 
 
@@ -123,7 +123,7 @@ def run_gate(sweep_dir, reference_path=None, update: bool = False, stream=None, 
             res = compare(old, {f"{e['regime']}|{e['label']}": e for e in doc["entries"]})
             print(markdown(res, res.moved(), "Changes adopted into the reference"), file=stream)
         # through the output guard (no link, FIFO or device; recorded); whether an existing file may be
-        # replaced was decided before the work (run: the record, or --force)
+        # replaced was decided before the work (in run: the record, or --force)
         write_output_text(reference_path, json.dumps(doc, indent=1) + "\n", field="--reference", force=True)
         print(f"gate: reference {reference_path} written from {root} ({len(doc['entries'])} entries)", file=stream)
         return 0

@@ -54,12 +54,12 @@ def run_add(args) -> int:
 
     from ..history import record_gate
 
-    added, row = add_sweep(args.db, args.sweep_dir)  # first: a refused input is one line, no warning before it
+    added, row = add_sweep(args.db, args.sweep_dir)  # refused input: one line, before any warning
+    gated = not added and record_gate(args.db, row)
     if not (Path(args.sweep_dir) / "gate.json").is_file():
         print(f"history add: warning: {args.sweep_dir} has not been gated (no gate.json): the history records it "
               "without a gate result; run `fastslam-bench gate DIR ...` first, or add it again after the gate",
               file=sys.stderr)
-    gated = not added and record_gate(args.db, row)
     what = ("added" if added else "already in the history: recorded the gate's result" if gated
             else "already in the history (nothing added)")
     print(f"history: {args.sweep_dir}: profile {row['profile']}, code {row['code_version']}, "

@@ -231,6 +231,8 @@ def _evo_requested(args) -> bool:
 
 def _check(args) -> list:
     """Option checks and the outputs' guards, before any work; returns the input files."""
+    import math
+
     from datasets.errors import ConfigError
     from datasets.files import check_output
 

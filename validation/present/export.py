@@ -207,8 +207,8 @@ def _check_stamps(t, path, what: str) -> None:
 def read_tum(path, with_z: bool = False):
     """``(times (N,), poses (N, 3))`` of a TUM file; the heading is the yaw of the quaternion (a 3-D
     trajectory is projected on the x-y plane). Quaternions must be unit (within ROTATION_TOLERANCE),
-    timestamps strictly increasing. ``with_z``: also the largest |z| (m), so that a caller can warn
-    that a 3-D trajectory is scored in 2-D."""
+    timestamps strictly increasing. ``with_z``: also the largest |z| (m), so that a caller can warn that
+    a 3-D trajectory is scored in 2-D."""
     from datasets.errors import TrajectoryFormatError
     from datasets.limits import ROTATION_TOLERANCE
 

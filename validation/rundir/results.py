@@ -22,8 +22,6 @@ from datasets.errors import ConfigError
 from validation.metrics import DEFAULT_DIVERGENCE_THRESHOLD, DEFAULT_RELATIVE_DIVERGENCE, ERROR_METRICS
 from validation.stats import as_finite_or_inf
 
-from .store import Store
-
 #: the accuracy metric of the claims and the report: raw ATE (the start pose is known)
 ACCURACY = "ate_raw"
 #: errors are capped at this many metres where a logarithm or a plot needs a finite value
@@ -84,6 +82,8 @@ def load_sweep_dir(root) -> SweepData:
 
     runs_p, series_p = root / "runs.parquet", root / "series.parquet"
     if (root / "results").is_dir():  # the tables are a cache of the results: rebuilt unless they match them
+        from validation.rundir.store import Store
+
         store = Store(root)
         if not runs_p.exists() or not tables_current(root, store.result_files()):
             store.collect()
