@@ -1176,7 +1176,10 @@ def _history_sweep_cases():
 
     def all_failed(d, fx):
         sw = _sweep_copy(d, fx)
-        from validation.rundir.store import result_digest
+        try:
+            from validation.rundir.store import result_digest
+        except ImportError:  # the tree before round 4 (run as a script for the before table)
+            from validation.sweep.store import result_digest
 
         for p in (sw / "results").glob("*.json"):
             doc = json.loads(p.read_text())
