@@ -47,6 +47,7 @@ def run(args) -> int:
              "open": ("header.json", "controls.csv", "observations.csv", "epochs.csv")}[args.format]
     inputs = [args.log] + ([args.estimate] if args.estimate else [])
     out = Path(args.output)
+    # staged: every file passes the output guard before any replaces one (see datasets.files)
     with guarded_outputs(out, names=names, inputs=inputs, force=args.force) as st:
         log = load_log(args.log)
         est = None
