@@ -126,7 +126,7 @@ def _run(jobs, workers: int) -> pd.DataFrame:
         return pd.DataFrame(list(ex.map(run_task, jobs, chunksize=1)))
 
 
-def collect(sweep: Path, work: Path, k: int, workers: int) -> tuple[dict, dict]:
+def collect(sweep: Path, work: Path, k: int, workers: int, skip_bugs: bool = False) -> tuple[dict, dict]:
     base = pd.read_parquet(sweep / "runs.parquet")
     base = base[base["status"] == "ok"].copy()
     fs = base["estimator"].str.startswith("fastslam")
@@ -142,7 +142,7 @@ def collect(sweep: Path, work: Path, k: int, workers: int) -> tuple[dict, dict]:
         new = pd.read_parquet(path)
         offsets[off] = pd.concat([base[~fs], new], ignore_index=True)
     bugs = {}
-    for bug, (who, _) in BUGS.items():
+    for bug, (who, _) in ({} if skip_bugs else BUGS).items():
         path = work / f"bug_{bug}.parquet"
         if not path.exists():
             t0 = time.perf_counter()
@@ -154,12 +154,16 @@ def collect(sweep: Path, work: Path, k: int, workers: int) -> tuple[dict, dict]:
     return offsets, bugs
 
 
+#: the bootstrap intervals only print (and decide unpaired rows, of which the study has none): fewer resamples
+STUDY_SETTINGS = {"n_boot": 100}
+
+
 def gate_fails(ref_runs: pd.DataFrame, new_runs: pd.DataFrame, ref_cache: dict, key) -> tuple[bool, list]:
     from validation.judge.gate import compare, distributions
 
     if key not in ref_cache:
-        ref_cache[key] = {"entries": list(distributions(ref_runs).values())}
-    res = compare(ref_cache[key], distributions(new_runs))
+        ref_cache[key] = {"entries": list(distributions(ref_runs, STUDY_SETTINGS).values())}
+    res = compare(ref_cache[key], distributions(new_runs, STUDY_SETTINGS))
     return (not res.passed), [f"{r.regime}/{r.label} ({r.metric})" for r in res.regressions]
 
 
@@ -177,6 +181,36 @@ def planted(runs: pd.DataFrame, f: float, where: str) -> pd.DataFrame:
     return r
 
 
+def project(offsets: dict, n_seeds: int, factor: float, rng: np.random.Generator, reps: int = 600,
+            alpha: float = 0.01, m: int = 8) -> float:
+    """Projected detection rate of the pooled FastSLAM rows at ``n_seeds`` seeds (a projection, not a
+    measurement): per trial of the projected sweep one of the sweep's logs (of its regime) and an
+    independent ordered pair of offsets, ATE x ``factor`` on the new side, the stratified signed-rank
+    p of each FastSLAM estimator, detected when the smaller p x ``m`` (Bonferroni over the live pooled
+    rows) is below ``alpha``."""
+    from validation.judge.paired import signed_rank, stratified
+
+    k = len(offsets)
+    fs = {o: r[r["estimator"].str.startswith("fastslam")] for o, r in offsets.items()}
+    table = pd.concat([r.assign(offset=o) for o, r in fs.items()])
+    table["ate"] = np.minimum(table["ate_raw"].astype(float).fillna(np.inf), 1e3)
+    piv = {key: g.pivot(index="trial", columns="offset", values="ate").to_numpy()
+           for key, g in table.groupby(["regime", "label"])}
+    est_of = table.groupby("label")["estimator"].first().to_dict()
+    hits = 0
+    for _ in range(reps):
+        pick = {reg: rng.choice(x.shape[0], n_seeds, replace=n_seeds > x.shape[0]) for (reg, _), x in piv.items()}
+        ab = np.array([rng.choice(k, 2, replace=False) for _ in range(n_seeds)])
+        strata: dict = {}
+        for (reg, lab), x in piv.items():
+            rows = x[pick[reg]]
+            i = np.arange(n_seeds)
+            d = np.log(rows[i, ab[:, 1]] * factor) - np.log(rows[i, ab[:, 0]])
+            strata.setdefault(est_of[lab], []).append(signed_rank(d))
+        hits += min(stratified(t).p_up for t in strata.values()) * m < alpha
+    return hits / reps
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("sweep", type=Path, help="a ci sweep directory (offset 0; its logs are reused)")
@@ -184,9 +218,12 @@ def main(argv=None) -> int:
     ap.add_argument("--offsets", type=int, default=11)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--max-pairs", type=int, default=0, help="use only the first N ordered pairs (0 = all)")
+    ap.add_argument("--skip-bugs", action="store_true", help="leave the planted bugs out")
+    ap.add_argument("--project", type=int, nargs="*", default=[], metavar="SEEDS",
+                    help="also project the pooled rows' detection rate at these seed counts (from the offsets)")
     a = ap.parse_args(argv)
     t0 = time.perf_counter()
-    offsets, bugs = collect(a.sweep, a.work, a.offsets, a.workers)
+    offsets, bugs = collect(a.sweep, a.work, a.offsets, a.workers, a.skip_bugs)
     pairs = [(x, y) for x in offsets for y in offsets if x != y]
     if a.max_pairs:
         pairs = pairs[: a.max_pairs]
@@ -214,6 +251,8 @@ def main(argv=None) -> int:
     print("|---|---|---|")
     base = offsets[0]
     for bug, (_who, what) in BUGS.items():
+        if bug not in bugs:
+            continue
         new = bugs[bug]
         changed = new[new["bug"].fillna("") == bug] if "bug" in new else new
         ratios = []
@@ -224,6 +263,13 @@ def main(argv=None) -> int:
         failed, regs = gate_fails(base, new, cache, 0)
         verdict = ("FAIL: " + ", ".join(regs[:4]) + (" ..." if len(regs) > 4 else "")) if failed else "PASS"
         print(f"| {bug}: {what} | {'; '.join(ratios)} | {verdict} |")
+    if a.project:
+        rng = np.random.default_rng(0)
+        print("\n| projected at seeds | " + " | ".join(f"x{f:g}" for f in (1.0, *FACTORS)) + " |")
+        print("|---|" + "---|" * (len(FACTORS) + 1))
+        for n in a.project:
+            print(f"| {n} | " + " | ".join(f"{100 * project(offsets, n, f, rng):.0f} %" for f in (1.0, *FACTORS))
+                  + " |")
     print(f"\n(analysis and runs: {time.perf_counter() - t0:.0f} s)")
     return 0
 
