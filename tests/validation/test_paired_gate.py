@@ -51,6 +51,11 @@ def test_stratified_null_is_the_convolution():
 
 def test_holm_by_hand():
     assert P.holm([0.01, 0.04, 0.03, 0.5]).tolist() == pytest.approx([0.04, 0.09, 0.09, 0.5])
+    from validation.judge.multiplicity import adjusted
+
+    assert adjusted([0.01, 0.04, 0.03, 0.5], "bh").tolist() == pytest.approx([0.04, 0.16 / 3, 0.16 / 3, 0.5])
+    with pytest.raises(ValueError):
+        adjusted([0.1], "bonferroni")
     assert P.min_pairs(0.01) == 7 and P.min_pairs(0.5) == 1 and P.min_pairs(0.0078125) == 7
 
 

@@ -53,6 +53,7 @@ import pandas as pd
 from validation.encoding import json_number
 from validation.results import DEFAULT_WEIGHTING, paired, pick_label
 
+from .multiplicity import adjusted
 from .stats import DEFAULT_BOOT, DEFAULT_LEVEL, DEFAULT_SEED, log_ratios, median_log_ratio
 
 A_BETTER, B_BETTER, EQUIVALENT, UNDECIDED = "a better", "b better", "equivalent within x1.1", "undecided"
@@ -116,15 +117,7 @@ def sign_p_values(d, margin: float = MARGIN) -> tuple[float, float]:
 
 def bh_q_values(p) -> np.ndarray:
     """Benjamini-Hochberg q-values (adjusted p-values) of ``p``."""
-    p = np.asarray(p, dtype=float)
-    m = p.size
-    if m == 0:
-        return p
-    order = np.argsort(p, kind="stable")
-    q = np.minimum.accumulate((p[order] * m / np.arange(1, m + 1))[::-1])[::-1]
-    out = np.empty(m)
-    out[order] = np.minimum(q, 1.0)
-    return out
+    return adjusted(p, "bh")
 
 
 def decide(cs: list[Cell], alpha: float) -> list[Cell]:

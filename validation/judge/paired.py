@@ -45,6 +45,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .multiplicity import adjusted
+
 REGRESSED, IMPROVED, UNCHANGED, BIT_IDENTICAL = "REGRESSED", "improved", "unchanged", "bit-identical"
 DEFAULT_PAIRED_ALPHA = 0.01
 #: gated metric -> how a pair differs: "log" ratio (error magnitudes) or "diff" (shares)
@@ -115,15 +117,7 @@ def stratified(tests: list[SignedRank]) -> SignedRank:
 
 def holm(p) -> np.ndarray:
     """Holm's step-down adjusted p-values (family-wise error control)."""
-    p = np.asarray(p, dtype=float)
-    m = p.size
-    if m == 0:
-        return p
-    order = np.argsort(p, kind="stable")
-    adj = np.minimum(1.0, np.maximum.accumulate((m - np.arange(m)) * p[order]))
-    out = np.empty(m)
-    out[order] = adj
-    return out
+    return adjusted(p, "holm")
 
 
 # ------------------------------------------------------------------------------------ pairing
