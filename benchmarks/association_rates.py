@@ -14,22 +14,33 @@ from validation.sweep import plan
 from validation.sweep.plan import estimator_seed, log_seed, rng_from
 from validation.sweep.tasks import LogJob, make_log_task
 
-cfg = load_profile("association")
-trials, tasks = plan(cfg)
-tmp = Path(tempfile.mkdtemp())
-for reg in ("cluttered", "ambiguous"):
-    t = next(t for t in trials if t.regime == reg and t.seed_index == 0)
-    spec, info = cfg.courses()[0]
-    own = t.spec.course
-    p = tmp / f"{t.log_id}.npz"
-    make_log_task(LogJob(t.log_id, str(p), "simulated", seed=log_seed(cfg.root_seed, t.index), course=own or spec,
-                         course_digest=None if own else info.get("digest"), regime=t.spec, loops=cfg.loops))
-    log = load_log(p)
-    for k in tasks:
-        if k.trial.index != t.index or k.estimator.label == "smoother":
-            continue
-        s0 = time.time()
-        seed = estimator_seed(cfg.root_seed, t.index, k.estimator)
-        est = run_estimator(k.estimator.name, k.estimator.params, log, rng_from(seed), seed=seed)
-        m = compute_metrics(log, est, cfg.divergence_threshold).scalars
-        print(f"{reg:10s} {k.estimator.label:18s} assoc_err {m['association_error_rate']:.4f} map_assign_err {m['map_assignment_error_rate']:.4f} split {m['n_split_landmarks']} merged {m['n_merged_landmarks']} clutter_rej {m['clutter_rejected_share']:.3f} ({time.time()-s0:.0f} s)", flush=True)
+KEYS = ("association_error_rate", "map_assignment_error_rate", "n_split_landmarks", "n_merged_landmarks",
+        "clutter_rejected_share")
+
+
+def main() -> None:
+    cfg = load_profile("association")
+    trials, tasks = plan(cfg)
+    tmp = Path(tempfile.mkdtemp())
+    print("| regime | estimator | " + " | ".join(KEYS) + " | s |")
+    for reg in ("cluttered", "ambiguous"):
+        t = next(t for t in trials if t.regime == reg and t.seed_index == 0)
+        spec, info = cfg.courses()[0]
+        own = t.spec.course
+        p = tmp / f"{t.log_id}.npz"
+        make_log_task(LogJob(t.log_id, str(p), "simulated", seed=log_seed(cfg.root_seed, t.index), course=own or spec,
+                             course_digest=None if own else info.get("digest"), regime=t.spec, loops=cfg.loops))
+        log = load_log(p)
+        for k in tasks:
+            if k.trial.index != t.index or k.estimator.label == "smoother":
+                continue
+            t0 = time.time()
+            seed = estimator_seed(cfg.root_seed, t.index, k.estimator)
+            est = run_estimator(k.estimator.name, k.estimator.params, log, rng_from(seed), seed=seed)
+            m = compute_metrics(log, est, cfg.divergence_threshold).scalars
+            print(f"| {reg} | {k.estimator.label} | " + " | ".join(f"{m[c]:.4g}" for c in KEYS)
+                  + f" | {time.time() - t0:.0f} |", flush=True)
+
+
+if __name__ == "__main__":
+    main()
