@@ -16,6 +16,13 @@ The reference holds, per (regime, label) of a sweep (label = one estimator confi
   reference without it (validation/reference/ci.json, nightly.json) reports the entry as ``new``,
   never as a failure, until ``--update`` adopts it.
 
+Each entry also holds its trial indices and log digests (``trials``, ``logs``) and each metric its
+trials. Where the sweep shares trials with the reference (same index, same log), ATE, map RMSE and the
+NEES shares are compared **paired**, trial by trial (:mod:`validation.judge.paired`): an entry fails
+when every shared trial is worse beyond the tolerance, an estimator when the stratified signed-rank
+test over its entries, Holm-adjusted over the pooled rows, is below ``paired_alpha``; identical values
+are "bit-identical". The interval rules below apply only where no trial is shared (the row says so).
+
 A change is a **regression** (gate fails, exit 1) only when the intervals make it meaningful:
 
 - ATE / map RMSE: the new interval lies entirely above the reference interval widened by the
