@@ -247,3 +247,18 @@ def test_equivalent_cells_stop_until_decided_judging():
     assert all(c.verdict == EQUIVALENT for c in cs) and not undecided(cs)
     cs = _map_of([rng.standard_normal(6) for _ in range(4)])  # too few trials for anything
     assert all(c.verdict == UNDECIDED for c in cs) and len(undecided(cs)) == 4
+
+
+def test_a_tight_null_map_says_equivalent_and_keeps_false_cells_rare():
+    """FS2 = FS1 up to noise of sd 0.1 on 108 cells at 30 trials: nearly every cell is equivalent; the
+    many equivalence discoveries let BH admit a few "better" cells (that is its false-discovery rate,
+    bounded by alpha x decided), fewer than with the difference judged first (1.8 per map measured)."""
+    rng = np.random.default_rng(12)
+    false, decided = [], []
+    for _ in range(20):
+        cs = _map_of(0.1 * rng.standard_normal((108, 30)))
+        assert sum(c.verdict == EQUIVALENT for c in cs) >= 95
+        false.append(sum(c.verdict in (A_BETTER, B_BETTER) for c in cs))
+        decided.append(sum(c.verdict != "undecided" for c in cs))
+    assert np.mean(np.asarray(false) / np.asarray(decided)) <= 0.05
+    assert np.mean(false) < 1.0

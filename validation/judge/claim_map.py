@@ -16,11 +16,13 @@ both runs diverged, dropped as in the sign test):
   not on the bound: small when the median lies inside (-delta, delta) (the (1 - 2 alpha) sign-test
   interval inside +-delta);
 * **Benjamini-Hochberg** at ``alpha = 1 - level`` (5 %) over the 2 x (number of cells) p-values of one
-  map; a hypothesis is decided when its BH q-value is at most alpha. A cell is "a better" (FS2) /
-  "b better" (FS1) when its difference is decided (the side of the median), else "equivalent within
-  x1.1" when its equivalence is, else "undecided". Its ``q_value`` is the q-value of the verdict it
-  states (of the smaller of the two when undecided). BH keeps the expected share of false verdicts
-  among the decided cells at most alpha (for independent or positively dependent p-values; the cells
+  map; a hypothesis is decided when its BH q-value is at most alpha. A cell is "equivalent within
+  x1.1" when its equivalence is decided (even if a difference is too: it is then smaller than x1.1
+  either way), else "a better" (FS2) / "b better" (FS1) when its difference is decided (the side of
+  the median), else "undecided" (equivalence first: a map of many truly equivalent cells lets BH
+  admit a few false "better" cells within its rate, fewer this way; docs/measurements.md). Its
+  ``q_value`` is the q-value of the verdict it states (of the smaller of the two when undecided).
+  BH keeps the expected share of false verdicts among the decided cells at most alpha (for independent or positively dependent p-values; the cells
   of one map share logs across M, and a cell's two p-values are negatively dependent, so this is the
   usual assumption, measured on a null map in the tests), so the **expected number of false cells**
   is at most ``alpha x decided``: map.json's ``expected_false_cells``.
@@ -130,10 +132,10 @@ def decide(cs: list[Cell], alpha: float) -> list[Cell]:
     qd, qe = q[: len(cs)], q[len(cs):]
     out = []
     for c, a, b in zip(cs, qd, qe, strict=True):
-        if a <= alpha and c.statistic != 0:
-            v, qv = (A_BETTER if c.statistic < 0 else B_BETTER), a
-        elif b <= alpha:
+        if b <= alpha:  # first: a difference shown inside the margin is smaller than x1.1 either way
             v, qv = EQUIVALENT, b
+        elif a <= alpha and c.statistic != 0:
+            v, qv = (A_BETTER if c.statistic < 0 else B_BETTER), a
         else:
             v, qv = UNDECIDED, min(a, b)
         out.append(dataclasses.replace(c, verdict=v, q_value=float(qv)))
