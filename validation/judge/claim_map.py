@@ -22,10 +22,10 @@ both runs diverged, dropped as in the sign test):
   the median), else "undecided" (equivalence first: a map of many truly equivalent cells lets BH
   admit a few false "better" cells within its rate, fewer this way; docs/measurements.md). Its
   ``q_value`` is the q-value of the verdict it states (of the smaller of the two when undecided).
-  BH keeps the expected share of false verdicts among the decided cells at most alpha (for independent or positively dependent p-values; the cells
-  of one map share logs across M, and a cell's two p-values are negatively dependent, so this is the
-  usual assumption, measured on a null map in the tests), so the **expected number of false cells**
-  is at most ``alpha x decided``: map.json's ``expected_false_cells``.
+  BH keeps the expected share of false verdicts among the decided cells at most alpha (for
+  independent or positively dependent p-values; the cells of one map share logs across M, and a
+  cell's two p-values are negatively dependent, so this is the usual assumption, measured on null
+  maps in the tests), so the **expected number of false cells** is at most ``alpha x decided``: map.json's ``expected_false_cells``.
 
 The interval (``ci_low``, ``ci_high``) is each cell's own exact sign-test interval at ``level``, not
 adjusted for the map's multiplicity (the q-values are).
