@@ -25,7 +25,8 @@ both runs diverged, dropped as in the sign test):
   BH keeps the expected share of false verdicts among the decided cells at most alpha (for
   independent or positively dependent p-values; the cells of one map share logs across M, and a
   cell's two p-values are negatively dependent, so this is the usual assumption, measured on null
-  maps in the tests), so the **expected number of false cells** is at most ``alpha x decided``: map.json's ``expected_false_cells``.
+  maps in the tests), so the **expected number of false cells** is at most ``alpha x decided``:
+  map.json's ``expected_false_cells``.
 
 The interval (``ci_low``, ``ci_high``) is each cell's own exact sign-test interval at ``level``, not
 adjusted for the map's multiplicity (the q-values are).
