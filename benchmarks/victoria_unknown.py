@@ -21,13 +21,13 @@ import json
 import time
 
 import numpy as np
-from validation.judge.metrics import ospa
 
 from baselines import EKFSLAM
 from datasets import load_estimate
 from datasets.se2 import align_se2, apply_se2
 from datasets.victoria import load_victoria
 from fastslam import FastSLAM2
+from validation.metrics import ospa
 
 
 def hide_ids(log, rng):
