@@ -7,6 +7,12 @@ worker sees at the same path (the usual shared home / scratch of a cluster).
 
 Seeded tasks are submitted to dask with ``pure=False``: two tasks with equal arguments are never
 merged, and nothing depends on dask's key hashing.
+
+Every task runs with one BLAS/OpenMP thread (``threadpoolctl``): a sweep's parallelism is its
+workers, and BLAS threads on top of them oversubscribe the cores (an EKF-SLAM run on a 135-landmark
+map was 11x slower with OpenBLAS's default threads on a loaded machine: docs/speed.md). In a pool or
+dask worker the limit is set once per process; the in-process executor sets it around each task and
+restores the caller's.
 """
 
 from __future__ import annotations
@@ -16,6 +22,24 @@ from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
 from datasets.errors import ConfigError
 
+_LIMITED = False  # this process's BLAS pools are limited to one thread
+
+
+def one_blas_thread() -> None:
+    """Limit this process's BLAS and OpenMP thread pools to one thread (once per process)."""
+    global _LIMITED
+    if not _LIMITED:
+        from threadpoolctl import threadpool_limits
+
+        threadpool_limits(1)
+        _LIMITED = True
+
+
+def _single_threaded(fn, item):
+    """``fn(item)`` in a worker whose BLAS pools run one thread."""
+    one_blas_thread()
+    return fn(item)
+
 
 class SerialExecutor:
     """Run in this process, one task after another (``--workers 1``)."""
@@ -24,11 +48,16 @@ class SerialExecutor:
     workers = 1
 
     def run(self, fn, items):
+        from threadpoolctl import threadpool_limits
+
         for item in items:
             try:
-                yield item, fn(item), None
+                with threadpool_limits(1):
+                    out = fn(item)
             except Exception as e:  # noqa: BLE001 - reported to the caller
                 yield item, None, e
+            else:
+                yield item, out, None
 
     def close(self):
         pass
@@ -48,7 +77,7 @@ class LocalExecutor:
 
     def _get(self):
         if self._pool is None:
-            self._pool = ProcessPoolExecutor(max_workers=self.workers)
+            self._pool = ProcessPoolExecutor(max_workers=self.workers, initializer=one_blas_thread)
         return self._pool
 
     def run(self, fn, items):
@@ -114,7 +143,7 @@ class DaskExecutor:
             return
         futures = {}
         for item in items:
-            futures[self.client.submit(fn, item, pure=False)] = item
+            futures[self.client.submit(_single_threaded, fn, item, pure=False)] = item
         for fut in as_completed(list(futures)):
             item = futures.pop(fut)
             exc = fut.exception() if fut.status == "error" else None
