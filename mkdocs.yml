@@ -52,6 +52,7 @@ nav:
   - Real data: data.md
   - Real data, calibrated: realdata.md
   - Validating your own estimator: plugins.md
+  - Hostile input and faults: hostile.md
   - What the suite finds: findings.md
   - Speed: speed.md
   - Measurements: measurements.md

@@ -41,7 +41,7 @@ VALIDATION_LAYERS: dict[str, int] = {
     "validation.encoding": 0, "validation.stats": 0, "validation.registry": 0, "validation.runner": 0,
     "validation.sources": 0, "validation.tomlfields": 0, "validation.external": 0,
     "validation.metrics": 1,
-    "validation.rundir": 2, "validation.history": 2, "validation.history_input": 2, "validation.table_cache": 2,
+    "validation.rundir": 2, "validation.history": 2, "validation.history_input": 2,
     "validation.judge": 3,
     "validation.sweep": 4,
     "validation.present": 5,

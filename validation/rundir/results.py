@@ -78,7 +78,7 @@ def load_sweep_dir(root) -> SweepData:
     root = Path(root)
     if not root.is_dir():
         raise ConfigError("not a directory", path=root)
-    from validation.table_cache import read_record, tables_current
+    from validation.rundir.cache import read_record, tables_current
 
     runs_p, series_p = root / "runs.parquet", root / "series.parquet"
     if (root / "results").is_dir():  # the tables are a cache of the results: rebuilt unless they match them

@@ -268,7 +268,7 @@ class Store:
         runs = runs_frame(rows)
         with atomic_path(self.root / "runs.parquet") as tmp:
             runs.to_parquet(tmp, index=False, engine="pyarrow")
-        from validation.table_cache import write_record
+        from validation.rundir.cache import write_record
 
         write_record(self.root, self.result_files())  # the tables are a cache of these results
         return runs, n_series
