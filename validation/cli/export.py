@@ -71,20 +71,14 @@ def run(args) -> int:
     final = [None if p is None else out / Path(p).name for p in written]  # the committed paths
     no_truth = (f"; {args.log} has no ground truth, so there is no true.{args.format} (compare with a reference "
                 f"estimate exported the same way, e.g. the smoother's)")
-    if args.format == "tum":
-        true_path, est_path = final
+    if args.format in ("tum", "kitti"):
+        true_path, est_path, *times = final
+        wrote = ", ".join(str(p) for p in (est_path, *times))
         if true_path is None:
-            print(f"wrote {est_path} ({len(est.epochs)} poses){no_truth}")
+            print(f"wrote {wrote} ({len(est.epochs)} poses){no_truth}")
         else:
-            print(f"wrote {true_path} and {est_path} ({len(est.epochs)} poses); "
-                  f"e.g. evo_ape tum {true_path} {est_path} -a")
-    elif args.format == "kitti":
-        true_path, est_path, times = final
-        if true_path is None:
-            print(f"wrote {est_path} and {times} ({len(est.epochs)} poses){no_truth}")
-        else:
-            print(f"wrote {true_path}, {est_path} and {times} ({len(est.epochs)} poses); "
-                  f"e.g. evo_ape kitti {true_path} {est_path} -a")
+            print(f"wrote {true_path}, {wrote} ({len(est.epochs)} poses); "
+                  f"e.g. evo_ape {args.format} {true_path} {est_path} -a")
     elif args.format == "open":
         print(f"wrote {out}: header.json, controls.csv, observations.csv, epochs.csv ({log.n_steps} steps, "
               f"{len(log.obs_step)} observations, {len(log.epochs)} epochs; no truth)")
