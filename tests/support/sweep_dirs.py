@@ -27,13 +27,15 @@ def synthetic_sweep(root, i: int, *, name="ci", code=None, sweep_hash="hash-a", 
     series = series[series["label"].isin(SWEEP_LABELS)].reset_index(drop=True)
     runs["task_id"] = runs["trial_id"] + "--" + runs["label"]
     runs["wall_time_s"] = runs["wall_time_s"] * np.exp(0.05 * rng.standard_normal(len(runs))) * wall_scale
+    runs["cpu_time_s"] = 0.9 * runs["wall_time_s"]  # a single-threaded estimator: about its wall time
+    runs["peak_rss_mb"] = 140.0
     for label, factor in (ate_scale or {}).items():
         runs.loc[runs["label"] == label, "ate_raw"] *= factor
     if n_failed:
         idx = runs.index[:n_failed]
         runs.loc[idx, "status"] = "failed"
         runs.loc[idx, "error"] = "RuntimeError: planted"
-        runs.loc[idx, "wall_time_s"] = np.nan
+        runs.loc[idx, ["wall_time_s", "cpu_time_s", "peak_rss_mb"]] = np.nan
     runs.to_parquet(root / "runs.parquet", index=False)
     series.to_parquet(root / "series.parquet", index=False)
     manifest = {"name": name, "sweep_hash": sweep_hash, "created": f"2026-12-{i + 1:02d}T02:00:00Z",

@@ -33,7 +33,7 @@ def test_history_add_is_idempotent(tmp_path, capsys):
     n_entries = len(entries)
     assert len(sweeps) == 1 and n_entries > 0
     assert set(entries["metric"]) == {"ate", "map_rmse", "nees_in_band", "nees_above", "divergence", "wall_time",
-                                      "nees_below", "wall_time_s"}
+                                      "cpu_time", "nees_below", "wall_time_s", "cpu_time_s", "peak_rss_mb"}
     assert sweeps["calibration_s"].iloc[0] == pytest.approx(1.0)
     assert main(["history", "add", str(d), "--db", str(db)]) == 0
     assert "already in the history" in capsys.readouterr().out
@@ -223,8 +223,8 @@ def test_speed_gate_normalised_by_the_calibration(tmp_path, capsys):
     assert run_gate(slow_code, ref) == 1
     doc = json.loads((slow_code / "gate.json").read_text())
     regressed = {(r["label"], r["metric"]) for r in doc["rows"] if r["status"] == REGRESSED}
-    assert regressed and {m for _, m in regressed} == {"wall_time"}
-    assert len(regressed) == len({r["label"] for r in doc["rows"]})  # every label got slower
+    assert regressed and {m for _, m in regressed} == {"wall_time", "cpu_time"}  # CPU time is about the wall time
+    assert len(regressed) == 2 * len({r["label"] for r in doc["rows"]})  # every label got slower
     slow_machine = synthetic_sweep(tmp_path / "slow_machine", 3, seed=0, wall_scale=2.0, calibration=2.0)
     capsys.readouterr()
     assert run_gate(slow_machine, ref) == 0
@@ -235,12 +235,13 @@ def test_speed_gate_normalised_by_the_calibration(tmp_path, capsys):
     old.pop("calibration_s")
     for e in old["entries"]:
         e.pop("wall_time", None)
+        e.pop("cpu_time", None)
     ref.write_text(json.dumps(old))
     capsys.readouterr()
     assert run_gate(slow_code, ref) == 1  # the sweep's wall time would go ungated: named, a failure
     out = capsys.readouterr().out
     assert "the reference has no calibration: wall time not gated" in out
-    assert "gate: FAIL: gated metric(s) missing from the reference: wall_time (3 entries)" in out
+    assert "gate: FAIL: gated metric(s) missing from the reference: wall_time (3 entries), cpu_time (3 entries)" in out
     assert run_gate(slow_code, ref, allow_new=True) == 0
     assert "not gated (--allow-new): wall_time" in capsys.readouterr().out
 
