@@ -1,6 +1,9 @@
 """Every estimator on the Victoria Park run (gtsam's example file), judged against the smoother.
 
-    python benchmarks/victoria_eval.py [--duration STEPS] [--odometry-inflation F] [--json out.json]
+    python benchmarks/victoria_eval.py [--duration STEPS] [--noise file|floor|calibrated] [--odometry-inflation F]
+        [--only EST ...] [--param EST.FIELD=VALUE] [--save DIR] [--reference EST.npz] [--json out.json]
+
+The noise defaults to the loader's (``floor``: the file's odometry sigmas x 3; docs/realdata.md).
 
 Victoria Park has no ground truth: the reference is the GTSAM batch smoother's estimate on the same
 log (the information limit). Per estimator, run once: wall time, ATE relative to the smoother (RMSE
