@@ -5,7 +5,7 @@
 Per existence penalty (``existence_miss``: "detection" = the rule derived from the log's detection
 probability, or a number) and robot, full length, FS2 with 100 particles, stream
 ``[20261213, robot, 0]`` (benchmarks/mrclam_eval.py's seed 0): ATE against the Vicon truth, the number
-of mapped landmarks and ``validation.judge.association_metrics.association_scores`` (when present).
+of mapped landmarks and ``validation.metrics.association.association_scores``.
 """
 
 from __future__ import annotations
@@ -29,10 +29,8 @@ def main(argv=None):
     ap.add_argument("--miss", nargs="+", default=["detection", "1.0"])
     ap.add_argument("--particles", type=int, default=100)
     args = ap.parse_args(argv)
-    try:
-        from validation.judge.association_metrics import association_scores
-    except ImportError:  # the drift-free metric is not in this build
-        association_scores = None
+    from validation.metrics.association import association_scores
+
     for miss in args.miss:
         value = miss if miss == "detection" else float(miss)
         for r in robots_in(args.data):
@@ -44,8 +42,7 @@ def main(argv=None):
             row = {"existence_miss": miss, "robot": r, "detection_probability": log.detection_probability,
                    "ate": float(np.sqrt(np.mean(np.sum(d**2, 1)))), "n_landmarks": int(len(est.landmark_ids)),
                    "wall_s": time.perf_counter() - t0}
-            if association_scores is not None:
-                row.update(association_scores(log.obs_landmark, est.obs_assoc, len(est.landmark_ids)))
+            row.update(association_scores(log.obs_landmark, est.obs_assoc, len(est.landmark_ids)))
             print(json.dumps(row), flush=True)
 
 

@@ -7,7 +7,7 @@ The estimators get the log with its landmark ids hidden: every observation's id 
 at random from the log's ids (so the contract holds and nothing of the true labels is left); the
 file's ids are used only for scoring. Per run: ATE relative to the smoother (raw and SE(2)-aligned,
 the reference a saved known-association smoother estimate of the same steps: ``victoria_eval.py
---save``), the association scores of ``validation.judge.association_metrics`` (drift-free: each
+--save``), the association scores of ``validation.metrics.association`` (drift-free: each
 estimated landmark stands for the file's landmark most of its observations came from; the share of
 observations labelled wrong, split true landmarks, merged estimated landmarks), the number of
 mapped landmarks and the map's OSPA (cut-off 5 m, order 2) against the smoother's map. Seeds only
@@ -37,10 +37,8 @@ def hide_ids(log, rng):
 
 
 def scores(log, est):
-    try:
-        from validation.judge.association_metrics import association_scores
-    except ImportError:  # the drift-free metric is not in this build
-        return {"association_metric": "unavailable"}
+    from validation.metrics.association import association_scores
+
     return association_scores(log.obs_landmark, est.obs_assoc, len(est.landmark_ids))
 
 
