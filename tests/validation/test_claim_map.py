@@ -98,7 +98,8 @@ def test_a_courses_axis_keeps_the_first_course_trials_and_seeds(tmp_path):
     from validation.sweep.plan import estimator_seed, log_seed
 
     ci = load_profile("ci")
-    assert ci.sweep_hash == "ce30be22ece79bfda2a88639d951b6ce321e79f42b540812a95bc9c87d923c6a"  # ci.json's sweep
+    # ci.json's sweep (40 seeds; at 10 seeds it was ce30be22...: the first 10 seeds' trials are the same)
+    assert ci.sweep_hash == "d0af5221c6889d60cb96d8e1ddcec0b8522d1e64f7abcdb3d404bcd8c90f8c35"
     doc = {"name": "c", "seeds": 3, "root_seed": 7,
            "regimes": [{"name": "nominal"}, {"name": "m2", "motion_scale": 2.0}],
            "estimators": [{"name": "deadreckoning"}]}

@@ -26,7 +26,7 @@ def grid(name, **kw):
 def test_ci_profile():
     cfg, trials, tasks, cells, _ = grid("ci")
     assert cfg.course == "default" or "default" in str(cfg.course)
-    assert cfg.loops == 1 and 8 <= cfg.seeds <= 12
+    assert cfg.loops == 1 and cfg.seeds == 40  # the gate's measured power needs them (docs/gate.md)
     assert {r.name for r in cfg.regimes} == {"nominal", "very_high_motion"}
     for reg in ("nominal", "very_high_motion"):
         for m in (1, 100):

@@ -27,7 +27,7 @@ def _missing(doc: dict) -> set:
     return out
 
 
-@pytest.mark.parametrize("name", sorted(p.name for p in REFERENCES.glob("*.json")))
+@pytest.mark.parametrize("name", sorted(p.name for p in REFERENCES.glob("[!.]*.json")))  # not the guard's record
 def test_committed_reference_covers_every_gated_metric(name):
     doc = load_reference(REFERENCES / name)
     assert doc["entries"]
@@ -37,5 +37,5 @@ def test_committed_reference_covers_every_gated_metric(name):
 
 def test_ci_reference_is_one_of_the_checked():
     assert (REFERENCES / "ci.json").is_file() and "ci.json" not in EXPECTED_MISSING
-    assert set(EXPECTED_MISSING) <= {p.name for p in REFERENCES.glob("*.json")}
+    assert set(EXPECTED_MISSING) <= {p.name for p in REFERENCES.glob("[!.]*.json")}
     assert json.loads((REFERENCES / "ci.json").read_text())["sweep"] == "ci"
