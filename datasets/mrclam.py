@@ -94,7 +94,7 @@ import numpy as np
 from .angles import wrap_angle
 from .errors import ConfigError, DataFormatError, require_positive
 from .limits import DT_RANGE, MAX_STEPS
-from .logfile import LOG_SCHEMA, LOG_VERSION, Log, validate_log
+from .logfile import LOG_SCHEMA, LOG_VERSION, Log, make_log, validate_log
 from .models import observe
 from .version import package_version
 from .world import Noise
@@ -574,18 +574,8 @@ def load_mrclam(
             "max_snap_s": float(np.abs(obs_step * dt - t_m[keep][order]).max()) if keep.any() else 0.0,
         },
     }
-    log = Log(
-        header=header,
-        controls=controls,
-        true_controls=true_controls,
-        true_poses=true_poses,
-        obs_step=obs_step,
-        obs_landmark=obs_landmark,
-        obs_range=z[:, 0].copy(),
-        obs_bearing=z[:, 1].copy(),
-        landmark_ids=lm_ids,
-        landmarks=lm_pos,
-    )
+    log = make_log(header, controls, (true_controls, true_poses),
+                   (obs_step, obs_landmark, z[:, 0].copy(), z[:, 1].copy()), (lm_ids, lm_pos))
     stats = noise_statistics(log)
     enough = {"sigma_v": stats["n_windows"] >= MIN_NOISE_SAMPLES, "sigma_g": stats["n_windows"] >= MIN_NOISE_SAMPLES,
               "sigma_r": stats["n_measurements"] >= MIN_NOISE_SAMPLES,
