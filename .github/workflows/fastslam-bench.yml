@@ -69,9 +69,7 @@ jobs:
         id: gate
         run: |
           if [ -f history.duckdb ]; then db="--db history.duckdb --window 5"; else db=""; fi
-          # --allow-new until validation/reference/nightly.json is regenerated from a nightly sweep with every
-          # gated metric and the calibration (tests/validation/test_reference_coverage.py lists what it lacks)
-          .venv/bin/fastslam-bench gate out/nightly --reference validation/reference/nightly.json $db --allow-new
+          .venv/bin/fastslam-bench gate out/nightly --reference validation/reference/nightly.json $db
       - name: history and trends
         if: always()
         run: |

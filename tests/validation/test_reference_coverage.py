@@ -14,10 +14,9 @@ from validation.judge.gate import load_reference
 from validation.metrics import GATED
 
 REFERENCES = Path(__file__).resolve().parents[2] / "validation" / "reference"
-#: reference file -> what it lacks (gated metrics, "calibration_s"): nightly.json was made before
-#: nees_above was gated and before sweeps had a calibration; regenerating it needs a nightly sweep
-#: (``fastslam-bench sweep --profile nightly`` then ``gate ... --update``), then clear its line.
-EXPECTED_MISSING = {"nightly.json": {"nees_above", "wall_time", "cpu_time", "calibration_s"}}
+#: reference file -> what it lacks (gated metrics, "calibration_s"); a reference regenerated from a
+#: sweep (``gate DIR --reference FILE --update``) lacks nothing
+EXPECTED_MISSING: dict[str, set] = {}
 
 
 def _missing(doc: dict) -> set:
