@@ -1,4 +1,4 @@
-"""The claim map (issue 11, item 4): where does FastSLAM 2.0 beat 1.0?
+"""The claim map: where does FastSLAM 2.0 beat 1.0?
 
 For every cell of a sweep's grid (course x motion scale x sensor scale x particle count M) that holds
 FS1 and FS2 (marginal weighting, else the FS2 configuration present) at the same M on the same logs,
