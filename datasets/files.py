@@ -13,6 +13,7 @@ import shutil
 import stat
 import struct
 import tempfile
+import tokenize
 import zipfile
 import zlib
 from pathlib import Path
@@ -125,7 +126,7 @@ def write_bytes_atomic(path, data: bytes) -> None:
 #: "zip file version", "compression method is not supported", "strong encryption"; a bad member).
 _ARCHIVE_ERRORS = (zipfile.BadZipFile, zipfile.LargeZipFile, EOFError, OSError, ValueError, KeyError, TypeError,
                    IndexError, OverflowError, NotImplementedError, RuntimeError, struct.error, zlib.error,
-                   RecursionError, MemoryError, SyntaxError)
+                   RecursionError, MemoryError, SyntaxError, tokenize.TokenError)  # numpy's header parser
 
 
 def _local_header(zf: zipfile.ZipFile, info):
