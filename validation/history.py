@@ -96,10 +96,18 @@ def connect(db, write: bool = False):
     if existed:  # read-only, before the lock file is made: a refused file leaves nothing behind
         history_input.check_readable(db)
     with _locked(db):
-        try:
-            con = duckdb.connect(str(db), read_only=existed and not write)
-        except duckdb.Error as e:
-            raise ConfigError(history_input.describe_open_error(e), path=db, field="--db") from None
+        t0 = time.monotonic()
+        while True:
+            try:
+                con = duckdb.connect(str(db), read_only=existed and not write)
+                break
+            except duckdb.Error as e:
+                # another process's brief read-only check (check_readable, outside the history lock) holds
+                # DuckDB's own file lock: wait for it as for the history lock
+                if "lock" in str(e).lower() and time.monotonic() - t0 < LOCK_TIMEOUT_S:
+                    time.sleep(0.05)
+                    continue
+                raise ConfigError(history_input.describe_open_error(e), path=db, field="--db") from None
         try:
             if existed:
                 history_input.check_schema(con, db)
