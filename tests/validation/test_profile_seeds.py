@@ -1,4 +1,4 @@
-"""The nightly and claims-map profiles share no log with ci: their log seeds (from the plan, without
+"""The nightly, claims-map and claims-corners profiles share no log with ci: their log seeds (from the plan, without
 simulating) are disjoint from ci's, and the first nominal log of each, simulated, has another digest
 than ci's; with ci's root seed the same trial gives ci's log bit for bit (the check would see it)."""
 
@@ -14,7 +14,7 @@ from validation.sweep import parse_sweep, plan
 from validation.sweep.plan import log_seed
 from validation.sweep.tasks import LogJob, make_log_task
 
-DISJOINT_FROM_CI = ("nightly", "claims-map")
+DISJOINT_FROM_CI = ("nightly", "claims-map", "claims-corners")
 
 
 def _profile(name):
