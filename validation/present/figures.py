@@ -420,6 +420,7 @@ def association(out: Path, runs, rng) -> list[Path]:
         labels = [lab for lab in label_order(runs, reg) if lab in own]
         for j, (col, name) in enumerate(panels):
             ax = axes[i, j]
+            top = 0.0  # the largest value drawn: a rate axis is zoomed to it (drift-free rates are ~1 %)
             for y, lab in enumerate(labels):
                 sel = r[r.label == lab]
                 v = np.minimum(sel[col].to_numpy(dtype=float), CAP)
@@ -427,6 +428,7 @@ def association(out: Path, runs, rng) -> list[Path]:
                 color = _color(sel.estimator.iloc[0], sel.weighting.iloc[0])
                 if v.size:
                     ci = bootstrap(v, rng)
+                    top = max(top, float(np.max(v)), float(ci.hi))
                     ax.plot(v, np.full(v.size, y) + 0.18, "|", color=color, alpha=0.5, ms=6)
                     ax.errorbar([ci.estimate], [y], xerr=[[ci.estimate - ci.lo], [ci.hi - ci.estimate]], fmt="o",
                                 color=color, capsize=3)
@@ -442,7 +444,7 @@ def association(out: Path, runs, rng) -> list[Path]:
                 if ax.get_legend_handles_labels()[0]:
                     ax.legend(fontsize=7, loc="best", framealpha=0.6)
             else:
-                ax.set_xlim(0, 1)
+                ax.set_xlim(0, min(1.0, max(1.15 * top, 0.01)))
             ax.set_yticks(range(len(labels)), labels, fontsize=7)
             ax.set_ylim(len(labels) - 0.5, -0.5)
             ax.set_xlabel(name)
