@@ -89,6 +89,20 @@ class _Writes:
         np.subtract.at(self.count, rows, 1)
 
 
+class _FreeStack:
+    """The free slots of a pool, a stack popped from the end (the lowest slot first)."""
+
+    __slots__ = ("ids", "n")
+
+    def __init__(self, ids: np.ndarray):
+        self.ids, self.n = ids, int(ids.size)
+
+    def pop(self, n: int) -> np.ndarray:
+        top = self.n
+        self.n = top - n
+        return self.ids[top - n:top][::-1].copy()
+
+
 class ParticleMaps(_Writes):
     """Per-particle landmark maps with copy-on-write sharing (see the module docstring)."""
 
@@ -110,10 +124,8 @@ class ParticleMaps(_Writes):
         self.width = int(width)  # floats per entry: 5, or more for a filter's own per-landmark extras
         self.ekf = np.zeros((n_ekf, self.width))
         self.ekf_owner = np.full(n_ekf, -1, dtype=np.int64)
-        self._free_nodes = np.arange(n_nodes - 1, 0, -1, dtype=np.int64)  # a stack: pop from the end
-        self._n_free_nodes = n_nodes - 1
-        self._free_ekf = np.arange(n_ekf - 1, 0, -1, dtype=np.int64)
-        self._n_free_ekf = n_ekf - 1
+        self._free_nodes = _FreeStack(np.arange(n_nodes - 1, 0, -1, dtype=np.int64))  # slot 0: the sentinel
+        self._free_ekf = _FreeStack(np.arange(n_ekf - 1, 0, -1, dtype=np.int64))
         self.root = np.zeros(M, dtype=np.int64)
         self.stamp = np.arange(M, dtype=np.int64)
         self._next_stamp = M
@@ -125,18 +137,14 @@ class ParticleMaps(_Writes):
 
     # ----------------------------------------------------------------------------- allocation
     def _alloc_nodes(self, n: int) -> np.ndarray:
-        if n > self._n_free_nodes:
+        if n > self._free_nodes.n:
             self._collect(need_nodes=n)
-        top = self._n_free_nodes
-        self._n_free_nodes = top - n
-        return self._free_nodes[top - n:top][::-1].copy()
+        return self._free_nodes.pop(n)
 
     def _alloc_ekf(self, n: int) -> np.ndarray:
-        if n > self._n_free_ekf:
+        if n > self._free_ekf.n:
             self._collect(need_ekf=n)
-        top = self._n_free_ekf
-        self._n_free_ekf = top - n
-        return self._free_ekf[top - n:top][::-1].copy()
+        return self._free_ekf.pop(n)
 
     def _mark(self):
         """Reachability from the roots: (node mask, EKF mask)."""
@@ -181,8 +189,7 @@ class ParticleMaps(_Writes):
         free_e = np.flatnonzero(~mark_e)[::-1]
         self.node_owner[free_n] = -1
         self.ekf_owner[free_e] = -1
-        self._free_nodes, self._n_free_nodes = free_n.copy(), free_n.size
-        self._free_ekf, self._n_free_ekf = free_e.copy(), free_e.size
+        self._free_nodes, self._free_ekf = _FreeStack(free_n.copy()), _FreeStack(free_e.copy())
 
     def stats(self) -> dict:
         """Distinct nodes and landmark EKFs reachable from the roots (sentinels excluded), pool sizes."""
