@@ -46,14 +46,21 @@ class _Particle:
         return p
 
 
+def _innovation(part, j, z, R):
+    """The innovation v of ``z`` at landmark ``j`` from the particle's pose, the Jacobians (Hv, Hl) and
+    the landmark's part of the innovation covariance, Hl P Hl^T + R."""
+    m, P = part.lm[j]
+    zhat = observe(part.x, m)
+    Hv, Hl = observe_jacobians(part.x, m)
+    v = z - zhat
+    v[1] = wrap_angle(v[1])
+    return v, Hv, Hl, Hl @ P @ Hl.T + R
+
+
 def _ekf(part, j, z, R):
     """FastSLAM 1.0 landmark update from the particle's pose; returns (log-likelihood, v, S)."""
     m, P = part.lm[j]
-    zhat = observe(part.x, m)
-    _, Hl = observe_jacobians(part.x, m)
-    v = z - zhat
-    v[1] = wrap_angle(v[1])
-    S = Hl @ P @ Hl.T + R
+    v, _, Hl, S = _innovation(part, j, z, R)
     K = P @ Hl.T @ np.linalg.inv(S)
     A = np.eye(2) - K @ Hl
     part.lm[j] = [m + K @ v, A @ P @ A.T + K @ R @ K.T]
@@ -134,12 +141,7 @@ def oracle(log, cfg, rng, fs2: bool):
                     w = np.exp(logw - logsumexp(logw))
                     vs, Ss = [], []
                     for i, p in enumerate(parts):
-                        m, Pf = p.lm[j]
-                        zhat = observe(p.x, m)
-                        Hv, Hl = observe_jacobians(p.x, m)
-                        v = z - zhat
-                        v[1] = wrap_angle(v[1])
-                        Sf = Hl @ Pf @ Hl.T + R
+                        v, Hv, _, Sf = _innovation(p, j, z, R)
                         S = Hv @ p.P @ Hv.T + Sf
                         vs.append(v)
                         Ss.append(S)

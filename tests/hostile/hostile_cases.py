@@ -175,18 +175,18 @@ def with_header(arrays: dict, header) -> dict:
 
 def patch_central(data: bytes, offset: int, fmt: str, value, which: int = 0) -> bytes:
     """Overwrite a field of the ``which``-th central directory entry (PK\\x01\\x02)."""
-    pos = -1
-    for _ in range(which + 1):
-        pos = data.index(b"PK\x01\x02", pos + 1)
-    b = bytearray(data)
-    struct.pack_into(fmt, b, pos + offset, value)
-    return bytes(b)
+    return _patch_record(data, b"PK\x01\x02", offset, fmt, value, which)
 
 
 def patch_local(data: bytes, offset: int, fmt: str, value, which: int = 0) -> bytes:
+    """Overwrite a field of the ``which``-th local file header (PK\\x03\\x04)."""
+    return _patch_record(data, b"PK\x03\x04", offset, fmt, value, which)
+
+
+def _patch_record(data: bytes, signature: bytes, offset: int, fmt: str, value, which: int) -> bytes:
     pos = -1
     for _ in range(which + 1):
-        pos = data.index(b"PK\x03\x04", pos + 1)
+        pos = data.index(signature, pos + 1)
     b = bytearray(data)
     struct.pack_into(fmt, b, pos + offset, value)
     return bytes(b)
