@@ -23,7 +23,7 @@ from the child stream ``resample`` (see :mod:`fastslam.resampling` for each sche
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -32,34 +32,19 @@ from datasets.se2 import compose, is_equivariant
 
 from .association import apply as apply_association
 from .association import associate
+from .config import FastSLAMConfig
 from .core import (
     NormalStream,
     ParticleFilterRun,
     block_rows,
-    check_common,
     distinct_runs,
     noise_factors,
 )
 
 
 @dataclass(frozen=True)
-class FastSLAM1:
-    """FastSLAM 1.0. ``association``: "known" (the log's landmark ids) or "ml" (per-particle maximum
-    likelihood with ``gate_probability``, the new-landmark threshold ``new_landmark_probability`` and
-    the existence penalty ``existence_miss``, :mod:`fastslam.association`; left out of the recorded
-    configuration when "known")."""
-
-    n_particles: int = 100
-    resample_threshold: float = 0.75
-    resampler: str = "systematic"
-    association: str = "known"
-    gate_probability: float = field(default=0.999, metadata={"association": True})
-    new_landmark_probability: float = field(default=0.9999, metadata={"association": True})
-    existence_miss: float | str = field(default=1.0, metadata={"association": True})
-    backend: str = field(default="numba", metadata={"recorded": False})
-
-    def __post_init__(self):
-        check_common(self)
+class FastSLAM1(FastSLAMConfig):
+    """FastSLAM 1.0; the fields (particles, resampling, association, backend): :class:`FastSLAMConfig`."""
 
     def run(self, log: Log, rng: np.random.Generator) -> Estimate:
         return _FS1Run(self, log, rng).execute()

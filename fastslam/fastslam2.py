@@ -43,7 +43,7 @@ Resampling draws from the child stream ``resample``.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -53,11 +53,11 @@ from datasets.se2 import body_to_world, compose, is_equivariant, world_to_body
 
 from .association import apply as apply_association
 from .association import associate
+from .config import FastSLAMConfig
 from .core import (
     NormalStream,
     ParticleFilterRun,
     block_rows,
-    check_common,
     distinct_runs,
     relative_segments,
 )
@@ -67,20 +67,15 @@ WEIGHTINGS = ("marginal", "ratio")
 
 
 @dataclass(frozen=True)
-class FastSLAM2:
-    n_particles: int = 100
-    resample_threshold: float = 0.75
-    resampler: str = "systematic"
+class FastSLAM2(FastSLAMConfig):
+    """FastSLAM 2.0: ``weighting`` "marginal" or "ratio", ``proposal`` (False: the degraded variant);
+    the shared fields: :class:`FastSLAMConfig`."""
+
     weighting: str = "marginal"
     proposal: bool = True
-    association: str = "known"
-    gate_probability: float = field(default=0.999, metadata={"association": True})
-    new_landmark_probability: float = field(default=0.9999, metadata={"association": True})
-    existence_miss: float | str = field(default=1.0, metadata={"association": True})
-    backend: str = field(default="numba", metadata={"recorded": False})
 
     def __post_init__(self):
-        check_common(self)
+        super().__post_init__()
         if self.association == "ml" and (self.weighting != "marginal" or not self.proposal):
             raise ConfigError("association \"ml\" is implemented with weighting = \"marginal\" and proposal = true",
                               field="association")
