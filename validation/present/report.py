@@ -34,16 +34,8 @@ from datasets import load_estimate, load_log
 from datasets.files import is_environment_fault, write_text_atomic
 from validation.encoding import fmt as _fmt
 from validation.judge import claim_map
-from validation.judge.claims import (
-    CLAIMS,
-    FAILS,
-    HOLDS,
-    INCONCLUSIVE,
-    NOT_TESTED,
-    THRESHOLD_DEPENDENT,
-    conditions_text,
-    evaluate,
-)
+from validation.judge.claims import CLAIMS, conditions_text, evaluate
+from validation.judge.claims.verdicts import FAILS, HOLDS, INCONCLUSIVE, NOT_TESTED, THRESHOLD_DEPENDENT
 from validation.judge.consistency import consistency, epoch_shares
 from validation.rundir.results import (
     ACCURACY,
@@ -182,8 +174,7 @@ def _html_table(df: pd.DataFrame, cls: str = "") -> str:
             if isinstance(v, float):
                 v = _fmt(v)
             s = str(v)
-            klass = {HOLDS: "holds", FAILS: "fails", INCONCLUSIVE: "inconclusive", NOT_TESTED: "nottested",
-                     THRESHOLD_DEPENDENT: "thresholddep"}.get(s)
+            klass = _VERDICT_CLASS.get(s)
             cells.append(f'<td class="{klass}">{html.escape(s)}</td>' if klass else f"<td>{html.escape(s)}</td>")
         body.append("<tr>" + "".join(cells) + "</tr>")
     return f'<table class="{cls}"><thead><tr>{head}</tr></thead><tbody>{"".join(body)}</tbody></table>'

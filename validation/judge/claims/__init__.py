@@ -78,5 +78,5 @@ def evaluate(runs: pd.DataFrame, series: pd.DataFrame | None, seed: int = 0,
     streams = np.random.SeedSequence(seed).spawn(len(CLAIMS))
     out = []
     for claim, ss in zip(CLAIMS.values(), streams, strict=True):
-        out += claim.judge(ctx, np.random.default_rng(ss))
+        out += claim(ctx, np.random.default_rng(ss))
     return out

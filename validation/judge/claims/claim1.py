@@ -10,50 +10,26 @@ from __future__ import annotations
 
 import numpy as np
 
-from validation.rundir.results import (
-    NOMINAL,
-    paired,
-    pick_label,
-)
-from validation.stats import (
-    mcnemar,
-    median_log_ratio,
-)
+from validation.rundir.results import NOMINAL, paired, pick_label
+from validation.stats import mcnemar, median_log_ratio
 
-from .verdicts import (
-    FAILS,
-    HOLDS,
-    MARGIN,
-    N_BOOT,
-    Claim,
-    ClaimContext,
-    ClaimResult,
-    combine,
-    conditions,
-    crashed_result,
-    decide,
-    fs2_label,
-    not_tested,
-    register,
-)
-
-TEXT = "FS2 with 100 particles is at least as accurate as FS1 with 1000 (nominal)"
+from .verdicts import FAILS, HOLDS, MARGIN, N_BOOT, Claim, ClaimContext, combine, conditions, decide, fs2_label, judges
 
 
-def claim1(ctx: ClaimContext, rng) -> ClaimResult:
-    runs, level, text = ctx.runs, ctx.level, TEXT
-    if NOMINAL not in set(runs["regime"]):
-        return not_tested("1", text, "no nominal regime in the sweep")
+@judges("1", "FS2 with 100 particles is at least as accurate as FS1 with 1000 (nominal)",
+        needs="FS2-100 and FS1-1000 on the nominal regime", regime=NOMINAL)
+def claim1(ctx: ClaimContext, rng, claim: Claim):
+    runs, level = ctx.runs, ctx.level
     fs2, dead = fs2_label(runs, 100, NOMINAL)
     fs1 = pick_label(runs, "fastslam1", 1000, regime=NOMINAL)
     if dead:
-        return crashed_result("1", text, runs, dead, NOMINAL)
+        return claim.crashed(runs, dead, NOMINAL)
     missing = [n for n, lab in (("FS2 with 100 particles", fs2), ("FS1 with 1000 particles", fs1)) if lab is None]
     if missing:
-        return not_tested("1", text, f"no {' and no '.join(missing)} on nominal with finished runs in the sweep")
+        return claim.not_tested(f"no {' and no '.join(missing)} on nominal with finished runs in the sweep")
     a, b = paired(runs, NOMINAL, fs2, fs1)
     if a.size < 2:
-        return not_tested("1", text, "fewer than two common trials")
+        return claim.not_tested("fewer than two common trials")
     ci = median_log_ratio(a, b, rng, N_BOOT, level)
     crit = float(np.log1p(MARGIN))
     v_ate = decide(ci, crit, "<=")
@@ -62,17 +38,14 @@ def claim1(ctx: ClaimContext, rng) -> ClaimResult:
     # divergence must not favour FS1-1000: FS2-100 diverging on significantly more logs refutes the claim
     v_div = FAILS if mc.direction(1 - level) == "a" else HOLDS
     verdict = combine([v_ate, v_div])
-    return ClaimResult("1", text, verdict, statistic=f"median ln(ATE {fs2} / ATE {fs1}) (paired)",
-                       estimate=ci.estimate, ci=(ci.lo, ci.hi),
-                       criterion=f"upper bound <= ln(1 + {MARGIN:g}) = {crit:.3g}, and divergence not significantly "
-                                 f"more often for {fs2} (McNemar, exact)",
-                       details=[f"{fs2}: median ATE {np.median(a):.3g} m; {fs1}: {np.median(b):.3g} m "
-                                f"over {a.size} paired trials; ratio on the typical log exp(median) = "
-                                f"{np.exp(ci.estimate):.3g} [{np.exp(ci.lo):.3g}, {np.exp(ci.hi):.3g}]",
-                                f"divergence, a = {fs2}, b = {fs1}: {mc.fmt()} -> "
-                                + ("favours " + fs1 + ": does not hold" if v_div == FAILS else "not against " + fs2)],
-                       decided_by="paired log ratio of ATE, and divergence (McNemar) not favouring " + fs1,
-                       conditions=conditions(runs, [NOMINAL], [fs2, fs1], a.size, margin=MARGIN))
-
-
-register(Claim("1", TEXT, "FS2-100 and FS1-1000 on the nominal regime", lambda ctx, rng: [claim1(ctx, rng)]))
+    return claim.result(verdict, statistic=f"median ln(ATE {fs2} / ATE {fs1}) (paired)",
+                        estimate=ci.estimate, ci=(ci.lo, ci.hi),
+                        criterion=f"upper bound <= ln(1 + {MARGIN:g}) = {crit:.3g}, and divergence not significantly "
+                                  f"more often for {fs2} (McNemar, exact)",
+                        details=[f"{fs2}: median ATE {np.median(a):.3g} m; {fs1}: {np.median(b):.3g} m "
+                                 f"over {a.size} paired trials; ratio on the typical log exp(median) = "
+                                 f"{np.exp(ci.estimate):.3g} [{np.exp(ci.lo):.3g}, {np.exp(ci.hi):.3g}]",
+                                 f"divergence, a = {fs2}, b = {fs1}: {mc.fmt()} -> "
+                                 + ("favours " + fs1 + ": does not hold" if v_div == FAILS else "not against " + fs2)],
+                        decided_by="paired log ratio of ATE, and divergence (McNemar) not favouring " + fs1,
+                        conditions=conditions(runs, [NOMINAL], [fs2, fs1], a.size, margin=MARGIN))

@@ -25,13 +25,7 @@ from validation.rundir.results import (
     trial_table,
     values,
 )
-from validation.stats import (
-    DEFAULT_LEVEL,
-    bootstrap,
-    log_ratios,
-    mcnemar,
-    median_log_ratio,
-)
+from validation.stats import DEFAULT_LEVEL, bootstrap, log_ratios, mcnemar, median_log_ratio
 
 from .verdicts import (
     FAILS,
@@ -45,8 +39,8 @@ from .verdicts import (
     decide,
     final,
     interval,
+    judges,
     not_tested,
-    register,
     robust_verdict,
     smoother_label,
 )
@@ -189,7 +183,9 @@ def claim2(runs, rng, threshold: float, weighting: str, k: float = DEFAULT_RELAT
                                               divergence_threshold=threshold, relative_divergence=k))
 
 
-def _judge2(ctx: ClaimContext, rng) -> list[ClaimResult]:
+@judges("2", TEXT, needs="FS1 and FS2 at a common particle count on two or more motion-noise scales with nominal "
+        "sensor noise")
+def _judge2(ctx: ClaimContext, rng, claim: Claim) -> list[ClaimResult]:
     runs = ctx.runs
     weightings = [DEFAULT_WEIGHTING]
     present = set(runs.loc[runs.estimator == "fastslam2", "weighting"].dropna())
@@ -197,7 +193,3 @@ def _judge2(ctx: ClaimContext, rng) -> list[ClaimResult]:
     rng2 = [np.random.default_rng(s) for s in np.random.SeedSequence([ctx.seed, 2]).spawn(len(weightings))]
     return [claim2(runs, r, ctx.divergence_threshold, w, ctx.relative_divergence, ctx.level)
             for r, w in zip(rng2, weightings, strict=True)]
-
-
-register(Claim("2", TEXT, "FS1 and FS2 at a common particle count on two or more motion-noise scales with nominal "
-               "sensor noise", _judge2))

@@ -11,52 +11,34 @@ from __future__ import annotations
 
 import numpy as np
 
-from validation.rundir.results import (
-    NOMINAL,
-    excess_error,
-    pick_label,
-    relative_diverged,
-    trial_table,
-    values,
-)
-from validation.stats import (
-    binomial,
-    bootstrap,
-    mcnemar,
-    median_log_ratio,
-)
+from validation.rundir.results import NOMINAL, excess_error, pick_label, relative_diverged, trial_table, values
+from validation.stats import binomial, bootstrap, mcnemar, median_log_ratio
 
 from .verdicts import (
     MAX_DIVERGENCE_SINGLE,
     N_BOOT,
     Claim,
     ClaimContext,
-    ClaimResult,
     combine,
     conditions,
-    crashed_result,
     decide,
     final,
     fs2_label,
-    not_tested,
-    register,
+    judges,
     robust_verdict,
     smoother_label,
 )
 
-TEXT = "FS2 converges with a single particle (nominal)"
 
-
-def claim3(ctx: ClaimContext, rng) -> ClaimResult:
-    runs, level, text = ctx.runs, ctx.level, TEXT
+@judges("3", "FS2 converges with a single particle (nominal)", needs="FS2-1 on the nominal regime", regime=NOMINAL)
+def claim3(ctx: ClaimContext, rng, claim: Claim):
+    runs, level = ctx.runs, ctx.level
     threshold, k = ctx.divergence_threshold, ctx.relative_divergence
-    if NOMINAL not in set(runs["regime"]):
-        return not_tested("3", text, "no nominal regime in the sweep")
     lab, dead = fs2_label(runs, 1, NOMINAL)
     if dead:
-        return crashed_result("3", text, runs, dead, NOMINAL)
+        return claim.crashed(runs, dead, NOMINAL)
     if lab is None:
-        return not_tested("3", text, "no FS2 with 1 particle on nominal with finished runs in the sweep")
+        return claim.not_tested("no FS2 with 1 particle on nominal with finished runs in the sweep")
     mx = values(runs, NOMINAL, lab, "max_error").to_numpy(dtype=float)
     ate = values(runs, NOMINAL, lab).to_numpy(dtype=float)
     med = bootstrap(ate, rng, n_boot=N_BOOT, level=level)
@@ -109,12 +91,10 @@ def claim3(ctx: ClaimContext, rng) -> ClaimResult:
     verdict, decided = final(abs_v, rel_v)
     if rel_v is None:
         est, ci = rate.estimate, (rate.lo, rate.hi)
-    return ClaimResult("3", text, verdict, statistic=stat, estimate=est, ci=ci,
-                       criterion=f"divergence rate upper bound <= {MAX_DIVERGENCE_SINGLE:g} and median error below the "
-                                 "threshold (absolute: ATE < threshold; relative: excess error < k), over [0.5x, 2x]",
-                       details=details, decided_by=decided, criteria={"absolute": abs_v, "relative": rel_v},
-                       conditions=conditions(runs, [NOMINAL], [lab], int(mx.size), divergence_threshold=threshold,
-                                              relative_divergence=k))
-
-
-register(Claim("3", TEXT, "FS2-1 on the nominal regime", lambda ctx, rng: [claim3(ctx, rng)]))
+    return claim.result(verdict, statistic=stat, estimate=est, ci=ci,
+                        criterion=f"divergence rate upper bound <= {MAX_DIVERGENCE_SINGLE:g} and median error below "
+                                  "the threshold (absolute: ATE < threshold; relative: excess error < k), "
+                                  "over [0.5x, 2x]",
+                        details=details, decided_by=decided, criteria={"absolute": abs_v, "relative": rel_v},
+                        conditions=conditions(runs, [NOMINAL], [lab], int(mx.size), divergence_threshold=threshold,
+                                               relative_divergence=k))

@@ -9,15 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from validation.rundir.results import (
-    NOMINAL,
-    nees_matrix,
-    paired,
-    pick_label,
-)
-from validation.stats import (
-    median_log_ratio,
-)
+from validation.rundir.results import NOMINAL, nees_matrix, paired, pick_label
+from validation.stats import median_log_ratio
 
 from ..consistency import epoch_shares
 from .verdicts import (
@@ -28,31 +21,26 @@ from .verdicts import (
     NEES_ALPHA,
     Claim,
     ClaimContext,
-    ClaimResult,
     anees,
     combine,
     conditions,
     crashed,
-    crashed_result,
     decide,
     interval,
-    not_tested,
-    register,
+    judges,
     runs_share,
 )
 
-TEXT = "the smoother is consistent (ANEES in the band) and the most accurate (nominal)"
 
-
-def claim4(ctx: ClaimContext, rng) -> ClaimResult:
-    runs, series, level, text = ctx.runs, ctx.series, ctx.level, TEXT
-    if NOMINAL not in set(runs["regime"]):
-        return not_tested("4", text, "no nominal regime in the sweep")
+@judges("4", "the smoother is consistent (ANEES in the band) and the most accurate (nominal)",
+        needs="the smoother and other estimators on nominal, per-epoch NEES series", regime=NOMINAL)
+def claim4(ctx: ClaimContext, rng, claim: Claim):
+    runs, series, level = ctx.runs, ctx.series, ctx.level
     sm = pick_label(runs, "smoother", regime=NOMINAL)
     if sm is None and (dead := crashed(runs, "smoother", regime=NOMINAL)):
-        return crashed_result("4", text, runs, dead, NOMINAL)
+        return claim.crashed(runs, dead, NOMINAL)
     if sm is None:
-        return not_tested("4", text, "no smoother on nominal with finished runs in the sweep")
+        return claim.not_tested("no smoother on nominal with finished runs in the sweep")
     details = []
     verdicts = []
     est = ci = None
@@ -93,13 +81,9 @@ def claim4(ctx: ClaimContext, rng) -> ClaimResult:
         v = decide(r, crit, "<=")
         verdicts.append(v)
         details.append(f"(b) median paired ln(ATE {sm} / ATE {lab}): {r.fmt()} (x{np.exp(r.estimate):.3g}) -> {v}")
-    return ClaimResult("4", text, combine(verdicts), statistic=f"share of NEES inside the band ({sm})",
-                       estimate=np.nan if est is None else est, ci=ci or (np.nan, np.nan),
-                       criterion=f"(a) lower bound >= {MIN_SHARE_IN_BAND:g}; (b) every median paired log ratio's "
-                                 f"upper bound <= ln(1 + {MARGIN:g}) = {crit:.3g}", details=details,
-                       decided_by="(a) NEES shares and (b) paired log ratios, all must hold",
-                       conditions=conditions(runs, [NOMINAL], [sm, *others], n_runs, margin=MARGIN))
-
-
-register(Claim("4", TEXT, "the smoother and other estimators on nominal, per-epoch NEES series",
-               lambda ctx, rng: [claim4(ctx, rng)]))
+    return claim.result(combine(verdicts), statistic=f"share of NEES inside the band ({sm})",
+                        estimate=np.nan if est is None else est, ci=ci or (np.nan, np.nan),
+                        criterion=f"(a) lower bound >= {MIN_SHARE_IN_BAND:g}; (b) every median paired log ratio's "
+                                  f"upper bound <= ln(1 + {MARGIN:g}) = {crit:.3g}", details=details,
+                        decided_by="(a) NEES shares and (b) paired log ratios, all must hold",
+                        conditions=conditions(runs, [NOMINAL], [sm, *others], n_runs, margin=MARGIN))

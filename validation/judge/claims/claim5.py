@@ -13,36 +13,22 @@ from __future__ import annotations
 
 import numpy as np
 
-from validation.rundir.results import (
-    NOMINAL,
-    degraded,
-    nees_matrix,
-)
+from validation.rundir.results import NOMINAL, degraded, nees_matrix
 from validation.stats import median_interval
 
 from ..consistency import epoch_shares
-from .verdicts import (
-    FILTERS,
-    NEES_ALPHA,
-    Claim,
-    ClaimContext,
-    ClaimResult,
-    conditions,
-    decide,
-    not_tested,
-    register,
-)
-
-TEXT = "filters become optimistic over long runs (share of epochs above the band grows with time)"
+from .verdicts import FILTERS, NEES_ALPHA, Claim, ClaimContext, conditions, decide, judges
 
 
-def claim5(ctx: ClaimContext, rng) -> ClaimResult:
-    runs, series, level, text = ctx.runs, ctx.series, ctx.level, TEXT
+@judges("5", "filters become optimistic over long runs (share of epochs above the band grows with time)",
+        needs="FS1/FS2/EKF on nominal with per-epoch NEES series over two or more runs")
+def claim5(ctx: ClaimContext, rng, claim: Claim):
+    runs, series, level = ctx.runs, ctx.series, ctx.level
     if series is None or series.empty:
-        return not_tested("5", text, "no per-epoch series in the sweep")
+        return claim.not_tested("no per-epoch series in the sweep")
     regime = NOMINAL if NOMINAL in set(runs["regime"]) else None
     if regime is None:
-        return not_tested("5", text, "no nominal regime in the sweep")
+        return claim.not_tested("no nominal regime in the sweep")
     labels = sorted(set(runs.loc[(runs.regime == regime) & runs.estimator.isin(FILTERS), "label"]))
     labels = [lab for lab in labels if not runs.loc[runs.label == lab, "params"].map(degraded).any()] \
         if "params" in runs else labels
@@ -52,10 +38,10 @@ def claim5(ctx: ClaimContext, rng) -> ClaimResult:
         if m.shape[0] >= 2 and m.shape[1] >= 6:
             mats[lab] = (trials, m)
     if not mats:
-        return not_tested("5", text, "no filter (FS1, FS2, EKF) with per-epoch NEES over two or more runs on nominal")
+        return claim.not_tested("no filter (FS1, FS2, EKF) with per-epoch NEES over two or more runs on nominal")
     common, per_filter, pooled = per_log_growth(mats)
     if common.size < 2:
-        return not_tested("5", text, "fewer than two logs with per-epoch NEES of every filter in both thirds")
+        return claim.not_tested("fewer than two logs with per-epoch NEES of every filter in both thirds")
     details = []
     for lab, d in per_filter.items():
         sh = epoch_shares(mats[lab][1], 3, NEES_ALPHA)
@@ -67,10 +53,10 @@ def claim5(ctx: ClaimContext, rng) -> ClaimResult:
     verdict = decide(ci, 0.0, ">")
     stat = (f"median over logs of the share of NEES above the band, last third minus first third, mean over "
             f"{len(mats)} filters")
-    return ClaimResult("5", text, verdict, statistic=stat,
-                       estimate=ci.estimate, ci=(ci.lo, ci.hi), criterion="lower bound > 0",
-                       details=details, decided_by="per-log growth of the share above the band (exact sign test)",
-                       conditions=conditions(runs, [regime], list(mats), int(pooled.size)))
+    return claim.result(verdict, statistic=stat,
+                        estimate=ci.estimate, ci=(ci.lo, ci.hi), criterion="lower bound > 0",
+                        details=details, decided_by="per-log growth of the share above the band (exact sign test)",
+                        conditions=conditions(runs, [regime], list(mats), int(pooled.size)))
 
 
 def per_log_growth(mats: dict) -> tuple[np.ndarray, dict, np.ndarray]:
@@ -97,7 +83,3 @@ def per_log_growth(mats: dict) -> tuple[np.ndarray, dict, np.ndarray]:
     stacked = np.vstack(list(per.values())) if per else np.zeros((0, common.size))
     ok = np.all(np.isfinite(stacked), axis=0)
     return common, per, stacked[:, ok].mean(axis=0) if ok.any() else np.zeros(0)
-
-
-register(Claim("5", TEXT, "FS1/FS2/EKF on nominal with per-epoch NEES series over two or more runs",
-               lambda ctx, rng: [claim5(ctx, rng)]))

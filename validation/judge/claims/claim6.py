@@ -15,31 +15,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from validation.rundir.results import (
-    pick_label,
-    values,
-)
-from validation.stats import (
-    as_finite_or_inf,
-    look_level,
-    median_interval,
-)
+from validation.rundir.results import pick_label, values
+from validation.stats import as_finite_or_inf, look_level, median_interval
 
-from .verdicts import (
-    FAILS,
-    HOLDS,
-    INCONCLUSIVE,
-    Claim,
-    ClaimContext,
-    ClaimResult,
-    combine,
-    decide,
-    not_tested,
-    register,
-)
-
-TEXT = ("under ambiguity and clutter, FastSLAM's per-particle association degrades less than the EKF's single "
-        "hypothesis (excess ATE over the smoother, association error rate)")
+from .verdicts import FAILS, HOLDS, INCONCLUSIVE, Claim, ClaimContext, ClaimResult, combine, decide, judges
 
 
 def _association(params) -> str:
@@ -56,14 +35,18 @@ def _median_difference(a, b):
         return np.median(a - b, axis=-1)
 
 
-def claim6(ctx: ClaimContext, rng) -> list[ClaimResult]:
-    runs, level, text = ctx.runs, ctx.level, TEXT
+@judges("6", "under ambiguity and clutter, FastSLAM's per-particle association degrades less than the EKF's single "
+        "hypothesis (excess ATE over the smoother, association error rate)",
+        needs="FastSLAM with association ml and the EKF with nn or jcbb (and the smoother) on a cluttered or "
+              "ambiguous regime")
+def claim6(ctx: ClaimContext, rng, claim: Claim) -> list[ClaimResult]:
+    runs, level = ctx.runs, ctx.level
     if "association_error_rate" not in runs or "params" not in runs:
-        return [not_tested("6", text, "the sweep has no association metrics")]
+        return [claim.not_tested("the sweep has no association metrics")]
     has = runs[np.isfinite(runs["association_error_rate"].astype(float))]
     regimes = sorted(set(has["regime"]))
     if not regimes:
-        return [not_tested("6", text, "no regime with unknown data association (association error rates)")]
+        return [claim.not_tested("no regime with unknown data association (association error rates)")]
     assoc = runs["params"].map(_association)
     out = []
     for reg in regimes:
@@ -83,10 +66,9 @@ def claim6(ctx: ClaimContext, rng) -> list[ClaimResult]:
                 break
         ekf = labels("ekf", "nn") + labels("ekf", "jcbb")
         if not fs or not ekf:
-            out.append(not_tested("6", text, f"{reg}: needs FastSLAM with association ml and the EKF with nn or "
-                                              "jcbb"))
+            out.append(claim.not_tested(f"{reg}: needs FastSLAM with association ml and the EKF with nn or jcbb"))
             continue
-        out.append(_judge_regime(runs, reg, fs[0], ekf, level, text))
+        out.append(_judge_regime(runs, reg, fs[0], ekf, level, claim))
     return out
 
 
@@ -99,7 +81,7 @@ def tied_differences(a, b) -> np.ndarray:
     return d
 
 
-def _judge_regime(runs, reg: str, fs_lab: str, ekf_labels: list, level: float, text: str) -> ClaimResult:
+def _judge_regime(runs, reg: str, fs_lab: str, ekf_labels: list, level: float, claim: Claim) -> ClaimResult:
     """FastSLAM ``fs_lab`` against every EKF variant in ``ekf_labels`` on regime ``reg``, each at the
     Bonferroni level 1 - (1 - level) / (number of variants): holds if it holds against every variant,
     does not hold if it does not against any."""
@@ -141,17 +123,13 @@ def _judge_regime(runs, reg: str, fs_lab: str, ekf_labels: list, level: float, t
         if worst is None or ci_a.lo < worst[1].lo:
             worst = (ekf_lab, ci_a)
     if worst is None:
-        return not_tested("6", text, f"{reg}: fewer than two common trials")
+        return claim.not_tested(f"{reg}: fewer than two common trials")
     verdict = FAILS if FAILS in verdicts else HOLDS if all(v == HOLDS for v in verdicts) else INCONCLUSIVE
     ekf_lab, ci_a = worst
-    return ClaimResult(
-        "6", text, verdict, statistic=f"{reg}: median {what}, {ekf_lab} minus {fs_lab} (the EKF variant with the "
-                                      f"lowest lower bound of {len(ekf_labels)})",
+    return claim.result(
+        verdict, statistic=f"{reg}: median {what}, {ekf_lab} minus {fs_lab} (the EKF variant with the "
+                           f"lowest lower bound of {len(ekf_labels)})",
         estimate=ci_a.estimate, ci=(ci_a.lo, ci_a.hi),
         criterion=f"against every EKF variant ({', '.join(ekf_labels)}), each at the Bonferroni level "
                   f"{100 * each:.4g} %: lower bounds > 0 (ATE and association error; exact sign-test intervals)",
         details=details, decided_by="paired exact sign-test intervals against every EKF variant (Bonferroni)")
-
-
-register(Claim("6", TEXT, "FastSLAM with association ml and the EKF with nn or jcbb (and the smoother) on a "
-               "cluttered or ambiguous regime", claim6))

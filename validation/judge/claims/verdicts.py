@@ -1,7 +1,8 @@
 """The verdict tools of the claims: the verdicts and their result record, deciding from an interval,
 combining verdicts, robustness over a threshold range, the bootstrap helpers for shares of epochs,
-the conditions a verdict holds under, and the registry of claims (:class:`Claim`, :func:`register`)
-with the context a judge receives (:class:`ClaimContext`, which carries the confidence level)."""
+the conditions a verdict holds under, and the registry of claims (:class:`Claim`, :func:`register`,
+the decorator :func:`judges`) with the context a judge receives (:class:`ClaimContext`, which carries
+the confidence level)."""
 
 from __future__ import annotations
 
@@ -25,7 +26,6 @@ from validation.stats import (
 
 from ..consistency import consistency
 
-HOLDS, FAILS, INCONCLUSIVE, NOT_TESTED = "holds", "does not hold", "inconclusive", "not tested"
 HOLDS, FAILS, INCONCLUSIVE, NOT_TESTED = "holds", "does not hold", "inconclusive", "not tested"
 #: a divergence verdict that holds over part of [0.5x, 2x] of its threshold only
 THRESHOLD_DEPENDENT = "threshold-dependent"
@@ -283,14 +283,31 @@ class ClaimContext:
 
 @dataclass(frozen=True)
 class Claim:
-    """One claim of the paper: its id and text, the data it needs (said when it is not tested) and its
-    judge, ``judge(ctx, rng) -> [ClaimResult, ...]`` (one result, or one per variant, e.g. per FS2
-    weighting)."""
+    """One claim of the paper: its id and text, the data it needs (said when it is not tested), its
+    judge, ``judge(ctx, rng, claim) -> ClaimResult | [ClaimResult, ...]`` (one result, or one per
+    variant, e.g. per FS2 weighting), and the regime it is judged on if one (without it in the sweep
+    the claim is not tested and the judge is not called)."""
 
     id: str
     text: str
     needs: str
     judge: Callable
+    regime: str | None = None
+
+    def __call__(self, ctx: ClaimContext, rng: np.random.Generator) -> list[ClaimResult]:
+        if self.regime is not None and self.regime not in set(ctx.runs["regime"]):
+            return [self.not_tested(f"no {self.regime} regime in the sweep")]
+        out = self.judge(ctx, rng, self)
+        return out if isinstance(out, list) else [out]
+
+    def result(self, verdict: str, **fields) -> ClaimResult:
+        return ClaimResult(self.id, self.text, verdict, **fields)
+
+    def not_tested(self, reason: str) -> ClaimResult:
+        return not_tested(self.id, self.text, reason)
+
+    def crashed(self, runs, label: str, regime: str | None) -> ClaimResult:
+        return crashed_result(self.id, self.text, runs, label, regime)
 
 
 #: The registry, in report order (the order the claim modules are imported in by the package). Adding a
@@ -305,3 +322,13 @@ def register(claim: Claim) -> Claim:
         raise ValueError(f"claim {claim.id!r} is registered twice")
     CLAIMS[claim.id] = claim
     return claim
+
+
+def judges(cid: str, text: str, needs: str, regime: str | None = None):
+    """Decorator: register the function as the judge of claim ``cid`` (:class:`Claim`); it is called as
+    ``judge(ctx, rng, claim)``, so it builds its results with ``claim.result`` / ``claim.not_tested`` /
+    ``claim.crashed``."""
+    def decorate(judge: Callable) -> Callable:
+        register(Claim(cid, text, needs, judge, regime))
+        return judge
+    return decorate
