@@ -39,6 +39,9 @@ DEFAULT_LEVEL = 0.95
 
 @dataclass(frozen=True)
 class Interval:
+    """A statistic's point estimate with its interval [lo, hi] at the caller's confidence level (nan
+    where undefined); ``n``: how many values (trials, logs, runs) it was computed from."""
+
     estimate: float
     lo: float
     hi: float

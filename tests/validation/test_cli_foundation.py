@@ -106,33 +106,35 @@ def _corrupt_files(tmp_path):
             "binary_course": binary_course, "txt_course": txt_course}
 
 
-BAD = [
-    ("missing log", ["info", "{d}/missing.npz"], "no such file"),
-    ("text log", ["info", "{text}"], "text.npz"),
-    ("npy log", ["info", "{npy}"], "array.npy"),
-    ("directory log", ["info", "{d}"], "{d}"),
-    ("truncated log", ["info", "{cut}"], "cut.npz"),
-    ("nan in log", ["info", "{nan_log}"], "field 'obs_range'"),
-    ("unknown regime", ["simulate", "--regime", "stormy", "-o", "{d}/x.npz"], "stormy"),
-    ("unknown course", ["simulate", "--course", "atlantis", "-o", "{d}/x.npz"], "atlantis"),
-    ("course missing key", ["simulate", "--course", "{bad_course}", "-o", "{d}/x.npz"], "field 'waypoints'"),
-    ("course non-finite", ["simulate", "--course", "{nan_course}", "-o", "{d}/x.npz"], "field 'landmarks'"),
-    ("course binary", ["simulate", "--course", "{binary_course}", "-o", "{d}/x.npz"], "bin.json"),
-    ("course wrong type", ["simulate", "--course", "{txt_course}", "-o", "{d}/x.npz"], "course.txt"),
-    ("loops zero", ["simulate", "--loops", "0", "-o", "{d}/x.npz"], "--loops"),
-    ("loops negative", ["simulate", "--loops", "-3", "-o", "{d}/x.npz"], "--loops"),
-    ("loops not int", ["simulate", "--loops", "two", "-o", "{d}/x.npz"], "--loops"),
-    ("seed not int", ["simulate", "--seed", "1.5", "-o", "{d}/x.npz"], "--seed"),
-    ("inflation nan", ["simulate", "--inflation", "nan", "-o", "{d}/x.npz"], "inflation"),
-    ("inflation negative", ["simulate", "--inflation", "-1", "-o", "{d}/x.npz"], "inflation"),
-    ("output is a directory", ["simulate", "-o", "{d}"], "is a directory"),
-    ("missing output", ["simulate"], "-o"),
-    ("unknown option", ["simulate", "--speed", "3", "-o", "{d}/x.npz"], "--speed"),
-    ("unknown info option", ["info", "--verbose", "{d}/x.npz"], "--verbose"),
-    ("unknown verb", ["teleport"], "teleport"),
-    ("no verb", [], "VERB"),
-    ("info without log", ["info"], "log"),
-]
+#: case | command line (split at spaces; each word formatted with the files of ``bad_files``) | what the
+#: one error line must name
+BAD = [tuple(cell.strip() for cell in row.split("|")) for row in """
+missing log           | info {d}/missing.npz                           | no such file
+text log              | info {text}                                    | text.npz
+npy log               | info {npy}                                     | array.npy
+directory log         | info {d}                                       | {d}
+truncated log         | info {cut}                                     | cut.npz
+nan in log            | info {nan_log}                                 | field 'obs_range'
+unknown regime        | simulate --regime stormy -o {d}/x.npz          | stormy
+unknown course        | simulate --course atlantis -o {d}/x.npz        | atlantis
+course missing key    | simulate --course {bad_course} -o {d}/x.npz    | field 'waypoints'
+course non-finite     | simulate --course {nan_course} -o {d}/x.npz    | field 'landmarks'
+course binary         | simulate --course {binary_course} -o {d}/x.npz | bin.json
+course wrong type     | simulate --course {txt_course} -o {d}/x.npz    | course.txt
+loops zero            | simulate --loops 0 -o {d}/x.npz                | --loops
+loops negative        | simulate --loops -3 -o {d}/x.npz               | --loops
+loops not int         | simulate --loops two -o {d}/x.npz              | --loops
+seed not int          | simulate --seed 1.5 -o {d}/x.npz               | --seed
+inflation nan         | simulate --inflation nan -o {d}/x.npz          | inflation
+inflation negative    | simulate --inflation -1 -o {d}/x.npz           | inflation
+output is a directory | simulate -o {d}                                | is a directory
+missing output        | simulate                                       | -o
+unknown option        | simulate --speed 3 -o {d}/x.npz                | --speed
+unknown info option   | info --verbose {d}/x.npz                       | --verbose
+unknown verb          | teleport                                       | teleport
+no verb               |                                                | VERB
+info without log      | info                                           | log
+""".strip().splitlines()]
 
 
 @pytest.fixture(scope="module")
@@ -155,7 +157,7 @@ def bad_files(tmp_path_factory, log_small):
 
 @pytest.mark.parametrize("what,argv,needle", BAD, ids=[b[0] for b in BAD])
 def test_bad_input_gives_status_2_and_one_line(capsys, bad_files, what, argv, needle):
-    argv = [a.format(**bad_files) for a in argv]
+    argv = [a.format(**bad_files) for a in argv.split()]
     status, out, err = run_cli(capsys, *argv)
     assert status == 2, f"{what}: status {status}, stderr {err!r}"
     assert out == "", out

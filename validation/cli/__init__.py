@@ -112,8 +112,11 @@ class LazyChoices:
 
 
 def add_verb(sub, name: str, help: str, examples: str, description: str | None = None, **kw):
-    """A verb's sub-parser with its one-line help, a description and an ``examples:`` epilog."""
-    return sub.add_parser(name, help=help, description=description or help[:1].upper() + help[1:] + ".",
+    """A verb's sub-parser with its one-line help, a description and an ``examples:`` epilog. The
+    description is one paragraph: its line breaks are folded (so it may be written as a triple-quoted
+    block), and without one it is the help as a sentence."""
+    description = " ".join(description.split()) if description else help[:1].upper() + help[1:] + "."
+    return sub.add_parser(name, help=help, description=description,
                           epilog=examples, formatter_class=argparse.RawDescriptionHelpFormatter, **kw)
 
 

@@ -13,15 +13,16 @@ exit status: 0 pass, 1 a regression (accuracy, divergence, consistency or normal
 compared, or a gated metric missing from the reference (unless --allow-new), 2 bad input
 """
 
+DESCRIPTION = """Compare a sweep with a reference file and/or the pooled last K sweeps of the same profile in
+a history database: median errors with bootstrap intervals, divergence rates (Fisher), NEES consistency, and
+the estimators' wall time divided by the sweep's calibration workload. Prints failed runs and warnings (a
+different profile or config hash) first; appends its Markdown to $GITHUB_STEP_SUMMARY when set."""
+
 
 def register(sub):
     p = add_verb(sub, "gate", "compare a sweep with a reference of metric distributions (exit 1 on a "
                  "statistically meaningful regression)", EXAMPLES,
-                 description="Compare a sweep with a reference file and/or the pooled last K sweeps of the same "
-                             "profile in a history database: median errors with bootstrap intervals, divergence "
-                             "rates (Fisher), NEES consistency, and the estimators' wall time divided by the "
-                             "sweep's calibration workload. Prints failed runs and warnings (a different profile "
-                             "or config hash) first; appends its Markdown to $GITHUB_STEP_SUMMARY when set.")
+                 description=DESCRIPTION)
     p.add_argument("sweep_dir", metavar="DIR", help="sweep directory (runs.parquet)")
     p.add_argument("--reference", metavar="FILE", help="reference JSON (e.g. validation/reference/ci.json)")
     p.add_argument("--db", metavar="FILE", help="history database (fastslam-bench history add)")

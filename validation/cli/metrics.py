@@ -30,18 +30,18 @@ EXAMPLES = """examples:
   fastslam-bench metrics --ref-kitti ref.kitti --est-kitti est.kitti --align-origin
 """
 
+DESCRIPTION = """Score an estimate (.npz) against the log it was made from, or a trajectory written by another
+tool (TUM or KITTI) against the log's true poses. A TUM trajectory is associated with the log's steps by
+timestamp (nearest time within --max-diff, as evo does). ATE and RPE come with evo's statistics (rmse, mean,
+median, std, max, min). Two trajectory files are scored against each other without a log
+(--ref-tum/--ref-kitti with --est-tum/--est-kitti), with evo's alignment options."""
+
 
 def register(sub):
     p = add_verb(sub, "metrics",
                  "ATE, RPE, map RMSE, NEES, NIS and divergence of an estimate",
                  EXAMPLES,
-                 description="Score an estimate (.npz) against the log it was made from, or a trajectory "
-                             "written by another tool (TUM or KITTI) against the log's true poses. A TUM "
-                             "trajectory is associated with the log's steps by timestamp (nearest time "
-                             "within --max-diff, as evo does). ATE and RPE come with evo's statistics "
-                             "(rmse, mean, median, std, max, min). Two trajectory files are scored against "
-                             "each other without a log (--ref-tum/--ref-kitti with --est-tum/--est-kitti), "
-                             "with evo's alignment options.")
+                 description=DESCRIPTION)
     p.add_argument("log", nargs="?", help="log file (.npz); not with --ref-tum/--ref-kitti")
     p.add_argument("estimate", nargs="?", help="estimate file (.npz) made from that log")
     p.add_argument("--reference", metavar="REF_EST", default=None,
