@@ -39,7 +39,7 @@ def test_a_registered_claim_is_evaluated_and_appending_keeps_the_others(monkeypa
                                     regimes=["nominal", "very_high_motion"])
     before = C.evaluate(runs, series, seed=5)
     extra = C.Claim("99", "a test claim", "nothing",
-                    lambda ctx, rng: [C.ClaimResult("99", "a test claim", C.HOLDS, estimate=float(rng.random()))])
+                    lambda ctx, rng, claim: [claim.result(C.HOLDS, estimate=float(rng.random()))])
     monkeypatch.setitem(C.CLAIMS, "99", extra)
     after = C.evaluate(runs, series, seed=5)
     assert [r.id for r in after][:-1] == [r.id for r in before] and after[-1].id == "99"
