@@ -149,7 +149,7 @@ def summarize(sweep_dir, entries_of) -> tuple[dict, list[dict]]:
     from validation.rundir.calibration import calibration_seconds, read_calibration
     from validation.rundir.results import load_sweep_dir
 
-    data = load_sweep_dir(sweep_dir)
+    data = load_sweep_dir(sweep_dir, series=False)
     runs, m = data.runs, data.manifest
     cal_doc = read_calibration(sweep_dir)
     cal = calibration_seconds(cal_doc)

@@ -122,3 +122,20 @@ def test_planted_null_runs_to_max_seeds(tmp_path, tools, monkeypatch, capsys):
     assert "6 seeds" in out and "undecided at --max-seeds 6: map" in out, out
     runs = pd.read_parquet(tmp_path / "ud" / "runs.parquet")
     assert sorted(set(runs.seed_index)) == list(range(6))
+
+
+def test_map_only_looks_do_not_read_the_series(tmp_path, tools, monkeypatch):
+    """A look that decides only map cells reads runs.parquet alone: the per-epoch series of a large map
+    (19,440 runs: 747 MB on disk) took 22 GB in memory and the look was killed."""
+    from validation.rundir import results
+    from validation.sweep.run import judge_state
+
+    _fakes(tmp_path, monkeypatch, worse1=3.0)
+    run_sweep(load_sweep(_sweep(tmp_path, tools, seeds=3)), tmp_path / "s", workers=1, progress=False)
+    read, real = [], results.pd.read_parquet
+    monkeypatch.setattr(results.pd, "read_parquet", lambda p, *a, **k: read.append(str(p)) or real(p, *a, **k))
+    decided, undecided = judge_state(tmp_path / "s", claims=[])
+    assert decided or undecided
+    assert [p for p in read if p.endswith("series.parquet")] == [] and any(p.endswith("runs.parquet") for p in read)
+    judge_state(tmp_path / "s", claims=None)
+    assert any(p.endswith("series.parquet") for p in read)

@@ -98,7 +98,7 @@ def run_gate(sweep_dir, reference_path=None, update: bool = False, stream=None, 
     from validation.rundir.results import load_sweep_dir
 
     stream = stream or sys.stdout
-    data = load_sweep_dir(sweep_dir)
+    data = load_sweep_dir(sweep_dir, series=False)
     root = Path(sweep_dir)
     n_failed, n_runs = _failed_runs(data)
     if n_failed:  # first: a sweep with failed tasks is not what it claims to be

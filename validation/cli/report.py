@@ -28,7 +28,7 @@ def run(args) -> int:
     from ..rundir.results import load_sweep_dir
 
     out = Path(args.output or Path(args.sweep_dir) / "report")
-    runs = load_sweep_dir(args.sweep_dir).runs
+    runs = load_sweep_dir(args.sweep_dir, series=False).runs
     n_failed = int((runs["status"].astype(str) != "ok").sum()) if "status" in runs and len(runs) else 0
     if n_failed:  # first: a sweep with failed tasks
         print(f"report: {n_failed} of {len(runs)} runs FAILED (counted as diverged; see runs.parquet, column error)")

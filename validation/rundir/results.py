@@ -73,8 +73,11 @@ def _read_json(path: Path) -> dict:
         raise ConfigError(f"not valid JSON ({e})", path=path) from None
 
 
-def load_sweep_dir(root) -> SweepData:
-    """The tables and settings of a sweep directory (ConfigError if it is not one)."""
+def load_sweep_dir(root, *, series: bool = True) -> SweepData:
+    """The tables and settings of a sweep directory (ConfigError if it is not one).
+
+    ``series=False``: the per-epoch table is not read (an empty frame instead), for readers that need
+    only the runs; a large sweep's series takes about 30 times its file size in memory."""
     root = Path(root)
     if not root.is_dir():
         raise ConfigError("not a directory", path=root)
@@ -94,7 +97,7 @@ def load_sweep_dir(root) -> SweepData:
         raise ConfigError("no runs.parquet (and no results/ to build it from): not a sweep directory", path=root)
     try:
         runs = pd.read_parquet(runs_p)
-        series = pd.read_parquet(series_p) if series_p.exists() else pd.DataFrame()
+        series = pd.read_parquet(series_p) if series and series_p.exists() else pd.DataFrame()
     except (OSError, ValueError) as e:
         raise ConfigError(f"cannot read the sweep tables ({e})", path=root) from None
     missing = [c for c in ("regime", "label", "estimator", "trial", ACCURACY) if c not in runs]

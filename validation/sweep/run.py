@@ -312,11 +312,12 @@ def judge_state(root, claims=None, level: float = 0.95, seed: int | None = None)
     from validation.rundir.results import load_sweep_dir, prepare_runs
     from validation.stats import DEFAULT_SEED
 
-    data = load_sweep_dir(root)
+    judge_claims = claims is None or bool(claims)
+    data = load_sweep_dir(root, series=judge_claims)  # the map cells need only the runs
     seed = DEFAULT_SEED if seed is None else seed
     r_claims = int(np.random.SeedSequence(seed).spawn(3)[0].generate_state(1)[0])  # the report's stream
     decided, undecided = [], []
-    if claims is None or claims:
+    if judge_claims:
         res = evaluate(data.runs, data.series, seed=r_claims, divergence_threshold=data.divergence_threshold,
                        relative_divergence=data.relative_divergence, level=level)
         for c in res:
