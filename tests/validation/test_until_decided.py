@@ -139,3 +139,17 @@ def test_map_only_looks_do_not_read_the_series(tmp_path, tools, monkeypatch):
     assert [p for p in read if p.endswith("series.parquet")] == [] and any(p.endswith("runs.parquet") for p in read)
     judge_state(tmp_path / "s", claims=None)
     assert any(p.endswith("series.parquet") for p in read)
+
+
+def test_a_resumed_directory_judges_each_look_on_its_own_seeds(tmp_path, tools, monkeypatch):
+    """A look at n seeds judges the first n seed indices even when the directory already holds more
+    (a resumed run): the fixed-seed sweep of n seeds gives the same state."""
+    from validation.sweep.run import judge_state
+
+    _fakes(tmp_path, monkeypatch, worse1=3.0)
+    run_sweep(load_sweep(_sweep(tmp_path, tools, seeds=8)), tmp_path / "eight", workers=1, progress=False)
+    run_sweep(load_sweep(_sweep(tmp_path / "f", tools, seeds=2)), tmp_path / "two", workers=1, progress=False)
+    assert judge_state(tmp_path / "eight", claims=[]) != judge_state(tmp_path / "two", claims=[])  # more seeds decide
+    assert judge_state(tmp_path / "eight", claims=[], seeds=2) == judge_state(tmp_path / "two", claims=[])
+    assert judge_state(tmp_path / "eight", claims=None, seeds=2) == judge_state(tmp_path / "two", claims=None)
+    assert judge_state(tmp_path / "eight", claims=[], seeds=8) == judge_state(tmp_path / "eight", claims=[])

@@ -5,6 +5,7 @@ different sweep (config hash) is refused; a second concurrent run on one directo
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import json
 import sys
 import time
@@ -300,8 +301,11 @@ def look_sizes(start: int, max_seeds: int, batch: int) -> list[int]:
     return sizes
 
 
-def judge_state(root, claims=None, level: float = 0.95, seed: int | None = None) -> tuple[list, list]:
-    """(decided, undecided) names of a sweep directory's claims and map cells at ``level``.
+def judge_state(root, claims=None, level: float = 0.95, seed: int | None = None,
+                seeds: int | None = None) -> tuple[list, list]:
+    """(decided, undecided) names of a sweep directory's claims and map cells at ``level``, judged on
+    the runs of the first ``seeds`` seed indices (None: every run in the directory; a resumed
+    directory may hold more seeds than the look being judged).
 
     ``claims``: claim ids to decide (variants such as "2-ratio" follow their id); None: every claim
     that is tested; []: none (map cells only). A claim is decided when it holds or does not hold; a
@@ -314,6 +318,11 @@ def judge_state(root, claims=None, level: float = 0.95, seed: int | None = None)
 
     judge_claims = claims is None or bool(claims)
     data = load_sweep_dir(root, series=judge_claims)  # the map cells need only the runs
+    if seeds is not None and "seed_index" in data.runs:
+        data = dataclasses.replace(data, runs=data.runs[data.runs["seed_index"] < int(seeds)].reset_index(drop=True))
+        if len(data.series) and "seed_index" in data.series:
+            data = dataclasses.replace(data, series=data.series[data.series["seed_index"] < int(seeds)]
+                                       .reset_index(drop=True))
     seed = DEFAULT_SEED if seed is None else seed
     r_claims = int(np.random.SeedSequence(seed).spawn(3)[0].generate_state(1)[0])  # the report's stream
     decided, undecided = [], []
@@ -342,8 +351,6 @@ def run_until_decided(cfg: SweepConfig, out_dir, *, max_seeds: int | None = None
     fixed-seed sweep of the size it stopped at, bit for bit. The intervals it stops on keep their
     coverage under the repeated looks by the Bonferroni split: each of the L planned looks uses level
     ``1 - (1 - level) / L`` (:func:`validation.stats.look_level`)."""
-    import dataclasses
-
     from validation.stats import look_level
 
     max_seeds = int(max_seeds or 4 * cfg.seeds)
@@ -358,7 +365,7 @@ def run_until_decided(cfg: SweepConfig, out_dir, *, max_seeds: int | None = None
     for n in sizes:
         summary = run_sweep(full, out_dir, seed_limit=n, stream=stream, **run_kwargs)
         out.summaries.append(summary)
-        decided, undecided = judge_state(out_dir, claims, per, seed)
+        decided, undecided = judge_state(out_dir, claims, per, seed, seeds=n)
         out.looks.append(Look(n, per, undecided, decided))
         print(f"look at {n} seeds: {len(decided)} decided, {len(undecided)} undecided", file=stream)
         if not undecided:
