@@ -17,23 +17,32 @@ The factor graph (one per log):
 * a ``BearingRangeFactor2D`` per observation with the assumed ``R`` (GTSAM orders the measurement
   (bearing, range)).
 
-``smoother``: initial values from dead reckoning and first-sighting landmark positions, LM to
-convergence, marginals from ``gtsam.Marginals``. LM only finds the minimum of the basin it starts in,
-and on long real logs dead reckoning can start it in the wrong one.
-**Second start.** The converged solution is judged by ``chi2_per_dof = 2 error / (residual dims -
-unknowns)``: about 1 for a consistent model at its minimum (standard deviation sqrt(2 / dof)); a
-trapped solution lies far above. Rule: if ``chi2_per_dof > restart_chi2`` (default 3; 0 = always), LM
-is run again over the same graph from a second start, and the solution with the lower final graph
-error is kept (the MAP estimate is the lowest-error one; a trapped solution is a higher local
-minimum). The rule only catches gross traps (a statistically plausible local minimum passes it);
-``restart_chi2 = 0`` always makes the second start (a second LM run; its cost: docs/measurements.md).
+``smoother``: initial values from dead reckoning and first-sighting landmark positions, optimised to
+convergence (relative and absolute error decrease below 1e-10, at most ``max_iterations``), marginals
+from ``gtsam.Marginals``. **Optimizer** (``optimizer``): Powell's dogleg (default), a trust region
+around the Gauss-Newton step; where its Gauss-Newton system is indeterminate (GTSAM raises, far from
+the minimum on some real logs) Levenberg-Marquardt runs from the same values instead (recorded in
+``info["lm_fallback"]``); or LM throughout ("lm", with Marquardt's diagonal damping). Both reach the
+same minima where they converge; from dead reckoning at high motion noise LM crawls (its error still
+falling after hundreds of iterations) where dogleg converges in tens (docs/measurements.md). An
+optimizer only finds the minimum of the basin it starts in, and on long real logs dead reckoning can
+start it in the wrong one.
+**Second start.** The solution is judged by ``chi2_per_dof = 2 error / (residual dims - unknowns)``:
+about 1 for a consistent model at its minimum (standard deviation sqrt(2 / dof)); a trapped solution
+lies far above. Rule: if ``chi2_per_dof > restart_chi2`` (default 3; 0 = always) or the first run
+stopped at ``max_iterations`` (no minimum yet), the optimizer runs again over the same graph from a
+second start, and the solution with the lower final graph error is kept (the MAP estimate is the
+lowest-error one; a trapped solution is a higher local minimum). ``converged`` in the info is the kept
+solution's. The rule only catches gross traps (a statistically plausible local minimum passes it);
+``restart_chi2 = 0`` always makes the second start (a second run; its cost: docs/measurements.md).
 The info records ``start``
 (which won), ``dead_reckoning_final_error`` and ``restart_final_error``. Second starts (``restart``):
 ``"ekf"`` (default), EKF-SLAM's filtered poses and final landmark means
-(:class:`baselines.ekf_slam.EKFSLAM` over the same log); ``"incremental"``, the graph grown
-``restart_window`` epochs at a time, each window's LM seeded by the previous solution extended with
-dead reckoning; ``"none"``. The measurements behind these choices (MRCLAM Dataset 6 per robot, the ci
-profile's logs) are in ``docs/measurements.md``.
+(:class:`baselines.ekf_slam.EKFSLAM` over the same log, or its estimate passed in as
+``second_start`` by a caller that has run it: ``info["restart_ekf"]`` says "given" or "run");
+``"incremental"``, the graph grown ``restart_window`` epochs at a time, each window optimised from the
+previous solution extended with dead reckoning; ``"none"``. The measurements behind these choices
+(MRCLAM Dataset 6 per robot, the ci profile's logs) are in ``docs/measurements.md``.
 
 **Robust loss** (``robust`` = "huber" | "cauchy", ``robust_k`` in whitened units, both estimators):
 each bearing-range factor's Gaussian noise wrapped in ``gtsam.noiseModel.Robust`` with GTSAM's
@@ -228,7 +237,7 @@ def _check_common(cfg):
 
 @dataclass(frozen=True)
 class Smoother:
-    """GTSAM full smoothing: one factor graph over the whole log, Levenberg-Marquardt, marginals."""
+    """GTSAM full smoothing: one factor graph over the whole log, dogleg (or LM), marginals."""
 
     prior_sigma: float = 1e-6  # m and rad: the tight prior on the known start pose
     min_sightings: int = 2  # landmarks seen fewer times are left out of the map
@@ -242,7 +251,9 @@ class Smoother:
     # Marquardt's scaling of the damping by the Hessian diagonal: without it LM stalls at the lambda
     # bound far from the minimum when dead reckoning is poor (docs/measurements.md)
     diagonal_damping: bool = True
-    optimizer: str = "lm"  # "lm" (Levenberg-Marquardt) or "dogleg" (Powell's dogleg; often fewer iterations)
+    # "dogleg" (Powell's dogleg trust region; LM from the same start if its Gauss-Newton system is
+    # indeterminate) or "lm" (Levenberg-Marquardt throughout); why dogleg: docs/measurements.md
+    optimizer: str = "dogleg"
     # second start when the first converged solution is implausible (chi2 per dof > restart_chi2; 0: always):
     # "ekf" (EKF-SLAM's filtered poses and map), "incremental" (windows of epochs), "none"
     restart: str = "ekf"
@@ -300,8 +311,8 @@ class Smoother:
                 values.insert(L(j), inverse_observe(dr[prob.obs_epoch[o]], prob.z[o]))
         return prob, graph, values
 
-    def _optimize(self, graph, values):
-        if self.optimizer == "lm":
+    def _solve(self, graph, values, method: str):
+        if method == "lm":
             params = gtsam.LevenbergMarquardtParams()
             params.setlambdaInitial(self.lambda_initial)
             params.setlambdaUpperBound(self.lambda_upper_bound)
@@ -311,10 +322,25 @@ class Smoother:
         params.setMaxIterations(self.max_iterations)
         params.setRelativeErrorTol(self.relative_error_tol)
         params.setAbsoluteErrorTol(self.absolute_error_tol)
-        make = gtsam.LevenbergMarquardtOptimizer if self.optimizer == "lm" else gtsam.DoglegOptimizer
+        make = gtsam.LevenbergMarquardtOptimizer if method == "lm" else gtsam.DoglegOptimizer
         opt = make(graph, values, params)
         result = opt.optimize()
         return result, int(opt.iterations())
+
+    def _optimize(self, graph, values, notes: list | None = None):
+        """(solution, iterations) of the configured optimizer from ``values``. Dogleg's Gauss-Newton
+        system can be indeterminate far from the minimum (GTSAM raises); LM (whose damping keeps the
+        system definite) then runs from the same values, and ``notes`` (if given) records it."""
+        if self.optimizer == "lm":
+            return self._solve(graph, values, "lm")
+        try:
+            return self._solve(graph, values, "dogleg")
+        except RuntimeError as e:
+            if "ndetermin" not in str(e):
+                raise
+            if notes is not None:
+                notes.append(str(e).strip().splitlines()[0][:120])
+            return self._solve(graph, values, "lm")
 
     def _ekf_start(self, log: Log, prob: _Problem, est: Estimate | None = None) -> gtsam.Values:
         """EKF-SLAM's filtered poses and final landmark means (a landmark the EKF has not mapped:
@@ -336,10 +362,11 @@ class Smoother:
                               inverse_observe(est.pose_mean[prob.obs_epoch[o]], prob.z[o]))
         return values
 
-    def _incremental_start(self, prob: _Problem):
-        """The graph grown ``restart_window`` epochs at a time, each LM seeded by the previous window's
-        solution, the new poses by composing the odometry from its last pose and the new landmarks
-        from their first sighting at the current pose values; returns the last window's solution."""
+    def _incremental_start(self, prob: _Problem, notes: list | None = None):
+        """The graph grown ``restart_window`` epochs at a time, each window optimised from the previous
+        window's solution, the new poses by composing the odometry from its last pose and the new
+        landmarks from their first sighting at the current pose values; returns the last window's
+        solution."""
         K = len(prob.epochs)
         graph = gtsam.NonlinearFactorGraph()
         values = gtsam.Values()
@@ -365,10 +392,16 @@ class Smoother:
                         p = _pose_array(values.atPose2(X(int(prob.obs_epoch[o]))))
                         values.insert(L(j), inverse_observe(p, prob.z[o]))
                 o += 1
-            values, it = self._optimize(graph, values)
+            values, it = self._optimize(graph, values, notes)
             iters += it
             last = stop - 1
         return values, iters
+
+    def second_start_estimator(self):
+        """The estimator whose estimate of the log the "ekf" second start uses (EKF-SLAM, default
+        configuration), or None when the second start needs none; a caller that has run it on the log
+        passes its estimate to :meth:`run` as ``second_start``."""
+        return EKFSLAM() if self.restart == "ekf" else None
 
     def run(self, log: Log, rng=None, second_start: Estimate | None = None) -> Estimate:  # rng unused: deterministic
         """Smooth ``log``. ``second_start``: with ``restart = "ekf"``, EKF-SLAM's estimate of the same
@@ -377,25 +410,35 @@ class Smoother:
         t0 = time.perf_counter()
         prob, graph, values = self.graph(log)
         initial_error = graph.error(values)
-        result, iterations = self._optimize(graph, values)
+        notes: list = []  # starts whose Dogleg system was indeterminate (LM ran instead)
+        result, iterations = self._optimize(graph, values, notes)
         dof = max(1, _residual_dim(graph) - result.dim())
         final_error = graph.error(result)
+        converged = iterations < self.max_iterations
         info = {"start": "dead reckoning", "initial_error": float(initial_error), "iterations": iterations,
                 "dead_reckoning_final_error": float(final_error)}
-        if self.restart != "none" and 2.0 * final_error / dof > self.restart_chi2:
+        if notes:
+            info["lm_fallback"] = {"dead reckoning": notes[-1]}
+        if self.restart != "none" and (2.0 * final_error / dof > self.restart_chi2 or not converged):
             t1 = time.perf_counter()
+            notes = []
             if self.restart == "ekf":
                 start = self._ekf_start(log, prob, second_start)
-                result2, it2 = self._optimize(graph, start)
+                info["restart_ekf"] = "given" if second_start is not None else "run"
+                result2, it2 = self._optimize(graph, start, notes)
+                last_it = it2
             else:
-                start, it_inc = self._incremental_start(prob)
-                result2, it2 = self._optimize(graph, start)
-                it2 += it_inc
+                start, it_inc = self._incremental_start(prob, notes)
+                result2, last_it = self._optimize(graph, start, notes)
+                it2 = last_it + it_inc
             err2 = graph.error(result2)
             info.update({"restart": self.restart, "restart_final_error": float(err2),
                          "restart_iterations": it2, "restart_s": time.perf_counter() - t1})
+            if notes:
+                info.setdefault("lm_fallback", {})[self.restart] = notes[-1]
             if err2 < final_error:
                 result, final_error, iterations = result2, err2, it2
+                converged = last_it < self.max_iterations
                 info.update({"start": self.restart, "iterations": it2})
         t_opt = time.perf_counter() - t0
         K = len(prob.epochs)
@@ -417,7 +460,7 @@ class Smoother:
             "final_error": float(final_error),
             # 2 x error / (residual dimensions - unknowns): ~1 when the model and the noise are right
             "chi2_per_dof": float(2.0 * final_error / dof),
-            "converged": bool(iterations < self.max_iterations),
+            "converged": bool(converged),  # the kept solution's optimizer stopped before max_iterations
             "n_factors": int(graph.size()),
             "optimise_s": t_opt,
             "marginals_s": wall - t_opt,
@@ -452,6 +495,12 @@ class ISAM2Smoother:
         if not (isinstance(self.extra_updates, int) and 0 <= self.extra_updates <= MAX_EXTRA_UPDATES):
             raise ConfigError(f"must be an integer in [0, {MAX_EXTRA_UPDATES}], got {self.extra_updates!r}",
                               field="extra_updates")
+
+    def second_start_estimator(self):
+        """The estimator whose estimate of the log the "ekf" second start uses (EKF-SLAM, default
+        configuration), or None when the second start needs none; a caller that has run it on the log
+        passes its estimate to :meth:`run` as ``second_start``."""
+        return EKFSLAM() if self.restart == "ekf" else None
 
     def run(self, log: Log, rng=None, second_start: Estimate | None = None) -> Estimate:  # rng unused: deterministic
         """Smooth ``log``. ``second_start``: with ``restart = "ekf"``, EKF-SLAM's estimate of the same

@@ -56,8 +56,11 @@ def _cpu() -> float:
     return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
 
 
-def run_configured(name: str, est, log: Log, rng: np.random.Generator, seed=None) -> Estimate:
+def run_configured(name: str, est, log: Log, rng: np.random.Generator, seed=None, second_start=None) -> Estimate:
     """Run the configured estimator ``est`` (registered as ``name``) on ``log``; its validated estimate.
+
+    ``second_start``: the estimate of ``est.second_start_estimator()`` on the same log, passed on to
+    ``est.run`` (an estimator that offers it, the smoother, then does not run that estimator itself).
 
     The estimate's ``seed`` is set to ``seed`` (how ``rng`` was made), its ``wall_time_s`` to the
     measured wall time if the estimator did not measure its own, and ``info["resources"]`` to the
@@ -65,7 +68,7 @@ def run_configured(name: str, est, log: Log, rng: np.random.Generator, seed=None
     """
     reset = _reset_peak()
     c0, t0 = _cpu(), time.perf_counter()
-    out = est.run(log, rng)
+    out = est.run(log, rng) if second_start is None else est.run(log, rng, second_start=second_start)
     wall = time.perf_counter() - t0
     cpu = _cpu() - c0
     peak = _peak_mb(reset)

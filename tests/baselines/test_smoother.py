@@ -285,7 +285,7 @@ def test_unicycle_log_runs_unchanged(log_unicycle, cls):
     assert np.max(np.hypot(e[:, 0], e[:, 1])) < 1e-3 and np.max(np.abs(e[:, 2])) < 1e-4
 
 
-@pytest.mark.parametrize("kw", [dict(optimizer="dogleg"), dict(diagonal_damping=False)])
+@pytest.mark.parametrize("kw", [dict(optimizer="lm"), dict(optimizer="lm", diagonal_damping=False)])
 def test_optimizer_variants_reach_the_same_minimum(log_short, kw):
     a = Smoother().run(log_short, None)
     b = Smoother(**kw).run(log_short, None)

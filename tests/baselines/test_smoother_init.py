@@ -107,6 +107,42 @@ def test_second_start_passed_in_equals_running_the_ekf(log_two_loops, tools):
         cfg.run(log_two_loops, second_start=EKFSLAM().run(other))
 
 
+def test_unconverged_first_start_makes_the_second_start(log_two_loops, reference):
+    """A first start stopped by max_iterations is no minimum: the second start is made even when its
+    chi2 passes; negative control: converged, the same threshold makes none."""
+    capped = Smoother(max_iterations=2, restart_chi2=1e9).run(log_two_loops)
+    assert capped.info["restart"] == "ekf" and capped.info["restart_iterations"] >= 1
+    assert capped.info["final_error"] == min(capped.info["restart_final_error"],
+                                             capped.info["dead_reckoning_final_error"])
+    assert "restart" not in Smoother(restart_chi2=1e9).run(log_two_loops).info
+
+
+def test_indeterminate_dogleg_system_falls_back_to_lm(log_two_loops, monkeypatch):
+    """Planted: every Dogleg solve raises GTSAM's indeterminate-system error; LM then runs from the same
+    start (the result is LM's) and the info says so. Any other error is not caught."""
+    real = Smoother._solve
+
+    def failing(self, graph, values, method):
+        if method == "dogleg":
+            raise RuntimeError("\nIndeterminate linear system detected while working near variable 7")
+        return real(self, graph, values, method)
+
+    monkeypatch.setattr(Smoother, "_solve", failing)
+    est = Smoother().run(log_two_loops)
+    lm = Smoother(optimizer="lm").run(log_two_loops)
+    msg = "Indeterminate linear system detected while working near variable 7"
+    assert est.info["lm_fallback"] == {"dead reckoning": msg}
+    assert est.info["final_error"] == lm.info["final_error"]
+    np.testing.assert_array_equal(est.pose_mean, lm.pose_mean)
+
+    def broken(self, graph, values, method):
+        raise RuntimeError("something else")
+
+    monkeypatch.setattr(Smoother, "_solve", broken)
+    with pytest.raises(RuntimeError, match="something else"):
+        Smoother().run(log_two_loops)
+
+
 # ----------------------------------------------------------------------------------- robust loss
 
 

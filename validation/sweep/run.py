@@ -5,6 +5,7 @@ different sweep (config hash) is refused; a second concurrent run on one directo
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import json
 import sys
 import time
@@ -124,6 +125,28 @@ def run_sweep(cfg: SweepConfig, out_dir, *, workers: int | None = None, schedule
         raise
 
 
+def second_start_chains(jobs: list[EstimatorJob]) -> list[EstimatorJob]:
+    """``jobs`` with each job whose estimator asks for another estimator's estimate as its second start
+    (``second_start_estimator()``, the smoother's EKF-SLAM) moved into the ``then`` of the job running
+    an equal estimator on the same log, when there is one (:mod:`validation.sweep.tasks`)."""
+    by_log: dict[str, list[int]] = {}
+    for i, job in enumerate(jobs):
+        by_log.setdefault(job.log_id, []).append(i)
+    out: list = list(jobs)
+    for i, job in enumerate(jobs):
+        want = getattr(job.estimator, "second_start_estimator", None)
+        want = want() if callable(want) else None
+        if want is None:
+            continue
+        for h in by_log[job.log_id]:
+            head = out[h]
+            if head is not None and h != i and type(head.estimator) is type(want) and head.estimator == want:
+                out[h] = dataclasses.replace(head, then=(*head.then, job))
+                out[i] = None
+                break
+    return [j for j in out if j is not None]
+
+
 def _log_job(cfg: SweepConfig, store: Store, log_id: str, trial) -> LogJob:
     return LogJob(log_id, str(store.log_path(log_id)), cfg.source_kind.log_job(cfg, trial))
 
@@ -211,22 +234,24 @@ def _run_sweep(cfg: SweepConfig, store: Store, opts: RunOptions) -> Summary:
                 keep_estimate=keep == "all" or (keep == "first" and k.trial.seed_index == 0), row=base,
                 keep_diverged=keep != "none"))
         prog = Progress(len(ejobs), f"{cfg.name}", stream, enabled=opts.progress)
-        for job, res, exc in executor.run(estimator_task, ejobs):
-            summary.done += 1
+        for head, res, exc in executor.run(estimator_task, second_start_chains(ejobs)):
             if exc is not None and is_environment_fault(exc):
-                raise environment_fault(exc, f"sweep {cfg.name} at task {job.task_id}") from None
-            if exc is not None:  # the worker itself died (the task function catches estimator errors)
-                record_failure(job.task_id, job.row, f"worker failed: {type(exc).__name__}: {exc}")
-                prog.update(True)
-                continue
-            summary.est_time_s += res["est_time_s"]
-            summary.task_time_s += res["task_time_s"]
-            failed = res["status"] != "ok"
-            if failed:
-                summary.failed += 1
-                doc = store.read_result(job.task_id, sweep_hash)
-                summary.failures.append((job.task_id, doc["row"]["error"] if doc else "?"))
-            prog.update(failed)
+                raise environment_fault(exc, f"sweep {cfg.name} at task {head.task_id}") from None
+            outs = [(head, res)] + list(zip(head.then, (res or {}).get("then", [None] * len(head.then)), strict=True))
+            for job, out in outs:
+                summary.done += 1
+                if exc is not None:  # the worker itself died (the task function catches estimator errors)
+                    record_failure(job.task_id, job.row, f"worker failed: {type(exc).__name__}: {exc}")
+                    prog.update(True)
+                    continue
+                summary.est_time_s += out["est_time_s"]
+                summary.task_time_s += out["task_time_s"]
+                failed = out["status"] != "ok"
+                if failed:
+                    summary.failed += 1
+                    doc = store.read_result(job.task_id, sweep_hash)
+                    summary.failures.append((job.task_id, doc["row"]["error"] if doc else "?"))
+                prog.update(failed)
         prog.close()
     finally:
         executor.close()

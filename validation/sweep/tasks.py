@@ -11,6 +11,13 @@ regime in the source's log job, the estimator instance whose configuration was h
 for process pools and dask and the worker looks nothing up again; the task functions are top-level and
 write their own files into the sweep directory (atomically), returning a small summary to the
 orchestrator.
+
+**One estimate as another's second start.** An estimator that offers ``second_start_estimator()``
+(the GTSAM smoother: the default EKF-SLAM, whose estimate seeds its "ekf" second start) is given that
+estimate when the sweep runs the same estimator on the same trial: the planner puts the smoother's job
+in the EKF job's ``then``, the worker runs the EKF job as usual (its own result file) and then each
+job of ``then`` with the EKF's estimate as ``second_start``, so the EKF runs once per log. The
+smoother's estimate is the same as when it runs the EKF itself (the EKF is deterministic).
 """
 
 from __future__ import annotations
@@ -51,6 +58,8 @@ class EstimatorJob:
     keep_estimate: bool
     row: dict  # the task's identification columns (see validation.sweep.run)
     keep_diverged: bool = False  # also keep the estimate of a run that diverged (keep_estimates != "none")
+    #: jobs of the same trial run next in the same worker, given this job's estimate as ``second_start``
+    then: tuple = ()
 
 
 def make_log_task(job: LogJob) -> dict:
@@ -73,7 +82,17 @@ def make_log_task(job: LogJob) -> dict:
 
 
 def estimator_task(job: EstimatorJob) -> dict:
-    """Run one estimator config on one trial's log; write its result file (and estimate) atomically."""
+    """Run one estimator config on one trial's log; write its result file (and estimate) atomically.
+    Then the jobs of ``job.then``, each given this job's estimate as ``second_start`` (none if it
+    failed); their summaries are the returned summary's ``then``."""
+    summary, est = _run_job(job)
+    if job.then:
+        summary["then"] = [_run_job(j, est)[0] for j in job.then]
+    return summary
+
+
+def _run_job(job: EstimatorJob, second_start=None) -> tuple[dict, object]:
+    """(summary, estimate or None if the run failed) of one estimator job."""
     from validation.runner import run_configured
 
     t0 = time.perf_counter()
@@ -82,11 +101,13 @@ def estimator_task(job: EstimatorJob) -> dict:
     series = None
     est_time = 0.0
     t1 = None
+    est = None
     try:
         log = load_log(store.log_path(job.log_id))
         row["log_sha256"] = log.sha256
         t1 = time.perf_counter()
-        est = run_configured(row["estimator"], job.estimator, log, rng_from(job.seed), seed=job.seed)
+        est = run_configured(row["estimator"], job.estimator, log, rng_from(job.seed), seed=job.seed,
+                             second_start=second_start)
         est_time = time.perf_counter() - t1
         t1 = None
         if log.has_truth:
@@ -110,7 +131,8 @@ def estimator_task(job: EstimatorJob) -> dict:
         row = failed_row(row, f"{type(e).__name__}: {e}\n{''.join(tb[-6:])}".strip(),
                          log_sha256=row.get("log_sha256"), **getattr(e, "resources", {}))
         series = None
+        est = None
     row["task_time_s"] = time.perf_counter() - t0
     store.write_result(job.task_id, job.sweep_hash, row, series)
     return {"task_id": job.task_id, "status": row["status"], "est_time_s": est_time,
-            "task_time_s": row["task_time_s"]}
+            "task_time_s": row["task_time_s"]}, est
