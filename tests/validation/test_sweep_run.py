@@ -70,6 +70,8 @@ def test_sweep_store_layout_and_rows(reference):
         assert (root / name).is_file(), name
     last = json.loads((root / "last_run.json").read_text())
     assert (last["done"], last["failed"], last["total"]) == (8, 0, 8) and 0.0 <= last["overhead"] <= 1.0
+    assert list(last["phases"]) == ["setup", "calibration", "logs", "tasks", "tables"]
+    assert 0.0 < sum(last["phases"].values()) <= last["wall_s"] and summary.phases == last["phases"]
     manifest = json.loads((root / "manifest.json").read_text())
     assert manifest["sweep_hash"] == cfg.sweep_hash and manifest["n_tasks"] == 8
     assert sorted(p.stem for p in (root / "logs").glob("*.npz")) == sorted(t.log_id for t in trials)

@@ -49,6 +49,9 @@ class Summary:
     #: result files found unreadable on resume (moved aside and recomputed): (path, why)
     unreadable: list = field(default_factory=list)
     logs_remade: int = 0
+    #: wall seconds of the run's phases: setup (plan, open, scan), calibration (with the pool's start), logs,
+    #: tasks, tables (runs.parquet and series.parquet)
+    phases: dict = field(default_factory=dict)
 
     @property
     def overhead(self) -> float:
@@ -65,8 +68,11 @@ class Summary:
         stored = (f" (+{len(self.stored_failures)} failed in earlier runs, kept; --retry-failed runs them again)"
                   if self.stored_failures else "")
         bad = f", {len(self.unreadable)} unreadable result files recomputed" if self.unreadable else ""
+        ph = ""
+        if self.done and self.phases:
+            ph = " [" + ", ".join(f"{k} {v:.1f} s" for k, v in self.phases.items()) + "]"
         return (f"sweep {self.name}: {self.total} tasks: {self.done} done, {self.skipped} skipped, "
-                f"{self.failed} failed{stored}{bad} in {self.wall_s:.1f} s{ov}{logs} -> {self.root}")
+                f"{self.failed} failed{stored}{bad} in {self.wall_s:.1f} s{ov}{logs}{ph} -> {self.root}")
 
 
 def _row_base(cfg: SweepConfig, task: Task, sweep_hash: str, code: str) -> dict:
@@ -189,6 +195,14 @@ def _run_sweep(cfg: SweepConfig, store: Store, opts: RunOptions) -> Summary:
 
     executor = make_executor(opts.workers, opts.scheduler, opts.scheduler_file, opts.client)
     summary.workers, summary.executor = executor.workers, executor.describe()
+    mark = [t_start]
+
+    def phase(name):
+        now = time.perf_counter()
+        summary.phases[name] = summary.phases.get(name, 0.0) + now - mark[0]
+        mark[0] = now
+
+    phase("setup")
 
     def record_failure(task_id, base, error):
         store.write_result(task_id, sweep_hash, failed_row(base, error), None)
@@ -201,6 +215,7 @@ def _run_sweep(cfg: SweepConfig, store: Store, opts: RunOptions) -> Summary:
             cal = calibrate(executor, opts.calibration_repeat)
             if cal is not None:
                 append_calibration(store.root, cal)
+            phase("calibration")
         # phase 1: the logs the remaining tasks need
         need = {k.trial.log_id: k.trial for k in todo}
         jobs = [_log_job(cfg, store, log_id, t) for log_id, t in need.items()]  # an existing log is checked
@@ -218,6 +233,7 @@ def _run_sweep(cfg: SweepConfig, store: Store, opts: RunOptions) -> Summary:
                     summary.logs_remade += bool(res.get("remade"))
                 prog.update(exc is not None)
             prog.close()
+            phase("logs")
         # phase 2: the estimator tasks
         keep = cfg.keep_estimates
         ejobs = []
@@ -253,9 +269,11 @@ def _run_sweep(cfg: SweepConfig, store: Store, opts: RunOptions) -> Summary:
                     summary.failures.append((job.task_id, doc["row"]["error"] if doc else "?"))
                 prog.update(failed)
         prog.close()
+        phase("tasks")
     finally:
         executor.close()
     store.collect(sweep_hash)
+    phase("tables")
     summary.wall_s = time.perf_counter() - t_start
     record = {k: v for k, v in summary.__dict__.items() if k not in ("failures", "stored_failures", "unreadable")}
     record.update(overhead=summary.overhead, failures=[t for t, _ in summary.failures],
