@@ -18,12 +18,19 @@ estimate when the sweep runs the same estimator on the same trial: the planner p
 in the EKF job's ``then``, the worker runs the EKF job as usual (its own result file) and then each
 job of ``then`` with the EKF's estimate as ``second_start``, so the EKF runs once per log. The
 smoother's estimate is the same as when it runs the EKF itself (the EKF is deterministic).
+
+**Logs read once per worker.** A worker keeps the last ``LOG_CACHE`` logs it read (keyed by path,
+inode, size and modification time, so a log made again is read again), their arrays made read-only:
+a trial's tasks share one validated log and its cached digest, and an estimator that wrote into a
+log's arrays would fail instead of changing the next task's input.
 """
 
 from __future__ import annotations
 
+import os
 import time
 import traceback
+from collections import OrderedDict
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -32,6 +39,27 @@ from datasets.files import is_environment_fault, write_text_atomic
 from validation.metrics import compute_metrics, failed_row, reference_view
 from validation.rundir.store import Store
 from validation.sources import reference_path, rng_from
+
+#: logs a worker keeps in memory (a trial's tasks are submitted one after the other)
+LOG_CACHE = 2
+_logs: OrderedDict = OrderedDict()
+
+
+def cached_log(path):
+    """The log at ``path``, read (and validated) once per worker while the file stays the same."""
+    st = os.stat(path)
+    key = (str(path), st.st_ino, st.st_size, st.st_mtime_ns)
+    log = _logs.get(key)
+    if log is None:
+        log = load_log(path)
+        for a in log.arrays().values():
+            a.setflags(write=False)
+        _logs[key] = log
+        while len(_logs) > LOG_CACHE:
+            _logs.popitem(last=False)
+    else:
+        _logs.move_to_end(key)
+    return log
 
 
 @dataclass(frozen=True)
@@ -103,7 +131,7 @@ def _run_job(job: EstimatorJob, second_start=None) -> tuple[dict, object]:
     t1 = None
     est = None
     try:
-        log = load_log(store.log_path(job.log_id))
+        log = cached_log(store.log_path(job.log_id))
         row["log_sha256"] = log.sha256
         t1 = time.perf_counter()
         est = run_configured(row["estimator"], job.estimator, log, rng_from(job.seed), seed=job.seed,
