@@ -4,7 +4,7 @@
 
 Reports, per estimator, the best wall time of ``--repeat`` runs (the machine is shared, so the best
 is the fairest number), the process CPU time of that run, the final position error and ATE, and for
-the smoother the split between optimisation (graph building + Levenberg-Marquardt) and marginals.
+the smoother the split between optimisation (graph building + dogleg/LM, second start) and marginals.
 Targets (2-core machine, two loops of webmap: ~19 000 control steps, ~2 600 observations, ~2 400
 epochs): EKF <= 2 s, smoother (optimisation and marginals) <= 10 s, iSAM2 <= 10 s.
 """
@@ -71,7 +71,7 @@ def main(argv=None) -> int:
     for r in rows:
         notes = ""
         if r["estimator"] == "smoother":
-            notes = (f"LM {r['lm_iterations']} it.: build+optimise {r['optimise_s']:.2f} s, "
+            notes = (f"{r['lm_iterations']} iterations: build+optimise {r['optimise_s']:.2f} s, "
                      f"marginals {r['marginals_s']:.2f} s")
         if r["estimator"] == "isam2":
             notes = f"{r['factorization']}, filtered pose + marginal at every epoch"

@@ -94,11 +94,13 @@ def main(argv=None) -> int:
                 f.write(json.dumps(row) + "\n")
     print(f"load average {os.getloadavg()[0]:.2f} at {time.strftime('%H:%M:%S', time.gmtime())} UTC")
     for n in names:
-        at_best = sum(r[n]["excess"] <= 1e-6 * (r[n]["error"] - r[n]["excess"]) for r in rows)
         its = [r[n]["iterations"] for r in rows if r[n]["iterations"] is not None]
-        print(f"{n}: median {statistics.median(its) if its else float('nan'):.0f} iterations, median CPU "
-              f"{statistics.median(r[n]['cpu_s'] for r in rows):.2f} s, at the lowest error on {at_best} of {len(rows)}"
-              f", failed on {sum('failed' in r[n] for r in rows)}")
+        stats = {"median iterations": f"{statistics.median(its):.0f}" if its else "-",
+                 "median CPU s": f"{statistics.median(r[n]['cpu_s'] for r in rows):.2f}",
+                 "at the lowest error (1e-6 rel.) on": sum(r[n]["excess"] <= 1e-6 * (r[n]["error"] - r[n]["excess"])
+                                                          for r in rows),
+                 "failed on": sum("failed" in r[n] for r in rows), "logs": len(rows)}
+        print(f"{n}: " + ", ".join(f"{k} {v}" for k, v in stats.items()))
     return 0
 
 
