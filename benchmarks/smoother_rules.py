@@ -17,7 +17,7 @@ that log, the iterations (first start + second start), whether the chosen soluti
 start won, wall and CPU seconds of the whole run (graph, optimisation, second start with its EKF run,
 marginals), and, for a log with ground truth, the pose NEES share in the 95 % band (the ci metric
 ``nees_share_in_band``). At the end the medians per regime (the log file's name holds the regime of a
-sweep's logs) and the load average. ``--ekf-once`` runs EKF-SLAM once per log and passes its
+sweep's logs) and over all logs, and the load average. ``--ekf-once`` runs EKF-SLAM once per log and passes its
 estimate as ``second_start`` (what a sweep does), so its time is left out of the smoother's.
 """
 
@@ -41,11 +41,9 @@ from validation.metrics import compute_metrics
 
 
 def regime_of(path: str) -> str:
-    stem = Path(path).stem
-    for r in ("very_high_motion", "nominal"):
-        if r in stem:
-            return r
-    return "-"
+    """The regime of a sweep's log file name ``tNNNN-REGIME-sNNNN`` (else "-")."""
+    parts = Path(path).stem.split("-")
+    return "-".join(parts[1:-1]) if len(parts) >= 3 else "-"
 
 
 def run_one(cfg: Smoother, log, ekf):
@@ -114,8 +112,10 @@ def main(argv=None) -> int:
             with open(args.json, "a") as f:
                 f.write(json.dumps(row) + "\n")
     print(f"load average {os.getloadavg()[0]:.2f} at {time.strftime('%H:%M:%S', time.gmtime())} UTC")
-    for regime in sorted({r["regime"] for r in rows}):
-        sub = [r for r in rows if r["regime"] == regime]
+    groups = {regime: [r for r in rows if r["regime"] == regime] for regime in sorted({r["regime"] for r in rows})}
+    if len(groups) > 1:
+        groups["all"] = rows
+    for regime, sub in groups.items():
         for n in cfgs:
             med = {k: statistics.median(r[n][k] for r in sub) for k in ("wall_s", "cpu_s", "iterations")}
             worse = sum(r[n]["excess"] > 1e-8 * r[n]["final_error"] for r in sub)
