@@ -98,8 +98,9 @@ def test_a_courses_axis_keeps_the_first_course_trials_and_seeds(tmp_path):
     from validation.sweep.plan import estimator_seed, log_seed
 
     ci = load_profile("ci")
-    # ci.json's sweep (40 seeds; at 10 seeds it was ce30be22...: the first 10 seeds' trials are the same)
-    assert ci.sweep_hash == "d0af5221c6889d60cb96d8e1ddcec0b8522d1e64f7abcdb3d404bcd8c90f8c35"
+    # the ci sweep (40 seeds; at 10 seeds it was ce30be22...: the first 10 seeds' trials are the same;
+    # d0af5221... before the smoother's default optimizer became dogleg)
+    assert ci.sweep_hash == "ad0270b49a59a99e2a5d9b020d2e45014345cb71a463ea6d96b2aa23b748330b"
     doc = {"name": "c", "seeds": 3, "root_seed": 7,
            "regimes": [{"name": "nominal"}, {"name": "m2", "motion_scale": 2.0}],
            "estimators": [{"name": "deadreckoning"}]}
