@@ -24,9 +24,12 @@ around the Gauss-Newton step; where its Gauss-Newton system is indeterminate (GT
 the minimum on some real logs) Levenberg-Marquardt runs from the same values instead (recorded in
 ``info["lm_fallback"]``); or LM throughout ("lm", with Marquardt's diagonal damping). Both reach the
 same minima where they converge; from dead reckoning at high motion noise LM crawls (its error still
-falling after hundreds of iterations) where dogleg converges in tens (docs/measurements.md). An
-optimizer only finds the minimum of the basin it starts in, and on long real logs dead reckoning can
-start it in the wrong one.
+falling after hundreds of iterations) where dogleg converges in tens (docs/measurements.md). From
+the same start the two can end in different basins, either one the lower: a dogleg solution that did
+not converge or whose chi2/dof (below) lies more than ``lm_check_sigmas`` (default 5) standard
+deviations above 1 is checked by LM from the same start and the lower is kept (``info["lm_check"]``).
+An optimizer only finds the minimum of the basin it starts in, and on long real logs dead reckoning
+can start it in the wrong one.
 **Second start.** The solution is judged by ``chi2_per_dof = 2 error / (residual dims - unknowns)``:
 about 1 for a consistent model at its minimum (standard deviation sqrt(2 / dof)); a trapped solution
 lies far above. Rule: if ``chi2_per_dof > restart_chi2`` (default 3; 0 = always) or the first run
@@ -258,6 +261,9 @@ class Smoother:
     # "ekf" (EKF-SLAM's filtered poses and map), "incremental" (windows of epochs), "none"
     restart: str = "ekf"
     restart_chi2: float = 3.0
+    # dogleg's solution is checked by LM from the same start when it did not converge or its chi2/dof
+    # lies more than this many standard deviations sqrt(2 / dof) above 1 (0: always; inf: never)
+    lm_check_sigmas: float = 5.0
     restart_window: int = 500  # epochs per window of the "incremental" start
     robust: str = "none"  # M-estimator on the bearing-range factors: "none" | "huber" | "cauchy"
     robust_k: float = 1.345  # its threshold in whitened (sigma) units
@@ -275,6 +281,9 @@ class Smoother:
         c = self.restart_chi2
         if not (isinstance(c, int | float) and math.isfinite(c) and c >= 0):
             raise ConfigError(f"must be a finite number >= 0 (0: always), got {c!r}", field="restart_chi2")
+        c = self.lm_check_sigmas
+        if not (isinstance(c, int | float) and not math.isnan(c) and c >= 0):
+            raise ConfigError(f"must be a number >= 0 (inf: never), got {c!r}", field="lm_check_sigmas")
         if not (isinstance(self.restart_window, int) and self.restart_window >= 1):
             raise ConfigError(f"must be an integer >= 1, got {self.restart_window!r}", field="restart_window")
         for name in ("relative_error_tol", "absolute_error_tol", "lambda_initial", "lambda_upper_bound"):
@@ -327,20 +336,33 @@ class Smoother:
         result = opt.optimize()
         return result, int(opt.iterations())
 
-    def _optimize(self, graph, values, notes: list | None = None):
+    def _optimize(self, graph, values, notes: dict | None = None):
         """(solution, iterations) of the configured optimizer from ``values``. Dogleg's Gauss-Newton
         system can be indeterminate far from the minimum (GTSAM raises); LM (whose damping keeps the
-        system definite) then runs from the same values, and ``notes`` (if given) records it."""
+        system definite) then runs from the same values. A dogleg solution that did not converge or
+        whose chi2/dof exceeds ``1 + lm_check_sigmas sqrt(2 / dof)`` (implausible for a consistent
+        model at a minimum) is checked by LM from the same values, and the lower-error solution is
+        kept. ``notes`` (if given) receives "lm_fallback" (the error message) and "lm_check"
+        (dogleg's and LM's final errors)."""
         if self.optimizer == "lm":
             return self._solve(graph, values, "lm")
         try:
-            return self._solve(graph, values, "dogleg")
+            result, it = self._solve(graph, values, "dogleg")
         except RuntimeError as e:
             if "ndetermin" not in str(e):
                 raise
             if notes is not None:
-                notes.append(str(e).strip().splitlines()[0][:120])
+                notes["lm_fallback"] = str(e).strip().splitlines()[0][:120]
             return self._solve(graph, values, "lm")
+        dof = max(1, _residual_dim(graph) - result.dim())
+        err = graph.error(result)
+        if it < self.max_iterations and 2.0 * err / dof <= 1.0 + self.lm_check_sigmas * math.sqrt(2.0 / dof):
+            return result, it
+        lm, it_lm = self._solve(graph, values, "lm")
+        err_lm = graph.error(lm)
+        if notes is not None:
+            notes["lm_check"] = {"dogleg_final_error": float(err), "lm_final_error": float(err_lm)}
+        return (lm, it_lm) if err_lm < err else (result, it)
 
     def _ekf_start(self, log: Log, prob: _Problem, est: Estimate | None = None) -> gtsam.Values:
         """EKF-SLAM's filtered poses and final landmark means (a landmark the EKF has not mapped:
@@ -362,7 +384,7 @@ class Smoother:
                               inverse_observe(est.pose_mean[prob.obs_epoch[o]], prob.z[o]))
         return values
 
-    def _incremental_start(self, prob: _Problem, notes: list | None = None):
+    def _incremental_start(self, prob: _Problem):
         """The graph grown ``restart_window`` epochs at a time, each window optimised from the previous
         window's solution, the new poses by composing the odometry from its last pose and the new
         landmarks from their first sighting at the current pose values; returns the last window's
@@ -392,7 +414,7 @@ class Smoother:
                         p = _pose_array(values.atPose2(X(int(prob.obs_epoch[o]))))
                         values.insert(L(j), inverse_observe(p, prob.z[o]))
                 o += 1
-            values, it = self._optimize(graph, values, notes)
+            values, it = self._optimize(graph, values)
             iters += it
             last = stop - 1
         return values, iters
@@ -410,32 +432,32 @@ class Smoother:
         t0 = time.perf_counter()
         prob, graph, values = self.graph(log)
         initial_error = graph.error(values)
-        notes: list = []  # starts whose Dogleg system was indeterminate (LM ran instead)
+        notes: dict = {}  # per start: dogleg's system indeterminate (LM instead), dogleg checked by LM
         result, iterations = self._optimize(graph, values, notes)
         dof = max(1, _residual_dim(graph) - result.dim())
         final_error = graph.error(result)
         converged = iterations < self.max_iterations
         info = {"start": "dead reckoning", "initial_error": float(initial_error), "iterations": iterations,
                 "dead_reckoning_final_error": float(final_error)}
-        if notes:
-            info["lm_fallback"] = {"dead reckoning": notes[-1]}
+        for k, v in notes.items():
+            info.setdefault(k, {})["dead reckoning"] = v
         if self.restart != "none" and (2.0 * final_error / dof > self.restart_chi2 or not converged):
             t1 = time.perf_counter()
-            notes = []
+            notes = {}
             if self.restart == "ekf":
                 start = self._ekf_start(log, prob, second_start)
                 info["restart_ekf"] = "given" if second_start is not None else "run"
                 result2, it2 = self._optimize(graph, start, notes)
                 last_it = it2
             else:
-                start, it_inc = self._incremental_start(prob, notes)
+                start, it_inc = self._incremental_start(prob)
                 result2, last_it = self._optimize(graph, start, notes)
                 it2 = last_it + it_inc
             err2 = graph.error(result2)
             info.update({"restart": self.restart, "restart_final_error": float(err2),
                          "restart_iterations": it2, "restart_s": time.perf_counter() - t1})
-            if notes:
-                info.setdefault("lm_fallback", {})[self.restart] = notes[-1]
+            for k, v in notes.items():
+                info.setdefault(k, {})[self.restart] = v
             if err2 < final_error:
                 result, final_error, iterations = result2, err2, it2
                 converged = last_it < self.max_iterations

@@ -117,6 +117,18 @@ def test_unconverged_first_start_makes_the_second_start(log_two_loops, reference
     assert "restart" not in Smoother(restart_chi2=1e9).run(log_two_loops).info
 
 
+def test_implausible_dogleg_solution_is_checked_by_lm(log_two_loops, reference):
+    """From the planted start dogleg's solution has chi2/dof far above 1: LM runs from the same start and
+    the lower of the two is kept; never with lm_check_sigmas = inf; on the honest start (chi2 ~ 1) no check."""
+    est = SpiralStart(restart="none").run(log_two_loops)
+    check = est.info["lm_check"]["dead reckoning"]
+    assert est.info["final_error"] == min(check["dogleg_final_error"], check["lm_final_error"])
+    assert max(check["dogleg_final_error"], check["lm_final_error"]) > 100 * reference.info["final_error"]
+    off = SpiralStart(restart="none", lm_check_sigmas=float("inf")).run(log_two_loops)
+    assert "lm_check" not in off.info and off.info["final_error"] == check["dogleg_final_error"]
+    assert "lm_check" not in reference.info
+
+
 def test_indeterminate_dogleg_system_falls_back_to_lm(log_two_loops, monkeypatch):
     """Planted: every Dogleg solve raises GTSAM's indeterminate-system error; LM then runs from the same
     start (the result is LM's) and the info says so. Any other error is not caught."""
