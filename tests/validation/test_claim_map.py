@@ -99,8 +99,8 @@ def test_a_courses_axis_keeps_the_first_course_trials_and_seeds(tmp_path):
 
     ci = load_profile("ci")
     # the ci sweep (40 seeds; at 10 seeds it was ce30be22...: the first 10 seeds' trials are the same;
-    # d0af5221... before the smoother's default optimizer became dogleg)
-    assert ci.sweep_hash == "ad0270b49a59a99e2a5d9b020d2e45014345cb71a463ea6d96b2aa23b748330b"
+    # d0af5221... before the smoother's default optimizer became dogleg with its LM check)
+    assert ci.sweep_hash == "cedd238f5901985cc01cc69ba9bb5ad13f2ab8ca2fb67736a598fd70e15e40c0"
     doc = {"name": "c", "seeds": 3, "root_seed": 7,
            "regimes": [{"name": "nominal"}, {"name": "m2", "motion_scale": 2.0}],
            "estimators": [{"name": "deadreckoning"}]}
