@@ -98,8 +98,9 @@ def test_a_courses_axis_keeps_the_first_course_trials_and_seeds(tmp_path):
     from validation.sweep.plan import estimator_seed, log_seed
 
     ci = load_profile("ci")
-    # ci.json's sweep (40 seeds; at 10 seeds it was ce30be22...: the first 10 seeds' trials are the same)
-    assert ci.sweep_hash == "d0af5221c6889d60cb96d8e1ddcec0b8522d1e64f7abcdb3d404bcd8c90f8c35"
+    # the ci sweep (40 seeds; at 10 seeds it was ce30be22...: the first 10 seeds' trials are the same;
+    # d0af5221... before the smoother's default optimizer became dogleg with its LM check)
+    assert ci.sweep_hash == "cedd238f5901985cc01cc69ba9bb5ad13f2ab8ca2fb67736a598fd70e15e40c0"
     doc = {"name": "c", "seeds": 3, "root_seed": 7,
            "regimes": [{"name": "nominal"}, {"name": "m2", "motion_scale": 2.0}],
            "estimators": [{"name": "deadreckoning"}]}

@@ -49,6 +49,9 @@ class Summary:
     #: result files found unreadable on resume (moved aside and recomputed): (path, why)
     unreadable: list = field(default_factory=list)
     logs_remade: int = 0
+    #: wall seconds of the run's phases: setup (plan, open, scan), calibration (with the pool's start), logs,
+    #: tasks, tables (runs.parquet and series.parquet)
+    phases: dict = field(default_factory=dict)
 
     @property
     def overhead(self) -> float:
@@ -65,8 +68,11 @@ class Summary:
         stored = (f" (+{len(self.stored_failures)} failed in earlier runs, kept; --retry-failed runs them again)"
                   if self.stored_failures else "")
         bad = f", {len(self.unreadable)} unreadable result files recomputed" if self.unreadable else ""
+        ph = ""
+        if self.done and self.phases:
+            ph = " [" + ", ".join(f"{k} {v:.1f} s" for k, v in self.phases.items()) + "]"
         return (f"sweep {self.name}: {self.total} tasks: {self.done} done, {self.skipped} skipped, "
-                f"{self.failed} failed{stored}{bad} in {self.wall_s:.1f} s{ov}{logs} -> {self.root}")
+                f"{self.failed} failed{stored}{bad} in {self.wall_s:.1f} s{ov}{logs}{ph} -> {self.root}")
 
 
 def _row_base(cfg: SweepConfig, task: Task, sweep_hash: str, code: str) -> dict:
@@ -125,6 +131,28 @@ def run_sweep(cfg: SweepConfig, out_dir, *, workers: int | None = None, schedule
         raise
 
 
+def second_start_chains(jobs: list[EstimatorJob]) -> list[EstimatorJob]:
+    """``jobs`` with each job whose estimator asks for another estimator's estimate as its second start
+    (``second_start_estimator()``, the smoother's EKF-SLAM) moved into the ``then`` of the job running
+    an equal estimator on the same log, when there is one (:mod:`validation.sweep.tasks`)."""
+    by_log: dict[str, list[int]] = {}
+    for i, job in enumerate(jobs):
+        by_log.setdefault(job.log_id, []).append(i)
+    out: list = list(jobs)
+    for i, job in enumerate(jobs):
+        want = getattr(job.estimator, "second_start_estimator", None)
+        want = want() if callable(want) else None
+        if want is None:
+            continue
+        for h in by_log[job.log_id]:
+            head = out[h]
+            if head is not None and h != i and type(head.estimator) is type(want) and head.estimator == want:
+                out[h] = dataclasses.replace(head, then=(*head.then, job))
+                out[i] = None
+                break
+    return [j for j in out if j is not None]
+
+
 def _log_job(cfg: SweepConfig, store: Store, log_id: str, trial) -> LogJob:
     return LogJob(log_id, str(store.log_path(log_id)), cfg.source_kind.log_job(cfg, trial))
 
@@ -167,6 +195,14 @@ def _run_sweep(cfg: SweepConfig, store: Store, opts: RunOptions) -> Summary:
 
     executor = make_executor(opts.workers, opts.scheduler, opts.scheduler_file, opts.client)
     summary.workers, summary.executor = executor.workers, executor.describe()
+    mark = [t_start]
+
+    def phase(name):
+        now = time.perf_counter()
+        summary.phases[name] = summary.phases.get(name, 0.0) + now - mark[0]
+        mark[0] = now
+
+    phase("setup")
 
     def record_failure(task_id, base, error):
         store.write_result(task_id, sweep_hash, failed_row(base, error), None)
@@ -179,6 +215,7 @@ def _run_sweep(cfg: SweepConfig, store: Store, opts: RunOptions) -> Summary:
             cal = calibrate(executor, opts.calibration_repeat)
             if cal is not None:
                 append_calibration(store.root, cal)
+            phase("calibration")
         # phase 1: the logs the remaining tasks need
         need = {k.trial.log_id: k.trial for k in todo}
         jobs = [_log_job(cfg, store, log_id, t) for log_id, t in need.items()]  # an existing log is checked
@@ -196,6 +233,7 @@ def _run_sweep(cfg: SweepConfig, store: Store, opts: RunOptions) -> Summary:
                     summary.logs_remade += bool(res.get("remade"))
                 prog.update(exc is not None)
             prog.close()
+            phase("logs")
         # phase 2: the estimator tasks
         keep = cfg.keep_estimates
         ejobs = []
@@ -212,26 +250,30 @@ def _run_sweep(cfg: SweepConfig, store: Store, opts: RunOptions) -> Summary:
                 keep_estimate=keep == "all" or (keep == "first" and k.trial.seed_index == 0), row=base,
                 keep_diverged=keep != "none"))
         prog = Progress(len(ejobs), f"{cfg.name}", stream, enabled=opts.progress)
-        for job, res, exc in executor.run(estimator_task, ejobs):
-            summary.done += 1
+        for head, res, exc in executor.run(estimator_task, second_start_chains(ejobs)):
             if exc is not None and is_environment_fault(exc):
-                raise environment_fault(exc, f"sweep {cfg.name} at task {job.task_id}") from None
-            if exc is not None:  # the worker itself died (the task function catches estimator errors)
-                record_failure(job.task_id, job.row, f"worker failed: {type(exc).__name__}: {exc}")
-                prog.update(True)
-                continue
-            summary.est_time_s += res["est_time_s"]
-            summary.task_time_s += res["task_time_s"]
-            failed = res["status"] != "ok"
-            if failed:
-                summary.failed += 1
-                doc = store.read_result(job.task_id, sweep_hash)
-                summary.failures.append((job.task_id, doc["row"]["error"] if doc else "?"))
-            prog.update(failed)
+                raise environment_fault(exc, f"sweep {cfg.name} at task {head.task_id}") from None
+            outs = [(head, res)] + list(zip(head.then, (res or {}).get("then", [None] * len(head.then)), strict=True))
+            for job, out in outs:
+                summary.done += 1
+                if exc is not None:  # the worker itself died (the task function catches estimator errors)
+                    record_failure(job.task_id, job.row, f"worker failed: {type(exc).__name__}: {exc}")
+                    prog.update(True)
+                    continue
+                summary.est_time_s += out["est_time_s"]
+                summary.task_time_s += out["task_time_s"]
+                failed = out["status"] != "ok"
+                if failed:
+                    summary.failed += 1
+                    doc = store.read_result(job.task_id, sweep_hash)
+                    summary.failures.append((job.task_id, doc["row"]["error"] if doc else "?"))
+                prog.update(failed)
         prog.close()
+        phase("tasks")
     finally:
         executor.close()
     store.collect(sweep_hash)
+    phase("tables")
     summary.wall_s = time.perf_counter() - t_start
     record = {k: v for k, v in summary.__dict__.items() if k not in ("failures", "stored_failures", "unreadable")}
     record.update(overhead=summary.overhead, failures=[t for t, _ in summary.failures],

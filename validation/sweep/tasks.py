@@ -11,12 +11,26 @@ regime in the source's log job, the estimator instance whose configuration was h
 for process pools and dask and the worker looks nothing up again; the task functions are top-level and
 write their own files into the sweep directory (atomically), returning a small summary to the
 orchestrator.
+
+**One estimate as another's second start.** An estimator that offers ``second_start_estimator()``
+(the GTSAM smoother: the default EKF-SLAM, whose estimate seeds its "ekf" second start) is given that
+estimate when the sweep runs the same estimator on the same trial: the planner puts the smoother's job
+in the EKF job's ``then``, the worker runs the EKF job as usual (its own result file) and then each
+job of ``then`` with the EKF's estimate as ``second_start``, so the EKF runs once per log. The
+smoother's estimate is the same as when it runs the EKF itself (the EKF is deterministic).
+
+**Logs read once per worker.** A worker keeps the last ``LOG_CACHE`` logs it read (keyed by path,
+inode, size and modification time, so a log made again is read again), their arrays made read-only:
+a trial's tasks share one validated log and its cached digest, and an estimator that wrote into a
+log's arrays would fail instead of changing the next task's input.
 """
 
 from __future__ import annotations
 
+import os
 import time
 import traceback
+from collections import OrderedDict
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -25,6 +39,27 @@ from datasets.files import is_environment_fault, write_text_atomic
 from validation.metrics import compute_metrics, failed_row, reference_view
 from validation.rundir.store import Store
 from validation.sources import reference_path, rng_from
+
+#: logs a worker keeps in memory (a trial's tasks are submitted one after the other)
+LOG_CACHE = 2
+_logs: OrderedDict = OrderedDict()
+
+
+def cached_log(path):
+    """The log at ``path``, read (and validated) once per worker while the file stays the same."""
+    st = os.stat(path)
+    key = (str(path), st.st_ino, st.st_size, st.st_mtime_ns)
+    log = _logs.get(key)
+    if log is None:
+        log = load_log(path)
+        for a in log.arrays().values():
+            a.setflags(write=False)
+        _logs[key] = log
+        while len(_logs) > LOG_CACHE:
+            _logs.popitem(last=False)
+    else:
+        _logs.move_to_end(key)
+    return log
 
 
 @dataclass(frozen=True)
@@ -51,6 +86,8 @@ class EstimatorJob:
     keep_estimate: bool
     row: dict  # the task's identification columns (see validation.sweep.run)
     keep_diverged: bool = False  # also keep the estimate of a run that diverged (keep_estimates != "none")
+    #: jobs of the same trial run next in the same worker, given this job's estimate as ``second_start``
+    then: tuple = ()
 
 
 def make_log_task(job: LogJob) -> dict:
@@ -73,7 +110,17 @@ def make_log_task(job: LogJob) -> dict:
 
 
 def estimator_task(job: EstimatorJob) -> dict:
-    """Run one estimator config on one trial's log; write its result file (and estimate) atomically."""
+    """Run one estimator config on one trial's log; write its result file (and estimate) atomically.
+    Then the jobs of ``job.then``, each given this job's estimate as ``second_start`` (none if it
+    failed); their summaries are the returned summary's ``then``."""
+    summary, est = _run_job(job)
+    if job.then:
+        summary["then"] = [_run_job(j, est)[0] for j in job.then]
+    return summary
+
+
+def _run_job(job: EstimatorJob, second_start=None) -> tuple[dict, object]:
+    """(summary, estimate or None if the run failed) of one estimator job."""
     from validation.runner import run_configured
 
     t0 = time.perf_counter()
@@ -82,11 +129,13 @@ def estimator_task(job: EstimatorJob) -> dict:
     series = None
     est_time = 0.0
     t1 = None
+    est = None
     try:
-        log = load_log(store.log_path(job.log_id))
+        log = cached_log(store.log_path(job.log_id))
         row["log_sha256"] = log.sha256
         t1 = time.perf_counter()
-        est = run_configured(row["estimator"], job.estimator, log, rng_from(job.seed), seed=job.seed)
+        est = run_configured(row["estimator"], job.estimator, log, rng_from(job.seed), seed=job.seed,
+                             second_start=second_start)
         est_time = time.perf_counter() - t1
         t1 = None
         if log.has_truth:
@@ -110,7 +159,8 @@ def estimator_task(job: EstimatorJob) -> dict:
         row = failed_row(row, f"{type(e).__name__}: {e}\n{''.join(tb[-6:])}".strip(),
                          log_sha256=row.get("log_sha256"), **getattr(e, "resources", {}))
         series = None
+        est = None
     row["task_time_s"] = time.perf_counter() - t0
     store.write_result(job.task_id, job.sweep_hash, row, series)
     return {"task_id": job.task_id, "status": row["status"], "est_time_s": est_time,
-            "task_time_s": row["task_time_s"]}
+            "task_time_s": row["task_time_s"]}, est
