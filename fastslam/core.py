@@ -378,7 +378,9 @@ class ParticleFilterRun:
         """The arrays the kernels work on (a dict), from the run's current state: per-epoch observation
         ranges, every particle's EKFs in two buffers (resampling gathers from one into the other),
         the shared ``seen`` mask (known association: every particle holds the same landmarks), the
-        counters, NIS buffers and the resampling uniforms."""
+        counters and NIS buffers. The kernels draw from the run's own Generators (numba's Generator
+        gives numpy's numbers, bit for bit), the ``resample`` stream's uniforms as
+        :mod:`fastslam.resampling` draws them."""
         log, M, N = self.log, self.M, self.N
         oe = int(log.observe_every)
         slices = log.obs_slices()
@@ -398,18 +400,9 @@ class ParticleFilterRun:
             "z": np.ascontiguousarray(log.obs_z, dtype=float), "R": np.ascontiguousarray(self.R, dtype=float),
             "L2": L2, "seen": np.ascontiguousarray(held[:, 0] if N else np.zeros(0, dtype=bool)),
             "counters": counters, "nis_step": np.empty(n_obs, dtype=np.int64), "nis_value": np.empty(n_obs),
-            "scheme": kern.SCHEMES[self.cfg.resampler], "per_resample": kern.uniforms_needed(self.cfg.resampler, M),
-            "ubuf": np.empty(0), "pose": np.ascontiguousarray(self.pose, dtype=float),
+            "scheme": kern.SCHEMES[self.cfg.resampler], "pose": np.ascontiguousarray(self.pose, dtype=float),
             "logw": self.logw, "w": self.w, "kern": kern,
         }
-
-    def compiled_uniforms(self, st, n_scans: int) -> None:
-        """Keep at least ``n_scans`` resamplings' uniforms from the ``resample`` stream in the buffer."""
-        c = st["counters"]
-        left = st["ubuf"][c[st["kern"].UPOS]:]
-        need = n_scans * st["per_resample"] - left.size
-        st["ubuf"] = np.concatenate([left, self.resample_rng.random(need)]) if need > 0 else left.copy()
-        c[st["kern"].UPOS] = 0
 
     def compiled_finish(self, kern, st) -> None:
         """Write the kernels' final state back into the run (poses, weights, maps, counters, NIS)."""

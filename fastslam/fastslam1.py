@@ -80,7 +80,6 @@ class _FS1Run(ParticleFilterRun):
         epochs = np.asarray(log.epochs, dtype=np.int64)
         self.starts, self.lengths = epochs[:-1], np.diff(epochs)
         self.cache = {}
-        self.motion_kernel = None  # fastslam.kernels when the relative motions are compiled
 
     def scan_ml(self, k, sl, z):
         """Unknown association: each particle associates the scan itself (fastslam.association)."""
@@ -129,26 +128,32 @@ class _FS1Run(ParticleFilterRun):
         return super().compiled_supported() and self.equivariant
 
     def run_compiled(self, kern, epochs, threshold, pose_mean, pose_cov, ess):
-        """The run loop in fastslam.kernels: block by block, the relative motions drawn here as
-        :meth:`_fill` draws them (compiled too for the bicycle and unicycle models with one Q), the
-        epochs of the block (scans, moments, resampling, motion) compiled."""
-        if not self.per_step and getattr(self.model, "name", None) in kern.MOTION_KINDS:
-            self.motion_kernel = kern
+        """The run loop in fastslam.kernels. For the bicycle and unicycle models with one Q the whole
+        run is one call, the motion normals drawn in the kernel from the ``motion`` stream in the
+        numpy path's order; otherwise block by block, the relative motions computed here as
+        :meth:`_fill` computes them, the epochs of the block (scans, moments, resampling, motion) compiled."""
         st = self.compiled_state(kern, epochs)
         K = epochs.size
-        is_scan = epochs % st["oe"] == 0
+        kind = -1
+        if not self.per_step and getattr(self.model, "name", None) in kern.MOTION_KINDS:
+            kind = kern.MOTION_KINDS[self.model.name]
+        (l00, _), (l10, l11) = self.LQt.T if kind >= 0 else ((0.0, 0.0), (0.0, 0.0))
+        model = (kind, self.motion_rng, np.ascontiguousarray(self.controls[:, :2]),
+                 float(getattr(self.model, "dt", 0.0)), float(getattr(self.model, "wheelbase", 1.0)),
+                 float(l00), float(l10), float(l11))
         i = 0
         while True:
-            if i < K - 1:
+            if kind >= 0:
+                q, i1 = np.zeros((0, self.M, 3)), K
+            elif i < K - 1:
                 starts, q = self._relative_block(int(epochs[i]))
                 i1 = i + starts.size
             else:
                 q, i1 = np.zeros((0, self.M, 3)), K
-            self.compiled_uniforms(st, int(np.count_nonzero(is_scan[i:i1])))
             kern.fs1_block(i, i1, epochs, st["oe"], st["lo"], st["hi"], st["lm"], st["z"], st["R"],
                            np.ascontiguousarray(q), st["pose"], st["L2"], st["seen"], st["logw"], st["w"],
-                           threshold, st["scheme"], st["ubuf"], st["counters"], ess, pose_mean, pose_cov,
-                           st["nis_step"], st["nis_value"])
+                           threshold, st["scheme"], self.resample_rng, st["counters"], ess, pose_mean, pose_cov,
+                           st["nis_step"], st["nis_value"], *model)
             if i1 >= K:
                 break
             i = i1
@@ -177,14 +182,6 @@ class _FS1Run(ParticleFilterRun):
         e = self.normals.take(b * n).reshape(b, n, self.M, self.dim)
         steps = starts[:, None] + np.arange(n)
         ctrl = self.controls[steps]  # (b, n, c)
-        kern = self.motion_kernel
-        if kern is not None:  # the same arithmetic, compiled (fastslam.kernels.relative_motion)
-            (l00, _), (l10, l11) = self.LQt.T
-            q = np.empty((b, self.M, 3))
-            kern.relative_motion(kern.MOTION_KINDS[self.model.name], float(self.model.dt),
-                                 float(getattr(self.model, "wheelbase", 1.0)), np.ascontiguousarray(ctrl),
-                                 np.ascontiguousarray(e), float(l00), float(l10), float(l11), q)
-            return starts, q
         if self.per_step:  # u + L_k e with each step's own factor
             u = ctrl[:, :, None, :] + e @ self.LQt[steps]
         else:

@@ -246,31 +246,21 @@ class _FS2Run(ParticleFilterRun):
         return super().compiled_supported() and self.segments is not None
 
     def run_compiled(self, kern, epochs, threshold, pose_mean, pose_cov, ess):
-        """The run loop in fastslam.kernels, in blocks of epochs whose scans' normals (one (M, 3) row
-        per scan, drawn here in scan order) take about as much memory as the numpy path's blocks."""
+        """The run loop in fastslam.kernels, one call: the scans' normals drawn in the kernel from the
+        ``motion`` stream (one (M, 3) row per scan, in scan order, as the numpy path draws them)."""
         st = self.compiled_state(kern, epochs)
-        K, M = epochs.size, self.M
+        K = epochs.size
         seg = [np.empty((max(K - 1, 1), 3)), np.empty((max(K - 1, 1), 3, 3)), np.empty((max(K - 1, 1), 3, 3))]
         for i, k in enumerate(epochs[:-1].tolist()):
             for a, v in zip(seg, self.segments[k], strict=True):
                 a[i] = v
-        scan_idx = np.flatnonzero(epochs % st["oe"] == 0)
-        per_block = block_rows(M, 3)
         Pv = np.ascontiguousarray(self.Pv)
         st["counters"][kern.PV_ZERO] = int(self.pv_zero)
         marginal, proposal = self.cfg.weighting == "marginal", bool(self.cfg.proposal)
-        i = 0
-        b = 0  # scans done
-        while i < K:
-            nb = min(per_block, scan_idx.size - b)
-            i1 = int(scan_idx[b + nb]) if b + nb < scan_idx.size else K
-            eps = np.ascontiguousarray(self.normals.take(nb)) if nb else np.zeros((0, M, 3))
-            self.compiled_uniforms(st, nb)
-            kern.fs2_block(i, i1, epochs, st["oe"], st["lo"], st["hi"], st["lm"], st["z"], st["R"], *seg, eps,
-                           st["pose"], Pv, st["L2"], st["seen"], st["logw"], st["w"], threshold, st["scheme"],
-                           st["ubuf"], marginal, proposal, st["counters"], ess, pose_mean, pose_cov,
-                           st["nis_step"], st["nis_value"])
-            i, b = i1, b + nb
+        kern.fs2_block(0, K, epochs, st["oe"], st["lo"], st["hi"], st["lm"], st["z"], st["R"], *seg, self.motion_rng,
+                       st["pose"], Pv, st["L2"], st["seen"], st["logw"], st["w"], threshold, st["scheme"],
+                       self.resample_rng, marginal, proposal, st["counters"], ess, pose_mean, pose_cov,
+                       st["nis_step"], st["nis_value"])
         self.Pv = Pv
         self.pv_zero = bool(st["counters"][kern.PV_ZERO])
         self.compiled_finish(kern, st)

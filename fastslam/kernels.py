@@ -41,15 +41,10 @@ TWO_PI = 2.0 * math.pi
 LOG2PI = math.log(2.0 * math.pi)
 SCHEMES = {"systematic": 0, "stratified": 1, "multinomial": 2, "residual": 3}
 # counters (int64) shared by the kernels and their caller
-N_NIS, N_RESAMPLES, N_UPDATES, N_INITS, N_RESETS, CUR, UPOS, PV_ZERO = range(8)
-N_COUNTERS = 8
+N_NIS, N_RESAMPLES, N_UPDATES, N_INITS, N_RESETS, CUR, PV_ZERO = range(7)
+N_COUNTERS = 7
 
 jit = numba.njit(cache=True, nogil=True)
-
-
-def uniforms_needed(scheme: str, m: int) -> int:
-    """Uniforms one resampling may consume (the caller keeps at least this many per scan in the buffer)."""
-    return 1 if scheme == "systematic" else m
 
 
 @jit
@@ -255,12 +250,14 @@ def _mixture_nis(w, vr, vb, s00, s01, s11):
 
 
 @jit
-def _record_nis(k, logw, cw, vr, vb, s00, s01, s11, counters, nis_step, nis_value):
-    """Append the mixture NIS of one observation at step k under the current weights (fastslam.core.record_nis)."""
-    _current_weights(logw, cw)
+def _record_nis(k, logw, fresh, w, cw, vr, vb, s00, s01, s11, counters, nis_step, nis_value):
+    """Append the mixture NIS of one observation at step k under the current weights (fastslam.core.record_nis):
+    ``w`` when ``fresh`` (normalised, nothing added to logw since), else computed from logw into cw."""
+    if not fresh:
+        _current_weights(logw, cw)
     n = counters[N_NIS]
     nis_step[n] = k
-    nis_value[n] = _mixture_nis(cw, vr, vb, s00, s01, s11)
+    nis_value[n] = _mixture_nis(w if fresh else cw, vr, vb, s00, s01, s11)
     counters[N_NIS] = n + 1
 
 
@@ -292,18 +289,23 @@ def _normalise(logw, w):
 
 
 @jit
-def _moments(w, pose, Pv, add_pv, mean, cov):
-    """fastslam.core.pose_moments into mean (3,) and cov (3, 3) (+ sum w_i Pv_i when add_pv)."""
+def _moments(w, pose, Pv, add_pv, mean, cov, trig):
+    """fastslam.core.pose_moments into mean (3,) and cov (3, 3) (+ sum w_i Pv_i when add_pv); the
+    headings' cos and sin into trig (M, 2) (the motion that follows reuses them)."""
     M = w.size
     mx = 0.0
     my = 0.0
     sn = 0.0
     cs = 0.0
     for i in range(M):
+        c = math.cos(pose[i, 2])
+        s = math.sin(pose[i, 2])
+        trig[i, 0] = c
+        trig[i, 1] = s
         mx += w[i] * pose[i, 0]
         my += w[i] * pose[i, 1]
-        sn += w[i] * math.sin(pose[i, 2])
-        cs += w[i] * math.cos(pose[i, 2])
+        sn += w[i] * s
+        cs += w[i] * c
     mh = math.atan2(sn, cs)
     c = np.zeros((3, 3))
     for i in range(M):
@@ -362,22 +364,33 @@ def _invert_search(w, total, u, idx):
 
 
 @jit
-def _resample_idx(w, scheme, ubuf, upos, idx):
-    """Parent indices (ascending) by ``scheme`` (SCHEMES) from the uniforms ubuf[upos:]; returns the new upos."""
+def _uniforms(gen, n):
+    """n uniforms from the Generator ``gen`` (numba's Generator draws numpy's numbers, bit for bit)."""
+    u = np.empty(n)
+    for j in range(n):
+        u[j] = gen.random()
+    return u
+
+
+@jit
+def _resample_idx(w, scheme, gen, idx):
+    """Parent indices (ascending) by ``scheme`` (SCHEMES), the uniforms drawn from ``gen`` as
+    fastslam.resampling draws them (one for systematic, m for stratified and multinomial, the
+    multinomial part's r for residual)."""
     m = w.size
     total = _sum(w)
     if scheme == 0:  # systematic
-        u = (ubuf[upos] + np.arange(m)) / m
+        u = (gen.random() + np.arange(m)) / m
         _invert_sorted(w, total, u, idx)
-        return upos + 1
+        return
     if scheme == 1:  # stratified
-        u = (ubuf[upos:upos + m] + np.arange(m)) / m
+        u = (_uniforms(gen, m) + np.arange(m)) / m
         _invert_sorted(w, total, u, idx)
-        return upos + m
+        return
     if scheme == 2:  # multinomial
-        _invert_search(w, total, ubuf[upos:upos + m], idx)
+        _invert_search(w, total, _uniforms(gen, m), idx)
         idx.sort()
-        return upos + m
+        return
     # residual
     mw = np.empty(m)
     counts = np.empty(m, dtype=np.int64)
@@ -405,19 +418,18 @@ def _resample_idx(w, scheme, ubuf, upos, idx):
             for i in range(m):
                 res[i] = w[i] / total
         rest = np.empty(r, dtype=np.int64)
-        _invert_search(res, _sum(res), ubuf[upos:upos + r], rest)
+        _invert_search(res, _sum(res), _uniforms(gen, r), rest)
         idx[k:] = rest
         idx.sort()
-        return upos + r
-    return upos
 
 
 @jit
-def _resample(w, logw, scheme, ubuf, counters, pose, L2, Pv):
-    """Resample particles (poses, the EKF rows of L2[cur] into L2[1 - cur], Pv) and reset the weights."""
+def _resample(w, logw, scheme, gen, counters, pose, trig, L2, Pv):
+    """Resample particles (poses, their headings' cos and sin ``trig``, the EKF rows of L2[cur] into
+    L2[1 - cur], Pv) and reset the weights."""
     M = w.size
     idx = np.empty(M, dtype=np.int64)
-    counters[UPOS] = _resample_idx(w, scheme, ubuf, counters[UPOS], idx)
+    _resample_idx(w, scheme, gen, idx)
     cur = counters[CUR]
     src = L2[cur]
     dst = L2[1 - cur]
@@ -425,8 +437,10 @@ def _resample(w, logw, scheme, ubuf, counters, pose, L2, Pv):
         dst[i] = src[idx[i]]
     counters[CUR] = 1 - cur
     old = pose.copy()
+    oldt = trig.copy()
     for i in range(M):
         pose[i] = old[idx[i]]
+        trig[i] = oldt[idx[i]]
     if Pv.shape[0] == M:
         oldp = Pv.copy()
         for i in range(M):
@@ -449,51 +463,72 @@ MOTION_KINDS = {"bicycle": 0, "unicycle": 1}  # models whose step is compiled (d
 
 
 @jit
-def relative_motion(kind, dt, wheelbase, ctrl, e, l00, l10, l11, q):
-    """FastSLAM 1.0's relative motions of a block of b equal-length segments (fastslam.fastslam1.
-    _FS1Run._relative_block): every particle's sampled controls u = u_k + L_Q e (L_Q lower
-    triangular, entries l00, l10, l11) drive it from the identity pose with the model's step
-    (``kind``: MOTION_KINDS; datasets.models' arithmetic). ctrl (b, n, 2), e (b, n, M, 2); q (b, M, 3) out."""
-    b, n, M = e.shape[0], e.shape[1], e.shape[2]
-    for t in range(b):
+def _relative_segment(kind, dt, wheelbase, ctrl, k0, n, gen, l00, l10, l11, q):
+    """FastSLAM 1.0's relative motion of every particle over the n control steps from k0
+    (fastslam.fastslam1._FS1Run._relative_block): each particle's sampled controls
+    u = u_k + L_Q e (L_Q lower triangular, entries l00, l10, l11; e two standard normals from
+    ``gen`` per particle and step, step-major and particle-major as the numpy path draws them) drive
+    it from the identity pose with the model's step (``kind``: MOTION_KINDS; datasets.models'
+    arithmetic). ctrl (T, 2); q (M, 3) out."""
+    M = q.shape[0]
+    for p in range(M):
+        q[p, 0] = 0.0
+        q[p, 1] = 0.0
+        q[p, 2] = 0.0
+    for j in range(n):
+        c0 = ctrl[k0 + j, 0]
+        c1 = ctrl[k0 + j, 1]
         for p in range(M):
-            x = 0.0
-            y = 0.0
-            phi = 0.0
-            for j in range(n):
-                e0, e1 = e[t, j, p, 0], e[t, j, p, 1]
-                v = ctrl[t, j, 0] + l00 * e0
-                g = ctrl[t, j, 1] + l10 * e0 + l11 * e1
-                if kind == 0:  # bicycle: speed along the front wheel, steering angle g
-                    a = phi + g
-                    x = x + v * dt * math.cos(a)
-                    y = y + v * dt * math.sin(a)
-                    phi = _wrap(phi + v * dt * math.sin(g) / wheelbase)
-                else:  # unicycle: turn rate g, mid-step heading
-                    a = phi + 0.5 * g * dt
-                    x = x + v * dt * math.cos(a)
-                    y = y + v * dt * math.sin(a)
-                    phi = _wrap(phi + g * dt)
-            q[t, p, 0] = x
-            q[t, p, 1] = y
-            q[t, p, 2] = phi
+            e0 = gen.standard_normal()
+            e1 = gen.standard_normal()
+            v = c0 + l00 * e0
+            g = c1 + l10 * e0 + l11 * e1
+            x, y, phi = q[p, 0], q[p, 1], q[p, 2]
+            if kind == 0:  # bicycle: speed along the front wheel, steering angle g
+                a = phi + g
+                q[p, 0] = x + v * dt * math.cos(a)
+                q[p, 1] = y + v * dt * math.sin(a)
+                q[p, 2] = _wrap(phi + v * dt * math.sin(g) / wheelbase)
+            else:  # unicycle: turn rate g, mid-step heading
+                a = phi + 0.5 * g * dt
+                q[p, 0] = x + v * dt * math.cos(a)
+                q[p, 1] = y + v * dt * math.sin(a)
+                q[p, 2] = _wrap(phi + g * dt)
 
+
+@jit
+def _compose(pose, trig, q):
+    """pose (+) q for every particle (datasets.se2.compose), the headings' cos and sin from trig."""
+    for p in range(pose.shape[0]):
+        c = trig[p, 0]
+        s = trig[p, 1]
+        qx, qy = q[p, 0], q[p, 1]
+        pose[p, 0] = pose[p, 0] + c * qx - s * qy
+        pose[p, 1] = pose[p, 1] + s * qx + c * qy
+        pose[p, 2] = _wrap(pose[p, 2] + q[p, 2])
 
 
 @jit
 def fs1_block(i0, i1, epochs, oe, obs_lo, obs_hi, lm_index, z, R, q, pose, L2, seen, logw, w, threshold,
-              scheme, ubuf, counters, ess, pose_mean, pose_cov, nis_step, nis_value):
-    """Epochs i0..i1-1 of a FastSLAM 1.0 run (known association, dense rows); the motion of epoch i
-    to i + 1 is the relative pose q[i - i0] (M, 3) of every particle, composed on (none after the last epoch)."""
+              scheme, rgen, counters, ess, pose_mean, pose_cov, nis_step, nis_value, kind, mgen, ctrl, dt,
+              wheelbase, l00, l10, l11):
+    """Epochs i0..i1-1 of a FastSLAM 1.0 run (known association, dense rows). The motion of epoch i
+    to i + 1 (none after the last epoch): with ``kind`` in MOTION_KINDS, every particle's relative
+    motion drawn from ``mgen`` and computed here (:func:`_relative_segment`; ctrl, dt, wheelbase,
+    l00, l10, l11 its model); with kind < 0 the relative pose q[i - i0] (M, 3) computed by the
+    caller; composed onto each particle. Resampling draws from ``rgen``."""
     M = pose.shape[0]
     K = epochs.size
     vr, vb, s00, s01, s11, ll, cw = _scratch(M)
     nopv = np.zeros((0, 3, 3))
+    trig = np.empty((M, 2))
+    rel = np.empty((M, 3))
     for i in range(i0, i1):
         k = epochs[i]
         is_scan = k % oe == 0
         if is_scan:
             L = L2[counters[CUR]]
+            fresh = True  # w are the current weights (no likelihood added since they were normalised)
             for o in range(obs_lo[i], obs_hi[i]):
                 j = lm_index[o]
                 if j < 0:
@@ -503,9 +538,10 @@ def fs1_block(i0, i1, epochs, oe, obs_lo, obs_hi, lm_index, z, R, q, pose, L2, s
                     for p in range(M):
                         ll[p], vr[p], vb[p], s00[p], s01[p], s11[p] = _ekf_update(
                             pose[p, 0], pose[p, 1], pose[p, 2], L[p, j], zr, zb, R)
-                    _record_nis(k, logw, cw, vr, vb, s00, s01, s11, counters, nis_step, nis_value)
+                    _record_nis(k, logw, fresh, w, cw, vr, vb, s00, s01, s11, counters, nis_step, nis_value)
                     for p in range(M):
                         logw[p] += ll[p]
+                    fresh = False
                     counters[N_UPDATES] += 1
                 else:
                     for p in range(M):
@@ -515,18 +551,16 @@ def fs1_block(i0, i1, epochs, oe, obs_lo, obs_hi, lm_index, z, R, q, pose, L2, s
             if _normalise(logw, w):
                 counters[N_RESETS] += 1
         ess[i] = _ess(w)
-        _moments(w, pose, nopv, False, pose_mean[i], pose_cov[i])
+        _moments(w, pose, nopv, False, pose_mean[i], pose_cov[i], trig)
         if is_scan and ess[i] < threshold:
-            _resample(w, logw, scheme, ubuf, counters, pose, L2, nopv)
+            _resample(w, logw, scheme, rgen, counters, pose, trig, L2, nopv)
         if i + 1 < K:
-            t = i - i0
-            for p in range(M):
-                c = math.cos(pose[p, 2])
-                s = math.sin(pose[p, 2])
-                qx, qy = q[t, p, 0], q[t, p, 1]
-                pose[p, 0] = pose[p, 0] + c * qx - s * qy
-                pose[p, 1] = pose[p, 1] + s * qx + c * qy
-                pose[p, 2] = _wrap(pose[p, 2] + q[t, p, 2])
+            if kind >= 0:
+                _relative_segment(kind, dt, wheelbase, ctrl, epochs[i], epochs[i + 1] - epochs[i], mgen, l00, l10,
+                                  l11, rel)
+                _compose(pose, trig, rel)
+            else:
+                _compose(pose, trig, q[i - i0])
 
 
 # ------------------------------------------------------------------------------ FastSLAM 2.0
@@ -561,15 +595,15 @@ def _body_to_world(P, c, s, out):
 
 
 @jit
-def _fs2_propagate(pose, Pv, delta, Phi, Sig, pv_zero):
-    """FastSLAM 2.0's segment motion (fastslam.fastslam2._FS2Run.propagate, equivariant path)."""
+def _fs2_propagate(pose, trig, Pv, delta, Phi, Sig, pv_zero):
+    """FastSLAM 2.0's segment motion (fastslam.fastslam2._FS2Run.propagate, equivariant path); the
+    headings' cos and sin from trig."""
     M = pose.shape[0]
     body = np.empty((3, 3))
     tmp = np.empty((3, 3))
     for p in range(M):
-        phi = pose[p, 2]
-        c = math.cos(phi)
-        s = math.sin(phi)
+        c = trig[p, 0]
+        s = trig[p, 1]
         if pv_zero:
             _body_to_world(Sig, c, s, Pv[p])
         else:
@@ -593,9 +627,10 @@ def _fs2_propagate(pose, Pv, delta, Phi, Sig, pv_zero):
 
 
 @jit
-def _fs2_scan(k, lo, hi, lm_index, z, R, eps, pose, Pv, L, seen, logw, marginal, proposal, counters,
+def _fs2_scan(k, lo, hi, lm_index, z, R, eps, pose, Pv, L, seen, logw, w, marginal, proposal, counters,
               nis_step, nis_value):
-    """One FastSLAM 2.0 scan (fastslam.fastslam2._FS2Run.scan) with the standard normals eps (M, 3)."""
+    """One FastSLAM 2.0 scan (fastslam.fastslam2._FS2Run.scan) with the standard normals eps (M, 3);
+    w: the normalised weights at the start of the scan."""
     M = pose.shape[0]
     ratio = (not marginal) or (not proposal)
     n = hi - lo
@@ -610,6 +645,9 @@ def _fs2_scan(k, lo, hi, lm_index, z, R, eps, pose, Pv, L, seen, logw, marginal,
     gain = np.empty((M, 6))  # kr (3), kb (3)
     u = np.empty((M, 6))  # u0 (3), u1 (3)
     hf = np.empty((M, 7))  # a, b, c, e, f00, f01, f11
+    AP = np.empty((3, 3))
+    Pn = np.empty((3, 3))
+    fresh = True  # w are the current weights (no likelihood added yet)
     for o in range(lo, hi):
         if not known[o - lo]:
             continue
@@ -630,7 +668,8 @@ def _fs2_scan(k, lo, hi, lm_index, z, R, eps, pose, Pv, L, seen, logw, marginal,
             s11[p] = f11 - (c * u10 + e * u11 + u12)
             u[p, 0], u[p, 1], u[p, 2], u[p, 3], u[p, 4], u[p, 5] = u00, u01, u02, u10, u11, u12
             hf[p, 0], hf[p, 1], hf[p, 2], hf[p, 3], hf[p, 4], hf[p, 5], hf[p, 6] = a, b, c, e, f00, f01, f11
-        _record_nis(k, logw, cw, vr, vb, s00, s01, s11, counters, nis_step, nis_value)
+        _record_nis(k, logw, fresh, w, cw, vr, vb, s00, s01, s11, counters, nis_step, nis_value)
+        fresh = ratio
         for p in range(M):
             det = s00[p] * s11[p] - s01[p] * s01[p]
             i00 = s11[p] / det
@@ -649,11 +688,9 @@ def _fs2_scan(k, lo, hi, lm_index, z, R, eps, pose, Pv, L, seen, logw, marginal,
                 xv[p, t] += gain[p, t] * vr[p] + gain[p, 3 + t] * vb[p]
             xv[p, 2] = _wrap(xv[p, 2])
             a, b, c, e, f00, f01, f11 = hf[p, 0], hf[p, 1], hf[p, 2], hf[p, 3], hf[p, 4], hf[p, 5], hf[p, 6]
-            AP = np.empty((3, 3))
             for r in range(3):
                 for t in range(3):
                     AP[r, t] = P[p, r, t] - gain[p, r] * u[p, t] - gain[p, 3 + r] * u[p, 3 + t]
-            Pn = np.empty((3, 3))
             for r in range(3):
                 v0 = -(AP[r, 0] * a + AP[r, 1] * b)
                 v1 = -(AP[r, 0] * c + AP[r, 1] * e + AP[r, 2])
@@ -713,29 +750,34 @@ def _fs2_scan(k, lo, hi, lm_index, z, R, eps, pose, Pv, L, seen, logw, marginal,
 
 
 @jit
-def fs2_block(i0, i1, epochs, oe, obs_lo, obs_hi, lm_index, z, R, seg_delta, seg_phi, seg_sig, eps, pose, Pv,
-              L2, seen, logw, w, threshold, scheme, ubuf, marginal, proposal, counters, ess, pose_mean, pose_cov,
+def fs2_block(i0, i1, epochs, oe, obs_lo, obs_hi, lm_index, z, R, seg_delta, seg_phi, seg_sig, mgen, pose, Pv,
+              L2, seen, logw, w, threshold, scheme, rgen, marginal, proposal, counters, ess, pose_mean, pose_cov,
               nis_step, nis_value):
-    """Epochs i0..i1-1 of a FastSLAM 2.0 run (known association, dense rows, equivariant motion): the
-    scans use the rows of eps (one (M, 3) row per scan epoch, in order), the segment from epoch i
-    to i + 1 is (seg_delta[i], seg_phi[i], seg_sig[i])."""
+    """Epochs i0..i1-1 of a FastSLAM 2.0 run (known association, dense rows, equivariant motion): every
+    scan draws its M x 3 standard normals from ``mgen`` (particle-major, as the numpy path draws
+    them), resampling draws from ``rgen``, the segment from epoch i to i + 1 is (seg_delta[i],
+    seg_phi[i], seg_sig[i])."""
     K = epochs.size
-    s = 0
+    M = pose.shape[0]
+    trig = np.empty((M, 2))
+    eps = np.empty((M, 3))
     for i in range(i0, i1):
         k = epochs[i]
         is_scan = k % oe == 0
         if is_scan:
-            _fs2_scan(k, obs_lo[i], obs_hi[i], lm_index, z, R, eps[s], pose, Pv, L2[counters[CUR]], seen, logw,
+            for p in range(M):
+                for t in range(3):
+                    eps[p, t] = mgen.standard_normal()
+            _fs2_scan(k, obs_lo[i], obs_hi[i], lm_index, z, R, eps, pose, Pv, L2[counters[CUR]], seen, logw, w,
                       marginal, proposal, counters, nis_step, nis_value)
-            s += 1
             if _normalise(logw, w):
                 counters[N_RESETS] += 1
         ess[i] = _ess(w)
-        _moments(w, pose, Pv, not is_scan, pose_mean[i], pose_cov[i])
+        _moments(w, pose, Pv, not is_scan, pose_mean[i], pose_cov[i], trig)
         if is_scan and ess[i] < threshold:
-            _resample(w, logw, scheme, ubuf, counters, pose, L2, Pv)
+            _resample(w, logw, scheme, rgen, counters, pose, trig, L2, Pv)
         if i + 1 < K:
-            _fs2_propagate(pose, Pv, seg_delta[i], seg_phi[i], seg_sig[i], counters[PV_ZERO] == 1)
+            _fs2_propagate(pose, trig, Pv, seg_delta[i], seg_phi[i], seg_sig[i], counters[PV_ZERO] == 1)
             counters[PV_ZERO] = 0
 
 
@@ -749,6 +791,7 @@ def warm() -> None:
     lm = np.array([0, 0], dtype=np.int64)
     z = np.array([[1.0, 0.1], [1.1, 0.1]])
     R = np.diag([0.01, 0.001])
+    gen = np.random.default_rng(0)
     for fs2 in (False, True):
         pose = np.zeros((M, 3))
         L2 = np.zeros((2, M, N, 5))
@@ -758,13 +801,10 @@ def warm() -> None:
         counters = np.zeros(N_COUNTERS, dtype=np.int64)
         counters[PV_ZERO] = 1
         out = (np.empty(K), np.empty((K, 3)), np.empty((K, 3, 3)), np.empty(4, dtype=np.int64), np.empty(4))
-        ubuf = np.full(2 * M, 0.5)
         if fs2:
             seg = (np.zeros((K - 1, 3)), np.tile(np.eye(3), (K - 1, 1, 1)), np.tile(np.eye(3) * 1e-3, (K - 1, 1, 1)))
-            fs2_block(0, K, epochs, 1, lo, hi, lm, z, R, *seg, np.zeros((K, M, 3)), pose, np.zeros((M, 3, 3)), L2,
-                      seen, logw, w, 2.0, 0, ubuf, True, True, counters, *out)
+            fs2_block(0, K, epochs, 1, lo, hi, lm, z, R, *seg, gen, pose, np.zeros((M, 3, 3)), L2,
+                      seen, logw, w, 2.0, 0, gen, True, True, counters, *out)
         else:
             fs1_block(0, K, epochs, 1, lo, hi, lm, z, R, np.zeros((K - 1, M, 3)), pose, L2, seen, logw, w, 2.0, 0,
-                      ubuf, counters, *out)
-            relative_motion(0, 0.1, 1.0, np.zeros((1, 2, 2)), np.zeros((1, 2, M, 2)), 1.0, 0.0, 1.0,
-                            np.empty((1, M, 3)))
+                      gen, counters, *out, 0, gen, np.zeros((K, 2)), 0.1, 1.0, 1.0, 0.0, 1.0)
