@@ -113,11 +113,27 @@ def existence_miss(value, detection_probability: float) -> float:
 _KERNELS: dict = {}  # "module": fastslam.kernels once imported and compiled, or None when unusable
 
 
+def _drop_stale_kernel_cache() -> None:
+    """numba's disk cache is invalidated by edits of the file a kernel is defined in, not of the files
+    whose functions it compiles in: the kernels compile :mod:`fastslam.landmark`'s arithmetic, so
+    cached kernels older than landmark.py are removed (recompiled at the next call)."""
+    from pathlib import Path
+
+    here = Path(__file__).resolve().parent
+    dep = (here / "landmark.py").stat().st_mtime
+    for index in (here / "__pycache__").glob("kernels.*.nbi"):
+        if index.stat().st_mtime < dep:
+            for f in index.parent.glob(index.name[:-len(".nbi")] + "*.nbc"):
+                f.unlink(missing_ok=True)
+            index.unlink(missing_ok=True)
+
+
 def compiled_kernels():
     """:mod:`fastslam.kernels`, imported and compiled (or loaded from numba's disk cache) once per
     process; None, with one warning line, when numba is missing or fails (the numpy backend runs)."""
     if "module" not in _KERNELS:
         try:
+            _drop_stale_kernel_cache()
             from . import kernels
 
             kernels.warm()

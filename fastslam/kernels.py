@@ -37,6 +37,8 @@ import math
 import numba
 import numpy as np
 
+from . import landmark
+
 TWO_PI = 2.0 * math.pi
 LOG2PI = math.log(2.0 * math.pi)
 SCHEMES = {"systematic": 0, "stratified": 1, "multinomial": 2, "residual": 3}
@@ -133,85 +135,38 @@ def _ess(w):
 # ------------------------------------------------------------------------------ landmark EKF
 
 
+# the landmark EKF's arithmetic is fastslam.landmark's own functions, compiled (scalars in, a tuple out)
+_predict = jit(landmark.predict_observation)
+_innovation_cov = jit(landmark.innovation_cov)
+_gauss_loglik = jit(landmark.gauss_loglik)
+_correct = jit(landmark.ekf_correct)
+_inverse_sensor = jit(landmark.inverse_sensor)
+
+
 @jit
 def _innovation(x, y, phi, L, zr, zb, R):
     """One particle's innovation of measurement (zr, zb) against its landmark EKF L (5,) from pose
     (x, y, phi): (vr, vb, a, b, c, e, t00, t01, t10, t11, s00, s01, s11) with H_l = [[a, b], [c, e]],
     t = P H_l^T and S = H_l P H_l^T + R (fastslam.landmark.predict_observation, innovation_cov)."""
-    p00, p01, p11 = L[2], L[3], L[4]
-    dx = L[0] - x
-    dy = L[1] - y
-    q = dx * dx + dy * dy
-    d = math.sqrt(q)
-    bearing = math.atan2(dy, dx) - phi
-    a, b, c, e = dx / d, dy / d, -dy / q, dx / q
-    vr = zr - d
-    vb = _wrap(zb - bearing)
-    t00 = p00 * a + p01 * b
-    t01 = p00 * c + p01 * e
-    t10 = p01 * a + p11 * b
-    t11 = p01 * c + p11 * e
-    s00 = a * t00 + b * t10 + R[0, 0]
-    s01 = a * t01 + b * t11 + R[0, 1]
-    s11 = c * t01 + e * t11 + R[1, 1]
-    return vr, vb, a, b, c, e, t00, t01, t10, t11, s00, s01, s11
+    d, bearing, a, b, c, e = _predict(x, y, phi, L[0], L[1])
+    s00, s01, s11, t00, t01, t10, t11 = _innovation_cov(a, b, c, e, L[2], L[3], L[4], R)
+    return zr - d, _wrap(zb - bearing), a, b, c, e, t00, t01, t10, t11, s00, s01, s11
 
 
 @jit
 def _ekf_update(x, y, phi, L, zr, zb, R):
     """fastslam.landmark.ekf_update for one particle's EKF L (5,), in place; (ll, vr, vb, s00, s01, s11)."""
-    mx, my, p00, p01, p11 = L[0], L[1], L[2], L[3], L[4]
     vr, vb, a, b, c, e, t00, t01, t10, t11, s00, s01, s11 = _innovation(x, y, phi, L, zr, zb, R)
-    det = s00 * s11 - s01 * s01
-    i00 = s11 / det
-    i01 = -s01 / det
-    i11 = s00 / det
-    quad = vr * vr * i00 + 2.0 * vr * vb * i01 + vb * vb * i11
-    ll = -0.5 * (quad + math.log(det)) - LOG2PI
-    k00 = t00 * i00 + t01 * i01
-    k01 = t00 * i01 + t01 * i11
-    k10 = t10 * i00 + t11 * i01
-    k11 = t10 * i01 + t11 * i11
-    L[0] = mx + k00 * vr + k01 * vb
-    L[1] = my + k10 * vr + k11 * vb
-    a00 = 1.0 - (k00 * a + k01 * c)
-    a01 = -(k00 * b + k01 * e)
-    a10 = -(k10 * a + k11 * c)
-    a11 = 1.0 - (k10 * b + k11 * e)
-    ap00 = a00 * p00 + a01 * p01
-    ap01 = a00 * p01 + a01 * p11
-    ap10 = a10 * p00 + a11 * p01
-    ap11 = a10 * p01 + a11 * p11
-    r00, r01, r11 = R[0, 0], R[0, 1], R[1, 1]
-    kr00 = k00 * r00 + k01 * r01
-    kr01 = k00 * r01 + k01 * r11
-    kr10 = k10 * r00 + k11 * r01
-    kr11 = k10 * r01 + k11 * r11
-    L[2] = ap00 * a00 + ap01 * a01 + kr00 * k00 + kr01 * k01
-    L[3] = ap00 * a10 + ap01 * a11 + kr00 * k10 + kr01 * k11
-    L[4] = ap10 * a10 + ap11 * a11 + kr10 * k10 + kr11 * k11
+    ll, i00, i01, i11 = _gauss_loglik(vr, vb, s00, s01, s11)
+    L[0], L[1], L[2], L[3], L[4] = _correct(L[0], L[1], L[2], L[3], L[4], vr, vb, a, b, c, e, t00, t01, t10, t11,
+                                            i00, i01, i11, R)
     return ll, vr, vb, s00, s01, s11
 
 
 @jit
 def _ekf_init(x, y, phi, zr, zb, R, L):
     """fastslam.landmark.ekf_init for one particle, written to L (5,)."""
-    r = zr
-    ang = phi + zb
-    c = math.cos(ang)
-    s = math.sin(ang)
-    L[0] = x + r * c
-    L[1] = y + r * s
-    r00, r01, r11 = R[0, 0], R[0, 1], R[1, 1]
-    rs = r * s
-    rc = r * c
-    g00 = c * r00 - rs * r01
-    g01 = c * r01 - rs * r11
-    g10 = s * r00 + rc * r01
-    g11 = s * r01 + rc * r11
-    L[2] = g00 * c - g01 * rs
-    L[3] = g00 * s + g01 * rc
-    L[4] = g10 * s + g11 * rc
+    L[0], L[1], L[2], L[3], L[4] = _inverse_sensor(x, y, phi, zr, zb, R)
 
 
 # ---------------------------------------------------------------------------- weights, moments
@@ -452,6 +407,19 @@ def _resample(w, logw, scheme, gen, counters, pose, trig, L2, Pv):
 
 
 @jit
+def _epoch_end(i, is_scan, logw, w, pose, Pv, add_pv, trig, L2, threshold, scheme, rgen, counters, ess, pose_mean,
+               pose_cov):
+    """The rest of epoch i (fastslam.core.ParticleFilterRun.execute): at a scan the weights normalised;
+    Neff and the moments (+ sum w_i Pv_i when add_pv) reported; at a scan, resampling when Neff < threshold."""
+    if is_scan and _normalise(logw, w):
+        counters[N_RESETS] += 1
+    ess[i] = _ess(w)
+    _moments(w, pose, Pv, add_pv, pose_mean[i], pose_cov[i], trig)
+    if is_scan and ess[i] < threshold:
+        _resample(w, logw, scheme, rgen, counters, pose, trig, L2, Pv)
+
+
+@jit
 def _scratch(M):
     """Per-particle work arrays of a scan: innovation (vr, vb), S (s00, s01, s11), log likelihood, weights."""
     return np.empty(M), np.empty(M), np.empty(M), np.empty(M), np.empty(M), np.empty(M), np.empty(M)
@@ -548,12 +516,8 @@ def fs1_block(i0, i1, epochs, oe, obs_lo, obs_hi, lm_index, z, R, q, pose, L2, s
                         _ekf_init(pose[p, 0], pose[p, 1], pose[p, 2], zr, zb, R, L[p, j])
                     seen[j] = True
                     counters[N_INITS] += 1
-            if _normalise(logw, w):
-                counters[N_RESETS] += 1
-        ess[i] = _ess(w)
-        _moments(w, pose, nopv, False, pose_mean[i], pose_cov[i], trig)
-        if is_scan and ess[i] < threshold:
-            _resample(w, logw, scheme, rgen, counters, pose, trig, L2, nopv)
+        _epoch_end(i, is_scan, logw, w, pose, nopv, False, trig, L2, threshold, scheme, rgen, counters, ess,
+                   pose_mean, pose_cov)
         if i + 1 < K:
             if kind >= 0:
                 _relative_segment(kind, dt, wheelbase, ctrl, epochs[i], epochs[i + 1] - epochs[i], mgen, l00, l10,
@@ -671,12 +635,7 @@ def _fs2_scan(k, lo, hi, lm_index, z, R, eps, pose, Pv, L, seen, logw, w, margin
         _record_nis(k, logw, fresh, w, cw, vr, vb, s00, s01, s11, counters, nis_step, nis_value)
         fresh = ratio
         for p in range(M):
-            det = s00[p] * s11[p] - s01[p] * s01[p]
-            i00 = s11[p] / det
-            i01 = -s01[p] / det
-            i11 = s00[p] / det
-            quad = vr[p] * vr[p] * i00 + 2.0 * vr[p] * vb[p] * i01 + vb[p] * vb[p] * i11
-            ll[p] = -0.5 * (quad + math.log(det)) - LOG2PI
+            ll[p], i00, i01, i11 = _gauss_loglik(vr[p], vb[p], s00[p], s01[p], s11[p])
             if not ratio:
                 logw[p] += ll[p]
             if not proposal:
@@ -770,12 +729,8 @@ def fs2_block(i0, i1, epochs, oe, obs_lo, obs_hi, lm_index, z, R, seg_delta, seg
                     eps[p, t] = mgen.standard_normal()
             _fs2_scan(k, obs_lo[i], obs_hi[i], lm_index, z, R, eps, pose, Pv, L2[counters[CUR]], seen, logw, w,
                       marginal, proposal, counters, nis_step, nis_value)
-            if _normalise(logw, w):
-                counters[N_RESETS] += 1
-        ess[i] = _ess(w)
-        _moments(w, pose, Pv, not is_scan, pose_mean[i], pose_cov[i], trig)
-        if is_scan and ess[i] < threshold:
-            _resample(w, logw, scheme, rgen, counters, pose, trig, L2, Pv)
+        _epoch_end(i, is_scan, logw, w, pose, Pv, not is_scan, trig, L2, threshold, scheme, rgen, counters, ess,
+                   pose_mean, pose_cov)
         if i + 1 < K:
             _fs2_propagate(pose, trig, Pv, seg_delta[i], seg_phi[i], seg_sig[i], counters[PV_ZERO] == 1)
             counters[PV_ZERO] = 0

@@ -53,6 +53,37 @@ def gauss_loglik(vr, vb, s00, s01, s11):
     return -0.5 * (quad + np.log(det)) - LOG2PI, i00, i01, i11
 
 
+def ekf_correct(mx, my, p00, p01, p11, vr, vb, a, b, c, e, t00, t01, t10, t11, i00, i01, i11, R):
+    """The EKF correction of a landmark (mean mx, my, covariance packed p00, p01, p11) by the
+    innovation (vr, vb), with H_l = [[a, b], [c, e]], t = P H^T and S^-1 packed (i00, i01, i11):
+    gain K = P H^T S^-1, mean + K v and the Joseph form A P A^T + K R K^T (A = I - K H).
+    Returns the new (mx, my, p00, p01, p11). Pure arithmetic on scalars or broadcastable arrays
+    (the compiled kernels, :mod:`fastslam.kernels`, compile this same function)."""
+    k00 = t00 * i00 + t01 * i01
+    k01 = t00 * i01 + t01 * i11
+    k10 = t10 * i00 + t11 * i01
+    k11 = t10 * i01 + t11 * i11
+    nx = mx + k00 * vr + k01 * vb
+    ny = my + k10 * vr + k11 * vb
+    a00 = 1.0 - (k00 * a + k01 * c)
+    a01 = -(k00 * b + k01 * e)
+    a10 = -(k10 * a + k11 * c)
+    a11 = 1.0 - (k10 * b + k11 * e)
+    ap00 = a00 * p00 + a01 * p01
+    ap01 = a00 * p01 + a01 * p11
+    ap10 = a10 * p00 + a11 * p01
+    ap11 = a10 * p01 + a11 * p11
+    r00, r01, r11 = R[0, 0], R[0, 1], R[1, 1]
+    kr00 = k00 * r00 + k01 * r01
+    kr01 = k00 * r01 + k01 * r11
+    kr10 = k10 * r00 + k11 * r01
+    kr11 = k10 * r01 + k11 * r11
+    n00 = ap00 * a00 + ap01 * a01 + kr00 * k00 + kr01 * k01
+    n01 = ap00 * a10 + ap01 * a11 + kr00 * k10 + kr01 * k11
+    n11 = ap10 * a10 + ap11 * a11 + kr10 * k10 + kr11 * k11
+    return nx, ny, n00, n01, n11
+
+
 def ekf_update(x, y, phi, L, zr, zb, R, out):
     """EKF update (Joseph form) of landmark EKFs ``L`` (..., 5) from poses (x, y, phi), broadcast
     against L[..., 0], by the measurements (zr, zb); the new EKFs are written to ``out`` (..., 5),
@@ -67,43 +98,20 @@ def ekf_update(x, y, phi, L, zr, zb, R, out):
     vb = wrap_angle(zb - bearing)
     s00, s01, s11, t00, t01, t10, t11 = innovation_cov(a, b, c, e, p00, p01, p11, R)
     ll, i00, i01, i11 = gauss_loglik(vr, vb, s00, s01, s11)
-    # gain K = P H^T S^-1
-    k00 = t00 * i00 + t01 * i01
-    k01 = t00 * i01 + t01 * i11
-    k10 = t10 * i00 + t11 * i01
-    k11 = t10 * i01 + t11 * i11
-    out[..., 0] = mx + k00 * vr + k01 * vb
-    out[..., 1] = my + k10 * vr + k11 * vb
-    # Joseph form: A P A^T + K R K^T with A = I - K H
-    a00 = 1.0 - (k00 * a + k01 * c)
-    a01 = -(k00 * b + k01 * e)
-    a10 = -(k10 * a + k11 * c)
-    a11 = 1.0 - (k10 * b + k11 * e)
-    ap00 = a00 * p00 + a01 * p01
-    ap01 = a00 * p01 + a01 * p11
-    ap10 = a10 * p00 + a11 * p01
-    ap11 = a10 * p01 + a11 * p11
-    r00, r01, r11 = R[0, 0], R[0, 1], R[1, 1]
-    kr00 = k00 * r00 + k01 * r01
-    kr01 = k00 * r01 + k01 * r11
-    kr10 = k10 * r00 + k11 * r01
-    kr11 = k10 * r01 + k11 * r11
-    out[..., 2] = ap00 * a00 + ap01 * a01 + kr00 * k00 + kr01 * k01
-    out[..., 3] = ap00 * a10 + ap01 * a11 + kr00 * k10 + kr01 * k11
-    out[..., 4] = ap10 * a10 + ap11 * a11 + kr10 * k10 + kr11 * k11
+    new = ekf_correct(mx, my, p00, p01, p11, vr, vb, a, b, c, e, t00, t01, t10, t11, i00, i01, i11, R)
+    for i in range(5):
+        out[..., i] = new[i]
     return ll, vr, vb, s00, s01, s11
 
 
-def ekf_init(x, y, phi, zr, zb, R, out) -> None:
-    """New landmark EKFs from poses and measurements, written to ``out`` (..., 5):
-    m = inverse_observe(pose, z), P = G_z R G_z^T."""
+def inverse_sensor(x, y, phi, zr, zb, R):
+    """A new landmark's EKF from a pose and a measurement: m = inverse_observe(pose, z),
+    P = G_z R G_z^T with G_z = [[c, -r s], [s, r c]]; returns (mx, my, p00, p01, p11). Pure
+    arithmetic on scalars or broadcastable arrays (compiled by :mod:`fastslam.kernels` too)."""
     r = zr
     ang = phi + zb
     c = np.cos(ang)
     s = np.sin(ang)
-    out[..., 0] = x + r * c
-    out[..., 1] = y + r * s
-    # G_z = [[c, -r s], [s, r c]]
     r00, r01, r11 = R[0, 0], R[0, 1], R[1, 1]
     rs = r * s
     rc = r * c
@@ -111,6 +119,11 @@ def ekf_init(x, y, phi, zr, zb, R, out) -> None:
     g01 = c * r01 - rs * r11
     g10 = s * r00 + rc * r01
     g11 = s * r01 + rc * r11
-    out[..., 2] = g00 * c - g01 * rs
-    out[..., 3] = g00 * s + g01 * rc
-    out[..., 4] = g10 * s + g11 * rc
+    return x + r * c, y + r * s, g00 * c - g01 * rs, g00 * s + g01 * rc, g10 * s + g11 * rc
+
+
+def ekf_init(x, y, phi, zr, zb, R, out) -> None:
+    """New landmark EKFs from poses and measurements, written to ``out`` (..., 5) (:func:`inverse_sensor`)."""
+    new = inverse_sensor(x, y, phi, zr, zb, R)
+    for i in range(5):
+        out[..., i] = new[i]
