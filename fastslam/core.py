@@ -378,8 +378,8 @@ class ParticleFilterRun:
 
     # compiled runs (fastslam.kernels) ------------------------------------------------------------
     def compiled_supported(self) -> bool:
-        """Whether this run's case is compiled: known association on dense rows (subclasses add theirs)."""
-        return not self.ml and self.maps.dense and self.N <= DENSE_MAX
+        """Whether this run's case is compiled: dense rows (subclasses add theirs)."""
+        return self.maps.dense and self.N <= DENSE_MAX
 
     def kernels(self):
         """fastslam.kernels when this run uses them (``backend = "numba"``, a compiled case), else None."""
@@ -387,7 +387,8 @@ class ParticleFilterRun:
             return None
         return compiled_kernels()
 
-    def run_compiled(self, kern, epochs, threshold, pose_mean, pose_cov, ess) -> None:  # pragma: no cover
+    def run_compiled(self, kern, epochs, threshold, pose_mean, pose_cov, ess) -> int:  # pragma: no cover
+        """Run the epochs in the kernels; returns the first epoch left to the numpy loop (K when none)."""
         raise NotImplementedError
 
     def compiled_state(self, kern, epochs):
@@ -406,18 +407,28 @@ class ParticleFilterRun:
             sl = slices.get(k) if k % oe == 0 else None
             if sl is not None:
                 lo[i], hi[i] = sl.start, sl.stop
-        vals, held = self.maps.get(np.arange(N))  # (N, M, 5), (N, M)
-        L2 = np.empty((2, M, N, 5))
-        L2[0] = vals[..., :5].swapaxes(0, 1)
-        counters = np.zeros(kern.N_COUNTERS, dtype=np.int64)
         n_obs = int(log.obs_step.size)
+        if self.ml:  # every particle's own keys, from empty maps (the run's start)
+            L2 = np.zeros((2, M, DENSE_MAX, 6))
+            held = np.zeros((N, 1), dtype=bool)
+            det = float(self.R[0, 0] * self.R[1, 1] - self.R[0, 1] ** 2)
+            t_new = -2.0 * (self.lp0 + math.log(2.0 * math.pi)) - math.log(det)  # as LandmarkIndex.candidates
+            par = [self.gate_d2, self.lp0, 1.01 * max(self.gate_d2, t_new), self.max_range, self.fov,
+                   self.existence_miss]
+            ml = kern.ml_state(M, DENSE_MAX, int(np.count_nonzero(epochs % oe == 0)), n_obs, par)
+        else:
+            vals, held = self.maps.get(np.arange(N))  # (N, M, 5), (N, M)
+            L2 = np.empty((2, M, N, 5))
+            L2[0] = vals[..., :5].swapaxes(0, 1)
+            ml = kern.no_ml()
+        counters = np.zeros(kern.N_COUNTERS, dtype=np.int64)
         return {
             "oe": oe, "lo": lo, "hi": hi, "lm": np.ascontiguousarray(log.obs_landmark_index, dtype=np.int64),
             "z": np.ascontiguousarray(log.obs_z, dtype=float), "R": np.ascontiguousarray(self.R, dtype=float),
             "L2": L2, "seen": np.ascontiguousarray(held[:, 0] if N else np.zeros(0, dtype=bool)),
             "counters": counters, "nis_step": np.empty(n_obs, dtype=np.int64), "nis_value": np.empty(n_obs),
             "scheme": kern.SCHEMES[self.cfg.resampler], "pose": np.ascontiguousarray(self.pose, dtype=float),
-            "logw": self.logw, "w": self.w, "kern": kern,
+            "logw": self.logw, "w": self.w, "kern": kern, "ml": ml,
         }
 
     def compiled_finish(self, kern, st) -> None:
@@ -432,10 +443,44 @@ class ParticleFilterRun:
         n = int(c[kern.N_NIS])
         self.nis_step = st["nis_step"][:n].tolist()
         self.nis_value = st["nis_value"][:n].tolist()
+        if self.ml:
+            self._compiled_finish_ml(kern, st, int(c[kern.STOP]))
+            return
         keys = np.flatnonzero(st["seen"])
         if keys.size:
             slot, ent = self.maps.prepare(keys)
             self.maps.store(slot, ent, st["L2"][c[kern.CUR]][:, keys].swapaxes(0, 1))
+
+    def _compiled_finish_ml(self, kern, st, stop: int) -> None:
+        """"ml": the maps (dense rows), the run's history (scans and resamplings up to epoch ``stop``,
+        in time order) and the association's candidate index, as the numpy path leaves them."""
+        c = st["counters"]
+        held2, nk, ridx, repoch, rec = st["ml"][:5]
+        cur = int(c[kern.CUR])
+        self.n_removed = int(c[kern.N_REMOVED])
+        maps = self.maps
+        top = int(nk.max()) if nk.size else 0
+        if top:
+            maps.backend._room(top - 1)
+        vals, held = maps.vals, maps.held
+        held[:] = False
+        held[:, :top] = held2[cur][:, :top]
+        vals[:, :top] = st["L2"][cur][:, :top]
+        maps.backend.count = held.sum(axis=1).astype(np.int64)
+        maps.backend.next_key = nk.copy()
+        rows, keys = np.nonzero(held)
+        if rows.size:
+            self.lm_index.include(keys, vals[rows, keys])
+        epochs = np.asarray(self.log.epochs, dtype=np.int64)[:stop]
+        lo, hi = st["lo"], st["hi"]
+        events = []
+        for i in np.flatnonzero(epochs % st["oe"] == 0).tolist():
+            if hi[i] > lo[i]:
+                events.append((i, 0, ("scan", slice(int(lo[i]), int(hi[i])), rec[lo[i]:hi[i]].copy())))
+        for r in range(int(c[kern.N_RESAMPLES])):
+            events.append((int(repoch[r]), 1, ("resample", ridx[r].copy())))
+        events.sort(key=lambda e: (e[0], e[1]))
+        self.history = [e[2] for e in events]
 
     # -------------------------------------------------------------------------------------------
     def update_landmarks(self, pose, keys, z, prepared=None):
@@ -535,10 +580,13 @@ class ParticleFilterRun:
         threshold = float(cfg.resample_threshold) * M
         kern = self.kernels()
         self.backend = "numpy" if kern is None else "numba"
+        start = 0  # the numpy loop's first epoch (a compiled run may hand the rest over)
         if kern is not None:
-            self.run_compiled(kern, epochs, threshold, pose_mean, pose_cov, ess)
-        for i, k in enumerate(epochs if kern is None else ()):
-            k = int(k)
+            start = self.run_compiled(kern, epochs, threshold, pose_mean, pose_cov, ess)
+            if start < K:
+                self.backend = f"numba to epoch {start}, then numpy"
+        for i in range(start, K):
+            k = int(epochs[i])
             is_scan = k % oe == 0
             if is_scan:
                 sl = slices.get(k)

@@ -143,21 +143,22 @@ class _FS1Run(ParticleFilterRun):
                  float(l00), float(l10), float(l11))
         i = 0
         while True:
-            if kind >= 0:
-                q, i1 = np.zeros((0, self.M, 3)), K
-            elif i < K - 1:
+            starts, q, i1 = epochs[:0], np.zeros((0, self.M, 3)), K
+            if kind < 0 and i < K - 1:
                 starts, q = self._relative_block(int(epochs[i]))
                 i1 = i + starts.size
-            else:
-                q, i1 = np.zeros((0, self.M, 3)), K
             kern.fs1_block(i, i1, epochs, st["oe"], st["lo"], st["hi"], st["lm"], st["z"], st["R"],
                            np.ascontiguousarray(q), st["pose"], st["L2"], st["seen"], st["logw"], st["w"],
                            threshold, st["scheme"], self.resample_rng, st["counters"], ess, pose_mean, pose_cov,
-                           st["nis_step"], st["nis_value"], *model)
-            if i1 >= K:
+                           st["nis_step"], st["nis_value"], *model, self.ml, st["ml"])
+            stop = int(st["counters"][kern.STOP])
+            if stop < i1 or i1 >= K:
                 break
             i = i1
+        if stop < K:  # the block's relative motions from the stop on are the numpy loop's
+            self.cache = {int(k): q[t] for t, k in enumerate(starts.tolist()) if k >= epochs[stop]}
         self.compiled_finish(kern, st)
+        return stop
 
     def _fill(self, k0):
         """Relative motion of every particle over a block of equal-length segments from k0 on, kept

@@ -243,7 +243,7 @@ class _FS2Run(ParticleFilterRun):
 
     # ------------------------------------------------------------------------------ compiled
     def compiled_supported(self):
-        return super().compiled_supported() and self.segments is not None
+        return super().compiled_supported() and self.segments is not None and not self.ml
 
     def run_compiled(self, kern, epochs, threshold, pose_mean, pose_cov, ess):
         """The run loop in fastslam.kernels, one call: the scans' normals drawn in the kernel from the
@@ -260,10 +260,11 @@ class _FS2Run(ParticleFilterRun):
         kern.fs2_block(0, K, epochs, st["oe"], st["lo"], st["hi"], st["lm"], st["z"], st["R"], *seg, self.motion_rng,
                        st["pose"], Pv, st["L2"], st["seen"], st["logw"], st["w"], threshold, st["scheme"],
                        self.resample_rng, marginal, proposal, st["counters"], ess, pose_mean, pose_cov,
-                       st["nis_step"], st["nis_value"])
+                       st["nis_step"], st["nis_value"], kern.no_ml())
         self.Pv = Pv
         self.pv_zero = bool(st["counters"][kern.PV_ZERO])
         self.compiled_finish(kern, st)
+        return K
 
     # -------------------------------------------------------------------------------- motion
     def propagate(self, k0, k1):

@@ -43,8 +43,12 @@ TWO_PI = 2.0 * math.pi
 LOG2PI = math.log(2.0 * math.pi)
 SCHEMES = {"systematic": 0, "stratified": 1, "multinomial": 2, "residual": 3}
 # counters (int64) shared by the kernels and their caller
-N_NIS, N_RESAMPLES, N_UPDATES, N_INITS, N_RESETS, CUR, PV_ZERO = range(7)
-N_COUNTERS = 7
+N_NIS, N_RESAMPLES, N_UPDATES, N_INITS, N_RESETS, CUR, PV_ZERO, N_REMOVED, STOP = range(9)
+N_COUNTERS = 9
+# "ml" association's parameters (the float array ``par`` of the ml state)
+GATE_D2, LOG_P0, T_REACH, MAX_RANGE, FOV, MISS = range(6)
+NEW = -2  # fastslam.association's pick codes
+CLUTTER = -1
 
 jit = numba.njit(cache=True, nogil=True)
 
@@ -379,36 +383,51 @@ def _resample_idx(w, scheme, gen, idx):
 
 
 @jit
-def _resample(w, logw, scheme, gen, counters, pose, trig, L2, Pv):
+def _resample(w, logw, scheme, gen, counters, pose, trig, L2, Pv, ml, i):
     """Resample particles (poses, their headings' cos and sin ``trig``, the EKF rows of L2[cur] into
-    L2[1 - cur], Pv) and reset the weights."""
+    L2[1 - cur], Pv; with "ml" association also the held masks and next keys, and the parent
+    indices kept for the run's history, epoch i) and reset the weights."""
     M = w.size
     idx = np.empty(M, dtype=np.int64)
     _resample_idx(w, scheme, gen, idx)
     cur = counters[CUR]
+    H2, nk, ridx, repoch = ml[0], ml[1], ml[2], ml[3]
     src = L2[cur]
     dst = L2[1 - cur]
-    for i in range(M):
-        dst[i] = src[idx[i]]
+    if nk.size == M:  # "ml": only the keys handed out so far, and the held masks
+        ncol = nk.max()
+        for p in range(M):
+            dst[p, :ncol] = src[idx[p], :ncol]
+            H2[1 - cur, p, :ncol] = H2[cur, idx[p], :ncol]
+            H2[1 - cur, p, ncol:] = False
+        oldk = nk.copy()
+        for p in range(M):
+            nk[p] = oldk[idx[p]]
+        r = counters[N_RESAMPLES]
+        ridx[r] = idx
+        repoch[r] = i
+    else:
+        for p in range(M):
+            dst[p] = src[idx[p]]
     counters[CUR] = 1 - cur
     old = pose.copy()
     oldt = trig.copy()
-    for i in range(M):
-        pose[i] = old[idx[i]]
-        trig[i] = oldt[idx[i]]
+    for p in range(M):
+        pose[p] = old[idx[p]]
+        trig[p] = oldt[idx[p]]
     if Pv.shape[0] == M:
         oldp = Pv.copy()
-        for i in range(M):
-            Pv[i] = oldp[idx[i]]
-    for i in range(M):
-        logw[i] = -math.log(M)
-        w[i] = 1.0 / M
+        for p in range(M):
+            Pv[p] = oldp[idx[p]]
+    for p in range(M):
+        logw[p] = -math.log(M)
+        w[p] = 1.0 / M
     counters[N_RESAMPLES] += 1
 
 
 @jit
 def _epoch_end(i, is_scan, logw, w, pose, Pv, add_pv, trig, L2, threshold, scheme, rgen, counters, ess, pose_mean,
-               pose_cov):
+               pose_cov, ml):
     """The rest of epoch i (fastslam.core.ParticleFilterRun.execute): at a scan the weights normalised;
     Neff and the moments (+ sum w_i Pv_i when add_pv) reported; at a scan, resampling when Neff < threshold."""
     if is_scan and _normalise(logw, w):
@@ -416,7 +435,186 @@ def _epoch_end(i, is_scan, logw, w, pose, Pv, add_pv, trig, L2, threshold, schem
     ess[i] = _ess(w)
     _moments(w, pose, Pv, add_pv, pose_mean[i], pose_cov[i], trig)
     if is_scan and ess[i] < threshold:
-        _resample(w, logw, scheme, rgen, counters, pose, trig, L2, Pv)
+        _resample(w, logw, scheme, rgen, counters, pose, trig, L2, Pv, ml, i)
+
+
+# ------------------------------------------------------------------- "ml" association (dense rows)
+
+
+@jit
+def _associate(lo, hi, z, R, x, y, phi, Pp, use_pv, Lp, Hp, ncol, par, LL, gated, best, pick, vis):
+    """fastslam.association.associate for one particle (pose x, y, phi, pose covariance Pp when
+    use_pv; landmark EKFs Lp (C, 6) held where Hp (C,)) and the observations z[lo:hi]: pick (n,) the
+    key each observation pairs with (greedy by decreasing likelihood, ties to the first observation,
+    then the lowest key, as the vectorised argmax takes them), NEW or CLUTTER; vis (C,) held and
+    predicted in view; returns the number of new landmarks. A key is evaluated unless it is
+    farther than the reach of the candidate pre-filter (fastslam.association.LandmarkIndex) from
+    the particle: such a key is outside the gate and below p0 for every observation and out of
+    range, so it cannot change anything (the same argument, per particle)."""
+    n = hi - lo
+    gate_d2, lp0, T, max_range, fov = par[GATE_D2], par[LOG_P0], par[T_REACH], par[MAX_RANGE], par[FOV]
+    zmax = -np.inf
+    for j in range(n):
+        zmax = max(zmax, z[lo + j, 0])
+        best[j] = -np.inf
+        pick[j] = NEW
+    s_pose = Pp[0, 0] + Pp[1, 1] if use_pv else 0.0
+    for c in range(ncol):
+        vis[c] = False
+        for j in range(n):
+            gated[j, c] = False
+        if not Hp[c]:
+            continue
+        dx = Lp[c, 0] - x
+        dy = Lp[c, 1] - y
+        reach = max_range
+        if n > 0:
+            reach = max(reach, zmax + math.sqrt(T * (Lp[c, 2] + Lp[c, 4] + s_pose + R[0, 0])))
+        reach += 1e-3
+        if dx * dx + dy * dy > reach * reach:
+            continue
+        d, bearing, a, b, cc, e = _predict(x, y, phi, Lp[c, 0], Lp[c, 1])
+        bearing = _wrap(bearing)
+        s00, s01, s11 = _innovation_cov(a, b, cc, e, Lp[c, 2], Lp[c, 3], Lp[c, 4], R)[:3]
+        if use_pv:  # + H_v P_v H_v^T, h0 = (-a, -b, 0), h1 = (-c, -e, -1)
+            u00 = -(Pp[0, 0] * a + Pp[0, 1] * b)
+            u01 = -(Pp[1, 0] * a + Pp[1, 1] * b)
+            u10 = -(Pp[0, 0] * cc + Pp[0, 1] * e + Pp[0, 2])
+            u11 = -(Pp[1, 0] * cc + Pp[1, 1] * e + Pp[1, 2])
+            u12 = -(Pp[2, 0] * cc + Pp[2, 1] * e + Pp[2, 2])
+            s00 = s00 - (a * u00 + b * u01)
+            s01 = s01 - (a * u10 + b * u11)
+            s11 = s11 - (cc * u10 + e * u11 + u12)
+        det = s00 * s11 - s01 * s01
+        i00 = s11 / det
+        i01 = -s01 / det
+        i11 = s00 / det
+        logdet = np.log(det)
+        for j in range(n):
+            vr = z[lo + j, 0] - d
+            vb = _wrap(z[lo + j, 1] - bearing)
+            d2 = vr * vr * i00 + 2.0 * vr * vb * i01 + vb * vb * i11
+            v = -0.5 * (d2 + logdet) - LOG2PI
+            LL[j, c] = v
+            gated[j, c] = det > 0 and d2 <= gate_d2
+            if math.isnan(v) or math.isnan(best[j]):
+                best[j] = np.nan
+            elif v > best[j]:
+                best[j] = v
+        vis[c] = (d + 3.0 * np.sqrt(s00) < max_range) and (abs(bearing) + 3.0 * np.sqrt(s11) < 0.5 * fov)
+    for _ in range(n):  # greedy mutual exclusion
+        bv = -np.inf
+        bj = -1
+        bc = -1
+        for j in range(n):
+            if pick[j] != NEW:
+                continue
+            for c in range(ncol):
+                if gated[j, c] and LL[j, c] > bv:
+                    bv, bj, bc = LL[j, c], j, c
+        if bj < 0:
+            break
+        pick[bj] = bc
+        for j in range(n):
+            gated[j, bc] = False
+        for c in range(ncol):
+            gated[bj, c] = False
+    n_new = 0
+    for j in range(n):
+        if pick[j] == NEW:
+            if best[j] < lp0:
+                n_new += 1
+            else:
+                pick[j] = CLUTTER
+    return n_new
+
+
+@jit
+def _apply(lo, hi, z, R, x, y, phi, Lp, Hp, ncol, nk, p, par, pick, vis, paired, rec, counters):
+    """fastslam.association.apply for particle p from pose (x, y, phi): existence counted (+1
+    paired, -miss in view and not paired), the paired landmarks updated, those below 0 removed,
+    the new landmarks initialised (counter 1) under the particle's next keys nk[p] in observation
+    order; rec[o, p] the key each observation went to (-1 clutter). Returns the log likelihood of
+    each observation's update, or p0 for a new landmark or clutter, summed in observation order
+    (FastSLAM 1.0's weight increment)."""
+    n = hi - lo
+    miss = par[MISS]
+    for c in range(ncol):
+        paired[c] = False
+    for j in range(n):
+        if pick[j] >= 0:
+            paired[pick[j]] = True
+    for c in range(ncol):
+        if Hp[c]:
+            if paired[c]:
+                Lp[c, 5] += 1.0
+            elif vis[c] and miss != 0.0:
+                Lp[c, 5] += -miss
+    total = 0.0
+    for j in range(n):
+        o = lo + j
+        c = pick[j]
+        if c >= 0:
+            total += _ekf_update(x, y, phi, Lp[c], z[o, 0], z[o, 1], R)[0]
+            rec[o, p] = c
+            counters[N_UPDATES] += 1
+        else:
+            total += par[LOG_P0]
+            rec[o, p] = CLUTTER
+    for c in range(ncol):
+        if Hp[c] and Lp[c, 5] < 0:
+            Hp[c] = False
+            counters[N_REMOVED] += 1
+    for j in range(n):
+        if pick[j] == NEW:
+            o = lo + j
+            c = nk[p]
+            nk[p] = c + 1
+            _ekf_init(x, y, phi, z[o, 0], z[o, 1], R, Lp[c])
+            Lp[c, 5] = 1.0
+            Hp[c] = True
+            rec[o, p] = c
+            counters[N_INITS] += 1
+    return total
+
+
+@jit
+def _fs1_ml_scan(lo, hi, z, R, pose, L, H, nk, logw, par, rec, counters, sc):
+    """One FastSLAM 1.0 scan with "ml" association (FS1's scan_ml): every particle associates at its
+    pose, then applies; the log weights gain the sum of the updates' log likelihoods and p0s.
+    Returns False, with nothing changed, when a particle's new landmarks would need a key beyond
+    the dense rows (the caller hands the run over to the numpy implementation, which moves to the tree)."""
+    M = pose.shape[0]
+    C = L.shape[1]
+    n = hi - lo
+    LL, gated, best, picks, vis, paired = sc
+    ncol = min(nk.max() if M else 0, C)
+    nopv = np.zeros((3, 3))
+    for p in range(M):
+        n_new = _associate(lo, hi, z, R, pose[p, 0], pose[p, 1], pose[p, 2], nopv, False, L[p], H[p], ncol, par,
+                           LL, gated, best, picks[p], vis[p])
+        if nk[p] + n_new > C:
+            return False
+    for p in range(M):
+        top = min(nk[p] + n, C)
+        logw[p] += _apply(lo, hi, z, R, pose[p, 0], pose[p, 1], pose[p, 2], L[p], H[p], top, nk, p, par, picks[p],
+                          vis[p], paired, rec, counters)
+    return True
+
+
+@jit
+def _ml_scratch(obs_lo, obs_hi, M, C):
+    """Work arrays of the "ml" scans (C keys; none when C = 0): per observation and key the log
+    likelihood and the gate, per observation the best likelihood, per particle the picks and the
+    keys in view, per key whether paired."""
+    n = 0
+    for i in range(obs_lo.size):
+        n = max(n, obs_hi[i] - obs_lo[i])
+    if C == 0:
+        n = 0
+        M = 0
+    return (np.empty((n, C)), np.zeros((n, C), dtype=np.bool_), np.empty(n), np.empty((M, n), dtype=np.int64),
+            np.zeros((M, C), dtype=np.bool_), np.zeros(C, dtype=np.bool_))
 
 
 @jit
@@ -479,22 +677,33 @@ def _compose(pose, trig, q):
 @jit
 def fs1_block(i0, i1, epochs, oe, obs_lo, obs_hi, lm_index, z, R, q, pose, L2, seen, logw, w, threshold,
               scheme, rgen, counters, ess, pose_mean, pose_cov, nis_step, nis_value, kind, mgen, ctrl, dt,
-              wheelbase, l00, l10, l11):
-    """Epochs i0..i1-1 of a FastSLAM 1.0 run (known association, dense rows). The motion of epoch i
-    to i + 1 (none after the last epoch): with ``kind`` in MOTION_KINDS, every particle's relative
-    motion drawn from ``mgen`` and computed here (:func:`_relative_segment`; ctrl, dt, wheelbase,
-    l00, l10, l11 its model); with kind < 0 the relative pose q[i - i0] (M, 3) computed by the
-    caller; composed onto each particle. Resampling draws from ``rgen``."""
+              wheelbase, l00, l10, l11, use_ml, ml):
+    """Epochs i0..i1-1 of a FastSLAM 1.0 run on dense rows: known association (``seen`` the landmarks
+    every particle holds), or with ``use_ml`` per-particle "ml" association (the state ``ml`` =
+    (held (2, M, C), next keys (M,), parent indices and epochs of the resamplings, the key of every
+    observation in every particle (n_obs, M), the parameters ``par``)); a scan that would outgrow
+    the rows stops the block before it changes anything, counters[STOP] its epoch. The motion of
+    epoch i to i + 1 (none after the last epoch): with ``kind`` in MOTION_KINDS, every particle's
+    relative motion drawn from ``mgen`` and computed here (:func:`_relative_segment`; ctrl, dt,
+    wheelbase, l00, l10, l11 its model); with kind < 0 the relative pose q[i - i0] (M, 3) computed
+    by the caller; composed onto each particle. Resampling draws from ``rgen``."""
     M = pose.shape[0]
-    K = epochs.size
     vr, vb, s00, s01, s11, ll, cw = _scratch(M)
     nopv = np.zeros((0, 3, 3))
     trig = np.empty((M, 2))
     rel = np.empty((M, 3))
+    sc = _ml_scratch(obs_lo, obs_hi, M, L2.shape[2] if use_ml else 0)
+    counters[STOP] = i1
     for i in range(i0, i1):
-        k = epochs[i]
-        is_scan = k % oe == 0
-        if is_scan:
+        is_scan = epochs[i] % oe == 0
+        if is_scan and use_ml:
+            H2 = ml[0]
+            if not _fs1_ml_scan(obs_lo[i], obs_hi[i], z, R, pose, L2[counters[CUR]], H2[counters[CUR]], ml[1], logw,
+                                ml[5], ml[4], counters, sc):
+                counters[STOP] = i
+                return
+        elif is_scan:
+            k = epochs[i]
             L = L2[counters[CUR]]
             fresh = True  # w are the current weights (no likelihood added since they were normalised)
             for o in range(obs_lo[i], obs_hi[i]):
@@ -517,8 +726,8 @@ def fs1_block(i0, i1, epochs, oe, obs_lo, obs_hi, lm_index, z, R, q, pose, L2, s
                     seen[j] = True
                     counters[N_INITS] += 1
         _epoch_end(i, is_scan, logw, w, pose, nopv, False, trig, L2, threshold, scheme, rgen, counters, ess,
-                   pose_mean, pose_cov)
-        if i + 1 < K:
+                   pose_mean, pose_cov, ml)
+        if i + 1 < epochs.size:
             if kind >= 0:
                 _relative_segment(kind, dt, wheelbase, ctrl, epochs[i], epochs[i + 1] - epochs[i], mgen, l00, l10,
                                   l11, rel)
@@ -711,7 +920,7 @@ def _fs2_scan(k, lo, hi, lm_index, z, R, eps, pose, Pv, L, seen, logw, w, margin
 @jit
 def fs2_block(i0, i1, epochs, oe, obs_lo, obs_hi, lm_index, z, R, seg_delta, seg_phi, seg_sig, mgen, pose, Pv,
               L2, seen, logw, w, threshold, scheme, rgen, marginal, proposal, counters, ess, pose_mean, pose_cov,
-              nis_step, nis_value):
+              nis_step, nis_value, ml):
     """Epochs i0..i1-1 of a FastSLAM 2.0 run (known association, dense rows, equivariant motion): every
     scan draws its M x 3 standard normals from ``mgen`` (particle-major, as the numpy path draws
     them), resampling draws from ``rgen``, the segment from epoch i to i + 1 is (seg_delta[i],
@@ -730,7 +939,7 @@ def fs2_block(i0, i1, epochs, oe, obs_lo, obs_hi, lm_index, z, R, seg_delta, seg
             _fs2_scan(k, obs_lo[i], obs_hi[i], lm_index, z, R, eps, pose, Pv, L2[counters[CUR]], seen, logw, w,
                       marginal, proposal, counters, nis_step, nis_value)
         _epoch_end(i, is_scan, logw, w, pose, Pv, not is_scan, trig, L2, threshold, scheme, rgen, counters, ess,
-                   pose_mean, pose_cov)
+                   pose_mean, pose_cov, ml)
         if i + 1 < K:
             _fs2_propagate(pose, trig, Pv, seg_delta[i], seg_phi[i], seg_sig[i], counters[PV_ZERO] == 1)
             counters[PV_ZERO] = 0
@@ -759,7 +968,31 @@ def warm() -> None:
         if fs2:
             seg = (np.zeros((K - 1, 3)), np.tile(np.eye(3), (K - 1, 1, 1)), np.tile(np.eye(3) * 1e-3, (K - 1, 1, 1)))
             fs2_block(0, K, epochs, 1, lo, hi, lm, z, R, *seg, gen, pose, np.zeros((M, 3, 3)), L2,
-                      seen, logw, w, 2.0, 0, gen, True, True, counters, *out)
+                      seen, logw, w, 2.0, 0, gen, True, True, counters, *out, no_ml())
         else:
             fs1_block(0, K, epochs, 1, lo, hi, lm, z, R, np.zeros((K - 1, M, 3)), pose, L2, seen, logw, w, 2.0, 0,
-                      gen, counters, *out, 0, gen, np.zeros((K, 2)), 0.1, 1.0, 1.0, 0.0, 1.0)
+                      gen, counters, *out, 0, gen, np.zeros((K, 2)), 0.1, 1.0, 1.0, 0.0, 1.0, False, no_ml())
+    # "ml" association
+    pose = np.zeros((M, 3))
+    logw = np.full(M, -math.log(M))
+    w = np.full(M, 1.0 / M)
+    counters = np.zeros(N_COUNTERS, dtype=np.int64)
+    out = (np.empty(K), np.empty((K, 3)), np.empty((K, 3, 3)), np.empty(4, dtype=np.int64), np.empty(4))
+    par = np.array([13.8, -5.0, 20.0, 10.0, 3.0, 1.0])
+    fs1_block(0, K, epochs, 1, lo, hi, lm, z, R, np.zeros((K - 1, M, 3)), pose, np.zeros((2, M, 4, 6)), seen, logw,
+              w, 2.0, 0, gen, counters, *out, 0, gen, np.zeros((K, 2)), 0.1, 1.0, 1.0, 0.0, 1.0, True,
+              ml_state(M, 4, K, z.shape[0], par))
+
+
+def ml_state(M, C, n_scans, n_obs, par):
+    """The "ml" state of a run from empty maps: (held (2, M, C), next keys (M,), parent indices
+    (n_scans, M) and epochs (n_scans,) of the resamplings, the key of each observation in each
+    particle (n_obs, M), the parameters par (GATE_D2 ... MISS))."""
+    return (np.zeros((2, M, C), dtype=np.bool_), np.zeros(M, dtype=np.int64), np.zeros((n_scans, M), dtype=np.int64),
+            np.zeros(n_scans, dtype=np.int64), np.full((n_obs, M), CLUTTER, dtype=np.int64),
+            np.asarray(par, dtype=float))
+
+
+def no_ml():
+    """The "ml" state argument of a run with known association (empty)."""
+    return ml_state(0, 0, 0, 0, np.zeros(6))
