@@ -408,14 +408,14 @@ class ParticleFilterRun:
             if sl is not None:
                 lo[i], hi[i] = sl.start, sl.stop
         n_obs = int(log.obs_step.size)
-        if self.ml:  # every particle's own keys, from empty maps (the run's start)
-            L2 = np.zeros((2, M, DENSE_MAX, 6))
+        if self.ml:  # every particle's own live landmarks and their keys, from empty maps (the run's start)
+            L2 = np.zeros((2, M, kern.ML_ROWS, 6))
             held = np.zeros((N, 1), dtype=bool)
             det = float(self.R[0, 0] * self.R[1, 1] - self.R[0, 1] ** 2)
             t_new = -2.0 * (self.lp0 + math.log(2.0 * math.pi)) - math.log(det)  # as LandmarkIndex.candidates
             par = [self.gate_d2, self.lp0, 1.01 * max(self.gate_d2, t_new), self.max_range, self.fov,
                    self.existence_miss]
-            ml = kern.ml_state(M, DENSE_MAX, int(np.count_nonzero(epochs % oe == 0)), n_obs, par)
+            ml = kern.ml_state(M, kern.ML_ROWS, int(np.count_nonzero(epochs % oe == 0)), n_obs, par)
         else:
             vals, held = self.maps.get(np.arange(N))  # (N, M, 5), (N, M)
             L2 = np.empty((2, M, N, 5))
@@ -452,25 +452,21 @@ class ParticleFilterRun:
             self.maps.store(slot, ent, st["L2"][c[kern.CUR]][:, keys].swapaxes(0, 1))
 
     def _compiled_finish_ml(self, kern, st, stop: int) -> None:
-        """"ml": the maps (dense rows), the run's history (scans and resamplings up to epoch ``stop``,
-        in time order) and the association's candidate index, as the numpy path leaves them."""
+        """"ml": the maps (dense rows, or the tree when a key is beyond them), the run's history (scans
+        and resamplings up to epoch ``stop``, in time order) and the association's candidate index,
+        as the numpy path leaves them."""
         c = st["counters"]
-        held2, nk, ridx, repoch, rec = st["ml"][:5]
+        keys2, cnt, nk, ridx, repoch, rec = st["ml"][:6]
         cur = int(c[kern.CUR])
         self.n_removed = int(c[kern.N_REMOVED])
-        maps = self.maps
-        top = int(nk.max()) if nk.size else 0
-        if top:
-            maps.backend._room(top - 1)
-        vals, held = maps.vals, maps.held
-        held[:] = False
-        held[:, :top] = held2[cur][:, :top]
-        vals[:, :top] = st["L2"][cur][:, :top]
-        maps.backend.count = held.sum(axis=1).astype(np.int64)
-        maps.backend.next_key = nk.copy()
-        rows, keys = np.nonzero(held)
+        rows = np.repeat(np.arange(self.M), cnt)
+        live = np.arange(keys2.shape[2])[None, :] < cnt[:, None]  # (M, rows)
+        keys = keys2[cur][live]
         if rows.size:
-            self.lm_index.include(keys, vals[rows, keys])
+            vals = st["L2"][cur][live]
+            self.maps.set(rows, keys, vals)
+            self.lm_index.include(keys, vals)
+        self.maps.backend.next_key[:] = nk
         epochs = np.asarray(self.log.epochs, dtype=np.int64)[:stop]
         lo, hi = st["lo"], st["hi"]
         events = []

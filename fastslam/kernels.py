@@ -49,6 +49,7 @@ N_COUNTERS = 9
 GATE_D2, LOG_P0, T_REACH, MAX_RANGE, FOV, MISS = range(6)
 NEW = -2  # fastslam.association's pick codes
 CLUTTER = -1
+ML_ROWS = 256  # live landmarks a particle may hold in a compiled "ml" run (more: the run continues in numpy)
 
 jit = numba.njit(cache=True, nogil=True)
 
@@ -385,23 +386,25 @@ def _resample_idx(w, scheme, gen, idx):
 @jit
 def _resample(w, logw, scheme, gen, counters, pose, trig, L2, Pv, ml, i):
     """Resample particles (poses, their headings' cos and sin ``trig``, the EKF rows of L2[cur] into
-    L2[1 - cur], Pv; with "ml" association also the held masks and next keys, and the parent
+    L2[1 - cur], Pv; with "ml" association also the keys, counts and next keys, and the parent
     indices kept for the run's history, epoch i) and reset the weights."""
     M = w.size
     idx = np.empty(M, dtype=np.int64)
     _resample_idx(w, scheme, gen, idx)
     cur = counters[CUR]
-    H2, nk, ridx, repoch = ml[0], ml[1], ml[2], ml[3]
+    KEYS2, cnt, nk, ridx, repoch = ml[0], ml[1], ml[2], ml[3], ml[4]
     src = L2[cur]
     dst = L2[1 - cur]
-    if nk.size == M:  # "ml": only the keys handed out so far, and the held masks
-        ncol = nk.max()
+    if nk.size == M:  # "ml": each particle's live landmarks (rows 0..cnt-1), keys, counts, next keys
         for p in range(M):
-            dst[p, :ncol] = src[idx[p], :ncol]
-            H2[1 - cur, p, :ncol] = H2[cur, idx[p], :ncol]
-            H2[1 - cur, p, ncol:] = False
+            q = idx[p]
+            n = cnt[q]
+            dst[p, :n] = src[q, :n]
+            KEYS2[1 - cur, p, :n] = KEYS2[cur, q, :n]
+        oldc = cnt.copy()
         oldk = nk.copy()
         for p in range(M):
+            cnt[p] = oldc[idx[p]]
             nk[p] = oldk[idx[p]]
         r = counters[N_RESAMPLES]
         ridx[r] = idx
@@ -442,15 +445,16 @@ def _epoch_end(i, is_scan, logw, w, pose, Pv, add_pv, trig, L2, threshold, schem
 
 
 @jit
-def _associate(lo, hi, z, R, x, y, phi, Pp, use_pv, Lp, Hp, ncol, par, LL, gated, best, pick, vis):
+def _associate(lo, hi, z, R, x, y, phi, Pp, use_pv, Lp, n_held, par, LL, gated, best, pick, vis):
     """fastslam.association.associate for one particle (pose x, y, phi, pose covariance Pp when
-    use_pv; landmark EKFs Lp (C, 6) held where Hp (C,)) and the observations z[lo:hi]: pick (n,) the
-    key each observation pairs with (greedy by decreasing likelihood, ties to the first observation,
-    then the lowest key, as the vectorised argmax takes them), NEW or CLUTTER; vis (C,) held and
-    predicted in view; returns the number of new landmarks. A key is evaluated unless it is
-    farther than the reach of the candidate pre-filter (fastslam.association.LandmarkIndex) from
-    the particle: such a key is outside the gate and below p0 for every observation and out of
-    range, so it cannot change anything (the same argument, per particle)."""
+    use_pv; its landmark EKFs Lp[:n_held] (6 floats each), in ascending key order) and the
+    observations z[lo:hi]: pick (n,) the row each observation pairs with (greedy by decreasing
+    likelihood, ties to the first observation, then the lowest key, as the vectorised argmax takes
+    them), NEW or CLUTTER; vis (n_held,) predicted in view; returns the number of new landmarks. A
+    landmark is evaluated unless it is farther than the reach of the candidate pre-filter
+    (fastslam.association.LandmarkIndex) from the particle: such a landmark is outside the gate and
+    below p0 for every observation and out of range, so it cannot change anything (the same
+    argument, per particle)."""
     n = hi - lo
     gate_d2, lp0, T, max_range, fov = par[GATE_D2], par[LOG_P0], par[T_REACH], par[MAX_RANGE], par[FOV]
     zmax = -np.inf
@@ -459,12 +463,10 @@ def _associate(lo, hi, z, R, x, y, phi, Pp, use_pv, Lp, Hp, ncol, par, LL, gated
         best[j] = -np.inf
         pick[j] = NEW
     s_pose = Pp[0, 0] + Pp[1, 1] if use_pv else 0.0
-    for c in range(ncol):
+    for c in range(n_held):
         vis[c] = False
         for j in range(n):
             gated[j, c] = False
-        if not Hp[c]:
-            continue
         dx = Lp[c, 0] - x
         dy = Lp[c, 1] - y
         reach = max_range
@@ -509,7 +511,7 @@ def _associate(lo, hi, z, R, x, y, phi, Pp, use_pv, Lp, Hp, ncol, par, LL, gated
         for j in range(n):
             if pick[j] != NEW:
                 continue
-            for c in range(ncol):
+            for c in range(n_held):
                 if gated[j, c] and LL[j, c] > bv:
                     bv, bj, bc = LL[j, c], j, c
         if bj < 0:
@@ -517,7 +519,7 @@ def _associate(lo, hi, z, R, x, y, phi, Pp, use_pv, Lp, Hp, ncol, par, LL, gated
         pick[bj] = bc
         for j in range(n):
             gated[j, bc] = False
-        for c in range(ncol):
+        for c in range(n_held):
             gated[bj, c] = False
     n_new = 0
     for j in range(n):
@@ -530,75 +532,78 @@ def _associate(lo, hi, z, R, x, y, phi, Pp, use_pv, Lp, Hp, ncol, par, LL, gated
 
 
 @jit
-def _apply(lo, hi, z, R, x, y, phi, Lp, Hp, ncol, nk, p, par, pick, vis, paired, rec, counters):
-    """fastslam.association.apply for particle p from pose (x, y, phi): existence counted (+1
-    paired, -miss in view and not paired), the paired landmarks updated, those below 0 removed,
-    the new landmarks initialised (counter 1) under the particle's next keys nk[p] in observation
-    order; rec[o, p] the key each observation went to (-1 clutter). Returns the log likelihood of
-    each observation's update, or p0 for a new landmark or clutter, summed in observation order
-    (FastSLAM 1.0's weight increment)."""
+def _apply(lo, hi, z, R, x, y, phi, Lp, keys, cnt, nk, p, par, pick, vis, paired, rec, counters):
+    """fastslam.association.apply for particle p (live landmarks Lp[:cnt[p]] under keys[:cnt[p]],
+    ascending) from pose (x, y, phi): existence counted (+1 paired, -miss in view and not paired),
+    the paired landmarks updated, those below 0 removed (the rows after them move up, so the keys
+    stay in ascending order), the new landmarks initialised (counter 1) under the particle's next
+    keys nk[p] in observation order, appended; rec[o, p] the key each observation went to (-1
+    clutter). Returns the log likelihood of each observation's update, or p0 for a new landmark or
+    clutter, summed in observation order (FastSLAM 1.0's weight increment)."""
     n = hi - lo
+    m = cnt[p]
     miss = par[MISS]
-    for c in range(ncol):
+    for c in range(m):
         paired[c] = False
     for j in range(n):
         if pick[j] >= 0:
             paired[pick[j]] = True
-    for c in range(ncol):
-        if Hp[c]:
-            if paired[c]:
-                Lp[c, 5] += 1.0
-            elif vis[c] and miss != 0.0:
-                Lp[c, 5] += -miss
+    for c in range(m):
+        if paired[c]:
+            Lp[c, 5] += 1.0
+        elif vis[c] and miss != 0.0:
+            Lp[c, 5] += -miss
     total = 0.0
     for j in range(n):
         o = lo + j
         c = pick[j]
         if c >= 0:
             total += _ekf_update(x, y, phi, Lp[c], z[o, 0], z[o, 1], R)[0]
-            rec[o, p] = c
+            rec[o, p] = keys[c]
             counters[N_UPDATES] += 1
         else:
             total += par[LOG_P0]
             rec[o, p] = CLUTTER
-    for c in range(ncol):
-        if Hp[c] and Lp[c, 5] < 0:
-            Hp[c] = False
+    kept = 0
+    for c in range(m):
+        if Lp[c, 5] < 0:
             counters[N_REMOVED] += 1
+            continue
+        if kept < c:
+            Lp[kept] = Lp[c]
+            keys[kept] = keys[c]
+        kept += 1
     for j in range(n):
         if pick[j] == NEW:
             o = lo + j
-            c = nk[p]
-            nk[p] = c + 1
-            _ekf_init(x, y, phi, z[o, 0], z[o, 1], R, Lp[c])
-            Lp[c, 5] = 1.0
-            Hp[c] = True
-            rec[o, p] = c
+            _ekf_init(x, y, phi, z[o, 0], z[o, 1], R, Lp[kept])
+            Lp[kept, 5] = 1.0
+            keys[kept] = nk[p]
+            rec[o, p] = nk[p]
+            nk[p] += 1
+            kept += 1
             counters[N_INITS] += 1
+    cnt[p] = kept
     return total
 
 
 @jit
-def _fs1_ml_scan(lo, hi, z, R, pose, L, H, nk, logw, par, rec, counters, sc):
+def _fs1_ml_scan(lo, hi, z, R, pose, L, keys, cnt, nk, logw, par, rec, counters, sc):
     """One FastSLAM 1.0 scan with "ml" association (FS1's scan_ml): every particle associates at its
     pose, then applies; the log weights gain the sum of the updates' log likelihoods and p0s.
-    Returns False, with nothing changed, when a particle's new landmarks would need a key beyond
-    the dense rows (the caller hands the run over to the numpy implementation, which moves to the tree)."""
+    Returns False, with nothing changed, when a particle's landmarks could outgrow its rows (the
+    caller hands the run over to the numpy implementation)."""
     M = pose.shape[0]
-    C = L.shape[1]
-    n = hi - lo
     LL, gated, best, picks, vis, paired = sc
-    ncol = min(nk.max() if M else 0, C)
     nopv = np.zeros((3, 3))
     for p in range(M):
-        n_new = _associate(lo, hi, z, R, pose[p, 0], pose[p, 1], pose[p, 2], nopv, False, L[p], H[p], ncol, par,
+        n_new = _associate(lo, hi, z, R, pose[p, 0], pose[p, 1], pose[p, 2], nopv, False, L[p], cnt[p], par,
                            LL, gated, best, picks[p], vis[p])
-        if nk[p] + n_new > C:
+        if cnt[p] + n_new > L.shape[1]:
             return False
     for p in range(M):
-        top = min(nk[p] + n, C)
-        logw[p] += _apply(lo, hi, z, R, pose[p, 0], pose[p, 1], pose[p, 2], L[p], H[p], top, nk, p, par, picks[p],
-                          vis[p], paired, rec, counters)
+        logw[p] += _apply(lo, hi, z, R, pose[p, 0], pose[p, 1], pose[p, 2], L[p], keys[p], cnt, nk, p, par,
+                          picks[p], vis[p], paired, rec, counters)
     return True
 
 
@@ -679,10 +684,9 @@ def fs1_block(i0, i1, epochs, oe, obs_lo, obs_hi, lm_index, z, R, q, pose, L2, s
               scheme, rgen, counters, ess, pose_mean, pose_cov, nis_step, nis_value, kind, mgen, ctrl, dt,
               wheelbase, l00, l10, l11, use_ml, ml):
     """Epochs i0..i1-1 of a FastSLAM 1.0 run on dense rows: known association (``seen`` the landmarks
-    every particle holds), or with ``use_ml`` per-particle "ml" association (the state ``ml`` =
-    (held (2, M, C), next keys (M,), parent indices and epochs of the resamplings, the key of every
-    observation in every particle (n_obs, M), the parameters ``par``)); a scan that would outgrow
-    the rows stops the block before it changes anything, counters[STOP] its epoch. The motion of
+    every particle holds), or with ``use_ml`` per-particle "ml" association (the state ``ml``, see
+    :func:`ml_state`); a scan that could outgrow the rows stops the block before it changes
+    anything, counters[STOP] its epoch. The motion of
     epoch i to i + 1 (none after the last epoch): with ``kind`` in MOTION_KINDS, every particle's
     relative motion drawn from ``mgen`` and computed here (:func:`_relative_segment`; ctrl, dt,
     wheelbase, l00, l10, l11 its model); with kind < 0 the relative pose q[i - i0] (M, 3) computed
@@ -697,9 +701,9 @@ def fs1_block(i0, i1, epochs, oe, obs_lo, obs_hi, lm_index, z, R, q, pose, L2, s
     for i in range(i0, i1):
         is_scan = epochs[i] % oe == 0
         if is_scan and use_ml:
-            H2 = ml[0]
-            if not _fs1_ml_scan(obs_lo[i], obs_hi[i], z, R, pose, L2[counters[CUR]], H2[counters[CUR]], ml[1], logw,
-                                ml[5], ml[4], counters, sc):
+            cur = counters[CUR]
+            if not _fs1_ml_scan(obs_lo[i], obs_hi[i], z, R, pose, L2[cur], ml[0][cur], ml[1], ml[2], logw, ml[6],
+                                ml[5], counters, sc):
                 counters[STOP] = i
                 return
         elif is_scan:
@@ -985,12 +989,14 @@ def warm() -> None:
 
 
 def ml_state(M, C, n_scans, n_obs, par):
-    """The "ml" state of a run from empty maps: (held (2, M, C), next keys (M,), parent indices
-    (n_scans, M) and epochs (n_scans,) of the resamplings, the key of each observation in each
-    particle (n_obs, M), the parameters par (GATE_D2 ... MISS))."""
-    return (np.zeros((2, M, C), dtype=np.bool_), np.zeros(M, dtype=np.int64), np.zeros((n_scans, M), dtype=np.int64),
-            np.zeros(n_scans, dtype=np.int64), np.full((n_obs, M), CLUTTER, dtype=np.int64),
-            np.asarray(par, dtype=float))
+    """The "ml" state of a run from empty maps, each particle's live landmarks in rows 0..cnt-1 of
+    its C rows in ascending key order: (keys (2, M, C) (two buffers, as the EKF rows), cnt (M,),
+    the next key of each particle (M,), the parent indices (n_scans, M) and epochs (n_scans,) of the
+    resamplings, the key of each observation in each particle (n_obs, M), the parameters par
+    (GATE_D2 ... MISS))."""
+    return (np.zeros((2, M, C), dtype=np.int64), np.zeros(M, dtype=np.int64), np.zeros(M, dtype=np.int64),
+            np.zeros((n_scans, M), dtype=np.int64), np.zeros(n_scans, dtype=np.int64),
+            np.full((n_obs, M), CLUTTER, dtype=np.int64), np.asarray(par, dtype=float))
 
 
 def no_ml():
