@@ -172,13 +172,14 @@ def test_bad_association_config():
 def test_candidate_prefilter_changes_nothing(cls, regime, monkeypatch):
     """The run's candidate pre-filter (LandmarkIndex) leaves out only keys that cannot matter: the
     estimate (poses, covariances, ESS, map, association) is bit for bit that of evaluating every key
-    any particle holds at every scan, and the filter did leave keys out."""
+    any particle holds at every scan, and the filter did leave keys out (the numpy implementation's
+    index; the kernels' per-particle reach is checked against numpy in test_backends.py)."""
     import fastslam.association as fa
 
     reg = get_regime(regime)
     course = load_course(reg.course or "default")
     log = simulate(course, reg, loops=1, rng=np.random.default_rng(3), seed=3).head(1200)
-    fast = cls(n_particles=10, association="ml").run(log, np.random.default_rng(5))
+    fast = cls(n_particles=10, association="ml", backend="numpy").run(log, np.random.default_rng(5))
     seen = []
     orig = fa.LandmarkIndex.candidates
 
@@ -187,7 +188,7 @@ def test_candidate_prefilter_changes_nothing(cls, regime, monkeypatch):
         return np.flatnonzero(self.live)
 
     monkeypatch.setattr(fa.LandmarkIndex, "candidates", every_key)
-    full = cls(n_particles=10, association="ml").run(log, np.random.default_rng(5))
+    full = cls(n_particles=10, association="ml", backend="numpy").run(log, np.random.default_rng(5))
     assert sum(c for c, _ in seen) < 0.7 * sum(n for _, n in seen)  # it prunes
     for name in ("pose_mean", "pose_cov", "ess", "landmark_ids", "landmark_mean", "landmark_cov", "obs_assoc"):
         np.testing.assert_array_equal(getattr(fast, name), getattr(full, name), err_msg=name)

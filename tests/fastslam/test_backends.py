@@ -14,7 +14,8 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from datasets import config_dict, default_course, get_regime, simulate
+from datasets import config_dict, default_course, get_regime, load_course, simulate
+from datasets.simulator import as_se2_increment_log
 from fastslam import FastSLAM1, FastSLAM2
 from fastslam import core as fastslam_core
 
@@ -35,13 +36,15 @@ def ci_log(request):
     return log.head(2000)
 
 
-def _assert_close(a, b):
-    assert a.info["backend"] == "numba" and b.info["backend"] == "numpy"
+def _assert_close(a, b, backend="numba"):
+    assert a.info["backend"] == backend and b.info["backend"] == "numpy"
     assert a.n_resamples == b.n_resamples  # no resampling decision flipped (else the comparison is void)
-    assert a.info["n_landmark_updates"] == b.info["n_landmark_updates"]
-    assert a.info["n_landmark_inits"] == b.info["n_landmark_inits"]
+    for f in ("n_landmark_updates", "n_landmark_inits", "n_landmarks_removed"):
+        assert a.info.get(f) == b.info.get(f), f
     np.testing.assert_array_equal(a.nis_step, b.nis_step)
     np.testing.assert_array_equal(a.landmark_ids, b.landmark_ids)
+    if b.obs_assoc is not None:  # "ml": the same association decisions
+        np.testing.assert_array_equal(a.obs_assoc, b.obs_assoc)
     for f in ("ess", "pose_mean", "pose_cov", "nis_value", "landmark_mean", "landmark_cov"):
         np.testing.assert_allclose(getattr(a, f), getattr(b, f), err_msg=f, **TOL)
 
@@ -54,6 +57,54 @@ def test_numba_agrees_with_numpy(ci_log, cfg):
     _assert_close(numba_est, numpy_est)
 
 
+@pytest.fixture(scope="module", params=["cluttered", "ambiguous"])
+def ml_log(request):
+    """A cluttered log of the default course and one of the ambiguous course (landmarks in close
+    pairs), as the association tests use them."""
+    reg = get_regime(request.param)
+    log = simulate(load_course(reg.course or "default"), reg, loops=1, rng=np.random.default_rng(3), seed=3)
+    return log.head(1500)
+
+
+@pytest.mark.parametrize("cfg", [FastSLAM1(n_particles=20, association="ml"),
+                                 FastSLAM1(n_particles=15, association="ml", resampler="residual",
+                                           resample_threshold=0.9)],
+                         ids=lambda c: f"{type(c).__name__}-{c.n_particles}-{c.resampler}")
+def test_ml_association_numba_agrees_with_numpy(ml_log, cfg):
+    """Compiled "ml" association: the same associations (obs_assoc, updates, new landmarks, removals),
+    resamplings and map, estimates within 1e-9."""
+    numba_est = replace(cfg, backend="numba").run(ml_log, np.random.default_rng(4))
+    numpy_est = replace(cfg, backend="numpy").run(ml_log, np.random.default_rng(4))
+    assert numpy_est.n_resamples > 0
+    _assert_close(numba_est, numpy_est)
+
+
+def test_ml_hands_over_to_numpy_when_the_rows_fill(ml_log, monkeypatch):
+    """A particle with more live landmarks than the compiled rows hold: the kernel stops before that
+    scan and the numpy implementation finishes the run from the kernels' state, with the same result."""
+    import fastslam.kernels
+
+    monkeypatch.setattr(fastslam.kernels, "ML_ROWS", 4)
+    cfg = FastSLAM1(n_particles=10, association="ml")
+    numba_est = cfg.run(ml_log, np.random.default_rng(6))
+    numpy_est = replace(cfg, backend="numpy").run(ml_log, np.random.default_rng(6))
+    assert numba_est.info["backend"].startswith("numba to epoch ")
+    _assert_close(numba_est, numpy_est, backend=numba_est.info["backend"])
+
+
+def test_other_motion_models_agree(log_small):
+    """FS1's motion drawn and computed in the kernel for the unicycle model, and computed by numpy
+    (the kernels doing the rest) for se2_increment (a covariance per step)."""
+    from tests.fastslam.test_filters import unicycle_log
+
+    se2 = as_se2_increment_log(log_small.head(800), np.diag([0.02, 0.01, 0.002]) ** 2, np.random.default_rng(4))
+    for log in (unicycle_log(log_small), se2):
+        for cfg in (FastSLAM1(n_particles=20), FastSLAM2(n_particles=10)):
+            a = cfg.run(log, np.random.default_rng(1))
+            b = replace(cfg, backend="numpy").run(log, np.random.default_rng(1))
+            _assert_close(a, b)
+
+
 def test_backend_is_not_recorded_and_validated():
     """The backend changes how a run computes, not what it estimates: it is left out of the
     recorded configuration (so the configuration hash, and the run's random stream, are the same)."""
@@ -64,9 +115,10 @@ def test_backend_is_not_recorded_and_validated():
 
 
 def test_uncompiled_cases_run_numpy(log_small):
-    """Unknown association and the tree run the numpy implementation (and say so)."""
+    """FastSLAM 2.0's unknown association runs the numpy implementation (and says so)."""
     log = log_small.head(300)
-    assert FastSLAM1(n_particles=5, association="ml").run(log, np.random.default_rng(0)).info["backend"] == "numpy"
+    assert FastSLAM2(n_particles=5, association="ml").run(log, np.random.default_rng(0)).info["backend"] == "numpy"
+    assert FastSLAM1(n_particles=5, association="ml").run(log, np.random.default_rng(0)).info["backend"] == "numba"
     assert FastSLAM2(n_particles=5).run(log, np.random.default_rng(0)).info["backend"] == "numba"
 
 

@@ -358,7 +358,7 @@ def test_ml_on_dense_rows_moves_to_the_tree_and_equals_the_tree(cls, monkeypatch
 
     log = simulate(small_course(), get_regime("cluttered"), loops=1, rng=np.random.default_rng(11), seed=11).head(700)
     run_cls = _FS2Run if cls is FastSLAM2 else _FS1Run
-    cfg = cls(n_particles=20, association="ml")
+    cfg = cls(n_particles=20, association="ml", backend="numpy")  # the numpy maps (the kernels keep their own rows)
     run_d, dense = _run(run_cls, cfg, log, 1, monkeypatch, dense_max=32)
     assert not run_d.maps.dense and run_d.maps.next_key.max() > 32  # it started dense (12 landmarks) and moved
     run_t, tree = _run(run_cls, cfg, log, 1, monkeypatch, dense_max=0)
