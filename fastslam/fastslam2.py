@@ -243,11 +243,12 @@ class _FS2Run(ParticleFilterRun):
 
     # ------------------------------------------------------------------------------ compiled
     def compiled_supported(self):
-        return super().compiled_supported() and self.segments is not None and not self.ml
+        return super().compiled_supported() and self.segments is not None
 
     def run_compiled(self, kern, epochs, threshold, pose_mean, pose_cov, ess):
         """The run loop in fastslam.kernels, one call: the scans' normals drawn in the kernel from the
-        ``motion`` stream (one (M, 3) row per scan, in scan order, as the numpy path draws them)."""
+        ``motion`` stream (one (M, 3) row per scan, in scan order, as the numpy path draws them).
+        Returns the first epoch left to the numpy loop ("ml": a particle's landmarks outgrew the rows)."""
         st = self.compiled_state(kern, epochs)
         K = epochs.size
         seg = [np.empty((max(K - 1, 1), 3)), np.empty((max(K - 1, 1), 3, 3)), np.empty((max(K - 1, 1), 3, 3))]
@@ -260,11 +261,11 @@ class _FS2Run(ParticleFilterRun):
         kern.fs2_block(0, K, epochs, st["oe"], st["lo"], st["hi"], st["lm"], st["z"], st["R"], *seg, self.motion_rng,
                        st["pose"], Pv, st["L2"], st["seen"], st["logw"], st["w"], threshold, st["scheme"],
                        self.resample_rng, marginal, proposal, st["counters"], ess, pose_mean, pose_cov,
-                       st["nis_step"], st["nis_value"], kern.no_ml())
+                       st["nis_step"], st["nis_value"], self.ml, st["ml"])
         self.Pv = Pv
         self.pv_zero = bool(st["counters"][kern.PV_ZERO])
         self.compiled_finish(kern, st)
-        return K
+        return int(st["counters"][kern.STOP])
 
     # -------------------------------------------------------------------------------- motion
     def propagate(self, k0, k1):

@@ -804,6 +804,118 @@ def _fs2_propagate(pose, trig, Pv, delta, Phi, Sig, pv_zero):
 
 
 @jit
+def _pose_innovation(xv, P, L, zr, zb, R, u, hf):
+    """FastSLAM 2.0's innovation of one observation (zr, zb) of landmark EKF L at the proposal mean
+    xv (3,) with pose covariance P (3, 3) (fastslam.fastslam2._pose_innovation): returns
+    (vr, vb, s00, s01, s11), S = H_v P H_v^T + S_f; writes u (6,) = (P h0^T, P h1^T) and
+    hf (7,) = (a, b, c, e, f00, f01, f11) (H_l's entries, S_f)."""
+    vr, vb, a, b, c, e, _, _, _, _, f00, f01, f11 = _innovation(xv[0], xv[1], xv[2], L, zr, zb, R)
+    u00 = -(P[0, 0] * a + P[0, 1] * b)
+    u01 = -(P[1, 0] * a + P[1, 1] * b)
+    u02 = -(P[2, 0] * a + P[2, 1] * b)
+    u10 = -(P[0, 0] * c + P[0, 1] * e + P[0, 2])
+    u11 = -(P[1, 0] * c + P[1, 1] * e + P[1, 2])
+    u12 = -(P[2, 0] * c + P[2, 1] * e + P[2, 2])
+    u[0], u[1], u[2], u[3], u[4], u[5] = u00, u01, u02, u10, u11, u12
+    hf[0], hf[1], hf[2], hf[3], hf[4], hf[5], hf[6] = a, b, c, e, f00, f01, f11
+    return vr, vb, f00 - (a * u00 + b * u01), f01 - (a * u10 + b * u11), f11 - (c * u10 + e * u11 + u12)
+
+
+@jit
+def _refine(xv, P, vr, vb, i00, i01, i11, u, hf, gain, AP, Pn):
+    """The proposal's refinement by one observation (fastslam.fastslam2, Joseph form _joseph), in
+    place: gain K = P H_v^T S^-1 (S^-1 packed i00, i01, i11) into gain (6,), xv += K v, P the
+    symmetrised Joseph update; AP, Pn (3, 3) work arrays."""
+    for t in range(3):
+        gain[t] = u[t] * i00 + u[3 + t] * i01
+        gain[3 + t] = u[t] * i01 + u[3 + t] * i11
+    for t in range(3):
+        xv[t] += gain[t] * vr + gain[3 + t] * vb
+    xv[2] = _wrap(xv[2])
+    a, b, c, e, f00, f01, f11 = hf[0], hf[1], hf[2], hf[3], hf[4], hf[5], hf[6]
+    for r in range(3):
+        for t in range(3):
+            AP[r, t] = P[r, t] - gain[r] * u[t] - gain[3 + r] * u[3 + t]
+    for r in range(3):
+        v0 = -(AP[r, 0] * a + AP[r, 1] * b)
+        v1 = -(AP[r, 0] * c + AP[r, 1] * e + AP[r, 2])
+        ksf0 = gain[r] * f00 + gain[3 + r] * f01
+        ksf1 = gain[r] * f01 + gain[3 + r] * f11
+        for t in range(3):
+            Pn[r, t] = AP[r, t] + (ksf0 - v0) * gain[t] + (ksf1 - v1) * gain[3 + t]
+    for r in range(3):
+        for t in range(3):
+            P[r, t] = 0.5 * (Pn[r, t] + Pn[t, r])
+
+
+@jit
+def _draw_pose(xv, P, eps, pose):
+    """pose = xv + chol(P) eps (fastslam.fastslam2._FS2Run._sample_pose) for one particle; returns the
+    Cholesky factor's entries."""
+    l00, l10, l11, l20, l21, l22 = _chol3(P)
+    e0, e1, e2 = eps[0], eps[1], eps[2]
+    pose[0] = xv[0] + l00 * e0
+    pose[1] = xv[1] + l10 * e0 + l11 * e1
+    pose[2] = _wrap(xv[2] + l20 * e0 + l21 * e1 + l22 * e2)
+    return l00, l10, l11, l20, l21, l22
+
+
+@jit
+def _fs2_ml_scan(lo, hi, z, R, mgen, pose, Pv, pv_zero, L, keys, cnt, nk, logw, par, rec, counters, sc, eps):
+    """One FastSLAM 2.0 scan with "ml" association (fastslam.fastslam2._FS2Run.scan_ml): every
+    particle associates at its predicted pose (S with H_v P_v H_v^T unless P_v is exactly zero);
+    then, observation by observation, the particles with a pair gain its marginal likelihood and
+    refine their proposal, the others p0 (all p0 when no particle paired it); the pose is drawn
+    (M x 3 normals from mgen) and the association applied from it. Returns False, with nothing
+    changed and nothing drawn, when a particle's landmarks could outgrow its rows."""
+    M = pose.shape[0]
+    n = hi - lo
+    LL, gated, best, picks, vis, paired = sc
+    for p in range(M):
+        n_new = _associate(lo, hi, z, R, pose[p, 0], pose[p, 1], pose[p, 2], Pv[p], not pv_zero, L[p], cnt[p],
+                           par, LL, gated, best, picks[p], vis[p])
+        if cnt[p] + n_new > L.shape[1]:
+            return False
+    for p in range(M):
+        for t in range(3):
+            eps[p, t] = mgen.standard_normal()
+    lp0 = par[LOG_P0]
+    anyp = np.zeros(max(n, 1), dtype=np.bool_)  # some particle paired observation j
+    for p in range(M):
+        for j in range(n):
+            anyp[j] = anyp[j] or picks[p, j] >= 0
+    u = np.empty(6)
+    hf = np.empty(7)
+    gain = np.empty(6)
+    AP = np.empty((3, 3))
+    Pn = np.empty((3, 3))
+    xv = np.empty(3)
+    for p in range(M):
+        xv[:] = pose[p]
+        P = Pv[p]
+        for j in range(n):
+            c = picks[p, j]
+            if c < 0:
+                logw[p] += lp0
+                if anyp[j]:  # the vectorised step wraps every particle's proposal heading
+                    xv[2] = _wrap(xv[2])
+                continue
+            o = lo + j
+            vr, vb, s00, s01, s11 = _pose_innovation(xv, P, L[p, c], z[o, 0], z[o, 1], R, u, hf)
+            ll, i00, i01, i11 = _gauss_loglik(vr, vb, s00, s01, s11)
+            logw[p] += ll
+            _refine(xv, P, vr, vb, i00, i01, i11, u, hf, gain, AP, Pn)
+        _draw_pose(xv, P, eps[p], pose[p])
+        _apply(lo, hi, z, R, pose[p, 0], pose[p, 1], pose[p, 2], L[p], keys[p], cnt, nk, p, par, picks[p], vis[p],
+               paired, rec, counters)
+        for r in range(3):
+            for t in range(3):
+                P[r, t] = 0.0
+    counters[PV_ZERO] = 1
+    return True
+
+
+@jit
 def _fs2_scan(k, lo, hi, lm_index, z, R, eps, pose, Pv, L, seen, logw, w, marginal, proposal, counters,
               nis_step, nis_value):
     """One FastSLAM 2.0 scan (fastslam.fastslam2._FS2Run.scan) with the standard normals eps (M, 3);
@@ -831,57 +943,20 @@ def _fs2_scan(k, lo, hi, lm_index, z, R, eps, pose, Pv, L, seen, logw, w, margin
         j = lm_index[o]
         zr, zb = z[o, 0], z[o, 1]
         for p in range(M):
-            vr[p], vb[p], a, b, c, e, _, _, _, _, f00, f01, f11 = _innovation(xv[p, 0], xv[p, 1], xv[p, 2], L[p, j],
-                                                                               zr, zb, R)
-            Pp = P[p]
-            u00 = -(Pp[0, 0] * a + Pp[0, 1] * b)
-            u01 = -(Pp[1, 0] * a + Pp[1, 1] * b)
-            u02 = -(Pp[2, 0] * a + Pp[2, 1] * b)
-            u10 = -(Pp[0, 0] * c + Pp[0, 1] * e + Pp[0, 2])
-            u11 = -(Pp[1, 0] * c + Pp[1, 1] * e + Pp[1, 2])
-            u12 = -(Pp[2, 0] * c + Pp[2, 1] * e + Pp[2, 2])
-            s00[p] = f00 - (a * u00 + b * u01)
-            s01[p] = f01 - (a * u10 + b * u11)
-            s11[p] = f11 - (c * u10 + e * u11 + u12)
-            u[p, 0], u[p, 1], u[p, 2], u[p, 3], u[p, 4], u[p, 5] = u00, u01, u02, u10, u11, u12
-            hf[p, 0], hf[p, 1], hf[p, 2], hf[p, 3], hf[p, 4], hf[p, 5], hf[p, 6] = a, b, c, e, f00, f01, f11
+            vr[p], vb[p], s00[p], s01[p], s11[p] = _pose_innovation(xv[p], P[p], L[p, j], zr, zb, R, u[p], hf[p])
         _record_nis(k, logw, fresh, w, cw, vr, vb, s00, s01, s11, counters, nis_step, nis_value)
         fresh = ratio
         for p in range(M):
             ll[p], i00, i01, i11 = _gauss_loglik(vr[p], vb[p], s00[p], s01[p], s11[p])
             if not ratio:
                 logw[p] += ll[p]
-            if not proposal:
-                continue
-            for t in range(3):
-                gain[p, t] = u[p, t] * i00 + u[p, 3 + t] * i01
-                gain[p, 3 + t] = u[p, t] * i01 + u[p, 3 + t] * i11
-            for t in range(3):
-                xv[p, t] += gain[p, t] * vr[p] + gain[p, 3 + t] * vb[p]
-            xv[p, 2] = _wrap(xv[p, 2])
-            a, b, c, e, f00, f01, f11 = hf[p, 0], hf[p, 1], hf[p, 2], hf[p, 3], hf[p, 4], hf[p, 5], hf[p, 6]
-            for r in range(3):
-                for t in range(3):
-                    AP[r, t] = P[p, r, t] - gain[p, r] * u[p, t] - gain[p, 3 + r] * u[p, 3 + t]
-            for r in range(3):
-                v0 = -(AP[r, 0] * a + AP[r, 1] * b)
-                v1 = -(AP[r, 0] * c + AP[r, 1] * e + AP[r, 2])
-                ksf0 = gain[p, r] * f00 + gain[p, 3 + r] * f01
-                ksf1 = gain[p, r] * f01 + gain[p, 3 + r] * f11
-                for t in range(3):
-                    Pn[r, t] = AP[r, t] + (ksf0 - v0) * gain[p, t] + (ksf1 - v1) * gain[p, 3 + t]
-            for r in range(3):
-                for t in range(3):
-                    P[p, r, t] = 0.5 * (Pn[r, t] + Pn[t, r])
+            if proposal:
+                _refine(xv[p], P[p], vr[p], vb[p], i00, i01, i11, u[p], hf[p], gain[p], AP, Pn)
     # the pose from the proposal
     chol = np.empty((M, 6))
     for p in range(M):
-        l00, l10, l11, l20, l21, l22 = _chol3(P[p])
-        chol[p, 0], chol[p, 1], chol[p, 2], chol[p, 3], chol[p, 4], chol[p, 5] = l00, l10, l11, l20, l21, l22
-        e0, e1, e2 = eps[p, 0], eps[p, 1], eps[p, 2]
-        pose[p, 0] = xv[p, 0] + l00 * e0
-        pose[p, 1] = xv[p, 1] + l10 * e0 + l11 * e1
-        pose[p, 2] = _wrap(xv[p, 2] + l20 * e0 + l21 * e1 + l22 * e2)
+        chol[p, 0], chol[p, 1], chol[p, 2], chol[p, 3], chol[p, 4], chol[p, 5] = _draw_pose(xv[p], P[p], eps[p],
+                                                                                          pose[p])
     like = np.zeros(M)
     for o in range(lo, hi):
         j = lm_index[o]
@@ -924,19 +999,27 @@ def _fs2_scan(k, lo, hi, lm_index, z, R, eps, pose, Pv, L, seen, logw, w, margin
 @jit
 def fs2_block(i0, i1, epochs, oe, obs_lo, obs_hi, lm_index, z, R, seg_delta, seg_phi, seg_sig, mgen, pose, Pv,
               L2, seen, logw, w, threshold, scheme, rgen, marginal, proposal, counters, ess, pose_mean, pose_cov,
-              nis_step, nis_value, ml):
-    """Epochs i0..i1-1 of a FastSLAM 2.0 run (known association, dense rows, equivariant motion): every
-    scan draws its M x 3 standard normals from ``mgen`` (particle-major, as the numpy path draws
-    them), resampling draws from ``rgen``, the segment from epoch i to i + 1 is (seg_delta[i],
-    seg_phi[i], seg_sig[i])."""
-    K = epochs.size
+              nis_step, nis_value, use_ml, ml):
+    """Epochs i0..i1-1 of a FastSLAM 2.0 run (dense rows, equivariant motion; known association, or
+    "ml" with ``use_ml`` as in :func:`fs1_block`, counters[STOP] the epoch of a scan that could
+    outgrow the rows): every scan draws its M x 3 standard normals from ``mgen`` (particle-major,
+    as the numpy path draws them), resampling draws from ``rgen``, the segment from epoch i to
+    i + 1 is (seg_delta[i], seg_phi[i], seg_sig[i])."""
     M = pose.shape[0]
-    trig = np.empty((M, 2))
     eps = np.empty((M, 3))
+    trig = np.empty((M, 2))
+    sc = _ml_scratch(obs_lo, obs_hi, M, L2.shape[2] if use_ml else 0)
+    counters[STOP] = i1
     for i in range(i0, i1):
-        k = epochs[i]
-        is_scan = k % oe == 0
-        if is_scan:
+        is_scan = epochs[i] % oe == 0
+        if is_scan and use_ml:
+            cur = counters[CUR]
+            if not _fs2_ml_scan(obs_lo[i], obs_hi[i], z, R, mgen, pose, Pv, counters[PV_ZERO] == 1, L2[cur],
+                                ml[0][cur], ml[1], ml[2], logw, ml[6], ml[5], counters, sc, eps):
+                counters[STOP] = i
+                return
+        elif is_scan:
+            k = epochs[i]
             for p in range(M):
                 for t in range(3):
                     eps[p, t] = mgen.standard_normal()
@@ -944,7 +1027,7 @@ def fs2_block(i0, i1, epochs, oe, obs_lo, obs_hi, lm_index, z, R, seg_delta, seg
                       marginal, proposal, counters, nis_step, nis_value)
         _epoch_end(i, is_scan, logw, w, pose, Pv, not is_scan, trig, L2, threshold, scheme, rgen, counters, ess,
                    pose_mean, pose_cov, ml)
-        if i + 1 < K:
+        if i + 1 < epochs.size:
             _fs2_propagate(pose, trig, Pv, seg_delta[i], seg_phi[i], seg_sig[i], counters[PV_ZERO] == 1)
             counters[PV_ZERO] = 0
 
@@ -972,7 +1055,7 @@ def warm() -> None:
         if fs2:
             seg = (np.zeros((K - 1, 3)), np.tile(np.eye(3), (K - 1, 1, 1)), np.tile(np.eye(3) * 1e-3, (K - 1, 1, 1)))
             fs2_block(0, K, epochs, 1, lo, hi, lm, z, R, *seg, gen, pose, np.zeros((M, 3, 3)), L2,
-                      seen, logw, w, 2.0, 0, gen, True, True, counters, *out, no_ml())
+                      seen, logw, w, 2.0, 0, gen, True, True, counters, *out, False, no_ml())
         else:
             fs1_block(0, K, epochs, 1, lo, hi, lm, z, R, np.zeros((K - 1, M, 3)), pose, L2, seen, logw, w, 2.0, 0,
                       gen, counters, *out, 0, gen, np.zeros((K, 2)), 0.1, 1.0, 1.0, 0.0, 1.0, False, no_ml())
@@ -986,6 +1069,11 @@ def warm() -> None:
     fs1_block(0, K, epochs, 1, lo, hi, lm, z, R, np.zeros((K - 1, M, 3)), pose, np.zeros((2, M, 4, 6)), seen, logw,
               w, 2.0, 0, gen, counters, *out, 0, gen, np.zeros((K, 2)), 0.1, 1.0, 1.0, 0.0, 1.0, True,
               ml_state(M, 4, K, z.shape[0], par))
+    counters = np.zeros(N_COUNTERS, dtype=np.int64)
+    counters[PV_ZERO] = 1
+    seg = (np.zeros((K - 1, 3)), np.tile(np.eye(3), (K - 1, 1, 1)), np.tile(np.eye(3) * 1e-3, (K - 1, 1, 1)))
+    fs2_block(0, K, epochs, 1, lo, hi, lm, z, R, *seg, gen, pose, np.zeros((M, 3, 3)), np.zeros((2, M, 4, 6)), seen,
+              logw, w, 2.0, 0, gen, True, True, counters, *out, True, ml_state(M, 4, K, z.shape[0], par))
 
 
 def ml_state(M, C, n_scans, n_obs, par):

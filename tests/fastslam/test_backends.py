@@ -68,6 +68,9 @@ def ml_log(request):
 
 @pytest.mark.parametrize("cfg", [FastSLAM1(n_particles=20, association="ml"),
                                  FastSLAM1(n_particles=15, association="ml", resampler="residual",
+                                           resample_threshold=0.9),
+                                 FastSLAM2(n_particles=20, association="ml"),
+                                 FastSLAM2(n_particles=15, association="ml", resampler="residual",
                                            resample_threshold=0.9)],
                          ids=lambda c: f"{type(c).__name__}-{c.n_particles}-{c.resampler}")
 def test_ml_association_numba_agrees_with_numpy(ml_log, cfg):
@@ -79,13 +82,14 @@ def test_ml_association_numba_agrees_with_numpy(ml_log, cfg):
     _assert_close(numba_est, numpy_est)
 
 
-def test_ml_hands_over_to_numpy_when_the_rows_fill(ml_log, monkeypatch):
+@pytest.mark.parametrize("cls", [FastSLAM1, FastSLAM2])
+def test_ml_hands_over_to_numpy_when_the_rows_fill(ml_log, cls, monkeypatch):
     """A particle with more live landmarks than the compiled rows hold: the kernel stops before that
     scan and the numpy implementation finishes the run from the kernels' state, with the same result."""
     import fastslam.kernels
 
     monkeypatch.setattr(fastslam.kernels, "ML_ROWS", 4)
-    cfg = FastSLAM1(n_particles=10, association="ml")
+    cfg = cls(n_particles=10, association="ml")
     numba_est = cfg.run(ml_log, np.random.default_rng(6))
     numpy_est = replace(cfg, backend="numpy").run(ml_log, np.random.default_rng(6))
     assert numba_est.info["backend"].startswith("numba to epoch ")
@@ -114,12 +118,15 @@ def test_backend_is_not_recorded_and_validated():
         FastSLAM1(backend="cuda")
 
 
-def test_uncompiled_cases_run_numpy(log_small):
-    """FastSLAM 2.0's unknown association runs the numpy implementation (and says so)."""
+def test_uncompiled_cases_run_numpy(log_small, monkeypatch):
+    """Maps of more than DENSE_MAX landmarks (the tree) run the numpy implementation (and say so);
+    both associations on dense rows are compiled."""
     log = log_small.head(300)
-    assert FastSLAM2(n_particles=5, association="ml").run(log, np.random.default_rng(0)).info["backend"] == "numpy"
-    assert FastSLAM1(n_particles=5, association="ml").run(log, np.random.default_rng(0)).info["backend"] == "numba"
-    assert FastSLAM2(n_particles=5).run(log, np.random.default_rng(0)).info["backend"] == "numba"
+    for cls in (FastSLAM1, FastSLAM2):
+        for assoc in ("known", "ml"):
+            assert cls(n_particles=5, association=assoc).run(log, np.random.default_rng(0)).info["backend"] == "numba"
+    monkeypatch.setattr(fastslam_core, "DENSE_MAX", 4)
+    assert FastSLAM1(n_particles=5).run(log, np.random.default_rng(0)).info["backend"] == "numpy"
 
 
 def test_broken_numba_falls_back_with_one_warning(log_small, monkeypatch):
