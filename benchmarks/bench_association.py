@@ -1,14 +1,16 @@
 """Per-step cost of FastSLAM 1.0 / 2.0 with unknown ("ml") vs known data association, and how the
 "ml" cost per scan behaves as the map grows.
 
-    python benchmarks/bench_association.py [--regime cluttered] [--steps 3000] [--repeat 2] [--json out.json]
+    python benchmarks/bench_association.py [--regime cluttered] [--steps 3000] [--repeat 2] [--backends numba,numpy]
+                                           [--particles 100,1000] [--json out.json]
     python benchmarks/bench_association.py --growth [--course lawnmower:4:1200] [--growth-steps 12000]
 
 Table (default): one log of the default course (35 landmarks) in ``--regime`` (``nominal``,
 ``cluttered`` or ``ambiguous``, whose course is the doubled ``ambiguous`` one), cut to its first
 ``--steps`` control steps; for each filter, association and M in ``--particles`` (100, 1000) the
-best CPU time (``time.process_time``) of ``--repeat`` runs, interleaved, and the cost per control
-step and per particle-step, with the ratio ml/known.
+best CPU time (``time.process_time``) of ``--repeat`` runs, interleaved (also across ``--backends``),
+and the cost per control step and per particle-step, with the ratio ml/known. The growth mode
+times the numpy implementation's scans (the pre-filter it measures is numpy's).
 
 Growth (``--growth``): FastSLAM 1.0 "ml" at M = 100 on a cluttered lawnmower course (2 false returns
 per scan, P = 0.9: every particle's map keeps growing, with the landmarks left behind and the false
@@ -23,6 +25,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import time
 
 import numpy as np
@@ -38,21 +41,27 @@ def table(args) -> list[dict]:
     T = log.n_steps
     print(f"course {course.name}, regime {regime.name}: {T} steps, {len(log.obs_step)} observations "
           f"({int(log.is_clutter.sum())} false returns); CPU seconds, best of {args.repeat}")
+    backends = [b.strip() for b in args.backends.split(",") if b.strip()]
+    print("load average (1, 5, 15 min): " + ", ".join(f"{x:.2f}" for x in os.getloadavg()))
     rows = []
     for cls in (FastSLAM1, FastSLAM2):
         for M in (int(m) for m in args.particles.split(",")):
-            best = {"known": np.inf, "ml": np.inf}
+            cases = [(assoc, b) for b in backends for assoc in ("known", "ml")]
+            best = dict.fromkeys(cases, np.inf)
             for r in range(args.repeat):
-                for assoc in ("known", "ml"):  # interleaved: the machine's load falls on both alike
+                for assoc, b in cases:  # interleaved: the machine's load falls on all alike
                     c0 = time.process_time()
-                    cls(n_particles=M, association=assoc).run(log, np.random.default_rng(r))
-                    best[assoc] = min(best[assoc], time.process_time() - c0)
-            for assoc, t in best.items():
-                rows.append({"filter": cls.__name__, "M": M, "association": assoc, "cpu_s": t,
-                             "per_step_ms": 1e3 * t / T, "per_particle_step_us": 1e6 * t / (T * M)})
-                print(f"{cls.__name__:10s} M={M:5d} {assoc:5s} {t:7.2f} s  {1e3 * t / T:7.3f} ms/step  "
+                    cls(n_particles=M, association=assoc, backend=b).run(log, np.random.default_rng(r))
+                    best[assoc, b] = min(best[assoc, b], time.process_time() - c0)
+            for (assoc, b), t in best.items():
+                rows.append({"filter": cls.__name__, "M": M, "association": assoc, "backend": b, "cpu_s": t,
+                             "per_step_ms": 1e3 * t / T, "per_particle_step_us": 1e6 * t / (T * M),
+                             "load_1min": os.getloadavg()[0]})
+                print(f"{cls.__name__:10s} M={M:5d} {assoc:5s} {b:5s} {t:7.2f} s  {1e3 * t / T:7.3f} ms/step  "
                       f"{1e6 * t / (T * M):7.3f} us/particle-step")
-            print(f"{'':10s} M={M:5d} ml/known {best['ml'] / best['known']:.2f}")
+            for b in backends:
+                print(f"{'':10s} M={M:5d} {b} ml/known {best['ml', b] / best['known', b]:.2f}")
+    print("load average (1, 5, 15 min): " + ", ".join(f"{x:.2f}" for x in os.getloadavg()))
     return rows
 
 
@@ -80,7 +89,7 @@ def growth(args) -> list[dict]:
         if variant == "all keys":
             fa.LandmarkIndex.candidates = lambda self, *a, **k: np.flatnonzero(self.live)
         try:
-            est = FastSLAM1(n_particles=100, association="ml").run(log, np.random.default_rng(0))
+            est = FastSLAM1(n_particles=100, association="ml", backend="numpy").run(log, np.random.default_rng(0))
         finally:
             _FS1Run.scan_ml, fa.LandmarkIndex.candidates = orig_scan, orig_cand
         digests[variant] = (est.pose_mean.tobytes(), est.landmark_mean.tobytes(), est.obs_assoc.tobytes())
@@ -106,6 +115,7 @@ def main(argv=None) -> int:
     ap.add_argument("--steps", type=int, default=3000)
     ap.add_argument("--repeat", type=int, default=2)
     ap.add_argument("--particles", default="100,1000")
+    ap.add_argument("--backends", default="numba", help="comma-separated FastSLAM backends (numba, numpy)")
     ap.add_argument("--growth", action="store_true", help="the per-scan cost as the map grows instead of the table")
     ap.add_argument("--course", default="lawnmower:4:1200")
     ap.add_argument("--growth-steps", type=int, default=12000)
