@@ -378,8 +378,10 @@ class ParticleFilterRun:
 
     # compiled runs (fastslam.kernels) ------------------------------------------------------------
     def compiled_supported(self) -> bool:
-        """Whether this run's case is compiled: dense rows (subclasses add theirs)."""
-        return self.maps.dense and self.N <= DENSE_MAX
+        """Whether this run's case is compiled (subclasses add theirs): known association on dense rows;
+        "ml" association whatever the log's landmark count (the kernels keep each particle's live
+        landmarks in rows of their own, up to ML_ROWS, and write them into the maps, dense or tree, at the end)."""
+        return self.ml or (self.maps.dense and self.N <= DENSE_MAX)
 
     def kernels(self):
         """fastslam.kernels when this run uses them (``backend = "numba"``, a compiled case), else None."""

@@ -149,29 +149,31 @@ _inverse_sensor = jit(landmark.inverse_sensor)
 
 
 @jit
-def _innovation(x, y, phi, L, zr, zb, R):
-    """One particle's innovation of measurement (zr, zb) against its landmark EKF L (5,) from pose
-    (x, y, phi): (vr, vb, a, b, c, e, t00, t01, t10, t11, s00, s01, s11) with H_l = [[a, b], [c, e]],
+def _innovation(x, y, phi, L, p, j, zr, zb, R):
+    """Particle p's innovation of measurement (zr, zb) against its landmark EKF L[p, j] (5 floats;
+    the row addressed by index, no view, in the hot loops) from pose (x, y, phi):
+    (vr, vb, a, b, c, e, t00, t01, t10, t11, s00, s01, s11) with H_l = [[a, b], [c, e]],
     t = P H_l^T and S = H_l P H_l^T + R (fastslam.landmark.predict_observation, innovation_cov)."""
-    d, bearing, a, b, c, e = _predict(x, y, phi, L[0], L[1])
-    s00, s01, s11, t00, t01, t10, t11 = _innovation_cov(a, b, c, e, L[2], L[3], L[4], R)
+    d, bearing, a, b, c, e = _predict(x, y, phi, L[p, j, 0], L[p, j, 1])
+    s00, s01, s11, t00, t01, t10, t11 = _innovation_cov(a, b, c, e, L[p, j, 2], L[p, j, 3], L[p, j, 4], R)
     return zr - d, _wrap(zb - bearing), a, b, c, e, t00, t01, t10, t11, s00, s01, s11
 
 
 @jit
-def _ekf_update(x, y, phi, L, zr, zb, R):
-    """fastslam.landmark.ekf_update for one particle's EKF L (5,), in place; (ll, vr, vb, s00, s01, s11)."""
-    vr, vb, a, b, c, e, t00, t01, t10, t11, s00, s01, s11 = _innovation(x, y, phi, L, zr, zb, R)
+def _ekf_update(x, y, phi, L, p, j, zr, zb, R):
+    """fastslam.landmark.ekf_update for particle p's EKF L[p, j], in place; (ll, vr, vb, s00, s01, s11)."""
+    vr, vb, a, b, c, e, t00, t01, t10, t11, s00, s01, s11 = _innovation(x, y, phi, L, p, j, zr, zb, R)
     ll, i00, i01, i11 = _gauss_loglik(vr, vb, s00, s01, s11)
-    L[0], L[1], L[2], L[3], L[4] = _correct(L[0], L[1], L[2], L[3], L[4], vr, vb, a, b, c, e, t00, t01, t10, t11,
-                                            i00, i01, i11, R)
+    L[p, j, 0], L[p, j, 1], L[p, j, 2], L[p, j, 3], L[p, j, 4] = _correct(
+        L[p, j, 0], L[p, j, 1], L[p, j, 2], L[p, j, 3], L[p, j, 4], vr, vb, a, b, c, e, t00, t01, t10, t11, i00, i01,
+        i11, R)
     return ll, vr, vb, s00, s01, s11
 
 
 @jit
-def _ekf_init(x, y, phi, zr, zb, R, L):
-    """fastslam.landmark.ekf_init for one particle, written to L (5,)."""
-    L[0], L[1], L[2], L[3], L[4] = _inverse_sensor(x, y, phi, zr, zb, R)
+def _ekf_init(x, y, phi, zr, zb, R, L, p, j):
+    """fastslam.landmark.ekf_init for particle p, written to L[p, j]."""
+    L[p, j, 0], L[p, j, 1], L[p, j, 2], L[p, j, 3], L[p, j, 4] = _inverse_sensor(x, y, phi, zr, zb, R)
 
 
 # ---------------------------------------------------------------------------- weights, moments
@@ -395,12 +397,14 @@ def _resample(w, logw, scheme, gen, counters, pose, trig, L2, Pv, ml, i):
     KEYS2, cnt, nk, ridx, repoch = ml[0], ml[1], ml[2], ml[3], ml[4]
     src = L2[cur]
     dst = L2[1 - cur]
+    W = src.shape[2]
     if nk.size == M:  # "ml": each particle's live landmarks (rows 0..cnt-1), keys, counts, next keys
         for p in range(M):
             q = idx[p]
-            n = cnt[q]
-            dst[p, :n] = src[q, :n]
-            KEYS2[1 - cur, p, :n] = KEYS2[cur, q, :n]
+            for c in range(cnt[q]):
+                for t in range(W):
+                    dst[p, c, t] = src[q, c, t]
+                KEYS2[1 - cur, p, c] = KEYS2[cur, q, c]
         oldc = cnt.copy()
         oldk = nk.copy()
         for p in range(M):
@@ -410,18 +414,28 @@ def _resample(w, logw, scheme, gen, counters, pose, trig, L2, Pv, ml, i):
         ridx[r] = idx
         repoch[r] = i
     else:
+        C = src.shape[1]
         for p in range(M):
-            dst[p] = src[idx[p]]
+            q = idx[p]
+            for c in range(C):
+                for t in range(W):
+                    dst[p, c, t] = src[q, c, t]
     counters[CUR] = 1 - cur
     old = pose.copy()
     oldt = trig.copy()
-    for p in range(M):
-        pose[p] = old[idx[p]]
-        trig[p] = oldt[idx[p]]
+    for p in range(M):  # element by element: a row view per particle costs more than the copy
+        q = idx[p]
+        for t in range(3):
+            pose[p, t] = old[q, t]
+        trig[p, 0] = oldt[q, 0]
+        trig[p, 1] = oldt[q, 1]
     if Pv.shape[0] == M:
         oldp = Pv.copy()
         for p in range(M):
-            Pv[p] = oldp[idx[p]]
+            q = idx[p]
+            for r in range(3):
+                for t in range(3):
+                    Pv[p, r, t] = oldp[q, r, t]
     for p in range(M):
         logw[p] = -math.log(M)
         w[p] = 1.0 / M
@@ -532,8 +546,8 @@ def _associate(lo, hi, z, R, x, y, phi, Pp, use_pv, Lp, n_held, par, LL, gated, 
 
 
 @jit
-def _apply(lo, hi, z, R, x, y, phi, Lp, keys, cnt, nk, p, par, pick, vis, paired, rec, counters):
-    """fastslam.association.apply for particle p (live landmarks Lp[:cnt[p]] under keys[:cnt[p]],
+def _apply(lo, hi, z, R, x, y, phi, L, keys, cnt, nk, p, par, pick, vis, paired, rec, counters):
+    """fastslam.association.apply for particle p (live landmarks L[p, :cnt[p]] under keys[p, :cnt[p]],
     ascending) from pose (x, y, phi): existence counted (+1 paired, -miss in view and not paired),
     the paired landmarks updated, those below 0 removed (the rows after them move up, so the keys
     stay in ascending order), the new landmarks initialised (counter 1) under the particle's next
@@ -550,35 +564,36 @@ def _apply(lo, hi, z, R, x, y, phi, Lp, keys, cnt, nk, p, par, pick, vis, paired
             paired[pick[j]] = True
     for c in range(m):
         if paired[c]:
-            Lp[c, 5] += 1.0
+            L[p, c, 5] += 1.0
         elif vis[c] and miss != 0.0:
-            Lp[c, 5] += -miss
+            L[p, c, 5] += -miss
     total = 0.0
     for j in range(n):
         o = lo + j
         c = pick[j]
         if c >= 0:
-            total += _ekf_update(x, y, phi, Lp[c], z[o, 0], z[o, 1], R)[0]
-            rec[o, p] = keys[c]
+            total += _ekf_update(x, y, phi, L, p, c, z[o, 0], z[o, 1], R)[0]
+            rec[o, p] = keys[p, c]
             counters[N_UPDATES] += 1
         else:
             total += par[LOG_P0]
             rec[o, p] = CLUTTER
     kept = 0
     for c in range(m):
-        if Lp[c, 5] < 0:
+        if L[p, c, 5] < 0:
             counters[N_REMOVED] += 1
             continue
         if kept < c:
-            Lp[kept] = Lp[c]
-            keys[kept] = keys[c]
+            for t in range(6):
+                L[p, kept, t] = L[p, c, t]
+            keys[p, kept] = keys[p, c]
         kept += 1
     for j in range(n):
         if pick[j] == NEW:
             o = lo + j
-            _ekf_init(x, y, phi, z[o, 0], z[o, 1], R, Lp[kept])
-            Lp[kept, 5] = 1.0
-            keys[kept] = nk[p]
+            _ekf_init(x, y, phi, z[o, 0], z[o, 1], R, L, p, kept)
+            L[p, kept, 5] = 1.0
+            keys[p, kept] = nk[p]
             rec[o, p] = nk[p]
             nk[p] += 1
             kept += 1
@@ -602,8 +617,8 @@ def _fs1_ml_scan(lo, hi, z, R, pose, L, keys, cnt, nk, logw, par, rec, counters,
         if cnt[p] + n_new > L.shape[1]:
             return False
     for p in range(M):
-        logw[p] += _apply(lo, hi, z, R, pose[p, 0], pose[p, 1], pose[p, 2], L[p], keys[p], cnt, nk, p, par,
-                          picks[p], vis[p], paired, rec, counters)
+        logw[p] += _apply(lo, hi, z, R, pose[p, 0], pose[p, 1], pose[p, 2], L, keys, cnt, nk, p, par, picks[p],
+                          vis[p], paired, rec, counters)
     return True
 
 
@@ -718,7 +733,7 @@ def fs1_block(i0, i1, epochs, oe, obs_lo, obs_hi, lm_index, z, R, q, pose, L2, s
                 if seen[j]:
                     for p in range(M):
                         ll[p], vr[p], vb[p], s00[p], s01[p], s11[p] = _ekf_update(
-                            pose[p, 0], pose[p, 1], pose[p, 2], L[p, j], zr, zb, R)
+                            pose[p, 0], pose[p, 1], pose[p, 2], L, p, j, zr, zb, R)
                     _record_nis(k, logw, fresh, w, cw, vr, vb, s00, s01, s11, counters, nis_step, nis_value)
                     for p in range(M):
                         logw[p] += ll[p]
@@ -726,7 +741,7 @@ def fs1_block(i0, i1, epochs, oe, obs_lo, obs_hi, lm_index, z, R, q, pose, L2, s
                     counters[N_UPDATES] += 1
                 else:
                     for p in range(M):
-                        _ekf_init(pose[p, 0], pose[p, 1], pose[p, 2], zr, zb, R, L[p, j])
+                        _ekf_init(pose[p, 0], pose[p, 1], pose[p, 2], zr, zb, R, L, p, j)
                     seen[j] = True
                     counters[N_INITS] += 1
         _epoch_end(i, is_scan, logw, w, pose, nopv, False, trig, L2, threshold, scheme, rgen, counters, ess,
@@ -744,119 +759,120 @@ def fs1_block(i0, i1, epochs, oe, obs_lo, obs_hi, lm_index, z, R, q, pose, L2, s
 
 
 @jit
-def _chol3(P):
-    """fastslam.fastslam2.chol3 of one 3x3 matrix: (l00, l10, l11, l20, l21, l22)."""
-    l00 = math.sqrt(max(P[0, 0], 0.0))
+def _chol3(P, p):
+    """fastslam.fastslam2.chol3 of the 3x3 matrix P[p]: (l00, l10, l11, l20, l21, l22)."""
+    l00 = math.sqrt(max(P[p, 0, 0], 0.0))
     inv0 = 1.0 / l00 if l00 > 0 else 0.0
-    l10 = P[1, 0] * inv0
-    l20 = P[2, 0] * inv0
-    l11 = math.sqrt(max(P[1, 1] - l10 * l10, 0.0))
+    l10 = P[p, 1, 0] * inv0
+    l20 = P[p, 2, 0] * inv0
+    l11 = math.sqrt(max(P[p, 1, 1] - l10 * l10, 0.0))
     inv1 = 1.0 / l11 if l11 > 0 else 0.0
-    l21 = (P[2, 1] - l20 * l10) * inv1
-    l22 = math.sqrt(max(P[2, 2] - l20 * l20 - l21 * l21, 0.0))
+    l21 = (P[p, 2, 1] - l20 * l10) * inv1
+    l22 = math.sqrt(max(P[p, 2, 2] - l20 * l20 - l21 * l21, 0.0))
     return l00, l10, l11, l20, l21, l22
 
 
 @jit
-def _body_to_world(P, c, s, out):
-    """datasets.se2.body_to_world of one symmetric 3x3 P for heading cos c, sin s."""
-    p00, p01, p02 = P[0, 0], P[0, 1], P[0, 2]
-    p11, p12, p22 = P[1, 1], P[1, 2], P[2, 2]
+def _body_to_world(P, i, c, s, out, j):
+    """datasets.se2.body_to_world of the symmetric 3x3 P[i] for heading cos c, sin s, written to out[j]
+    (rows by index: no views in the per-particle loop)."""
+    p00, p01, p02 = P[i, 0, 0], P[i, 0, 1], P[i, 0, 2]
+    p11, p12, p22 = P[i, 1, 1], P[i, 1, 2], P[i, 2, 2]
     cc, ss, cs = c * c, s * s, c * s
-    out[0, 0] = cc * p00 - 2.0 * cs * p01 + ss * p11
-    out[1, 1] = ss * p00 + 2.0 * cs * p01 + cc * p11
-    out[0, 1] = out[1, 0] = cs * (p00 - p11) + (cc - ss) * p01
-    out[0, 2] = out[2, 0] = c * p02 - s * p12
-    out[1, 2] = out[2, 1] = s * p02 + c * p12
-    out[2, 2] = p22
+    out[j, 0, 0] = cc * p00 - 2.0 * cs * p01 + ss * p11
+    out[j, 1, 1] = ss * p00 + 2.0 * cs * p01 + cc * p11
+    out[j, 0, 1] = out[j, 1, 0] = cs * (p00 - p11) + (cc - ss) * p01
+    out[j, 0, 2] = out[j, 2, 0] = c * p02 - s * p12
+    out[j, 1, 2] = out[j, 2, 1] = s * p02 + c * p12
+    out[j, 2, 2] = p22
 
 
 @jit
 def _fs2_propagate(pose, trig, Pv, delta, Phi, Sig, pv_zero):
     """FastSLAM 2.0's segment motion (fastslam.fastslam2._FS2Run.propagate, equivariant path); the
-    headings' cos and sin from trig."""
+    headings' cos and sin from trig; Sig (1, 3, 3)."""
     M = pose.shape[0]
-    body = np.empty((3, 3))
+    body = np.empty((1, 3, 3))
     tmp = np.empty((3, 3))
     for p in range(M):
         c = trig[p, 0]
         s = trig[p, 1]
         if pv_zero:
-            _body_to_world(Sig, c, s, Pv[p])
+            _body_to_world(Sig, 0, c, s, Pv, p)
         else:
-            _body_to_world(Pv[p], c, -s, body)
+            _body_to_world(Pv, p, c, -s, body, 0)
             for a in range(3):
                 for b in range(3):
                     acc = 0.0
                     for t in range(3):
-                        acc += Phi[a, t] * body[t, b]
+                        acc += Phi[a, t] * body[0, t, b]
                     tmp[a, b] = acc
             for a in range(3):
                 for b in range(3):
                     acc = 0.0
                     for t in range(3):
                         acc += tmp[a, t] * Phi[b, t]
-                    body[a, b] = acc + Sig[a, b]
-            _body_to_world(body, c, s, Pv[p])
+                    body[0, a, b] = acc + Sig[0, a, b]
+            _body_to_world(body, 0, c, s, Pv, p)
         pose[p, 0] = pose[p, 0] + c * delta[0] - s * delta[1]
         pose[p, 1] = pose[p, 1] + s * delta[0] + c * delta[1]
         pose[p, 2] = _wrap(pose[p, 2] + delta[2])
 
 
 @jit
-def _pose_innovation(xv, P, L, zr, zb, R, u, hf):
-    """FastSLAM 2.0's innovation of one observation (zr, zb) of landmark EKF L at the proposal mean
-    xv (3,) with pose covariance P (3, 3) (fastslam.fastslam2._pose_innovation): returns
-    (vr, vb, s00, s01, s11), S = H_v P H_v^T + S_f; writes u (6,) = (P h0^T, P h1^T) and
-    hf (7,) = (a, b, c, e, f00, f01, f11) (H_l's entries, S_f)."""
-    vr, vb, a, b, c, e, _, _, _, _, f00, f01, f11 = _innovation(xv[0], xv[1], xv[2], L, zr, zb, R)
-    u00 = -(P[0, 0] * a + P[0, 1] * b)
-    u01 = -(P[1, 0] * a + P[1, 1] * b)
-    u02 = -(P[2, 0] * a + P[2, 1] * b)
-    u10 = -(P[0, 0] * c + P[0, 1] * e + P[0, 2])
-    u11 = -(P[1, 0] * c + P[1, 1] * e + P[1, 2])
-    u12 = -(P[2, 0] * c + P[2, 1] * e + P[2, 2])
-    u[0], u[1], u[2], u[3], u[4], u[5] = u00, u01, u02, u10, u11, u12
-    hf[0], hf[1], hf[2], hf[3], hf[4], hf[5], hf[6] = a, b, c, e, f00, f01, f11
+def _pose_innovation(xv, P, L, p, j, zr, zb, R, u, hf):
+    """FastSLAM 2.0's innovation of one observation (zr, zb) of particle p's landmark EKF L[p, j] at
+    its proposal mean xv[p] with pose covariance P[p] (fastslam.fastslam2._pose_innovation): returns
+    (vr, vb, s00, s01, s11), S = H_v P H_v^T + S_f; writes u[p] = (P h0^T, P h1^T) and
+    hf[p] = (a, b, c, e, f00, f01, f11) (H_l's entries, S_f). Rows by index (no views in the hot loops)."""
+    vr, vb, a, b, c, e, _, _, _, _, f00, f01, f11 = _innovation(xv[p, 0], xv[p, 1], xv[p, 2], L, p, j, zr, zb, R)
+    u00 = -(P[p, 0, 0] * a + P[p, 0, 1] * b)
+    u01 = -(P[p, 1, 0] * a + P[p, 1, 1] * b)
+    u02 = -(P[p, 2, 0] * a + P[p, 2, 1] * b)
+    u10 = -(P[p, 0, 0] * c + P[p, 0, 1] * e + P[p, 0, 2])
+    u11 = -(P[p, 1, 0] * c + P[p, 1, 1] * e + P[p, 1, 2])
+    u12 = -(P[p, 2, 0] * c + P[p, 2, 1] * e + P[p, 2, 2])
+    u[p, 0], u[p, 1], u[p, 2], u[p, 3], u[p, 4], u[p, 5] = u00, u01, u02, u10, u11, u12
+    hf[p, 0], hf[p, 1], hf[p, 2], hf[p, 3], hf[p, 4], hf[p, 5], hf[p, 6] = a, b, c, e, f00, f01, f11
     return vr, vb, f00 - (a * u00 + b * u01), f01 - (a * u10 + b * u11), f11 - (c * u10 + e * u11 + u12)
 
 
 @jit
-def _refine(xv, P, vr, vb, i00, i01, i11, u, hf, gain, AP, Pn):
-    """The proposal's refinement by one observation (fastslam.fastslam2, Joseph form _joseph), in
-    place: gain K = P H_v^T S^-1 (S^-1 packed i00, i01, i11) into gain (6,), xv += K v, P the
+def _refine(xv, P, p, vr, vb, i00, i01, i11, u, hf, gain, AP, Pn):
+    """Particle p's proposal refined by one observation (fastslam.fastslam2, Joseph form _joseph), in
+    place: gain K = P H_v^T S^-1 (S^-1 packed i00, i01, i11) into gain[p], xv[p] += K v, P[p] the
     symmetrised Joseph update; AP, Pn (3, 3) work arrays."""
     for t in range(3):
-        gain[t] = u[t] * i00 + u[3 + t] * i01
-        gain[3 + t] = u[t] * i01 + u[3 + t] * i11
+        gain[p, t] = u[p, t] * i00 + u[p, 3 + t] * i01
+        gain[p, 3 + t] = u[p, t] * i01 + u[p, 3 + t] * i11
     for t in range(3):
-        xv[t] += gain[t] * vr + gain[3 + t] * vb
-    xv[2] = _wrap(xv[2])
-    a, b, c, e, f00, f01, f11 = hf[0], hf[1], hf[2], hf[3], hf[4], hf[5], hf[6]
+        xv[p, t] += gain[p, t] * vr + gain[p, 3 + t] * vb
+    xv[p, 2] = _wrap(xv[p, 2])
+    a, b, c, e, f00, f01, f11 = hf[p, 0], hf[p, 1], hf[p, 2], hf[p, 3], hf[p, 4], hf[p, 5], hf[p, 6]
     for r in range(3):
         for t in range(3):
-            AP[r, t] = P[r, t] - gain[r] * u[t] - gain[3 + r] * u[3 + t]
+            AP[r, t] = P[p, r, t] - gain[p, r] * u[p, t] - gain[p, 3 + r] * u[p, 3 + t]
     for r in range(3):
         v0 = -(AP[r, 0] * a + AP[r, 1] * b)
         v1 = -(AP[r, 0] * c + AP[r, 1] * e + AP[r, 2])
-        ksf0 = gain[r] * f00 + gain[3 + r] * f01
-        ksf1 = gain[r] * f01 + gain[3 + r] * f11
+        ksf0 = gain[p, r] * f00 + gain[p, 3 + r] * f01
+        ksf1 = gain[p, r] * f01 + gain[p, 3 + r] * f11
         for t in range(3):
-            Pn[r, t] = AP[r, t] + (ksf0 - v0) * gain[t] + (ksf1 - v1) * gain[3 + t]
+            Pn[r, t] = AP[r, t] + (ksf0 - v0) * gain[p, t] + (ksf1 - v1) * gain[p, 3 + t]
     for r in range(3):
         for t in range(3):
-            P[r, t] = 0.5 * (Pn[r, t] + Pn[t, r])
+            P[p, r, t] = 0.5 * (Pn[r, t] + Pn[t, r])
 
 
 @jit
-def _draw_pose(xv, P, eps, pose):
-    """pose = xv + chol(P) eps (fastslam.fastslam2._FS2Run._sample_pose) for one particle; returns the
+def _draw_pose(xv, P, eps, pose, p):
+    """pose[p] = xv[p] + chol(P[p]) eps[p] (fastslam.fastslam2._FS2Run._sample_pose); returns the
     Cholesky factor's entries."""
-    l00, l10, l11, l20, l21, l22 = _chol3(P)
-    e0, e1, e2 = eps[0], eps[1], eps[2]
-    pose[0] = xv[0] + l00 * e0
-    pose[1] = xv[1] + l10 * e0 + l11 * e1
-    pose[2] = _wrap(xv[2] + l20 * e0 + l21 * e1 + l22 * e2)
+    l00, l10, l11, l20, l21, l22 = _chol3(P, p)
+    e0, e1, e2 = eps[p, 0], eps[p, 1], eps[p, 2]
+    pose[p, 0] = xv[p, 0] + l00 * e0
+    pose[p, 1] = xv[p, 1] + l10 * e0 + l11 * e1
+    pose[p, 2] = _wrap(xv[p, 2] + l20 * e0 + l21 * e1 + l22 * e2)
     return l00, l10, l11, l20, l21, l22
 
 
@@ -884,33 +900,31 @@ def _fs2_ml_scan(lo, hi, z, R, mgen, pose, Pv, pv_zero, L, keys, cnt, nk, logw, 
     for p in range(M):
         for j in range(n):
             anyp[j] = anyp[j] or picks[p, j] >= 0
-    u = np.empty(6)
-    hf = np.empty(7)
-    gain = np.empty(6)
+    u = np.empty((M, 6))
+    hf = np.empty((M, 7))
+    gain = np.empty((M, 6))
     AP = np.empty((3, 3))
     Pn = np.empty((3, 3))
-    xv = np.empty(3)
+    xv = pose.copy()  # the proposal means; Pv is refined in place (zero again after the scan)
     for p in range(M):
-        xv[:] = pose[p]
-        P = Pv[p]
         for j in range(n):
             c = picks[p, j]
             if c < 0:
                 logw[p] += lp0
                 if anyp[j]:  # the vectorised step wraps every particle's proposal heading
-                    xv[2] = _wrap(xv[2])
+                    xv[p, 2] = _wrap(xv[p, 2])
                 continue
             o = lo + j
-            vr, vb, s00, s01, s11 = _pose_innovation(xv, P, L[p, c], z[o, 0], z[o, 1], R, u, hf)
+            vr, vb, s00, s01, s11 = _pose_innovation(xv, Pv, L, p, c, z[o, 0], z[o, 1], R, u, hf)
             ll, i00, i01, i11 = _gauss_loglik(vr, vb, s00, s01, s11)
             logw[p] += ll
-            _refine(xv, P, vr, vb, i00, i01, i11, u, hf, gain, AP, Pn)
-        _draw_pose(xv, P, eps[p], pose[p])
-        _apply(lo, hi, z, R, pose[p, 0], pose[p, 1], pose[p, 2], L[p], keys[p], cnt, nk, p, par, picks[p], vis[p],
+            _refine(xv, Pv, p, vr, vb, i00, i01, i11, u, hf, gain, AP, Pn)
+        _draw_pose(xv, Pv, eps, pose, p)
+        _apply(lo, hi, z, R, pose[p, 0], pose[p, 1], pose[p, 2], L, keys, cnt, nk, p, par, picks[p], vis[p],
                paired, rec, counters)
         for r in range(3):
             for t in range(3):
-                P[r, t] = 0.0
+                Pv[p, r, t] = 0.0
     counters[PV_ZERO] = 1
     return True
 
@@ -943,7 +957,7 @@ def _fs2_scan(k, lo, hi, lm_index, z, R, eps, pose, Pv, L, seen, logw, w, margin
         j = lm_index[o]
         zr, zb = z[o, 0], z[o, 1]
         for p in range(M):
-            vr[p], vb[p], s00[p], s01[p], s11[p] = _pose_innovation(xv[p], P[p], L[p, j], zr, zb, R, u[p], hf[p])
+            vr[p], vb[p], s00[p], s01[p], s11[p] = _pose_innovation(xv, P, L, p, j, zr, zb, R, u, hf)
         _record_nis(k, logw, fresh, w, cw, vr, vb, s00, s01, s11, counters, nis_step, nis_value)
         fresh = ratio
         for p in range(M):
@@ -951,12 +965,11 @@ def _fs2_scan(k, lo, hi, lm_index, z, R, eps, pose, Pv, L, seen, logw, w, margin
             if not ratio:
                 logw[p] += ll[p]
             if proposal:
-                _refine(xv[p], P[p], vr[p], vb[p], i00, i01, i11, u[p], hf[p], gain[p], AP, Pn)
+                _refine(xv, P, p, vr[p], vb[p], i00, i01, i11, u, hf, gain, AP, Pn)
     # the pose from the proposal
     chol = np.empty((M, 6))
     for p in range(M):
-        chol[p, 0], chol[p, 1], chol[p, 2], chol[p, 3], chol[p, 4], chol[p, 5] = _draw_pose(xv[p], P[p], eps[p],
-                                                                                          pose[p])
+        chol[p, 0], chol[p, 1], chol[p, 2], chol[p, 3], chol[p, 4], chol[p, 5] = _draw_pose(xv, P, eps, pose, p)
     like = np.zeros(M)
     for o in range(lo, hi):
         j = lm_index[o]
@@ -965,13 +978,13 @@ def _fs2_scan(k, lo, hi, lm_index, z, R, eps, pose, Pv, L, seen, logw, w, margin
         zr, zb = z[o, 0], z[o, 1]
         if seen[j]:
             for p in range(M):
-                r = _ekf_update(pose[p, 0], pose[p, 1], pose[p, 2], L[p, j], zr, zb, R)
+                r = _ekf_update(pose[p, 0], pose[p, 1], pose[p, 2], L, p, j, zr, zb, R)
                 if ratio and known[o - lo]:
                     like[p] += r[0]
             counters[N_UPDATES] += 1
         else:
             for p in range(M):
-                _ekf_init(pose[p, 0], pose[p, 1], pose[p, 2], zr, zb, R, L[p, j])
+                _ekf_init(pose[p, 0], pose[p, 1], pose[p, 2], zr, zb, R, L, p, j)
             seen[j] = True
             counters[N_INITS] += 1
     if ratio:
@@ -979,7 +992,7 @@ def _fs2_scan(k, lo, hi, lm_index, z, R, eps, pose, Pv, L, seen, logw, w, margin
             logw[p] += like[p]
         if proposal:  # prior / proposal at the sample; 1 where the propagated covariance is exactly zero
             for p in range(M):
-                m00, m10, m11, m20, m21, m22 = _chol3(Pv[p])
+                m00, m10, m11, m20, m21, m22 = _chol3(Pv, p)
                 l00, l11, l22 = chol[p, 0], chol[p, 2], chol[p, 5]
                 if m00 > 0 and m11 > 0 and m22 > 0 and l00 > 0 and l11 > 0 and l22 > 0:
                     y0 = (pose[p, 0] - x0[p, 0]) / m00
@@ -1028,7 +1041,7 @@ def fs2_block(i0, i1, epochs, oe, obs_lo, obs_hi, lm_index, z, R, seg_delta, seg
         _epoch_end(i, is_scan, logw, w, pose, Pv, not is_scan, trig, L2, threshold, scheme, rgen, counters, ess,
                    pose_mean, pose_cov, ml)
         if i + 1 < epochs.size:
-            _fs2_propagate(pose, trig, Pv, seg_delta[i], seg_phi[i], seg_sig[i], counters[PV_ZERO] == 1)
+            _fs2_propagate(pose, trig, Pv, seg_delta[i], seg_phi[i], seg_sig[i:i + 1], counters[PV_ZERO] == 1)
             counters[PV_ZERO] = 0
 
 
