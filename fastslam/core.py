@@ -380,8 +380,24 @@ class ParticleFilterRun:
     def compiled_supported(self) -> bool:
         """Whether this run's case is compiled (subclasses add theirs): known association on dense rows;
         "ml" association whatever the log's landmark count (the kernels keep each particle's live
-        landmarks in rows of their own, up to ML_ROWS, and write them into the maps, dense or tree, at the end)."""
+        landmarks in rows of their own, ML_ROWS doubled as needed up to ML_ROWS_MAX, and write them
+        into the maps, dense or tree, at the end)."""
         return self.ml or (self.maps.dense and self.N <= DENSE_MAX)
+
+    def compiled_grow(self, kern, st) -> bool:
+        """"ml": double every particle's rows (up to ML_ROWS_MAX) after the kernel stopped at a scan
+        that needed more; False (nothing changed) when they are at the limit."""
+        L2, keys = st["L2"], st["ml"][0]
+        C = L2.shape[2]
+        if not self.ml or C >= kern.ML_ROWS_MAX:
+            return False
+        C2 = min(2 * C, kern.ML_ROWS_MAX)
+        st["L2"] = np.zeros((2, self.M, C2, L2.shape[3]))
+        st["L2"][:, :, :C] = L2
+        grown = np.zeros((2, self.M, C2), dtype=np.int64)
+        grown[:, :, :C] = keys
+        st["ml"] = (grown, *st["ml"][1:])
+        return True
 
     def kernels(self):
         """fastslam.kernels when this run uses them (``backend = "numba"``, a compiled case), else None."""

@@ -147,11 +147,16 @@ class _FS1Run(ParticleFilterRun):
             if kind < 0 and i < K - 1:
                 starts, q = self._relative_block(int(epochs[i]))
                 i1 = i + starts.size
-            kern.fs1_block(i, i1, epochs, st["oe"], st["lo"], st["hi"], st["lm"], st["z"], st["R"],
-                           np.ascontiguousarray(q), st["pose"], st["L2"], st["seen"], st["logw"], st["w"],
-                           threshold, st["scheme"], self.resample_rng, st["counters"], ess, pose_mean, pose_cov,
-                           st["nis_step"], st["nis_value"], *model, self.ml, st["ml"])
-            stop = int(st["counters"][kern.STOP])
+            j = i
+            while True:  # "ml": a scan that needs more rows stops the kernel; grow them and go on
+                kern.fs1_block(j, i1, epochs, st["oe"], st["lo"], st["hi"], st["lm"], st["z"], st["R"],
+                               np.ascontiguousarray(q[j - i:]), st["pose"], st["L2"], st["seen"], st["logw"],
+                               st["w"], threshold, st["scheme"], self.resample_rng, st["counters"], ess, pose_mean,
+                               pose_cov, st["nis_step"], st["nis_value"], *model, self.ml, st["ml"])
+                stop = int(st["counters"][kern.STOP])
+                if stop == i1 or not self.compiled_grow(kern, st):
+                    break
+                j = stop
             if stop < i1 or i1 >= K:
                 break
             i = i1

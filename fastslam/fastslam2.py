@@ -258,10 +258,15 @@ class _FS2Run(ParticleFilterRun):
         Pv = np.ascontiguousarray(self.Pv)
         st["counters"][kern.PV_ZERO] = int(self.pv_zero)
         marginal, proposal = self.cfg.weighting == "marginal", bool(self.cfg.proposal)
-        kern.fs2_block(0, K, epochs, st["oe"], st["lo"], st["hi"], st["lm"], st["z"], st["R"], *seg, self.motion_rng,
-                       st["pose"], Pv, st["L2"], st["seen"], st["logw"], st["w"], threshold, st["scheme"],
-                       self.resample_rng, marginal, proposal, st["counters"], ess, pose_mean, pose_cov,
-                       st["nis_step"], st["nis_value"], self.ml, st["ml"])
+        i = 0
+        while True:  # "ml": a scan that needs more rows stops the kernel; grow them and go on
+            kern.fs2_block(i, K, epochs, st["oe"], st["lo"], st["hi"], st["lm"], st["z"], st["R"], *seg,
+                           self.motion_rng, st["pose"], Pv, st["L2"], st["seen"], st["logw"], st["w"], threshold,
+                           st["scheme"], self.resample_rng, marginal, proposal, st["counters"], ess, pose_mean,
+                           pose_cov, st["nis_step"], st["nis_value"], self.ml, st["ml"])
+            i = int(st["counters"][kern.STOP])
+            if i == K or not self.compiled_grow(kern, st):
+                break
         self.Pv = Pv
         self.pv_zero = bool(st["counters"][kern.PV_ZERO])
         self.compiled_finish(kern, st)

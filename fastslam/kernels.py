@@ -49,7 +49,8 @@ N_COUNTERS = 9
 GATE_D2, LOG_P0, T_REACH, MAX_RANGE, FOV, MISS = range(6)
 NEW = -2  # fastslam.association's pick codes
 CLUTTER = -1
-ML_ROWS = 256  # live landmarks a particle may hold in a compiled "ml" run (more: the run continues in numpy)
+ML_ROWS = 64  # rows for each particle's live landmarks in a compiled "ml" run at the start; doubled when
+ML_ROWS_MAX = 4096  # a scan needs more, up to this many (more: the run continues in numpy)
 
 jit = numba.njit(cache=True, nogil=True)
 

@@ -83,16 +83,19 @@ def test_ml_association_numba_agrees_with_numpy(ml_log, cfg):
 
 
 @pytest.mark.parametrize("cls", [FastSLAM1, FastSLAM2])
-def test_ml_hands_over_to_numpy_when_the_rows_fill(ml_log, cls, monkeypatch):
+@pytest.mark.parametrize("most", [4, 4096])
+def test_ml_rows_grow_or_hand_over_to_numpy(ml_log, cls, most, monkeypatch):
     """A particle with more live landmarks than the compiled rows hold: the kernel stops before that
-    scan and the numpy implementation finishes the run from the kernels' state, with the same result."""
+    scan; its rows are doubled and the kernel goes on, or, at the limit, the numpy implementation
+    finishes the run from the kernels' state. The same result either way."""
     import fastslam.kernels
 
-    monkeypatch.setattr(fastslam.kernels, "ML_ROWS", 4)
+    monkeypatch.setattr(fastslam.kernels, "ML_ROWS", 2)
+    monkeypatch.setattr(fastslam.kernels, "ML_ROWS_MAX", most)
     cfg = cls(n_particles=10, association="ml")
     numba_est = cfg.run(ml_log, np.random.default_rng(6))
     numpy_est = replace(cfg, backend="numpy").run(ml_log, np.random.default_rng(6))
-    assert numba_est.info["backend"].startswith("numba to epoch ")
+    assert numba_est.info["backend"].startswith("numba to epoch ") == (most == 4)
     _assert_close(numba_est, numpy_est, backend=numba_est.info["backend"])
 
 
