@@ -70,6 +70,7 @@ def main(argv=None) -> int:
                   f"{best['numpy']:.2f} s CPU, x{best['numpy'] / best['numba']:.1f}; same decisions {same}, "
                   f"{len(a.landmark_ids)} landmarks, largest |pose difference| "
                   f"{float(np.abs(a.pose_mean - n.pose_mean).max()):.1e}; load {os.getloadavg()[0]:.2f}", flush=True)
+    print("load average (1, 5, 15 min): " + ", ".join(f"{x:.2f}" for x in os.getloadavg()))
     return 0
 
 

@@ -1,33 +1,48 @@
 """Compiled FastSLAM kernels (numba, nopython, cached on disk): the ``backend = "numba"`` run loop.
 
-What is compiled: for known data association on dense rows (every particle's EKFs in (M, N, 5),
-one ``seen`` mask (N,) for all particles, which known association makes exact) and an
-SE(2)-equivariant motion model, a block of epochs of a whole run in one call: the scan (FastSLAM
-1.0: landmark updates and initialisations from the particle's pose; FastSLAM 2.0: the proposal,
-the pose draw, the updates from the drawn pose, marginal or ratio weighting), the NIS of every
-known landmark, the weight normalisation, the mixture moments and Neff of every epoch, the
-resampling (every scheme of :mod:`fastslam.resampling`, same inversion of the cumulative weights)
-and the motion to the next epoch (FastSLAM 1.0: composing each particle with its relative motion;
-FastSLAM 2.0: the segment's relative pose and covariance, J (Phi J^-1 P J^-T Phi^T + Sigma) J^T).
-Everything else (unknown association, the tree for maps of more than ``DENSE_MAX`` landmarks,
-models that are not equivariant) runs the numpy implementation, which stays the reference.
+What is compiled: for an SE(2)-equivariant motion model, a block of epochs of a whole run in one
+call (for FastSLAM 1.0 with the bicycle or unicycle model and FastSLAM 2.0, the whole run): the
+scan, the NIS of every known landmark, the weight normalisation, the mixture moments and Neff of
+every epoch, the resampling (every scheme of :mod:`fastslam.resampling`, same inversion of the
+cumulative weights) and the motion to the next epoch (FastSLAM 1.0: each particle's sampled
+controls driving it from the identity pose, composed onto it; FastSLAM 2.0: the segment's relative
+pose and covariance, J (Phi J^-1 P J^-T Phi^T + Sigma) J^T). The scan:
 
-Random numbers are drawn by the caller with numpy from the run's own Generator streams, in the
-numpy implementation's order, and passed in: FastSLAM 1.0's standard normals of a block of
-segments (from the ``motion`` stream, block by block as the numpy path takes them; the relative
-motions they drive are compiled for the bicycle and unicycle models, :func:`relative_motion`, and
-computed by numpy for the others), FastSLAM 2.0's M x 3 normals per scan, and the ``resample``
-stream's uniforms (one per resampling for
-``systematic``, M for the others, of which ``residual`` uses as many as its multinomial part
-needs; a Generator's uniforms do not depend on how the draws are chunked). So both backends use
-the same numbers in the same order; they differ only in rounding (sums taken in another order),
-which changes the estimate by rounding alone unless it flips a resampling decision (Neff against
-the threshold, or a uniform against a cumulative weight).
+* known association on dense rows (every particle's EKFs in (M, N, 5), one ``seen`` mask (N,)
+  for all particles, which known association makes exact; maps of up to ``DENSE_MAX``
+  landmarks): FastSLAM 1.0's landmark updates and initialisations from the particle's pose;
+  FastSLAM 2.0's proposal, pose draw, updates from the drawn pose, marginal or ratio weighting;
+* "ml" association (:mod:`fastslam.association`), any number of landmarks: each particle's live
+  landmarks in rows of its own in ascending key order (keys beside them; a removal closes the
+  gap, a new landmark is appended under the particle's next key), the association per particle
+  (the candidate pre-filter's reach applied per particle and landmark, the greedy mutual
+  exclusion in the vectorised argmax's order, p0, existence), then the updates, removals and new
+  landmarks; FastSLAM 2.0 refines its proposal with the paired landmarks. A scan that needs more
+  rows than a particle has stops the kernel before it changes anything; the caller grows the rows
+  and resumes (beyond ``ML_ROWS_MAX`` the numpy implementation finishes the run). At the end the
+  rows are written into the run's maps and its history, as the numpy path leaves them.
 
-The kernels are the same element-wise arithmetic as :mod:`fastslam.landmark`, :mod:`fastslam.core`
-and :mod:`fastslam.fastslam2`, written per particle. Importing this module imports numba (the
-filters import it only when a run uses the numba backend); compilation happens at the first call
-and is cached in ``__pycache__`` (``cache=True``), so later processes load the machine code.
+Known association on the tree (maps of more than ``DENSE_MAX`` landmarks) and models that are not
+equivariant run the numpy implementation, which stays the reference.
+
+Random numbers: the kernels draw them from the run's own Generators (numba's Generator support
+gives numpy's numbers bit for bit: standard normals by the same ziggurat, uniforms by the same
+``next_double``; checked on 2e8 normals), in the numpy implementation's order: FastSLAM 1.0's
+motion normals step by step, particle by particle (the relative motions for models other than
+bicycle and unicycle are computed by the caller from numpy's draws), FastSLAM 2.0's M x 3 normals
+per scan, the ``resample`` stream's uniforms as each scheme draws them. A Generator's normals and
+uniforms do not depend on how the draws are chunked, so both backends use the same numbers in the
+same order; they differ only in rounding (sums taken in another order, libm against numpy's
+elementary functions), which changes the estimate by rounding alone unless it flips a decision
+(Neff against the threshold, a uniform against a cumulative weight, an association).
+
+The landmark EKF's arithmetic is :mod:`fastslam.landmark`'s own functions, compiled; the rest is
+the element-wise arithmetic of :mod:`fastslam.core`, :mod:`fastslam.fastslam2` and
+:mod:`fastslam.association` written per particle, rows addressed by index (a numba array view costs
+an atomic reference count, which in the per-particle loops cost more than the arithmetic).
+Importing this module imports numba (the filters import it only when a run uses the numba
+backend); compilation happens at the first call and is cached in ``__pycache__``
+(``cache=True``), so later processes load the machine code.
 """
 
 from __future__ import annotations
@@ -456,7 +471,7 @@ def _epoch_end(i, is_scan, logw, w, pose, Pv, add_pv, trig, L2, threshold, schem
         _resample(w, logw, scheme, rgen, counters, pose, trig, L2, Pv, ml, i)
 
 
-# ------------------------------------------------------------------- "ml" association (dense rows)
+# ----------------------------------------------------------------------------- "ml" association
 
 
 @jit
@@ -604,18 +619,21 @@ def _apply(lo, hi, z, R, x, y, phi, L, keys, cnt, nk, p, par, pick, vis, paired,
 
 
 @jit
-def _fs1_ml_scan(lo, hi, z, R, pose, L, keys, cnt, nk, logw, par, rec, counters, sc):
-    """One FastSLAM 1.0 scan with "ml" association (FS1's scan_ml): every particle associates at its
-    pose, then applies; the log weights gain the sum of the updates' log likelihoods and p0s.
-    Returns False, with nothing changed, when a particle's landmarks could outgrow its rows (the
-    caller hands the run over to the numpy implementation)."""
+def _fs1_ml_scan(i, obs_lo, obs_hi, z, R, pose, L2, ml, logw, counters, sc):
+    """The scan of epoch i of FastSLAM 1.0 with "ml" association (FS1's scan_ml): every particle
+    associates at its pose, then applies; the log weights gain the sum of the updates' log
+    likelihoods and p0s. Returns False, with nothing changed and counters[STOP] = i, when a
+    particle's landmarks could outgrow its rows."""
     M = pose.shape[0]
+    lo, hi, cur = obs_lo[i], obs_hi[i], counters[CUR]
+    L, keys, cnt, nk, rec, par = L2[cur], ml[0][cur], ml[1], ml[2], ml[5], ml[6]
     LL, gated, best, picks, vis, paired = sc
     nopv = np.zeros((3, 3))
     for p in range(M):
         n_new = _associate(lo, hi, z, R, pose[p, 0], pose[p, 1], pose[p, 2], nopv, False, L[p], cnt[p], par,
                            LL, gated, best, picks[p], vis[p])
         if cnt[p] + n_new > L.shape[1]:
+            counters[STOP] = i
             return False
     for p in range(M):
         logw[p] += _apply(lo, hi, z, R, pose[p, 0], pose[p, 1], pose[p, 2], L, keys, cnt, nk, p, par, picks[p],
@@ -624,10 +642,13 @@ def _fs1_ml_scan(lo, hi, z, R, pose, L, keys, cnt, nk, logw, par, rec, counters,
 
 
 @jit
-def _ml_scratch(obs_lo, obs_hi, M, C):
-    """Work arrays of the "ml" scans (C keys; none when C = 0): per observation and key the log
-    likelihood and the gate, per observation the best likelihood, per particle the picks and the
-    keys in view, per key whether paired."""
+def _ml_scratch(obs_lo, obs_hi, M, L2, use_ml, counters, i1):
+    """Work arrays of the "ml" scans (for the rows of L2; none without use_ml): per observation and
+    row the log likelihood and the gate, per observation the best likelihood, per particle the
+    picks and the rows in view, per row whether paired. Marks the block as run to its end
+    (counters[STOP] = i1) until a scan stops it."""
+    counters[STOP] = i1
+    C = L2.shape[2] if use_ml else 0
     n = 0
     for i in range(obs_lo.size):
         n = max(n, obs_hi[i] - obs_lo[i])
@@ -712,15 +733,11 @@ def fs1_block(i0, i1, epochs, oe, obs_lo, obs_hi, lm_index, z, R, q, pose, L2, s
     nopv = np.zeros((0, 3, 3))
     trig = np.empty((M, 2))
     rel = np.empty((M, 3))
-    sc = _ml_scratch(obs_lo, obs_hi, M, L2.shape[2] if use_ml else 0)
-    counters[STOP] = i1
+    sc = _ml_scratch(obs_lo, obs_hi, M, L2, use_ml, counters, i1)
     for i in range(i0, i1):
         is_scan = epochs[i] % oe == 0
         if is_scan and use_ml:
-            cur = counters[CUR]
-            if not _fs1_ml_scan(obs_lo[i], obs_hi[i], z, R, pose, L2[cur], ml[0][cur], ml[1], ml[2], logw, ml[6],
-                                ml[5], counters, sc):
-                counters[STOP] = i
+            if not _fs1_ml_scan(i, obs_lo, obs_hi, z, R, pose, L2, ml, logw, counters, sc):
                 return
         elif is_scan:
             k = epochs[i]
@@ -878,20 +895,23 @@ def _draw_pose(xv, P, eps, pose, p):
 
 
 @jit
-def _fs2_ml_scan(lo, hi, z, R, mgen, pose, Pv, pv_zero, L, keys, cnt, nk, logw, par, rec, counters, sc, eps):
+def _fs2_ml_scan(i, obs_lo, obs_hi, z, R, mgen, pose, Pv, L2, ml, logw, counters, sc, eps):
     """One FastSLAM 2.0 scan with "ml" association (fastslam.fastslam2._FS2Run.scan_ml): every
     particle associates at its predicted pose (S with H_v P_v H_v^T unless P_v is exactly zero);
     then, observation by observation, the particles with a pair gain its marginal likelihood and
     refine their proposal, the others p0 (all p0 when no particle paired it); the pose is drawn
     (M x 3 normals from mgen) and the association applied from it. Returns False, with nothing
-    changed and nothing drawn, when a particle's landmarks could outgrow its rows."""
+    changed and nothing drawn (counters[STOP] = i), when a particle's landmarks could outgrow its rows."""
     M = pose.shape[0]
+    lo, hi, cur, pv_zero = obs_lo[i], obs_hi[i], counters[CUR], counters[PV_ZERO] == 1
+    L, keys, cnt, nk, rec, par = L2[cur], ml[0][cur], ml[1], ml[2], ml[5], ml[6]
     n = hi - lo
     LL, gated, best, picks, vis, paired = sc
     for p in range(M):
         n_new = _associate(lo, hi, z, R, pose[p, 0], pose[p, 1], pose[p, 2], Pv[p], not pv_zero, L[p], cnt[p],
                            par, LL, gated, best, picks[p], vis[p])
         if cnt[p] + n_new > L.shape[1]:
+            counters[STOP] = i
             return False
     for p in range(M):
         for t in range(3):
@@ -1022,23 +1042,20 @@ def fs2_block(i0, i1, epochs, oe, obs_lo, obs_hi, lm_index, z, R, seg_delta, seg
     M = pose.shape[0]
     eps = np.empty((M, 3))
     trig = np.empty((M, 2))
-    sc = _ml_scratch(obs_lo, obs_hi, M, L2.shape[2] if use_ml else 0)
-    counters[STOP] = i1
+    sc = _ml_scratch(obs_lo, obs_hi, M, L2, use_ml, counters, i1)
     for i in range(i0, i1):
         is_scan = epochs[i] % oe == 0
-        if is_scan and use_ml:
-            cur = counters[CUR]
-            if not _fs2_ml_scan(obs_lo[i], obs_hi[i], z, R, mgen, pose, Pv, counters[PV_ZERO] == 1, L2[cur],
-                                ml[0][cur], ml[1], ml[2], logw, ml[6], ml[5], counters, sc, eps):
-                counters[STOP] = i
+        if not is_scan:
+            pass
+        elif use_ml:
+            if not _fs2_ml_scan(i, obs_lo, obs_hi, z, R, mgen, pose, Pv, L2, ml, logw, counters, sc, eps):
                 return
-        elif is_scan:
-            k = epochs[i]
+        else:
             for p in range(M):
                 for t in range(3):
                     eps[p, t] = mgen.standard_normal()
-            _fs2_scan(k, obs_lo[i], obs_hi[i], lm_index, z, R, eps, pose, Pv, L2[counters[CUR]], seen, logw, w,
-                      marginal, proposal, counters, nis_step, nis_value)
+            _fs2_scan(epochs[i], obs_lo[i], obs_hi[i], lm_index, z, R, eps, pose, Pv, L2[counters[CUR]], seen, logw,
+                      w, marginal, proposal, counters, nis_step, nis_value)
         _epoch_end(i, is_scan, logw, w, pose, Pv, not is_scan, trig, L2, threshold, scheme, rgen, counters, ess,
                    pose_mean, pose_cov, ml)
         if i + 1 < epochs.size:
