@@ -68,9 +68,10 @@ ML_ROWS = 64  # rows for each particle's live landmarks in a compiled "ml" run a
 ML_ROWS_MAX = 4096  # a scan needs more, up to this many (more: the run continues in numpy)
 
 jit = numba.njit(cache=True, nogil=True)
+inline = numba.njit(cache=True, nogil=True, inline="always")  # small helpers of the per-particle loops
 
 
-@jit
+@inline
 def _wrap(a):
     """datasets.wrap_angle: (a + pi) mod 2 pi - pi; the mod skipped where it is the identity (exact)."""
     t = a + math.pi
@@ -164,7 +165,7 @@ _correct = jit(landmark.ekf_correct)
 _inverse_sensor = jit(landmark.inverse_sensor)
 
 
-@jit
+@inline
 def _innovation(x, y, phi, L, p, j, zr, zb, R):
     """Particle p's innovation of measurement (zr, zb) against its landmark EKF L[p, j] (5 floats;
     the row addressed by index, no view, in the hot loops) from pose (x, y, phi):
@@ -175,7 +176,7 @@ def _innovation(x, y, phi, L, p, j, zr, zb, R):
     return zr - d, _wrap(zb - bearing), a, b, c, e, t00, t01, t10, t11, s00, s01, s11
 
 
-@jit
+@inline
 def _ekf_update(x, y, phi, L, p, j, zr, zb, R):
     """fastslam.landmark.ekf_update for particle p's EKF L[p, j], in place; (ll, vr, vb, s00, s01, s11)."""
     vr, vb, a, b, c, e, t00, t01, t10, t11, s00, s01, s11 = _innovation(x, y, phi, L, p, j, zr, zb, R)
@@ -186,7 +187,7 @@ def _ekf_update(x, y, phi, L, p, j, zr, zb, R):
     return ll, vr, vb, s00, s01, s11
 
 
-@jit
+@inline
 def _ekf_init(x, y, phi, zr, zb, R, L, p, j):
     """fastslam.landmark.ekf_init for particle p, written to L[p, j]."""
     L[p, j, 0], L[p, j, 1], L[p, j, 2], L[p, j, 3], L[p, j, 4] = _inverse_sensor(x, y, phi, zr, zb, R)
@@ -411,15 +412,15 @@ def _resample(w, logw, scheme, gen, counters, pose, trig, L2, Pv, ml, i):
     _resample_idx(w, scheme, gen, idx)
     cur = counters[CUR]
     KEYS2, cnt, nk, ridx, repoch = ml[0], ml[1], ml[2], ml[3], ml[4]
-    src = L2[cur]
-    dst = L2[1 - cur]
-    W = src.shape[2]
+    C, W = L2.shape[2], L2.shape[3]
+    src = L2[cur].reshape(M, C * W)  # each particle's rows as one contiguous run (copied as one loop)
+    dst = L2[1 - cur].reshape(M, C * W)
     if nk.size == M:  # "ml": each particle's live landmarks (rows 0..cnt-1), keys, counts, next keys
         for p in range(M):
             q = idx[p]
+            for e in range(cnt[q] * W):
+                dst[p, e] = src[q, e]
             for c in range(cnt[q]):
-                for t in range(W):
-                    dst[p, c, t] = src[q, c, t]
                 KEYS2[1 - cur, p, c] = KEYS2[cur, q, c]
         oldc = cnt.copy()
         oldk = nk.copy()
@@ -430,12 +431,10 @@ def _resample(w, logw, scheme, gen, counters, pose, trig, L2, Pv, ml, i):
         ridx[r] = idx
         repoch[r] = i
     else:
-        C = src.shape[1]
         for p in range(M):
             q = idx[p]
-            for c in range(C):
-                for t in range(W):
-                    dst[p, c, t] = src[q, c, t]
+            for e in range(C * W):
+                dst[p, e] = src[q, e]
     counters[CUR] = 1 - cur
     old = pose.copy()
     oldt = trig.copy()
@@ -776,7 +775,7 @@ def fs1_block(i0, i1, epochs, oe, obs_lo, obs_hi, lm_index, z, R, q, pose, L2, s
 # ------------------------------------------------------------------------------ FastSLAM 2.0
 
 
-@jit
+@inline
 def _chol3(P, p):
     """fastslam.fastslam2.chol3 of the 3x3 matrix P[p]: (l00, l10, l11, l20, l21, l22)."""
     l00 = math.sqrt(max(P[p, 0, 0], 0.0))
@@ -790,7 +789,7 @@ def _chol3(P, p):
     return l00, l10, l11, l20, l21, l22
 
 
-@jit
+@inline
 def _body_to_world(P, i, c, s, out, j):
     """datasets.se2.body_to_world of the symmetric 3x3 P[i] for heading cos c, sin s, written to out[j]
     (rows by index: no views in the per-particle loop)."""
@@ -837,7 +836,7 @@ def _fs2_propagate(pose, trig, Pv, delta, Phi, Sig, pv_zero):
         pose[p, 2] = _wrap(pose[p, 2] + delta[2])
 
 
-@jit
+@inline
 def _pose_innovation(xv, P, L, p, j, zr, zb, R, u, hf):
     """FastSLAM 2.0's innovation of one observation (zr, zb) of particle p's landmark EKF L[p, j] at
     its proposal mean xv[p] with pose covariance P[p] (fastslam.fastslam2._pose_innovation): returns
@@ -855,7 +854,7 @@ def _pose_innovation(xv, P, L, p, j, zr, zb, R, u, hf):
     return vr, vb, f00 - (a * u00 + b * u01), f01 - (a * u10 + b * u11), f11 - (c * u10 + e * u11 + u12)
 
 
-@jit
+@inline
 def _refine(xv, P, p, vr, vb, i00, i01, i11, u, hf, gain, AP, Pn):
     """Particle p's proposal refined by one observation (fastslam.fastslam2, Joseph form _joseph), in
     place: gain K = P H_v^T S^-1 (S^-1 packed i00, i01, i11) into gain[p], xv[p] += K v, P[p] the
@@ -882,7 +881,7 @@ def _refine(xv, P, p, vr, vb, i00, i01, i11, u, hf, gain, AP, Pn):
             P[p, r, t] = 0.5 * (Pn[r, t] + Pn[t, r])
 
 
-@jit
+@inline
 def _draw_pose(xv, P, eps, pose, p):
     """pose[p] = xv[p] + chol(P[p]) eps[p] (fastslam.fastslam2._FS2Run._sample_pose); returns the
     Cholesky factor's entries."""
