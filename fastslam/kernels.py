@@ -343,6 +343,15 @@ def _invert_search(w, total, u, idx):
 
 
 @jit
+def _normals(gen, out):
+    """Fill the 2-D ``out`` with standard normals from ``gen`` in C order (numpy's
+    ``gen.standard_normal(out.shape)``, bit for bit)."""
+    for p in range(out.shape[0]):
+        for t in range(out.shape[1]):
+            out[p, t] = gen.standard_normal()
+
+
+@jit
 def _uniforms(gen, n):
     """n uniforms from the Generator ``gen`` (numba's Generator draws numpy's numbers, bit for bit)."""
     u = np.empty(n)
@@ -912,9 +921,7 @@ def _fs2_ml_scan(i, obs_lo, obs_hi, z, R, mgen, pose, Pv, L2, ml, logw, counters
         if cnt[p] + n_new > L.shape[1]:
             counters[STOP] = i
             return False
-    for p in range(M):
-        for t in range(3):
-            eps[p, t] = mgen.standard_normal()
+    _normals(mgen, eps)
     lp0 = par[LOG_P0]
     anyp = np.zeros(max(n, 1), dtype=np.bool_)  # some particle paired observation j
     for p in range(M):
@@ -1050,9 +1057,7 @@ def fs2_block(i0, i1, epochs, oe, obs_lo, obs_hi, lm_index, z, R, seg_delta, seg
             if not _fs2_ml_scan(i, obs_lo, obs_hi, z, R, mgen, pose, Pv, L2, ml, logw, counters, sc, eps):
                 return
         else:
-            for p in range(M):
-                for t in range(3):
-                    eps[p, t] = mgen.standard_normal()
+            _normals(mgen, eps)
             _fs2_scan(epochs[i], obs_lo[i], obs_hi[i], lm_index, z, R, eps, pose, Pv, L2[counters[CUR]], seen, logw,
                       w, marginal, proposal, counters, nis_step, nis_value)
         _epoch_end(i, is_scan, logw, w, pose, Pv, not is_scan, trig, L2, threshold, scheme, rgen, counters, ess,

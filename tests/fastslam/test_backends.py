@@ -112,6 +112,19 @@ def test_other_motion_models_agree(log_small):
             _assert_close(a, b)
 
 
+def test_kernels_draw_numpys_numbers():
+    """The kernels draw from the run's Generators: numba's standard normals (tail draws included)
+    and uniforms are numpy's, bit for bit, and leave the stream where numpy leaves it."""
+    kern = fastslam_core.compiled_kernels()
+    a, b = np.random.default_rng(7).spawn(1)[0], np.random.default_rng(7).spawn(1)[0]
+    out = np.empty((20000, 3))
+    kern._normals(a, out)
+    np.testing.assert_array_equal(out, b.standard_normal((20000, 3)))
+    assert np.abs(out).max() > 3.65  # the ziggurat's tail was drawn too
+    np.testing.assert_array_equal(kern._uniforms(a, 1000), b.random(1000))
+    assert a.random() == b.random()
+
+
 def test_backend_is_not_recorded_and_validated():
     """The backend changes how a run computes, not what it estimates: it is left out of the
     recorded configuration (so the configuration hash, and the run's random stream, are the same)."""
