@@ -113,11 +113,27 @@ def existence_miss(value, detection_probability: float) -> float:
 _KERNELS: dict = {}  # "module": fastslam.kernels once imported and compiled, or None when unusable
 
 
+def _drop_stale_kernel_cache() -> None:
+    """numba's disk cache is invalidated by edits of the file a kernel is defined in, not of the files
+    whose functions it compiles in: the kernels compile :mod:`fastslam.landmark`'s arithmetic, so
+    cached kernels older than landmark.py are removed (recompiled at the next call)."""
+    from pathlib import Path
+
+    here = Path(__file__).resolve().parent
+    dep = (here / "landmark.py").stat().st_mtime
+    for index in (here / "__pycache__").glob("kernels.*.nbi"):
+        if index.stat().st_mtime < dep:
+            for f in index.parent.glob(index.name[:-len(".nbi")] + "*.nbc"):
+                f.unlink(missing_ok=True)
+            index.unlink(missing_ok=True)
+
+
 def compiled_kernels():
     """:mod:`fastslam.kernels`, imported and compiled (or loaded from numba's disk cache) once per
     process; None, with one warning line, when numba is missing or fails (the numpy backend runs)."""
     if "module" not in _KERNELS:
         try:
+            _drop_stale_kernel_cache()
             from . import kernels
 
             kernels.warm()
@@ -362,8 +378,26 @@ class ParticleFilterRun:
 
     # compiled runs (fastslam.kernels) ------------------------------------------------------------
     def compiled_supported(self) -> bool:
-        """Whether this run's case is compiled: known association on dense rows (subclasses add theirs)."""
-        return not self.ml and self.maps.dense and self.N <= DENSE_MAX
+        """Whether this run's case is compiled (subclasses add theirs): known association on dense rows;
+        "ml" association whatever the log's landmark count (the kernels keep each particle's live
+        landmarks in rows of their own, ML_ROWS doubled as needed up to ML_ROWS_MAX, and write them
+        into the maps, dense or tree, at the end)."""
+        return self.ml or (self.maps.dense and self.N <= DENSE_MAX)
+
+    def compiled_grow(self, kern, st) -> bool:
+        """"ml": double every particle's rows (up to ML_ROWS_MAX) after the kernel stopped at a scan
+        that needed more; False (nothing changed) when they are at the limit."""
+        L2, keys = st["L2"], st["ml"][0]
+        C = L2.shape[2]
+        if not self.ml or C >= kern.ML_ROWS_MAX:
+            return False
+        C2 = min(2 * C, kern.ML_ROWS_MAX)
+        st["L2"] = np.zeros((2, self.M, C2, L2.shape[3]))
+        st["L2"][:, :, :C] = L2
+        grown = np.zeros((2, self.M, C2), dtype=np.int64)
+        grown[:, :, :C] = keys
+        st["ml"] = (grown, *st["ml"][1:])
+        return True
 
     def kernels(self):
         """fastslam.kernels when this run uses them (``backend = "numba"``, a compiled case), else None."""
@@ -371,14 +405,17 @@ class ParticleFilterRun:
             return None
         return compiled_kernels()
 
-    def run_compiled(self, kern, epochs, threshold, pose_mean, pose_cov, ess) -> None:  # pragma: no cover
+    def run_compiled(self, kern, epochs, threshold, pose_mean, pose_cov, ess) -> int:  # pragma: no cover
+        """Run the epochs in the kernels; returns the first epoch left to the numpy loop (K when none)."""
         raise NotImplementedError
 
     def compiled_state(self, kern, epochs):
         """The arrays the kernels work on (a dict), from the run's current state: per-epoch observation
         ranges, every particle's EKFs in two buffers (resampling gathers from one into the other),
         the shared ``seen`` mask (known association: every particle holds the same landmarks), the
-        counters, NIS buffers and the resampling uniforms."""
+        counters and NIS buffers. The kernels draw from the run's own Generators (numba's Generator
+        gives numpy's numbers, bit for bit), the ``resample`` stream's uniforms as
+        :mod:`fastslam.resampling` draws them."""
         log, M, N = self.log, self.M, self.N
         oe = int(log.observe_every)
         slices = log.obs_slices()
@@ -388,28 +425,29 @@ class ParticleFilterRun:
             sl = slices.get(k) if k % oe == 0 else None
             if sl is not None:
                 lo[i], hi[i] = sl.start, sl.stop
-        vals, held = self.maps.get(np.arange(N))  # (N, M, 5), (N, M)
-        L2 = np.empty((2, M, N, 5))
-        L2[0] = vals[..., :5].swapaxes(0, 1)
-        counters = np.zeros(kern.N_COUNTERS, dtype=np.int64)
         n_obs = int(log.obs_step.size)
+        if self.ml:  # every particle's own live landmarks and their keys, from empty maps (the run's start)
+            L2 = np.zeros((2, M, kern.ML_ROWS, 6))
+            held = np.zeros((N, 1), dtype=bool)
+            det = float(self.R[0, 0] * self.R[1, 1] - self.R[0, 1] ** 2)
+            t_new = -2.0 * (self.lp0 + math.log(2.0 * math.pi)) - math.log(det)  # as LandmarkIndex.candidates
+            par = [self.gate_d2, self.lp0, 1.01 * max(self.gate_d2, t_new), self.max_range, self.fov,
+                   self.existence_miss]
+            ml = kern.ml_state(M, kern.ML_ROWS, int(np.count_nonzero(epochs % oe == 0)), n_obs, par)
+        else:
+            vals, held = self.maps.get(np.arange(N))  # (N, M, 5), (N, M)
+            L2 = np.empty((2, M, N, 5))
+            L2[0] = vals[..., :5].swapaxes(0, 1)
+            ml = kern.no_ml()
+        counters = np.zeros(kern.N_COUNTERS, dtype=np.int64)
         return {
             "oe": oe, "lo": lo, "hi": hi, "lm": np.ascontiguousarray(log.obs_landmark_index, dtype=np.int64),
             "z": np.ascontiguousarray(log.obs_z, dtype=float), "R": np.ascontiguousarray(self.R, dtype=float),
             "L2": L2, "seen": np.ascontiguousarray(held[:, 0] if N else np.zeros(0, dtype=bool)),
             "counters": counters, "nis_step": np.empty(n_obs, dtype=np.int64), "nis_value": np.empty(n_obs),
-            "scheme": kern.SCHEMES[self.cfg.resampler], "per_resample": kern.uniforms_needed(self.cfg.resampler, M),
-            "ubuf": np.empty(0), "pose": np.ascontiguousarray(self.pose, dtype=float),
-            "logw": self.logw, "w": self.w, "kern": kern,
+            "scheme": kern.SCHEMES[self.cfg.resampler], "pose": np.ascontiguousarray(self.pose, dtype=float),
+            "logw": self.logw, "w": self.w, "kern": kern, "ml": ml,
         }
-
-    def compiled_uniforms(self, st, n_scans: int) -> None:
-        """Keep at least ``n_scans`` resamplings' uniforms from the ``resample`` stream in the buffer."""
-        c = st["counters"]
-        left = st["ubuf"][c[st["kern"].UPOS]:]
-        need = n_scans * st["per_resample"] - left.size
-        st["ubuf"] = np.concatenate([left, self.resample_rng.random(need)]) if need > 0 else left.copy()
-        c[st["kern"].UPOS] = 0
 
     def compiled_finish(self, kern, st) -> None:
         """Write the kernels' final state back into the run (poses, weights, maps, counters, NIS)."""
@@ -423,10 +461,40 @@ class ParticleFilterRun:
         n = int(c[kern.N_NIS])
         self.nis_step = st["nis_step"][:n].tolist()
         self.nis_value = st["nis_value"][:n].tolist()
+        if self.ml:
+            self._compiled_finish_ml(kern, st, int(c[kern.STOP]))
+            return
         keys = np.flatnonzero(st["seen"])
         if keys.size:
             slot, ent = self.maps.prepare(keys)
             self.maps.store(slot, ent, st["L2"][c[kern.CUR]][:, keys].swapaxes(0, 1))
+
+    def _compiled_finish_ml(self, kern, st, stop: int) -> None:
+        """"ml": the maps (dense rows, or the tree when a key is beyond them), the run's history (scans
+        and resamplings up to epoch ``stop``, in time order) and the association's candidate index,
+        as the numpy path leaves them."""
+        c = st["counters"]
+        keys2, cnt, nk, ridx, repoch, rec = st["ml"][:6]
+        cur = int(c[kern.CUR])
+        self.n_removed = int(c[kern.N_REMOVED])
+        rows = np.repeat(np.arange(self.M), cnt)
+        live = np.arange(keys2.shape[2])[None, :] < cnt[:, None]  # (M, rows)
+        keys = keys2[cur][live]
+        if rows.size:
+            vals = st["L2"][cur][live]
+            self.maps.set(rows, keys, vals)
+            self.lm_index.include(keys, vals)
+        self.maps.backend.next_key[:] = nk
+        epochs = np.asarray(self.log.epochs, dtype=np.int64)[:stop]
+        lo, hi = st["lo"], st["hi"]
+        events = []
+        for i in np.flatnonzero(epochs % st["oe"] == 0).tolist():
+            if hi[i] > lo[i]:
+                events.append((i, 0, ("scan", slice(int(lo[i]), int(hi[i])), rec[lo[i]:hi[i]].copy())))
+        for r in range(int(c[kern.N_RESAMPLES])):
+            events.append((int(repoch[r]), 1, ("resample", ridx[r].copy())))
+        events.sort(key=lambda e: (e[0], e[1]))
+        self.history = [e[2] for e in events]
 
     # -------------------------------------------------------------------------------------------
     def update_landmarks(self, pose, keys, z, prepared=None):
@@ -526,10 +594,13 @@ class ParticleFilterRun:
         threshold = float(cfg.resample_threshold) * M
         kern = self.kernels()
         self.backend = "numpy" if kern is None else "numba"
+        start = 0  # the numpy loop's first epoch (a compiled run may hand the rest over)
         if kern is not None:
-            self.run_compiled(kern, epochs, threshold, pose_mean, pose_cov, ess)
-        for i, k in enumerate(epochs if kern is None else ()):
-            k = int(k)
+            start = self.run_compiled(kern, epochs, threshold, pose_mean, pose_cov, ess)
+            if start < K:
+                self.backend = f"numba to epoch {start}, then numpy"
+        for i in range(start, K):
+            k = int(epochs[i])
             is_scan = k % oe == 0
             if is_scan:
                 sl = slices.get(k)

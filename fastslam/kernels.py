@@ -1,33 +1,48 @@
 """Compiled FastSLAM kernels (numba, nopython, cached on disk): the ``backend = "numba"`` run loop.
 
-What is compiled: for known data association on dense rows (every particle's EKFs in (M, N, 5),
-one ``seen`` mask (N,) for all particles, which known association makes exact) and an
-SE(2)-equivariant motion model, a block of epochs of a whole run in one call: the scan (FastSLAM
-1.0: landmark updates and initialisations from the particle's pose; FastSLAM 2.0: the proposal,
-the pose draw, the updates from the drawn pose, marginal or ratio weighting), the NIS of every
-known landmark, the weight normalisation, the mixture moments and Neff of every epoch, the
-resampling (every scheme of :mod:`fastslam.resampling`, same inversion of the cumulative weights)
-and the motion to the next epoch (FastSLAM 1.0: composing each particle with its relative motion;
-FastSLAM 2.0: the segment's relative pose and covariance, J (Phi J^-1 P J^-T Phi^T + Sigma) J^T).
-Everything else (unknown association, the tree for maps of more than ``DENSE_MAX`` landmarks,
-models that are not equivariant) runs the numpy implementation, which stays the reference.
+What is compiled: for an SE(2)-equivariant motion model, a block of epochs of a whole run in one
+call (for FastSLAM 1.0 with the bicycle or unicycle model and FastSLAM 2.0, the whole run): the
+scan, the NIS of every known landmark, the weight normalisation, the mixture moments and Neff of
+every epoch, the resampling (every scheme of :mod:`fastslam.resampling`, same inversion of the
+cumulative weights) and the motion to the next epoch (FastSLAM 1.0: each particle's sampled
+controls driving it from the identity pose, composed onto it; FastSLAM 2.0: the segment's relative
+pose and covariance, J (Phi J^-1 P J^-T Phi^T + Sigma) J^T). The scan:
 
-Random numbers are drawn by the caller with numpy from the run's own Generator streams, in the
-numpy implementation's order, and passed in: FastSLAM 1.0's standard normals of a block of
-segments (from the ``motion`` stream, block by block as the numpy path takes them; the relative
-motions they drive are compiled for the bicycle and unicycle models, :func:`relative_motion`, and
-computed by numpy for the others), FastSLAM 2.0's M x 3 normals per scan, and the ``resample``
-stream's uniforms (one per resampling for
-``systematic``, M for the others, of which ``residual`` uses as many as its multinomial part
-needs; a Generator's uniforms do not depend on how the draws are chunked). So both backends use
-the same numbers in the same order; they differ only in rounding (sums taken in another order),
-which changes the estimate by rounding alone unless it flips a resampling decision (Neff against
-the threshold, or a uniform against a cumulative weight).
+* known association on dense rows (every particle's EKFs in (M, N, 5), one ``seen`` mask (N,)
+  for all particles, which known association makes exact; maps of up to ``DENSE_MAX``
+  landmarks): FastSLAM 1.0's landmark updates and initialisations from the particle's pose;
+  FastSLAM 2.0's proposal, pose draw, updates from the drawn pose, marginal or ratio weighting;
+* "ml" association (:mod:`fastslam.association`), any number of landmarks: each particle's live
+  landmarks in rows of its own in ascending key order (keys beside them; a removal closes the
+  gap, a new landmark is appended under the particle's next key), the association per particle
+  (the candidate pre-filter's reach applied per particle and landmark, the greedy mutual
+  exclusion in the vectorised argmax's order, p0, existence), then the updates, removals and new
+  landmarks; FastSLAM 2.0 refines its proposal with the paired landmarks. A scan that needs more
+  rows than a particle has stops the kernel before it changes anything; the caller grows the rows
+  and resumes (beyond ``ML_ROWS_MAX`` the numpy implementation finishes the run). At the end the
+  rows are written into the run's maps and its history, as the numpy path leaves them.
 
-The kernels are the same element-wise arithmetic as :mod:`fastslam.landmark`, :mod:`fastslam.core`
-and :mod:`fastslam.fastslam2`, written per particle. Importing this module imports numba (the
-filters import it only when a run uses the numba backend); compilation happens at the first call
-and is cached in ``__pycache__`` (``cache=True``), so later processes load the machine code.
+Known association on the tree (maps of more than ``DENSE_MAX`` landmarks) and models that are not
+equivariant run the numpy implementation, which stays the reference.
+
+Random numbers: the kernels draw them from the run's own Generators (numba's Generator support
+gives numpy's numbers bit for bit: standard normals by the same ziggurat, uniforms by the same
+``next_double``; checked on 2e8 normals), in the numpy implementation's order: FastSLAM 1.0's
+motion normals step by step, particle by particle (the relative motions for models other than
+bicycle and unicycle are computed by the caller from numpy's draws), FastSLAM 2.0's M x 3 normals
+per scan, the ``resample`` stream's uniforms as each scheme draws them. A Generator's normals and
+uniforms do not depend on how the draws are chunked, so both backends use the same numbers in the
+same order; they differ only in rounding (sums taken in another order, libm against numpy's
+elementary functions), which changes the estimate by rounding alone unless it flips a decision
+(Neff against the threshold, a uniform against a cumulative weight, an association).
+
+The landmark EKF's arithmetic is :mod:`fastslam.landmark`'s own functions, compiled; the rest is
+the element-wise arithmetic of :mod:`fastslam.core`, :mod:`fastslam.fastslam2` and
+:mod:`fastslam.association` written per particle, rows addressed by index (a numba array view costs
+an atomic reference count, which in the per-particle loops cost more than the arithmetic).
+Importing this module imports numba (the filters import it only when a run uses the numba
+backend); compilation happens at the first call and is cached in ``__pycache__``
+(``cache=True``), so later processes load the machine code.
 """
 
 from __future__ import annotations
@@ -37,22 +52,26 @@ import math
 import numba
 import numpy as np
 
+from . import landmark
+
 TWO_PI = 2.0 * math.pi
 LOG2PI = math.log(2.0 * math.pi)
 SCHEMES = {"systematic": 0, "stratified": 1, "multinomial": 2, "residual": 3}
 # counters (int64) shared by the kernels and their caller
-N_NIS, N_RESAMPLES, N_UPDATES, N_INITS, N_RESETS, CUR, UPOS, PV_ZERO = range(8)
-N_COUNTERS = 8
+N_NIS, N_RESAMPLES, N_UPDATES, N_INITS, N_RESETS, CUR, PV_ZERO, N_REMOVED, STOP = range(9)
+N_COUNTERS = 9
+# "ml" association's parameters (the float array ``par`` of the ml state)
+GATE_D2, LOG_P0, T_REACH, MAX_RANGE, FOV, MISS = range(6)
+NEW = -2  # fastslam.association's pick codes
+CLUTTER = -1
+ML_ROWS = 64  # rows for each particle's live landmarks in a compiled "ml" run at the start; doubled when
+ML_ROWS_MAX = 4096  # a scan needs more, up to this many (more: the run continues in numpy)
 
 jit = numba.njit(cache=True, nogil=True)
+inline = numba.njit(cache=True, nogil=True, inline="always")  # small helpers of the per-particle loops
 
 
-def uniforms_needed(scheme: str, m: int) -> int:
-    """Uniforms one resampling may consume (the caller keeps at least this many per scan in the buffer)."""
-    return 1 if scheme == "systematic" else m
-
-
-@jit
+@inline
 def _wrap(a):
     """datasets.wrap_angle: (a + pi) mod 2 pi - pi; the mod skipped where it is the identity (exact)."""
     t = a + math.pi
@@ -138,85 +157,40 @@ def _ess(w):
 # ------------------------------------------------------------------------------ landmark EKF
 
 
-@jit
-def _innovation(x, y, phi, L, zr, zb, R):
-    """One particle's innovation of measurement (zr, zb) against its landmark EKF L (5,) from pose
-    (x, y, phi): (vr, vb, a, b, c, e, t00, t01, t10, t11, s00, s01, s11) with H_l = [[a, b], [c, e]],
+# the landmark EKF's arithmetic is fastslam.landmark's own functions, compiled (scalars in, a tuple out)
+_predict = jit(landmark.predict_observation)
+_innovation_cov = jit(landmark.innovation_cov)
+_gauss_loglik = jit(landmark.gauss_loglik)
+_correct = jit(landmark.ekf_correct)
+_inverse_sensor = jit(landmark.inverse_sensor)
+
+
+@inline
+def _innovation(x, y, phi, L, p, j, zr, zb, R):
+    """Particle p's innovation of measurement (zr, zb) against its landmark EKF L[p, j] (5 floats;
+    the row addressed by index, no view, in the hot loops) from pose (x, y, phi):
+    (vr, vb, a, b, c, e, t00, t01, t10, t11, s00, s01, s11) with H_l = [[a, b], [c, e]],
     t = P H_l^T and S = H_l P H_l^T + R (fastslam.landmark.predict_observation, innovation_cov)."""
-    p00, p01, p11 = L[2], L[3], L[4]
-    dx = L[0] - x
-    dy = L[1] - y
-    q = dx * dx + dy * dy
-    d = math.sqrt(q)
-    bearing = math.atan2(dy, dx) - phi
-    a, b, c, e = dx / d, dy / d, -dy / q, dx / q
-    vr = zr - d
-    vb = _wrap(zb - bearing)
-    t00 = p00 * a + p01 * b
-    t01 = p00 * c + p01 * e
-    t10 = p01 * a + p11 * b
-    t11 = p01 * c + p11 * e
-    s00 = a * t00 + b * t10 + R[0, 0]
-    s01 = a * t01 + b * t11 + R[0, 1]
-    s11 = c * t01 + e * t11 + R[1, 1]
-    return vr, vb, a, b, c, e, t00, t01, t10, t11, s00, s01, s11
+    d, bearing, a, b, c, e = _predict(x, y, phi, L[p, j, 0], L[p, j, 1])
+    s00, s01, s11, t00, t01, t10, t11 = _innovation_cov(a, b, c, e, L[p, j, 2], L[p, j, 3], L[p, j, 4], R)
+    return zr - d, _wrap(zb - bearing), a, b, c, e, t00, t01, t10, t11, s00, s01, s11
 
 
-@jit
-def _ekf_update(x, y, phi, L, zr, zb, R):
-    """fastslam.landmark.ekf_update for one particle's EKF L (5,), in place; (ll, vr, vb, s00, s01, s11)."""
-    mx, my, p00, p01, p11 = L[0], L[1], L[2], L[3], L[4]
-    vr, vb, a, b, c, e, t00, t01, t10, t11, s00, s01, s11 = _innovation(x, y, phi, L, zr, zb, R)
-    det = s00 * s11 - s01 * s01
-    i00 = s11 / det
-    i01 = -s01 / det
-    i11 = s00 / det
-    quad = vr * vr * i00 + 2.0 * vr * vb * i01 + vb * vb * i11
-    ll = -0.5 * (quad + math.log(det)) - LOG2PI
-    k00 = t00 * i00 + t01 * i01
-    k01 = t00 * i01 + t01 * i11
-    k10 = t10 * i00 + t11 * i01
-    k11 = t10 * i01 + t11 * i11
-    L[0] = mx + k00 * vr + k01 * vb
-    L[1] = my + k10 * vr + k11 * vb
-    a00 = 1.0 - (k00 * a + k01 * c)
-    a01 = -(k00 * b + k01 * e)
-    a10 = -(k10 * a + k11 * c)
-    a11 = 1.0 - (k10 * b + k11 * e)
-    ap00 = a00 * p00 + a01 * p01
-    ap01 = a00 * p01 + a01 * p11
-    ap10 = a10 * p00 + a11 * p01
-    ap11 = a10 * p01 + a11 * p11
-    r00, r01, r11 = R[0, 0], R[0, 1], R[1, 1]
-    kr00 = k00 * r00 + k01 * r01
-    kr01 = k00 * r01 + k01 * r11
-    kr10 = k10 * r00 + k11 * r01
-    kr11 = k10 * r01 + k11 * r11
-    L[2] = ap00 * a00 + ap01 * a01 + kr00 * k00 + kr01 * k01
-    L[3] = ap00 * a10 + ap01 * a11 + kr00 * k10 + kr01 * k11
-    L[4] = ap10 * a10 + ap11 * a11 + kr10 * k10 + kr11 * k11
+@inline
+def _ekf_update(x, y, phi, L, p, j, zr, zb, R):
+    """fastslam.landmark.ekf_update for particle p's EKF L[p, j], in place; (ll, vr, vb, s00, s01, s11)."""
+    vr, vb, a, b, c, e, t00, t01, t10, t11, s00, s01, s11 = _innovation(x, y, phi, L, p, j, zr, zb, R)
+    ll, i00, i01, i11 = _gauss_loglik(vr, vb, s00, s01, s11)
+    L[p, j, 0], L[p, j, 1], L[p, j, 2], L[p, j, 3], L[p, j, 4] = _correct(
+        L[p, j, 0], L[p, j, 1], L[p, j, 2], L[p, j, 3], L[p, j, 4], vr, vb, a, b, c, e, t00, t01, t10, t11, i00, i01,
+        i11, R)
     return ll, vr, vb, s00, s01, s11
 
 
-@jit
-def _ekf_init(x, y, phi, zr, zb, R, L):
-    """fastslam.landmark.ekf_init for one particle, written to L (5,)."""
-    r = zr
-    ang = phi + zb
-    c = math.cos(ang)
-    s = math.sin(ang)
-    L[0] = x + r * c
-    L[1] = y + r * s
-    r00, r01, r11 = R[0, 0], R[0, 1], R[1, 1]
-    rs = r * s
-    rc = r * c
-    g00 = c * r00 - rs * r01
-    g01 = c * r01 - rs * r11
-    g10 = s * r00 + rc * r01
-    g11 = s * r01 + rc * r11
-    L[2] = g00 * c - g01 * rs
-    L[3] = g00 * s + g01 * rc
-    L[4] = g10 * s + g11 * rc
+@inline
+def _ekf_init(x, y, phi, zr, zb, R, L, p, j):
+    """fastslam.landmark.ekf_init for particle p, written to L[p, j]."""
+    L[p, j, 0], L[p, j, 1], L[p, j, 2], L[p, j, 3], L[p, j, 4] = _inverse_sensor(x, y, phi, zr, zb, R)
 
 
 # ---------------------------------------------------------------------------- weights, moments
@@ -255,12 +229,14 @@ def _mixture_nis(w, vr, vb, s00, s01, s11):
 
 
 @jit
-def _record_nis(k, logw, cw, vr, vb, s00, s01, s11, counters, nis_step, nis_value):
-    """Append the mixture NIS of one observation at step k under the current weights (fastslam.core.record_nis)."""
-    _current_weights(logw, cw)
+def _record_nis(k, logw, fresh, w, cw, vr, vb, s00, s01, s11, counters, nis_step, nis_value):
+    """Append the mixture NIS of one observation at step k under the current weights (fastslam.core.record_nis):
+    ``w`` when ``fresh`` (normalised, nothing added to logw since), else computed from logw into cw."""
+    if not fresh:
+        _current_weights(logw, cw)
     n = counters[N_NIS]
     nis_step[n] = k
-    nis_value[n] = _mixture_nis(cw, vr, vb, s00, s01, s11)
+    nis_value[n] = _mixture_nis(w if fresh else cw, vr, vb, s00, s01, s11)
     counters[N_NIS] = n + 1
 
 
@@ -292,18 +268,23 @@ def _normalise(logw, w):
 
 
 @jit
-def _moments(w, pose, Pv, add_pv, mean, cov):
-    """fastslam.core.pose_moments into mean (3,) and cov (3, 3) (+ sum w_i Pv_i when add_pv)."""
+def _moments(w, pose, Pv, add_pv, mean, cov, trig):
+    """fastslam.core.pose_moments into mean (3,) and cov (3, 3) (+ sum w_i Pv_i when add_pv); the
+    headings' cos and sin into trig (M, 2) (the motion that follows reuses them)."""
     M = w.size
     mx = 0.0
     my = 0.0
     sn = 0.0
     cs = 0.0
     for i in range(M):
+        c = math.cos(pose[i, 2])
+        s = math.sin(pose[i, 2])
+        trig[i, 0] = c
+        trig[i, 1] = s
         mx += w[i] * pose[i, 0]
         my += w[i] * pose[i, 1]
-        sn += w[i] * math.sin(pose[i, 2])
-        cs += w[i] * math.cos(pose[i, 2])
+        sn += w[i] * s
+        cs += w[i] * c
     mh = math.atan2(sn, cs)
     c = np.zeros((3, 3))
     for i in range(M):
@@ -362,22 +343,42 @@ def _invert_search(w, total, u, idx):
 
 
 @jit
-def _resample_idx(w, scheme, ubuf, upos, idx):
-    """Parent indices (ascending) by ``scheme`` (SCHEMES) from the uniforms ubuf[upos:]; returns the new upos."""
+def _normals(gen, out):
+    """Fill the 2-D ``out`` with standard normals from ``gen`` in C order (numpy's
+    ``gen.standard_normal(out.shape)``, bit for bit)."""
+    for p in range(out.shape[0]):
+        for t in range(out.shape[1]):
+            out[p, t] = gen.standard_normal()
+
+
+@jit
+def _uniforms(gen, n):
+    """n uniforms from the Generator ``gen`` (numba's Generator draws numpy's numbers, bit for bit)."""
+    u = np.empty(n)
+    for j in range(n):
+        u[j] = gen.random()
+    return u
+
+
+@jit
+def _resample_idx(w, scheme, gen, idx):
+    """Parent indices (ascending) by ``scheme`` (SCHEMES), the uniforms drawn from ``gen`` as
+    fastslam.resampling draws them (one for systematic, m for stratified and multinomial, the
+    multinomial part's r for residual)."""
     m = w.size
     total = _sum(w)
     if scheme == 0:  # systematic
-        u = (ubuf[upos] + np.arange(m)) / m
+        u = (gen.random() + np.arange(m)) / m
         _invert_sorted(w, total, u, idx)
-        return upos + 1
+        return
     if scheme == 1:  # stratified
-        u = (ubuf[upos:upos + m] + np.arange(m)) / m
+        u = (_uniforms(gen, m) + np.arange(m)) / m
         _invert_sorted(w, total, u, idx)
-        return upos + m
+        return
     if scheme == 2:  # multinomial
-        _invert_search(w, total, ubuf[upos:upos + m], idx)
+        _invert_search(w, total, _uniforms(gen, m), idx)
         idx.sort()
-        return upos + m
+        return
     # residual
     mw = np.empty(m)
     counts = np.empty(m, dtype=np.int64)
@@ -405,36 +406,265 @@ def _resample_idx(w, scheme, ubuf, upos, idx):
             for i in range(m):
                 res[i] = w[i] / total
         rest = np.empty(r, dtype=np.int64)
-        _invert_search(res, _sum(res), ubuf[upos:upos + r], rest)
+        _invert_search(res, _sum(res), _uniforms(gen, r), rest)
         idx[k:] = rest
         idx.sort()
-        return upos + r
-    return upos
 
 
 @jit
-def _resample(w, logw, scheme, ubuf, counters, pose, L2, Pv):
-    """Resample particles (poses, the EKF rows of L2[cur] into L2[1 - cur], Pv) and reset the weights."""
+def _resample(w, logw, scheme, gen, counters, pose, trig, L2, Pv, ml, i):
+    """Resample particles (poses, their headings' cos and sin ``trig``, the EKF rows of L2[cur] into
+    L2[1 - cur], Pv; with "ml" association also the keys, counts and next keys, and the parent
+    indices kept for the run's history, epoch i) and reset the weights."""
     M = w.size
     idx = np.empty(M, dtype=np.int64)
-    counters[UPOS] = _resample_idx(w, scheme, ubuf, counters[UPOS], idx)
+    _resample_idx(w, scheme, gen, idx)
     cur = counters[CUR]
-    src = L2[cur]
-    dst = L2[1 - cur]
-    for i in range(M):
-        dst[i] = src[idx[i]]
+    KEYS2, cnt, nk, ridx, repoch = ml[0], ml[1], ml[2], ml[3], ml[4]
+    C, W = L2.shape[2], L2.shape[3]
+    src = L2[cur].reshape(M, C * W)  # each particle's rows as one contiguous run (copied as one loop)
+    dst = L2[1 - cur].reshape(M, C * W)
+    if nk.size == M:  # "ml": each particle's live landmarks (rows 0..cnt-1), keys, counts, next keys
+        for p in range(M):
+            q = idx[p]
+            for e in range(cnt[q] * W):
+                dst[p, e] = src[q, e]
+            for c in range(cnt[q]):
+                KEYS2[1 - cur, p, c] = KEYS2[cur, q, c]
+        oldc = cnt.copy()
+        oldk = nk.copy()
+        for p in range(M):
+            cnt[p] = oldc[idx[p]]
+            nk[p] = oldk[idx[p]]
+        r = counters[N_RESAMPLES]
+        ridx[r] = idx
+        repoch[r] = i
+    else:
+        for p in range(M):
+            q = idx[p]
+            for e in range(C * W):
+                dst[p, e] = src[q, e]
     counters[CUR] = 1 - cur
     old = pose.copy()
-    for i in range(M):
-        pose[i] = old[idx[i]]
+    oldt = trig.copy()
+    for p in range(M):  # element by element: a row view per particle costs more than the copy
+        q = idx[p]
+        for t in range(3):
+            pose[p, t] = old[q, t]
+        trig[p, 0] = oldt[q, 0]
+        trig[p, 1] = oldt[q, 1]
     if Pv.shape[0] == M:
         oldp = Pv.copy()
-        for i in range(M):
-            Pv[i] = oldp[idx[i]]
-    for i in range(M):
-        logw[i] = -math.log(M)
-        w[i] = 1.0 / M
+        for p in range(M):
+            q = idx[p]
+            for r in range(3):
+                for t in range(3):
+                    Pv[p, r, t] = oldp[q, r, t]
+    for p in range(M):
+        logw[p] = -math.log(M)
+        w[p] = 1.0 / M
     counters[N_RESAMPLES] += 1
+
+
+@jit
+def _epoch_end(i, is_scan, logw, w, pose, Pv, add_pv, trig, L2, threshold, scheme, rgen, counters, ess, pose_mean,
+               pose_cov, ml):
+    """The rest of epoch i (fastslam.core.ParticleFilterRun.execute): at a scan the weights normalised;
+    Neff and the moments (+ sum w_i Pv_i when add_pv) reported; at a scan, resampling when Neff < threshold."""
+    if is_scan and _normalise(logw, w):
+        counters[N_RESETS] += 1
+    ess[i] = _ess(w)
+    _moments(w, pose, Pv, add_pv, pose_mean[i], pose_cov[i], trig)
+    if is_scan and ess[i] < threshold:
+        _resample(w, logw, scheme, rgen, counters, pose, trig, L2, Pv, ml, i)
+
+
+# ----------------------------------------------------------------------------- "ml" association
+
+
+@jit
+def _associate(lo, hi, z, R, x, y, phi, Pp, use_pv, Lp, n_held, par, LL, gated, best, pick, vis):
+    """fastslam.association.associate for one particle (pose x, y, phi, pose covariance Pp when
+    use_pv; its landmark EKFs Lp[:n_held] (6 floats each), in ascending key order) and the
+    observations z[lo:hi]: pick (n,) the row each observation pairs with (greedy by decreasing
+    likelihood, ties to the first observation, then the lowest key, as the vectorised argmax takes
+    them), NEW or CLUTTER; vis (n_held,) predicted in view; returns the number of new landmarks. A
+    landmark is evaluated unless it is farther than the reach of the candidate pre-filter
+    (fastslam.association.LandmarkIndex) from the particle: such a landmark is outside the gate and
+    below p0 for every observation and out of range, so it cannot change anything (the same
+    argument, per particle)."""
+    n = hi - lo
+    gate_d2, lp0, T, max_range, fov = par[GATE_D2], par[LOG_P0], par[T_REACH], par[MAX_RANGE], par[FOV]
+    zmax = -np.inf
+    for j in range(n):
+        zmax = max(zmax, z[lo + j, 0])
+        best[j] = -np.inf
+        pick[j] = NEW
+    s_pose = Pp[0, 0] + Pp[1, 1] if use_pv else 0.0
+    for c in range(n_held):
+        vis[c] = False
+        for j in range(n):
+            gated[j, c] = False
+        dx = Lp[c, 0] - x
+        dy = Lp[c, 1] - y
+        reach = max_range
+        if n > 0:
+            reach = max(reach, zmax + math.sqrt(T * (Lp[c, 2] + Lp[c, 4] + s_pose + R[0, 0])))
+        reach += 1e-3
+        if dx * dx + dy * dy > reach * reach:
+            continue
+        d, bearing, a, b, cc, e = _predict(x, y, phi, Lp[c, 0], Lp[c, 1])
+        bearing = _wrap(bearing)
+        s00, s01, s11 = _innovation_cov(a, b, cc, e, Lp[c, 2], Lp[c, 3], Lp[c, 4], R)[:3]
+        if use_pv:  # + H_v P_v H_v^T, h0 = (-a, -b, 0), h1 = (-c, -e, -1)
+            u00 = -(Pp[0, 0] * a + Pp[0, 1] * b)
+            u01 = -(Pp[1, 0] * a + Pp[1, 1] * b)
+            u10 = -(Pp[0, 0] * cc + Pp[0, 1] * e + Pp[0, 2])
+            u11 = -(Pp[1, 0] * cc + Pp[1, 1] * e + Pp[1, 2])
+            u12 = -(Pp[2, 0] * cc + Pp[2, 1] * e + Pp[2, 2])
+            s00 = s00 - (a * u00 + b * u01)
+            s01 = s01 - (a * u10 + b * u11)
+            s11 = s11 - (cc * u10 + e * u11 + u12)
+        det = s00 * s11 - s01 * s01
+        i00 = s11 / det
+        i01 = -s01 / det
+        i11 = s00 / det
+        logdet = np.log(det)
+        for j in range(n):
+            vr = z[lo + j, 0] - d
+            vb = _wrap(z[lo + j, 1] - bearing)
+            d2 = vr * vr * i00 + 2.0 * vr * vb * i01 + vb * vb * i11
+            v = -0.5 * (d2 + logdet) - LOG2PI
+            LL[j, c] = v
+            gated[j, c] = det > 0 and d2 <= gate_d2
+            if math.isnan(v) or math.isnan(best[j]):
+                best[j] = np.nan
+            elif v > best[j]:
+                best[j] = v
+        vis[c] = (d + 3.0 * np.sqrt(s00) < max_range) and (abs(bearing) + 3.0 * np.sqrt(s11) < 0.5 * fov)
+    for _ in range(n):  # greedy mutual exclusion
+        bv = -np.inf
+        bj = -1
+        bc = -1
+        for j in range(n):
+            if pick[j] != NEW:
+                continue
+            for c in range(n_held):
+                if gated[j, c] and LL[j, c] > bv:
+                    bv, bj, bc = LL[j, c], j, c
+        if bj < 0:
+            break
+        pick[bj] = bc
+        for j in range(n):
+            gated[j, bc] = False
+        for c in range(n_held):
+            gated[bj, c] = False
+    n_new = 0
+    for j in range(n):
+        if pick[j] == NEW:
+            if best[j] < lp0:
+                n_new += 1
+            else:
+                pick[j] = CLUTTER
+    return n_new
+
+
+@jit
+def _apply(lo, hi, z, R, x, y, phi, L, keys, cnt, nk, p, par, pick, vis, paired, rec, counters):
+    """fastslam.association.apply for particle p (live landmarks L[p, :cnt[p]] under keys[p, :cnt[p]],
+    ascending) from pose (x, y, phi): existence counted (+1 paired, -miss in view and not paired),
+    the paired landmarks updated, those below 0 removed (the rows after them move up, so the keys
+    stay in ascending order), the new landmarks initialised (counter 1) under the particle's next
+    keys nk[p] in observation order, appended; rec[o, p] the key each observation went to (-1
+    clutter). Returns the log likelihood of each observation's update, or p0 for a new landmark or
+    clutter, summed in observation order (FastSLAM 1.0's weight increment)."""
+    n = hi - lo
+    m = cnt[p]
+    miss = par[MISS]
+    for c in range(m):
+        paired[c] = False
+    for j in range(n):
+        if pick[j] >= 0:
+            paired[pick[j]] = True
+    for c in range(m):
+        if paired[c]:
+            L[p, c, 5] += 1.0
+        elif vis[c] and miss != 0.0:
+            L[p, c, 5] += -miss
+    total = 0.0
+    for j in range(n):
+        o = lo + j
+        c = pick[j]
+        if c >= 0:
+            total += _ekf_update(x, y, phi, L, p, c, z[o, 0], z[o, 1], R)[0]
+            rec[o, p] = keys[p, c]
+            counters[N_UPDATES] += 1
+        else:
+            total += par[LOG_P0]
+            rec[o, p] = CLUTTER
+    kept = 0
+    for c in range(m):
+        if L[p, c, 5] < 0:
+            counters[N_REMOVED] += 1
+            continue
+        if kept < c:
+            for t in range(6):
+                L[p, kept, t] = L[p, c, t]
+            keys[p, kept] = keys[p, c]
+        kept += 1
+    for j in range(n):
+        if pick[j] == NEW:
+            o = lo + j
+            _ekf_init(x, y, phi, z[o, 0], z[o, 1], R, L, p, kept)
+            L[p, kept, 5] = 1.0
+            keys[p, kept] = nk[p]
+            rec[o, p] = nk[p]
+            nk[p] += 1
+            kept += 1
+            counters[N_INITS] += 1
+    cnt[p] = kept
+    return total
+
+
+@jit
+def _fs1_ml_scan(i, obs_lo, obs_hi, z, R, pose, L2, ml, logw, counters, sc):
+    """The scan of epoch i of FastSLAM 1.0 with "ml" association (FS1's scan_ml): every particle
+    associates at its pose, then applies; the log weights gain the sum of the updates' log
+    likelihoods and p0s. Returns False, with nothing changed and counters[STOP] = i, when a
+    particle's landmarks could outgrow its rows."""
+    M = pose.shape[0]
+    lo, hi, cur = obs_lo[i], obs_hi[i], counters[CUR]
+    L, keys, cnt, nk, rec, par = L2[cur], ml[0][cur], ml[1], ml[2], ml[5], ml[6]
+    LL, gated, best, picks, vis, paired = sc
+    nopv = np.zeros((3, 3))
+    for p in range(M):
+        n_new = _associate(lo, hi, z, R, pose[p, 0], pose[p, 1], pose[p, 2], nopv, False, L[p], cnt[p], par,
+                           LL, gated, best, picks[p], vis[p])
+        if cnt[p] + n_new > L.shape[1]:
+            counters[STOP] = i
+            return False
+    for p in range(M):
+        logw[p] += _apply(lo, hi, z, R, pose[p, 0], pose[p, 1], pose[p, 2], L, keys, cnt, nk, p, par, picks[p],
+                          vis[p], paired, rec, counters)
+    return True
+
+
+@jit
+def _ml_scratch(obs_lo, obs_hi, M, L2, use_ml, counters, i1):
+    """Work arrays of the "ml" scans (for the rows of L2; none without use_ml): per observation and
+    row the log likelihood and the gate, per observation the best likelihood, per particle the
+    picks and the rows in view, per row whether paired. Marks the block as run to its end
+    (counters[STOP] = i1) until a scan stops it."""
+    counters[STOP] = i1
+    C = L2.shape[2] if use_ml else 0
+    n = 0
+    for i in range(obs_lo.size):
+        n = max(n, obs_hi[i] - obs_lo[i])
+    if C == 0:
+        n = 0
+        M = 0
+    return (np.empty((n, C)), np.zeros((n, C), dtype=np.bool_), np.empty(n), np.empty((M, n), dtype=np.int64),
+            np.zeros((M, C), dtype=np.bool_), np.zeros(C, dtype=np.bool_))
 
 
 @jit
@@ -449,51 +679,78 @@ MOTION_KINDS = {"bicycle": 0, "unicycle": 1}  # models whose step is compiled (d
 
 
 @jit
-def relative_motion(kind, dt, wheelbase, ctrl, e, l00, l10, l11, q):
-    """FastSLAM 1.0's relative motions of a block of b equal-length segments (fastslam.fastslam1.
-    _FS1Run._relative_block): every particle's sampled controls u = u_k + L_Q e (L_Q lower
-    triangular, entries l00, l10, l11) drive it from the identity pose with the model's step
-    (``kind``: MOTION_KINDS; datasets.models' arithmetic). ctrl (b, n, 2), e (b, n, M, 2); q (b, M, 3) out."""
-    b, n, M = e.shape[0], e.shape[1], e.shape[2]
-    for t in range(b):
+def _relative_segment(kind, dt, wheelbase, ctrl, k0, n, gen, l00, l10, l11, q):
+    """FastSLAM 1.0's relative motion of every particle over the n control steps from k0
+    (fastslam.fastslam1._FS1Run._relative_block): each particle's sampled controls
+    u = u_k + L_Q e (L_Q lower triangular, entries l00, l10, l11; e two standard normals from
+    ``gen`` per particle and step, step-major and particle-major as the numpy path draws them) drive
+    it from the identity pose with the model's step (``kind``: MOTION_KINDS; datasets.models'
+    arithmetic). ctrl (T, 2); q (M, 3) out."""
+    M = q.shape[0]
+    for p in range(M):
+        q[p, 0] = 0.0
+        q[p, 1] = 0.0
+        q[p, 2] = 0.0
+    for j in range(n):
+        c0 = ctrl[k0 + j, 0]
+        c1 = ctrl[k0 + j, 1]
         for p in range(M):
-            x = 0.0
-            y = 0.0
-            phi = 0.0
-            for j in range(n):
-                e0, e1 = e[t, j, p, 0], e[t, j, p, 1]
-                v = ctrl[t, j, 0] + l00 * e0
-                g = ctrl[t, j, 1] + l10 * e0 + l11 * e1
-                if kind == 0:  # bicycle: speed along the front wheel, steering angle g
-                    a = phi + g
-                    x = x + v * dt * math.cos(a)
-                    y = y + v * dt * math.sin(a)
-                    phi = _wrap(phi + v * dt * math.sin(g) / wheelbase)
-                else:  # unicycle: turn rate g, mid-step heading
-                    a = phi + 0.5 * g * dt
-                    x = x + v * dt * math.cos(a)
-                    y = y + v * dt * math.sin(a)
-                    phi = _wrap(phi + g * dt)
-            q[t, p, 0] = x
-            q[t, p, 1] = y
-            q[t, p, 2] = phi
+            e0 = gen.standard_normal()
+            e1 = gen.standard_normal()
+            v = c0 + l00 * e0
+            g = c1 + l10 * e0 + l11 * e1
+            x, y, phi = q[p, 0], q[p, 1], q[p, 2]
+            if kind == 0:  # bicycle: speed along the front wheel, steering angle g
+                a = phi + g
+                q[p, 0] = x + v * dt * math.cos(a)
+                q[p, 1] = y + v * dt * math.sin(a)
+                q[p, 2] = _wrap(phi + v * dt * math.sin(g) / wheelbase)
+            else:  # unicycle: turn rate g, mid-step heading
+                a = phi + 0.5 * g * dt
+                q[p, 0] = x + v * dt * math.cos(a)
+                q[p, 1] = y + v * dt * math.sin(a)
+                q[p, 2] = _wrap(phi + g * dt)
 
+
+@jit
+def _compose(pose, trig, q):
+    """pose (+) q for every particle (datasets.se2.compose), the headings' cos and sin from trig."""
+    for p in range(pose.shape[0]):
+        c = trig[p, 0]
+        s = trig[p, 1]
+        qx, qy = q[p, 0], q[p, 1]
+        pose[p, 0] = pose[p, 0] + c * qx - s * qy
+        pose[p, 1] = pose[p, 1] + s * qx + c * qy
+        pose[p, 2] = _wrap(pose[p, 2] + q[p, 2])
 
 
 @jit
 def fs1_block(i0, i1, epochs, oe, obs_lo, obs_hi, lm_index, z, R, q, pose, L2, seen, logw, w, threshold,
-              scheme, ubuf, counters, ess, pose_mean, pose_cov, nis_step, nis_value):
-    """Epochs i0..i1-1 of a FastSLAM 1.0 run (known association, dense rows); the motion of epoch i
-    to i + 1 is the relative pose q[i - i0] (M, 3) of every particle, composed on (none after the last epoch)."""
+              scheme, rgen, counters, ess, pose_mean, pose_cov, nis_step, nis_value, kind, mgen, ctrl, dt,
+              wheelbase, l00, l10, l11, use_ml, ml):
+    """Epochs i0..i1-1 of a FastSLAM 1.0 run on dense rows: known association (``seen`` the landmarks
+    every particle holds), or with ``use_ml`` per-particle "ml" association (the state ``ml``, see
+    :func:`ml_state`); a scan that could outgrow the rows stops the block before it changes
+    anything, counters[STOP] its epoch. The motion of
+    epoch i to i + 1 (none after the last epoch): with ``kind`` in MOTION_KINDS, every particle's
+    relative motion drawn from ``mgen`` and computed here (:func:`_relative_segment`; ctrl, dt,
+    wheelbase, l00, l10, l11 its model); with kind < 0 the relative pose q[i - i0] (M, 3) computed
+    by the caller; composed onto each particle. Resampling draws from ``rgen``."""
     M = pose.shape[0]
-    K = epochs.size
     vr, vb, s00, s01, s11, ll, cw = _scratch(M)
     nopv = np.zeros((0, 3, 3))
+    trig = np.empty((M, 2))
+    rel = np.empty((M, 3))
+    sc = _ml_scratch(obs_lo, obs_hi, M, L2, use_ml, counters, i1)
     for i in range(i0, i1):
-        k = epochs[i]
-        is_scan = k % oe == 0
-        if is_scan:
+        is_scan = epochs[i] % oe == 0
+        if is_scan and use_ml:
+            if not _fs1_ml_scan(i, obs_lo, obs_hi, z, R, pose, L2, ml, logw, counters, sc):
+                return
+        elif is_scan:
+            k = epochs[i]
             L = L2[counters[CUR]]
+            fresh = True  # w are the current weights (no likelihood added since they were normalised)
             for o in range(obs_lo[i], obs_hi[i]):
                 j = lm_index[o]
                 if j < 0:
@@ -502,100 +759,208 @@ def fs1_block(i0, i1, epochs, oe, obs_lo, obs_hi, lm_index, z, R, q, pose, L2, s
                 if seen[j]:
                     for p in range(M):
                         ll[p], vr[p], vb[p], s00[p], s01[p], s11[p] = _ekf_update(
-                            pose[p, 0], pose[p, 1], pose[p, 2], L[p, j], zr, zb, R)
-                    _record_nis(k, logw, cw, vr, vb, s00, s01, s11, counters, nis_step, nis_value)
+                            pose[p, 0], pose[p, 1], pose[p, 2], L, p, j, zr, zb, R)
+                    _record_nis(k, logw, fresh, w, cw, vr, vb, s00, s01, s11, counters, nis_step, nis_value)
                     for p in range(M):
                         logw[p] += ll[p]
+                    fresh = False
                     counters[N_UPDATES] += 1
                 else:
                     for p in range(M):
-                        _ekf_init(pose[p, 0], pose[p, 1], pose[p, 2], zr, zb, R, L[p, j])
+                        _ekf_init(pose[p, 0], pose[p, 1], pose[p, 2], zr, zb, R, L, p, j)
                     seen[j] = True
                     counters[N_INITS] += 1
-            if _normalise(logw, w):
-                counters[N_RESETS] += 1
-        ess[i] = _ess(w)
-        _moments(w, pose, nopv, False, pose_mean[i], pose_cov[i])
-        if is_scan and ess[i] < threshold:
-            _resample(w, logw, scheme, ubuf, counters, pose, L2, nopv)
-        if i + 1 < K:
-            t = i - i0
-            for p in range(M):
-                c = math.cos(pose[p, 2])
-                s = math.sin(pose[p, 2])
-                qx, qy = q[t, p, 0], q[t, p, 1]
-                pose[p, 0] = pose[p, 0] + c * qx - s * qy
-                pose[p, 1] = pose[p, 1] + s * qx + c * qy
-                pose[p, 2] = _wrap(pose[p, 2] + q[t, p, 2])
+        _epoch_end(i, is_scan, logw, w, pose, nopv, False, trig, L2, threshold, scheme, rgen, counters, ess,
+                   pose_mean, pose_cov, ml)
+        if i + 1 < epochs.size:
+            if kind >= 0:
+                _relative_segment(kind, dt, wheelbase, ctrl, epochs[i], epochs[i + 1] - epochs[i], mgen, l00, l10,
+                                  l11, rel)
+                _compose(pose, trig, rel)
+            else:
+                _compose(pose, trig, q[i - i0])
 
 
 # ------------------------------------------------------------------------------ FastSLAM 2.0
 
 
-@jit
-def _chol3(P):
-    """fastslam.fastslam2.chol3 of one 3x3 matrix: (l00, l10, l11, l20, l21, l22)."""
-    l00 = math.sqrt(max(P[0, 0], 0.0))
+@inline
+def _chol3(P, p):
+    """fastslam.fastslam2.chol3 of the 3x3 matrix P[p]: (l00, l10, l11, l20, l21, l22)."""
+    l00 = math.sqrt(max(P[p, 0, 0], 0.0))
     inv0 = 1.0 / l00 if l00 > 0 else 0.0
-    l10 = P[1, 0] * inv0
-    l20 = P[2, 0] * inv0
-    l11 = math.sqrt(max(P[1, 1] - l10 * l10, 0.0))
+    l10 = P[p, 1, 0] * inv0
+    l20 = P[p, 2, 0] * inv0
+    l11 = math.sqrt(max(P[p, 1, 1] - l10 * l10, 0.0))
     inv1 = 1.0 / l11 if l11 > 0 else 0.0
-    l21 = (P[2, 1] - l20 * l10) * inv1
-    l22 = math.sqrt(max(P[2, 2] - l20 * l20 - l21 * l21, 0.0))
+    l21 = (P[p, 2, 1] - l20 * l10) * inv1
+    l22 = math.sqrt(max(P[p, 2, 2] - l20 * l20 - l21 * l21, 0.0))
     return l00, l10, l11, l20, l21, l22
 
 
-@jit
-def _body_to_world(P, c, s, out):
-    """datasets.se2.body_to_world of one symmetric 3x3 P for heading cos c, sin s."""
-    p00, p01, p02 = P[0, 0], P[0, 1], P[0, 2]
-    p11, p12, p22 = P[1, 1], P[1, 2], P[2, 2]
+@inline
+def _body_to_world(P, i, c, s, out, j):
+    """datasets.se2.body_to_world of the symmetric 3x3 P[i] for heading cos c, sin s, written to out[j]
+    (rows by index: no views in the per-particle loop)."""
+    p00, p01, p02 = P[i, 0, 0], P[i, 0, 1], P[i, 0, 2]
+    p11, p12, p22 = P[i, 1, 1], P[i, 1, 2], P[i, 2, 2]
     cc, ss, cs = c * c, s * s, c * s
-    out[0, 0] = cc * p00 - 2.0 * cs * p01 + ss * p11
-    out[1, 1] = ss * p00 + 2.0 * cs * p01 + cc * p11
-    out[0, 1] = out[1, 0] = cs * (p00 - p11) + (cc - ss) * p01
-    out[0, 2] = out[2, 0] = c * p02 - s * p12
-    out[1, 2] = out[2, 1] = s * p02 + c * p12
-    out[2, 2] = p22
+    out[j, 0, 0] = cc * p00 - 2.0 * cs * p01 + ss * p11
+    out[j, 1, 1] = ss * p00 + 2.0 * cs * p01 + cc * p11
+    out[j, 0, 1] = out[j, 1, 0] = cs * (p00 - p11) + (cc - ss) * p01
+    out[j, 0, 2] = out[j, 2, 0] = c * p02 - s * p12
+    out[j, 1, 2] = out[j, 2, 1] = s * p02 + c * p12
+    out[j, 2, 2] = p22
 
 
 @jit
-def _fs2_propagate(pose, Pv, delta, Phi, Sig, pv_zero):
-    """FastSLAM 2.0's segment motion (fastslam.fastslam2._FS2Run.propagate, equivariant path)."""
+def _fs2_propagate(pose, trig, Pv, delta, Phi, Sig, pv_zero):
+    """FastSLAM 2.0's segment motion (fastslam.fastslam2._FS2Run.propagate, equivariant path); the
+    headings' cos and sin from trig; Sig (1, 3, 3)."""
     M = pose.shape[0]
-    body = np.empty((3, 3))
+    body = np.empty((1, 3, 3))
     tmp = np.empty((3, 3))
     for p in range(M):
-        phi = pose[p, 2]
-        c = math.cos(phi)
-        s = math.sin(phi)
+        c = trig[p, 0]
+        s = trig[p, 1]
         if pv_zero:
-            _body_to_world(Sig, c, s, Pv[p])
+            _body_to_world(Sig, 0, c, s, Pv, p)
         else:
-            _body_to_world(Pv[p], c, -s, body)
+            _body_to_world(Pv, p, c, -s, body, 0)
             for a in range(3):
                 for b in range(3):
                     acc = 0.0
                     for t in range(3):
-                        acc += Phi[a, t] * body[t, b]
+                        acc += Phi[a, t] * body[0, t, b]
                     tmp[a, b] = acc
             for a in range(3):
                 for b in range(3):
                     acc = 0.0
                     for t in range(3):
                         acc += tmp[a, t] * Phi[b, t]
-                    body[a, b] = acc + Sig[a, b]
-            _body_to_world(body, c, s, Pv[p])
+                    body[0, a, b] = acc + Sig[0, a, b]
+            _body_to_world(body, 0, c, s, Pv, p)
         pose[p, 0] = pose[p, 0] + c * delta[0] - s * delta[1]
         pose[p, 1] = pose[p, 1] + s * delta[0] + c * delta[1]
         pose[p, 2] = _wrap(pose[p, 2] + delta[2])
 
 
+@inline
+def _pose_innovation(xv, P, L, p, j, zr, zb, R, u, hf):
+    """FastSLAM 2.0's innovation of one observation (zr, zb) of particle p's landmark EKF L[p, j] at
+    its proposal mean xv[p] with pose covariance P[p] (fastslam.fastslam2._pose_innovation): returns
+    (vr, vb, s00, s01, s11), S = H_v P H_v^T + S_f; writes u[p] = (P h0^T, P h1^T) and
+    hf[p] = (a, b, c, e, f00, f01, f11) (H_l's entries, S_f). Rows by index (no views in the hot loops)."""
+    vr, vb, a, b, c, e, _, _, _, _, f00, f01, f11 = _innovation(xv[p, 0], xv[p, 1], xv[p, 2], L, p, j, zr, zb, R)
+    u00 = -(P[p, 0, 0] * a + P[p, 0, 1] * b)
+    u01 = -(P[p, 1, 0] * a + P[p, 1, 1] * b)
+    u02 = -(P[p, 2, 0] * a + P[p, 2, 1] * b)
+    u10 = -(P[p, 0, 0] * c + P[p, 0, 1] * e + P[p, 0, 2])
+    u11 = -(P[p, 1, 0] * c + P[p, 1, 1] * e + P[p, 1, 2])
+    u12 = -(P[p, 2, 0] * c + P[p, 2, 1] * e + P[p, 2, 2])
+    u[p, 0], u[p, 1], u[p, 2], u[p, 3], u[p, 4], u[p, 5] = u00, u01, u02, u10, u11, u12
+    hf[p, 0], hf[p, 1], hf[p, 2], hf[p, 3], hf[p, 4], hf[p, 5], hf[p, 6] = a, b, c, e, f00, f01, f11
+    return vr, vb, f00 - (a * u00 + b * u01), f01 - (a * u10 + b * u11), f11 - (c * u10 + e * u11 + u12)
+
+
+@inline
+def _refine(xv, P, p, vr, vb, i00, i01, i11, u, hf, gain, AP, Pn):
+    """Particle p's proposal refined by one observation (fastslam.fastslam2, Joseph form _joseph), in
+    place: gain K = P H_v^T S^-1 (S^-1 packed i00, i01, i11) into gain[p], xv[p] += K v, P[p] the
+    symmetrised Joseph update; AP, Pn (3, 3) work arrays."""
+    for t in range(3):
+        gain[p, t] = u[p, t] * i00 + u[p, 3 + t] * i01
+        gain[p, 3 + t] = u[p, t] * i01 + u[p, 3 + t] * i11
+    for t in range(3):
+        xv[p, t] += gain[p, t] * vr + gain[p, 3 + t] * vb
+    xv[p, 2] = _wrap(xv[p, 2])
+    a, b, c, e, f00, f01, f11 = hf[p, 0], hf[p, 1], hf[p, 2], hf[p, 3], hf[p, 4], hf[p, 5], hf[p, 6]
+    for r in range(3):
+        for t in range(3):
+            AP[r, t] = P[p, r, t] - gain[p, r] * u[p, t] - gain[p, 3 + r] * u[p, 3 + t]
+    for r in range(3):
+        v0 = -(AP[r, 0] * a + AP[r, 1] * b)
+        v1 = -(AP[r, 0] * c + AP[r, 1] * e + AP[r, 2])
+        ksf0 = gain[p, r] * f00 + gain[p, 3 + r] * f01
+        ksf1 = gain[p, r] * f01 + gain[p, 3 + r] * f11
+        for t in range(3):
+            Pn[r, t] = AP[r, t] + (ksf0 - v0) * gain[p, t] + (ksf1 - v1) * gain[p, 3 + t]
+    for r in range(3):
+        for t in range(3):
+            P[p, r, t] = 0.5 * (Pn[r, t] + Pn[t, r])
+
+
+@inline
+def _draw_pose(xv, P, eps, pose, p):
+    """pose[p] = xv[p] + chol(P[p]) eps[p] (fastslam.fastslam2._FS2Run._sample_pose); returns the
+    Cholesky factor's entries."""
+    l00, l10, l11, l20, l21, l22 = _chol3(P, p)
+    e0, e1, e2 = eps[p, 0], eps[p, 1], eps[p, 2]
+    pose[p, 0] = xv[p, 0] + l00 * e0
+    pose[p, 1] = xv[p, 1] + l10 * e0 + l11 * e1
+    pose[p, 2] = _wrap(xv[p, 2] + l20 * e0 + l21 * e1 + l22 * e2)
+    return l00, l10, l11, l20, l21, l22
+
+
 @jit
-def _fs2_scan(k, lo, hi, lm_index, z, R, eps, pose, Pv, L, seen, logw, marginal, proposal, counters,
+def _fs2_ml_scan(i, obs_lo, obs_hi, z, R, mgen, pose, Pv, L2, ml, logw, counters, sc, eps):
+    """One FastSLAM 2.0 scan with "ml" association (fastslam.fastslam2._FS2Run.scan_ml): every
+    particle associates at its predicted pose (S with H_v P_v H_v^T unless P_v is exactly zero);
+    then, observation by observation, the particles with a pair gain its marginal likelihood and
+    refine their proposal, the others p0 (all p0 when no particle paired it); the pose is drawn
+    (M x 3 normals from mgen) and the association applied from it. Returns False, with nothing
+    changed and nothing drawn (counters[STOP] = i), when a particle's landmarks could outgrow its rows."""
+    M = pose.shape[0]
+    lo, hi, cur, pv_zero = obs_lo[i], obs_hi[i], counters[CUR], counters[PV_ZERO] == 1
+    L, keys, cnt, nk, rec, par = L2[cur], ml[0][cur], ml[1], ml[2], ml[5], ml[6]
+    n = hi - lo
+    LL, gated, best, picks, vis, paired = sc
+    for p in range(M):
+        n_new = _associate(lo, hi, z, R, pose[p, 0], pose[p, 1], pose[p, 2], Pv[p], not pv_zero, L[p], cnt[p],
+                           par, LL, gated, best, picks[p], vis[p])
+        if cnt[p] + n_new > L.shape[1]:
+            counters[STOP] = i
+            return False
+    _normals(mgen, eps)
+    lp0 = par[LOG_P0]
+    anyp = np.zeros(max(n, 1), dtype=np.bool_)  # some particle paired observation j
+    for p in range(M):
+        for j in range(n):
+            anyp[j] = anyp[j] or picks[p, j] >= 0
+    u = np.empty((M, 6))
+    hf = np.empty((M, 7))
+    gain = np.empty((M, 6))
+    AP = np.empty((3, 3))
+    Pn = np.empty((3, 3))
+    xv = pose.copy()  # the proposal means; Pv is refined in place (zero again after the scan)
+    for p in range(M):
+        for j in range(n):
+            c = picks[p, j]
+            if c < 0:
+                logw[p] += lp0
+                if anyp[j]:  # the vectorised step wraps every particle's proposal heading
+                    xv[p, 2] = _wrap(xv[p, 2])
+                continue
+            o = lo + j
+            vr, vb, s00, s01, s11 = _pose_innovation(xv, Pv, L, p, c, z[o, 0], z[o, 1], R, u, hf)
+            ll, i00, i01, i11 = _gauss_loglik(vr, vb, s00, s01, s11)
+            logw[p] += ll
+            _refine(xv, Pv, p, vr, vb, i00, i01, i11, u, hf, gain, AP, Pn)
+        _draw_pose(xv, Pv, eps, pose, p)
+        _apply(lo, hi, z, R, pose[p, 0], pose[p, 1], pose[p, 2], L, keys, cnt, nk, p, par, picks[p], vis[p],
+               paired, rec, counters)
+        for r in range(3):
+            for t in range(3):
+                Pv[p, r, t] = 0.0
+    counters[PV_ZERO] = 1
+    return True
+
+
+@jit
+def _fs2_scan(k, lo, hi, lm_index, z, R, eps, pose, Pv, L, seen, logw, w, marginal, proposal, counters,
               nis_step, nis_value):
-    """One FastSLAM 2.0 scan (fastslam.fastslam2._FS2Run.scan) with the standard normals eps (M, 3)."""
+    """One FastSLAM 2.0 scan (fastslam.fastslam2._FS2Run.scan) with the standard normals eps (M, 3);
+    w: the normalised weights at the start of the scan."""
     M = pose.shape[0]
     ratio = (not marginal) or (not proposal)
     n = hi - lo
@@ -610,69 +975,28 @@ def _fs2_scan(k, lo, hi, lm_index, z, R, eps, pose, Pv, L, seen, logw, marginal,
     gain = np.empty((M, 6))  # kr (3), kb (3)
     u = np.empty((M, 6))  # u0 (3), u1 (3)
     hf = np.empty((M, 7))  # a, b, c, e, f00, f01, f11
+    AP = np.empty((3, 3))
+    Pn = np.empty((3, 3))
+    fresh = True  # w are the current weights (no likelihood added yet)
     for o in range(lo, hi):
         if not known[o - lo]:
             continue
         j = lm_index[o]
         zr, zb = z[o, 0], z[o, 1]
         for p in range(M):
-            vr[p], vb[p], a, b, c, e, _, _, _, _, f00, f01, f11 = _innovation(xv[p, 0], xv[p, 1], xv[p, 2], L[p, j],
-                                                                               zr, zb, R)
-            Pp = P[p]
-            u00 = -(Pp[0, 0] * a + Pp[0, 1] * b)
-            u01 = -(Pp[1, 0] * a + Pp[1, 1] * b)
-            u02 = -(Pp[2, 0] * a + Pp[2, 1] * b)
-            u10 = -(Pp[0, 0] * c + Pp[0, 1] * e + Pp[0, 2])
-            u11 = -(Pp[1, 0] * c + Pp[1, 1] * e + Pp[1, 2])
-            u12 = -(Pp[2, 0] * c + Pp[2, 1] * e + Pp[2, 2])
-            s00[p] = f00 - (a * u00 + b * u01)
-            s01[p] = f01 - (a * u10 + b * u11)
-            s11[p] = f11 - (c * u10 + e * u11 + u12)
-            u[p, 0], u[p, 1], u[p, 2], u[p, 3], u[p, 4], u[p, 5] = u00, u01, u02, u10, u11, u12
-            hf[p, 0], hf[p, 1], hf[p, 2], hf[p, 3], hf[p, 4], hf[p, 5], hf[p, 6] = a, b, c, e, f00, f01, f11
-        _record_nis(k, logw, cw, vr, vb, s00, s01, s11, counters, nis_step, nis_value)
+            vr[p], vb[p], s00[p], s01[p], s11[p] = _pose_innovation(xv, P, L, p, j, zr, zb, R, u, hf)
+        _record_nis(k, logw, fresh, w, cw, vr, vb, s00, s01, s11, counters, nis_step, nis_value)
+        fresh = ratio
         for p in range(M):
-            det = s00[p] * s11[p] - s01[p] * s01[p]
-            i00 = s11[p] / det
-            i01 = -s01[p] / det
-            i11 = s00[p] / det
-            quad = vr[p] * vr[p] * i00 + 2.0 * vr[p] * vb[p] * i01 + vb[p] * vb[p] * i11
-            ll[p] = -0.5 * (quad + math.log(det)) - LOG2PI
+            ll[p], i00, i01, i11 = _gauss_loglik(vr[p], vb[p], s00[p], s01[p], s11[p])
             if not ratio:
                 logw[p] += ll[p]
-            if not proposal:
-                continue
-            for t in range(3):
-                gain[p, t] = u[p, t] * i00 + u[p, 3 + t] * i01
-                gain[p, 3 + t] = u[p, t] * i01 + u[p, 3 + t] * i11
-            for t in range(3):
-                xv[p, t] += gain[p, t] * vr[p] + gain[p, 3 + t] * vb[p]
-            xv[p, 2] = _wrap(xv[p, 2])
-            a, b, c, e, f00, f01, f11 = hf[p, 0], hf[p, 1], hf[p, 2], hf[p, 3], hf[p, 4], hf[p, 5], hf[p, 6]
-            AP = np.empty((3, 3))
-            for r in range(3):
-                for t in range(3):
-                    AP[r, t] = P[p, r, t] - gain[p, r] * u[p, t] - gain[p, 3 + r] * u[p, 3 + t]
-            Pn = np.empty((3, 3))
-            for r in range(3):
-                v0 = -(AP[r, 0] * a + AP[r, 1] * b)
-                v1 = -(AP[r, 0] * c + AP[r, 1] * e + AP[r, 2])
-                ksf0 = gain[p, r] * f00 + gain[p, 3 + r] * f01
-                ksf1 = gain[p, r] * f01 + gain[p, 3 + r] * f11
-                for t in range(3):
-                    Pn[r, t] = AP[r, t] + (ksf0 - v0) * gain[p, t] + (ksf1 - v1) * gain[p, 3 + t]
-            for r in range(3):
-                for t in range(3):
-                    P[p, r, t] = 0.5 * (Pn[r, t] + Pn[t, r])
+            if proposal:
+                _refine(xv, P, p, vr[p], vb[p], i00, i01, i11, u, hf, gain, AP, Pn)
     # the pose from the proposal
     chol = np.empty((M, 6))
     for p in range(M):
-        l00, l10, l11, l20, l21, l22 = _chol3(P[p])
-        chol[p, 0], chol[p, 1], chol[p, 2], chol[p, 3], chol[p, 4], chol[p, 5] = l00, l10, l11, l20, l21, l22
-        e0, e1, e2 = eps[p, 0], eps[p, 1], eps[p, 2]
-        pose[p, 0] = xv[p, 0] + l00 * e0
-        pose[p, 1] = xv[p, 1] + l10 * e0 + l11 * e1
-        pose[p, 2] = _wrap(xv[p, 2] + l20 * e0 + l21 * e1 + l22 * e2)
+        chol[p, 0], chol[p, 1], chol[p, 2], chol[p, 3], chol[p, 4], chol[p, 5] = _draw_pose(xv, P, eps, pose, p)
     like = np.zeros(M)
     for o in range(lo, hi):
         j = lm_index[o]
@@ -681,13 +1005,13 @@ def _fs2_scan(k, lo, hi, lm_index, z, R, eps, pose, Pv, L, seen, logw, marginal,
         zr, zb = z[o, 0], z[o, 1]
         if seen[j]:
             for p in range(M):
-                r = _ekf_update(pose[p, 0], pose[p, 1], pose[p, 2], L[p, j], zr, zb, R)
+                r = _ekf_update(pose[p, 0], pose[p, 1], pose[p, 2], L, p, j, zr, zb, R)
                 if ratio and known[o - lo]:
                     like[p] += r[0]
             counters[N_UPDATES] += 1
         else:
             for p in range(M):
-                _ekf_init(pose[p, 0], pose[p, 1], pose[p, 2], zr, zb, R, L[p, j])
+                _ekf_init(pose[p, 0], pose[p, 1], pose[p, 2], zr, zb, R, L, p, j)
             seen[j] = True
             counters[N_INITS] += 1
     if ratio:
@@ -695,7 +1019,7 @@ def _fs2_scan(k, lo, hi, lm_index, z, R, eps, pose, Pv, L, seen, logw, marginal,
             logw[p] += like[p]
         if proposal:  # prior / proposal at the sample; 1 where the propagated covariance is exactly zero
             for p in range(M):
-                m00, m10, m11, m20, m21, m22 = _chol3(Pv[p])
+                m00, m10, m11, m20, m21, m22 = _chol3(Pv, p)
                 l00, l11, l22 = chol[p, 0], chol[p, 2], chol[p, 5]
                 if m00 > 0 and m11 > 0 and m22 > 0 and l00 > 0 and l11 > 0 and l22 > 0:
                     y0 = (pose[p, 0] - x0[p, 0]) / m00
@@ -713,29 +1037,33 @@ def _fs2_scan(k, lo, hi, lm_index, z, R, eps, pose, Pv, L, seen, logw, marginal,
 
 
 @jit
-def fs2_block(i0, i1, epochs, oe, obs_lo, obs_hi, lm_index, z, R, seg_delta, seg_phi, seg_sig, eps, pose, Pv,
-              L2, seen, logw, w, threshold, scheme, ubuf, marginal, proposal, counters, ess, pose_mean, pose_cov,
-              nis_step, nis_value):
-    """Epochs i0..i1-1 of a FastSLAM 2.0 run (known association, dense rows, equivariant motion): the
-    scans use the rows of eps (one (M, 3) row per scan epoch, in order), the segment from epoch i
-    to i + 1 is (seg_delta[i], seg_phi[i], seg_sig[i])."""
-    K = epochs.size
-    s = 0
+def fs2_block(i0, i1, epochs, oe, obs_lo, obs_hi, lm_index, z, R, seg_delta, seg_phi, seg_sig, mgen, pose, Pv,
+              L2, seen, logw, w, threshold, scheme, rgen, marginal, proposal, counters, ess, pose_mean, pose_cov,
+              nis_step, nis_value, use_ml, ml):
+    """Epochs i0..i1-1 of a FastSLAM 2.0 run (dense rows, equivariant motion; known association, or
+    "ml" with ``use_ml`` as in :func:`fs1_block`, counters[STOP] the epoch of a scan that could
+    outgrow the rows): every scan draws its M x 3 standard normals from ``mgen`` (particle-major,
+    as the numpy path draws them), resampling draws from ``rgen``, the segment from epoch i to
+    i + 1 is (seg_delta[i], seg_phi[i], seg_sig[i])."""
+    M = pose.shape[0]
+    eps = np.empty((M, 3))
+    trig = np.empty((M, 2))
+    sc = _ml_scratch(obs_lo, obs_hi, M, L2, use_ml, counters, i1)
     for i in range(i0, i1):
-        k = epochs[i]
-        is_scan = k % oe == 0
-        if is_scan:
-            _fs2_scan(k, obs_lo[i], obs_hi[i], lm_index, z, R, eps[s], pose, Pv, L2[counters[CUR]], seen, logw,
-                      marginal, proposal, counters, nis_step, nis_value)
-            s += 1
-            if _normalise(logw, w):
-                counters[N_RESETS] += 1
-        ess[i] = _ess(w)
-        _moments(w, pose, Pv, not is_scan, pose_mean[i], pose_cov[i])
-        if is_scan and ess[i] < threshold:
-            _resample(w, logw, scheme, ubuf, counters, pose, L2, Pv)
-        if i + 1 < K:
-            _fs2_propagate(pose, Pv, seg_delta[i], seg_phi[i], seg_sig[i], counters[PV_ZERO] == 1)
+        is_scan = epochs[i] % oe == 0
+        if not is_scan:
+            pass
+        elif use_ml:
+            if not _fs2_ml_scan(i, obs_lo, obs_hi, z, R, mgen, pose, Pv, L2, ml, logw, counters, sc, eps):
+                return
+        else:
+            _normals(mgen, eps)
+            _fs2_scan(epochs[i], obs_lo[i], obs_hi[i], lm_index, z, R, eps, pose, Pv, L2[counters[CUR]], seen, logw,
+                      w, marginal, proposal, counters, nis_step, nis_value)
+        _epoch_end(i, is_scan, logw, w, pose, Pv, not is_scan, trig, L2, threshold, scheme, rgen, counters, ess,
+                   pose_mean, pose_cov, ml)
+        if i + 1 < epochs.size:
+            _fs2_propagate(pose, trig, Pv, seg_delta[i], seg_phi[i], seg_sig[i:i + 1], counters[PV_ZERO] == 1)
             counters[PV_ZERO] = 0
 
 
@@ -749,6 +1077,7 @@ def warm() -> None:
     lm = np.array([0, 0], dtype=np.int64)
     z = np.array([[1.0, 0.1], [1.1, 0.1]])
     R = np.diag([0.01, 0.001])
+    gen = np.random.default_rng(0)
     for fs2 in (False, True):
         pose = np.zeros((M, 3))
         L2 = np.zeros((2, M, N, 5))
@@ -758,13 +1087,41 @@ def warm() -> None:
         counters = np.zeros(N_COUNTERS, dtype=np.int64)
         counters[PV_ZERO] = 1
         out = (np.empty(K), np.empty((K, 3)), np.empty((K, 3, 3)), np.empty(4, dtype=np.int64), np.empty(4))
-        ubuf = np.full(2 * M, 0.5)
         if fs2:
             seg = (np.zeros((K - 1, 3)), np.tile(np.eye(3), (K - 1, 1, 1)), np.tile(np.eye(3) * 1e-3, (K - 1, 1, 1)))
-            fs2_block(0, K, epochs, 1, lo, hi, lm, z, R, *seg, np.zeros((K, M, 3)), pose, np.zeros((M, 3, 3)), L2,
-                      seen, logw, w, 2.0, 0, ubuf, True, True, counters, *out)
+            fs2_block(0, K, epochs, 1, lo, hi, lm, z, R, *seg, gen, pose, np.zeros((M, 3, 3)), L2,
+                      seen, logw, w, 2.0, 0, gen, True, True, counters, *out, False, no_ml())
         else:
             fs1_block(0, K, epochs, 1, lo, hi, lm, z, R, np.zeros((K - 1, M, 3)), pose, L2, seen, logw, w, 2.0, 0,
-                      ubuf, counters, *out)
-            relative_motion(0, 0.1, 1.0, np.zeros((1, 2, 2)), np.zeros((1, 2, M, 2)), 1.0, 0.0, 1.0,
-                            np.empty((1, M, 3)))
+                      gen, counters, *out, 0, gen, np.zeros((K, 2)), 0.1, 1.0, 1.0, 0.0, 1.0, False, no_ml())
+    # "ml" association
+    pose = np.zeros((M, 3))
+    logw = np.full(M, -math.log(M))
+    w = np.full(M, 1.0 / M)
+    counters = np.zeros(N_COUNTERS, dtype=np.int64)
+    out = (np.empty(K), np.empty((K, 3)), np.empty((K, 3, 3)), np.empty(4, dtype=np.int64), np.empty(4))
+    par = np.array([13.8, -5.0, 20.0, 10.0, 3.0, 1.0])
+    fs1_block(0, K, epochs, 1, lo, hi, lm, z, R, np.zeros((K - 1, M, 3)), pose, np.zeros((2, M, 4, 6)), seen, logw,
+              w, 2.0, 0, gen, counters, *out, 0, gen, np.zeros((K, 2)), 0.1, 1.0, 1.0, 0.0, 1.0, True,
+              ml_state(M, 4, K, z.shape[0], par))
+    counters = np.zeros(N_COUNTERS, dtype=np.int64)
+    counters[PV_ZERO] = 1
+    seg = (np.zeros((K - 1, 3)), np.tile(np.eye(3), (K - 1, 1, 1)), np.tile(np.eye(3) * 1e-3, (K - 1, 1, 1)))
+    fs2_block(0, K, epochs, 1, lo, hi, lm, z, R, *seg, gen, pose, np.zeros((M, 3, 3)), np.zeros((2, M, 4, 6)), seen,
+              logw, w, 2.0, 0, gen, True, True, counters, *out, True, ml_state(M, 4, K, z.shape[0], par))
+
+
+def ml_state(M, C, n_scans, n_obs, par):
+    """The "ml" state of a run from empty maps, each particle's live landmarks in rows 0..cnt-1 of
+    its C rows in ascending key order: (keys (2, M, C) (two buffers, as the EKF rows), cnt (M,),
+    the next key of each particle (M,), the parent indices (n_scans, M) and epochs (n_scans,) of the
+    resamplings, the key of each observation in each particle (n_obs, M), the parameters par
+    (GATE_D2 ... MISS))."""
+    return (np.zeros((2, M, C), dtype=np.int64), np.zeros(M, dtype=np.int64), np.zeros(M, dtype=np.int64),
+            np.zeros((n_scans, M), dtype=np.int64), np.zeros(n_scans, dtype=np.int64),
+            np.full((n_obs, M), CLUTTER, dtype=np.int64), np.asarray(par, dtype=float))
+
+
+def no_ml():
+    """The "ml" state argument of a run with known association (empty)."""
+    return ml_state(0, 0, 0, 0, np.zeros(6))

@@ -14,7 +14,8 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from datasets import config_dict, default_course, get_regime, simulate
+from datasets import config_dict, default_course, get_regime, load_course, simulate
+from datasets.simulator import as_se2_increment_log
 from fastslam import FastSLAM1, FastSLAM2
 from fastslam import core as fastslam_core
 
@@ -35,13 +36,15 @@ def ci_log(request):
     return log.head(2000)
 
 
-def _assert_close(a, b):
-    assert a.info["backend"] == "numba" and b.info["backend"] == "numpy"
+def _assert_close(a, b, backend="numba"):
+    assert a.info["backend"] == backend and b.info["backend"] == "numpy"
     assert a.n_resamples == b.n_resamples  # no resampling decision flipped (else the comparison is void)
-    assert a.info["n_landmark_updates"] == b.info["n_landmark_updates"]
-    assert a.info["n_landmark_inits"] == b.info["n_landmark_inits"]
+    for f in ("n_landmark_updates", "n_landmark_inits", "n_landmarks_removed"):
+        assert a.info.get(f) == b.info.get(f), f
     np.testing.assert_array_equal(a.nis_step, b.nis_step)
     np.testing.assert_array_equal(a.landmark_ids, b.landmark_ids)
+    if b.obs_assoc is not None:  # "ml": the same association decisions
+        np.testing.assert_array_equal(a.obs_assoc, b.obs_assoc)
     for f in ("ess", "pose_mean", "pose_cov", "nis_value", "landmark_mean", "landmark_cov"):
         np.testing.assert_allclose(getattr(a, f), getattr(b, f), err_msg=f, **TOL)
 
@@ -54,6 +57,74 @@ def test_numba_agrees_with_numpy(ci_log, cfg):
     _assert_close(numba_est, numpy_est)
 
 
+@pytest.fixture(scope="module", params=["cluttered", "ambiguous"])
+def ml_log(request):
+    """A cluttered log of the default course and one of the ambiguous course (landmarks in close
+    pairs), as the association tests use them."""
+    reg = get_regime(request.param)
+    log = simulate(load_course(reg.course or "default"), reg, loops=1, rng=np.random.default_rng(3), seed=3)
+    return log.head(1500)
+
+
+@pytest.mark.parametrize("cfg", [FastSLAM1(n_particles=20, association="ml"),
+                                 FastSLAM1(n_particles=15, association="ml", resampler="residual",
+                                           resample_threshold=0.9),
+                                 FastSLAM2(n_particles=20, association="ml"),
+                                 FastSLAM2(n_particles=15, association="ml", resampler="residual",
+                                           resample_threshold=0.9)],
+                         ids=lambda c: f"{type(c).__name__}-{c.n_particles}-{c.resampler}")
+def test_ml_association_numba_agrees_with_numpy(ml_log, cfg):
+    """Compiled "ml" association: the same associations (obs_assoc, updates, new landmarks, removals),
+    resamplings and map, estimates within 1e-9."""
+    numba_est = replace(cfg, backend="numba").run(ml_log, np.random.default_rng(4))
+    numpy_est = replace(cfg, backend="numpy").run(ml_log, np.random.default_rng(4))
+    assert numpy_est.n_resamples > 0
+    _assert_close(numba_est, numpy_est)
+
+
+@pytest.mark.parametrize("cls", [FastSLAM1, FastSLAM2])
+@pytest.mark.parametrize("most", [4, 4096])
+def test_ml_rows_grow_or_hand_over_to_numpy(ml_log, cls, most, monkeypatch):
+    """A particle with more live landmarks than the compiled rows hold: the kernel stops before that
+    scan; its rows are doubled and the kernel goes on, or, at the limit, the numpy implementation
+    finishes the run from the kernels' state. The same result either way."""
+    import fastslam.kernels
+
+    monkeypatch.setattr(fastslam.kernels, "ML_ROWS", 2)
+    monkeypatch.setattr(fastslam.kernels, "ML_ROWS_MAX", most)
+    cfg = cls(n_particles=10, association="ml")
+    numba_est = cfg.run(ml_log, np.random.default_rng(6))
+    numpy_est = replace(cfg, backend="numpy").run(ml_log, np.random.default_rng(6))
+    assert numba_est.info["backend"].startswith("numba to epoch ") == (most == 4)
+    _assert_close(numba_est, numpy_est, backend=numba_est.info["backend"])
+
+
+def test_other_motion_models_agree(log_small):
+    """FS1's motion drawn and computed in the kernel for the unicycle model, and computed by numpy
+    (the kernels doing the rest) for se2_increment (a covariance per step)."""
+    from tests.fastslam.test_filters import unicycle_log
+
+    se2 = as_se2_increment_log(log_small.head(800), np.diag([0.02, 0.01, 0.002]) ** 2, np.random.default_rng(4))
+    for log in (unicycle_log(log_small), se2):
+        for cfg in (FastSLAM1(n_particles=20), FastSLAM2(n_particles=10)):
+            a = cfg.run(log, np.random.default_rng(1))
+            b = replace(cfg, backend="numpy").run(log, np.random.default_rng(1))
+            _assert_close(a, b)
+
+
+def test_kernels_draw_numpys_numbers():
+    """The kernels draw from the run's Generators: numba's standard normals (tail draws included)
+    and uniforms are numpy's, bit for bit, and leave the stream where numpy leaves it."""
+    kern = fastslam_core.compiled_kernels()
+    a, b = np.random.default_rng(7).spawn(1)[0], np.random.default_rng(7).spawn(1)[0]
+    out = np.empty((20000, 3))
+    kern._normals(a, out)
+    np.testing.assert_array_equal(out, b.standard_normal((20000, 3)))
+    assert np.abs(out).max() > 3.65  # the ziggurat's tail was drawn too
+    np.testing.assert_array_equal(kern._uniforms(a, 1000), b.random(1000))
+    assert a.random() == b.random()
+
+
 def test_backend_is_not_recorded_and_validated():
     """The backend changes how a run computes, not what it estimates: it is left out of the
     recorded configuration (so the configuration hash, and the run's random stream, are the same)."""
@@ -63,11 +134,15 @@ def test_backend_is_not_recorded_and_validated():
         FastSLAM1(backend="cuda")
 
 
-def test_uncompiled_cases_run_numpy(log_small):
-    """Unknown association and the tree run the numpy implementation (and say so)."""
+def test_uncompiled_cases_run_numpy(log_small, monkeypatch):
+    """Maps of more than DENSE_MAX landmarks (the tree) run the numpy implementation (and say so);
+    both associations on dense rows are compiled."""
     log = log_small.head(300)
-    assert FastSLAM1(n_particles=5, association="ml").run(log, np.random.default_rng(0)).info["backend"] == "numpy"
-    assert FastSLAM2(n_particles=5).run(log, np.random.default_rng(0)).info["backend"] == "numba"
+    for cls in (FastSLAM1, FastSLAM2):
+        for assoc in ("known", "ml"):
+            assert cls(n_particles=5, association=assoc).run(log, np.random.default_rng(0)).info["backend"] == "numba"
+    monkeypatch.setattr(fastslam_core, "DENSE_MAX", 4)
+    assert FastSLAM1(n_particles=5).run(log, np.random.default_rng(0)).info["backend"] == "numpy"
 
 
 def test_broken_numba_falls_back_with_one_warning(log_small, monkeypatch):
