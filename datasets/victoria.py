@@ -25,7 +25,9 @@ copied). Two kinds of line, fields separated by whitespace:
   between factor for a one-step epoch is exactly the file's (measurement and covariance);
 * the noise told to the estimators (``noise``, recorded in ``header["noise_calibration"]``): "floor"
   (default) the file's odometry covariances with the sigmas x 3 (:data:`ODOMETRY_FLOOR_FACTOR`: a
-  particle filter fails on the file's own), "file" the file's own, "calibrated" the sigmas
+  particle filter fails on the file's own), "turn" the floor plus a heading component proportional
+  to the step's turn (:data:`ODOMETRY_TURN_SIGMA`, estimated from the data), "file" the file's own,
+  "calibrated" the sigmas
   :data:`CALIBRATED_NOISE` estimated from the data (docs/realdata.md);
 * one control step per pose (``observe_every = 1``, every pose an epoch); ``dt = 1`` is nominal
   (the file has no time stamps);
@@ -72,7 +74,7 @@ LOADER_VERSION = 2
 FILE_NAME = "victoria_park.txt"
 OBSERVATION_NOISE = ("gtsam", "propagated")
 #: ``noise=``: the file's own covariances, or the calibrated sigmas :data:`CALIBRATED_NOISE`.
-NOISE_SOURCES = ("file", "floor", "calibrated")
+NOISE_SOURCES = ("file", "floor", "turn", "calibrated")
 DEFAULT_NOISE = "floor"
 #: ``noise="floor"``: the file's odometry covariances with the sigmas multiplied by this factor (a
 #: floor for particle filters; observations as "file"). 3 is about the smallest per-axis ratio of the
@@ -91,6 +93,14 @@ CALIBRATED_NOISE = {
                "the batch smoother's whitened residuals (redundancy = rows - trace of the hat matrix's block, "
                "Hutchinson, 64 probes), iterated to a fixed point (REML); baselines.calibration.calibrate"),
 }
+#: ``noise="turn"``: the floor plus a turn component of the heading noise (rad per rad turned), added
+#: to every step's heading variance as ``(sigma * dtheta)^2`` (the file gives every step the same
+#: covariance whatever it turned; the smoother's heading residuals grow with the turn). Estimated
+#: from the data by ``baselines.calibration.calibrate`` with ``turn_sigma``: the restricted
+#: maximum-likelihood value of this one component given the floor's other sigmas and gtsam's
+#: observation noise (whole run, started from 0.1, warm-started from the floor's smoother, 4
+#: iterations; docs/realdata.md, ``benchmarks/victoria_calibrate.py --turn``).
+ODOMETRY_TURN_SIGMA = 0.286
 _FIELDS = {"ODOMETRY": 12, "LANDMARK": 8}
 _FORMS = {"ODOMETRY": "ODOMETRY i j dx dy dtheta c11 c12 c13 c22 c23 c33",
           "LANDMARK": "LANDMARK pose landmark dx dy c11 c12 c22"}
@@ -274,17 +284,29 @@ def _sigmas(v, n, name):
     return t
 
 
+def _turn_sigma(v, noise, odo_s) -> float:
+    if v is None:
+        return ODOMETRY_TURN_SIGMA if noise == "turn" and odo_s is None else 0.0
+    if isinstance(v, bool) or not isinstance(v, int | float) or not (math.isfinite(v) and 0 <= v <= MAX_SIGMA):
+        raise ConfigError(f"must be a finite number in [0, {MAX_SIGMA:g}], got {v!r}", field="odometry_turn_sigma")
+    return float(v)
+
+
 def load_victoria(path=None, start: int | None = None, duration: int | None = None,
                   observation_noise: str = "gtsam", odometry_inflation: float = 1.0, *,
-                  noise: str = DEFAULT_NOISE, odometry_sigmas=None, observation_sigmas=None) -> Log:
+                  noise: str = DEFAULT_NOISE, odometry_sigmas=None, observation_sigmas=None,
+                  odometry_turn_sigma: float | None = None) -> Log:
     """Victoria Park as a log: steps ``start .. start + duration`` (default: the whole run).
 
     ``noise``: "file" (the file's odometry covariances; the observation noise as ``observation_noise``
-    says), "floor" (the same with the odometry sigmas x :data:`ODOMETRY_FLOOR_FACTOR`; the default) or
+    says), "floor" (the same with the odometry sigmas x :data:`ODOMETRY_FLOOR_FACTOR`; the default),
+    "turn" (the floor and every step's heading variance + ``(ODOMETRY_TURN_SIGMA * dtheta)^2``) or
     "calibrated" (:data:`CALIBRATED_NOISE` for both; ``observation_noise`` unused).
     ``odometry_sigmas`` (x, y, phi) and ``observation_sigmas`` (range, bearing) replace either part
     (every step's odometry covariance is then ``diag(sigmas^2)`` in the tangent space, as the file's).
-    ``odometry_inflation`` multiplies the odometry sigmas (the covariances by its square; default 1)."""
+    ``odometry_inflation`` multiplies the odometry sigmas (the covariances by its square; default 1).
+    ``odometry_turn_sigma`` replaces the turn component of the heading noise (rad per rad turned:
+    every step's heading variance gains ``(odometry_turn_sigma * dtheta)^2``; 0 = none)."""
     f = odometry_inflation
     if isinstance(f, bool) or not isinstance(f, int | float) or not (math.isfinite(f) and f > 0):
         raise ConfigError(f"must be a positive finite number, got {f!r}", field="odometry_inflation")
@@ -313,9 +335,11 @@ def load_victoria(path=None, start: int | None = None, duration: int | None = No
     if odo_s is not None:
         file_cov = np.broadcast_to(np.diag(np.square(odo_s)), file_cov.shape)
     cov = body_to_world(file_cov, u[:, 2])
-    if noise == "floor" and odo_s is None:
+    if noise in ("floor", "turn") and odo_s is None:
         f = float(f) * ODOMETRY_FLOOR_FACTOR
     cov = 0.5 * (cov + cov.swapaxes(1, 2)) * float(f) ** 2
+    turn = _turn_sigma(odometry_turn_sigma, noise, odo_s)
+    cov[:, 2, 2] += (turn * u[:, 2]) ** 2  # J = blockdiag(R, 1) leaves the heading entry as it is
     poses = dead_reckoning(vf)
 
     if vf.obs_cov.shape[0] == 0:
@@ -345,8 +369,8 @@ def load_victoria(path=None, start: int | None = None, duration: int | None = No
     given = odometry_sigmas is not None or observation_sigmas is not None
     if noise == "calibrated" and not given:
         kind, method = "calibrated", CALIBRATED_NOISE["method"]
-    elif noise == "floor" and odometry_sigmas is None:
-        kind, method = "floor", (f"the file's covariances, odometry sigmas x {ODOMETRY_FLOOR_FACTOR:g} (the floor a "
+    elif noise in ("floor", "turn") and odometry_sigmas is None:
+        kind, method = noise, (f"the file's covariances, odometry sigmas x {ODOMETRY_FLOOR_FACTOR:g} (the floor a "
                                  "particle filter needs; about the smallest calibrated/file sigma ratio); "
                                  "observations " + how)
     elif given:
@@ -357,6 +381,9 @@ def load_victoria(path=None, start: int | None = None, duration: int | None = No
     calibration = {"kind": kind, "method": method,
                    "sigmas": {"odometry_x": odo_axes[0], "odometry_y": odo_axes[1], "odometry_phi": odo_axes[2],
                               "range": float(sigma_r), "bearing": float(sigma_b)}}
+    if turn > 0:
+        calibration["sigmas"]["odometry_turn"] = turn
+        calibration["method"] += f"; heading variance + ({turn:g} x dtheta)^2 per step (turn component)"
     header = {
         "schema": LOG_SCHEMA,
         "version": LOG_VERSION,

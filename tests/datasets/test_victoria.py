@@ -220,6 +220,18 @@ def test_noise_sources_and_header(vfile, tmp_path):
     assert d.header["noise_calibration"]["kind"] == "floor"
     np.testing.assert_allclose(d.control_cov, 9.0 * f.control_cov, rtol=1e-12)
     assert d.assumed_noise == f.assumed_noise
+    from datasets.victoria import ODOMETRY_TURN_SIGMA
+
+    t = load_victoria(vfile, noise="turn")  # the floor + (sigma_turn dtheta)^2 on every step's heading
+    extra = t.control_cov - d.control_cov
+    np.testing.assert_allclose(extra[:, 2, 2], (ODOMETRY_TURN_SIGMA * t.controls[:, 2]) ** 2, rtol=1e-12)
+    extra[:, 2, 2] = 0.0
+    assert np.all(extra == 0.0)
+    assert t.header["noise_calibration"]["kind"] == "turn"
+    assert t.header["noise_calibration"]["sigmas"]["odometry_turn"] == ODOMETRY_TURN_SIGMA
+    assert "odometry_turn" not in d.header["noise_calibration"]["sigmas"]
+    z = load_victoria(vfile, noise="turn", odometry_turn_sigma=0.0)
+    np.testing.assert_array_equal(z.control_cov, d.control_cov)
     assert f.header["noise_calibration"]["sigmas"]["odometry_x"] == pytest.approx(0.01)
     c = load_victoria(vfile, noise="calibrated")
     sx, sy, sp = CALIBRATED_NOISE["odometry_sigmas"]
@@ -234,7 +246,8 @@ def test_noise_sources_and_header(vfile, tmp_path):
     np.testing.assert_allclose(g.control_cov[0], body_to_world(np.diag([0.01, 0.04, 0.09]), 0.1), rtol=1e-12)
     assert load_log(save_log(c, tmp_path / "c.npz")).header["noise_calibration"] == nc
     for bad in (dict(noise="guess"), dict(odometry_sigmas=(1.0, 2.0)), dict(observation_sigmas=(0.1, -1.0)),
-                dict(odometry_sigmas=(1.0, float("nan"), 1.0))):
+                dict(odometry_sigmas=(1.0, float("nan"), 1.0)), dict(odometry_turn_sigma=-0.1),
+                dict(odometry_turn_sigma=float("inf")), dict(odometry_turn_sigma=True)):
         with pytest.raises(ConfigError):
             load_victoria(vfile, **bad)
 
