@@ -2,6 +2,7 @@
 
     python benchmarks/victoria_eval.py [--duration STEPS] [--noise file|floor|calibrated] [--odometry-inflation F]
         [--only EST ...] [--param EST.FIELD=VALUE] [--save DIR] [--reference EST.npz] [--json out.json]
+        [--obs-sigmas RANGE BEARING]
 
 The noise defaults to the loader's (``floor``: the file's odometry sigmas x 3; docs/realdata.md).
 
@@ -42,7 +43,9 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--duration", type=int, default=None)
     ap.add_argument("--odometry-inflation", type=float, default=1.0)
-    ap.add_argument("--noise", default=None, help="file | calibrated (default: the loader's)")
+    ap.add_argument("--noise", default=None, help="file | floor | turn | calibrated (default: the loader's)")
+    ap.add_argument("--obs-sigmas", type=float, nargs=2, default=None, metavar=("RANGE", "BEARING"),
+                    help="the observation noise (range m, bearing rad) instead of the loader's")
     ap.add_argument("--param", action="append", default=[], metavar="EST.FIELD=VALUE",
                     help="an estimator parameter, e.g. fs2-100.n_particles=10 (JSON value)")
     ap.add_argument("--only", nargs="*", default=None, help="estimators to run (the smoother always runs)")
@@ -57,6 +60,8 @@ def main(argv=None):
         name, _, fld = key.partition(".")
         params.setdefault(name, {})[fld] = json.loads(value)
     kw = {} if args.noise is None else {"noise": args.noise}
+    if args.obs_sigmas:
+        kw["observation_sigmas"] = tuple(args.obs_sigmas)
     log = load_victoria(duration=args.duration, odometry_inflation=args.odometry_inflation, **kw)
     print(f"victoria_park: {log.n_steps} steps, {log.obs_step.size} observations, {log.landmark_ids.size} landmarks",
           flush=True)

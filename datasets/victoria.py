@@ -101,6 +101,11 @@ CALIBRATED_NOISE = {
 #: observation noise (whole run, started from 0.1, warm-started from the floor's smoother, 4
 #: iterations; docs/realdata.md, ``benchmarks/victoria_calibrate.py --turn``).
 ODOMETRY_TURN_SIGMA = 0.286
+#: The laser's detection probability per step (header ``detection_probability``, read by FastSLAM's
+#: ``existence_miss = "detection"``): the share of (step, landmark) pairs with the landmark within
+#: ``max_range`` and the field of view from the pose, in the floor smoother's estimate of the whole run
+#: (poses and map), that have a sighting: 3 612 of 21 482 (``benchmarks/victoria_unknown.py --reference``).
+DETECTION_PROBABILITY = 0.168
 _FIELDS = {"ODOMETRY": 12, "LANDMARK": 8}
 _FORMS = {"ODOMETRY": "ODOMETRY i j dx dy dtheta c11 c12 c13 c22 c23 c33",
           "LANDMARK": "LANDMARK pose landmark dx dy c11 c12 c22"}
@@ -398,6 +403,7 @@ def load_victoria(path=None, start: int | None = None, duration: int | None = No
         "generator": {"package": "fastslam-bench", "version": package_version(), "victoria_loader": LOADER_VERSION},
         "start_pose": [float(v) for v in poses[a]],
         "noise_calibration": calibration,
+        "detection_probability": DETECTION_PROBABILITY,
         "victoria": {
             "source": str(vf.path), "size": vf.path.stat().st_size, "sha256": _sha256(vf.path),
             "start": a, "duration": b - a, "pose_ids": [int(vf.pose_ids[a]), int(vf.pose_ids[b])],

@@ -301,3 +301,27 @@ def test_fastslam_works_on_the_first_2000_poses_with_the_odometry_floor(real):
         assert float(np.mean(est.ess < 2.0)) < 0.05, cls.__name__
     plain = load_victoria(duration=2000, noise="file")
     assert ate(FastSLAM2(n_particles=100).run(plain, np.random.default_rng(1)), Smoother().run(plain)) > 3 * ekf
+
+
+@pytest.mark.slow
+@pytest.mark.needs_data
+def test_unknown_association_on_the_first_2000_poses(real):
+    """FS2-100-ml with the file's ids hidden (docs/realdata.md, "Unknown association on Victoria
+    Park"): with the turn component, the observation noise estimated given it (range 0.1565 m, bearing
+    0.0204 rad) and the existence rule from the laser's detection probability, at most 20 % of the
+    observations go to a landmark standing for another tree (measured 0.092 and 0.107 on two seeds);
+    with gtsam's reading of the observation noise and the default existence rule about half do (0.49:
+    a negative control)."""
+    from fastslam import FastSLAM2
+    from validation.metrics.association import association_scores
+
+    def error(log, **cfg):
+        ids = np.asarray(log.landmark_ids)
+        hidden = log.replace(obs_landmark=ids[np.random.default_rng(2323).integers(0, ids.size, log.obs_landmark.size)])
+        est = FastSLAM2(n_particles=100, association="ml", **cfg).run(hidden, np.random.default_rng([23, 0]))
+        return association_scores(log.obs_landmark, est.obs_assoc, len(est.landmark_ids))["association_error_rate"]
+
+    good = load_victoria(duration=2000, noise="turn", observation_sigmas=(0.1565, 0.0204))
+    assert good.detection_probability == pytest.approx(0.168)
+    assert error(good, existence_miss="detection") < 0.2
+    assert error(load_victoria(duration=2000)) > 0.4

@@ -1,0 +1,110 @@
+"""FastSLAM 1.0 / 2.0 (100 particles) on Victoria Park over several seeds, and where the NIS tail lies.
+
+    nice -n 10 .venv/bin/python benchmarks/victoria_seeds.py --reference DIR [--seeds 8] [--duration STEPS]
+        [--noise floor|turn|file] [--turn SIGMA] [--obs-sigmas RANGE BEARING] [--breakdown]
+
+``DIR``: the output of ``benchmarks/victoria_eval.py --only smoother ekf --save DIR --json DIR/rows.json``
+on the same noise (its smoother is the reference, its EKF the denominator of "x EKF"; a reference of a
+longer run is cut to the window: windows share the frame). Per filter: ATE relative to the smoother
+(mean, sd and standard error over seeds 0..N-1, per seed), mean NIS (2 dof) per seed, the share of NIS
+values beyond chi-square(2)'s 99.9 % point (13.8), the share of epochs with ESS < 2.
+``--obs-sigmas`` replaces the observation noise the filters are told (the reference is not re-made).
+``--breakdown`` (seed 1) splits the NIS values by the step's turn and length, the steps since the
+landmark was last seen, its sightings so far, and by stretch of the run (tail share and median).
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from datasets import load_estimate
+from datasets.victoria import load_victoria
+from fastslam import FastSLAM1, FastSLAM2
+
+TAIL = 13.8155  # chi-square(2) 99.9 % point
+
+
+def nis_features(log):
+    """Per observation of a landmark seen at an earlier step (the ones a filter scores, in log order):
+    its step, the turn and length of the step leading to it, steps since last seen, sightings so far."""
+    u = log.controls
+    first, last, count = {}, {}, {}
+    rows = []
+    for k, lm in zip(log.obs_step.tolist(), log.obs_landmark.tolist(), strict=True):
+        if lm in first and first[lm] < k:
+            j = max(k - 1, 0)
+            rows.append((k, abs(u[j, 2]), float(np.hypot(u[j, 0], u[j, 1])), k - last[lm], count[lm]))
+        first.setdefault(lm, k)
+        last[lm] = k
+        count[lm] = count.get(lm, 0) + 1
+    return np.asarray(rows, float).reshape(-1, 5)
+
+
+def breakdown(nis, feat, n_steps):
+    names = {"turn (rad)": (1, [0, .01, .03, .06, .09, 1]), "step (m)": (2, [0, .3, .6, .8, 2]),
+             "steps since seen": (3, [0, 2, 10, 100, 1000, 1e9]), "sightings so far": (4, [1, 2, 5, 10, 1e9]),
+             "stretch (step)": (0, list(np.linspace(0, n_steps + 1, 8).round()))}
+    for label, (col, edges) in names.items():
+        parts = []
+        for a, b in zip(edges[:-1], edges[1:], strict=True):
+            m = (feat[:, col] >= a) & (feat[:, col] < b)
+            if m.any():
+                parts.append(f"[{a:g}, {b:g}) n={m.sum()} tail {np.mean(nis[m] > TAIL):.3f} "
+                             f"median {np.median(nis[m]):.2f}")
+        print(f"   {label}: " + " | ".join(parts))
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--reference", required=True, metavar="DIR")
+    ap.add_argument("--seeds", type=int, default=8)
+    ap.add_argument("--duration", type=int, default=None)
+    ap.add_argument("--noise", default="floor")
+    ap.add_argument("--turn", type=float, default=None, help="odometry_turn_sigma (default: the loader's)")
+    ap.add_argument("--obs-sigmas", type=float, nargs=2, default=None, metavar=("RANGE", "BEARING"))
+    ap.add_argument("--breakdown", action="store_true")
+    args = ap.parse_args(argv)
+    log = load_victoria(duration=args.duration, noise=args.noise, odometry_turn_sigma=args.turn)
+    if args.obs_sigmas:
+        h = copy.deepcopy(log.header)
+        h["assumed_noise"] = {"sigma_r": args.obs_sigmas[0], "sigma_b": args.obs_sigmas[1]}
+        log = log.replace(header=h)
+    ref = load_estimate(Path(args.reference) / "smoother.npz").pose_mean[:log.n_steps + 1]
+    rows = json.loads((Path(args.reference) / "rows.json").read_text())["rows"]
+    ekf = next((r["ate_vs_smoother"] for r in rows if r["estimator"] == "ekf"), float("nan"))
+    if args.duration is not None:
+        ekf = float("nan")  # the saved EKF is of another window
+    print(f"{log.n_steps} steps, noise {log.header['noise_calibration']['sigmas']}, told {log.assumed_noise}; "
+          f"EKF {ekf:.2f} m", flush=True)
+    feat = nis_features(log)
+    t0 = time.process_time()
+    for cls in (FastSLAM1, FastSLAM2):
+        ate, nis_mean, tail, ess2 = [], [], [], []
+        for s in range(args.seeds):
+            est = cls(n_particles=100).run(log, np.random.default_rng(s))
+            ate.append(float(np.sqrt(np.mean(np.sum((est.pose_mean[:, :2] - ref[:, :2]) ** 2, 1)))))
+            nis = np.asarray(est.nis_value)
+            nis_mean.append(float(nis.mean()))
+            tail.append(float(np.mean(nis > TAIL)))
+            ess2.append(float(np.mean(est.ess < 2.0)))
+            if args.breakdown and s == 1 and nis.size == feat.shape[0]:
+                print(f" {cls.__name__} seed 1 NIS by:")
+                breakdown(nis, feat, log.n_steps)
+        a = np.asarray(ate)
+        se = a.std(ddof=1) / np.sqrt(a.size)
+        print(f"{cls.__name__}-100: ATE {a.mean():.2f} m (sd {a.std(ddof=1):.2f}, se {se:.2f};"
+              f" {a.mean() / ekf:.2f}x EKF) per seed {' '.join(f'{x:.1f}' for x in a)};"
+              f" mean NIS {np.mean(nis_mean):.2f}"
+              f" per seed {' '.join(f'{x:.2f}' for x in nis_mean)}; beyond 13.8 {np.mean(tail):.4f};"
+              f" ESS < 2 {np.mean(ess2):.5f}", flush=True)
+    print(f"cpu {time.process_time() - t0:.0f} s")
+
+
+if __name__ == "__main__":
+    main()
