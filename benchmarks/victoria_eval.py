@@ -4,7 +4,8 @@
         [--only EST ...] [--param EST.FIELD=VALUE] [--save DIR] [--reference EST.npz] [--json out.json]
         [--obs-sigmas RANGE BEARING]
 
-The noise defaults to the loader's (``floor``: the file's odometry sigmas x 3; docs/realdata.md).
+The noise defaults to the loader's (``conditional``: the floor, the turn component and the observation
+noise estimated given them; docs/realdata.md).
 
 Victoria Park has no ground truth: the reference is the GTSAM batch smoother's estimate on the same
 log (the information limit). Per estimator, run once: wall time, ATE relative to the smoother (RMSE

@@ -8,7 +8,8 @@ on the same noise (its smoother is the reference, its EKF the denominator of "x 
 longer run is cut to the window: windows share the frame). Per filter: ATE relative to the smoother
 (mean, sd and standard error over seeds 0..N-1, per seed), mean NIS (2 dof) per seed, the share of NIS
 values beyond chi-square(2)'s 99.9 % point (13.8), the share of epochs with ESS < 2.
-``--obs-sigmas`` replaces the observation noise the filters are told (the reference is not re-made).
+``--obs-sigmas`` replaces the observation noise (the loader's ``observation_sigmas``; the reference is
+the one given, made with the same option if it is to match).
 ``--breakdown`` (seed 1) splits the NIS values by the step's turn and length, the steps since the
 landmark was last seen, its sightings so far, and by stretch of the run (tail share and median).
 """
@@ -16,7 +17,6 @@ landmark was last seen, its sightings so far, and by stretch of the run (tail sh
 from __future__ import annotations
 
 import argparse
-import copy
 import json
 import time
 from pathlib import Path
@@ -70,11 +70,8 @@ def main(argv=None):
     ap.add_argument("--obs-sigmas", type=float, nargs=2, default=None, metavar=("RANGE", "BEARING"))
     ap.add_argument("--breakdown", action="store_true")
     args = ap.parse_args(argv)
-    log = load_victoria(duration=args.duration, noise=args.noise, odometry_turn_sigma=args.turn)
-    if args.obs_sigmas:
-        h = copy.deepcopy(log.header)
-        h["assumed_noise"] = {"sigma_r": args.obs_sigmas[0], "sigma_b": args.obs_sigmas[1]}
-        log = log.replace(header=h)
+    log = load_victoria(duration=args.duration, noise=args.noise, odometry_turn_sigma=args.turn,
+                        observation_sigmas=None if args.obs_sigmas is None else tuple(args.obs_sigmas))
     ref = load_estimate(Path(args.reference) / "smoother.npz").pose_mean[:log.n_steps + 1]
     rows = json.loads((Path(args.reference) / "rows.json").read_text())["rows"]
     ekf = next((r["ate_vs_smoother"] for r in rows if r["estimator"] == "ekf"), float("nan"))

@@ -23,8 +23,10 @@ copied). Two kinds of line, fields separated by whitespace:
   :func:`datasets.se2.body_to_world`), the file's tangent-space covariance ``C_k`` as a covariance
   of additive noise on (dx, dy, dtheta) (first order). The GTSAM smoother rotates it back, so its
   between factor for a one-step epoch is exactly the file's (measurement and covariance);
-* the noise told to the estimators (``noise``, recorded in ``header["noise_calibration"]``): "floor"
-  (default) the file's odometry covariances with the sigmas x 3 (:data:`ODOMETRY_FLOOR_FACTOR`: a
+* the noise told to the estimators (``noise``, recorded in ``header["noise_calibration"]``):
+  "conditional" (default) the "turn" odometry with the observation sigmas
+  :data:`CONDITIONAL_OBSERVATION_SIGMAS` estimated given it; "floor" the file's odometry covariances
+  with the sigmas x 3 (:data:`ODOMETRY_FLOOR_FACTOR`: a
   particle filter fails on the file's own), "turn" the floor plus a heading component proportional
   to the step's turn (:data:`ODOMETRY_TURN_SIGMA`, estimated from the data), "file" the file's own,
   "calibrated" the sigmas
@@ -74,8 +76,8 @@ LOADER_VERSION = 2
 FILE_NAME = "victoria_park.txt"
 OBSERVATION_NOISE = ("gtsam", "propagated")
 #: ``noise=``: the file's own covariances, or the calibrated sigmas :data:`CALIBRATED_NOISE`.
-NOISE_SOURCES = ("file", "floor", "turn", "calibrated")
-DEFAULT_NOISE = "floor"
+NOISE_SOURCES = ("file", "floor", "turn", "conditional", "calibrated")
+DEFAULT_NOISE = "conditional"
 #: ``noise="floor"``: the file's odometry covariances with the sigmas multiplied by this factor (a
 #: floor for particle filters; observations as "file"). 3 is about the smallest per-axis ratio of the
 #: calibrated odometry sigmas to the file's (x: 2.3 on the whole run, 3.3 on its first 1000 steps; the
@@ -101,6 +103,11 @@ CALIBRATED_NOISE = {
 #: observation noise (whole run, started from 0.1, warm-started from the floor's smoother, 4
 #: iterations; docs/realdata.md, ``benchmarks/victoria_calibrate.py --turn``).
 ODOMETRY_TURN_SIGMA = 0.286
+#: ``noise="conditional"`` (the default): the "turn" odometry and the observation sigmas (range m,
+#: bearing rad) estimated by the same REML given it (``benchmarks/victoria_calibrate.py --start floor
+#: --turn 0.286 --fix x y phi phi_turn --warm DIR/smoother.npz``, DIR the "turn" smoother; 5 iterations,
+#: chi-square / redundancy 0.99 and 1.00). The smoother under it has chi2/dof 1.055 (docs/realdata.md).
+CONDITIONAL_OBSERVATION_SIGMAS = (0.1565, 0.0204)
 #: The laser's detection probability per step (header ``detection_probability``, read by FastSLAM's
 #: ``existence_miss = "detection"``): the share of (step, landmark) pairs with the landmark within
 #: ``max_range`` and the field of view from the pose, in the floor smoother's estimate of the whole run
@@ -291,7 +298,7 @@ def _sigmas(v, n, name):
 
 def _turn_sigma(v, noise, odo_s) -> float:
     if v is None:
-        return ODOMETRY_TURN_SIGMA if noise == "turn" and odo_s is None else 0.0
+        return ODOMETRY_TURN_SIGMA if noise in ("turn", "conditional") and odo_s is None else 0.0
     if isinstance(v, bool) or not isinstance(v, int | float) or not (math.isfinite(v) and 0 <= v <= MAX_SIGMA):
         raise ConfigError(f"must be a finite number in [0, {MAX_SIGMA:g}], got {v!r}", field="odometry_turn_sigma")
     return float(v)
@@ -304,8 +311,9 @@ def load_victoria(path=None, start: int | None = None, duration: int | None = No
     """Victoria Park as a log: steps ``start .. start + duration`` (default: the whole run).
 
     ``noise``: "file" (the file's odometry covariances; the observation noise as ``observation_noise``
-    says), "floor" (the same with the odometry sigmas x :data:`ODOMETRY_FLOOR_FACTOR`; the default),
-    "turn" (the floor and every step's heading variance + ``(ODOMETRY_TURN_SIGMA * dtheta)^2``) or
+    says), "floor" (the same with the odometry sigmas x :data:`ODOMETRY_FLOOR_FACTOR`), "turn" (the
+    floor and every step's heading variance + ``(ODOMETRY_TURN_SIGMA * dtheta)^2``), "conditional"
+    (the default: "turn" with the observation sigmas :data:`CONDITIONAL_OBSERVATION_SIGMAS`) or
     "calibrated" (:data:`CALIBRATED_NOISE` for both; ``observation_noise`` unused).
     ``odometry_sigmas`` (x, y, phi) and ``observation_sigmas`` (range, bearing) replace either part
     (every step's odometry covariance is then ``diag(sigmas^2)`` in the tangent space, as the file's).
@@ -322,6 +330,8 @@ def load_victoria(path=None, start: int | None = None, duration: int | None = No
         raise ConfigError(f"must be one of {', '.join(NOISE_SOURCES)}, got {noise!r}", field="noise")
     odo_s = _sigmas(odometry_sigmas, 3, "odometry_sigmas")
     obs_s = _sigmas(observation_sigmas, 2, "observation_sigmas")
+    if noise == "conditional":
+        obs_s = obs_s or CONDITIONAL_OBSERVATION_SIGMAS
     if noise == "calibrated":
         odo_s = odo_s or tuple(CALIBRATED_NOISE["odometry_sigmas"])
         obs_s = obs_s or tuple(CALIBRATED_NOISE["observation_sigmas"])
@@ -340,11 +350,12 @@ def load_victoria(path=None, start: int | None = None, duration: int | None = No
     if odo_s is not None:
         file_cov = np.broadcast_to(np.diag(np.square(odo_s)), file_cov.shape)
     cov = body_to_world(file_cov, u[:, 2])
-    if noise in ("floor", "turn") and odo_s is None:
+    if noise in ("floor", "turn", "conditional") and odo_s is None:
         f = float(f) * ODOMETRY_FLOOR_FACTOR
     cov = 0.5 * (cov + cov.swapaxes(1, 2)) * float(f) ** 2
     turn = _turn_sigma(odometry_turn_sigma, noise, odo_s)
-    cov[:, 2, 2] += (turn * u[:, 2]) ** 2  # J = blockdiag(R, 1) leaves the heading entry as it is
+    # J = blockdiag(R, 1) leaves the heading entry as it is; odometry_inflation scales this part too
+    cov[:, 2, 2] += (turn * u[:, 2] * float(odometry_inflation)) ** 2
     poses = dead_reckoning(vf)
 
     if vf.obs_cov.shape[0] == 0:
@@ -372,9 +383,12 @@ def load_victoria(path=None, start: int | None = None, duration: int | None = No
     ids = np.unique(vf.obs_landmark[order]) if order.size else np.zeros(0, np.int64)
     sensor_noise = {"sigma_r": sigma_r, "sigma_b": sigma_b}
     given = odometry_sigmas is not None or observation_sigmas is not None
+    if noise == "conditional" and not given:
+        how = ("estimated from the data given the floor and turn odometry (restricted maximum likelihood of the "
+               "variance components, baselines.calibration.calibrate)")
     if noise == "calibrated" and not given:
         kind, method = "calibrated", CALIBRATED_NOISE["method"]
-    elif noise in ("floor", "turn") and odometry_sigmas is None:
+    elif noise in ("floor", "turn", "conditional") and odometry_sigmas is None:
         kind, method = noise, (f"the file's covariances, odometry sigmas x {ODOMETRY_FLOOR_FACTOR:g} (the floor a "
                                  "particle filter needs; about the smallest calibrated/file sigma ratio); "
                                  "observations " + how)

@@ -75,7 +75,7 @@ def test_window_keeps_the_frame(vfile):
 
 
 def test_propagated_observation_noise(vfile):
-    log = load_victoria(vfile, observation_noise="propagated")
+    log = load_victoria(vfile, observation_noise="propagated", noise="floor")
     r_med = np.median(log.obs_range)
     assert log.header["assumed_noise"]["sigma_r"] == pytest.approx(math.sqrt(0.4))
     assert log.header["assumed_noise"]["sigma_b"] == pytest.approx(math.sqrt(0.4) / r_med)
@@ -216,7 +216,7 @@ def test_noise_sources_and_header(vfile, tmp_path):
 
     f = load_victoria(vfile, noise="file")
     assert f.header["noise_calibration"]["kind"] == "file"
-    d = load_victoria(vfile)  # the default: the odometry floor, the file's sigmas x 3
+    d = load_victoria(vfile, noise="floor")  # the odometry floor, the file's sigmas x 3
     assert d.header["noise_calibration"]["kind"] == "floor"
     np.testing.assert_allclose(d.control_cov, 9.0 * f.control_cov, rtol=1e-12)
     assert d.assumed_noise == f.assumed_noise
@@ -232,6 +232,12 @@ def test_noise_sources_and_header(vfile, tmp_path):
     assert "odometry_turn" not in d.header["noise_calibration"]["sigmas"]
     z = load_victoria(vfile, noise="turn", odometry_turn_sigma=0.0)
     np.testing.assert_array_equal(z.control_cov, d.control_cov)
+    from datasets.victoria import CONDITIONAL_OBSERVATION_SIGMAS
+
+    dflt = load_victoria(vfile)  # the default: "conditional" = turn + the observation noise estimated given it
+    assert dflt.header["noise_calibration"]["kind"] == "conditional"
+    np.testing.assert_array_equal(dflt.control_cov, t.control_cov)
+    assert (dflt.assumed_noise.sigma_r, dflt.assumed_noise.sigma_b) == CONDITIONAL_OBSERVATION_SIGMAS
     assert f.header["noise_calibration"]["sigmas"]["odometry_x"] == pytest.approx(0.01)
     c = load_victoria(vfile, noise="calibrated")
     sx, sy, sp = CALIBRATED_NOISE["odometry_sigmas"]

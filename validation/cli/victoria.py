@@ -34,12 +34,12 @@ def register(sub):
                    help=LazyText(lambda: f"range-bearing noise, one of {', '.join(_noise_choices())}: gtsam's own "
                                          "reading of the file (default gtsam) or the file's (x, y) covariance "
                                          "propagated at the median range"))
-    p.add_argument("--noise", choices=("file", "floor", "turn", "calibrated"), default=None,
+    p.add_argument("--noise", choices=("file", "floor", "turn", "conditional", "calibrated"), default=None,
                    help="the noise the estimators are told: the file's own covariances, the same with the odometry "
                         "sigmas x 3 (floor: what a particle filter needs), the floor plus a heading component "
-                        "proportional to each step's turn (turn, estimated from the data), or the sigmas calibrated "
-                        "from the data (variance components of the smoother's residuals); default: the loader's "
-                        "(docs/realdata.md)")
+                        "proportional to each step's turn (turn, estimated from the data), turn with the "
+                        "observation noise estimated given it (conditional, the default), or every sigma calibrated "
+                        "from the data (variance components of the smoother's residuals); docs/realdata.md")
     p.add_argument("--odometry-inflation", type=float, default=1.0,
                    help="factor on the odometry sigmas (default 1: the file's covariances)")
     _limits.add_force(p)
