@@ -313,11 +313,11 @@ def test_fastslam_works_on_the_first_2000_poses_with_the_odometry_floor(real):
 @pytest.mark.needs_data
 def test_unknown_association_on_the_first_2000_poses(real):
     """FS2-100-ml with the file's ids hidden (docs/realdata.md, "Unknown association on Victoria
-    Park"): with the turn component, the observation noise estimated given it (range 0.1565 m, bearing
-    0.0204 rad) and the existence rule from the laser's detection probability, at most 20 % of the
-    observations go to a landmark standing for another tree (measured 0.092 and 0.107 on two seeds);
-    with gtsam's reading of the observation noise and the default existence rule about half do (0.49:
-    a negative control)."""
+    Park"): with the default noise (the turn component, the observation noise estimated given it:
+    range 0.1565 m, bearing 0.0204 rad) and the existence rule from the laser's detection probability,
+    at most 20 % of the observations go to a landmark standing for another tree (measured 0.092 and
+    0.107 on two seeds); with the floor (gtsam's reading of the observation noise) and the default
+    existence rule about half do (0.49: a negative control)."""
     from fastslam import FastSLAM2
     from validation.metrics.association import association_scores
 
@@ -327,7 +327,7 @@ def test_unknown_association_on_the_first_2000_poses(real):
         est = FastSLAM2(n_particles=100, association="ml", **cfg).run(hidden, np.random.default_rng([23, 0]))
         return association_scores(log.obs_landmark, est.obs_assoc, len(est.landmark_ids))["association_error_rate"]
 
-    good = load_victoria(duration=2000, noise="turn", observation_sigmas=(0.1565, 0.0204))
-    assert good.detection_probability == pytest.approx(0.168)
+    good = load_victoria(duration=2000)  # the default noise, "conditional"
+    assert good.assumed_noise.sigma_b == 0.0204 and good.detection_probability == pytest.approx(0.168)
     assert error(good, existence_miss="detection") < 0.2
-    assert error(load_victoria(duration=2000)) > 0.4
+    assert error(load_victoria(duration=2000, noise="floor")) > 0.4
