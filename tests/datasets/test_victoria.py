@@ -331,3 +331,25 @@ def test_unknown_association_on_the_first_2000_poses(real):
     assert good.assumed_noise.sigma_b == 0.0204 and good.detection_probability == pytest.approx(0.168)
     assert error(good, existence_miss="detection") < 0.2
     assert error(load_victoria(duration=2000, noise="floor")) > 0.4
+
+
+@pytest.mark.needs_data
+def test_default_noise_is_consistent_for_fastslam_on_the_first_2000_poses(real):
+    """With the default noise ("conditional": the turn component and the observation noise estimated
+    given it) FS1-100 and FS2-100 have a mean NIS (2 dof) in [0.5, 4] on the first 2000 poses, fewer
+    than 5 % of the values beyond chi-square(2)'s 99.9 % point and ESS < 2 at under 5 % of the epochs
+    (seed 1; measured NIS 2.38 and 2.45, 1.8-1.9 % beyond over 8 seeds; docs/realdata.md). With the
+    file's own noise the NIS is far above (a negative control)."""
+    from scipy import stats
+
+    from fastslam import FastSLAM1, FastSLAM2
+
+    log = load_victoria(duration=2000)
+    for cls in (FastSLAM1, FastSLAM2):
+        est = cls(n_particles=100).run(log, np.random.default_rng(1))
+        nis = np.asarray(est.nis_value)
+        assert 0.5 <= float(nis.mean()) <= 4.0, cls.__name__
+        assert float(np.mean(nis > stats.chi2.ppf(0.999, 2))) < 0.05, cls.__name__
+        assert float(np.mean(est.ess < 2.0)) < 0.05, cls.__name__
+    plain = FastSLAM2(n_particles=100).run(load_victoria(duration=2000, noise="file"), np.random.default_rng(1))
+    assert float(np.mean(plain.nis_value)) > 10.0
