@@ -75,7 +75,7 @@ def test_window_keeps_the_frame(vfile):
 
 
 def test_propagated_observation_noise(vfile):
-    log = load_victoria(vfile, observation_noise="propagated")
+    log = load_victoria(vfile, observation_noise="propagated", noise="floor")
     r_med = np.median(log.obs_range)
     assert log.header["assumed_noise"]["sigma_r"] == pytest.approx(math.sqrt(0.4))
     assert log.header["assumed_noise"]["sigma_b"] == pytest.approx(math.sqrt(0.4) / r_med)
@@ -216,10 +216,28 @@ def test_noise_sources_and_header(vfile, tmp_path):
 
     f = load_victoria(vfile, noise="file")
     assert f.header["noise_calibration"]["kind"] == "file"
-    d = load_victoria(vfile)  # the default: the odometry floor, the file's sigmas x 3
+    d = load_victoria(vfile, noise="floor")  # the odometry floor, the file's sigmas x 3
     assert d.header["noise_calibration"]["kind"] == "floor"
     np.testing.assert_allclose(d.control_cov, 9.0 * f.control_cov, rtol=1e-12)
     assert d.assumed_noise == f.assumed_noise
+    from datasets.victoria import ODOMETRY_TURN_SIGMA
+
+    t = load_victoria(vfile, noise="turn")  # the floor + (sigma_turn dtheta)^2 on every step's heading
+    extra = t.control_cov - d.control_cov
+    np.testing.assert_allclose(extra[:, 2, 2], (ODOMETRY_TURN_SIGMA * t.controls[:, 2]) ** 2, rtol=1e-12)
+    extra[:, 2, 2] = 0.0
+    assert np.all(extra == 0.0)
+    assert t.header["noise_calibration"]["kind"] == "turn"
+    assert t.header["noise_calibration"]["sigmas"]["odometry_turn"] == ODOMETRY_TURN_SIGMA
+    assert "odometry_turn" not in d.header["noise_calibration"]["sigmas"]
+    z = load_victoria(vfile, noise="turn", odometry_turn_sigma=0.0)
+    np.testing.assert_array_equal(z.control_cov, d.control_cov)
+    from datasets.victoria import CONDITIONAL_OBSERVATION_SIGMAS
+
+    dflt = load_victoria(vfile)  # the default: "conditional" = turn + the observation noise estimated given it
+    assert dflt.header["noise_calibration"]["kind"] == "conditional"
+    np.testing.assert_array_equal(dflt.control_cov, t.control_cov)
+    assert (dflt.assumed_noise.sigma_r, dflt.assumed_noise.sigma_b) == CONDITIONAL_OBSERVATION_SIGMAS
     assert f.header["noise_calibration"]["sigmas"]["odometry_x"] == pytest.approx(0.01)
     c = load_victoria(vfile, noise="calibrated")
     sx, sy, sp = CALIBRATED_NOISE["odometry_sigmas"]
@@ -234,7 +252,8 @@ def test_noise_sources_and_header(vfile, tmp_path):
     np.testing.assert_allclose(g.control_cov[0], body_to_world(np.diag([0.01, 0.04, 0.09]), 0.1), rtol=1e-12)
     assert load_log(save_log(c, tmp_path / "c.npz")).header["noise_calibration"] == nc
     for bad in (dict(noise="guess"), dict(odometry_sigmas=(1.0, 2.0)), dict(observation_sigmas=(0.1, -1.0)),
-                dict(odometry_sigmas=(1.0, float("nan"), 1.0))):
+                dict(odometry_sigmas=(1.0, float("nan"), 1.0)), dict(odometry_turn_sigma=-0.1),
+                dict(odometry_turn_sigma=float("inf")), dict(odometry_turn_sigma=True)):
         with pytest.raises(ConfigError):
             load_victoria(vfile, **bad)
 
@@ -288,3 +307,49 @@ def test_fastslam_works_on_the_first_2000_poses_with_the_odometry_floor(real):
         assert float(np.mean(est.ess < 2.0)) < 0.05, cls.__name__
     plain = load_victoria(duration=2000, noise="file")
     assert ate(FastSLAM2(n_particles=100).run(plain, np.random.default_rng(1)), Smoother().run(plain)) > 3 * ekf
+
+
+@pytest.mark.slow
+@pytest.mark.needs_data
+def test_unknown_association_on_the_first_2000_poses(real):
+    """FS2-100-ml with the file's ids hidden (docs/realdata.md, "Unknown association on Victoria
+    Park"): with the default noise (the turn component, the observation noise estimated given it:
+    range 0.1565 m, bearing 0.0204 rad) and the existence rule from the laser's detection probability,
+    at most 20 % of the observations go to a landmark standing for another tree (measured 0.092 and
+    0.107 on two seeds); with the floor (gtsam's reading of the observation noise) and the default
+    existence rule about half do (0.49: a negative control)."""
+    from fastslam import FastSLAM2
+    from validation.metrics.association import association_scores
+
+    def error(log, **cfg):
+        ids = np.asarray(log.landmark_ids)
+        hidden = log.replace(obs_landmark=ids[np.random.default_rng(2323).integers(0, ids.size, log.obs_landmark.size)])
+        est = FastSLAM2(n_particles=100, association="ml", **cfg).run(hidden, np.random.default_rng([23, 0]))
+        return association_scores(log.obs_landmark, est.obs_assoc, len(est.landmark_ids))["association_error_rate"]
+
+    good = load_victoria(duration=2000)  # the default noise, "conditional"
+    assert good.assumed_noise.sigma_b == 0.0204 and good.detection_probability == pytest.approx(0.168)
+    assert error(good, existence_miss="detection") < 0.2
+    assert error(load_victoria(duration=2000, noise="floor")) > 0.4
+
+
+@pytest.mark.needs_data
+def test_default_noise_is_consistent_for_fastslam_on_the_first_2000_poses(real):
+    """With the default noise ("conditional": the turn component and the observation noise estimated
+    given it) FS1-100 and FS2-100 have a mean NIS (2 dof) in [0.5, 4] on the first 2000 poses, fewer
+    than 5 % of the values beyond chi-square(2)'s 99.9 % point and ESS < 2 at under 5 % of the epochs
+    (seed 1; measured NIS 2.38 and 2.45, 1.8-1.9 % beyond over 8 seeds; docs/realdata.md). With the
+    file's own noise the NIS is far above (a negative control)."""
+    from scipy import stats
+
+    from fastslam import FastSLAM1, FastSLAM2
+
+    log = load_victoria(duration=2000)
+    for cls in (FastSLAM1, FastSLAM2):
+        est = cls(n_particles=100).run(log, np.random.default_rng(1))
+        nis = np.asarray(est.nis_value)
+        assert 0.5 <= float(nis.mean()) <= 4.0, cls.__name__
+        assert float(np.mean(nis > stats.chi2.ppf(0.999, 2))) < 0.05, cls.__name__
+        assert float(np.mean(est.ess < 2.0)) < 0.05, cls.__name__
+    plain = FastSLAM2(n_particles=100).run(load_victoria(duration=2000, noise="file"), np.random.default_rng(1))
+    assert float(np.mean(plain.nis_value)) > 10.0
