@@ -518,16 +518,8 @@ class ISAM2Smoother:
             raise ConfigError(f"must be an integer in [0, {MAX_EXTRA_UPDATES}], got {self.extra_updates!r}",
                               field="extra_updates")
 
-    def second_start_estimator(self):
-        """The estimator whose estimate of the log the "ekf" second start uses (EKF-SLAM, default
-        configuration), or None when the second start needs none; a caller that has run it on the log
-        passes its estimate to :meth:`run` as ``second_start``."""
-        return EKFSLAM() if self.restart == "ekf" else None
-
-    def run(self, log: Log, rng=None, second_start: Estimate | None = None) -> Estimate:  # rng unused: deterministic
-        """Smooth ``log``. ``second_start``: with ``restart = "ekf"``, EKF-SLAM's estimate of the same
-        log (default configuration) to seed the second start, when the caller has run it already (a
-        sweep runs the EKF on every log); the result is the same as without it, minus the EKF run."""
+    def run(self, log: Log, rng=None) -> Estimate:  # rng unused: deterministic
+        """Feed ``log``'s factors to iSAM2 epoch by epoch (no second start: iSAM2 has no restart)."""
         t0 = time.perf_counter()
         prob = _build(log, self.prior_sigma, self.min_sightings, self.floor_sigma, self.odometry_max_condition or None,
                       self.robust, self.robust_k)

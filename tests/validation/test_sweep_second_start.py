@@ -94,3 +94,15 @@ def test_chains_only_behind_the_default_ekf_of_the_same_log():
     assert [j.task_id for j in out[1].then] == ["a-sm", "a-sm2"]
     assert all(j.then == () for j in out if j.task_id != "a-ekf")
     assert out[1] == dataclasses.replace(ekf_a, then=(sm_a, sm2_a))
+
+
+def test_isam2_is_never_chained():
+    """iSAM2 has no second start: it stays a job of its own beside the EKF of its log (it had a copy of
+    the smoother's ``second_start_estimator`` reading an attribute it lacks, and the nightly's first
+    sweep with iSAM2 stopped on it)."""
+    from baselines import ISAM2Smoother
+
+    ekf, isam = _job("a-ekf", "a", EKFSLAM()), _job("a-isam2", "a", ISAM2Smoother())
+    out = second_start_chains([ekf, isam])
+    assert [j.task_id for j in out] == ["a-ekf", "a-isam2"] and out[0].then == ()
+
