@@ -229,6 +229,12 @@ def mcnemar(a, b, level: float = DEFAULT_LEVEL) -> McNemar:
     return McNemar(oa, ob, both, int(a.size), p, Interval(oa / d, lo, hi, d))
 
 
+def report_streams(seed: int = DEFAULT_SEED) -> tuple[int, int, int]:
+    """The report's three seeds (claims and map, tables, figures), spawned from ``seed``: every reader
+    that judges a sweep as the report does (the until-decided looks, map-only scripts) takes them here."""
+    return tuple(int(s.generate_state(1)[0]) for s in np.random.SeedSequence(seed).spawn(3))
+
+
 def look_level(level: float, n_looks: int) -> float:
     """Confidence level of each of ``n_looks`` planned looks so that all of them cover together with
     probability >= ``level`` (Bonferroni: alpha / n_looks per look)."""

@@ -11,12 +11,11 @@ import json
 import sys
 from pathlib import Path
 
-import numpy as np
-
 from validation.judge import claim_map
 from validation.present import figures
 from validation.present.report import DEFAULT_SEED, _course_text
 from validation.rundir.results import load_sweep_dir, prepare_runs
+from validation.stats import report_streams
 
 src, out = sys.argv[1], Path(sys.argv[2])
 seeds = int(sys.argv[3]) if len(sys.argv) > 3 else None
@@ -25,7 +24,7 @@ data = load_sweep_dir(src, series=False)
 runs = prepare_runs(data.runs)
 if seeds is not None:
     runs = runs[runs.seed_index < seeds].reset_index(drop=True)
-r_claims = int(np.random.SeedSequence(DEFAULT_SEED).spawn(3)[0].generate_state(1)[0])  # the report's stream
+r_claims = report_streams(DEFAULT_SEED)[0]
 looks = claim_map.until_decided_levels(data.root)
 level = float(sys.argv[4]) if len(sys.argv) > 4 else (looks["look_level"] if looks else claim_map.DEFAULT_LEVEL)
 course = _course_text(data.config.get("course", "")) if data.config.get("course") else ""

@@ -48,7 +48,7 @@ from validation.rundir.results import (
     with_max_error,
 )
 from validation.sources import has_truth
-from validation.stats import DEFAULT_SEED, binomial, bootstrap
+from validation.stats import DEFAULT_SEED, binomial, bootstrap, report_streams
 
 # ------------------------------------------------------------------------------------------ tables
 
@@ -459,8 +459,7 @@ def build_report(sweep_dir, out_dir, seed: int = DEFAULT_SEED) -> Path:
     out.mkdir(parents=True, exist_ok=True)
     runs = prepare_runs(data.runs)
     series = data.series
-    ss = np.random.SeedSequence(seed)
-    r_claims, r_tab, r_fig = (int(s.generate_state(1)[0]) for s in ss.spawn(3))
+    r_claims, r_tab, r_fig = report_streams(seed)
     looks = claim_map.until_decided_levels(data.root)  # judged at the level --until-decided used
     level = looks["look_level"] if looks else claim_map.DEFAULT_LEVEL
     claims = evaluate(runs, series, seed=r_claims, divergence_threshold=data.divergence_threshold,

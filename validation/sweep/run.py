@@ -11,8 +11,6 @@ import sys
 import time
 from dataclasses import dataclass, field
 
-import numpy as np
-
 from datasets.errors import ConfigError
 from datasets.files import environment_fault, is_environment_fault, is_fault_text, write_text_atomic
 from datasets.logfile import canonical_json
@@ -356,7 +354,7 @@ def judge_state(root, claims=None, level: float = 0.95, seed: int | None = None,
     from validation.judge import claim_map
     from validation.judge.claims import FAILS, HOLDS, NOT_TESTED, evaluate
     from validation.rundir.results import load_sweep_dir, prepare_runs
-    from validation.stats import DEFAULT_SEED
+    from validation.stats import DEFAULT_SEED, report_streams
 
     judge_claims = claims is None or bool(claims)
     data = load_sweep_dir(root, series=judge_claims)  # the map cells need only the runs
@@ -366,7 +364,7 @@ def judge_state(root, claims=None, level: float = 0.95, seed: int | None = None,
             data = dataclasses.replace(data, series=data.series[data.series["seed_index"] < int(seeds)]
                                        .reset_index(drop=True))
     seed = DEFAULT_SEED if seed is None else seed
-    r_claims = int(np.random.SeedSequence(seed).spawn(3)[0].generate_state(1)[0])  # the report's stream
+    r_claims = report_streams(seed)[0]
     decided, undecided = [], []
     if judge_claims:
         res = evaluate(data.runs, data.series, seed=r_claims, divergence_threshold=data.divergence_threshold,
