@@ -44,7 +44,8 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--duration", type=int, default=None)
     ap.add_argument("--odometry-inflation", type=float, default=1.0)
-    ap.add_argument("--noise", default=None, help="file | floor | turn | calibrated (default: the loader's)")
+    ap.add_argument("--noise", default=None,
+                    help="file | floor | turn | conditional | calibrated (default: the loader's, conditional)")
     ap.add_argument("--obs-sigmas", type=float, nargs=2, default=None, metavar=("RANGE", "BEARING"),
                     help="the observation noise (range m, bearing rad) instead of the loader's")
     ap.add_argument("--param", action="append", default=[], metavar="EST.FIELD=VALUE",

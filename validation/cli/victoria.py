@@ -6,7 +6,7 @@ from . import LazyChoices, LazyText, _limits, add_verb
 
 EXAMPLES = """examples:
   fastslam-bench victoria -o victoria.npz
-  fastslam-bench victoria -o vp500.npz --start 0 --duration 500 --observation-noise propagated
+  fastslam-bench victoria -o vp500.npz --start 0 --duration 500 --noise floor --observation-noise propagated
   fastslam-bench victoria -o vp-cal.npz --noise calibrated
 """
 
@@ -33,7 +33,8 @@ def register(sub):
     p.add_argument("--observation-noise", choices=LazyChoices(_noise_choices), default="gtsam", metavar="KIND",
                    help=LazyText(lambda: f"range-bearing noise, one of {', '.join(_noise_choices())}: gtsam's own "
                                          "reading of the file (default gtsam) or the file's (x, y) covariance "
-                                         "propagated at the median range"))
+                                         "propagated at the median range; with --noise file, floor or turn "
+                                         "(conditional, the default, and calibrated set their own)"))
     p.add_argument("--noise", choices=("file", "floor", "turn", "conditional", "calibrated"), default=None,
                    help="the noise the estimators are told: the file's own covariances, the same with the odometry "
                         "sigmas x 3 (floor: what a particle filter needs), the floor plus a heading component "
@@ -41,7 +42,7 @@ def register(sub):
                         "observation noise estimated given it (conditional, the default), or every sigma calibrated "
                         "from the data (variance components of the smoother's residuals); docs/realdata.md")
     p.add_argument("--odometry-inflation", type=float, default=1.0,
-                   help="factor on the odometry sigmas (default 1: the file's covariances)")
+                   help="a further factor on the odometry sigmas of --noise (default 1: none)")
     _limits.add_force(p)
     p.set_defaults(func=run)
 
