@@ -9,14 +9,16 @@ EXAMPLES = """examples:
   fastslam-bench gate out/nightly --db history.duckdb --window 5          # against the last 5 nightlies
   fastslam-bench gate out/nightly --reference validation/reference/nightly.json --db history.duckdb
   fastslam-bench gate out/ci --reference validation/reference/ci.json --update   # accept this sweep
-exit status: 0 pass, 1 a regression (accuracy, divergence, consistency or normalised wall time), too little
+exit status: 0 pass, 1 a regression (accuracy, divergence, consistency or normalised wall/CPU time), too little
 compared, or a gated metric missing from the reference (unless --allow-new), 2 bad input
 """
 
 DESCRIPTION = """Compare a sweep with a reference file and/or the pooled last K sweeps of the same profile in
-a history database: median errors with bootstrap intervals, divergence rates (Fisher), NEES consistency, and
-the estimators' wall time divided by the sweep's calibration workload. Prints failed runs and warnings (a
-different profile or config hash) first; appends its Markdown to $GITHUB_STEP_SUMMARY when set."""
+a history database: ATE, map RMSE and NEES shares trial by trial where both hold the same logs (paired
+signed-rank tests, Holm; docs/gate.md), else median errors with bootstrap intervals; divergence rates
+(Fisher), and the estimators' wall and CPU times each divided by the sweep's calibration workload's time on
+the same clock. Prints failed runs and warnings (a different profile or config hash) first; appends its
+Markdown to $GITHUB_STEP_SUMMARY when set."""
 
 
 def register(sub):

@@ -16,13 +16,6 @@ The reference holds, per (regime, label) of a sweep (label = one estimator confi
   robust to a particle filter's collapse epochs (NEES 1e8 or inf count as one epoch above, where they
   would dominate a mean).
 
-Each metric's entry also holds the trial of every value, and each entry its trials' log digests.
-Where the sweep and the reference share trials (the same logs), ATE, map RMSE and the NEES shares are
-compared **paired**, trial by trial (:mod:`validation.judge.paired`: per entry and per estimator pooled
-over its labels and regimes, exact signed-rank tests with Holm over the rows; identical values on every
-shared trial say ``bit-identical``). Only without shared trials does the unpaired comparison below
-apply (the row says so):
-
 Each entry also holds its trial indices and log digests (``trials``, ``logs``) and each metric its
 trials. Where the sweep shares trials with the reference (same index, same log), ATE, map RMSE and the
 NEES shares are compared **paired**, trial by trial (:mod:`validation.judge.paired`): an entry fails

@@ -27,11 +27,15 @@ trials i = 1..n of one entry and metric:
   stratified signed-rank test: the statistic is the sum of the strata's ``W+`` (ranks within each
   stratum, so a noisy label does not swamp a quiet one), its null distribution the convolution of the
   strata's exact conditional null distributions.
-* **multiplicity**: Holm's step-down over every gated paired row (each entry's metrics and each
-  estimator's pooled metrics) at the family-wise level ``paired_alpha``: the gate fails when any row's
-  Holm-adjusted regression p-value is below it, so under the null the probability that the gate fails
-  on the paired rows is at most ``paired_alpha`` whatever the correlation between rows. Improvements
-  are adjusted the same way in their own family (reported, never failing).
+* **per entry**: an entry's row fails only when every one of its shared trials (at least
+  :func:`min_pairs`, so that ``2^-n <= paired_alpha``) is worse by more than the tolerance (the exact
+  one-sided sign-test bound of the median at level ``1 - 2^-n``: a large change in one label); its
+  signed-rank p-value is printed, unadjusted.
+* **multiplicity**: Holm's step-down over the pooled rows (each estimator's metrics) at the
+  family-wise level ``paired_alpha``: a pooled row fails when its Holm-adjusted regression p-value is
+  below it, so under the null the probability that a pooled row fails is at most ``paired_alpha``
+  whatever the correlation between rows. Improvements are adjusted the same way in their own family
+  (reported, never failing).
 * identical values on every shared trial: ``bit-identical`` (passes; the p-value is 1).
 
 Without shared trials (a reference from before the trial lists, or other logs) the gate falls back to
