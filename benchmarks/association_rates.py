@@ -11,7 +11,7 @@ from validation.metrics import compute_metrics
 from validation.profiles import load_profile
 from validation.runner import run_estimator
 from validation.sweep import plan
-from validation.sweep.plan import estimator_seed, log_seed, rng_from
+from validation.sweep.plan import estimator_seed, rng_from
 from validation.sweep.tasks import LogJob, make_log_task
 
 KEYS = ("association_error_rate", "map_assignment_error_rate", "n_split_landmarks", "n_merged_landmarks",
@@ -25,11 +25,8 @@ def main() -> None:
     print("| regime | estimator | " + " | ".join(KEYS) + " | s |")
     for reg in ("cluttered", "ambiguous"):
         t = next(t for t in trials if t.regime == reg and t.seed_index == 0)
-        spec, info = cfg.courses()[0]
-        own = t.spec.course
         p = tmp / f"{t.log_id}.npz"
-        make_log_task(LogJob(t.log_id, str(p), "simulated", seed=log_seed(cfg.root_seed, t.index), course=own or spec,
-                             course_digest=None if own else info.get("digest"), regime=t.spec, loops=cfg.loops))
+        make_log_task(LogJob(t.log_id, str(p), cfg.source_kind.log_job(cfg, t)))  # the sweep's own log job
         log = load_log(p)
         for k in tasks:
             if k.trial.index != t.index or k.estimator.label == "smoother":
