@@ -14,7 +14,6 @@ printed: the machine is shared.
 
 from __future__ import annotations
 
-import argparse
 import os
 import sys
 import time
@@ -27,6 +26,7 @@ from datasets import get_regime, load_course, simulate
 from fastslam import FastSLAM1, FastSLAM2
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _common import load_line, timing_parser  # noqa: E402  (the benchmarks' folder, just put on the path)
 
 
 def logs(steps: int, victoria: bool):
@@ -43,16 +43,15 @@ def logs(steps: int, victoria: bool):
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--particles", type=int, default=100)
-    ap.add_argument("--repeat", type=int, default=2)
-    ap.add_argument("--steps", type=int, default=3000)
-    ap.add_argument("--no-victoria", action="store_true")
+    ap = timing_parser(__doc__, repeat=2)
+    ap.add_argument("--particles", type=int, default=100, help="particles of each filter (default %(default)s)")
+    ap.add_argument("--steps", type=int, default=3000, help="first steps of the cluttered log (default %(default)s)")
+    ap.add_argument("--no-victoria", action="store_true", help="only the cluttered log")
     args = ap.parse_args(argv)
     from fastslam.core import compiled_kernels
 
     compiled_kernels()
-    print("load average (1, 5, 15 min): " + ", ".join(f"{x:.2f}" for x in os.getloadavg()))
+    print(load_line())
     for name, log in logs(args.steps, not args.no_victoria):
         print(f"{name}: {log.n_steps} steps, {int(log.obs_step.size)} observations, "
               f"{len(log.landmark_ids)} landmark ids")
@@ -70,7 +69,7 @@ def main(argv=None) -> int:
                   f"{best['numpy']:.2f} s CPU, x{best['numpy'] / best['numba']:.1f}; same decisions {same}, "
                   f"{len(a.landmark_ids)} landmarks, largest |pose difference| "
                   f"{float(np.abs(a.pose_mean - n.pose_mean).max()):.1e}; load {os.getloadavg()[0]:.2f}", flush=True)
-    print("load average (1, 5, 15 min): " + ", ".join(f"{x:.2f}" for x in os.getloadavg()))
+    print(load_line())
     return 0
 
 

@@ -11,8 +11,8 @@ epochs): EKF <= 2 s, smoother (optimisation and marginals) <= 10 s, iSAM2 <= 10 
 
 from __future__ import annotations
 
-import argparse
 import json
+import sys
 import time
 from pathlib import Path
 
@@ -20,6 +20,9 @@ import numpy as np
 
 from baselines import EKFSLAM, ISAM2Smoother, Smoother
 from datasets import get_regime, load_course, simulate
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _common import load_line, timing_parser  # noqa: E402  (the benchmarks' folder, just put on the path)
 
 ROOT = Path(__file__).resolve().parents[1]
 WEBMAP = ROOT / ".." / "shared" / "data" / "courses" / "bailey_webmap.json"
@@ -38,10 +41,9 @@ def measure(cfg, log, repeat):
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--repeat", type=int, default=3)
-    ap.add_argument("--loops", type=int, default=2)
-    ap.add_argument("--seed", type=int, default=1)
+    ap = timing_parser(__doc__, repeat=3)
+    ap.add_argument("--loops", type=int, default=2, help="loops of webmap (default %(default)s)")
+    ap.add_argument("--seed", type=int, default=1, help="seed of the simulated log (default %(default)s)")
     ap.add_argument("--json", help="also write the numbers to this JSON file")
     args = ap.parse_args(argv)
     if not WEBMAP.exists():
@@ -66,6 +68,7 @@ def main(argv=None) -> int:
             row["factorization"] = est.info["factorization"]
         rows.append(row)
     print()
+    print(load_line())
     print("| estimator | wall s (best) | CPU s | target s | within | final error m | ATE m | notes |")
     print("|---|---|---|---|---|---|---|---|")
     for r in rows:
