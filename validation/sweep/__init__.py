@@ -20,7 +20,7 @@ Sweep file (every key optional unless marked; unknown keys are refused, named)::
                                 # or "victoria": start, duration = steps, observation_noise =
                                 # "gtsam" | "propagated", odometry_inflation = 1.0 (no truth: judged
                                 # against the smoother's estimate, made with the log)
-    [[regimes]]                 # required for simulated sources, refused for mrclam
+    [[regimes]]                 # required for simulated sources, refused for mrclam and victoria
     name = "nominal"            # a built-in regime (optionally with inflation = F) ...
     [[regimes]]
     name = "motion_x2"          # ... or inline: motion_scale, sensor_scale, inflation (default 1 each)
@@ -42,7 +42,7 @@ Labels: the prefix, then ``M<n>`` for ``n_particles`` (grid or fixed), then one 
 axis (the value for strings, ``<key><value>`` otherwise), joined by "-": ``fastslam2-M100-marginal``.
 Labels must be unique in a sweep (give ``label`` to tell apart entries that would collide).
 
-Trials and seeds (docs/architecture.md, "Seeds"). The trials are the source kind's
+Trials and seeds (docs/architecture.md, "5. Sweeps and seeds"). The trials are the source kind's
 (:mod:`validation.sources`, which gives the index rule); for a simulated source trial index
 ``i = seed_index * n_regimes + r`` (r = the regime's position), so adding seeds keeps every existing
 trial; regimes given ``block = b > 0`` get ``i = b * REGIME_BLOCK_STRIDE + seed_index * n_b + r_b``
