@@ -6,12 +6,15 @@ table columns are :mod:`validation.metrics`)::
     DIR/sweep.toml              the sweep file as given (for the record)
     DIR/config.json             the resolved sweep configuration
     DIR/manifest.json           sweep hash, package and code version, the trials and tasks, created time
-    DIR/logs/<log_id>.npz       one log per trial (per robot for real data)
+    DIR/logs/<log_id>.npz       one log per trial (per robot for real data); beside it <log_id>.sha256 and,
+                                for a source without truth, <log_id>.reference.npz (the smoother's estimate)
     DIR/results/<task_id>.json  one per finished task: the table row, the per-epoch series, status
     DIR/estimates/<task_id>.npz estimate files kept by ``keep_estimates``
     DIR/runs.parquet            one row per estimator run       (built by collect)
     DIR/series.parquet          one row per (run, epoch)        (built by collect)
     DIR/last_run.json           the summary of the latest (partial) run: counts, times, overhead
+    DIR/calibration.json        the calibration workload's times per worker (validation.rundir.calibration)
+    DIR/until_decided.json      the looks of ``sweep --until-decided`` (validation.judge.claim_map)
 
 Every file is written to a temporary name beside its target and ``os.replace``d, so a reader sees
 either the whole file or none. A result file counts only if its name is ``<task_id>.json`` (temporary
