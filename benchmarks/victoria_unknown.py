@@ -1,7 +1,7 @@
 """Victoria Park with unknown data association: FS2-ml and EKF-jcbb, judged against the smoother.
 
     nice -n 10 .venv/bin/python benchmarks/victoria_unknown.py [--reference SMOOTHER.npz]
-        [--duration STEPS] [--noise file|floor|turn|calibrated] [--odometry-inflation F] [--seeds 3]
+        [--duration STEPS] [--noise file|floor|turn|conditional|calibrated] [--odometry-inflation F] [--seeds 3]
         [--existence-miss 1.0|detection] [--obs-sigmas RANGE BEARING] [--json out.json]
 
 The estimators get the log with its landmark ids hidden: every observation's id replaced by one drawn
@@ -65,7 +65,7 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--reference", default=None, help="saved smoother estimate (default: run the smoother)")
     ap.add_argument("--duration", type=int, default=None)
-    ap.add_argument("--noise", default="file")
+    ap.add_argument("--noise", default="file", help="the loader's noise (default file: not the loader's default)")
     ap.add_argument("--odometry-inflation", type=float, default=1.0)
     ap.add_argument("--seeds", type=int, default=3)
     ap.add_argument("--particles", type=int, default=100)
