@@ -360,17 +360,36 @@ def _turn_sigma(v, noise, odo_s) -> float:
     return float(v)
 
 
+def check_noise(noise: str, observation_noise: str | None) -> str:
+    """Validate the loader's ``noise`` and ``observation_noise`` together and return the observation
+    noise to use ("gtsam" when not given). ``observation_noise`` takes effect only with ``noise`` "file",
+    "floor" or "turn" ("conditional" and "calibrated" set their own observation sigmas): given with either
+    of those it is refused (:class:`ConfigError`, field ``observation_noise``) rather than ignored."""
+    if noise not in NOISE_SOURCES:
+        raise ConfigError(f"must be one of {', '.join(NOISE_SOURCES)}, got {noise!r}", field="noise")
+    if observation_noise is None:
+        return "gtsam"
+    if observation_noise not in OBSERVATION_NOISE:
+        raise ConfigError(f"must be one of {', '.join(OBSERVATION_NOISE)}, got {observation_noise!r}",
+                          field="observation_noise")
+    if noise in ("conditional", "calibrated"):
+        raise ConfigError(f"has no effect with noise {noise!r} (it sets its own observation noise); it takes "
+                          "effect with noise file, floor or turn", field="observation_noise")
+    return observation_noise
+
+
 def load_victoria(path=None, start: int | None = None, duration: int | None = None,
-                  observation_noise: str = "gtsam", odometry_inflation: float = 1.0, *,
+                  observation_noise: str | None = None, odometry_inflation: float = 1.0, *,
                   noise: str = DEFAULT_NOISE, odometry_sigmas=None, observation_sigmas=None,
                   odometry_turn_sigma: float | None = None) -> Log:
     """Victoria Park as a log: steps ``start .. start + duration`` (default: the whole run).
 
     ``noise``: "file" (the file's odometry covariances; the observation noise as ``observation_noise``
-    says), "floor" (the same with the odometry sigmas x :data:`ODOMETRY_FLOOR_FACTOR`), "turn" (the
+    says: "gtsam", the default, or "propagated"; given with "conditional" or "calibrated" it is refused,
+    :func:`check_noise`), "floor" (the same with the odometry sigmas x :data:`ODOMETRY_FLOOR_FACTOR`), "turn" (the
     floor and every step's heading variance + ``(ODOMETRY_TURN_SIGMA * dtheta)^2``), "conditional"
     (the default: "turn" with the observation sigmas :data:`CONDITIONAL_OBSERVATION_SIGMAS`) or
-    "calibrated" (:data:`CALIBRATED_NOISE` for both; ``observation_noise`` unused).
+    "calibrated" (:data:`CALIBRATED_NOISE` for both).
     ``odometry_sigmas`` (x, y, phi) and ``observation_sigmas`` (range, bearing) replace either part
     (every step's odometry covariance is then ``diag(sigmas^2)`` in the tangent space, as the file's).
     ``odometry_inflation`` multiplies the odometry sigmas (the covariances by its square; default 1).
@@ -379,11 +398,7 @@ def load_victoria(path=None, start: int | None = None, duration: int | None = No
     f = odometry_inflation
     if isinstance(f, bool) or not isinstance(f, int | float) or not (math.isfinite(f) and f > 0):
         raise ConfigError(f"must be a positive finite number, got {f!r}", field="odometry_inflation")
-    if observation_noise not in OBSERVATION_NOISE:
-        raise ConfigError(f"must be one of {', '.join(OBSERVATION_NOISE)}, got {observation_noise!r}",
-                          field="observation_noise")
-    if noise not in NOISE_SOURCES:
-        raise ConfigError(f"must be one of {', '.join(NOISE_SOURCES)}, got {noise!r}", field="noise")
+    observation_noise = check_noise(noise, observation_noise)
     odo_s = _sigmas(odometry_sigmas, 3, "odometry_sigmas")
     obs_s = _sigmas(observation_sigmas, 2, "observation_sigmas")
     if noise == "conditional":

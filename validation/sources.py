@@ -295,8 +295,9 @@ class VictoriaLog:
 
     start: int | None = None
     duration: int | None = None
-    observation_noise: str = "gtsam"
+    observation_noise: str | None = None
     odometry_inflation: float = 1.0
+    noise: str | None = None
 
     def make(self, path):
         from baselines import Smoother
@@ -304,19 +305,21 @@ class VictoriaLog:
         from datasets.victoria import load_victoria
 
         log = load_victoria(start=self.start, duration=self.duration, observation_noise=self.observation_noise,
-                            odometry_inflation=self.odometry_inflation)
+                            odometry_inflation=self.odometry_inflation,
+                            **({} if self.noise is None else {"noise": self.noise}))
         save_estimate(Smoother().run(log), reference_path(path))
         return log
 
 
 class Victoria(Source):
     kind = "victoria"
-    keys = ("kind", "start", "duration", "observation_noise", "odometry_inflation")
+    keys = ("kind", "start", "duration", "noise", "observation_noise", "odometry_inflation")
     has_truth = False
     no_regimes = "not used with source.kind = \"victoria\" (the data set is the trial)"
 
     def parse(self, src, path, base, data):
-        from datasets.victoria import OBSERVATION_NOISE
+        from datasets.errors import ConfigError
+        from datasets.victoria import DEFAULT_NOISE, check_noise
 
         out = {"kind": self.kind}
         for key in ("start", "duration"):
@@ -325,14 +328,19 @@ class Victoria(Source):
                 raise err(f"must be an integer number of steps ({'>= 0' if key == 'start' else '>= 1'}), got "
                           f"{v!r}", path, f"source.{key}")
             out[key] = v
-        obs = src.get("observation_noise", "gtsam")
-        if obs not in OBSERVATION_NOISE:
-            raise err(f"must be one of {', '.join(OBSERVATION_NOISE)}, got {obs!r}", path, "source.observation_noise")
-        out["observation_noise"] = obs
+        # the noise the estimators are told (the loader's default when not given: recorded only when
+        # given, so a sweep file without it keeps its configuration hash); observation_noise only where
+        # it takes effect (datasets.victoria.check_noise)
+        try:
+            check_noise(src.get("noise", DEFAULT_NOISE), src.get("observation_noise"))
+        except ConfigError as e:
+            raise err(e.detail, path, f"source.{e.field}") from None
+        if src.get("noise") is not None:
+            out["noise"] = src["noise"]
+        out["observation_noise"] = src.get("observation_noise", "gtsam")
         out["odometry_inflation"] = (1.0 if src.get("odometry_inflation") is None
                                      else positive(src, "odometry_inflation", path, "source."))
         if out.get("start") is not None or out.get("duration") is not None:  # a window past the end
-            from datasets.errors import ConfigError
             from datasets.victoria import _window, read_victoria  # would fail every task: refused here
 
             try:
@@ -352,7 +360,9 @@ class Victoria(Source):
 
     def log_job(self, cfg, trial):
         s = cfg.source
-        return VictoriaLog(s.get("start"), s.get("duration"), s["observation_noise"], s["odometry_inflation"])
+        noise = s.get("noise")  # observation_noise "gtsam" is the loader's default, passed only where it acts
+        obs = s["observation_noise"] if noise in ("file", "floor", "turn") else None
+        return VictoriaLog(s.get("start"), s.get("duration"), obs, s["odometry_inflation"], noise)
 
 
 SOURCES: dict[str, Source] = {s.kind: s for s in (Simulated(), Mrclam(), Victoria())}

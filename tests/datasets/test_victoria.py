@@ -83,6 +83,18 @@ def test_propagated_observation_noise(vfile):
         load_victoria(vfile, observation_noise="magic")
 
 
+@pytest.mark.parametrize("noise", ["conditional", "calibrated"])
+def test_observation_noise_where_it_has_no_effect_is_refused(vfile, noise):
+    """conditional and calibrated set their own observation sigmas: an observation_noise given with them
+    would be ignored, so it is refused, naming the field; without it the log loads."""
+    for obs in ("gtsam", "propagated"):
+        with pytest.raises(ConfigError) as e:
+            load_victoria(vfile, observation_noise=obs, noise=noise)
+        assert e.value.field == "observation_noise" and noise in str(e.value)
+    assert load_victoria(vfile, noise=noise).header["assumed_noise"] == \
+        load_victoria(vfile, noise=noise, observation_noise=None).header["assumed_noise"]
+
+
 @pytest.mark.parametrize("line,lineno,words", [
     ("SCAN 1 2 3", 2, "unknown record"),
     (f"ODOMETRY 1 2 1.0 0.0 {ODO_COV}", 2, "expected 12 fields"),

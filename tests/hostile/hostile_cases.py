@@ -1468,6 +1468,18 @@ def _victoria_and_start_cases():
         return ["sweep", str(d / "v.toml"), "--workers", "1", "--no-progress", "-o", str(d / "sw")]
     CASES.append(Case(cat, "a Victoria sweep whose window runs past the end of the file", window_past_end))
 
+    def inert_observation_noise(verb):
+        def make(d, fx):
+            if verb == "victoria":
+                return ["victoria", "-o", str(d / "out.npz"), "--observation-noise", "propagated"]
+            (d / "v.toml").write_text('name = "v"\nseeds = 1\nkeep_estimates = "none"\n[source]\nkind = "victoria"\n'
+                                      'observation_noise = "propagated"\n[[estimators]]\nname = "deadreckoning"\n')
+            return ["sweep", str(d / "v.toml"), "--workers", "1", "--no-progress", "-o", str(d / "sw")]
+        return make
+    for verb in ("victoria", "sweep"):
+        CASES.append(Case(cat, f"{verb}: an observation noise the default noise would ignore",
+                          inert_observation_noise(verb)))
+
     def still_course(verb):
         def make(d, fx):
             c = tiny_course_dict()

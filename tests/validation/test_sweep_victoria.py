@@ -46,6 +46,10 @@ def test_victoria_sweep_is_judged_against_the_smoother(tmp_path):
 
 @pytest.mark.parametrize("src,key", [({"duration": 1.5}, "source.duration"), ({"start": -1}, "source.start"),
                                      ({"observation_noise": "x"}, "source.observation_noise"),
+                                     ({"observation_noise": "propagated"}, "source.observation_noise"),
+                                     ({"noise": "calibrated", "observation_noise": "gtsam"},
+                                      "source.observation_noise"),
+                                     ({"noise": "loud"}, "source.noise"),
                                      ({"odometry_inflation": 0}, "source.odometry_inflation"),
                                      ({"robots": [1]}, "source.robots")])
 def test_bad_victoria_source(tmp_path, src, key):
@@ -54,3 +58,19 @@ def test_bad_victoria_source(tmp_path, src, key):
     with pytest.raises(ConfigError) as e:
         load_sweep(p)
     assert key in str(e.value)
+
+
+def test_victoria_source_noise_reaches_the_log_job(tmp_path):
+    """source.noise (and observation_noise with it, where it acts) reach the log job; without noise the
+    configuration stays as before (no key recorded) and the loader's default applies."""
+    p = tmp_path / "vp.toml"
+    p.write_text(sweep_text({"kind": "victoria", "noise": "floor", "observation_noise": "propagated"}))
+    cfg = load_sweep(p)
+    trial = plan(cfg)[0][0]
+    job = cfg.source_kind.log_job(cfg, trial)
+    assert (job.noise, job.observation_noise) == ("floor", "propagated")
+    p.write_text(sweep_text({"kind": "victoria"}))
+    cfg = load_sweep(p)
+    assert "noise" not in cfg.source
+    job = cfg.source_kind.log_job(cfg, plan(cfg)[0][0])
+    assert (job.noise, job.observation_noise) == (None, None)

@@ -30,11 +30,12 @@ def register(sub):
     p.add_argument("--file", default=None, help="the data file (default: the gtsam wheel's victoria_park.txt)")
     p.add_argument("--start", type=int, default=None, help="first step (pose index along the chain, default 0)")
     p.add_argument("--duration", type=int, default=None, help="number of steps to keep (default: to the end)")
-    p.add_argument("--observation-noise", choices=LazyChoices(_noise_choices), default="gtsam", metavar="KIND",
+    p.add_argument("--observation-noise", choices=LazyChoices(_noise_choices), default=None, metavar="KIND",
                    help=LazyText(lambda: f"range-bearing noise, one of {', '.join(_noise_choices())}: gtsam's own "
                                          "reading of the file (default gtsam) or the file's (x, y) covariance "
-                                         "propagated at the median range; with --noise file, floor or turn "
-                                         "(conditional, the default, and calibrated set their own)"))
+                                         "propagated at the median range; only with --noise file, floor or turn "
+                                         "(conditional, the default, and calibrated set their own: refused "
+                                         "with them)"))
     p.add_argument("--noise", choices=("file", "floor", "turn", "conditional", "calibrated"), default=None,
                    help="the noise the estimators are told: the file's own covariances, the same with the odometry "
                         "sigmas x 3 (floor: what a particle filter needs), the floor plus a heading component "

@@ -17,8 +17,10 @@ Sweep file (every key optional unless marked; unknown keys are refused, named)::
     [source]                    # optional, default kind = "simulated"
     kind = "simulated"          # or "mrclam": data = DIR (CLI --data overrides), robots = [1, ..., 5],
                                 # start = 0.0, duration = seconds (default: to the end);
-                                # or "victoria": start, duration = steps, observation_noise =
-                                # "gtsam" | "propagated", odometry_inflation = 1.0 (no truth: judged
+                                # or "victoria": start, duration = steps, noise = "conditional" (the
+                                # loader's default) | "calibrated" | "file" | "floor" | "turn",
+                                # observation_noise = "gtsam" | "propagated" (with noise file, floor or
+                                # turn only), odometry_inflation = 1.0 (no truth: judged
                                 # against the smoother's estimate, made with the log)
     [[regimes]]                 # required for simulated sources, refused for mrclam and victoria
     name = "nominal"            # a built-in regime (optionally with inflation = F) ...
