@@ -91,6 +91,31 @@ def test_report_writes_map_json_and_heat_maps(tmp_path):
     assert claim_map.until_decided_levels(tmp_path) is None  # no file: judged at 95 %
 
 
+def test_an_association_regime_at_the_nominal_scales_keeps_its_own_cell_and_figure(tmp_path):
+    """A regime whose FastSLAM runs with "ml" (cluttered, at sensor x1 / motion x1 as nominal) is its
+    own cell, told apart in map.json by regime and association, and drawn in a figure of its own
+    rather than over nominal's cell."""
+    from validation.present.figures import claim_map as draw
+
+    runs, _ = synthetic_tables(np.random.default_rng(4), n_seeds=8, n_epochs=10, regimes=["nominal"])
+    runs["course"] = "default"
+    ml = runs.copy()
+    ml["regime"] = "cluttered"
+    ml["trial"] = ml["trial"] + 1_000
+    fs = ml.estimator.isin(["fastslam1", "fastslam2"])
+    ml.loc[fs, "params"] = ml.loc[fs, "params"].map(lambda p: p[:-1] + ', "association": "ml"}')
+    ml.loc[fs, "label"] = ml.loc[fs, "label"].str.replace("fastslam", "ml-fastslam")
+    cs = cells(prepare_runs(pd.concat([runs, ml], ignore_index=True)), seed=1, n_boot=200)
+    by = {(c.regime, c.n_particles): c for c in cs}
+    assert {c.association for c in cs if c.regime == "cluttered"} == {"ml"}
+    assert {c.association for c in cs if c.regime == "nominal"} == {"known"}
+    assert len(by) == len(cs) == 8
+    d = by[("cluttered", 100)].as_dict()
+    assert (d["regime"], d["association"]) == ("cluttered", "ml")
+    paths = draw(tmp_path, cs)
+    assert sorted(p.name for p in paths) == ["map_default.png", "map_default_ml.png"]
+
+
 def test_a_courses_axis_keeps_the_first_course_trials_and_seeds(tmp_path):
     from validation.profiles import load_profile
     from validation.sources import COURSE_STRIDE

@@ -152,3 +152,29 @@ def test_swapped_labels_flip_the_paired_verdicts():
     # claim 2's statistic is a slope of paired log ratios FS1/FS2: swapping negates it exactly
     assert after["2"].estimate == pytest.approx(-before["2"].estimate)
     assert before["2"].criteria["relative"] == HOLDS and after["2"].criteria["relative"] == FAILS
+
+
+def test_claim2_ladder_leaves_out_regimes_where_fastslam_runs_only_with_ml():
+    """The association regimes (FastSLAM with "ml" only, e.g. cluttered at motion x1) are not rungs of
+    claim 2's motion ladder: adding one, whatever its errors, changes neither the conditions nor the
+    slope; the same regime with known-association FastSLAM is a rung."""
+    runs, series = synthetic_tables(np.random.default_rng(7), n_seeds=12, n_epochs=12,
+                                    regimes=["nominal", "very_high_motion", "motion_x2"])
+    runs = runs[(runs.estimator != "fastslam2") | (runs.weighting == "marginal")]
+    base = {c.id: c for c in evaluate(runs, series, seed=3)}["2"]
+    extra = runs[runs.regime == "nominal"].copy()
+    extra["regime"] = "cluttered"
+    extra["trial"] = extra["trial"] + 10_000
+    fs = extra.estimator.isin(["fastslam1", "fastslam2"])
+    # FS1 far worse than FS2 there: as a rung at motion x1 it would pull the slope down
+    extra.loc[extra.estimator == "fastslam1", "ate_raw"] *= 50.0
+    ml = extra.copy()
+    ml.loc[fs, "label"] = ml.loc[fs, "label"].str.replace("fastslam1-", "fastslam1-ml-").str.replace(
+        "fastslam2-", "fastslam2-ml-")
+    ml.loc[fs, "params"] = ml.loc[fs, "params"].map(lambda p: p[:-1] + ', "association": "ml"}')
+    with_ml = {c.id: c for c in evaluate(pd.concat([runs, ml], ignore_index=True), series, seed=3)}["2"]
+    assert "cluttered" not in with_ml.conditions["regimes"]
+    assert with_ml.estimate == pytest.approx(base.estimate)
+    with_known = {c.id: c for c in evaluate(pd.concat([runs, extra], ignore_index=True), series, seed=3)}["2"]
+    assert "cluttered" in with_known.conditions["regimes"]
+    assert with_known.estimate != pytest.approx(base.estimate)

@@ -37,8 +37,11 @@ interval; its q-value and verdict do move, since BH judges the map as a whole).
 
 ``map.json`` (written by the report beside ``claims.json``, :func:`map_document`) holds the level,
 alpha, margin, the counts of cells per verdict, ``expected_false_cells`` and ``cells``, the list of
-:func:`cells` as ``{"course", "motion_scale", "sensor_scale", "n_particles", "a", "b", "statistic",
-"ci_low", "ci_high", "n_trials", "verdict", "p_difference", "p_equivalence", "q_value"}``. The excess
+:func:`cells` as ``{"course", "regime", "association", "motion_scale", "sensor_scale", "n_particles", "a",
+"b", "statistic", "ci_low", "ci_high", "n_trials", "verdict", "p_difference", "p_equivalence",
+"q_value"}`` (``association`` "ml" for a cell whose FastSLAM pair runs without known association, as in
+the association regimes: such a cell can share its scales with a known-association one, and the
+regime tells them apart). The excess
 errors of each side against the smoother on the same logs (for the heat maps) are in the cells'
 ``excess_a`` and ``excess_b``.
 """
@@ -54,7 +57,7 @@ import numpy as np
 import pandas as pd
 
 from validation.encoding import json_number
-from validation.rundir.results import DEFAULT_WEIGHTING, paired, pick_label
+from validation.rundir.results import DEFAULT_WEIGHTING, known_association, paired, pick_label
 from validation.stats import DEFAULT_BOOT, DEFAULT_LEVEL, DEFAULT_SEED, log_ratios, median_log_ratio
 
 from .multiplicity import adjusted
@@ -62,8 +65,8 @@ from .multiplicity import adjusted
 A_BETTER, B_BETTER, EQUIVALENT, UNDECIDED = "a better", "b better", "equivalent within x1.1", "undecided"
 VERDICTS = (A_BETTER, B_BETTER, EQUIVALENT, UNDECIDED)
 MARGIN = float(np.log(1.1))  # the claims' margin: "equivalent" = the median ratio inside x1.1 either way
-MAP_KEYS = ("course", "motion_scale", "sensor_scale", "n_particles", "a", "b", "statistic", "ci_low", "ci_high",
-            "n_trials", "verdict", "p_difference", "p_equivalence", "q_value")
+MAP_KEYS = ("course", "regime", "association", "motion_scale", "sensor_scale", "n_particles", "a", "b", "statistic",
+            "ci_low", "ci_high", "n_trials", "verdict", "p_difference", "p_equivalence", "q_value")
 
 
 @dataclass(frozen=True)
@@ -85,6 +88,7 @@ class Cell:
     p_difference: float = float("nan")
     p_equivalence: float = float("nan")
     q_value: float = float("nan")
+    association: str = "known"  # the FastSLAM pair's ("ml": an association regime's cell)
 
     def as_dict(self) -> dict:
         d = {k: getattr(self, k) for k in MAP_KEYS}
@@ -234,8 +238,9 @@ def cells(runs: pd.DataFrame, seed: int = DEFAULT_SEED, level: float = DEFAULT_L
                 u, v = paired(runs, reg, lab, sm)
                 ex.append(median_log_ratio(u, v, _rng(seed, key + "\x00" + lab), n_boot, level).estimate
                           if u.size >= 2 else float("nan"))
+            known = r.loc[r["label"].isin([a, b]), "params"].map(known_association).all() if "params" in r else True
             out.append(Cell(course, reg, ms, ss, int(m), a, b, ci.estimate, ci.lo, ci.hi, int(xa.size),
-                            UNDECIDED, ex[0], ex[1], p_diff, p_eq))
+                            UNDECIDED, ex[0], ex[1], p_diff, p_eq, association="known" if known else "ml"))
     out = decide(out, 1 - level)
     return sorted(out, key=lambda c: (c.course, c.n_particles, c.sensor_scale, c.motion_scale, c.regime))
 

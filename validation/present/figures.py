@@ -528,13 +528,17 @@ _MAP_MARKS = {"a better": "FS2", "b better": "FS1", "equivalent within x1.1": "=
 
 
 def claim_map(out: Path, cells) -> list[Path]:
-    """Per course a figure, per particle count M a row of heat maps (rows sensor scale, columns motion
+    """Per course (and association: cells of FastSLAM with "ml" in a figure of their own) a figure, per
+    particle count M a row of heat maps (rows sensor scale, columns motion
     scale): the median paired ln(ATE FS2 / ATE FS1) with each cell's verdict ("FS2" / "FS1" better,
     "=" equivalent within x1.1, "?" undecided), and where the smoother ran the excess error ln(ATE / ATE smoother) of
     FS2 and of FS1."""
     paths = []
-    for course in sorted({c.course for c in cells}):
-        cc = [c for c in cells if c.course == course]
+    # one figure per course and association: an association regime's cells (FastSLAM with "ml") sit at
+    # the same scales as the known-association ones and would overwrite them on one grid
+    for course, assoc in sorted({(c.course, c.association) for c in cells}, key=lambda k: (k[0], k[1] != "known")):
+        cc = [c for c in cells if c.course == course and c.association == assoc]
+        name = course if assoc == "known" else f"{course}, association {assoc}"
         ms_all = sorted({c.n_particles for c in cc})
         motion = sorted({c.motion_scale for c in cc})
         sensor = sorted({c.sensor_scale for c in cc}, reverse=True)
@@ -573,10 +577,11 @@ def claim_map(out: Path, cells) -> list[Path]:
                 cb = fig.colorbar(im, ax=ax, shrink=0.8)
                 cb.set_label("ln(ATE FS2 / ATE FS1)" if cmap == "RdBu_r" else "ln(ATE / ATE smoother)", fontsize=7)
                 cb.ax.tick_params(labelsize=6)
-        fig.suptitle(f"Claim map, course {course}: where FS2 beats FS1 (blue, 'FS2': interval below 0)", fontsize=9)
+        fig.suptitle(f"Claim map, course {name}: where FS2 beats FS1 (blue, 'FS2': interval below 0)", fontsize=9)
         _layout(fig, top=1 - 0.8 / (2.9 * len(ms_all)), bottom=0.5 / (2.9 * len(ms_all)), left=0.07, hspace=0.6,
                 wspace=0.35)
-        paths.append(_save(fig, out / f"map_{slug(course)}.png"))
+        paths.append(_save(fig, out / (f"map_{slug(course)}.png" if assoc == "known"
+                                       else f"map_{slug(course)}_{slug(assoc)}.png")))
     return paths
 
 

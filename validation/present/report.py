@@ -121,7 +121,7 @@ MAP_NOTE = ("Per cell the median over logs of ln(ATE FS2 / ATE FS1) with the exa
 
 
 def map_table(cells) -> pd.DataFrame:
-    rows = [{"course": c.course, "M": c.n_particles, "sensor scale": _fmt(c.sensor_scale),
+    rows = [{"course": c.course, "regime": c.regime, "M": c.n_particles, "sensor scale": _fmt(c.sensor_scale),
              "motion scale": _fmt(c.motion_scale), "a / b": f"{c.a} / {c.b}",
              "median ln(ATE a / ATE b) (95% CI)": f"{_fmt(c.statistic)} [{_fmt(c.ci_low)}, {_fmt(c.ci_high)}]",
              "trials": c.n_trials, "verdict": c.verdict, "q-value": _fmt(c.q_value),

@@ -207,12 +207,28 @@ def nees_matrix(series: pd.DataFrame, regime: str, label: str):
     return m.index.to_numpy(), m.columns.to_numpy()[keep], a[:, keep]
 
 
+def known_association(params) -> bool:
+    """A run whose recorded configuration has known association (``association`` is recorded only
+    when it is not "known")."""
+    try:
+        p = json.loads(params) if isinstance(params, str) else dict(params or {})
+    except (ValueError, TypeError):
+        return True
+    return p.get("association", "known") == "known"
+
+
 def ladder_regimes(runs) -> pd.DataFrame:
-    """Regimes with nominal sensor noise and truthful assumed noise: (regime, motion_scale)."""
+    """The motion-noise ladder: regimes with nominal sensor noise, truthful assumed noise and FastSLAM
+    run with known association (the paper's setting; a regime where FastSLAM runs only with "ml",
+    as the association regimes cluttered and ambiguous do, is not a rung): (regime, motion_scale)."""
     r = runs
     ok = np.isclose(r["sensor_scale"].astype(float), 1.0)
     if "inflation" in r:
         ok &= np.isclose(r["inflation"].astype(float), 1.0)
+    if "params" in r:
+        fs = r["estimator"].isin(["fastslam1", "fastslam2"])
+        known = fs & r["params"].map(known_association).astype(bool)
+        ok &= r["regime"].isin(set(r.loc[known, "regime"])) | ~r["regime"].isin(set(r.loc[fs, "regime"]))
     reg = r[ok].groupby("regime")["motion_scale"].first().astype(float)
     return reg.sort_values().reset_index()
 
