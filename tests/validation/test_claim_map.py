@@ -88,6 +88,8 @@ def test_report_writes_map_json_and_heat_maps(tmp_path):
     for course in ("default", "bailey_webmap"):
         assert (index.parent / f"map_{course}.png").is_file()
     assert "Claim map" in index.read_text() and "expected number of false cells" in index.read_text()
+    # a report of two courses says so (it said "on course default", the sweep file's first)
+    assert "estimator configurations on courses bailey_webmap, default," in (index.parent / "summary.md").read_text()
     assert claim_map.until_decided_levels(tmp_path) is None  # no file: judged at 95 %
 
 
@@ -292,3 +294,17 @@ def test_a_tight_null_map_says_equivalent_and_keeps_false_cells_rare():
         decided.append(sum(c.verdict != "undecided" for c in cs))
     assert np.mean(np.asarray(false) / np.asarray(decided)) <= 0.05
     assert np.mean(false) < 1.0
+
+
+def test_conditions_give_the_landmarks_reobserved_per_course():
+    """One pooled median of landmarks re-observed per epoch hides a dense course: with several
+    courses the conditions give each course's median too, and the text names them."""
+    from validation.judge.claims.verdicts import conditions, conditions_text
+
+    runs = pd.DataFrame({"regime": ["r"] * 6, "label": ["x"] * 6, "course": ["default"] * 3 + ["densemap"] * 3,
+                         "n_particles": [100] * 6, "n_epochs": [10] * 6, "n_nis": [11, 12, 13, 50, 51, 52]})
+    c = conditions(runs, ["r"], ["x"], 3)
+    assert c["landmarks_reobserved_per_epoch_by_course"] == {"default": 1.2, "densemap": 5.1}
+    assert "landmarks re-observed per epoch default 1.2, densemap 5.1" in conditions_text(c)
+    one = conditions(runs[runs.course == "default"], ["r"], ["x"], 3)
+    assert "landmarks_reobserved_per_epoch_by_course" not in one and one["landmarks_reobserved_per_epoch"] == 1.2

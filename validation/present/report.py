@@ -568,6 +568,9 @@ def _info(data: SweepData, runs, elapsed) -> dict:
     m = data.manifest
     return {
         "sweep": data.name, "directory": str(data.root), "course": data.config.get("course", {}),
+        # the courses the runs are on (a courses axis, a regime's own course), when more than one
+        **({"courses": sorted({str(c) for c in runs["course"].dropna()})}
+           if "course" in runs and runs["course"].nunique() > 1 else {}),
         "loops": data.config.get("loops"), "seeds": data.config.get("seeds"),
         "regimes": ", ".join(sorted(set(runs.regime))), "estimator configs": runs.label.nunique(),
         "runs": len(runs), "failed runs": int((runs.status.astype(str) != "ok").sum()) if "status" in runs else 0,
@@ -617,7 +620,7 @@ def _markdown(data, info, claims, ctab, summ, rt, figs, notes, out, ntab=None, m
         lines.append(f"- {n.title}: {n.note}")
     lines += ["", "## Sweep metadata", ""]
     for k, v in info.items():
-        lines.append(f"- {k}: {_course_text(v) if k == 'course' else v}")
+        lines.append(f"- {k}: {_course_text(v) if k == 'course' else ', '.join(v) if k == 'courses' else v}")
     return "\n".join(lines) + "\n"
 
 
@@ -627,8 +630,9 @@ AT_A_GLANCE = ("The claims against their criteria", "Claim map")
 
 
 def _lede(info: dict) -> str:
-    course = _course_text(info.get("course", ""))
-    return (f"{info['runs']} runs of {info['estimator configs']} estimator configurations on course {course}, "
+    courses = info.get("courses") or [_course_text(info.get("course", ""))]
+    where = f"course {courses[0]}" if len(courses) == 1 else f"courses {', '.join(courses)}"
+    return (f"{info['runs']} runs of {info['estimator configs']} estimator configurations on {where}, "
             f"regimes {info['regimes']}, {info['seeds']} seeds; divergence threshold "
             f"{info['divergence threshold [m]']:g} m; "
             f"code {info['code version']}, created {info['created']}. Sweep metadata at the bottom.")

@@ -167,8 +167,8 @@ def robust_verdict(judge: Callable[[float], str], t0: float) -> Robust:
 
 
 def conditions(runs, regimes, labels, seeds: int, **thresholds) -> dict:
-    """The conditions a verdict holds under: course, landmarks seen per epoch,
-    sensor and motion scales, particle counts, seeds, thresholds."""
+    """The conditions a verdict holds under: course, landmarks seen per epoch (median; per course as
+    well when there are several), sensor and motion scales, particle counts, seeds, thresholds."""
     r = runs[runs.regime.isin(list(regimes)) & runs.label.isin(list(labels))]
     out = {"course": sorted({str(c) for c in r["course"].dropna()}) if "course" in r else [],
            "regimes": list(regimes),
@@ -179,9 +179,12 @@ def conditions(runs, regimes, labels, seeds: int, **thresholds) -> dict:
     if "n_nis" in r and "n_epochs" in r:
         ep = pd.to_numeric(r["n_epochs"], errors="coerce").replace(0, np.nan)
         e = pd.to_numeric(r["n_nis"], errors="coerce") / ep
-        e = e[np.isfinite(e.to_numpy(dtype=float))]
-        if len(e):
-            out["landmarks_reobserved_per_epoch"] = round(float(np.median(e)), 3)
+        ok = np.isfinite(e.to_numpy(dtype=float))
+        if ok.any():
+            out["landmarks_reobserved_per_epoch"] = round(float(np.median(e[ok])), 3)
+            if len(out["course"]) > 1:  # the pooled median hides the courses' own (densemap's is ~4x default's)
+                by = e[ok].groupby(r.loc[ok, "course"].astype(str)).median()
+                out["landmarks_reobserved_per_epoch_by_course"] = {str(k): round(float(v), 3) for k, v in by.items()}
     out.update({k: json_number(v) for k, v in thresholds.items()})
     return out
 
@@ -192,7 +195,10 @@ def conditions_text(c: dict) -> str:
     parts = []
     if c.get("course"):
         parts.append("course " + ", ".join(c["course"]))
-    if "landmarks_reobserved_per_epoch" in c:
+    if c.get("landmarks_reobserved_per_epoch_by_course"):
+        parts.append("landmarks re-observed per epoch " + ", ".join(
+            f"{k} {v:g}" for k, v in c["landmarks_reobserved_per_epoch_by_course"].items()))
+    elif "landmarks_reobserved_per_epoch" in c:
         parts.append(f"{c['landmarks_reobserved_per_epoch']:g} landmarks re-observed per epoch")
     for k, name in (("sensor_scale", "sensor scale"), ("motion_scale", "motion scale"), ("n_particles", "M")):
         if c.get(k):
