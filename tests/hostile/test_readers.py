@@ -80,3 +80,32 @@ def test_mrclam_messages_name_plain_numbers(fixtures, tmp_path):
     p.write_text("\n".join(lines) + "\n")
     status, err, tb = hc.run_inprocess(["mrclam", str(d), "--robot", "1", "-o", str(tmp_path / "o.npz")])
     assert status == 2 and not tb and "backwards" in err and "np.float64" not in err, err
+
+
+def test_sweep_directory_json_is_read_bounded(tmp_path):
+    """The report's readers of a sweep directory's JSON files (config, manifest, until_decided, gate)
+    go through one bounded reader: a FIFO is refused without blocking, a file above the limit is refused
+    before it is read, a missing one is {}; the lenient readers (until_decided, gate) then fall back."""
+    import os
+
+    import pytest
+
+    from datasets.errors import ConfigError
+    from validation.judge.claim_map import until_decided_levels
+    from validation.rundir.results import read_json
+
+    assert read_json(tmp_path / "absent.json") == {}
+    (tmp_path / "ok.json").write_text('{"look_level": 0.99, "level": 0.95, "planned_looks": 2, "seeds_run": 4}')
+    assert read_json(tmp_path / "ok.json")["look_level"] == 0.99
+    os.mkfifo(tmp_path / "until_decided.json")
+    with pytest.raises(ConfigError, match="not a regular"):
+        read_json(tmp_path / "until_decided.json")
+    assert until_decided_levels(tmp_path) is None  # refused, not blocked on
+    big = tmp_path / "big.json"
+    with open(big, "wb") as f:
+        f.truncate((64 << 20) + 1)
+    with pytest.raises(ConfigError, match="above the limit"):
+        read_json(big)
+    (tmp_path / "bad.json").write_text("{")
+    with pytest.raises(ConfigError, match="not valid JSON"):
+        read_json(tmp_path / "bad.json")

@@ -155,13 +155,15 @@ def expected_false_cells(cs: list[Cell], alpha: float) -> float:
 def until_decided_levels(root) -> dict | None:
     """What ``sweep --until-decided`` wrote (until_decided.json in the sweep directory): its per-look
     level, planned looks and seeds run; None when the sweep ran without it or the file is unreadable."""
-    import json
     from pathlib import Path
 
+    from datasets.errors import ConfigError
+    from validation.rundir.results import read_json
+
     try:
-        doc = json.loads((Path(root) / "until_decided.json").read_text())
+        doc = read_json(Path(root) / "until_decided.json")
         lv = float(doc["look_level"])
-    except (OSError, ValueError, KeyError, TypeError):
+    except (ConfigError, ValueError, KeyError, TypeError):
         return None
     if not 0 < lv < 1:
         return None

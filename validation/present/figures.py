@@ -72,8 +72,12 @@ def _quiet_log(ax, axis: str = "y") -> None:
 
 
 def _save(fig, path: Path) -> Path:
+    """Write the figure atomically (a temporary file renamed into place: a reader never sees half a PNG)."""
+    from datasets.files import atomic_path
+
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=DPI)
+    with atomic_path(path, suffix=path.suffix) as tmp:
+        fig.savefig(tmp, dpi=DPI, format=path.suffix.lstrip(".") or "png")
     return path
 
 

@@ -31,6 +31,7 @@ import numpy as np
 import pandas as pd
 
 from datasets import load_estimate, load_log
+from datasets.errors import ConfigError
 from datasets.files import is_environment_fault, write_text_atomic
 from validation.encoding import fmt as _fmt
 from validation.judge import claim_map
@@ -45,6 +46,7 @@ from validation.rundir.results import (
     load_sweep_dir,
     nees_matrix,
     prepare_runs,
+    read_json,
     with_max_error,
 )
 from validation.sources import has_truth
@@ -555,12 +557,12 @@ def _provenance(data: SweepData) -> dict:
     libs = data.manifest.get("library_versions")
     if isinstance(libs, dict) and libs:
         out["library versions"] = ", ".join(f"{k} {v}" for k, v in sorted(libs.items()))
-    gate = data.root / "gate.json"
-    if gate.exists():
-        try:
-            out["gate"] = str(json.loads(gate.read_text()).get("summary", ""))
-        except (OSError, ValueError):
-            pass
+    try:
+        gate = read_json(data.root / "gate.json")
+    except ConfigError:
+        gate = {}
+    if isinstance(gate, dict) and gate.get("summary"):
+        out["gate"] = str(gate["summary"])
     return out
 
 

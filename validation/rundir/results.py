@@ -64,12 +64,20 @@ def plain_frame(df: pd.DataFrame) -> pd.DataFrame:
     return df
 
 
-def _read_json(path: Path) -> dict:
-    try:
-        return json.loads(path.read_text())
-    except FileNotFoundError:
+def read_json(path) -> dict:
+    """A JSON file of a sweep directory (config.json, manifest.json, until_decided.json, gate.json):
+    {} when absent; read bounded, a regular file only (:func:`datasets.files.read_input_text`), and
+    ConfigError naming the file when it is not one, too large, or not JSON."""
+    from datasets.files import parse_json, read_input_text
+    from datasets.limits import MAX_TEXT_INPUT_BYTES
+
+    path = Path(path)
+    if not path.exists():
         return {}
-    except (ValueError, UnicodeDecodeError) as e:
+    text = read_input_text(path, limit=MAX_TEXT_INPUT_BYTES, error_cls=ConfigError)
+    try:
+        return parse_json(text)
+    except ValueError as e:
         raise ConfigError(f"not valid JSON ({e})", path=path) from None
 
 
@@ -120,8 +128,8 @@ def load_sweep_dir(root, *, series: bool = True) -> SweepData:
     missing = [c for c in ("regime", "label", "estimator", "trial", ACCURACY) if c not in runs]
     if missing:
         raise ConfigError(f"runs.parquet lacks column {missing[0]!r}", path=runs_p, field=missing[0])
-    return SweepData(root, plain_frame(runs), series, _read_json(root / "config.json"),
-                     _read_json(root / "manifest.json"))
+    return SweepData(root, plain_frame(runs), series, read_json(root / "config.json"),
+                     read_json(root / "manifest.json"))
 
 
 def prepare_runs(runs: pd.DataFrame) -> pd.DataFrame:
