@@ -1,0 +1,248 @@
+"""MRCLAM's slow turn-rate error: a fit of it against the Vicon truth, and FastSLAM 2.0 carrying it per particle
+(a prototype on the numpy path; not a filter option).
+
+    nice -n 10 .venv/bin/python benchmarks/mrclam_bias.py [--data DIR] --fit
+    nice -n 10 .venv/bin/python benchmarks/mrclam_bias.py [--data DIR] [--robots 1 2 3 4 5] [--seeds 3] [--first-seed 0]
+        [--sd-b 0.0097] [--tau-b 6.7] [--s0 0] [--sd-s 0] [--tau-s 30] [--assoc known ml] [--particles 100]
+
+**The fit** (``--fit``). With ``e`` the logged minus the true (Vicon) turn rate per 0.02 s step, the
+heading error of dead reckoning over a window of T seconds is the sum of ``e dt`` over it. Its
+variance over every (overlapping) window, robust (MAD x 1.4826 about the median, squared), at T = 0.2,
+0.5, 1, 2, 5, 10, 20, 40, 60, 120 s, is fitted by least squares in log variance with the growth curve
+of white noise plus a first-order Gauss-Markov (Ornstein-Uhlenbeck) turn-rate bias b and a constant
+(the Vicon heading's jitter at the window ends)::
+
+    var(T) = c0 + q T + 2 s^2 tau (T - tau (1 - exp(-T / tau)))
+
+(q: the white part's heading variance per second; s: the bias's stationary standard deviation, rad/s;
+tau: its time constant, s), per robot and pooled over the five (the mean of their curves); several
+starting values of tau, the best kept. Printed: the curves and the fits.
+
+**The filter** (every other invocation). FS2 (``fastslam.FastSLAM2``, numpy path) with a turn-rate
+error state per particle, ``omega_true = omega_logged - (b + s omega_logged)``, b (bias) and s (scale)
+each an Ornstein-Uhlenbeck process about its mean (0 and ``--s0``) with stationary standard deviation
+``--sd-b`` / ``--sd-s`` and time constant ``--tau-b`` / ``--tau-s``. It is Rao-Blackwellised: each particle
+keeps the Gaussian posterior (mean per particle, covariance shared) of (b, s) given its sampled pose
+history, and FS2's proposal sees it:
+
+* between scans (T seconds, logged mean turn rate w, g = (1, w)) the pose moves with the logged
+  odometry, its heading mean less ``T g . m``, its heading variance plus ``T^2 g V g^T`` (the
+  position effect of the bias within one 0.1 s segment is neglected);
+* after the scan's pose sample x_s, (b, s) is conditioned on it (the joint Gaussian of the prior pose
+  and (b, s), cov = ``-T V g^T e_phi^T``): ``m += -T V g^T [P^-1 (x_s - x_prior)]_phi``,
+  ``V -= T^2 [P^-1]_phiphi V g^T g V`` (P the prior pose covariance; in the body frame, so V stays the
+  same for every particle and is computed once per segment), then propagated by the OU step;
+* resampling copies each particle's mean.
+
+``--sampled``: the same model drawn instead (each particle's (b, s) from the stationary distribution at
+the start and an OU step per segment, its own stream ``[20261217, robot, seed]``; the heading mean
+less ``T g . (b, s)``, no added variance, no conditioning): what the particles can learn by selection
+alone.
+
+With ``--sd-b 0 --sd-s 0 --s0 0`` it is the plain filter to the digit (robot 3 ml seed 0: 3.398 m).
+Streams ``[20261213, robot, seed]``, 100 particles, ml with ``existence_miss = "detection"``, ATE raw
+against the Vicon truth (m), as benchmarks/mrclam_eval.py. One JSON line per (robot, association).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+DEFAULT_DATA = ROOT / ".." / "shared" / "data" / "mrclam" / "MRCLAM_Dataset6"
+WINDOWS_S = (0.2, 0.5, 1.0, 2.0, 5.0, 10.0, 20.0, 40.0, 60.0, 120.0)
+MAD_SCALE = 1.4826
+
+
+def heading_error_growth(log, windows=WINDOWS_S) -> np.ndarray:
+    """Robust variance (rad^2) of dead reckoning's heading error over every window of each length (s)."""
+    e = (np.asarray(log.controls, float)[:, 1] - np.asarray(log.true_controls, float)[:, 1]) * log.dt
+    c = np.concatenate([[0.0], np.cumsum(e)])
+    out = []
+    for w in windows:
+        n = int(round(w / log.dt))
+        d = c[n:] - c[:-n]
+        out.append((MAD_SCALE * np.median(np.abs(d - np.median(d)))) ** 2)
+    return np.asarray(out)
+
+
+def growth_model(params, T):
+    """var(T) of the module docstring for params (c0, q, s^2, tau)."""
+    c0, q, s2, tau = params
+    T = np.asarray(T, float)
+    return c0 + q * T + 2.0 * s2 * tau * (T - tau * (1.0 - np.exp(-T / tau)))
+
+
+def fit_growth(var, windows=WINDOWS_S) -> dict:
+    """Least squares in log variance of :func:`growth_model` to ``var`` (module docstring)."""
+    from scipy.optimize import least_squares
+
+    T = np.asarray(windows, float)
+    lo, hi = np.log([1e-10, 1e-10, 1e-12, 0.5]), np.log([1e-2, 1e-1, 1e-2, 1e4])
+    best = None
+    for tau0 in (5.0, 20.0, 60.0, 200.0):
+        r = least_squares(lambda p: np.log(growth_model(np.exp(p), T)) - np.log(var),
+                          np.log([1e-5, 1e-4, 4e-5, tau0]), bounds=(lo, hi))
+        if best is None or r.cost < best.cost:
+            best = r
+    c0, q, s2, tau = np.exp(best.x)
+    return {"c0_sd_rad": float(np.sqrt(c0)), "white_rad_per_sqrt_s": float(np.sqrt(q)),
+            "white_sigma_g_per_step": float(np.sqrt(q / 0.02)), "bias_sd_rad_s": float(np.sqrt(s2)),
+            "bias_tau_s": float(tau), "cost": float(best.cost),
+            "fit_sd": [round(float(x), 4) for x in np.sqrt(growth_model((c0, q, s2, tau), T))]}
+
+
+def _run_class():
+    from datasets import wrap_angle
+    from fastslam.fastslam2 import _FS2Run
+
+    class BiasRun(_FS2Run):
+        """FS2 with the Rao-Blackwellised turn-rate error state of the module docstring (numpy path)."""
+
+        params: dict = {}
+
+        def __init__(self, cfg, log, rng):
+            super().__init__(cfg, log, rng)
+            p = self.params
+            sd = np.array([p["sd_b"], max(p["sd_s"], 1e-12)])
+            tau = np.array([p["tau_b"], p["tau_s"]])
+            self.m0 = np.array([0.0, p["s0"]])
+            self.mb = np.tile(self.m0, (self.M, 1))
+            self.sampled = None
+            if p.get("sampled"):  # its own stream: the filter's motion and resampling streams are untouched
+                self.sampled = np.random.default_rng(p["sampled"])
+                self.mb = self.mb + self.sampled.standard_normal((self.M, 2)) * sd
+            epochs = np.asarray(log.epochs, dtype=np.int64)
+            om = np.asarray(log.controls, float)[:, 1]
+            V = np.diag(sd * sd)
+            self.bseg = {}
+            for k0, k1 in zip(epochs[:-1].tolist(), epochs[1:].tolist(), strict=True):
+                T = (k1 - k0) * log.dt
+                g = np.array([1.0, om[k0:k1].mean()])
+                add = T * T * float(g @ V @ g)
+                Sig = self.segments[k0][2].copy()
+                Sig[2, 2] += add
+                Pi = np.linalg.pinv(Sig)
+                Vg = V @ g
+                a = np.exp(-T / tau)
+                self.bseg[k0] = (T, g, add, -T * np.outer(Vg, Pi[2]), a)
+                Vp = V - (T * T * Pi[2, 2]) * np.outer(Vg, Vg)
+                V = a[:, None] * Vp * a[None, :] + np.diag(sd * sd * (1.0 - a * a))
+            self.cur = None
+
+        def compiled_supported(self):
+            return False
+
+        def propagate(self, k0, k1):
+            phi0 = self.pose[:, 2].copy()
+            super().propagate(k0, k1)
+            T, g, add, K, a = self.bseg[k0]
+            if self.sampled is not None:  # the sampled variant: (b, s) drawn, not conditioned
+                self.pose[:, 2] = wrap_angle(self.pose[:, 2] - T * (self.mb @ g))
+                sd = np.array([self.params["sd_b"], self.params["sd_s"]])
+                self.mb = self.m0 + a * (self.mb - self.m0) + self.sampled.standard_normal((self.M, 2)) * (
+                    sd * np.sqrt(1.0 - a * a))
+                return
+            self.pose[:, 2] = wrap_angle(self.pose[:, 2] - T * (self.mb @ g))
+            self.Pv[:, 2, 2] += add
+            self.cur = (self.pose.copy(), phi0, K, a)
+
+        def _condition(self):
+            if self.cur is None:
+                return
+            xp, phi0, K, a = self.cur
+            d = self.pose - xp
+            d[:, 2] = wrap_angle(d[:, 2])
+            c, s = np.cos(phi0), np.sin(phi0)
+            body = np.column_stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1], d[:, 2]])
+            self.mb = self.m0 + a * (self.mb + body @ K.T - self.m0)
+            self.cur = None
+
+        def scan(self, k, lm_idx, z):
+            super().scan(k, lm_idx, z)
+            self._condition()
+
+        def scan_ml(self, k, sl, z):
+            super().scan_ml(k, sl, z)
+            self._condition()
+
+        def resample_extra(self, idx):
+            super().resample_extra(idx)
+            self.mb = self.mb[idx]
+
+    return BiasRun
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--data", default=str(DEFAULT_DATA))
+    ap.add_argument("--fit", action="store_true", help="fit the turn-rate error's growth curve and stop")
+    ap.add_argument("--robots", type=int, nargs="+", default=[1, 2, 3, 4, 5])
+    ap.add_argument("--seeds", type=int, default=3)
+    ap.add_argument("--first-seed", type=int, default=0, help="seeds first-seed .. first-seed + seeds - 1")
+    ap.add_argument("--particles", type=int, default=100)
+    ap.add_argument("--sd-b", type=float, default=0.0097)
+    ap.add_argument("--tau-b", type=float, default=6.7)
+    ap.add_argument("--s0", type=float, default=0.0)
+    ap.add_argument("--sd-s", type=float, default=0.0)
+    ap.add_argument("--tau-s", type=float, default=30.0)
+    ap.add_argument("--sampled", action="store_true",
+                    help="draw (b, s) per particle from the OU model (stream [20261217, robot, seed]) instead of "
+                         "conditioning them on the sampled poses")
+    ap.add_argument("--assoc", nargs="+", choices=("known", "ml"), default=["known", "ml"])
+    args = ap.parse_args(argv)
+    if args.seeds < 1 or args.particles < 1:
+        ap.error("--seeds and --particles must be >= 1")
+    for name in ("sd_b", "sd_s"):
+        if not getattr(args, name) >= 0:
+            ap.error(f"--{name.replace('_', '-')} must be >= 0")
+    for name in ("tau_b", "tau_s"):
+        if not getattr(args, name) > 0:
+            ap.error(f"--{name.replace('_', '-')} must be > 0")
+    from datasets.errors import ConfigError, DataFormatError
+    from datasets.mrclam import load_mrclam
+    from fastslam import FastSLAM2
+
+    try:
+        logs = {r: load_mrclam(args.data, r) for r in args.robots}
+    except (ConfigError, DataFormatError) as e:
+        ap.error(" ".join(str(e).split()))
+    if args.fit:
+        curves = {r: heading_error_growth(lg) for r, lg in logs.items()}
+        for r, v in curves.items():
+            print(json.dumps({"robot": r, "windows_s": list(WINDOWS_S), "robust_sd_rad": [round(float(x), 4) for x in
+                                                                                         np.sqrt(v)],
+                              "fit": fit_growth(v)}))
+        pooled = np.mean(list(curves.values()), axis=0)
+        print(json.dumps({"robot": "pooled", "robust_sd_rad": [round(float(x), 4) for x in np.sqrt(pooled)],
+                          "fit": fit_growth(pooled)}))
+        return
+    BiasRun = _run_class()
+    BiasRun.params = {"sd_b": args.sd_b, "tau_b": args.tau_b, "s0": args.s0, "sd_s": args.sd_s, "tau_s": args.tau_s}
+    for r, lg in logs.items():
+        for assoc in args.assoc:
+            cfg = {"n_particles": args.particles, "backend": "numpy"}
+            if assoc == "ml":
+                cfg.update(association="ml", existence_miss="detection")
+            c0, ates = time.process_time(), []
+            for s in range(args.first_seed, args.first_seed + args.seeds):
+                if args.sampled:
+                    BiasRun.params["sampled"] = [20261217, r, s]
+                est = BiasRun(FastSLAM2(**cfg), lg, np.random.default_rng([20261213, r, s])).execute()
+                d = est.pose_mean[:, :2] - lg.true_poses[est.epochs, :2]
+                ates.append(float(np.sqrt(np.mean(np.sum(d**2, 1)))))
+            se = float(np.std(ates, ddof=1) / np.sqrt(len(ates))) if len(ates) > 1 else float("nan")
+            BiasRun.params.pop("sampled", None)
+            print(json.dumps({"robot": r, "association": assoc, **BiasRun.params, "sampled": args.sampled,
+                              "ate": [round(a, 3) for a in ates],
+                              "mean": round(float(np.mean(ates)), 3), "se": round(se, 3),
+                              "cpu_s": round(time.process_time() - c0, 1)}), flush=True)
+
+
+if __name__ == "__main__":
+    main()
