@@ -18,7 +18,11 @@ Vicon's, ``Log.true_controls``):
   after (before): which part of the run the filter cannot bear;
 * ``debias``: the logged controls with the turn rate's fitted systematic part removed, ``a + k v``
   (least squares of the 1 s window means of ``e``'s turn rate on the true speed: an oracle odometry
-  calibration against the truth).
+  calibration against the truth);
+* ``omega-scale:S``: the logged controls with the turn rate divided by 1 + S (a scale-factor
+  calibration: Dataset 6's logged turn rate is about 10 % larger than the Vicon's, the slope of the
+  1 s window means of ``e``'s turn rate on the logged one, in a least-squares fit on (1, omega, |omega|,
+  v), being 0.086-0.129 on robots 1-5).
 
 FS2 with the barcodes (``known``) and without (``ml``, ``existence_miss = "detection"``), ``--particles``,
 streams ``[20261213, robot, seed]`` as in benchmarks/mrclam_eval.py; ATE raw against the Vicon truth
@@ -72,6 +76,8 @@ def modified_controls(log, mode: str) -> np.ndarray:
         a, k = turn_rate_bias(log)
         return np.column_stack([c[:, 0], c[:, 1] - (a + k * c[:, 0])])
     kind, _, w = mode.partition(":")
+    if kind == "omega-scale" and w:
+        return np.column_stack([c[:, 0], c[:, 1] / (1.0 + float(w))])
     if kind in ("true-until", "true-after") and w:
         k = min(c.shape[0], max(0, int(round(float(w) / log.dt))))
         first, then = (t, c) if kind == "true-until" else (c, t)
@@ -82,7 +88,7 @@ def modified_controls(log, mode: str) -> np.ndarray:
         slow = np.column_stack([np.convolve(e[:, i], k, mode="same") for i in range(2)])
         return t + (slow if kind == "lowpass" else e - slow)
     raise ValueError(f"unknown mode {mode!r} (one of {', '.join(MODES)}; any W s for highpass:W, lowpass:W, "
-                     "true-until:W, true-after:W)")
+                     "true-until:W, true-after:W, omega-scale:S)")
 
 
 def _windows(x, n):
