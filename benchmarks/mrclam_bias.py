@@ -1,7 +1,7 @@
 """MRCLAM's slow turn-rate error: a fit of it against the Vicon truth, and FastSLAM 2.0 carrying it per particle
 (a prototype on the numpy path; not a filter option).
 
-    nice -n 10 .venv/bin/python benchmarks/mrclam_bias.py [--data DIR] --fit
+    nice -n 10 .venv/bin/python benchmarks/mrclam_bias.py [--data DIR] --fit | --fit-ml
     nice -n 10 .venv/bin/python benchmarks/mrclam_bias.py [--data DIR] [--robots 1 2 3 4 5] [--seeds 3] [--first-seed 0]
         [--sd-b 0.0097] [--tau-b 6.7] [--s0 0] [--sd-s 0] [--tau-s 30] [--assoc known ml] [--particles 100]
 
@@ -17,6 +17,11 @@ of white noise plus a first-order Gauss-Markov (Ornstein-Uhlenbeck) turn-rate bi
 (q: the white part's heading variance per second; s: the bias's stationary standard deviation, rad/s;
 tau: its time constant, s), per robot and pooled over the five (the mean of their curves); several
 starting values of tau, the best kept. Printed: the curves and the fits.
+
+``--fit-ml``: maximum likelihood instead, on the 1 s means of the turn-rate error pooled over the
+robots, by a Kalman filter per robot: ``e_k = b_k + s_k w_k + n_k`` (w_k the logged turn rate's mean;
+b, s Ornstein-Uhlenbeck about 0 and s0; n white), and the bias-only model (s = 0); Nelder-Mead on the
+log parameters. Gaussian, so the heavy tails of the error weigh in (the growth-curve fit is robust).
 
 **The filter** (every other invocation). FS2 (``fastslam.FastSLAM2``, numpy path) with a turn-rate
 error state per particle, ``omega_true = omega_logged - (b + s omega_logged)``, b (bias) and s (scale)
@@ -95,6 +100,60 @@ def fit_growth(var, windows=WINDOWS_S) -> dict:
             "white_sigma_g_per_step": float(np.sqrt(q / 0.02)), "bias_sd_rad_s": float(np.sqrt(s2)),
             "bias_tau_s": float(tau), "cost": float(best.cost),
             "fit_sd": [round(float(x), 4) for x in np.sqrt(growth_model((c0, q, s2, tau), T))]}
+
+
+def kalman_nll(params, data, window_s: float, scale: bool) -> float:
+    """Gaussian negative log-likelihood of the turn-rate error's ``window_s`` means ``e_k`` (rad/s) under
+    ``e_k = b_k + s_k w_k + n_k`` (w_k the logged turn rate's mean, n_k white), b and s Ornstein-Uhlenbeck
+    about 0 and s0 (``scale=False``: s = 0), by a Kalman filter per robot; ``params`` = log sd_b,
+    log tau_b, s0, log sd_s, log tau_s, log sd_n; ``data`` = [(e, w), ...] per robot."""
+    sb, tb, s0, ss, ts, sn = (np.exp(params[0]), np.exp(params[1]), params[2], np.exp(params[3]),
+                              np.exp(params[4]), np.exp(params[5]))
+    if not scale:
+        s0, ss = 0.0, 1e-9
+    a = np.exp(-window_s / np.array([tb, ts]))
+    F = np.diag(a)
+    Qd = np.diag([sb * sb * (1 - a[0] ** 2), ss * ss * (1 - a[1] ** 2)])
+    mean = np.array([0.0, s0])
+    total = 0.0
+    for e, w in data:
+        x, P = mean.copy(), np.diag([sb * sb, ss * ss])
+        for ek, wk in zip(e.tolist(), w.tolist(), strict=True):
+            H = np.array([1.0, wk])
+            S = H @ P @ H + sn * sn
+            v = ek - H @ x
+            total += 0.5 * (np.log(2 * np.pi * S) + v * v / S)
+            K = P @ H / S
+            x, P = x + K * v, P - np.outer(K, H @ P)
+            x, P = mean + F @ (x - mean), F @ P @ F + Qd
+    return float(total)
+
+
+def fit_kalman(logs, window_s: float = 1.0) -> list[dict]:
+    """Maximum likelihood (Nelder-Mead on :func:`kalman_nll`) of the bias-only and the bias + scale models
+    over every robot's ``window_s`` means."""
+    from scipy.optimize import minimize
+
+    data = []
+    for lg in logs:
+        n = int(round(window_s / lg.dt))
+        m = lg.controls.shape[0] // n
+        c, t = np.asarray(lg.controls, float), np.asarray(lg.true_controls, float)
+        data.append(((c[: m * n, 1] - t[: m * n, 1]).reshape(m, n).mean(1), c[: m * n, 1].reshape(m, n).mean(1)))
+    out = []
+    for scale in (False, True):
+        p0 = np.array([np.log(0.008), np.log(20.0), 0.1, np.log(0.1), np.log(60.0), np.log(0.02)])
+        r = minimize(kalman_nll, p0, args=(data, window_s, scale), method="Nelder-Mead",
+                     options={"maxiter": 3000, "xatol": 1e-4, "fatol": 1e-3})
+        p = r.x
+        row = {"model": "bias + scale" if scale else "bias", "nll": round(float(r.fun), 1),
+               "bias_sd_rad_s": float(np.exp(p[0])), "bias_tau_s": float(np.exp(p[1])),
+               "white_sd_rad_s_per_window": float(np.exp(p[5])),
+               "white_sigma_g_per_step": float(np.exp(p[5]) * np.sqrt(window_s / logs[0].dt))}
+        if scale:
+            row.update(scale_mean=float(p[2]), scale_sd=float(np.exp(p[3])), scale_tau_s=float(np.exp(p[4])))
+        out.append(row)
+    return out
 
 
 def _run_class():
@@ -182,6 +241,8 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", default=str(DEFAULT_DATA))
     ap.add_argument("--fit", action="store_true", help="fit the turn-rate error's growth curve and stop")
+    ap.add_argument("--fit-ml", action="store_true",
+                    help="fit the bias (and bias + scale) model by maximum likelihood on 1 s means and stop (slow)")
     ap.add_argument("--robots", type=int, nargs="+", default=[1, 2, 3, 4, 5])
     ap.add_argument("--seeds", type=int, default=3)
     ap.add_argument("--first-seed", type=int, default=0, help="seeds first-seed .. first-seed + seeds - 1")
@@ -212,6 +273,10 @@ def main(argv=None):
         logs = {r: load_mrclam(args.data, r) for r in args.robots}
     except (ConfigError, DataFormatError) as e:
         ap.error(" ".join(str(e).split()))
+    if args.fit_ml:
+        for row in fit_kalman(list(logs.values())):
+            print(json.dumps(row))
+        return
     if args.fit:
         curves = {r: heading_error_growth(lg) for r, lg in logs.items()}
         for r, v in curves.items():
