@@ -3,7 +3,8 @@
 
     nice -n 10 .venv/bin/python benchmarks/mrclam_bias.py [--data DIR] --fit | --fit-ml
     nice -n 10 .venv/bin/python benchmarks/mrclam_bias.py [--data DIR] [--robots 1 2 3 4 5] [--seeds 3] [--first-seed 0]
-        [--sd-b 0.0097] [--tau-b 6.7] [--s0 0] [--sd-s 0] [--tau-s 30] [--assoc known ml] [--particles 100]
+        [--sd-b 0.0097] [--tau-b 6.7] [--s0 0] [--sd-s 0] [--tau-s 30] [--sigma-g S] [--sampled]
+        [--assoc known ml] [--particles 100]
 
 **The fit** (``--fit``). With ``e`` the logged minus the true (Vicon) turn rate per 0.02 s step, the
 heading error of dead reckoning over a window of T seconds is the sum of ``e dt`` over it. Its
@@ -252,11 +253,15 @@ def main(argv=None):
     ap.add_argument("--s0", type=float, default=0.0)
     ap.add_argument("--sd-s", type=float, default=0.0)
     ap.add_argument("--tau-s", type=float, default=30.0)
+    ap.add_argument("--sigma-g", type=float, default=None,
+                    help="the turn-rate sigma told to the filter (rad/s per 0.02 s step; default the loader's)")
     ap.add_argument("--sampled", action="store_true",
                     help="draw (b, s) per particle from the OU model (stream [20261217, robot, seed]) instead of "
                          "conditioning them on the sampled poses")
     ap.add_argument("--assoc", nargs="+", choices=("known", "ml"), default=["known", "ml"])
     args = ap.parse_args(argv)
+    if args.sigma_g is not None and not args.sigma_g > 0:
+        ap.error("--sigma-g must be > 0")
     if args.seeds < 1 or args.particles < 1:
         ap.error("--seeds and --particles must be >= 1")
     for name in ("sd_b", "sd_s"):
@@ -270,7 +275,7 @@ def main(argv=None):
     from fastslam import FastSLAM2
 
     try:
-        logs = {r: load_mrclam(args.data, r) for r in args.robots}
+        logs = {r: load_mrclam(args.data, r, sigma_g=args.sigma_g) for r in args.robots}
     except (ConfigError, DataFormatError) as e:
         ap.error(" ".join(str(e).split()))
     if args.fit_ml:
@@ -304,6 +309,7 @@ def main(argv=None):
             se = float(np.std(ates, ddof=1) / np.sqrt(len(ates))) if len(ates) > 1 else float("nan")
             BiasRun.params.pop("sampled", None)
             print(json.dumps({"robot": r, "association": assoc, **BiasRun.params, "sampled": args.sampled,
+                              "sigma_g": args.sigma_g,
                               "ate": [round(a, 3) for a in ates],
                               "mean": round(float(np.mean(ates)), 3), "se": round(se, 3),
                               "cpu_s": round(time.process_time() - c0, 1)}), flush=True)
