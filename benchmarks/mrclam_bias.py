@@ -4,7 +4,7 @@
     nice -n 10 .venv/bin/python benchmarks/mrclam_bias.py [--data DIR] --fit | --fit-ml
     nice -n 10 .venv/bin/python benchmarks/mrclam_bias.py [--data DIR] [--robots 1 2 3 4 5] [--seeds 3] [--first-seed 0]
         [--sd-b 0.0097] [--tau-b 6.7] [--s0 0] [--sd-s 0] [--tau-s 30] [--sigma-g S] [--sampled]
-        [--assoc known ml] [--particles 100]
+        [--assoc known ml] [--particles 100] [--trace T0 T1]
 
 **The fit** (``--fit``). With ``e`` the logged minus the true (Vicon) turn rate per 0.02 s step, the
 heading error of dead reckoning over a window of T seconds is the sum of ``e dt`` over it. Its
@@ -238,6 +238,54 @@ def _run_class():
     return BiasRun
 
 
+def trace(BiasRun, log, seed: int, t0: float, t1: float, particles: int) -> None:
+    """Print, for the scans with sightings in [t0, t1] s of one ml run, the particles' heading error
+    against the truth (weighted 5 / 50 / 95 %, before the scan) and, for every tenth particle by heading
+    error, each observation's decision (P paired, N new, C clutter) and its log-weight change relative
+    to the scan's best; every 5 s also the cloud's quantiles after the scan."""
+    import fastslam.fastslam2 as f2
+    from datasets import wrap_angle
+    from fastslam import FastSLAM2
+
+    held = {}
+    orig = f2.associate
+
+    def associate(*a, **k):
+        held["A"] = orig(*a, **k)
+        return held["A"]
+
+    class Traced(BiasRun):
+        def scan_ml(self, k, sl, z):
+            t = k * log.dt
+            he = wrap_angle(self.pose[:, 2] - log.true_poses[k, 2])
+            lw0 = self.logw.copy()
+            super().scan_ml(k, sl, z)
+            if not t0 <= t <= t1:
+                return
+            if z.shape[0]:
+                A, dl = held["A"], self.logw - lw0
+                dl -= dl.max()
+                ids = np.asarray(log.obs_landmark)[sl].tolist()
+                print(f"t={t:.1f} s, observations of true landmarks {ids}")
+                for i in np.argsort(he)[::10].tolist():
+                    kinds = "".join("P" if A.pick[j, i] >= 0 else ("N" if A.new[j, i] else "C")
+                                    for j in range(z.shape[0]))
+                    print(f"    heading error {he[i]:+.2f}  {kinds}  dlogw {dl[i]:7.1f}")
+            if abs(t / 5.0 - round(t / 5.0)) < 1e-9:
+                e = wrap_angle(self.pose[:, 2] - log.true_poses[k, 2])
+                o = np.argsort(e)
+                cw = np.cumsum(self.w[o])
+                q = [e[o][min(np.searchsorted(cw, p), e.size - 1)] for p in (0.05, 0.5, 0.95)]
+                print(f"t={t:.0f} s cloud heading error 5/50/95 %: {q[0]:+.2f} {q[1]:+.2f} {q[2]:+.2f}")
+
+    f2.associate = associate
+    try:
+        cfg = FastSLAM2(n_particles=particles, backend="numpy", association="ml", existence_miss="detection")
+        Traced(cfg, log, np.random.default_rng([20261213, int(log.header["mrclam"]["robot"]), seed])).execute()
+    finally:
+        f2.associate = orig
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", default=str(DEFAULT_DATA))
@@ -258,6 +306,8 @@ def main(argv=None):
     ap.add_argument("--sampled", action="store_true",
                     help="draw (b, s) per particle from the OU model (stream [20261217, robot, seed]) instead of "
                          "conditioning them on the sampled poses")
+    ap.add_argument("--trace", type=float, nargs=2, metavar=("T0", "T1"),
+                    help="trace the ml run of the first robot and seed over [T0, T1] s (see trace()) and stop")
     ap.add_argument("--assoc", nargs="+", choices=("known", "ml"), default=["known", "ml"])
     args = ap.parse_args(argv)
     if args.sigma_g is not None and not args.sigma_g > 0:
@@ -294,6 +344,9 @@ def main(argv=None):
         return
     BiasRun = _run_class()
     BiasRun.params = {"sd_b": args.sd_b, "tau_b": args.tau_b, "s0": args.s0, "sd_s": args.sd_s, "tau_s": args.tau_s}
+    if args.trace:
+        trace(BiasRun, logs[args.robots[0]], args.first_seed, *args.trace, args.particles)
+        return
     for r, lg in logs.items():
         for assoc in args.assoc:
             cfg = {"n_particles": args.particles, "backend": "numpy"}
