@@ -49,12 +49,16 @@ def restoring(base):
 
     class Run(base):
         scale = 1.0
+        anchored = False  # count only the steps of [t_l, t_c] that saw no landmark of the map at t_l
 
         def __init__(self, cfg, log, rng):
             super().__init__(cfg, log, rng)
             self.ck_t, self.ck_a, self.t_common = [0], np.zeros((1, self.M), dtype=np.int64), 0
             self.last_seen = np.full(self.N, -1, dtype=np.int64)
             self.mean_at, self.k_now, self.n_restored, self.lags = {}, 0, 0, []
+            self.first_seen = np.full(self.N, -1, dtype=np.int64)
+            # per step: the earliest first sighting among the landmarks observed there (T + 1 = none)
+            self.oldest = np.full(log.n_steps + 1, log.n_steps + 1, dtype=np.int64)
 
         def report_cov(self, k, is_scan):  # called at every epoch: keep the mean pose
             w, p = self.w, self.pose
@@ -80,12 +84,23 @@ def restoring(base):
                 if lost.any():
                     self.restore(keys[lost], tl[lost])
                 self.last_seen[keys] = k
+                new = self.first_seen[keys] < 0
+                self.first_seen[keys[new]] = k
+                self.oldest[k] = int(self.first_seen[keys].min())
             super().scan(k, lm_idx, z)
 
         def restore(self, keys, tl):
             tc = self.t_common
             pc = self.mean_at[tc]
-            _, sig = integrate_segments(self.model, self.log.controls, np.stack([tl, np.full(tl.size, tc)], 1), self.Q)
+            if self.anchored:  # step j counts when pose j + 1 saw no landmark first seen at or before t_l
+                sig = np.empty((keys.size, 3, 3))
+                for i in range(keys.size):
+                    a = int(tl[i])
+                    q = self.Q[a:tc] * (self.oldest[a + 1:tc + 1] > a)[:, None, None]
+                    sig[i] = integrate_segments(self.model, self.log.controls[a:tc], np.array([[0, tc - a]]), q)[1][0]
+            else:
+                bounds = np.stack([tl, np.full(tl.size, tc)], 1)
+                _, sig = integrate_segments(self.model, self.log.controls, bounds, self.Q)
             slot, ent = self.maps.prepare(keys)
             vals = self.maps.ekf[ent]  # (K, M, 5)
             for i in range(keys.size):
@@ -115,6 +130,8 @@ def main(argv=None):
     ap.add_argument("--filters", nargs="*", default=["fs1", "fs2"], choices=sorted(RUNS))
     ap.add_argument("--scale", type=float, default=1.0,
                     help="factor on the restored covariance (0: the filters as they are)")
+    ap.add_argument("--anchored", action="store_true",
+                    help="count only the steps of [t_l, t_c] whose pose saw no landmark first seen at or before t_l")
     args = ap.parse_args(argv)
     log = load_victoria(duration=args.duration)
     ref = load_estimate(Path(args.reference) / "smoother.npz").pose_mean[:log.n_steps + 1]
@@ -129,7 +146,7 @@ def main(argv=None):
         ate, nis, ess2, restored, lag = [], [], [], [], []
         for s in seeds:
             run = run_cls(cls(n_particles=100, backend="numpy"), log, np.random.default_rng(s))
-            run.scale = args.scale
+            run.scale, run.anchored = args.scale, args.anchored
             est = run.execute()
             ate.append(float(np.sqrt(np.mean(np.sum((est.pose_mean[:, :2] - ref[:, :2]) ** 2, 1)))))
             nis.append(float(np.mean(est.nis_value)))
@@ -137,7 +154,8 @@ def main(argv=None):
             restored.append(run.n_restored)
             lag.append(float(np.median(run.lags)) if run.lags else 0.0)
         a, v = np.asarray(ate), np.asarray(nis)
-        print(f"{cls.__name__}-100 restored (scale {args.scale:g}), seeds {seeds.start}-{seeds.stop - 1}:"
+        how = "anchored" if args.anchored else "every step"
+        print(f"{cls.__name__}-100 restored ({how}, scale {args.scale:g}), seeds {seeds.start}-{seeds.stop - 1}:"
               f" ATE {a.mean():.2f} m"
               f" (se {a.std(ddof=1) / np.sqrt(a.size) if a.size > 1 else 0:.2f}; {a.mean() / ekf:.2f}x EKF) per seed"
               f" {' '.join(f'{x:.1f}' for x in a)}; mean NIS {v.mean():.2f} median {np.median(v):.2f}, inside [0.5, 4]"

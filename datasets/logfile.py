@@ -41,6 +41,8 @@ Header keys: ``schema`` = "fastslam-bench.log", ``version`` = 1 or 2, ``course``
 * ``outlier_share`` (in [0, 1), default 0): the share of the observations of a landmark that are
   gross (a misread or multiple return: not from the sensor model's Gaussian), as the loader
   estimated it; FastSLAM models them as clutter uniform over the sensor's range x bearing span;
+* ``coalescence`` (optional, one of :data:`COALESCENCE_METHODS`): how FastSLAM is to restore the path
+  uncertainty resampling loses ("odometry": fastslam.core), as the loader chose it for the data;
 * ``noise_calibration`` (optional; real-data loaders write it): where ``assumed_noise`` (and, for
   ``se2_increment``, ``control_cov``) came from, an object with ``kind`` (a non-empty string: "file",
   "calibrated", "truth-fit", "given", ...), ``method`` (a non-empty string: how it was found) and
@@ -91,6 +93,8 @@ LOG_SCHEMA = "fastslam-bench.log"
 LOG_VERSION = 2  # what the suite writes
 READ_VERSIONS = (1, 2)  # what it reads
 CLUTTER = -1  # obs_landmark of a false return (version 2)
+#: header ``coalescence`` values (how FastSLAM restores the path uncertainty resampling loses; fastslam.core)
+COALESCENCE_METHODS = ("odometry",)
 
 FLOAT_ARRAYS = {
     "controls": 2,
@@ -403,6 +407,9 @@ def validate_header(header, path=None) -> dict:
             eps = header["outlier_share"]
             if not (_number(eps) and 0.0 <= eps < 1.0):
                 _fail(f"must be a number in [0, 1), got {eps!r}", path, "header.outlier_share")
+        if "coalescence" in header and header["coalescence"] not in COALESCENCE_METHODS:
+            _fail(f"must be one of {', '.join(COALESCENCE_METHODS)}, got {str(header['coalescence'])[:40]!r}", path,
+                  "header.coalescence")
         if "noise_calibration" in header:
             _check_noise_calibration(header["noise_calibration"], path)
         if "start_pose" in header:

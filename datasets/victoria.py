@@ -123,6 +123,14 @@ DETECTION_PROBABILITY = 0.168
 #: with ``noise="conditional"`` only (the set-up it was measured in: which sightings are gross depends
 #: on the sensor model's sigmas; under gtsam's 0.632 m / 0.2 rad hardly any is).
 OUTLIER_SHARE = 0.0183
+#: How FastSLAM restores the path uncertainty lost to resampling (header ``coalescence``; its
+#: ``coalescence = "header"``, fastslam.core): "odometry", each landmark last seen before the particles'
+#: most recent common ancestor gains the covariance the told odometry accumulates over the path every
+#: particle shares since. Why Victoria Park needs it: after its long loops every particle descends from
+#: one ancestor hundreds of steps back, and the re-observed old trees gave NIS values in the thousands
+#: (docs/realdata.md, "The path lost to coalescence"). Recorded with ``noise="conditional"`` only (the
+#: set-up it was measured in).
+COALESCENCE = "odometry"
 _FIELDS = {"ODOMETRY": 12, "LANDMARK": 8}
 _FORMS = {"ODOMETRY": "ODOMETRY i j dx dy dtheta c11 c12 c13 c22 c23 c33",
           "LANDMARK": "LANDMARK pose landmark dx dy c11 c12 c22"}
@@ -493,6 +501,7 @@ def load_victoria(path=None, start: int | None = None, duration: int | None = No
     }
     if kind == "conditional":  # measured with this noise's smoother (the share depends on the sensor model's sigmas)
         header["outlier_share"] = OUTLIER_SHARE
+        header["coalescence"] = COALESCENCE
     log = Log(
         header=header,
         controls=u.copy(),

@@ -59,6 +59,25 @@ test. The NIS is recorded for the accepted observations; the share rejected and 
 under the model go to the estimate's info (``nis_rejected_share``, ``nis_rejected_expected``).
 Without the share (every simulated log) or with ``outliers = "none"`` nothing changes.
 
+The path lost to coalescence (``coalescence = "header"``, the default; known association): when the
+log's header says ``coalescence = "odometry"``, the uncertainty of the path that resampling has made
+common to every particle is put back into the landmarks anchored before it. Ancestry is kept as
+checkpoints: at each resampling (step k, indices idx) the current particles' ancestors among those alive
+at k, mapped through every later resampling's indices; the particle set's most recent common ancestor
+is at the latest checkpoint whose entries are all equal (step t_c; older checkpoints are dropped). A
+landmark last observed at t_l < t_c sits on the stretch [t_l, t_c] of path that every particle now
+shares: its spread is gone from the filter, not from the truth. Before the landmark is used again, the
+covariance the told odometry model accumulates over [t_l, t_c] (:func:`datasets.se2.integrate_segments`,
+rotated to the world by the mean heading at t_l; P) is taken as a rigid perturbation
+(dx, dy, dphi) of the path after t_c, i.e. an inverse rigid motion of the landmark about the mean pose
+p_c at t_c: each particle's landmark covariance gains A P A^T, A = -[I, perp(m - p_c)], perp(v) =
+(-v_y, v_x). Exact for a stretch along which nothing constrains the relative motion but the odometry
+(dead reckoning); where landmarks seen along it constrain it (the common case), an upper bound (the
+conditional covariance given them is smaller). Deterministic (no draws), so the streams are unchanged.
+The compiled kernels do not implement it: a run with it active runs the numpy loop (``backend``
+"numpy" in the estimate's info). Without the header entry (every simulated log) or with
+``coalescence = "none"`` nothing changes.
+
 Random streams: ``run(log, rng)`` spawns two child generators, ``motion, resample = rng.spawn(2)``.
 ``motion`` serves only standard normals, consumed in a fixed order (documented in the filter
 modules) and drawn in blocks of many steps; since a Generator's standard-normal stream does not
@@ -76,6 +95,7 @@ import numpy as np
 
 from datasets import Estimate, Log, config_dict, wrap_angle
 from datasets.errors import ConfigError
+from datasets.logfile import COALESCENCE_METHODS
 from datasets.se2 import integrate_segments
 
 from .association import LandmarkIndex, best_hypothesis, log_p0
@@ -86,6 +106,7 @@ from .resampling import RESAMPLERS, get_resampler
 ASSOCIATION_MODES = ("known", "ml")
 BACKENDS = ("numba", "numpy")
 OUTLIER_MODES = ("header", "none")
+COALESCENCE_MODES = ("header", "none")
 # the outlier model: the expected number of runs of consecutive clutter decisions over a log that
 # the run-length rule may take for a wrong predictive (ParticleFilterRun.decide_outlier)
 RUN_FALSE_ALARMS = 0.05
@@ -114,6 +135,9 @@ def check_common(cfg) -> None:
         raise ConfigError(f"resample_threshold must be a number in [0, 1], got {t!r}", field="resample_threshold")
     if getattr(cfg, "outliers", "none") not in OUTLIER_MODES:
         raise ConfigError(f"must be one of {', '.join(OUTLIER_MODES)}, got {cfg.outliers!r}", field="outliers")
+    if getattr(cfg, "coalescence", "none") not in COALESCENCE_MODES:
+        raise ConfigError(f"must be one of {', '.join(COALESCENCE_MODES)}, got {cfg.coalescence!r}",
+                          field="coalescence")
     if getattr(cfg, "backend", "numpy") not in BACKENDS:
         raise ConfigError(f"must be one of {', '.join(BACKENDS)}, got {cfg.backend!r}", field="backend")
     if cfg.resampler not in RESAMPLERS:
@@ -403,6 +427,19 @@ class ParticleFilterRun:
             # the log's n observations produce by chance RUN_FALSE_ALARMS times or less (at least 2)
             n = max(int(np.count_nonzero(np.asarray(log.obs_landmark) >= 0)), 1)
             self.run_max = max(2, math.ceil(math.log(RUN_FALSE_ALARMS / n) / math.log(self.eps)))
+        # the path lost to coalescence (known association, the header's "coalescence"): ancestry checkpoints
+        # (steps, and each current particle's ancestor at each), each landmark's last observation step,
+        # the mean pose per epoch (execute)
+        self.coalescence = (not self.ml and getattr(cfg, "coalescence", "none") == "header"
+                            and log.header.get("coalescence") in COALESCENCE_METHODS)
+        if self.coalescence:
+            self.ck_t = [0]
+            self.ck_a = np.zeros((1, M), dtype=np.int64)
+            self.t_common = 0
+            self.last_seen = np.full(N, -1, dtype=np.int64)
+            self.mean_at: dict[int, np.ndarray] = {}
+            self.n_restored = 0
+            self.Q_lost = self.Q  # the odometry covariance per step counted as lost
         self.nis_rejected: list[float] = []  # per scored observation: 1.0 if called clutter, else 0.0
         self.nis_expected: list[float] = []  # its probability under the model (outlier_expectation)
         self.logw = np.full(M, -math.log(M))
@@ -434,8 +471,9 @@ class ParticleFilterRun:
         (maps of up to DENSE_MAX_COMPILED landmarks) and on the tree (the kernels work on the tree itself);
         "ml" association whatever the log's landmark count (the kernels keep each particle's live
         landmarks in rows of their own, ML_ROWS doubled as needed up to ML_ROWS_MAX, and write them
-        into the maps, dense or tree, at the end)."""
-        return True
+        into the maps, dense or tree, at the end). Not with the path lost to coalescence restored
+        (the numpy loop runs)."""
+        return not self.coalescence
 
     def compiled_grow(self, kern, st) -> bool:
         """After the kernel stopped at a scan: known association on the tree, the pools collected (and
@@ -700,6 +738,54 @@ class ParticleFilterRun:
             self.nis_value.append(nis)
         return ok
 
+    def track_ancestry(self, idx: np.ndarray) -> None:
+        """The ancestry checkpoints after a resampling at the current step with indices ``idx``: every
+        checkpoint's ancestors mapped through ``idx``, a new checkpoint (this step, ``idx``), and the
+        most recent common ancestor's step ``t_common`` (the latest checkpoint with one ancestor)."""
+        self.ck_a = np.vstack([self.ck_a[:, idx], idx[None]])
+        self.ck_t.append(self.k_now)
+        one = np.flatnonzero(np.all(self.ck_a == self.ck_a[:, :1], axis=1))
+        j = int(one[-1]) if one.size else 0
+        self.t_common = self.ck_t[j]
+        self.ck_t, self.ck_a = self.ck_t[j:], self.ck_a[j:]
+
+    def restore_lost_path(self, k: int, keys: np.ndarray) -> None:
+        """Before a scan at step k observes ``keys`` (known association): every landmark last observed
+        before the particles' most recent common ancestor (step t_c) gains, in every particle, the
+        covariance of the path [t_l, t_c] the odometry model accumulates, as an inverse rigid motion
+        of the landmark about the mean pose at t_c (the module docstring); every observed landmark's
+        last step becomes k."""
+        self.k_now = k
+        if keys.size == 0:
+            return
+        keys = np.unique(keys)
+        tl = self.last_seen[keys]
+        tc = self.t_common
+        lost = (tl >= 0) & (tl < tc)
+        old = keys[lost]
+        self.last_seen[keys] = k
+        if old.size == 0:
+            return
+        pc = self.mean_at[tc]
+        bounds = np.stack([tl[lost], np.full(old.size, tc)], axis=1)
+        _, sig = integrate_segments(self.model, self.log.controls, bounds, self.Q_lost)  # (K, 3, 3), frame of t_l
+        slot, ent = self.maps.prepare(old)
+        vals = self.maps.ekf[ent]  # (K, M, 5)
+        for i in range(old.size):
+            c, s = math.cos(self.mean_at[int(bounds[i, 0])][2]), math.sin(self.mean_at[int(bounds[i, 0])][2])
+            J = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+            P = J @ sig[i] @ J.T
+            rx, ry = vals[i, :, 0] - pc[0], vals[i, :, 1] - pc[1]  # (M,)
+            # A = -[[1, 0, -ry], [0, 1, rx]]: A P A^T written out
+            a0 = P[0, 0] - 2.0 * ry * P[0, 2] + ry * ry * P[2, 2]
+            a1 = P[0, 1] + rx * P[0, 2] - ry * P[1, 2] - rx * ry * P[2, 2]
+            a2 = P[1, 1] + 2.0 * rx * P[1, 2] + rx * rx * P[2, 2]
+            vals[i, :, 2] += a0
+            vals[i, :, 3] += a1
+            vals[i, :, 4] += a2
+        self.maps.store(slot, ent, vals)
+        self.n_restored += int(old.size)
+
     def scan_ml(self, k: int, sl: slice, z: np.ndarray) -> None:  # pragma: no cover
         raise NotImplementedError
 
@@ -707,6 +793,8 @@ class ParticleFilterRun:
         idx = self.resampler(self.w, self.resample_rng)
         if self.ml:
             self.history.append(("resample", idx))
+        if self.coalescence:
+            self.track_ancestry(idx)
         self.pose = self.pose[idx]
         self.maps.resample(idx)
         self.resample_extra(idx)
@@ -753,11 +841,17 @@ class ParticleFilterRun:
                     else:
                         self.scan_ml(k, slice(0, 0), empty_z)
                 elif sl is None:
+                    if self.coalescence:
+                        self.restore_lost_path(k, empty_idx)
                     self.scan(k, empty_idx, empty_z)
                 elif has_clutter and np.any(lm_index[sl] < 0):  # known association skips false returns
                     real = lm_index[sl] >= 0
+                    if self.coalescence:
+                        self.restore_lost_path(k, lm_index[sl][real])
                     self.scan(k, lm_index[sl][real], z_all[sl][real])
                 else:
+                    if self.coalescence:
+                        self.restore_lost_path(k, lm_index[sl])
                     self.scan(k, lm_index[sl], z_all[sl])
                 if not np.isfinite(self.logw.max()):
                     self.n_weight_resets += 1
@@ -765,6 +859,8 @@ class ParticleFilterRun:
             w = self.w
             ess[i] = 1.0 / (w @ w)
             pose_mean[i], pose_cov[i] = pose_moments(w, self.pose, self.report_cov(k, is_scan))
+            if self.coalescence:
+                self.mean_at[k] = pose_mean[i]
             if is_scan and ess[i] < threshold:
                 self.resample()
             if i + 1 < K:
@@ -805,6 +901,8 @@ class ParticleFilterRun:
                 "motion": self.motion_path,
                 "n_weight_resets": self.n_weight_resets,
                 "backend": self.backend,
+                **({"coalescence": self.log.header["coalescence"], "n_landmarks_restored": self.n_restored}
+                   if self.coalescence else {}),
                 **({"outlier_share": self.eps, "clutter_density": self.clutter_density, "outlier_run_max": self.run_max,
                     "n_scored": len(self.nis_rejected),
                     "nis_rejected_share": float(np.mean(self.nis_rejected)) if self.nis_rejected else math.nan,

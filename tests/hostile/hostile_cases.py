@@ -509,6 +509,8 @@ def _log_bound_cases():
         "outlier_share NaN": hdr(("outlier_share",), float("nan")),
         "outlier_share a string": hdr(("outlier_share",), "0.02"),
         "detection_probability 0": hdr(("detection_probability",), 0.0),
+        "coalescence an unknown method": hdr(("coalescence",), "resample-move"),
+        "coalescence a number": hdr(("coalescence",), 1),
     }
     for name, fn in header_edits.items():
         def make(d, fx, fn=fn):
