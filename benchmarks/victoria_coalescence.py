@@ -1,11 +1,13 @@
-"""Victoria Park: put the path uncertainty lost to resampling back into the landmarks (a measured
-prototype, not a filter option: FastSLAM's own code is unchanged).
+"""Victoria Park: put the path uncertainty lost to resampling back into the landmarks, with variants
+(the prototype of FastSLAM's ``coalescence = "header"``, fastslam.core, which gives the same numbers
+at ``--scale 1``; this script adds ``--scale`` and ``--anchored`` and reports the bookkeeping).
 
     nice -n 10 .venv/bin/python benchmarks/victoria_coalescence.py --reference DIR [--seeds 8]
         [--first 0] [--duration STEPS] [--filters fs1 fs2] [--scale F]
 
 ``DIR``: the output of ``benchmarks/victoria_eval.py --only smoother ekf --save DIR --json DIR/rows.json``
-(default noise). Default settings otherwise (100 particles, the outlier model); the numpy backend.
+(default noise). Default settings otherwise (100 particles, the outlier model), the filters' own
+restoration off (``coalescence="none"``); the numpy backend.
 
 The method. After many resamplings every particle descends from one ancestor: the stretch of path
 before that ancestor is the same in every particle, so its uncertainty is gone from the filter, not
@@ -20,7 +22,8 @@ rotated to the world by the mean heading at t_l), times ``--scale``, is taken as
 p_c at t_c: every particle's landmark covariance gains A P A^T, A = -[I, perp(m - p_c)], perp(v) =
 (-v_y, v_x). Exact for a stretch that only the odometry constrains (dead reckoning); where landmarks
 seen along the stretch constrain it, an upper bound. Deterministic (no draws): ``--scale 0`` gives the
-filters' own numbers bit for bit.
+unrestored filters' numbers bit for bit. ``--anchored``: only the steps of [t_l, t_c] whose pose saw no
+landmark first seen at or before t_l count (the stretches out of contact with the map of t_l).
 
 Per filter: ATE relative to the smoother, mean NIS (2 dof) per seed, ESS < 2, the landmarks restored and
 the median lag between now and t_c; the CPU time.
@@ -145,7 +148,8 @@ def main(argv=None):
         t0 = time.process_time()
         ate, nis, ess2, restored, lag = [], [], [], [], []
         for s in seeds:
-            run = run_cls(cls(n_particles=100, backend="numpy"), log, np.random.default_rng(s))
+            cfg = cls(n_particles=100, backend="numpy", coalescence="none")
+            run = run_cls(cfg, log, np.random.default_rng(s))
             run.scale, run.anchored = args.scale, args.anchored
             est = run.execute()
             ate.append(float(np.sqrt(np.mean(np.sum((est.pose_mean[:, :2] - ref[:, :2]) ** 2, 1)))))

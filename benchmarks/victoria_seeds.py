@@ -3,6 +3,7 @@
     nice -n 10 .venv/bin/python benchmarks/victoria_seeds.py --reference DIR [--seeds 8] [--duration STEPS]
         [--noise conditional|floor|turn|file] [--turn SIGMA] [--obs-sigmas RANGE BEARING] [--breakdown]
         [--filters fs1-100 fs2-100 fs2-10 fs2-1] [--outliers header|none] [--odometry-scale F]
+        [--coalescence header|none] [--resample-threshold T]
 
 ``DIR``: the output of ``benchmarks/victoria_eval.py --only smoother ekf --save DIR --json DIR/rows.json``
 on the same noise (its smoother is the reference, its EKF the denominator of "x EKF"; a reference of a
@@ -11,8 +12,11 @@ longer run is cut to the window: windows share the frame). Per filter: ATE relat
 values beyond chi-square(2)'s 99.9 % point (13.8), the share of epochs with ESS < 2; with the outlier
 model (``--outliers header``, the filters' default) the share of the scored observations the particles
 called clutter (their weight, averaged) and its expectation under the model (the estimate's info).
-``--odometry-scale F`` multiplies the odometry covariances told to the filters by F (a mis-tuned
-filter, a negative control; the reference is not re-made).
+``--coalescence none`` turns off the restoration of the path lost to resampling (the filters' default
+restores it where the log header says so: Victoria Park's default noise); ``--resample-threshold T``
+replaces the filters' resampling threshold (0.75). ``--odometry-scale F`` multiplies the odometry
+covariances told to the filters by F (a mis-tuned filter, a negative control; the reference is not
+re-made).
 ``--obs-sigmas`` replaces the observation noise (the loader's ``observation_sigmas``; the reference is
 the one given, made with the same option if it is to match).
 ``--breakdown`` (seed 1) splits the NIS values by the step's turn and length, the steps since the
@@ -77,6 +81,8 @@ def main(argv=None):
     ap.add_argument("--filters", nargs="*", default=["fs1-100", "fs2-100"])
     ap.add_argument("--outliers", default="header")
     ap.add_argument("--odometry-scale", type=float, default=1.0)
+    ap.add_argument("--coalescence", default="header")
+    ap.add_argument("--resample-threshold", type=float, default=0.75)
     args = ap.parse_args(argv)
     kw = {} if args.noise is None else {"noise": args.noise}
     log = load_victoria(duration=args.duration, **kw, odometry_turn_sigma=args.turn,
@@ -98,7 +104,8 @@ def main(argv=None):
         cls, m = classes[kind], int(m)
         ate, nis_mean, tail, ess2, rej, rexp = [], [], [], [], [], []
         for s in range(args.seeds):
-            est = cls(n_particles=m, outliers=args.outliers).run(log, np.random.default_rng(s))
+            est = cls(n_particles=m, outliers=args.outliers, coalescence=args.coalescence,
+                      resample_threshold=args.resample_threshold).run(log, np.random.default_rng(s))
             ate.append(float(np.sqrt(np.mean(np.sum((est.pose_mean[:, :2] - ref[:, :2]) ** 2, 1)))))
             nis = np.asarray(est.nis_value)
             nis_mean.append(float(nis.mean()))
