@@ -102,3 +102,19 @@ def test_without_the_header_entry_nothing_changes(se2_log, cls):
 def test_the_option_is_validated():
     with pytest.raises(ConfigError, match="coalescence"):
         FastSLAM1(coalescence="always")
+
+
+def test_restoration_makes_the_nis_consistent_over_loops_where_the_answer_is_known():
+    """The known answer: a simulated log of three loops of the default course (true and told noise
+    equal, so a consistent filter's NIS has mean 2, 2 dof). Without the restoration FS2-100's revisits
+    after the particles have coalesced are overconfident (measured mean NIS 31.5, seed 0); with it the
+    mean is 2.17 (measured; six seeds 1.97-2.17, FS1 2.00-2.77; docs/realdata.md). The band [1.6, 3]
+    is wide against the mean's standard error (2 / sqrt(4594 sightings) = 0.03 for a chi-square(2)
+    mean) to allow the restoration's stated upper-bound bias; the unrestored run is the negative
+    control."""
+    log = simulate(default_course(), get_regime("nominal"), loops=3, rng=np.random.default_rng(100))
+    plain = FastSLAM2(n_particles=100).run(log, np.random.default_rng(0))
+    restored = FastSLAM2(n_particles=100).run(with_header(log), np.random.default_rng(0))
+    assert restored.info["n_landmarks_restored"] > 0
+    assert 1.6 <= float(np.mean(restored.nis_value)) <= 3.0
+    assert float(np.mean(plain.nis_value)) > 10.0
