@@ -5,7 +5,7 @@ without the header entry that turns it on.
     nice -n 10 .venv/bin/python benchmarks/coalescence_simulated.py [--course default] [--loops 3] [--seeds 6]
 
 Per filter (FS1-100, FS2-100) and variant: mean NIS per seed, ATE against the truth, the median
-position NEES and the landmarks restored. Logs: seeds 100.. (simulator), filters: seeds 0.. .
+pose NEES (3 dof; the suite's metrics) and the landmarks restored. Logs: seeds 100.. (simulator), filters: seeds 0.. .
 """
 
 from __future__ import annotations
@@ -17,6 +17,7 @@ import numpy as np
 
 from datasets import get_regime, load_course, simulate
 from fastslam import FastSLAM1, FastSLAM2
+from validation.metrics.functions import ate, pose_nees
 
 
 def main(argv=None):
@@ -35,16 +36,13 @@ def main(argv=None):
             on = log.replace(header={**log.header, "coalescence": "odometry"})
             for kind, lg in (("unrestored", log), ("restored", on)):
                 est = cls(n_particles=args.particles).run(lg, np.random.default_rng(s))
-                err = est.pose_mean[:, :2] - log.true_poses[est.epochs, :2]
-                P = est.pose_cov[1:, :2, :2] + 1e-12 * np.eye(2)
-                nees = np.einsum("ti,tij,tj->t", err[1:], np.linalg.inv(P), err[1:])
-                res[kind].append((float(np.mean(est.nis_value)), float(np.sqrt(np.mean(np.sum(err ** 2, 1)))),
-                                  float(np.median(nees)), est.info.get("n_landmarks_restored", 0)))
+                res[kind].append((float(np.mean(est.nis_value)), ate(log, est),
+                                  float(np.nanmedian(pose_nees(log, est))), est.info.get("n_landmarks_restored", 0)))
         for kind, v in res.items():
             a = np.array(v)
             print(f"{cls.__name__}-{args.particles} {kind}: mean NIS {a[:, 0].mean():.2f} (per seed "
-                  f"{' '.join(f'{x:.2f}' for x in a[:, 0])}), ATE {a[:, 1].mean():.2f} m, median position NEES "
-                  f"{a[:, 2].mean():.0f}, landmarks restored {a[:, 3].mean():.0f}", flush=True)
+                  f"{' '.join(f'{x:.2f}' for x in a[:, 0])}), ATE {a[:, 1].mean():.2f} m, median pose NEES "
+                  f"{a[:, 2].mean():.0f} (3 dof), landmarks restored {a[:, 3].mean():.0f}", flush=True)
     print(f"cpu {time.process_time() - t0:.0f} s")
 
 

@@ -368,6 +368,10 @@ def _turn_sigma(v, noise, odo_s) -> float:
     return float(v)
 
 
+#: the noise kinds that read ``observation_noise`` (the others set their own observation sigmas)
+OBSERVATION_NOISE_KINDS = ("file", "floor", "turn")
+
+
 def check_noise(noise: str, observation_noise: str | None) -> str:
     """Validate the loader's ``noise`` and ``observation_noise`` together and return the observation
     noise to use ("gtsam" when not given). ``observation_noise`` takes effect only with ``noise`` "file",
@@ -380,7 +384,7 @@ def check_noise(noise: str, observation_noise: str | None) -> str:
     if observation_noise not in OBSERVATION_NOISE:
         raise ConfigError(f"must be one of {', '.join(OBSERVATION_NOISE)}, got {observation_noise!r}",
                           field="observation_noise")
-    if noise in ("conditional", "calibrated"):
+    if noise not in OBSERVATION_NOISE_KINDS:
         raise ConfigError(f"has no effect with noise {noise!r} (it sets its own observation noise); it takes "
                           "effect with noise file, floor or turn", field="observation_noise")
     return observation_noise

@@ -360,8 +360,10 @@ class Victoria(Source):
 
     def log_job(self, cfg, trial):
         s = cfg.source
+        from datasets.victoria import OBSERVATION_NOISE_KINDS
+
         noise = s.get("noise")  # observation_noise "gtsam" is the loader's default, passed only where it acts
-        obs = s["observation_noise"] if noise in ("file", "floor", "turn") else None
+        obs = s["observation_noise"] if noise in OBSERVATION_NOISE_KINDS else None
         return VictoriaLog(s.get("start"), s.get("duration"), obs, s["odometry_inflation"], noise)
 
 
