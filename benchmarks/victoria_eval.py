@@ -2,7 +2,7 @@
 
     python benchmarks/victoria_eval.py [--duration STEPS] [--noise file|floor|calibrated] [--odometry-inflation F]
         [--only EST ...] [--param EST.FIELD=VALUE] [--save DIR] [--reference EST.npz] [--json out.json]
-        [--obs-sigmas RANGE BEARING]
+        [--obs-sigmas RANGE BEARING] [--odometry-sigmas X Y PHI]
 
 The noise defaults to the loader's (``conditional``: the floor, the turn component and the observation
 noise estimated given them; docs/realdata.md).
@@ -48,6 +48,8 @@ def main(argv=None):
                     help="file | floor | turn | conditional | calibrated (default: the loader's, conditional)")
     ap.add_argument("--obs-sigmas", type=float, nargs=2, default=None, metavar=("RANGE", "BEARING"),
                     help="the observation noise (range m, bearing rad) instead of the loader's")
+    ap.add_argument("--odometry-sigmas", type=float, nargs=3, default=None, metavar=("X", "Y", "PHI"),
+                    help="every step's odometry sigmas (m, m, rad; tangent space) instead of the loader's")
     ap.add_argument("--param", action="append", default=[], metavar="EST.FIELD=VALUE",
                     help="an estimator parameter, e.g. fs2-100.n_particles=10 (JSON value)")
     ap.add_argument("--only", nargs="*", default=None, help="estimators to run (the smoother always runs)")
@@ -64,6 +66,8 @@ def main(argv=None):
     kw = {} if args.noise is None else {"noise": args.noise}
     if args.obs_sigmas:
         kw["observation_sigmas"] = tuple(args.obs_sigmas)
+    if args.odometry_sigmas:
+        kw["odometry_sigmas"] = tuple(args.odometry_sigmas)
     log = load_victoria(duration=args.duration, odometry_inflation=args.odometry_inflation, **kw)
     print(f"victoria_park: {log.n_steps} steps, {log.obs_step.size} observations, {log.landmark_ids.size} landmarks",
           flush=True)
