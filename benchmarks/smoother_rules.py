@@ -52,7 +52,8 @@ def run_one(cfg: Smoother, log, ekf):
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     info = est.info
     row = {"final_error": info["final_error"], "iterations": info["iterations"],
-           "restart_iterations": info.get("restart_iterations"), "converged": info["converged"],
+           "restart_iterations": info.get("restart_iterations"), "restart_final_error": info.get("restart_final_error"),
+           "converged": info["converged"],
            "start": info["start"], "chi2_per_dof": info["chi2_per_dof"], "wall_s": wall, "cpu_s": cpu,
            "optimise_s": info["optimise_s"], "marginals_s": info["marginals_s"]}
     if log.has_truth:
