@@ -16,7 +16,6 @@ observation sigmas: mean, median and the mean without its top 1 %.
 
 from __future__ import annotations
 
-import argparse
 import sys
 import time
 from pathlib import Path
@@ -28,7 +27,7 @@ from datasets.victoria import load_victoria
 from fastslam import FastSLAM1, FastSLAM2
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import load_line  # noqa: E402  (the benchmarks' folder, just put on the path)
+from _common import load_line, victoria_parser  # noqa: E402  (the benchmarks' folder, just put on the path)
 from victoria_episodes import smoother_residuals  # noqa: E402
 
 
@@ -39,11 +38,7 @@ def top_share(nis: np.ndarray, k: int) -> tuple[float, float]:
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--reference", required=True, metavar="DIR")
-    ap.add_argument("--seeds", type=int, default=8)
-    ap.add_argument("--duration", type=int, default=None)
-    ap.add_argument("--noise", default=None, help="the loader's noise (default: its default, conditional)")
+    ap = victoria_parser(__doc__)
     ap.add_argument("--filters", nargs="*", default=["fs1-100", "fs2-100"])
     ap.add_argument("--coalescence", default="header")
     ap.add_argument("--top", type=int, default=20)

@@ -25,8 +25,8 @@ landmark was last seen, its sightings so far, and by stretch of the run (tail sh
 
 from __future__ import annotations
 
-import argparse
 import json
+import sys
 import time
 from pathlib import Path
 
@@ -35,6 +35,9 @@ import numpy as np
 from datasets import load_estimate
 from datasets.victoria import load_victoria
 from fastslam import FastSLAM1, FastSLAM2
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _common import victoria_parser  # noqa: E402  (the benchmarks' folder, just put on the path)
 
 TAIL = 13.8155  # chi-square(2) 99.9 % point
 
@@ -70,11 +73,7 @@ def breakdown(nis, feat, n_steps):
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--reference", required=True, metavar="DIR")
-    ap.add_argument("--seeds", type=int, default=8)
-    ap.add_argument("--duration", type=int, default=None)
-    ap.add_argument("--noise", default=None, help="the loader's noise (default: its default, conditional)")
+    ap = victoria_parser(__doc__)
     ap.add_argument("--turn", type=float, default=None, help="odometry_turn_sigma (default: the loader's)")
     ap.add_argument("--obs-sigmas", type=float, nargs=2, default=None, metavar=("RANGE", "BEARING"))
     ap.add_argument("--breakdown", action="store_true")
