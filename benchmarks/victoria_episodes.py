@@ -10,7 +10,7 @@ step): the filters' NIS values (count, mean, share beyond chi-square(2)'s 99.9 %
 heading error of the filter's mean pose against the smoother's over the stretch's poses and the
 median of the filter's own heading sigma (``pose_cov``) there; and the share of the stretch's
 observations whose residual at the smoother (range, bearing predicted from the smoother's pose and
-landmark, ``datasets.models.observe``) is gross: beyond ``--gross-range`` m or ``--gross-bearing`` rad.
+landmark, ``datasets.victoria.observation_residuals``) is gross: beyond ``--gross-range`` m or ``--gross-bearing`` rad.
 The last lines: the whole run's gross share and the load.
 """
 
@@ -24,8 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from datasets import load_estimate, wrap_angle
-from datasets.models import observe
-from datasets.victoria import load_victoria
+from datasets.victoria import load_victoria, observation_residuals
 from fastslam import FastSLAM1, FastSLAM2
 from validation.metrics.functions import rmse
 
@@ -36,14 +35,9 @@ from victoria_seeds import TAIL  # noqa: E402
 
 def smoother_residuals(log, ref) -> np.ndarray:
     """(O, 2) measured minus predicted (range, wrapped bearing) at the smoother's poses and landmarks
-    (NaN for an observation of a landmark the smoother has not)."""
-    index = {int(i): j for j, i in enumerate(np.asarray(ref.landmark_ids))}
-    j = np.array([index.get(int(lm), -1) for lm in log.obs_landmark])
-    res = np.full((j.size, 2), np.nan)
-    ok = j >= 0
-    pred = observe(ref.pose_mean[log.obs_step[ok]], np.asarray(ref.landmark_mean)[j[ok]])
-    res[ok, 0] = log.obs_range[ok] - pred[:, 0]
-    res[ok, 1] = wrap_angle(log.obs_bearing[ok] - pred[:, 1])
+    (``datasets.victoria.observation_residuals``; NaN for an observation of a landmark the smoother has not)."""
+    res, has = observation_residuals(log, ref)
+    res[~has] = np.nan
     return res
 
 
