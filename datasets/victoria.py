@@ -73,7 +73,7 @@ from .logfile import LOG_SCHEMA, LOG_VERSION, Log, validate_log
 from .se2 import body_to_world, compose
 from .version import package_version
 
-LOADER_VERSION = 2
+LOADER_VERSION = 3  # 3: no outlier_share in the default header
 FILE_NAME = "victoria_park.txt"
 OBSERVATION_NOISE = ("gtsam", "propagated")
 #: ``noise=``: the file's own covariances, or the calibrated sigmas :data:`CALIBRATED_NOISE`.
@@ -114,14 +114,16 @@ CONDITIONAL_OBSERVATION_SIGMAS = (0.1565, 0.0204)
 #: ``max_range`` and the field of view from the pose, in the floor smoother's estimate of the whole run
 #: (poses and map), that have a sighting: 3 612 of 21 482 (``benchmarks/victoria_unknown.py --reference``).
 DETECTION_PROBABILITY = 0.168
-#: The share of the sightings that are gross (header ``outlier_share``: misread trees, multiple
-#: returns; FastSLAM's ``outliers = "header"`` treats them as clutter): :func:`fit_outlier_share`, the
-#: EM fit of a 2-D Gaussian + uniform mixture (the uniform density over the sensor's range x bearing
+#: The share of the sightings that are gross (for a log's header ``outlier_share``: misread trees,
+#: multiple returns; FastSLAM's ``outliers = "header"`` treats them as clutter): :func:`fit_outlier_share`,
+#: the EM fit of a 2-D Gaussian + uniform mixture (the uniform density over the sensor's range x bearing
 #: span, 1 / (21 m x 2.66 rad)) to the (range, bearing) residuals of the whole run's sightings against
 #: the smoother of the default noise (``benchmarks/victoria_outliers.py --reference DIR/smoother.npz``,
-#: DIR of ``benchmarks/victoria_eval.py --only smoother ekf --save DIR``; docs/realdata.md). Recorded
-#: with ``noise="conditional"`` only (the set-up it was measured in: which sightings are gross depends
-#: on the sensor model's sigmas; under gtsam's 0.632 m / 0.2 rad hardly any is).
+#: DIR of ``benchmarks/victoria_eval.py --only smoother ekf --save DIR``; docs/realdata.md). The loader
+#: does not record it: the default's observation sigmas are the REML fit to every residual, tails
+#: included, so a clutter decision on top of them counts the tails twice (the accepted observations'
+#: mean NIS falls to the core's, about 0.35; docs/realdata.md, "The outlier model off by default").
+#: Kept for runs that add it to the header themselves.
 OUTLIER_SHARE = 0.0183
 #: How FastSLAM restores the path uncertainty lost to resampling (header ``coalescence``; its
 #: ``coalescence = "header"``, fastslam.core): "odometry", each landmark last seen before the particles'
@@ -518,8 +520,7 @@ def load_victoria(path=None, start: int | None = None, duration: int | None = No
             "time": "no time stamps in the file: one step per pose, dt = 1 nominal",
         },
     }
-    if kind == "conditional":  # measured with this noise's smoother (the share depends on the sensor model's sigmas)
-        header["outlier_share"] = OUTLIER_SHARE
+    if kind == "conditional":  # measured in this set-up
         header["coalescence"] = COALESCENCE
     log = Log(
         header=header,

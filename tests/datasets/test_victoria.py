@@ -346,49 +346,49 @@ def test_unknown_association_on_the_first_2000_poses(real):
 
 
 @pytest.mark.needs_data
-def test_default_noise_is_consistent_for_fastslam_on_the_first_2000_poses(real):
-    """With the default noise ("conditional": the turn component and the observation noise estimated
-    given it) and the outlier model with the header's share of gross sightings, but without the
-    restoration of the path lost to coalescence (``coalescence="none"``), FS1-100 and FS2-100 have a
-    mean NIS (2 dof) in [0.5, 4] on the first 2000 poses, fewer than 5 % of the values beyond
-    chi-square(2)'s 99.9 % point, a rejected share within 3x its expectation under the model and ESS < 2
-    at under 5 % of the epochs (seed 1; measured NIS 2.58 and 1.14, rejected 0.025 and 0.013 against
-    0.018; docs/realdata.md). With the defaults (the restoration on) the window's NIS falls to the level
-    of the smoother's own residuals (measured 0.32 and 0.43; the EKF's NIS values below the outlier
-    model's threshold average 0.35 here): between 0.2 and the unrestored filter's. Negative controls:
-    the file's own noise, and the odometry sigmas told x 0.1 (measured NIS 16116 and 7196: the
-    run-length rule takes the repeated rejections for a wrong predictive and accepts them)."""
+def test_default_fastslam_is_consistent_on_the_first_2000_poses(real):
+    """Item 2's NIS criterion on a window, default settings (noise "conditional": the turn component and
+    the observation noise estimated given it; the restoration of the path lost to coalescence; no outlier
+    model, the header carries no outlier_share): FS1-100 and FS2-100 have a mean NIS (2 dof) in [0.5, 4],
+    fewer than 2 % of the values beyond chi-square(2)'s 99.9 % point and ESS < 2 at under 1 % of the
+    epochs (seed 1; measured 1.27 and 1.38, beyond 0.55 and 0.74 %; 8 seeds: docs/realdata.md, "The
+    outlier model off by default"). Item 2's ATE criterion is not met on this window (FS 2-5 m against
+    the EKF's 0.67 m; docs/realdata.md says why) and is not asserted. Negative controls: the outlier model
+    on top of these sigmas (the header's outlier_share, the default before 17 Dec 13:00 UTC) pulls the
+    accepted values' mean below 0.5 (measured 0.32 and 0.43: the REML sigmas already hold the tails the
+    model rejects), with a rejected share within 3x its expectation; the odometry told x 0.1 gives a
+    mean NIS in the hundreds (measured 569 and 567); the file's own noise above 10."""
     from scipy import stats
 
+    from datasets.victoria import OUTLIER_SHARE
     from fastslam import FastSLAM1, FastSLAM2
 
     log = load_victoria(duration=2000)
-    assert log.outlier_share == pytest.approx(0.0183) and log.header["coalescence"] == "odometry"
+    assert "outlier_share" not in log.header and log.header["coalescence"] == "odometry"
+    shared = log.replace(header={**log.header, "outlier_share": OUTLIER_SHARE})
+    told = log.replace(control_cov=log.control_cov * 0.01)
     for cls in (FastSLAM1, FastSLAM2):
-        est = cls(n_particles=100, coalescence="none").run(log, np.random.default_rng(1))
+        est = cls(n_particles=100).run(log, np.random.default_rng(1))
         nis = np.asarray(est.nis_value)
+        assert est.info["n_landmarks_restored"] > 0 and "outlier_share" not in est.info, cls.__name__
         assert 0.5 <= float(nis.mean()) <= 4.0, cls.__name__
-        restored = cls(n_particles=100).run(log, np.random.default_rng(1))
-        assert restored.info["n_landmarks_restored"] > 0, cls.__name__
-        assert 0.2 <= float(np.mean(restored.nis_value)) <= float(nis.mean()), cls.__name__
-        assert float(np.mean(nis > stats.chi2.ppf(0.999, 2))) < 0.05, cls.__name__
-        assert est.info["nis_rejected_share"] < 3 * est.info["nis_rejected_expected"], cls.__name__
-        assert float(np.mean(est.ess < 2.0)) < 0.05, cls.__name__
-        told = log.replace(control_cov=log.control_cov * 0.01)
-        bad = cls(n_particles=100, coalescence="none").run(told, np.random.default_rng(1))
-        exposed = bad.info["nis_rejected_share"] > 3 * bad.info["nis_rejected_expected"]
-        assert exposed or float(np.mean(bad.nis_value)) > 10.0, cls.__name__
+        assert float(np.mean(nis > stats.chi2.ppf(0.999, 2))) < 0.02, cls.__name__
+        assert float(np.mean(est.ess < 2.0)) < 0.01, cls.__name__
+        both = cls(n_particles=100).run(shared, np.random.default_rng(1))
+        assert float(np.mean(both.nis_value)) < 0.5, cls.__name__
+        assert both.info["nis_rejected_share"] < 3 * both.info["nis_rejected_expected"], cls.__name__
+        assert float(np.mean(cls(n_particles=100).run(told, np.random.default_rng(1)).nis_value)) > 100.0, cls.__name__
     plain = FastSLAM2(n_particles=100).run(load_victoria(duration=2000, noise="file"), np.random.default_rng(1))
     assert float(np.mean(plain.nis_value)) > 10.0
 
 
 @pytest.mark.needs_data
 def test_default_fastslam_nis_on_the_whole_run(real):
-    """Issue item 2's NIS criterion on the whole run (6 968 steps), default settings (the outlier model
-    and the restoration of the path lost to coalescence): FS1-100 and FS2-100 have a mean NIS (2 dof) in
-    [0.5, 4] and ESS < 2 at under 1 % of the epochs (seed 1; measured 0.60 and 0.60; 24 seeds and the ATE:
+    """Issue item 2's NIS criterion on the whole run (6 968 steps), default settings (the restoration of
+    the path lost to coalescence; no outlier model): FS1-100 and FS2-100 have a mean NIS (2 dof) in
+    [0.5, 4] and ESS < 2 at under 1 % of the epochs (seed 1; measured 2.33 and 2.36; 24 seeds and the ATE:
     docs/realdata.md). Negative control: without the restoration FS1-100's mean NIS is far outside
-    (measured 7.85: the loop closures' NIS in the thousands)."""
+    (measured 6.55: the loop closures' NIS in the thousands)."""
     from fastslam import FastSLAM1, FastSLAM2
 
     log = load_victoria()
@@ -398,3 +398,28 @@ def test_default_fastslam_nis_on_the_whole_run(real):
         assert float(np.mean(est.ess < 2.0)) < 0.01, cls.__name__
     plain = FastSLAM1(n_particles=100, coalescence="none").run(log, np.random.default_rng(1))
     assert float(np.mean(plain.nis_value)) > 4.0
+
+
+@pytest.mark.slow
+@pytest.mark.needs_data
+def test_default_fastslam_ate_on_the_whole_run(real):
+    """Issue item 2's ATE criterion on the whole run, default settings: FS1-100 and FS2-100 within 1.5x
+    of the EKF's ATE relative to the smoother (seed 1; measured 9.3 and 4.0 m against the EKF's 9.69 m;
+    24 seeds 7.98 and 8.55 m: docs/realdata.md, "The outlier model off by default"). Not asserted on a
+    window: on the first 2000 steps the EKF is within 0.67 m of the smoother and FastSLAM 2.7-3.6 m (8
+    seeds); the ratio falls below 1.5 only from about 5000 steps (FS2) or 6000 (FS1)."""
+    from baselines import EKFSLAM, Smoother
+    from fastslam import FastSLAM1, FastSLAM2
+    from validation.metrics.compute import reference_view
+    from validation.metrics.functions import ate as ate_of
+
+    log = load_victoria()
+    ref = Smoother().run(log)
+
+    def ate(est):  # the suite's ATE with the smoother as the truth (the realdata profile's)
+        return ate_of(*reference_view(log, est, ref))
+
+    ekf = ate(EKFSLAM().run(log))
+    assert 5.0 < ekf < 15.0
+    for cls in (FastSLAM1, FastSLAM2):
+        assert ate(cls(n_particles=100).run(log, np.random.default_rng(1))) < 1.5 * ekf, cls.__name__
