@@ -3,11 +3,17 @@
     nice -n 10 .venv/bin/python benchmarks/victoria_seeds.py --reference DIR [--seeds 8] [--duration STEPS]
         [--noise conditional|floor|turn|file] [--turn SIGMA] [--obs-sigmas RANGE BEARING] [--breakdown]
         [--filters fs1-100 fs2-100 fs2-10 fs2-1] [--outliers header|none] [--odometry-scale F]
-        [--coalescence header|none] [--resample-threshold T]
+        [--coalescence header|none] [--resample-threshold T] [--outlier-share EPS]
 
 ``DIR``: the output of ``benchmarks/victoria_eval.py --only smoother ekf --save DIR --json DIR/rows.json``
-on the same noise (its smoother is the reference, its EKF the denominator of "x EKF"; a reference of a
-longer run is cut to the window: windows share the frame). Per filter: ATE relative to the smoother
+on the same noise and window (its smoother is the reference, its EKF the denominator of "x EKF"; a
+reference of a longer run is cut to the window, windows sharing the frame, and then there is no EKF
+ratio or NEES). ``--outlier-share EPS`` puts the share of gross sightings into the log's header (the
+loader records none; FastSLAM's outlier model then acts). With the window's own reference, the median
+over epochs of the pose NEES (3 dof) against the smoother, the EKF's and per seed the filter's
+(``validation.metrics.functions.pose_nees``: the smoother's poses as the truth, the estimator's own
+covariance; epoch 0, of zero covariance, left out).
+Per filter: ATE relative to the smoother
 (mean, sd and standard error over seeds 0..N-1, per seed), mean NIS (2 dof) per seed, the share of NIS
 values beyond chi-square(2)'s 99.9 % point (13.8), the share of epochs with ESS < 2; with the outlier
 model (``--outliers header``, the filters' default) the share of the scored observations the particles
@@ -26,6 +32,7 @@ landmark was last seen, its sightings so far, and by stretch of the run (tail sh
 from __future__ import annotations
 
 import json
+import math
 import sys
 import time
 from pathlib import Path
@@ -35,6 +42,7 @@ import numpy as np
 from datasets import load_estimate
 from datasets.victoria import load_victoria
 from fastslam import FastSLAM1, FastSLAM2
+from validation.metrics.functions import pose_nees
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import victoria_parser  # noqa: E402  (the benchmarks' folder, just put on the path)
@@ -82,26 +90,35 @@ def main(argv=None):
     ap.add_argument("--odometry-scale", type=float, default=1.0)
     ap.add_argument("--coalescence", default="header")
     ap.add_argument("--resample-threshold", type=float, default=0.75)
+    ap.add_argument("--outlier-share", type=float, default=None, metavar="EPS",
+                    help="put outlier_share = EPS into the log's header (the loader writes none; e.g. "
+                         "datasets.victoria.OUTLIER_SHARE, 0.0183)")
     args = ap.parse_args(argv)
     kw = {} if args.noise is None else {"noise": args.noise}
     log = load_victoria(duration=args.duration, **kw, odometry_turn_sigma=args.turn,
                         observation_sigmas=None if args.obs_sigmas is None else tuple(args.obs_sigmas))
     if args.odometry_scale != 1.0:
         log = log.replace(control_cov=log.control_cov * args.odometry_scale)
-    ref = load_estimate(Path(args.reference) / "smoother.npz").pose_mean[:log.n_steps + 1]
+    if args.outlier_share is not None:
+        log = log.replace(header={**log.header, "outlier_share": args.outlier_share})
+    smoother = load_estimate(Path(args.reference) / "smoother.npz")
+    ref = smoother.pose_mean[:log.n_steps + 1]
+    own = smoother.pose_mean.shape[0] == log.n_steps + 1  # the window's own smoother (else a longer run's, cut)
     rows = json.loads((Path(args.reference) / "rows.json").read_text())["rows"]
-    ekf = next((r["ate_vs_smoother"] for r in rows if r["estimator"] == "ekf"), float("nan"))
-    if args.duration is not None:
-        ekf = float("nan")  # the saved EKF is of another window
+    ekf = next((r["ate_vs_smoother"] for r in rows if r["estimator"] == "ekf"), float("nan")) if own else float("nan")
+    view = log.replace(true_poses=smoother.pose_mean) if own else None  # the smoother's poses as the truth
+    nees_ekf = math.nan
+    if own:
+        nees_ekf = float(np.nanmedian(pose_nees(view, load_estimate(Path(args.reference) / "ekf.npz"))))
     print(f"{log.n_steps} steps, noise {log.header['noise_calibration']['sigmas']}, told {log.assumed_noise}; "
-          f"EKF {ekf:.2f} m", flush=True)
+          f"EKF {ekf:.2f} m, median pose NEES against the smoother {nees_ekf:.2f}", flush=True)
     feat = nis_features(log)
     t0 = time.process_time()
     classes = {"fs1": FastSLAM1, "fs2": FastSLAM2}
     for name in args.filters:
         kind, _, m = name.partition("-")
         cls, m = classes[kind], int(m)
-        ate, nis_mean, tail, ess2, rej, rexp = [], [], [], [], [], []
+        ate, nis_mean, tail, ess2, rej, rexp, nees = [], [], [], [], [], [], []
         for s in range(args.seeds):
             est = cls(n_particles=m, outliers=args.outliers, coalescence=args.coalescence,
                       resample_threshold=args.resample_threshold).run(log, np.random.default_rng(s))
@@ -112,6 +129,7 @@ def main(argv=None):
             ess2.append(float(np.mean(est.ess < 2.0)))
             rej.append(est.info.get("nis_rejected_share", 0.0))
             rexp.append(est.info.get("nis_rejected_expected", 0.0))
+            nees.append(float(np.nanmedian(pose_nees(view, est))) if own else math.nan)
             if args.breakdown and s == 1 and nis.size == feat.shape[0]:
                 print(f" {cls.__name__} seed 1 NIS by:")
                 breakdown(nis, feat, log.n_steps)
@@ -122,7 +140,8 @@ def main(argv=None):
               f" mean NIS {np.mean(nis_mean):.2f}"
               f" per seed {' '.join(f'{x:.2f}' for x in nis_mean)}; beyond 13.8 {np.mean(tail):.4f};"
               f" ESS < 2 {np.mean(ess2):.5f}; rejected {np.mean(rej):.4f} (expected {np.mean(rexp):.4f})"
-              f" per seed {' '.join(f'{x:.3f}' for x in rej)}", flush=True)
+              f" per seed {' '.join(f'{x:.3f}' for x in rej)}; median pose NEES against the smoother per seed"
+              f" {' '.join(f'{x:.1f}' for x in nees)}", flush=True)
     print(f"cpu {time.process_time() - t0:.0f} s")
 
 
