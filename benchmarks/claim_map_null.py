@@ -18,18 +18,6 @@ import time
 import numpy as np
 
 
-def decided_map(d_rows, alpha: float):
-    """The cells of one simulated map (rows of paired log ratios), decided as the claim map does."""
-    from validation.judge.claim_map import UNDECIDED, Cell, decide, sign_p_values
-
-    cs = []
-    for i, d in enumerate(d_rows):
-        p_diff, p_eq = sign_p_values(d)
-        cs.append(Cell("c", f"r{i}", 1.0, 1.0, 1, "a", "b", float(np.median(d)), np.nan, np.nan, len(d), UNDECIDED,
-                       p_difference=p_diff, p_equivalence=p_eq))
-    return decide(cs, alpha)
-
-
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--maps", type=int, default=300)
@@ -39,7 +27,7 @@ def main(argv=None):
     ap.add_argument("--alpha", type=float, default=0.05)
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args(argv)
-    from validation.judge.claim_map import A_BETTER, B_BETTER, EQUIVALENT
+    from validation.judge.claim_map import A_BETTER, B_BETTER, EQUIVALENT, decide_rows
 
     c0 = time.process_time()
     rng = np.random.default_rng(args.seed)
@@ -48,7 +36,7 @@ def main(argv=None):
         eq, false, share = [], [], []
         for _ in range(args.maps):
             d = sd * rng.standard_normal((args.cells, args.trials))
-            cs = decided_map(d, args.alpha)
+            cs = decide_rows(d, args.alpha)
             f = sum(c.verdict in (A_BETTER, B_BETTER) for c in cs)
             dec = sum(c.verdict != "undecided" for c in cs)
             any_false += f > 0

@@ -233,14 +233,9 @@ def test_sign_p_values_known_answers():
 
 
 def _map_of(d_rows, alpha=0.05):
-    from validation.judge.claim_map import UNDECIDED, Cell, decide, sign_p_values
+    from validation.judge.claim_map import decide_rows
 
-    cs = []
-    for i, d in enumerate(d_rows):
-        pd_, pe = sign_p_values(d)
-        cs.append(Cell("c", f"r{i}", 1.0, 1.0, 1, "a", "b", float(np.median(d)), np.nan, np.nan, len(d), UNDECIDED,
-                       p_difference=pd_, p_equivalence=pe))
-    return decide(cs, alpha)
+    return decide_rows(d_rows, alpha)
 
 
 def test_bh_controls_false_cells_on_a_null_map_and_a_mixed_one():

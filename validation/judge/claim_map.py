@@ -147,6 +147,18 @@ def decide(cs: list[Cell], alpha: float) -> list[Cell]:
     return out
 
 
+def decide_rows(d_rows, alpha: float) -> list[Cell]:
+    """A map of bare cells, one per row of paired log ratios, decided as :func:`claim_map` decides its
+    cells (sign-test p-values, BH across the map): for checks of the rule where the answer is known
+    (null maps, planted effects; tests/validation/test_claim_map.py, benchmarks/claim_map_null.py)."""
+    cs = []
+    for i, d in enumerate(d_rows):
+        p_diff, p_eq = sign_p_values(d)
+        cs.append(Cell("c", f"r{i}", 1.0, 1.0, 1, "a", "b", float(np.median(d)), np.nan, np.nan, len(d), UNDECIDED,
+                       p_difference=p_diff, p_equivalence=p_eq))
+    return decide(cs, alpha)
+
+
 def expected_false_cells(cs: list[Cell], alpha: float) -> float:
     """BH's bound on the expected number of false verdicts: alpha x the decided cells."""
     return float(alpha * sum(c.verdict != UNDECIDED for c in cs))
