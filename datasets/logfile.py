@@ -39,8 +39,9 @@ Header keys: ``schema`` = "fastslam-bench.log", ``version`` = 1 or 2, ``course``
 * ``detection_probability`` (in (0, 1], default 1): the probability that a landmark in view is
   measured at a scan;
 * ``outlier_share`` (in [0, 1), default 0): the share of the observations of a landmark that are
-  gross (a misread or multiple return: not from the sensor model's Gaussian), as the loader
-  estimated it; FastSLAM models them as clutter uniform over the sensor's range x bearing span;
+  gross (a misread or multiple return: not from the sensor model's Gaussian), as whoever wrote the
+  log estimated it (no loader writes it by default: docs/realdata.md, "The outlier model off by
+  default"); FastSLAM models them as clutter uniform over the sensor's range x bearing span;
 * ``coalescence`` (optional, one of :data:`COALESCENCE_METHODS`): how FastSLAM is to restore the path
   uncertainty resampling loses ("odometry": fastslam.core), as the loader chose it for the data;
 * ``noise_calibration`` (optional; real-data loaders write it): where ``assumed_noise`` (and, for
