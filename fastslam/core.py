@@ -437,7 +437,8 @@ class ParticleFilterRun:
             self.ck_a = np.zeros((1, M), dtype=np.int64)
             self.t_common = 0
             self.last_seen = np.full(N, -1, dtype=np.int64)
-            self.mean_at: dict[int, np.ndarray] = {}
+            self.epoch_steps = np.asarray(log.epochs, dtype=np.int64)
+            self.mean_pose = np.empty((0, 3))  # execute's pose_mean (K, 3): the mean pose at past epochs
             self.n_restored = 0
             self.Q_lost = self.Q  # the odometry covariance per step counted as lost
         self.nis_rejected: list[float] = []  # per scored observation: 1.0 if called clutter, else 0.0
@@ -766,13 +767,14 @@ class ParticleFilterRun:
         self.last_seen[keys] = k
         if old.size == 0:
             return
-        pc = self.mean_at[tc]
+        at = np.searchsorted(self.epoch_steps, np.append(tl[lost], tc))  # t_l and t_c are scans, so epochs
+        heading, pc = self.mean_pose[at[:-1], 2], self.mean_pose[at[-1]]
         bounds = np.stack([tl[lost], np.full(old.size, tc)], axis=1)
         _, sig = integrate_segments(self.model, self.log.controls, bounds, self.Q_lost)  # (K, 3, 3), frame of t_l
         slot, ent = self.maps.prepare(old)
         vals = self.maps.ekf[ent]  # (K, M, 5)
         for i in range(old.size):
-            c, s = math.cos(self.mean_at[int(bounds[i, 0])][2]), math.sin(self.mean_at[int(bounds[i, 0])][2])
+            c, s = math.cos(heading[i]), math.sin(heading[i])
             J = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
             P = J @ sig[i] @ J.T
             rx, ry = vals[i, :, 0] - pc[0], vals[i, :, 1] - pc[1]  # (M,)
@@ -820,6 +822,8 @@ class ParticleFilterRun:
         empty_z = np.empty((0, 2))
         K = epochs.size
         pose_mean = np.empty((K, 3))
+        if self.coalescence:
+            self.mean_pose = pose_mean
         pose_cov = np.empty((K, 3, 3))
         ess = np.empty(K)
         threshold = float(cfg.resample_threshold) * M
@@ -859,8 +863,6 @@ class ParticleFilterRun:
             w = self.w
             ess[i] = 1.0 / (w @ w)
             pose_mean[i], pose_cov[i] = pose_moments(w, self.pose, self.report_cov(k, is_scan))
-            if self.coalescence:
-                self.mean_at[k] = pose_mean[i]
             if is_scan and ess[i] < threshold:
                 self.resample()
             if i + 1 < K:

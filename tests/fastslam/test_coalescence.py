@@ -56,7 +56,9 @@ def test_the_restored_covariance_is_the_rigid_motions(se2_log):
     before = run.maps.ekf[run.maps.prepare(np.array([0, 1]))[1]].copy()  # (2, M, 5)
     run.last_seen[:2] = [40, 350]
     run.t_common = 300
-    run.mean_at = {40: np.array([0.0, 0.0, 0.7]), 300: np.array([3.0, -1.0, -0.4])}
+    assert np.isin([40, 300], run.epoch_steps).all()  # scans, so epochs
+    run.mean_pose = np.zeros((run.epoch_steps.size, 3))  # the mean pose at every epoch (execute's pose_mean)
+    run.mean_pose[np.searchsorted(run.epoch_steps, [40, 300])] = [[0.0, 0.0, 0.7], [3.0, -1.0, -0.4]]
     run.restore_lost_path(400, np.array([0, 1]))
     after = run.maps.ekf[run.maps.prepare(np.array([0, 1]))[1]]
     assert np.array_equal(after[1], before[1]) and np.array_equal(after[0, :, :2], before[0, :, :2])
@@ -65,7 +67,7 @@ def test_the_restored_covariance_is_the_rigid_motions(se2_log):
     c, s = math.cos(0.7), math.sin(0.7)
     J = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
     P = J @ sig[0] @ J.T
-    pc = run.mean_at[300]
+    pc = np.array([3.0, -1.0, -0.4])
 
     def moved(m, d):  # the landmark under the inverse of: rotate by d[2] about p_c, then translate by d[:2]
         c, s = math.cos(-d[2]), math.sin(-d[2])
