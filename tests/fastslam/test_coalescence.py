@@ -45,25 +45,25 @@ def test_the_most_recent_common_ancestor_follows_the_resamplings(se2_log):
 
 
 def test_the_restored_covariance_is_the_rigid_motions(se2_log):
-    """A landmark last seen at step 40, the particles' common ancestor at step 300: every particle's
-    landmark covariance gains A P A^T, P the odometry covariance over [40, 300] rotated to the world by
+    """A landmark last seen at step 40, the particles' common ancestor at step 304 (both scans): every
+    particle's landmark covariance gains A P A^T, P the odometry covariance over [40, 304] rotated to the world by
     the heading at 40, A the Jacobian (taken numerically here) of the landmark under the inverse rigid
-    motion about the pose at 300; landmarks seen after 300 keep theirs; every observed landmark's last
+    motion about the pose at 304; landmarks seen after 304 keep theirs; every observed landmark's last
     step becomes the scan's."""
     run = _FS1Run(FastSLAM1(n_particles=3, backend="numpy"), with_header(se2_log), np.random.default_rng(0))
     pose = np.array([[1.0, 2.0, 0.3], [1.1, 2.0, 0.31], [0.9, 2.1, 0.29]])
     run.update_landmarks(pose, np.array([0, 1]), np.array([[8.0, 0.4], [5.0, -0.2]]))
     before = run.maps.ekf[run.maps.prepare(np.array([0, 1]))[1]].copy()  # (2, M, 5)
     run.last_seen[:2] = [40, 350]
-    run.t_common = 300
-    assert np.isin([40, 300], run.epoch_steps).all()  # scans, so epochs
+    run.t_common = 304
+    assert np.isin([40, 304], run.epoch_steps).all()  # scans, so epochs
     run.mean_pose = np.zeros((run.epoch_steps.size, 3))  # the mean pose at every epoch (execute's pose_mean)
-    run.mean_pose[np.searchsorted(run.epoch_steps, [40, 300])] = [[0.0, 0.0, 0.7], [3.0, -1.0, -0.4]]
+    run.mean_pose[np.searchsorted(run.epoch_steps, [40, 304])] = [[0.0, 0.0, 0.7], [3.0, -1.0, -0.4]]
     run.restore_lost_path(400, np.array([0, 1]))
     after = run.maps.ekf[run.maps.prepare(np.array([0, 1]))[1]]
     assert np.array_equal(after[1], before[1]) and np.array_equal(after[0, :, :2], before[0, :, :2])
     assert list(run.last_seen[:2]) == [400, 400] and run.n_restored == 1
-    _, sig = integrate_segments(run.model, se2_log.controls, np.array([[40, 300]]), run.Q)
+    _, sig = integrate_segments(run.model, se2_log.controls, np.array([[40, 304]]), run.Q)
     c, s = math.cos(0.7), math.sin(0.7)
     J = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
     P = J @ sig[0] @ J.T
