@@ -24,10 +24,11 @@ def load_line() -> str:
 
 def victoria_parser(doc: str, seeds: int = 8) -> argparse.ArgumentParser:
     """The Victoria Park seed benchmarks' parser: ``--reference DIR`` (``victoria_eval.py --only smoother ekf
-    --save DIR``), ``--seeds``, ``--duration`` and ``--noise`` (the loader's)."""
+    --save DIR``), ``--seeds``, ``--start`` and ``--duration`` (the window, in steps) and ``--noise`` (the loader's)."""
     ap = argparse.ArgumentParser(description=doc.splitlines()[0])
     ap.add_argument("--reference", required=True, metavar="DIR")
     ap.add_argument("--seeds", type=int, default=seeds)
+    ap.add_argument("--start", type=int, default=None)
     ap.add_argument("--duration", type=int, default=None)
     ap.add_argument("--noise", default=None, help="the loader's noise (default: its default, conditional)")
     return ap

@@ -1,8 +1,8 @@
 """Every estimator on the Victoria Park run (gtsam's example file), judged against the smoother.
 
-    python benchmarks/victoria_eval.py [--duration STEPS] [--noise file|floor|calibrated] [--odometry-inflation F]
-        [--only EST ...] [--param EST.FIELD=VALUE] [--save DIR] [--reference EST.npz] [--json out.json]
-        [--obs-sigmas RANGE BEARING] [--odometry-sigmas X Y PHI]
+    python benchmarks/victoria_eval.py [--start STEP] [--duration STEPS] [--noise file|floor|calibrated]
+        [--odometry-inflation F] [--only EST ...] [--param EST.FIELD=VALUE] [--save DIR]
+        [--reference EST.npz] [--json out.json] [--obs-sigmas RANGE BEARING] [--odometry-sigmas X Y PHI]
 
 The noise defaults to the loader's (``conditional``: the floor, the turn component and the observation
 noise estimated given them; docs/realdata.md).
@@ -42,6 +42,7 @@ def _make(name, params):
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--start", type=int, default=None)
     ap.add_argument("--duration", type=int, default=None)
     ap.add_argument("--odometry-inflation", type=float, default=1.0)
     ap.add_argument("--noise", default=None,
@@ -68,7 +69,7 @@ def main(argv=None):
         kw["observation_sigmas"] = tuple(args.obs_sigmas)
     if args.odometry_sigmas:
         kw["odometry_sigmas"] = tuple(args.odometry_sigmas)
-    log = load_victoria(duration=args.duration, odometry_inflation=args.odometry_inflation, **kw)
+    log = load_victoria(start=args.start, duration=args.duration, odometry_inflation=args.odometry_inflation, **kw)
     print(f"victoria_park: {log.n_steps} steps, {log.obs_step.size} observations, {log.landmark_ids.size} landmarks",
           flush=True)
     lo, hi = stats.chi2.ppf([0.025, 0.975], 2)

@@ -44,7 +44,8 @@ def main(argv=None):
     ap.add_argument("--top", type=int, default=20)
     ap.add_argument("--threshold", type=float, default=24.0)
     args = ap.parse_args(argv)
-    log = load_victoria(duration=args.duration, **({} if args.noise is None else {"noise": args.noise}))
+    log = load_victoria(start=args.start, duration=args.duration,
+                        **({} if args.noise is None else {"noise": args.noise}))
     ref = Path(args.reference)
     sm, ekf = load_estimate(ref / "smoother.npz"), load_estimate(ref / "ekf.npz")
     if sm.pose_mean.shape[0] != log.n_steps + 1:

@@ -1,8 +1,8 @@
 """FastSLAM 1.0 / 2.0 (100 particles) on Victoria Park over several seeds, and where the NIS tail lies.
 
-    nice -n 10 .venv/bin/python benchmarks/victoria_seeds.py --reference DIR [--seeds 8] [--duration STEPS]
-        [--noise conditional|floor|turn|file] [--turn SIGMA] [--obs-sigmas RANGE BEARING] [--breakdown]
-        [--filters fs1-100 fs2-100 fs2-10 fs2-1] [--outliers header|none] [--odometry-scale F]
+    nice -n 10 .venv/bin/python benchmarks/victoria_seeds.py --reference DIR [--seeds 8] [--start STEP]
+        [--duration STEPS] [--noise conditional|floor|turn|file] [--turn SIGMA] [--obs-sigmas RANGE BEARING]
+        [--breakdown] [--filters fs1-100 fs2-100 fs2-10 fs2-1] [--outliers header|none] [--odometry-scale F]
         [--coalescence header|none] [--resample-threshold T] [--outlier-share EPS]
 
 ``DIR``: the output of ``benchmarks/victoria_eval.py --only smoother ekf --save DIR --json DIR/rows.json``
@@ -95,15 +95,16 @@ def main(argv=None):
                          "datasets.victoria.OUTLIER_SHARE, 0.0183)")
     args = ap.parse_args(argv)
     kw = {} if args.noise is None else {"noise": args.noise}
-    log = load_victoria(duration=args.duration, **kw, odometry_turn_sigma=args.turn,
+    log = load_victoria(start=args.start, duration=args.duration, **kw, odometry_turn_sigma=args.turn,
                         observation_sigmas=None if args.obs_sigmas is None else tuple(args.obs_sigmas))
     if args.odometry_scale != 1.0:
         log = log.replace(control_cov=log.control_cov * args.odometry_scale)
     if args.outlier_share is not None:
         log = log.replace(header={**log.header, "outlier_share": args.outlier_share})
     smoother = load_estimate(Path(args.reference) / "smoother.npz")
-    ref = smoother.pose_mean[:log.n_steps + 1]
     own = smoother.pose_mean.shape[0] == log.n_steps + 1  # the window's own smoother (else a longer run's, cut)
+    a = 0 if own else log.header["victoria"]["start"]
+    ref = smoother.pose_mean[a:a + log.n_steps + 1]
     rows = json.loads((Path(args.reference) / "rows.json").read_text())["rows"]
     ekf = next((r["ate_vs_smoother"] for r in rows if r["estimator"] == "ekf"), float("nan")) if own else float("nan")
     view = log.replace(true_poses=smoother.pose_mean) if own else None  # the smoother's poses as the truth

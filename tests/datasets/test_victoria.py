@@ -357,7 +357,9 @@ def test_default_fastslam_is_consistent_on_the_first_2000_poses(real):
     on top of these sigmas (the header's outlier_share, the default before 17 Dec 13:00 UTC) pulls the
     accepted values' mean below 0.5 (measured 0.32 and 0.43: the REML sigmas already hold the tails the
     model rejects), with a rejected share within 3x its expectation; the odometry told x 0.1 gives a
-    mean NIS in the hundreds (measured 569 and 567); the file's own noise above 10."""
+    mean NIS in the hundreds (measured 569 and 567); the file's own noise above 10. Not every window
+    is inside: steps 2000-4000 and 4000-6000 put every estimator, the smoother included, below 0.5 and
+    above 4 under the run's one noise (docs/realdata.md, "Windows that start later")."""
     from scipy import stats
 
     from datasets.victoria import OUTLIER_SHARE
