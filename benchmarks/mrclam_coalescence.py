@@ -1,0 +1,234 @@
+"""FastSLAM 2.0 on MRCLAM with and without the path lost to coalescence restored: ATE against the Vicon.
+
+    nice -n 10 .venv/bin/python benchmarks/mrclam_coalescence.py
+        [--data ../shared/data/mrclam/MRCLAM_Dataset6] [--robots 1 2 3 4 5] [--seeds 3]
+        [--first-seed 0] [--association known ml] [--modes none odometry] [--particles 100]
+        [--param gate_probability=0.999 ...] [--lost-scale 1] [--workers 1] [-o runs.json]
+
+Each robot's log comes from ``datasets.mrclam.load_mrclam`` with its defaults; mode ``odometry``
+sets the log header's ``coalescence = "odometry"`` (on a copy) and runs the filter with its default
+``coalescence = "header"``, mode ``none`` runs it with ``coalescence = "none"`` (whatever the header
+says). ml association runs with ``existence_miss = "detection"``. Streams ``[20261213, robot, seed]``
+as ``benchmarks/mrclam_eval.py``. The table: per robot the mean ATE (raw, m) +- its standard error
+over the seeds, and the ml / known ratios for like modes. CPU seconds and the load are printed.
+
+**ml association** (a prototype on the numpy path, a subclass of FS2's run here; ``fastslam.core``
+restores the lost path under known association only). In ml mode every particle holds landmarks of
+its own, so the step from which a landmark's path is still spread in the particles is kept per
+particle and key (``last_seen`` (M, keys): the scan that last paired or created the entry), gathered
+at each resampling like the maps. Which landmarks a scan will pair is decided by the association,
+which needs the covariance first, so the restoration is applied at once to every landmark held when
+a resampling moves the most recent common ancestor to t_c: each entry last paired (or last restored)
+at t_l < t_c gains the covariance of the path [t_l, t_c] exactly as ``restore_lost_path`` gives it
+(told odometry over the stretch, rotated by the mean heading at t_l, as an inverse rigid motion about
+the mean pose at t_c), the association's candidate index is widened by it, and the entry's step
+becomes t_c. The stretches restored to one entry abut, so their sum is, to first order, the
+covariance of the whole stretch. Deterministic: the streams are those of the plain filter.
+
+``--lost-scale S`` multiplies the odometry covariance counted as lost (``Q_lost``, the told per-step
+control covariance by default) by S, known and ml alike: the restoration sized to the odometry's
+error at the revisit scale rather than to the white model (``--lost-scale 1`` is the plain method).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+DEFAULT_DATA = ROOT / ".." / "shared" / "data" / "mrclam" / "MRCLAM_Dataset6"
+
+
+def _run_class(lost_scale: float):
+    import math
+
+    from datasets.logfile import COALESCENCE_METHODS
+    from datasets.se2 import integrate_segments
+    from fastslam.fastslam2 import _FS2Run
+
+    class CoalescenceRun(_FS2Run):
+        """FS2 with the path lost to coalescence restored under ml association too (module docstring)."""
+
+        def __init__(self, cfg, log, rng):
+            super().__init__(cfg, log, rng)
+            if self.ml and cfg.coalescence == "header" and log.header.get("coalescence") in COALESCENCE_METHODS:
+                self.coalescence = True
+                self.ck_t = [0]
+                self.ck_a = np.zeros((1, self.M), dtype=np.int64)
+                self.t_common = self.t_done = self.k_now = 0
+                self.last_seen = np.full((self.M, max(self.N, 1)), -1, dtype=np.int64)
+                self.mean_at = {}
+                self.n_restored = 0
+            if self.coalescence:
+                self.Q_lost = self.Q * lost_scale
+
+        def scan_ml(self, k, sl, z):
+            super().scan_ml(k, sl, z)
+            if self.coalescence:
+                self.k_now = k
+                self.note_paired(k, self.history[-1][2])
+
+        def note_paired(self, k, record):
+            jj, mm = np.nonzero(record >= 0)
+            if jj.size == 0:
+                return
+            keys = record[jj, mm]
+            top, cap = int(keys.max()) + 1, self.last_seen.shape[1]
+            if top > cap:
+                grown = np.full((self.M, max(top, 2 * cap)), -1, dtype=np.int64)
+                grown[:, :cap] = self.last_seen
+                self.last_seen = grown
+            self.last_seen[mm, keys] = k
+
+        def resample_extra(self, idx):
+            super().resample_extra(idx)
+            if self.coalescence and self.ml:
+                self.last_seen = self.last_seen[idx]
+                if self.t_common > self.t_done:
+                    self.restore_all()
+                    self.t_done = self.t_common
+
+        def restore_all(self):
+            maps, tc = self.maps, self.t_common
+            keys = maps.keys_held()
+            if keys.size == 0:
+                return
+            ent = maps.lookup(keys)  # (K, M)
+            kk, mm = np.nonzero(ent != 0)
+            key = keys[kk]
+            cap = self.last_seen.shape[1]
+            tl = np.where(key < cap, self.last_seen[mm, np.minimum(key, cap - 1)], -1)
+            lost = (tl >= 0) & (tl < tc)
+            if not lost.any():
+                return
+            kk, mm, key, tl = kk[lost], mm[lost], key[lost], tl[lost]
+            starts, inv = np.unique(tl, return_inverse=True)
+            bounds = np.stack([starts, np.full(starts.size, tc)], axis=1)
+            _, sig = integrate_segments(self.model, self.log.controls, bounds, self.Q_lost)
+            P = np.empty_like(sig)
+            for u, t in enumerate(starts.tolist()):
+                c, s = math.cos(self.mean_at[t][2]), math.sin(self.mean_at[t][2])
+                J = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+                P[u] = J @ sig[u] @ J.T
+            P = P[inv]
+            pc = self.mean_at[tc]
+            vals = maps.ekf[ent[kk, mm]].copy()  # (t, 6)
+            rx, ry = vals[:, 0] - pc[0], vals[:, 1] - pc[1]
+            vals[:, 2] += P[:, 0, 0] - 2.0 * ry * P[:, 0, 2] + ry * ry * P[:, 2, 2]
+            vals[:, 3] += P[:, 0, 1] + rx * P[:, 0, 2] - ry * P[:, 1, 2] - rx * ry * P[:, 2, 2]
+            vals[:, 4] += P[:, 1, 1] + 2.0 * rx * P[:, 1, 2] + rx * rx * P[:, 2, 2]
+            maps.set(mm, key, vals)
+            self.lm_index.include(key, vals)
+            self.last_seen[mm, key] = tc
+            self.n_restored += int(key.size)
+
+    return CoalescenceRun
+
+
+def _one(job):
+    from datasets.mrclam import load_mrclam
+    from fastslam import FastSLAM2
+    from validation.metrics import compute_metrics
+
+    data, robot, assoc, mode, seed, particles, extra, lost_scale = job
+    log = load_mrclam(data, robot)
+    if mode == "odometry":
+        log = log.replace(header={**log.header, "coalescence": "odometry"})
+    elif mode == "header":
+        pass  # the loader's own header decides
+    params = {"n_particles": particles, "coalescence": "none" if mode == "none" else "header"}
+    if assoc == "ml":
+        params.update(association="ml", existence_miss="detection")
+    params.update(extra)
+    c0, t0 = time.process_time(), time.perf_counter()
+    est = _run_class(lost_scale)(FastSLAM2(**params), log, np.random.default_rng([20261213, robot, seed])).execute()
+    m = compute_metrics(log, est).scalars
+    return {"robot": robot, "association": assoc, "mode": mode, "seed": seed, "ate": m["ate_raw"],
+            "ate_aligned": m["ate_aligned"], "cpu_s": time.process_time() - c0,
+            "wall_s": time.perf_counter() - t0, "backend": est.info.get("backend"),
+            "n_restored": est.info.get("n_landmarks_restored", 0), "n_inits": est.info.get("n_landmark_inits")}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--data", default=str(DEFAULT_DATA))
+    ap.add_argument("--robots", type=int, nargs="+", default=[1, 2, 3, 4, 5])
+    ap.add_argument("--seeds", type=int, default=3)
+    ap.add_argument("--first-seed", type=int, default=0)
+    ap.add_argument("--association", nargs="+", default=["known", "ml"], choices=["known", "ml"])
+    ap.add_argument("--modes", nargs="+", default=["none", "odometry"], choices=["none", "odometry", "header"])
+    ap.add_argument("--particles", type=int, default=100)
+    ap.add_argument("--param", action="append", default=[], metavar="FIELD=VALUE",
+                    help="a FastSLAM2 config field (JSON value), e.g. gate_probability=0.9999")
+    ap.add_argument("--lost-scale", type=float, default=1.0,
+                    help="factor on the odometry covariance counted as lost (default 1: the told one)")
+    ap.add_argument("--workers", type=int, default=1)
+    ap.add_argument("-o", "--output")
+    args = ap.parse_args(argv)
+    if not Path(args.data).is_dir():
+        print(f"no dataset directory at {args.data}", file=sys.stderr)
+        return 2
+    extra = {}
+    for item in args.param:
+        key, _, value = item.partition("=")
+        try:
+            extra[key] = json.loads(value)
+        except json.JSONDecodeError:
+            extra[key] = value
+    seeds = range(args.first_seed, args.first_seed + args.seeds)
+    if not args.lost_scale > 0:
+        ap.error("--lost-scale must be > 0")
+    jobs = [(args.data, r, a, mo, s, args.particles, extra, args.lost_scale)
+            for r in args.robots for a in args.association for mo in args.modes for s in seeds]
+    print(f"load before: {os.getloadavg()}", file=sys.stderr)
+    t0 = time.perf_counter()
+    results = []
+    if args.workers > 1:
+        with ProcessPoolExecutor(args.workers) as pool:
+            results = list(pool.map(_one, jobs))
+    else:
+        for job in jobs:
+            r = _one(job)
+            results.append(r)
+            print(f"  robot {r['robot']} {r['association']:5s} {r['mode']:8s} seed {r['seed']}: ATE {r['ate']:.3f} m "
+                  f"({r['cpu_s']:.1f} s CPU, {r['backend']}, restored {r['n_restored']})", file=sys.stderr, flush=True)
+    cpu = sum(r["cpu_s"] for r in results)
+    print(f"{len(results)} runs, {time.perf_counter() - t0:.0f} s wall, {cpu:.0f} s CPU (runs), "
+          f"load after {os.getloadavg()}; seeds {seeds.start}-{seeds.stop - 1}; extra {extra}; "
+          f"lost scale {args.lost_scale:g}")
+
+    def stat(robot, assoc, mode):
+        v = np.array([r["ate"] for r in results if (r["robot"], r["association"], r["mode"]) == (robot, assoc, mode)])
+        return v.mean(), (v.std(ddof=1) / np.sqrt(v.size) if v.size > 1 else np.nan)
+
+    print(f"\n| FS2-{args.particles} | " + " | ".join(f"robot {r}" for r in args.robots) + " | mean |")
+    print("|---|" + "---|" * (len(args.robots) + 1))
+    for a in args.association:
+        for mo in args.modes:
+            cells = [stat(r, a, mo) for r in args.robots]
+            print(f"| {a}, {mo} | " + " | ".join(f"{m:.3f} +- {s:.3f}" for m, s in cells)
+                  + f" | {np.mean([m for m, _ in cells]):.3f} |")
+    if {"known", "ml"} <= set(args.association):
+        for mo in args.modes:
+            print(f"| ml / known, {mo} | "
+                  + " | ".join(f"{stat(r, 'ml', mo)[0] / stat(r, 'known', mo)[0]:.2f}" for r in args.robots) + " | |")
+        if "none" in args.modes:
+            for mo in args.modes:
+                if mo != "none":
+                    print(f"| ml {mo} / known none | "
+                          + " | ".join(f"{stat(r, 'ml', mo)[0] / stat(r, 'known', 'none')[0]:.2f}"
+                                       for r in args.robots) + " | |")
+    if args.output:
+        Path(args.output).write_text(json.dumps(results, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
