@@ -3,7 +3,9 @@
     nice -n 10 .venv/bin/python benchmarks/mrclam_coalescence.py
         [--data ../shared/data/mrclam/MRCLAM_Dataset6] [--robots 1 2 3 4 5] [--seeds 3]
         [--first-seed 0] [--association known ml] [--modes none odometry] [--particles 100]
-        [--param gate_probability=0.999 ...] [--lost-scale 1] [--workers 1] [-o runs.json]
+        [--param gate_probability=0.999 ...] [--lost-scale 1] [--into maps|association]
+        [--workers 1] [-o runs.json]
+    nice -n 10 .venv/bin/python benchmarks/mrclam_coalescence.py --revisits [--robots ...] [--first-seed 0]
 
 Each robot's log comes from ``datasets.mrclam.load_mrclam`` with its defaults; mode ``odometry``
 sets the log header's ``coalescence = "odometry"`` (on a copy) and runs the filter with its default
@@ -28,6 +30,12 @@ covariance of the whole stretch. Deterministic: the streams are those of the pla
 ``--lost-scale S`` multiplies the odometry covariance counted as lost (``Q_lost``, the told per-step
 control covariance by default) by S, known and ml alike: the restoration sized to the odometry's
 error at the revisit scale rather than to the white model (``--lost-scale 1`` is the plain method).
+
+``--into association`` (ml only; known association runs plain): the restored covariance is kept beside
+the maps per (particle, key), added to the landmarks' covariances for the association alone (gate,
+new-landmark test, expected-in-view test; the candidate index is widened by it) and cleared when the
+entry is paired; FS2's proposal, the weights and the landmark updates see the unrestored landmark, so
+a revisit that now pairs pulls the pose as hard as under known association.
 """
 
 from __future__ import annotations
@@ -46,12 +54,15 @@ ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_DATA = ROOT / ".." / "shared" / "data" / "mrclam" / "MRCLAM_Dataset6"
 
 
-def _run_class(lost_scale: float):
+def _run_class(lost_scale: float, into: str = "maps"):
     import math
 
+    import fastslam.fastslam2 as f2
     from datasets.logfile import COALESCENCE_METHODS
     from datasets.se2 import integrate_segments
     from fastslam.fastslam2 import _FS2Run
+
+    plain_associate = f2.associate
 
     class CoalescenceRun(_FS2Run):
         """FS2 with the path lost to coalescence restored under ml association too (module docstring)."""
@@ -66,14 +77,52 @@ def _run_class(lost_scale: float):
                 self.last_seen = np.full((self.M, max(self.N, 1)), -1, dtype=np.int64)
                 self.mean_at = {}
                 self.n_restored = 0
+                # into = "association": the restored covariance per (particle, key), seen by the association only
+                self.extra = np.zeros((self.M, max(self.N, 1), 3)) if into == "association" else None
+            elif into == "association":  # known association: nothing associates, so nothing to restore into
+                self.coalescence = False
             if self.coalescence:
                 self.Q_lost = self.Q * lost_scale
 
         def scan_ml(self, k, sl, z):
-            super().scan_ml(k, sl, z)
+            if self.coalescence and self.extra is not None:
+                f2.associate = self.associate_restored
+                try:
+                    super().scan_ml(k, sl, z)
+                finally:
+                    f2.associate = plain_associate
+            else:
+                super().scan_ml(k, sl, z)
             if self.coalescence:
                 self.k_now = k
                 self.note_paired(k, self.history[-1][2])
+
+        def associate_restored(self, pose, Pv, maps, z, R, gate_d2, lp0, max_range, fov, index):
+            """The association with each entry's restored covariance added (the maps, and so the
+            proposal, the weights and the updates, keep the unrestored one)."""
+            keys = maps.keys_held()
+            cap = self.extra.shape[1]
+            if keys.size == 0:
+                return plain_associate(pose, Pv, maps, z, R, gate_d2, lp0, max_range, fov, index)
+            ent = maps.lookup(keys)
+            kk, mm = np.nonzero(ent != 0)
+            key = keys[kk]
+            ex = np.where((key < cap)[:, None], self.extra[mm, np.minimum(key, cap - 1)], 0.0)
+            e = ent[kk, mm]
+            e, first = np.unique(e, return_index=True)  # an entry shared by particles has one restoration
+            ex = ex[first]
+            some = np.any(ex != 0.0, axis=1)
+            e, ex = e[some], ex[some]
+            if e.size == 0:
+                return plain_associate(pose, Pv, maps, z, R, gate_d2, lp0, max_range, fov, index)
+            saved = maps.ekf[e].copy()
+            maps.ekf[e, 2:5] += ex
+            try:
+                A = plain_associate(pose, Pv, maps, z, R, gate_d2, lp0, max_range, fov, index)
+            finally:
+                maps.ekf[e] = saved
+            A.vals = maps.ekf[A.ent]
+            return A
 
         def note_paired(self, k, record):
             jj, mm = np.nonzero(record >= 0)
@@ -85,12 +134,20 @@ def _run_class(lost_scale: float):
                 grown = np.full((self.M, max(top, 2 * cap)), -1, dtype=np.int64)
                 grown[:, :cap] = self.last_seen
                 self.last_seen = grown
+                if self.extra is not None:
+                    ex = np.zeros((self.M, grown.shape[1], 3))
+                    ex[:, :cap] = self.extra
+                    self.extra = ex
             self.last_seen[mm, keys] = k
+            if self.extra is not None:  # paired or new: anchored now, nothing lost since
+                self.extra[mm, keys] = 0.0
 
         def resample_extra(self, idx):
             super().resample_extra(idx)
             if self.coalescence and self.ml:
                 self.last_seen = self.last_seen[idx]
+                if self.extra is not None:
+                    self.extra = self.extra[idx]
                 if self.t_common > self.t_done:
                     self.restore_all()
                     self.t_done = self.t_common
@@ -121,11 +178,16 @@ def _run_class(lost_scale: float):
             pc = self.mean_at[tc]
             vals = maps.ekf[ent[kk, mm]].copy()  # (t, 6)
             rx, ry = vals[:, 0] - pc[0], vals[:, 1] - pc[1]
-            vals[:, 2] += P[:, 0, 0] - 2.0 * ry * P[:, 0, 2] + ry * ry * P[:, 2, 2]
-            vals[:, 3] += P[:, 0, 1] + rx * P[:, 0, 2] - ry * P[:, 1, 2] - rx * ry * P[:, 2, 2]
-            vals[:, 4] += P[:, 1, 1] + 2.0 * rx * P[:, 1, 2] + rx * rx * P[:, 2, 2]
-            maps.set(mm, key, vals)
-            self.lm_index.include(key, vals)
+            add = np.stack([P[:, 0, 0] - 2.0 * ry * P[:, 0, 2] + ry * ry * P[:, 2, 2],
+                            P[:, 0, 1] + rx * P[:, 0, 2] - ry * P[:, 1, 2] - rx * ry * P[:, 2, 2],
+                            P[:, 1, 1] + 2.0 * rx * P[:, 1, 2] + rx * rx * P[:, 2, 2]], axis=1)
+            if self.extra is None:
+                vals[:, 2:5] += add
+                maps.set(mm, key, vals)
+            else:
+                self.extra[mm, key] += add
+                vals[:, 2:5] += self.extra[mm, key]
+            self.lm_index.include(key, vals)  # the candidate boxes cover the restored covariance
             self.last_seen[mm, key] = tc
             self.n_restored += int(key.size)
 
@@ -137,7 +199,7 @@ def _one(job):
     from fastslam import FastSLAM2
     from validation.metrics import compute_metrics
 
-    data, robot, assoc, mode, seed, particles, extra, lost_scale = job
+    data, robot, assoc, mode, seed, particles, extra, lost_scale, into = job
     log = load_mrclam(data, robot)
     if mode == "odometry":
         log = log.replace(header={**log.header, "coalescence": "odometry"})
@@ -148,12 +210,60 @@ def _one(job):
         params.update(association="ml", existence_miss="detection")
     params.update(extra)
     c0, t0 = time.process_time(), time.perf_counter()
-    est = _run_class(lost_scale)(FastSLAM2(**params), log, np.random.default_rng([20261213, robot, seed])).execute()
+    run = _run_class(lost_scale, into)(FastSLAM2(**params), log, np.random.default_rng([20261213, robot, seed]))
+    est = run.execute()
     m = compute_metrics(log, est).scalars
     return {"robot": robot, "association": assoc, "mode": mode, "seed": seed, "ate": m["ate_raw"],
             "ate_aligned": m["ate_aligned"], "cpu_s": time.process_time() - c0,
             "wall_s": time.perf_counter() - t0, "backend": est.info.get("backend"),
             "n_restored": est.info.get("n_landmarks_restored", 0), "n_inits": est.info.get("n_landmark_inits")}
+
+
+def revisits(data, robot: int, seed: int, particles: int) -> dict:
+    """Where the common ancestor sits at the revisits (known association, the restoration on): per
+    observation of a landmark last observed more than 5 s before, the gap, the part of it before the
+    common ancestor (lost), the told model's heading standard deviation over each, and the RMS of the
+    dead-reckoning heading drift (logged minus Vicon turn rate, integrated) over each."""
+    from datasets.mrclam import load_mrclam
+    from fastslam import FastSLAM2
+    from fastslam.fastslam2 import _FS2Run
+
+    log = load_mrclam(data, robot)
+    log = log.replace(header={**log.header, "coalescence": "odometry"})
+    rec, lags = [], []
+
+    class Traced(_FS2Run):
+        def restore_lost_path(self, k, keys):
+            for t in self.last_seen[np.unique(keys)].tolist():
+                if t >= 0:
+                    rec.append((k, t, self.t_common))
+            super().restore_lost_path(k, keys)
+
+        def resample_extra(self, idx):
+            super().resample_extra(idx)
+            lags.append(self.k_now - self.t_common)
+
+    Traced(FastSLAM2(n_particles=particles), log, np.random.default_rng([20261213, robot, seed])).execute()
+    dt = log.dt
+    rec = np.array(rec)
+    rv = rec[(rec[:, 0] - rec[:, 1]) * dt > 5.0]
+    gap = (rv[:, 0] - rv[:, 1]) * dt
+    lost = np.maximum(rv[:, 2] - rv[:, 1], 0) * dt
+    sg = float(np.sqrt(np.asarray(log.control_covariance)[1, 1]))
+    cum = np.concatenate([[0.0], np.cumsum((log.controls[:, 1] - log.true_controls[:, 1]) * dt)])
+    drift_gap = cum[rv[:, 0]] - cum[rv[:, 1]]
+    drift_lost = (cum[rv[:, 2]] - cum[rv[:, 1]])[lost > 0]
+    return {"robot": robot, "seed": seed, "n_resamples": len(lags),
+            "lag_s_median": round(float(np.median(lags)) * dt, 1),
+            "lag_s_p90": round(float(np.percentile(lags, 90)) * dt, 1),
+            "n_revisits": int(rv.shape[0]), "gap_s_median": round(float(np.median(gap)), 1),
+            "lost_s_median": round(float(np.median(lost)), 1),
+            "lost_share_median": round(float(np.median(lost / gap)), 2),
+            "share_nothing_lost": round(float(np.mean(lost == 0)), 2),
+            "told_heading_sd_lost": round(float(np.median(sg * dt * np.sqrt(lost / dt))), 3),
+            "told_heading_sd_gap": round(float(np.median(sg * dt * np.sqrt(gap / dt))), 3),
+            "drift_rms_gap": round(float(np.sqrt(np.mean(drift_gap**2))), 3),
+            "drift_rms_lost": round(float(np.sqrt(np.mean(drift_lost**2))), 3) if drift_lost.size else None}
 
 
 def main(argv=None) -> int:
@@ -169,12 +279,21 @@ def main(argv=None) -> int:
                     help="a FastSLAM2 config field (JSON value), e.g. gate_probability=0.9999")
     ap.add_argument("--lost-scale", type=float, default=1.0,
                     help="factor on the odometry covariance counted as lost (default 1: the told one)")
+    ap.add_argument("--into", choices=["maps", "association"], default="maps",
+                    help="where ml's restored covariance goes: the maps (the method), or the association only")
     ap.add_argument("--workers", type=int, default=1)
+    ap.add_argument("--revisits", action="store_true",
+                    help="instead: where the common ancestor sits at the revisits (known association, restored; "
+                         "one JSON line per robot)")
     ap.add_argument("-o", "--output")
     args = ap.parse_args(argv)
     if not Path(args.data).is_dir():
         print(f"no dataset directory at {args.data}", file=sys.stderr)
         return 2
+    if args.revisits:
+        for r in args.robots:
+            print(json.dumps(revisits(args.data, r, args.first_seed, args.particles)), flush=True)
+        return 0
     extra = {}
     for item in args.param:
         key, _, value = item.partition("=")
@@ -185,7 +304,7 @@ def main(argv=None) -> int:
     seeds = range(args.first_seed, args.first_seed + args.seeds)
     if not args.lost_scale > 0:
         ap.error("--lost-scale must be > 0")
-    jobs = [(args.data, r, a, mo, s, args.particles, extra, args.lost_scale)
+    jobs = [(args.data, r, a, mo, s, args.particles, extra, args.lost_scale, args.into)
             for r in args.robots for a in args.association for mo in args.modes for s in seeds]
     print(f"load before: {os.getloadavg()}", file=sys.stderr)
     t0 = time.perf_counter()
@@ -202,7 +321,7 @@ def main(argv=None) -> int:
     cpu = sum(r["cpu_s"] for r in results)
     print(f"{len(results)} runs, {time.perf_counter() - t0:.0f} s wall, {cpu:.0f} s CPU (runs), "
           f"load after {os.getloadavg()}; seeds {seeds.start}-{seeds.stop - 1}; extra {extra}; "
-          f"lost scale {args.lost_scale:g}")
+          f"lost scale {args.lost_scale:g}, restored into {args.into}")
 
     def stat(robot, assoc, mode):
         v = np.array([r["ate"] for r in results if (r["robot"], r["association"], r["mode"]) == (robot, assoc, mode)])
