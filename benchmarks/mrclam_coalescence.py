@@ -3,7 +3,7 @@
     nice -n 10 .venv/bin/python benchmarks/mrclam_coalescence.py
         [--data ../shared/data/mrclam/MRCLAM_Dataset6] [--robots 1 2 3 4 5] [--seeds 3]
         [--first-seed 0] [--association known ml] [--modes none odometry] [--particles 100]
-        [--param gate_probability=0.999 ...] [--lost-scale 1] [--into maps|association]
+        [--param gate_probability=0.999 ...] [--lost-scale 1] [--lost-scale-v S] [--into maps|association]
         [--workers 1] [-o runs.json]
     nice -n 10 .venv/bin/python benchmarks/mrclam_coalescence.py --revisits [--robots ...] [--first-seed 0]
 
@@ -28,7 +28,9 @@ becomes t_c. The stretches restored to one entry abut, so their sum is, to first
 covariance of the whole stretch. Deterministic: the streams are those of the plain filter.
 
 ``--lost-scale S`` multiplies the odometry covariance counted as lost (``Q_lost``, the told per-step
-control covariance by default) by S, known and ml alike: the restoration sized to the odometry's
+control covariance by default) by S, known and ml alike (``--lost-scale-v`` a separate factor for the
+speed's variance, the turn rate's keeping S; the covariance is scaled as ``Q * outer(f, f)``, f the
+square roots of the two factors): the restoration sized to the odometry's
 error at the revisit scale rather than to the white model (``--lost-scale 1`` is the plain method).
 
 ``--into association`` (ml only; known association runs plain): the restored covariance is kept beside
@@ -54,7 +56,7 @@ ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_DATA = ROOT / ".." / "shared" / "data" / "mrclam" / "MRCLAM_Dataset6"
 
 
-def _run_class(lost_scale: float, into: str = "maps"):
+def _run_class(lost_scale=(1.0, 1.0), into: str = "maps"):
     import math
 
     import fastslam.fastslam2 as f2
@@ -82,7 +84,8 @@ def _run_class(lost_scale: float, into: str = "maps"):
             elif into == "association":  # known association: nothing associates, so nothing to restore into
                 self.coalescence = False
             if self.coalescence:
-                self.Q_lost = self.Q * lost_scale
+                f = np.sqrt(np.asarray(lost_scale, dtype=float))  # (speed, turn rate) factors on the variances
+                self.Q_lost = self.Q * np.outer(f, f)
 
         def scan_ml(self, k, sl, z):
             if self.coalescence and self.extra is not None:
@@ -279,6 +282,8 @@ def main(argv=None) -> int:
                     help="a FastSLAM2 config field (JSON value), e.g. gate_probability=0.9999")
     ap.add_argument("--lost-scale", type=float, default=1.0,
                     help="factor on the odometry covariance counted as lost (default 1: the told one)")
+    ap.add_argument("--lost-scale-v", type=float, default=None,
+                    help="the factor for the speed variance alone (default: --lost-scale)")
     ap.add_argument("--into", choices=["maps", "association"], default="maps",
                     help="where ml's restored covariance goes: the maps (the method), or the association only")
     ap.add_argument("--workers", type=int, default=1)
@@ -302,9 +307,10 @@ def main(argv=None) -> int:
         except json.JSONDecodeError:
             extra[key] = value
     seeds = range(args.first_seed, args.first_seed + args.seeds)
-    if not args.lost_scale > 0:
-        ap.error("--lost-scale must be > 0")
-    jobs = [(args.data, r, a, mo, s, args.particles, extra, args.lost_scale, args.into)
+    scale_v = args.lost_scale if args.lost_scale_v is None else args.lost_scale_v
+    if not (args.lost_scale > 0 and scale_v > 0):
+        ap.error("--lost-scale and --lost-scale-v must be > 0")
+    jobs = [(args.data, r, a, mo, s, args.particles, extra, (scale_v, args.lost_scale), args.into)
             for r in args.robots for a in args.association for mo in args.modes for s in seeds]
     print(f"load before: {os.getloadavg()}", file=sys.stderr)
     t0 = time.perf_counter()
@@ -321,7 +327,7 @@ def main(argv=None) -> int:
     cpu = sum(r["cpu_s"] for r in results)
     print(f"{len(results)} runs, {time.perf_counter() - t0:.0f} s wall, {cpu:.0f} s CPU (runs), "
           f"load after {os.getloadavg()}; seeds {seeds.start}-{seeds.stop - 1}; extra {extra}; "
-          f"lost scale {args.lost_scale:g}, restored into {args.into}")
+          f"lost scale {args.lost_scale:g} (speed {scale_v:g}), restored into {args.into}")
 
     def stat(robot, assoc, mode):
         v = np.array([r["ate"] for r in results if (r["robot"], r["association"], r["mode"]) == (robot, assoc, mode)])
