@@ -3,7 +3,7 @@
     nice -n 10 .venv/bin/python benchmarks/mrclam_coalescence.py
         [--data ../shared/data/mrclam/MRCLAM_Dataset6] [--robots 1 2 3 4 5] [--seeds 3]
         [--first-seed 0] [--association known ml] [--modes none odometry] [--particles 100]
-        [--param gate_probability=0.999 ...] [--lost-scale 1] [--lost-scale-v S] [--into maps|association]
+        [--param gate_probability=0.999 ...] [--lost-scale 1] [--lost-scale-v S] [--into maps|association] [--bias]
         [--workers 1] [-o runs.json]
     nice -n 10 .venv/bin/python benchmarks/mrclam_coalescence.py --revisits [--robots ...] [--first-seed 0]
 
@@ -38,6 +38,9 @@ the maps per (particle, key), added to the landmarks' covariances for the associ
 new-landmark test, expected-in-view test; the candidate index is widened by it) and cleared when the
 entry is paired; FS2's proposal, the weights and the landmark updates see the unrestored landmark, so
 a revisit that now pairs pulls the pose as hard as under known association.
+
+``--bias``: the run class is ``benchmarks/mrclam_bias.py``'s (the Rao-Blackwellised Gauss-Markov
+turn-rate bias per particle, its pooled fit: 0.0097 rad/s, 6.7 s) with the above on top.
 """
 
 from __future__ import annotations
@@ -56,7 +59,7 @@ ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_DATA = ROOT / ".." / "shared" / "data" / "mrclam" / "MRCLAM_Dataset6"
 
 
-def _run_class(lost_scale=(1.0, 1.0), into: str = "maps"):
+def _run_class(lost_scale=(1.0, 1.0), into: str = "maps", bias: bool = False):
     import math
 
     import fastslam.fastslam2 as f2
@@ -65,8 +68,14 @@ def _run_class(lost_scale=(1.0, 1.0), into: str = "maps"):
     from fastslam.fastslam2 import _FS2Run
 
     plain_associate = f2.associate
+    base = _FS2Run
+    if bias:  # benchmarks/mrclam_bias.py's Rao-Blackwellised turn-rate bias, its pooled fit
+        from mrclam_bias import _run_class as bias_class
 
-    class CoalescenceRun(_FS2Run):
+        base = bias_class()
+        base.params = {"sd_b": 0.0097, "tau_b": 6.7, "s0": 0.0, "sd_s": 0.0, "tau_s": 30.0}
+
+    class CoalescenceRun(base):
         """FS2 with the path lost to coalescence restored under ml association too (module docstring)."""
 
         def __init__(self, cfg, log, rng):
@@ -202,7 +211,7 @@ def _one(job):
     from fastslam import FastSLAM2
     from validation.metrics import compute_metrics
 
-    data, robot, assoc, mode, seed, particles, extra, lost_scale, into = job
+    data, robot, assoc, mode, seed, particles, extra, lost_scale, into, bias = job
     log = load_mrclam(data, robot)
     if mode == "odometry":
         log = log.replace(header={**log.header, "coalescence": "odometry"})
@@ -213,7 +222,7 @@ def _one(job):
         params.update(association="ml", existence_miss="detection")
     params.update(extra)
     c0, t0 = time.process_time(), time.perf_counter()
-    run = _run_class(lost_scale, into)(FastSLAM2(**params), log, np.random.default_rng([20261213, robot, seed]))
+    run = _run_class(lost_scale, into, bias)(FastSLAM2(**params), log, np.random.default_rng([20261213, robot, seed]))
     est = run.execute()
     m = compute_metrics(log, est).scalars
     return {"robot": robot, "association": assoc, "mode": mode, "seed": seed, "ate": m["ate_raw"],
@@ -284,6 +293,8 @@ def main(argv=None) -> int:
                     help="factor on the odometry covariance counted as lost (default 1: the told one)")
     ap.add_argument("--lost-scale-v", type=float, default=None,
                     help="the factor for the speed variance alone (default: --lost-scale)")
+    ap.add_argument("--bias", action="store_true",
+                    help="on top of benchmarks/mrclam_bias.py's turn-rate bias per particle (its pooled fit)")
     ap.add_argument("--into", choices=["maps", "association"], default="maps",
                     help="where ml's restored covariance goes: the maps (the method), or the association only")
     ap.add_argument("--workers", type=int, default=1)
@@ -310,7 +321,7 @@ def main(argv=None) -> int:
     scale_v = args.lost_scale if args.lost_scale_v is None else args.lost_scale_v
     if not (args.lost_scale > 0 and scale_v > 0):
         ap.error("--lost-scale and --lost-scale-v must be > 0")
-    jobs = [(args.data, r, a, mo, s, args.particles, extra, (scale_v, args.lost_scale), args.into)
+    jobs = [(args.data, r, a, mo, s, args.particles, extra, (scale_v, args.lost_scale), args.into, args.bias)
             for r in args.robots for a in args.association for mo in args.modes for s in seeds]
     print(f"load before: {os.getloadavg()}", file=sys.stderr)
     t0 = time.perf_counter()
@@ -327,7 +338,8 @@ def main(argv=None) -> int:
     cpu = sum(r["cpu_s"] for r in results)
     print(f"{len(results)} runs, {time.perf_counter() - t0:.0f} s wall, {cpu:.0f} s CPU (runs), "
           f"load after {os.getloadavg()}; seeds {seeds.start}-{seeds.stop - 1}; extra {extra}; "
-          f"lost scale {args.lost_scale:g} (speed {scale_v:g}), restored into {args.into}")
+          f"lost scale {args.lost_scale:g} (speed {scale_v:g}), restored into {args.into}"
+          + ("; with the turn-rate bias" if args.bias else ""))
 
     def stat(robot, assoc, mode):
         v = np.array([r["ate"] for r in results if (r["robot"], r["association"], r["mode"]) == (robot, assoc, mode)])
