@@ -3,8 +3,8 @@
     nice -n 10 .venv/bin/python benchmarks/mrclam_coalescence.py
         [--data ../shared/data/mrclam/MRCLAM_Dataset6] [--robots 1 2 3 4 5] [--seeds 3]
         [--first-seed 0] [--association known ml] [--modes none odometry] [--particles 100]
-        [--param gate_probability=0.999 ...] [--lost-scale 1] [--lost-scale-v S] [--into maps|association] [--bias]
-        [--workers 1] [-o runs.json]
+        [--param gate_probability=0.999 ...] [--lost-scale 1] [--lost-scale-v S]
+        [--into maps|association] [--visible-plain] [--bias] [--workers 1] [-o runs.json]
     nice -n 10 .venv/bin/python benchmarks/mrclam_coalescence.py --revisits [--robots ...] [--first-seed 0]
 
 Each robot's log comes from ``datasets.mrclam.load_mrclam`` with its defaults; mode ``odometry``
@@ -37,7 +37,9 @@ error at the revisit scale rather than to the white model (``--lost-scale 1`` is
 the maps per (particle, key), added to the landmarks' covariances for the association alone (gate,
 new-landmark test, expected-in-view test; the candidate index is widened by it) and cleared when the
 entry is paired; FS2's proposal, the weights and the landmark updates see the unrestored landmark, so
-a revisit that now pairs pulls the pose as hard as under known association.
+a revisit that now pairs pulls the pose as hard as under known association. ``--visible-plain``:
+the existence rule's expected-in-view test is taken from a second association of the scan with the
+unrestored landmarks (a landmark is expected in view when both say so).
 
 ``--bias``: the run class is ``benchmarks/mrclam_bias.py``'s (the Rao-Blackwellised Gauss-Markov
 turn-rate bias per particle, its pooled fit: 0.0097 rad/s, 6.7 s) with the above on top.
@@ -59,7 +61,7 @@ ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_DATA = ROOT / ".." / "shared" / "data" / "mrclam" / "MRCLAM_Dataset6"
 
 
-def _run_class(lost_scale=(1.0, 1.0), into: str = "maps", bias: bool = False):
+def _run_class(lost_scale=(1.0, 1.0), into: str = "maps", bias: bool = False, visible_plain: bool = False):
     import math
 
     import fastslam.fastslam2 as f2
@@ -134,6 +136,18 @@ def _run_class(lost_scale=(1.0, 1.0), into: str = "maps", bias: bool = False):
             finally:
                 maps.ekf[e] = saved
             A.vals = maps.ekf[A.ent]
+            if visible_plain:  # the expected-in-view test (existence) with the unrestored landmarks
+                scans, every = index.scans, index.refresh_every
+                index.refresh_every = 1 << 62  # no refresh of the candidate boxes from the unrestored landmarks
+                try:
+                    B = plain_associate(pose, Pv, maps, z, R, gate_d2, lp0, max_range, fov, index)
+                finally:
+                    index.scans, index.refresh_every = scans, every
+                cols = np.arange(self.M)
+                seen = (B.keys * self.M + cols)[B.visible]  # (key, particle) pairs expected in view, unrestored
+                vis = A.visible & np.isin(A.keys * self.M + cols, seen)
+                self.n_visible_changed = getattr(self, "n_visible_changed", 0) + int(np.count_nonzero(vis != A.visible))
+                A.visible = vis
             return A
 
         def note_paired(self, k, record):
@@ -211,7 +225,7 @@ def _one(job):
     from fastslam import FastSLAM2
     from validation.metrics import compute_metrics
 
-    data, robot, assoc, mode, seed, particles, extra, lost_scale, into, bias = job
+    data, robot, assoc, mode, seed, particles, extra, lost_scale, into, bias, visible_plain = job
     log = load_mrclam(data, robot)
     if mode == "odometry":
         log = log.replace(header={**log.header, "coalescence": "odometry"})
@@ -222,7 +236,8 @@ def _one(job):
         params.update(association="ml", existence_miss="detection")
     params.update(extra)
     c0, t0 = time.process_time(), time.perf_counter()
-    run = _run_class(lost_scale, into, bias)(FastSLAM2(**params), log, np.random.default_rng([20261213, robot, seed]))
+    run_class = _run_class(lost_scale, into, bias, visible_plain)
+    run = run_class(FastSLAM2(**params), log, np.random.default_rng([20261213, robot, seed]))
     est = run.execute()
     m = compute_metrics(log, est).scalars
     return {"robot": robot, "association": assoc, "mode": mode, "seed": seed, "ate": m["ate_raw"],
@@ -295,6 +310,8 @@ def main(argv=None) -> int:
                     help="the factor for the speed variance alone (default: --lost-scale)")
     ap.add_argument("--bias", action="store_true",
                     help="on top of benchmarks/mrclam_bias.py's turn-rate bias per particle (its pooled fit)")
+    ap.add_argument("--visible-plain", action="store_true",
+                    help="with --into association: the existence rule's expected-in-view test without the restoration")
     ap.add_argument("--into", choices=["maps", "association"], default="maps",
                     help="where ml's restored covariance goes: the maps (the method), or the association only")
     ap.add_argument("--workers", type=int, default=1)
@@ -321,7 +338,8 @@ def main(argv=None) -> int:
     scale_v = args.lost_scale if args.lost_scale_v is None else args.lost_scale_v
     if not (args.lost_scale > 0 and scale_v > 0):
         ap.error("--lost-scale and --lost-scale-v must be > 0")
-    jobs = [(args.data, r, a, mo, s, args.particles, extra, (scale_v, args.lost_scale), args.into, args.bias)
+    jobs = [(args.data, r, a, mo, s, args.particles, extra, (scale_v, args.lost_scale), args.into, args.bias,
+             args.visible_plain)
             for r in args.robots for a in args.association for mo in args.modes for s in seeds]
     print(f"load before: {os.getloadavg()}", file=sys.stderr)
     t0 = time.perf_counter()
@@ -339,7 +357,8 @@ def main(argv=None) -> int:
     print(f"{len(results)} runs, {time.perf_counter() - t0:.0f} s wall, {cpu:.0f} s CPU (runs), "
           f"load after {os.getloadavg()}; seeds {seeds.start}-{seeds.stop - 1}; extra {extra}; "
           f"lost scale {args.lost_scale:g} (speed {scale_v:g}), restored into {args.into}"
-          + ("; with the turn-rate bias" if args.bias else ""))
+          + ("; with the turn-rate bias" if args.bias else "")
+          + ("; expected-in-view test unrestored" if args.visible_plain else ""))
 
     def stat(robot, assoc, mode):
         v = np.array([r["ate"] for r in results if (r["robot"], r["association"], r["mode"]) == (robot, assoc, mode)])
