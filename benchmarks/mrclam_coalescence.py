@@ -4,7 +4,7 @@
         [--data ../shared/data/mrclam/MRCLAM_Dataset6] [--robots 1 2 3 4 5] [--seeds 3]
         [--first-seed 0] [--association known ml] [--modes none odometry] [--particles 100]
         [--param gate_probability=0.999 ...] [--lost-scale 1] [--lost-scale-v S]
-        [--into maps|association] [--visible-plain] [--bias] [--workers 1] [-o runs.json]
+        [--into maps|association] [--visible-plain] [--weigh-restored] [--bias] [--workers 1] [-o runs.json]
     nice -n 10 .venv/bin/python benchmarks/mrclam_coalescence.py --revisits [--robots ...] [--first-seed 0]
 
 Each robot's log comes from ``datasets.mrclam.load_mrclam`` with its defaults; mode ``odometry``
@@ -39,7 +39,9 @@ new-landmark test, expected-in-view test; the candidate index is widened by it) 
 entry is paired; FS2's proposal, the weights and the landmark updates see the unrestored landmark, so
 a revisit that now pairs pulls the pose as hard as under known association. ``--visible-plain``:
 the existence rule's expected-in-view test is taken from a second association of the scan with the
-unrestored landmarks (a landmark is expected in view when both say so).
+unrestored landmarks (a landmark is expected in view when both say so). ``--weigh-restored``: the
+particles' weights too come from the restored landmarks (the marginal likelihood of a pairing given
+the lost path), the proposal still from the unrestored ones (FS2's scan_ml, copied here).
 
 ``--bias``: the run class is ``benchmarks/mrclam_bias.py``'s (the Rao-Blackwellised Gauss-Markov
 turn-rate bias per particle, its pooled fit: 0.0097 rad/s, 6.7 s) with the above on top.
@@ -61,7 +63,8 @@ ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_DATA = ROOT / ".." / "shared" / "data" / "mrclam" / "MRCLAM_Dataset6"
 
 
-def _run_class(lost_scale=(1.0, 1.0), into: str = "maps", bias: bool = False, visible_plain: bool = False):
+def _run_class(lost_scale=(1.0, 1.0), into: str = "maps", bias: bool = False, visible_plain: bool = False,
+               weigh_restored: bool = False):
     import math
 
     import fastslam.fastslam2 as f2
@@ -102,7 +105,10 @@ def _run_class(lost_scale=(1.0, 1.0), into: str = "maps", bias: bool = False, vi
             if self.coalescence and self.extra is not None:
                 f2.associate = self.associate_restored
                 try:
-                    super().scan_ml(k, sl, z)
+                    if weigh_restored:
+                        self.scan_ml_weighed(sl, z)
+                    else:
+                        super().scan_ml(k, sl, z)
                 finally:
                     f2.associate = plain_associate
             else:
@@ -110,6 +116,43 @@ def _run_class(lost_scale=(1.0, 1.0), into: str = "maps", bias: bool = False, vi
             if self.coalescence:
                 self.k_now = k
                 self.note_paired(k, self.history[-1][2])
+
+        def scan_ml_weighed(self, sl, z):
+            """FS2's scan_ml, the weights from the restored landmarks (the marginal likelihood with the
+            lost path), the proposal from the unrestored ones."""
+            R, Pv, xv, M = self.R, self.Pv, self.pose.copy(), self.M
+            A = f2.associate(xv, None if self.pv_zero else Pv, self.maps, z, R, self.gate_d2, self.lp0,
+                             self.max_range, self.fov, self.lm_index)
+            vr_ = getattr(A, "vals_restored", A.vals)
+            cols = np.arange(M)
+            for j in range(z.shape[0]):
+                mask = A.pick[j] >= 0
+                if not mask.any():
+                    self.logw += self.lp0
+                    continue
+                pick = np.where(mask, A.pick[j], 0)
+                Lj, Lr = A.vals[pick, cols], vr_[pick, cols]
+                for L in (Lj, Lr):
+                    L[~mask, 0] = xv[~mask, 0] + 1e3
+                    L[~mask, 1] = xv[~mask, 1]
+                    L[~mask, 2:5] = (1.0, 0.0, 1.0)
+                vr, vb, h, f, u0, u1, (s00, s01, s11) = f2._pose_innovation(xv, Pv, Lj, z[j], R)
+                _, i00, i01, i11 = f2.gauss_loglik(vr, vb, s00, s01, s11)
+                wr, wb, _, _, _, _, (t00, t01, t11) = f2._pose_innovation(xv, Pv, Lr, z[j], R)
+                ll = f2.gauss_loglik(wr, wb, t00, t01, t11)[0]
+                self.logw += np.where(mask, ll, self.lp0)
+                m = mask[:, None]
+                kr = np.where(m, u0 * i00[:, None] + u1 * i01[:, None], 0.0)
+                kb = np.where(m, u0 * i01[:, None] + u1 * i11[:, None], 0.0)
+                xv += kr * vr[:, None] + kb * vb[:, None]
+                xv[:, 2] = f2.wrap_angle(xv[:, 2])
+                Pn = f2._joseph(Pv, kr, kb, u0, u1, h, f)
+                Pv = np.where(mask[:, None, None], 0.5 * (Pn + Pn.swapaxes(1, 2)), Pv)
+            xs = self._sample_pose(xv, Pv)[0]
+            _, record = f2.apply_association(self, xs, A, z, R)
+            self.history.append(("scan", sl, record))
+            self.Pv = np.zeros_like(Pv)
+            self.pv_zero = True
 
         def associate_restored(self, pose, Pv, maps, z, R, gate_d2, lp0, max_range, fov, index):
             """The association with each entry's restored covariance added (the maps, and so the
@@ -135,6 +178,7 @@ def _run_class(lost_scale=(1.0, 1.0), into: str = "maps", bias: bool = False, vi
                 A = plain_associate(pose, Pv, maps, z, R, gate_d2, lp0, max_range, fov, index)
             finally:
                 maps.ekf[e] = saved
+            A.vals_restored = A.vals  # the association's copies, restored covariance included
             A.vals = maps.ekf[A.ent]
             if visible_plain:  # the expected-in-view test (existence) with the unrestored landmarks
                 scans, every = index.scans, index.refresh_every
@@ -225,7 +269,7 @@ def _one(job):
     from fastslam import FastSLAM2
     from validation.metrics import compute_metrics
 
-    data, robot, assoc, mode, seed, particles, extra, lost_scale, into, bias, visible_plain = job
+    data, robot, assoc, mode, seed, particles, extra, lost_scale, into, bias, visible_plain, weigh = job
     log = load_mrclam(data, robot)
     if mode == "odometry":
         log = log.replace(header={**log.header, "coalescence": "odometry"})
@@ -236,7 +280,7 @@ def _one(job):
         params.update(association="ml", existence_miss="detection")
     params.update(extra)
     c0, t0 = time.process_time(), time.perf_counter()
-    run_class = _run_class(lost_scale, into, bias, visible_plain)
+    run_class = _run_class(lost_scale, into, bias, visible_plain, weigh)
     run = run_class(FastSLAM2(**params), log, np.random.default_rng([20261213, robot, seed]))
     est = run.execute()
     m = compute_metrics(log, est).scalars
@@ -312,6 +356,8 @@ def main(argv=None) -> int:
                     help="on top of benchmarks/mrclam_bias.py's turn-rate bias per particle (its pooled fit)")
     ap.add_argument("--visible-plain", action="store_true",
                     help="with --into association: the existence rule's expected-in-view test without the restoration")
+    ap.add_argument("--weigh-restored", action="store_true",
+                    help="with --into association: the weights from the restored landmarks too")
     ap.add_argument("--into", choices=["maps", "association"], default="maps",
                     help="where ml's restored covariance goes: the maps (the method), or the association only")
     ap.add_argument("--workers", type=int, default=1)
@@ -335,11 +381,13 @@ def main(argv=None) -> int:
         except json.JSONDecodeError:
             extra[key] = value
     seeds = range(args.first_seed, args.first_seed + args.seeds)
+    if args.weigh_restored and args.bias:
+        ap.error("--weigh-restored replaces FS2's scan_ml, which --bias needs: not both")
     scale_v = args.lost_scale if args.lost_scale_v is None else args.lost_scale_v
     if not (args.lost_scale > 0 and scale_v > 0):
         ap.error("--lost-scale and --lost-scale-v must be > 0")
     jobs = [(args.data, r, a, mo, s, args.particles, extra, (scale_v, args.lost_scale), args.into, args.bias,
-             args.visible_plain)
+             args.visible_plain, args.weigh_restored)
             for r in args.robots for a in args.association for mo in args.modes for s in seeds]
     print(f"load before: {os.getloadavg()}", file=sys.stderr)
     t0 = time.perf_counter()
@@ -358,7 +406,8 @@ def main(argv=None) -> int:
           f"load after {os.getloadavg()}; seeds {seeds.start}-{seeds.stop - 1}; extra {extra}; "
           f"lost scale {args.lost_scale:g} (speed {scale_v:g}), restored into {args.into}"
           + ("; with the turn-rate bias" if args.bias else "")
-          + ("; expected-in-view test unrestored" if args.visible_plain else ""))
+          + ("; expected-in-view test unrestored" if args.visible_plain else "")
+          + ("; weighed with the restored landmarks" if args.weigh_restored else ""))
 
     def stat(robot, assoc, mode):
         v = np.array([r["ate"] for r in results if (r["robot"], r["association"], r["mode"]) == (robot, assoc, mode)])
